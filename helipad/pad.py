@@ -4,11 +4,18 @@ Pad frame: origin at the pad centre, ``x`` to the right of the upright H,
 ``y`` towards the bottom of the upright H, ``z`` into the ground (so a nadir
 camera at yaw 0 over the pad has its X, Y, Z axes aligned with the pad's).
 All lengths are metres; grey levels are 0-255.
+
+The paper's area check (section 2.4) compares the H's area with "the area
+enclosed by the circle". Here "the circle" is the ring's INNER edge, radius
+``ring_inner_radius_m``: ``area_ratio = h_area / (pi * ring_inner_radius_m**2)``.
+Every profile, ``acceptance_from_geometry`` and the detector use that one
+convention.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+import math
+from dataclasses import MISSING, asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -41,7 +48,9 @@ class PadSpec:
         circle centre (the paper's 8.25 %).
     area_ratio_min, area_ratio_max : float
         Paper section 2.4: accepted range of (H area) / (area enclosed by the
-        detected circle). The paper's pad: 0.2 to 0.4.
+        circle), where the circle is the ring's inner edge (module docstring):
+        ``h_area_m2 / (pi * ring_inner_radius_m**2)``, see ``area_ratio``.
+        The paper's pad: 0.2 to 0.4.
     """
 
     name: str
@@ -60,6 +69,16 @@ class PadSpec:
     area_ratio_max: float = 0.4
 
     def __post_init__(self) -> None:
+        if not isinstance(self.name, str) or not self.name:
+            raise ValueError(f"name must be a non-empty string, got {self.name!r}")
+        for f in fields(self):
+            if f.name.endswith("_m") or f.name in ("center_tolerance", "area_ratio_min",
+                                                    "area_ratio_max"):  # fmt: skip
+                value = getattr(self, f.name)
+                if isinstance(value, bool) or not isinstance(value, int | float):
+                    raise ValueError(f"{f.name} must be a number, got {value!r}")
+                if not math.isfinite(value):
+                    raise ValueError(f"{f.name} must be finite, got {value!r}")
         if not 0 < self.ring_inner_radius_m < self.ring_outer_radius_m:
             raise ValueError("ring radii must satisfy 0 < inner < outer")
         if not 0 < 2 * self.h_stroke_m < self.h_width_m:
@@ -73,12 +92,24 @@ class PadSpec:
             raise ValueError("ground_size_m must contain the ring")
         if not 0 < self.area_ratio_min < self.area_ratio_max:
             raise ValueError("area ratio range must satisfy 0 < min < max")
+        if not 0 < self.center_tolerance < 1:
+            raise ValueError(f"center_tolerance must lie in (0, 1), got {self.center_tolerance}")
+        for name in ("h_gray", "ring_gray", "ground_gray"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 255:
+                raise ValueError(f"{name} must be an int grey level in 0..255, got {value!r}")
+        if min(self.h_gray, self.ring_gray) <= self.ground_gray:
+            raise ValueError("h_gray and ring_gray must be brighter than ground_gray")
 
     @property
     def h_area_m2(self) -> float:
         """Area of the H: two bars and the crossbar between them."""
-        inner_w = self.h_width_m - 2 * self.h_stroke_m
-        return 2 * self.h_stroke_m * self.h_height_m + inner_w * self.h_crossbar_m
+        return h_area_m2(self.h_height_m, self.h_width_m, self.h_stroke_m, self.h_crossbar_m)
+
+    @property
+    def area_ratio(self) -> float:
+        """The paper's area-check value for this pad: H area / inner-circle area."""
+        return self.h_area_m2 / (math.pi * self.ring_inner_radius_m**2)
 
     def h_vertices_m(self) -> NDArray[np.float64]:
         """The 12 vertices of the H outline, ``(12, 2)`` in the pad frame.
@@ -124,14 +155,105 @@ class PadSpec:
         known = {f.name for f in fields(cls)}
         extra = set(data) - known
         if extra:
-            raise ValueError(f"unknown pad profile field(s): {', '.join(sorted(extra))}")
+            raise ValueError(f"unknown pad profile field(s): {', '.join(sorted(map(str, extra)))}")
+        required = {f.name for f in fields(cls) if f.default is MISSING}
+        missing = required - set(data)
+        if missing:
+            raise ValueError(f"missing pad profile field(s): {', '.join(sorted(missing))}")
         try:
             return cls(**data)
         except TypeError as exc:
             raise ValueError(f"bad pad profile: {exc}") from None
 
 
-#: A bold pad like the paper's figure 1: H area / inner-circle area = 0.26.
+def h_area_m2(h_height_m: float, h_width_m: float, h_stroke_m: float, h_crossbar_m: float) -> float:
+    """Area of an H of two bars and a crossbar between them, square metres."""
+    return 2 * h_stroke_m * h_height_m + (h_width_m - 2 * h_stroke_m) * h_crossbar_m
+
+
+#: Default relative margin of ``acceptance_from_geometry`` around the nominal
+#: area ratio. Chosen to cover (a) the H area a thresholded, blurred, JPEG'd
+#: view measures: on the 25 real mat frames with the mat over 60 px the
+#: measured ratio spread 0.080-0.090 around the geometric 0.086 (+-7 %), and
+#: thin strokes a few pixels wide at altitude gain or lose up to ~25 % of
+#: their area to the threshold; (b) a circle fitted between the ring's inner
+#: edge and its middle. 40 % each way keeps a bare ring (ratio ~0) and a
+#: filled disc (~1) far outside.
+AREA_RATIO_MARGIN = 0.4
+
+#: Paper section 2.4's centre tolerance, a fraction of the circle radius.
+PAPER_CENTER_TOLERANCE = 0.0825
+
+
+@dataclass(frozen=True)
+class Acceptance:
+    """Detector acceptance ranges for one pad (paper section 2.4)."""
+
+    area_ratio_min: float
+    area_ratio_max: float
+    center_tolerance: float
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def acceptance_from_geometry(
+    ring_inner_radius_m: float,
+    h_height_m: float,
+    h_width_m: float,
+    h_stroke_m: float,
+    h_crossbar_m: float,
+    *,
+    margin: float = AREA_RATIO_MARGIN,
+    center_tolerance: float = PAPER_CENTER_TOLERANCE,
+) -> Acceptance:
+    """The elimination checks' ranges implied by a pad's geometry.
+
+    ``area_ratio`` is the H area over the ring's inner disc (module
+    docstring); the accepted range is ``nominal * (1 - margin)`` to
+    ``nominal * (1 + margin)``. The centre tolerance stays the paper's 8.25 %
+    unless given: on the real mat the H centroid sits within 1.2 % of the
+    ring radius from the ring centre, so the paper's value has room to spare.
+
+    Parameters
+    ----------
+    ring_inner_radius_m, h_height_m, h_width_m, h_stroke_m, h_crossbar_m : float
+        Geometry as in ``PadSpec``, metres (any common unit works: only
+        ratios matter).
+    margin : float
+        Relative half-width of the accepted area-ratio range, in (0, 1).
+    center_tolerance : float
+        Accepted centre offsets as a fraction of the circle radius.
+
+    Returns
+    -------
+    Acceptance
+    """
+    values = {
+        "ring_inner_radius_m": ring_inner_radius_m,
+        "h_height_m": h_height_m,
+        "h_width_m": h_width_m,
+        "h_stroke_m": h_stroke_m,
+        "h_crossbar_m": h_crossbar_m,
+    }
+    for name, value in values.items():
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive and finite, got {value!r}")
+    if not 0 < margin < 1:
+        raise ValueError(f"margin must lie in (0, 1), got {margin!r}")
+    if not 0 < center_tolerance < 1:
+        raise ValueError(f"center_tolerance must lie in (0, 1), got {center_tolerance!r}")
+    area = h_area_m2(h_height_m, h_width_m, h_stroke_m, h_crossbar_m)
+    nominal = area / (math.pi * ring_inner_radius_m**2)
+    return Acceptance(
+        area_ratio_min=round(nominal * (1 - margin), 4),
+        area_ratio_max=round(nominal * (1 + margin), 4),
+        center_tolerance=center_tolerance,
+    )
+
+
+#: A bold pad like the paper's figure 1: H area / inner-circle area = 0.258,
+#: inside the paper's own 0.2-0.4, which this profile keeps as its range.
 PAPER = PadSpec(
     name="paper",
     ring_outer_radius_m=0.36,
@@ -143,7 +265,48 @@ PAPER = PadSpec(
     ground_size_m=0.80,
 )
 
-PROFILES: dict[str, PadSpec] = {PAPER.name: PAPER}
+# The thin-stroke commercial foldable mat of datasets/heliport-landing/,
+# measured by hand on its 25 frames where the whole mat is in view and over
+# 60 px (r_in 66-253 px): Otsu threshold of the mat's crop, the ring as the
+# largest bright component (equivalent-area radii of its outer contour and
+# hole, +-0.5 px boundary correction; ellipse axis ratio 1.00-1.04, so the
+# views are near nadir), the H as the bright component at its centre,
+# rotated upright by minAreaRect and measured by row/column fill profiles.
+# Medians (IQR) relative to the ring's inner radius r_in:
+#   r_out 1.111 (1.107-1.113), H height 0.992 (0.984-0.996),
+#   H width 0.741 (0.735-0.743), bar stroke 0.109 (0.107-0.110),
+#   crossbar 0.106 (0.101-0.107), mat side ~2.24 (from the labelled mat
+#   boxes, 2.19-2.29: the ring nearly touches the mat's edges).
+# Measured area ratio 0.0876 (0.080-0.090); this geometry gives 0.086.
+# H centroid offset from the ring centre: median 0.3 %, max 1.2 % of r_in.
+# Grey levels (auto-exposed JPEG): H and ring 245-249, black 45-52.
+# Absolute scale is assumed: a 1.0 m square mat (the common 1 m size), so
+# r_in = 1.0 / 2.24 = 0.446 m. Lengths below are rounded to the millimetre.
+_MAT_GEOMETRY = {
+    "ring_outer_radius_m": 0.495,
+    "ring_inner_radius_m": 0.446,
+    "h_height_m": 0.442,
+    "h_width_m": 0.330,
+    "h_stroke_m": 0.048,
+    "h_crossbar_m": 0.047,
+}
+MAT = PadSpec(
+    name="mat",
+    **_MAT_GEOMETRY,
+    ground_size_m=1.0,
+    h_gray=245,
+    ring_gray=245,
+    ground_gray=45,
+    **acceptance_from_geometry(
+        _MAT_GEOMETRY["ring_inner_radius_m"],
+        _MAT_GEOMETRY["h_height_m"],
+        _MAT_GEOMETRY["h_width_m"],
+        _MAT_GEOMETRY["h_stroke_m"],
+        _MAT_GEOMETRY["h_crossbar_m"],
+    ).as_dict(),
+)
+
+PROFILES: dict[str, PadSpec] = {PAPER.name: PAPER, MAT.name: MAT}
 
 
 def get_profile(name: str) -> PadSpec:

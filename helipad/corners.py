@@ -1,0 +1,512 @@
+"""The 12 corners of the H: extraction from an image patch and the paper's labelling.
+
+Paper section 3. Labels 0-3 are the outer H border (the largest convex
+quadrilateral of the 12 points), 4-7 the inner H border (the largest of the
+remaining 8: the four ends of the inner bar edges), 8-11 the crossbar. Within
+each group the points are sorted by angle about the pad centre in (-pi, pi],
+descending (counter-clockwise on screen, because v points down), then
+cyclically shifted so that edge 0-1 is a short side of the outer and inner
+groups and a long side of the crossbar: the edge 0-1 of every group lies on
+the same side of the H (its "bottom", pad +y).
+
+Decisions where the paper is ambiguous (each tested in tests/unit/test_corners.py):
+
+* Groups are aligned to the outer group. Each group's own angle sort starts at
+  its own ±pi cut, so sorting groups independently can label the inner group
+  half a turn away from the outer one. The inner and crossbar groups are
+  rotated so that label ``4 + k`` and ``8 + k`` lie in the same angular
+  direction as label ``k``.
+* The cyclic-shift rule is decided by all three groups together (summed
+  normalised side-length differences), because one group can be square: the
+  ``paper`` profile's crossbar is 0.09 m x 0.09 m, where the rule is undefined.
+* Canonical half turn. The H maps onto itself under a half turn, so two
+  labellings satisfy the rule. We choose the *upright* one: the H's down axis
+  (from the midpoint of labels 2, 3 to that of labels 0, 1) points down the image
+  (positive v; ties at exactly horizontal go to positive u). For a camera at
+  the pad's yaw this is the pad's own label order (``PadSpec.corners_m``), so
+  the IBVS never has to turn more than 90 degrees to match the reference.
+  ``Labelling.half_turn`` is True when this differs from what the paper's
+  literal rule (outer group started at its ±pi cut) would have given.
+* Continuity between frames is not the labeller's job: ``relabel_consistent``
+  picks, per group, whichever of the two symmetric orders is nearest a
+  reference (the previous frame's corners).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from itertools import combinations
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+#: All 4-subsets of 12 and of 8 indices, built once (paper section 3: C(12,4), C(8,4)).
+_COMBOS_12 = np.array(list(combinations(range(12), 4)), dtype=np.intp)  # (495, 4)
+_COMBOS_8 = np.array(list(combinations(range(8), 4)), dtype=np.intp)  # (70, 4)
+#: Triangles of a 4-subset: (a, b, c), (a, b, d), (a, c, d), (b, c, d).
+_TRIANGLES = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]], dtype=np.intp)
+#: A 4-subset is in convex position when its largest triangle is less than this
+#: fraction of its hull: excludes three collinear points and a point inside a triangle.
+_CONVEX_TOL = 1.0 - 1e-6
+#: Below this total evidence the short/long rule cannot orient the H.
+_MIN_ELONGATION = 0.05
+
+_ONE_QUAD = np.arange(4, dtype=np.intp)[None]
+
+#: Label slices of the outer border, the inner border and the crossbar.
+GROUPS = (slice(0, 4), slice(4, 8), slice(8, 12))
+
+
+@dataclass(frozen=True)
+class Labelling:
+    """Result of ``label_corners``; falsy when the points cannot be labelled.
+
+    Attributes
+    ----------
+    corners : ndarray, shape (12, 2), float64
+        The points in label order 0..11 (NaN when failed).
+    half_turn : bool
+        True when the canonical (upright) labelling is the half turn of the
+        paper's literal one (outer group started at its ±pi cut).
+    reason : str
+        Why it failed, or how the orientation was decided.
+    """
+
+    corners: NDArray[np.float64]
+    half_turn: bool = False
+    reason: str = ""
+    ok: bool = field(default=True)
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+    @classmethod
+    def failed(cls, reason: str) -> Labelling:
+        return cls(np.full((12, 2), np.nan), False, reason, ok=False)
+
+
+def _as_points(points: ArrayLike, name: str, n: int) -> NDArray[np.float64]:
+    arr = np.asarray(points, dtype=np.float64)
+    if arr.shape != (n, 2):
+        raise ValueError(f"{name} must have shape ({n}, 2), got {arr.shape}")
+    return arr
+
+
+def _cross(o: NDArray, a: NDArray, b: NDArray) -> NDArray:
+    return (a[..., 0] - o[..., 0]) * (b[..., 1] - o[..., 1]) - (a[..., 1] - o[..., 1]) * (
+        b[..., 0] - o[..., 0]
+    )
+
+
+def convex_quad_areas(points: NDArray[np.float64], combos: NDArray[np.intp]) -> NDArray:
+    """Hull area of every 4-subset, ``-inf`` where the 4 are not in convex position.
+
+    Vectorised over all subsets at once. Each subset's hull area is half the
+    sum of its four triangle areas (true for both convex and non-convex
+    position); it is a convex quadrilateral iff no triangle fills the hull.
+
+    Parameters
+    ----------
+    points : ndarray, shape (N, 2)
+    combos : ndarray, shape (M, 4)
+        Index subsets into ``points``.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        Areas in squared input units.
+    """
+    quads = points[combos]  # (M, 4, 2)
+    tri = quads[:, _TRIANGLES]  # (M, 4, 3, 2)
+    t = 0.5 * np.abs(_cross(tri[:, :, 0], tri[:, :, 1], tri[:, :, 2]))  # (M, 4)
+    hull = 0.5 * t.sum(axis=1)
+    convex = (t.max(axis=1) < _CONVEX_TOL * hull) & (hull > 0)
+    return np.where(convex, hull, -np.inf)
+
+
+def _angles(points: NDArray, center: NDArray) -> NDArray:
+    d = points - center
+    a = np.arctan2(d[:, 1], d[:, 0])
+    return np.where(a <= -np.pi, np.pi, a)  # the paper's domain is (-pi, pi]
+
+
+def _sort_desc(group: NDArray, center: NDArray) -> NDArray:
+    return group[np.argsort(-_angles(group, center), kind="stable")]
+
+
+def _align_to(group: NDArray, reference: NDArray, center: NDArray) -> NDArray:
+    """Cyclic rotation of ``group`` whose points best share directions with ``reference``."""
+    a = _angles(group, center)
+    ref = _angles(reference, center)
+    costs = []
+    for k in range(4):
+        diff = np.angle(np.exp(1j * (np.roll(a, -k) - ref)))
+        costs.append(float(np.sum(diff**2)))
+    return np.roll(group, -int(np.argmin(costs)), axis=0)
+
+
+def _elongation(group: NDArray) -> float:
+    """(sides 1-2, 3-0) minus (sides 0-1, 2-3), normalised: > 0 when 0-1 is short."""
+    s = np.linalg.norm(group - np.roll(group, -1, axis=0), axis=1)
+    a, b = s[0] + s[2], s[1] + s[3]
+    return float((b - a) / (a + b)) if a + b > 0 else 0.0
+
+
+def _inside_convex(points: NDArray, quad: NDArray, tol: float) -> bool:
+    """All ``points`` inside the convex, ordered ``quad`` by more than ``tol`` (length units)."""
+    nxt = np.roll(quad, -1, axis=0)
+    orientation = np.sign(np.sum(_cross(np.zeros(2), quad, nxt)))  # shoelace sign
+    edges = nxt - quad
+    rel = points[:, None, :] - quad[None, :, :]
+    side = edges[None, :, 0] * rel[..., 1] - edges[None, :, 1] * rel[..., 0]
+    dist = orientation * side / np.linalg.norm(edges, axis=1)[None, :]
+    return bool(np.all(dist > tol))
+
+
+def label_corners(points: ArrayLike, center: ArrayLike) -> Labelling:
+    """Group and order 12 H corners into the paper's labels 0..11 (section 3).
+
+    Parameters
+    ----------
+    points : array_like, shape (12, 2)
+        The 12 corners in any order, pixels (or metres in the pad frame; any
+        frame with y down like the image).
+    center : array_like, shape (2,)
+        The pad centre the angles are measured about (the paper's "centroid of
+        the helipad"), same units.
+
+    Returns
+    -------
+    Labelling
+        Falsy (with ``reason``) when the points do not form an H: degenerate
+        groups, inner points outside the outer border, or no elongated group
+        to orient by.
+    """
+    pts = _as_points(points, "points", 12)
+    c = np.asarray(center, dtype=np.float64)
+    if c.shape != (2,):
+        raise ValueError(f"center must have shape (2,), got {c.shape}")
+    if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(c))):
+        return Labelling.failed("non-finite input")
+
+    areas12 = convex_quad_areas(pts, _COMBOS_12)
+    best = int(np.argmax(areas12))
+    if not np.isfinite(areas12[best]):
+        return Labelling.failed("no convex outer quadrilateral")
+    outer_idx = _COMBOS_12[best]
+    rest = np.setdiff1d(np.arange(12), outer_idx)
+    areas8 = convex_quad_areas(pts[rest], _COMBOS_8)
+    best8 = int(np.argmax(areas8))
+    if not np.isfinite(areas8[best8]):
+        return Labelling.failed("no convex inner quadrilateral")
+    inner_idx = rest[_COMBOS_8[best8]]
+    bar_idx = np.setdiff1d(rest, inner_idx)
+
+    outer = _sort_desc(pts[outer_idx], c)
+    scale = float(np.sqrt(areas12[best]))
+    if not np.isfinite(convex_quad_areas(pts[bar_idx], _ONE_QUAD)[0]):
+        return Labelling.failed("crossbar points not a convex quadrilateral")
+    if not _inside_convex(pts[rest], outer, tol=-0.03 * scale):
+        return Labelling.failed("inner points outside the outer border")
+    inner = _align_to(_sort_desc(pts[inner_idx], c), outer, c)
+    bar = _align_to(_sort_desc(pts[bar_idx], c), outer, c)
+
+    # Cyclic-shift rule (paper section 3), decided jointly: edge 0-1 short for the
+    # outer and inner groups, long for the crossbar ("the rule is inverted").
+    evidence = _elongation(outer) + _elongation(inner) - _elongation(bar)
+    if abs(evidence) < _MIN_ELONGATION:
+        return Labelling.failed("no elongated group: orientation undefined")
+    shift = 0 if evidence > 0 else 1
+    # The paper's literal start: outer group from its ±pi cut, shifted by the rule.
+    literal = shift
+    # Canonical half turn: the H's down axis (midpoint of edge 2-3 -> midpoint of
+    # edge 0-1) points down the image.
+    cand = np.roll(outer, -shift, axis=0)
+    down = 0.5 * (cand[0] + cand[1] - cand[2] - cand[3])
+    if down[1] < 0 or (down[1] == 0 and down[0] < 0):
+        shift += 2
+    groups = [np.roll(g, -shift, axis=0) for g in (outer, inner, bar)]
+    half_turn = (shift - literal) % 4 == 2
+    reason = "upright: label 0-1 edge towards +v" + (
+        " (half turn of the paper's ±pi-cut start)" if half_turn else ""
+    )
+    return Labelling(np.concatenate(groups).astype(np.float64), half_turn, reason)
+
+
+def half_turn_relabel(corners: ArrayLike) -> NDArray[np.float64]:
+    """The labelling the H's half-turn symmetry maps ``corners`` to, ``(12, 2)``."""
+    pts = _as_points(corners, "corners", 12)
+    return np.concatenate([np.roll(pts[g], -2, axis=0) for g in GROUPS])
+
+
+def relabel_consistent(corners: ArrayLike, reference: ArrayLike) -> NDArray[np.float64]:
+    """Relabel ``corners`` among its symmetric equivalents to best match ``reference``.
+
+    For each group of 4 the two orders that satisfy the labelling rule are the
+    given one and its half turn (the H's symmetry, or a group's own ±pi cut
+    falling elsewhere); the one with the smaller summed squared distance to
+    the reference group is kept, so labels stay continuous frame to frame.
+
+    Parameters
+    ----------
+    corners, reference : array_like, shape (12, 2)
+        Labelled corners, same units (pixels).
+
+    Returns
+    -------
+    ndarray, shape (12, 2), float64
+    """
+    pts = _as_points(corners, "corners", 12)
+    ref = _as_points(reference, "reference", 12)
+    out = pts.copy()
+    for g in GROUPS:
+        turned = np.roll(pts[g], -2, axis=0)
+        if np.sum((turned - ref[g]) ** 2) < np.sum((pts[g] - ref[g]) ** 2):
+            out[g] = turned
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Corner extraction (paper sections 2.3 and 3)
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CornerParams:
+    """Parameters of the H extraction and Shi-Tomasi corner detection.
+
+    Attributes
+    ----------
+    size_px : int
+        Side the patch is resized to before extraction (paper section 2.3: 228).
+        Every length below in "normalised px" is at this size.
+    approx_eps_px : float
+        ``approxPolyDP`` tolerance when smoothing the H contour, normalised px.
+    blur_ksize : int
+        Gaussian blur kernel applied to the redrawn H (paper: "redrawing the
+        contours with blur"), normalised px, odd.
+    quality_level : float
+        Shi-Tomasi quality level relative to the strongest corner.
+    min_distance_frac : float
+        Minimum corner spacing as a fraction of the H's stroke width measured
+        on the mask (DESIGN section 5: no fixed spacing at native resolution).
+    block_size : int
+        Shi-Tomasi structure-tensor window, normalised px.
+    subpix : bool
+        Refine each corner with ``cornerSubPix`` on the original grey patch.
+    subpix_win_frac : float
+        Half window of the refinement as a fraction of the stroke width in
+        original pixels (smaller than a stroke so neighbouring corners stay out).
+    min_h_area_px : float
+        Smallest H component accepted, normalised px squared.
+    """
+
+    size_px: int = 228
+    approx_eps_px: float = 2.0
+    blur_ksize: int = 5
+    quality_level: float = 0.01
+    min_distance_frac: float = 0.5
+    block_size: int = 5
+    subpix: bool = True
+    subpix_win_frac: float = 0.35
+    min_h_area_px: float = 200.0
+
+    def __post_init__(self) -> None:
+        if self.size_px < 32:
+            raise ValueError(f"size_px must be >= 32, got {self.size_px}")
+        if self.blur_ksize < 1 or self.blur_ksize % 2 == 0:
+            raise ValueError(f"blur_ksize must be odd and positive, got {self.blur_ksize}")
+        if not 0 < self.quality_level < 1:
+            raise ValueError(f"quality_level must be in (0, 1), got {self.quality_level}")
+        if self.block_size < 3:
+            raise ValueError(f"block_size must be >= 3, got {self.block_size}")
+
+
+@dataclass(frozen=True)
+class HCorners:
+    """Result of ``find_h_corners``; falsy when no H with 12 corners was found.
+
+    Attributes
+    ----------
+    corners_uv : ndarray, shape (12, 2)
+        Labelled corners in the coordinates of the image the patch came from
+        (patch pixels plus ``origin_uv``); NaN when failed.
+    labelling : Labelling
+        The labelling of those corners (``half_turn``, ``reason``).
+    area_px : float
+        Area of the H component, original pixels squared.
+    centroid_uv : ndarray, shape (2,)
+        Centroid of the H component.
+    bbox_uv : tuple of float
+        ``(x, y, w, h)`` around the H component.
+    stroke_px : float
+        Estimated stroke width of the H, original pixels.
+    reason : str
+        Why it failed (empty on success).
+    """
+
+    corners_uv: NDArray[np.float64]
+    labelling: Labelling
+    area_px: float
+    centroid_uv: NDArray[np.float64]
+    bbox_uv: tuple[float, float, float, float]
+    stroke_px: float
+    reason: str = ""
+
+    def __bool__(self) -> bool:
+        return not self.reason
+
+    @classmethod
+    def failed(cls, reason: str, area_px: float = 0.0) -> HCorners:
+        nan2 = np.full(2, np.nan)
+        return cls(np.full((12, 2), np.nan), Labelling.failed(reason), area_px, nan2,
+                   (0.0, 0.0, 0.0, 0.0), 0.0, reason)  # fmt: skip
+
+
+def _check_patch(patch: NDArray, name: str) -> NDArray[np.uint8]:
+    arr = np.asarray(patch)
+    if arr.ndim != 2 or arr.dtype != np.uint8:
+        raise ValueError(f"{name} must be a 2-D uint8 array, got {arr.dtype} {arr.shape}")
+    if min(arr.shape) < 4:
+        raise ValueError(f"{name} is too small: {arr.shape}")
+    return arr
+
+
+def _smooth_redraw(mask: NDArray[np.uint8], eps_px: float, ksize: int) -> NDArray[np.uint8]:
+    """Paper section 2.3: approximate the H contour, redraw it filled, blur."""
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    out = np.zeros_like(mask)
+    if not contours:
+        return out
+    contour = max(contours, key=cv2.contourArea)
+    poly = cv2.approxPolyDP(contour, eps_px, True)
+    cv2.fillPoly(out, [poly], 255, lineType=cv2.LINE_AA)
+    return cv2.GaussianBlur(out, (ksize, ksize), 0)
+
+
+def extract_h_mask(
+    binary: NDArray[np.uint8], keep: NDArray[np.uint8] | None = None
+) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
+    """Keep the H: the largest bright component (paper section 2.3), within ``keep``.
+
+    Parameters
+    ----------
+    binary : ndarray, shape (H, W), uint8
+        0/255 image, bright = paint.
+    keep : ndarray, shape (H, W), uint8, optional
+        Region the H must lie in (the inside of the ring: DESIGN section 5, on a
+        thin-stroke mat the ring is the largest component, so it is masked off
+        first). Components touching the outside of ``keep`` are cut at its edge.
+
+    Returns
+    -------
+    mask : ndarray, shape (H, W), uint8
+        0/255 mask of the H component (all zero when there is none).
+    stats : ndarray, shape (5,)
+        ``x, y, w, h, area`` of that component (zeros when none).
+    """
+    src = binary if keep is None else cv2.bitwise_and(binary, keep)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(src, connectivity=8)
+    if n < 2:
+        return np.zeros_like(binary), np.zeros(5)
+    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return (labels == best).astype(np.uint8) * 255, stats[best].astype(np.float64)
+
+
+def _stroke_width(mask: NDArray[np.uint8]) -> float:
+    """Typical stroke width of a 0/255 mask: twice its median inner distance, px."""
+    dist = cv2.distanceTransform(mask, cv2.DIST_L2, 3)
+    ridge = dist[dist >= 0.5 * dist.max()] if dist.max() > 0 else dist.ravel()
+    return float(2.0 * np.median(ridge)) if ridge.size else 0.0
+
+
+def find_h_corners(
+    patch: NDArray[np.uint8],
+    params: CornerParams = CornerParams(),
+    *,
+    origin_uv: ArrayLike = (0.0, 0.0),
+    center_uv: ArrayLike | None = None,
+    keep: NDArray[np.uint8] | None = None,
+    threshold: float | None = None,
+) -> HCorners:
+    """Extract the H from a grey patch and return its 12 labelled corners.
+
+    Pipeline (paper sections 2.3, 3): threshold (Otsu unless ``threshold`` is
+    given), resize to ``params.size_px`` (isotropic: the longer side), keep the
+    H component, approximate and redraw its contour with blur, Shi-Tomasi for
+    12 corners, optional ``cornerSubPix`` on the original patch, label.
+
+    Parameters
+    ----------
+    patch : ndarray, shape (H, W), uint8
+        Grey (or 0/255 binary) region around the H, bright H on dark ground.
+    params : CornerParams
+    origin_uv : array_like, shape (2,)
+        Image position of the patch's pixel (0, 0); corners are returned in
+        image coordinates, so a patch cut at a frame edge keeps its true offset.
+    center_uv : array_like, shape (2,), optional
+        Pad centre for the angle sort (image coordinates); default the H
+        centroid.
+    keep : ndarray, same shape as ``patch``, uint8, optional
+        Non-zero where the H may be (inside the ring).
+    threshold : float, optional
+        Grey level separating paint from ground; default Otsu on the patch.
+
+    Returns
+    -------
+    HCorners
+        Falsy with a reason when no H with 12 labellable corners is found.
+    """
+    gray = _check_patch(patch, "patch")
+    if keep is not None and np.asarray(keep).shape != gray.shape:
+        raise ValueError(f"keep must have the patch's shape {gray.shape}, got {keep.shape}")
+    origin = np.asarray(origin_uv, dtype=np.float64).reshape(2)
+    h, w = gray.shape
+    scale = params.size_px / max(h, w)
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    sx, sy = size[0] / w, size[1] / h  # cv2.resize maps pixel centres: u' = (u + .5) s - .5
+    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+    small = cv2.resize(gray, size, interpolation=interp)
+    if threshold is None:
+        level, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    else:
+        level, binary = cv2.threshold(small, threshold, 255, cv2.THRESH_BINARY)
+    keep_small = None
+    if keep is not None:
+        keep_small = cv2.resize(keep, size, interpolation=cv2.INTER_NEAREST)
+    mask, stats = extract_h_mask(binary, keep_small)
+    area_small = float(stats[4])
+    area_px = area_small / (sx * sy)
+    if area_small < params.min_h_area_px:
+        return HCorners.failed("no H component", area_px)
+    stroke_small = _stroke_width(mask)
+    smooth = _smooth_redraw(mask, params.approx_eps_px, params.blur_ksize)
+    min_dist = max(2.0, params.min_distance_frac * stroke_small)
+    found = cv2.goodFeaturesToTrack(
+        smooth, 12, params.quality_level, min_dist, blockSize=params.block_size
+    )
+    if found is None or len(found) < 12:
+        return HCorners.failed(f"{0 if found is None else len(found)} corners, need 12", area_px)
+    pts_small = found.reshape(-1, 2).astype(np.float64)
+    pts = np.column_stack([(pts_small[:, 0] + 0.5) / sx - 0.5, (pts_small[:, 1] + 0.5) / sy - 0.5])
+    stroke_px = stroke_small / scale
+    if params.subpix and min(gray.shape) >= 9:
+        win = int(np.clip(round(params.subpix_win_frac * stroke_px), 2, 15))
+        win = min(win, (min(gray.shape) - 5) // 2)
+        crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+        refined = cv2.cornerSubPix(gray, pts.astype(np.float32).reshape(-1, 1, 2),
+                                   (win, win), (-1, -1), crit).reshape(-1, 2)  # fmt: skip
+        # A corner that wanders more than a stroke has locked onto something else.
+        moved = np.linalg.norm(refined - pts, axis=1)
+        pts = np.where((moved < 0.5 * stroke_px)[:, None], refined, pts)
+    m = cv2.moments(mask, binaryImage=True)
+    centroid_small = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+    centroid = np.array([(centroid_small[0] + 0.5) / sx - 0.5, (centroid_small[1] + 0.5) / sy - 0.5])
+    center = centroid if center_uv is None else np.asarray(center_uv, float).reshape(2) - origin
+    lab = label_corners(pts, center)
+    bx, by, bw, bh = stats[:4]
+    bbox = (bx / sx + origin[0], by / sy + origin[1], bw / sx, bh / sy)
+    if not lab:
+        return HCorners.failed(f"labelling: {lab.reason}", area_px)
+    return HCorners(lab.corners + origin, lab, area_px, centroid + origin, bbox, stroke_px)

@@ -1,0 +1,135 @@
+"""Learning a pad profile from a top-down photo: renders, a real frame, bad input."""
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from helipad.camera import CameraIntrinsics
+from helipad.geometry import CameraPose, PadPose
+from helipad.pad import MAT, PAPER
+from helipad.padlearn import learn_pad
+from helipad.render import RenderConditions, make_background, render_view
+from services.cli import main
+from services.padfile import load_pad
+
+DATASET = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "heliport-landing"
+FRAME = DATASET / "images" / "frame148.jpg"  # the largest whole-mat view
+
+#: A square-pixel camera: a top-down photo of a round ring is round.
+PHOTO_CAMERA = CameraIntrinsics(800, 800, 1000.0, 1000.0, 399.5, 399.5)
+GEOMETRY = (
+    "ring_outer_radius_m",
+    "ring_inner_radius_m",
+    "h_height_m",
+    "h_width_m",
+    "h_stroke_m",
+    "h_crossbar_m",
+    "ground_size_m",
+)
+
+
+def _photo(pad, z_m, yaw_rad, seed):
+    rng = np.random.default_rng(seed)
+    bg = make_background(PHOTO_CAMERA, rng, kind="concrete", clutter=False, size_m=4, px_per_m=150)
+    cond = RenderConditions(noise_sigma=2.0, jpeg_quality=85)
+    pose = CameraPose(0.02, -0.01, z_m, yaw_rad)
+    return render_view(pad, PHOTO_CAMERA, pose, PadPose(), rng, cond, background=bg).image
+
+
+@pytest.mark.parametrize(("pad", "z_m", "yaw_rad"), [(PAPER, 1.4, 0.4), (MAT, 1.6, -1.2)])
+def test_learns_the_geometry_of_a_rendered_pad(pad, z_m, yaw_rad):
+    learned = learn_pad(_photo(pad, z_m, yaw_rad, 1), size_m=2 * pad.ring_outer_radius_m, name="x")
+    assert learned and learned.pad is not None, learned.reason
+    for name in GEOMETRY:
+        assert getattr(learned.pad, name) == pytest.approx(getattr(pad, name), rel=0.03), name
+    assert abs(learned.pad.h_gray - pad.h_gray) <= 6
+    assert abs(learned.pad.ground_gray - pad.ground_gray) <= 6
+    # the learnt ranges hold the pad's own ratio, as the built-in profiles do
+    assert learned.pad.area_ratio_min < pad.area_ratio < learned.pad.area_ratio_max
+
+
+def test_square_side_as_the_known_length_gives_the_same_scale():
+    photo = _photo(PAPER, 1.4, 0.0, 2)
+    learned = learn_pad(photo, size_m=PAPER.ground_size_m, size_of="square")
+    assert learned and learned.pad is not None, learned.reason
+    assert learned.pad.ring_outer_radius_m == pytest.approx(PAPER.ring_outer_radius_m, rel=0.02)
+
+
+def test_learns_the_mat_from_a_real_frame():
+    image = cv2.imread(str(FRAME))
+    assert image is not None, f"dataset frame missing: {FRAME}"
+    crop = image[40:650, 330:950]
+    learned = learn_pad(np.asarray(crop, np.uint8), size_m=2 * MAT.ring_outer_radius_m)
+    assert learned and learned.pad is not None, learned.reason
+    for name in ("ring_inner_radius_m", "h_height_m", "h_width_m", "h_stroke_m"):
+        assert getattr(learned.pad, name) == pytest.approx(getattr(MAT, name), rel=0.05), name
+    # the crossbar in this frame runs along a fold of the mat and measures thinner
+    assert learned.pad.h_crossbar_m == pytest.approx(MAT.h_crossbar_m, rel=0.15)
+    assert 0.07 < learned.measured_px["area_ratio"] < 0.1
+    assert learned.measured_px["h_center_offset"] < 0.02
+
+
+def test_no_pad_in_clutter_or_blank_images_is_a_falsy_result_with_a_reason():
+    rng = np.random.default_rng(3)
+    blank = np.full((300, 400), 128, np.uint8)
+    assert not learn_pad(blank, size_m=1.0)
+    assert "contrast" in learn_pad(blank, size_m=1.0).reason
+    noise = rng.integers(0, 256, (300, 400), dtype=np.uint8)
+    assert not learn_pad(noise, size_m=1.0).pad
+    ring_only = np.zeros((400, 400), np.uint8)
+    cv2.circle(ring_only, (200, 200), 150, 255, 20)
+    result = learn_pad(ring_only, size_m=1.0)
+    assert not result and "H" in result.reason
+    ring_with_letter = ring_only.copy()
+    cv2.putText(ring_with_letter, "O", (140, 250), cv2.FONT_HERSHEY_SIMPLEX, 4, 255, 20)
+    assert not learn_pad(ring_with_letter, size_m=1.0)
+
+
+def test_cut_off_ring_is_refused():
+    photo = _photo(PAPER, 1.4, 0.0, 4)
+    result = learn_pad(photo[:, :330], size_m=0.72)
+    assert not result and "ring" in result.reason
+
+
+@pytest.mark.parametrize(
+    ("image", "kwargs", "name"),
+    [
+        (np.zeros((100, 100), np.float32), {}, "uint8"),
+        (np.zeros((100, 100, 4), np.uint8), {}, "shape"),
+        (np.zeros((10, 10), np.uint8), {}, "32x32"),
+        ([[0, 1], [2, 3]], {}, "numpy array"),
+        (np.zeros((100, 100), np.uint8), {"size_m": 0.0}, "size_m"),
+        (np.zeros((100, 100), np.uint8), {"size_of": "rim"}, "size_of"),
+        (np.zeros((100, 100), np.uint8), {"name": ""}, "name"),
+    ],
+)
+def test_bad_input_raises_value_error_naming_the_argument(image, kwargs, name):
+    args = {"size_m": 1.0} | kwargs
+    with pytest.raises(ValueError, match=name):
+        learn_pad(image, **args)
+
+
+def test_cli_learn_writes_a_pad_file_that_load_pad_reads(tmp_path, capsys):
+    photo = tmp_path / "pad.png"
+    cv2.imwrite(str(photo), _photo(MAT, 1.6, 0.3, 5))
+    out = tmp_path / "mine.yaml"
+    assert main(["pad", "learn", str(photo), "-o", str(out), "--size-m", "0.99", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    pad = load_pad(str(out))
+    assert pad.name == "mine" and report["pad"]["name"] == "mine"
+    assert pad.h_stroke_m == pytest.approx(MAT.h_stroke_m, rel=0.03)
+
+
+def test_cli_learn_reports_unreadable_images_and_no_pad(tmp_path, capsys):
+    junk = tmp_path / "junk.png"
+    junk.write_text("not an image")
+    assert main(["pad", "learn", str(junk), "-o", str(tmp_path / "o.yaml"), "--size-m", "1"]) == 1
+    assert "cannot read image" in capsys.readouterr().err
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((200, 200), 90, np.uint8))
+    assert main(["pad", "learn", str(blank), "-o", str(tmp_path / "o.yaml"), "--size-m", "1"]) == 1
+    assert "no pad learnt" in capsys.readouterr().err
+    assert not (tmp_path / "o.yaml").exists()
