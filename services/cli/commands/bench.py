@@ -19,7 +19,19 @@ def machine_line() -> str:
     """One line naming the machine the figures were taken on."""
     import os
 
-    return f"{platform.machine()} {platform.processor() or ''} {os.cpu_count()} cores, {platform.python_implementation()} {platform.python_version()}".replace("  ", " ")
+    model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return (
+        f"{model}, {platform.machine()}, {os.cpu_count()} cores, "
+        f"{platform.python_implementation()} {platform.python_version()}"
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -1,0 +1,31 @@
+"""Shared pieces of the ``helipad bench`` modules: timing and percentile summaries."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+
+
+def time_calls_ms(fn: Callable[[], object], iterations: int, warmup: int = 10) -> list[float]:
+    """Wall time of ``iterations`` calls of ``fn`` in milliseconds, after ``warmup`` calls."""
+    if iterations < 1:
+        raise ValueError(f"iterations must be >= 1, got {iterations}")
+    for _ in range(warmup):
+        fn()
+    clock = time.perf_counter_ns
+    out = []
+    for _ in range(iterations):
+        t0 = clock()
+        fn()
+        out.append((clock() - t0) / 1e6)
+    return out
+
+
+def percentiles(samples: Sequence[float], qs: Sequence[int] = (50, 95)) -> dict[str, float]:
+    """``{"p50": ..., "p95": ...}`` of ``samples`` (NaN for an empty sequence)."""
+    import numpy as np
+
+    if len(samples) == 0:
+        return {f"p{q}": float("nan") for q in qs}
+    arr = np.asarray(samples, dtype=np.float64)
+    return {f"p{q}": float(np.percentile(arr, q)) for q in qs}
