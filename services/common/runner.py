@@ -1,0 +1,302 @@
+"""The service runner: settings, logging, signals, one Zenoh session, guaranteed close.
+
+A service module is::
+
+    def run(node: Node, settings: TrackerSettings) -> None: ...   # the logic
+
+    def main(argv=None) -> int:
+        return run_service("tracker", run, TrackerSettings, argv)
+
+``run_service`` parses the standard Zenoh flags and the settings flags, sets up
+logging, opens one session (:class:`ZenohNode`), turns SIGINT/SIGTERM into
+``node.stop()``, declares the liveliness token ``helipad/<vehicle>/alive/<service>``
+as soon as the logic first waits for input (its subscriptions are declared by then),
+logs a status line with the counters every ``status_period_s``, runs the logic,
+and always closes the session (a session left open keeps a non-daemon Zenoh
+thread alive and hangs the interpreter at exit).
+
+Zenoh callbacks here only push bytes into a bounded channel; decoding and
+everything else happen on the service's own thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Callable, Iterator, Sequence
+from types import FrameType
+from typing import Any, TypeVar
+
+import zenoh
+
+from schemas.keys import spec_for_key_expr
+from services.common.channels import Channel
+from services.common.node import AliveWatch, Node, RawSample
+from services.common.settings import ServiceSettings, add_settings_args, settings_from_args
+from services.common.zenoh_config import add_zenoh_args, config_from_args
+
+S = TypeVar("S", bound=ServiceSettings)
+
+#: Exit codes of ``run_service``.
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+
+LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
+
+_log = logging.getLogger("helipad.runner")
+
+
+class ZenohNode(Node):
+    """A :class:`Node` over one real Zenoh session.
+
+    Use :meth:`open` (a context manager): it closes everything, session last,
+    whatever happens in the body.
+    """
+
+    def __init__(self, service: str, vehicle: str, session: zenoh.Session) -> None:
+        super().__init__(service, vehicle)
+        self.session = session
+        self._declared: list[Any] = []  # publishers, subscribers, token: undeclared on close
+        self._channels: list[Channel[RawSample]] = []
+        self._status_thread: threading.Thread | None = None
+        self._closed = False
+
+    @classmethod
+    @contextlib.contextmanager
+    def open(
+        cls,
+        service: str,
+        vehicle: str,
+        config: zenoh.Config,
+        *,
+        status_period_s: float = 0.0,
+    ) -> Iterator[ZenohNode]:
+        """Open a session, yield the node, close it whatever happens.
+
+        The liveliness token is declared by the node's first receive/wait/sleep
+        (:meth:`Node.announce`), once the logic has declared its subscriptions.
+
+        Raises
+        ------
+        zenoh.ZError
+            When the session cannot be opened (e.g. no router at ``--connect``).
+        """
+        session = zenoh.open(config)
+        node = cls(service, vehicle, session)
+        try:
+            if status_period_s > 0:
+                node._start_status_log(status_period_s)
+            yield node
+        finally:
+            node.close()
+
+    def close(self) -> None:
+        """Stop, undeclare everything, close the session. Idempotent, never raises."""
+        if self._closed:
+            return
+        self._closed = True
+        self.stop(self.stop_reason or "closing")
+        for channel in self._channels:
+            channel.close()
+        for entity in reversed(self._declared):
+            try:
+                entity.undeclare()
+            except Exception as exc:  # keep going: the session must be closed regardless
+                self.log.debug("undeclare failed: %s", exc)
+        self._declared.clear()
+        try:
+            self.session.close()
+        except Exception as exc:
+            self.log.warning("closing the Zenoh session failed: %s", exc)
+        if self._status_thread is not None:
+            self._status_thread.join(timeout=1.0)
+
+    # -- transport --------------------------------------------------------------
+
+    def _declare_publisher(self, key: str) -> Callable[[bytes], None]:
+        # Event-driven keys (land/takeoff/hover) must not be lost to a full queue: block.
+        # Periodic streams (frames, tracks, velocity) drop instead: a newer one follows.
+        _, spec = spec_for_key_expr(key)
+        congestion = (
+            zenoh.CongestionControl.BLOCK if spec.rate_hz == 0 else zenoh.CongestionControl.DROP
+        )
+        publisher = self.session.declare_publisher(key, congestion_control=congestion)
+        self._declared.append(publisher)
+        return publisher.put
+
+    def _declare_subscriber(self, key: str, channel: Channel[RawSample]) -> None:
+        put_kind = zenoh.SampleKind.PUT
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            # Only a copy into the bounded channel here: never block or call Zenoh.
+            if sample.kind == put_kind:
+                channel.push(RawSample(str(sample.key_expr), sample.payload.to_bytes()))
+
+        self._channels.append(channel)
+        self._declared.append(self.session.declare_subscriber(key, on_sample))
+
+    def _declare_alive_token(self) -> None:
+        self._declared.append(self.session.liveliness().declare_token(self.alive_key))
+
+    def _declare_alive_watch(self, watch: AliveWatch) -> None:
+        put_kind = zenoh.SampleKind.PUT
+
+        def on_token(sample: zenoh.Sample) -> None:
+            watch._set(sample.kind == put_kind)
+
+        # history=True: a token that already exists is reported at once.
+        sub = self.session.liveliness().declare_subscriber(watch.key_expr, on_token, history=True)
+        self._declared.append(sub)
+
+    # -- status --------------------------------------------------------------------
+
+    def _start_status_log(self, period_s: float) -> None:
+        def loop() -> None:
+            while True:
+                self.inbox.wait_for(lambda: False, period_s)  # returns early on stop
+                if not self.ok():
+                    return
+                self.log.info("%s", self.status_line())
+
+        self._status_thread = threading.Thread(
+            target=loop, name=f"{self.service}-status", daemon=True
+        )
+        self._status_thread.start()
+
+
+def setup_logging(level: str) -> None:
+    """Log to stderr at ``level`` (stdout stays for results), Zenoh's own log from RUST_LOG."""
+    numeric = logging.getLevelName(level.upper())
+    if not isinstance(numeric, int):
+        raise ValueError(f"log_level: unknown logging level {level!r}")
+    # No force=True: a host that already configured logging (pytest, the CLI) keeps its
+    # handlers; only the level is ours.
+    logging.basicConfig(level=numeric, stream=sys.stderr, format=LOG_FORMAT)
+    logging.getLogger().setLevel(numeric)
+    with contextlib.suppress(Exception):  # Zenoh's Rust logger may already be set
+        zenoh.try_init_log_from_env()
+
+
+class SignalStop:
+    """Turns SIGINT/SIGTERM into a stop request for a node, even one not opened yet.
+
+    The first signal asks the attached node to stop (or remembers the request until
+    :meth:`attach`); a second one raises KeyboardInterrupt, for logic stuck in a long
+    computation. The handler takes no lock and logs nothing: the main thread may
+    hold those locks when the signal lands.
+    """
+
+    def __init__(self) -> None:
+        self.signal_name: str | None = None
+        self._node: Node | None = None
+
+    def attach(self, node: Node) -> None:
+        """Direct stop requests to ``node`` (one that already arrived is applied now)."""
+        self._node = node
+        if self.signal_name is not None:
+            node.request_stop(self.signal_name)
+
+    def handler(self, signum: int, frame: FrameType | None) -> None:
+        if self.signal_name is not None:
+            raise KeyboardInterrupt
+        self.signal_name = signal.Signals(signum).name
+        if self._node is not None:
+            self._node.request_stop(self.signal_name)
+
+
+@contextlib.contextmanager
+def stop_on_signals(
+    signals: Sequence[int] = (signal.SIGINT, signal.SIGTERM),
+) -> Iterator[SignalStop]:
+    """Install :class:`SignalStop` handlers for ``signals`` while active, then restore.
+
+    Install it before opening the session and leave it until after closing, so a
+    signal at any moment ends in a clean close. Off the main thread (where Python
+    does not allow signal handlers) it installs nothing.
+    """
+    stopper = SignalStop()
+    if threading.current_thread() is not threading.main_thread():
+        yield stopper
+        return
+    previous = {sig: signal.signal(sig, stopper.handler) for sig in signals}
+    try:
+        yield stopper
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def build_service_parser(
+    service: str,
+    settings_cls: type[ServiceSettings],
+    description: str | None = None,
+    prog: str | None = None,
+) -> argparse.ArgumentParser:
+    """The argument parser every service has: Zenoh flags plus its settings flags."""
+    parser = argparse.ArgumentParser(
+        prog=prog or f"python -m services.{service}", description=description
+    )
+    add_zenoh_args(parser)
+    add_settings_args(parser, settings_cls)
+    return parser
+
+
+def run_service(
+    service: str,
+    logic: Callable[[Node, S], None],
+    settings_cls: type[S],
+    argv: Sequence[str] | None = None,
+    *,
+    description: str | None = None,
+    prog: str | None = None,
+) -> int:
+    """Parse flags, open the session, run ``logic(node, settings)``, close. Returns the exit code.
+
+    Exit codes: 0 after a clean stop (signal or the logic returning), 1 when the
+    session cannot be opened or the logic raised, 2 for bad flags or settings.
+    """
+    parser = build_service_parser(service, settings_cls, description, prog)
+    args = parser.parse_args(argv)
+    try:
+        settings = settings_from_args(settings_cls, args, service=service)
+        config = config_from_args(args)
+        setup_logging(settings.log_level)
+    except ValueError as exc:
+        parser.print_usage(sys.stderr)
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    log = logging.getLogger(f"helipad.{service}")
+    with stop_on_signals() as signals:
+        try:
+            with ZenohNode.open(
+                service, settings.vehicle, config, status_period_s=settings.status_period_s
+            ) as node:
+                signals.attach(node)
+                log.info(
+                    "%s started on vehicle %s (zid %s)",
+                    service,
+                    settings.vehicle,
+                    node.session.zid(),
+                )
+                try:
+                    logic(node, settings)
+                except KeyboardInterrupt:
+                    node.request_stop("interrupted")
+                log.info(
+                    "%s stopping (%s); %s",
+                    service,
+                    node.stop_reason or "logic returned",
+                    node.status_line(),
+                )
+        except zenoh.ZError as exc:
+            log.error("%s: Zenoh session failed: %s", service, exc)
+            return EXIT_FAILED
+        except Exception:
+            log.exception("%s failed", service)
+            return EXIT_FAILED
+    return EXIT_OK
