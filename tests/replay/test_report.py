@@ -1,0 +1,100 @@
+"""``helipad report``: plots and index.html from good, partial and foreign files."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cv2
+import pytest
+
+import schemas
+from schemas import keys
+from services.cli import main as cli
+from services.mcaptools.report import TOUCHDOWN_Z_M, make_report
+from services.mcaptools.synthetic import SyntheticRun, synthetic_run
+from services.mcaptools.writer import RunWriter, WriterParams
+
+PLOTS = ("error_norm.png", "velocity.png", "altitude.png", "states.png", "latency.png",
+         "trajectory.png")
+
+
+def _record(path: Path, items: list[tuple[str, bytes, int]]) -> Path:
+    with RunWriter(path, WriterParams(chunk_duration_s=0.5, view=False)) as writer:
+        for key, payload, log_ns in items:
+            writer.write(key, payload, log_ns)
+    return path
+
+
+@pytest.fixture(scope="module")
+def landing(tmp_path_factory: pytest.TempPathFactory):
+    items = list(synthetic_run(SyntheticRun(duration_s=2.5, tau_s=0.5), seed=11))
+    return _record(tmp_path_factory.mktemp("rep") / "landing.mcap", items), items
+
+
+def test_a_sim_run_gets_every_plot_and_an_index_that_shows_them(landing, tmp_path):
+    path, _ = landing
+    report = make_report(path, tmp_path / "out")
+    assert report.missing == []
+    assert [Path(f).name for f in report.figures] == list(PLOTS)
+    page = Path(report.index_html).read_text()
+    for name in PLOTS:
+        image = cv2.imread(str(tmp_path / "out" / name))
+        assert image is not None and image.shape[0] > 300 and image.shape[1] > 800, name
+        assert f"src='{name}'" in page
+    assert "not complete" not in page
+
+
+def test_touchdown_error_and_latency_are_those_of_the_recorded_messages(landing, tmp_path):
+    path, items = landing
+    summary = make_report(path, tmp_path / "out").summary
+    truth = [schemas.decode(p, schemas.SimTruth) for k, p, _ in items if k.endswith("/sim/truth")]
+    top = max(range(len(truth)), key=lambda i: truth[i].drone_z_m)
+    touch = next(t for t in truth[top:] if t.drone_z_m <= TOUCHDOWN_Z_M)
+    expected = math.hypot(touch.drone_x_m - touch.pad_x_m, touch.drone_y_m - touch.pad_y_m)
+    assert summary["touchdown_error_m"] == pytest.approx(expected)
+    frame_log = {schemas.decode(p, schemas.CameraImage).stamp_ns: t
+                 for k, p, t in items if k.endswith("/camera/image")}
+    lat = sorted((t - frame_log[schemas.decode(p, schemas.VelocityCommand).stamp_ns]) / 1e6
+                 for k, p, t in items if k.endswith("/cmd/velocity"))
+    assert summary["latency_ms_median"] == pytest.approx(lat[len(lat) // 2], abs=0.6)
+    counts = summary["counts"]
+    assert counts["ibvs/status"] == sum(k.endswith("/ibvs/status") for k, _, _ in items)
+
+
+def test_a_run_without_controller_or_truth_says_what_is_missing(tmp_path):
+    items = [it for it in synthetic_run(SyntheticRun(duration_s=0.5), seed=1)
+             if it[0] in (keys.key_expr("camera/image"), keys.key_expr("track"))]
+    path = _record(tmp_path / "frames.mcap", items)
+    report = make_report(path, tmp_path / "out")
+    assert [Path(f).name for f in report.figures] == ["states.png"]
+    text = " ".join(report.missing)
+    for what in ("ibvs/status", "cmd/velocity", "altitude", "sim/truth"):
+        assert what in text
+    page = Path(report.index_html).read_text()
+    assert "Missing" in page and "sim/truth" in page
+
+
+def test_a_truncated_file_reports_what_it_could_read_and_says_so(landing, tmp_path):
+    path, _ = landing
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    report = make_report(cut, tmp_path / "out")
+    assert not report.summary["complete"] and "cut off" in report.summary["problem"]
+    assert 0 < report.summary["counts"]["camera/image"] < 75
+    page = Path(report.index_html).read_text()
+    assert "not complete" in page and "helipad mcap recover" in page
+
+
+def test_cli_report_on_good_and_foreign_files(landing, tmp_path, capsys):
+    path, _ = landing
+    assert cli(["report", str(path), "-o", str(tmp_path / "r"), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert len(data["figures"]) == len(PLOTS)
+    text = tmp_path / "notes.mcap"
+    text.write_text("just text")
+    assert cli(["report", str(text), "-o", str(tmp_path / "r2")]) == 2
+    err = capsys.readouterr().err
+    assert "not an MCAP file" in err and "Traceback" not in err
+    assert not (tmp_path / "r2").exists()
