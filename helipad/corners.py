@@ -49,6 +49,8 @@ _TRIANGLES = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]], dtype=np.int
 #: A 4-subset is in convex position when its largest triangle is less than this
 #: fraction of its hull: excludes three collinear points and a point inside a triangle.
 _CONVEX_TOL = 1.0 - 1e-6
+#: A labelled corner may lie at most this fraction of sqrt(outer area) off its H edge line.
+_MAX_OFF_LINE = 0.1
 #: Below this total evidence the short/long rule cannot orient the H.
 _MIN_ELONGATION = 0.05
 
@@ -164,6 +166,26 @@ def _inside_convex(points: NDArray, quad: NDArray, tol: float) -> bool:
     return bool(np.all(dist > tol))
 
 
+def _line_distance(p: NDArray, a: NDArray, b: NDArray) -> NDArray:
+    d = b - a
+    return np.abs(_cross(a, b, p)) / max(float(np.hypot(d[0], d[1])), 1e-12)
+
+
+def _off_h_lines(outer: NDArray, inner: NDArray, bar: NDArray) -> float:
+    """Largest distance of a corner from the H edge line it must lie on.
+
+    An H's bar ends (labels 4, 5 and 6, 7) lie on its outer top and bottom edges
+    (0-1, 2-3) and the crossbar corners (8, 11 and 9, 10) on the inner sides
+    (7-4, 5-6). Collinearity survives perspective, so this holds in any view.
+    """
+    return float(max(
+        _line_distance(inner[[0, 1]], outer[0], outer[1]).max(),
+        _line_distance(inner[[2, 3]], outer[2], outer[3]).max(),
+        _line_distance(bar[[0, 3]], inner[3], inner[0]).max(),
+        _line_distance(bar[[1, 2]], inner[1], inner[2]).max(),
+    ))  # fmt: skip
+
+
 def label_corners(points: ArrayLike, center: ArrayLike) -> Labelling:
     """Group and order 12 H corners into the paper's labels 0..11 (section 3).
 
@@ -180,8 +202,10 @@ def label_corners(points: ArrayLike, center: ArrayLike) -> Labelling:
     -------
     Labelling
         Falsy (with ``reason``) when the points do not form an H: degenerate
-        groups, inner points outside the outer border, or no elongated group
-        to orient by.
+        groups, inner points outside the outer border, no elongated group to
+        orient by, or a corner off the H edge line it must lie on (the bar
+        ends on the outer top/bottom edges, the crossbar corners on the inner
+        sides: collinearity is kept by perspective).
     """
     pts = _as_points(points, "points", 12)
     c = np.asarray(center, dtype=np.float64)
@@ -227,6 +251,9 @@ def label_corners(points: ArrayLike, center: ArrayLike) -> Labelling:
     if down[1] < 0 or (down[1] == 0 and down[0] < 0):
         shift += 2
     groups = [np.roll(g, -shift, axis=0) for g in (outer, inner, bar)]
+    off = _off_h_lines(*groups) / scale
+    if off > _MAX_OFF_LINE:
+        return Labelling.failed(f"not an H: a corner lies {off:.2f} of the size off its edge")
     half_turn = (shift - literal) % 4 == 2
     reason = "upright: label 0-1 edge towards +v" + (
         " (half turn of the paper's ±pi-cut start)" if half_turn else ""
@@ -382,7 +409,7 @@ def _smooth_redraw(mask: NDArray[np.uint8], eps_px: float, ksize: int) -> NDArra
     contour = max(contours, key=cv2.contourArea)
     poly = cv2.approxPolyDP(contour, eps_px, True)
     cv2.fillPoly(out, [poly], 255, lineType=cv2.LINE_AA)
-    return cv2.GaussianBlur(out, (ksize, ksize), 0)
+    return np.asarray(cv2.GaussianBlur(out, (ksize, ksize), 0), dtype=np.uint8)
 
 
 def extract_h_mask(
@@ -469,13 +496,13 @@ def find_h_corners(
     interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
     small = cv2.resize(gray, size, interpolation=interp)
     if threshold is None:
-        level, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+        _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     else:
-        level, binary = cv2.threshold(small, threshold, 255, cv2.THRESH_BINARY)
+        _, binary = cv2.threshold(small, threshold, 255, cv2.THRESH_BINARY)
     keep_small = None
     if keep is not None:
-        keep_small = cv2.resize(keep, size, interpolation=cv2.INTER_NEAREST)
-    mask, stats = extract_h_mask(binary, keep_small)
+        keep_small = np.asarray(cv2.resize(keep, size, interpolation=cv2.INTER_NEAREST), np.uint8)
+    mask, stats = extract_h_mask(np.asarray(binary, np.uint8), keep_small)
     area_small = float(stats[4])
     area_px = area_small / (sx * sy)
     if area_small < params.min_h_area_px:
@@ -502,7 +529,7 @@ def find_h_corners(
         pts = np.where((moved < 0.5 * stroke_px)[:, None], refined, pts)
     m = cv2.moments(mask, binaryImage=True)
     centroid_small = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
-    centroid = np.array([(centroid_small[0] + 0.5) / sx - 0.5, (centroid_small[1] + 0.5) / sy - 0.5])
+    centroid = (centroid_small + 0.5) / np.array([sx, sy]) - 0.5
     center = centroid if center_uv is None else np.asarray(center_uv, float).reshape(2) - origin
     lab = label_corners(pts, center)
     bx, by, bw, bh = stats[:4]

@@ -1,0 +1,673 @@
+"""Full-frame helipad detection (paper section 2) with the fixes DESIGN section 5 asks for.
+
+Pipeline, per frame:
+
+1. Grayscale (BGR input is converted).
+2. Candidate circles: a gradient Hough transform (each edge pixel votes along
+   its gradient; circles with votes above ``hough_votes``) on an *octave
+   pyramid*: the frame is resized so that each octave's radius band [r, 2r)
+   appears as ``octave_radius_px`` to twice that, so the radius is always
+   bounded (DESIGN section 5), the vote threshold means the same at every
+   scale, the downscaling averages paving and grass texture away before Canny
+   (so the votes come from the high-contrast paint edges, not salt-and-
+   pepper), and the cost is a few milliseconds. With ``radius_hint_px`` only
+   the octaves around the hint are searched.
+   Deviation, measured in one trial (``cv2.HoughCircles`` on the same
+   octaves): voting on an adaptive-threshold image gave 38 of 76 real mat
+   frames a candidate on the ring, voting on the grey octaves 72 of 76; the
+   paper's "adaptive" threshold is therefore applied per candidate region
+   instead (Otsu's level of each crop, step 3).
+3. Per candidate: crop a square of ``crop_margin`` times the Hough radius
+   around it, with the TRUE offset (a circle cut by the frame edge is padded
+   with black, never shifted); resize to 228 px (paper section 2.3); threshold
+   at Otsu's level.
+4. Ring refinement (DESIGN section 5): the ring is the bright component that
+   surrounds the candidate centre at a near-constant distance; ellipses are
+   fitted to its inner and outer edges (the frame border excluded). The
+   inner-edge ellipse gives the refined centre and the radius ``r_in`` every
+   check uses. A candidate without such a ring is rejected (paper property 1,
+   "a bold circle surrounding the H"): this is what rejects an H with no ring.
+5. H extraction (``helipad.corners.find_h_corners``) inside the ring's inner
+   ellipse, shrunk by ``keep_shrink``: on a thin-stroke mat the largest bright
+   component is the ring, so it is masked off before "the largest component"
+   is taken; this also separates an H that touches its ring.
+6. The three elimination checks (paper section 2.4), tolerances from the
+   ``PadSpec``: diagonal intersection of the 4 outer corners, H centroid (both
+   offsets from the refined centre over ``r_in``, at most
+   ``pad.center_tolerance``), and ``area_ratio`` = H area / area inside the
+   ring's inner edge (pi * a * b of the inner ellipse, so a tilted view keeps
+   the ratio), within ``pad.area_ratio_min..max``.
+7. More than one pad passing: the one with the smallest check score (sum of
+   each check's value over its tolerance, the area ratio measured from the
+   middle of its range) wins; duplicates of the same ring from two octaves are
+   merged first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from helipad.corners import CornerParams, HCorners, convex_quad_areas, find_h_corners
+from helipad.pad import PadSpec
+
+#: Rays cast from a candidate centre when looking for the ring (5 degree steps).
+_N_RAYS = 72
+#: Half side of the H crop over the ring's inner radius: the ring's inside and a margin.
+_H_CROP = 1.1
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+
+
+@dataclass(frozen=True)
+class DetectParams:
+    """Detector parameters (defaults: the paper's numbers where it gives them).
+
+    Attributes
+    ----------
+    corner : CornerParams
+        H extraction and Shi-Tomasi settings (``size_px`` = the paper's 228).
+    min_radius_px : float
+        Smallest Hough radius searched without a hint, frame pixels. A ring of
+        16 px holds an H whose strokes are 2-4 px: below that 12 corners are
+        not resolvable.
+    max_radius_frac : float
+        Largest Hough radius searched, as a fraction of the frame's longer side.
+    octave_radius_px : float
+        Each octave is resized so its smallest radius appears this large
+        (its band runs to twice this). Bounds the Hough radius range.
+    canny_frac : float
+        Edges that vote: Canny's upper threshold is a step of this fraction
+        of the octave image's grey-level spread (99th - 1st percentile), so
+        low light and bright sun vote alike.
+    hough_votes : float
+        The paper's "above a certain decided number of votes", as a fraction
+        of the circle's circumference: 1 is one complete edge circle (a ring
+        has two, and the H inside adds more: true pads measured 2.0-5.0 on
+        real and rendered frames). 1.5 keeps a ring cut to three quarters by
+        the frame edge and drops single edge circles (discs, cobbles).
+    max_candidates_per_octave : int
+        Strongest Hough circles kept per octave.
+    max_candidates : int
+        Candidates processed per frame (strongest first, over all octaves).
+    hint_tolerance : float
+        With ``radius_hint_px``, radii within this fraction of the hint are searched.
+    crop_margin : float
+        Half side of the candidate crop over the Hough radius (the Hough circle
+        can be the ring's inner or outer edge, and off centre).
+    ring_max_spread : float
+        The ring's pixels lie at a near-constant distance: radial standard
+        deviation over mean distance at most this.
+    ring_min_coverage : float
+        Fraction of directions (out of 36) the ring must cover; less than 1 so
+        a ring cut by the frame edge or partly occluded is still a ring.
+    keep_shrink : float
+        The H is searched inside the ring's inner ellipse scaled by this, to
+        stay clear of the ring's blurred edge.
+    """
+
+    corner: CornerParams = field(default_factory=CornerParams)
+    min_radius_px: float = 16.0
+    max_radius_frac: float = 0.5
+    octave_radius_px: float = 6.0
+    canny_frac: float = 0.25
+    hough_votes: float = 1.5
+    max_candidates_per_octave: int = 6
+    max_candidates: int = 8
+    hint_tolerance: float = 0.4
+    crop_margin: float = 1.5
+    ring_max_spread: float = 0.2
+    ring_min_coverage: float = 0.4
+    keep_shrink: float = 0.92
+
+    def __post_init__(self) -> None:
+        if not self.min_radius_px > 2:
+            raise ValueError(f"min_radius_px must be > 2, got {self.min_radius_px}")
+        if not 0 < self.max_radius_frac <= 2:
+            raise ValueError(f"max_radius_frac must be in (0, 2], got {self.max_radius_frac}")
+        if not self.octave_radius_px >= 3:
+            raise ValueError(f"octave_radius_px must be >= 3, got {self.octave_radius_px}")
+        if self.max_candidates < 1 or self.max_candidates_per_octave < 1:
+            raise ValueError("max_candidates and max_candidates_per_octave must be >= 1")
+        if not self.crop_margin > 1:
+            raise ValueError(f"crop_margin must be > 1, got {self.crop_margin}")
+        if not 0 < self.keep_shrink <= 1:
+            raise ValueError(f"keep_shrink must be in (0, 1], got {self.keep_shrink}")
+
+
+@dataclass(frozen=True)
+class Ring:
+    """The ring fitted to a candidate, frame pixels.
+
+    Attributes
+    ----------
+    center_uv : ndarray, shape (2,)
+        Centre of the inner-edge ellipse.
+    inner_axes_px : (float, float)
+        Semi-axes of the inner-edge ellipse.
+    angle_deg : float
+        Ellipse orientation (OpenCV ``RotatedRect`` convention).
+    outer_radius_px : float
+        Equivalent radius of the outer edge (NaN when not fitted).
+    """
+
+    center_uv: NDArray[np.float64]
+    inner_axes_px: tuple[float, float]
+    angle_deg: float
+    outer_radius_px: float
+
+    @property
+    def inner_radius_px(self) -> float:
+        """Equivalent circle radius of the inner edge, ``sqrt(a * b)``."""
+        return float(np.sqrt(self.inner_axes_px[0] * self.inner_axes_px[1]))
+
+    @property
+    def inner_area_px(self) -> float:
+        return float(np.pi * self.inner_axes_px[0] * self.inner_axes_px[1])
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One Hough candidate and what became of it (for annotation and debugging)."""
+
+    hough_uv: tuple[float, float]
+    hough_radius_px: float
+    ring: Ring | None = None
+    checks: dict[str, float] = field(default_factory=dict)
+    passed: bool = False
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Result of ``detect``; falsy when no pad was found.
+
+    Attributes
+    ----------
+    center_uv : ndarray, shape (2,)
+        Refined pad centre (the ring's inner-edge ellipse centre), pixels.
+    radius_px : float
+        The ring's inner-edge radius (equivalent circle), pixels.
+    corners_uv : ndarray, shape (12, 2)
+        The H's corners in label order (``helipad.corners``), pixels.
+    checks : dict
+        Measured ``diag_offset``, ``centroid_offset`` (fractions of
+        ``radius_px``) and ``area_ratio``.
+    half_turn : bool
+        See ``helipad.corners.Labelling.half_turn``.
+    bbox_uv : (float, float, float, float)
+        ``(x, y, w, h)`` around the H, pixels, for the tracker.
+    ring : Ring or None
+    candidates : list of Candidate
+        Every candidate examined, for annotation.
+    """
+
+    center_uv: NDArray[np.float64]
+    radius_px: float
+    corners_uv: NDArray[np.float64]
+    checks: dict[str, float]
+    half_turn: bool
+    bbox_uv: tuple[float, float, float, float]
+    ring: Ring | None = None
+    candidates: list[Candidate] = field(default_factory=list)
+    found: bool = True
+
+    def __bool__(self) -> bool:
+        return self.found
+
+    @classmethod
+    def none(cls, candidates: list[Candidate]) -> Detection:
+        return cls(np.full(2, np.nan), float("nan"), np.full((12, 2), np.nan), {}, False,
+                   (0.0, 0.0, 0.0, 0.0), None, candidates, found=False)  # fmt: skip
+
+
+# --------------------------------------------------------------------------- checks
+
+
+@dataclass(frozen=True)
+class AreaCheck:
+    """Result of ``area_check``; truthy when the ratio is in the pad's range."""
+
+    ratio: float
+    circle_area_px: float
+    passed: bool
+
+    def __bool__(self) -> bool:
+        return self.passed
+
+
+def area_check(
+    h_area_px: float,
+    pad: PadSpec,
+    *,
+    inner_radius_px: float | None = None,
+    inner_area_px: float | None = None,
+    corners_uv: ArrayLike | None = None,
+) -> AreaCheck:
+    """Paper section 2.4's area check, reusable every frame by the tracker (section 4).
+
+    ``ratio = H area / area inside the ring's inner edge``, accepted within
+    ``pad.area_ratio_min .. pad.area_ratio_max``. Give the circle as exactly one of:
+
+    Parameters
+    ----------
+    h_area_px : float
+        Area of the extracted H, pixels squared.
+    pad : PadSpec
+    inner_radius_px : float, optional
+        Radius of the ring's inner edge, pixels.
+    inner_area_px : float, optional
+        Area inside the ring's inner edge (e.g. ``pi * a * b`` of a fitted ellipse).
+    corners_uv : array_like, shape (12, 2), optional
+        Labelled corners: the inner-edge area is predicted from the outer
+        quadrilateral (labels 0-3) by the pad's geometry, for a tracker that
+        sees the H but not the ring.
+
+    Returns
+    -------
+    AreaCheck
+    """
+    given = [v is not None for v in (inner_radius_px, inner_area_px, corners_uv)]
+    if sum(given) != 1:
+        raise ValueError("give exactly one of inner_radius_px, inner_area_px, corners_uv")
+    if not np.isfinite(h_area_px) or h_area_px < 0:
+        raise ValueError(f"h_area_px must be finite and >= 0, got {h_area_px!r}")
+    if inner_radius_px is not None:
+        circle = float(np.pi * inner_radius_px**2)
+    elif inner_area_px is not None:
+        circle = float(inner_area_px)
+    else:
+        pts = np.asarray(corners_uv, dtype=np.float64)
+        if pts.shape != (12, 2):
+            raise ValueError(f"corners_uv must have shape (12, 2), got {pts.shape}")
+        quad = float(convex_quad_areas(pts[:4], np.arange(4)[None])[0])
+        outline_m2 = pad.h_width_m * pad.h_height_m
+        circle = quad * np.pi * pad.ring_inner_radius_m**2 / outline_m2 if np.isfinite(quad) else 0
+    if not circle > 0:
+        return AreaCheck(float("nan"), circle, False)
+    ratio = float(h_area_px / circle)
+    return AreaCheck(ratio, circle, pad.area_ratio_min <= ratio <= pad.area_ratio_max)
+
+
+def diagonal_intersection(quad_uv: ArrayLike) -> NDArray[np.float64]:
+    """Intersection of the diagonals 0-2 and 1-3 of an ordered quadrilateral ``(4, 2)``.
+
+    NaN when the diagonals are parallel.
+    """
+    q = np.asarray(quad_uv, dtype=np.float64)
+    if q.shape != (4, 2):
+        raise ValueError(f"quad_uv must have shape (4, 2), got {q.shape}")
+    d1, d2 = q[2] - q[0], q[3] - q[1]
+    denom = d1[0] * d2[1] - d1[1] * d2[0]
+    if abs(denom) < 1e-12:
+        return np.full(2, np.nan)
+    w = q[1] - q[0]
+    t = (w[0] * d2[1] - w[1] * d2[0]) / denom
+    return q[0] + t * d1
+
+
+def elimination_checks(
+    h: HCorners, center_uv: ArrayLike, inner_radius_px: float, inner_area_px: float,
+    pad: PadSpec,
+) -> tuple[dict[str, float], bool]:
+    """The three checks of paper section 2.4 on an extracted H.
+
+    Returns
+    -------
+    checks : dict
+        ``diag_offset`` and ``centroid_offset`` (fractions of ``inner_radius_px``)
+        and ``area_ratio``.
+    passed : bool
+    """
+    c = np.asarray(center_uv, dtype=np.float64)
+    diag = diagonal_intersection(h.corners_uv[:4])
+    diag_offset = float(np.linalg.norm(diag - c) / inner_radius_px)
+    centroid_offset = float(np.linalg.norm(h.centroid_uv - c) / inner_radius_px)
+    area = area_check(h.area_px, pad, inner_area_px=inner_area_px)
+    checks = {
+        "diag_offset": diag_offset,
+        "centroid_offset": centroid_offset,
+        "area_ratio": area.ratio,
+    }
+    passed = bool(
+        diag_offset <= pad.center_tolerance
+        and centroid_offset <= pad.center_tolerance
+        and area.passed
+    )
+    return checks, passed
+
+
+def _score(checks: dict[str, float], pad: PadSpec) -> float:
+    mid = 0.5 * (pad.area_ratio_min + pad.area_ratio_max)
+    half = 0.5 * (pad.area_ratio_max - pad.area_ratio_min)
+    return (
+        checks["diag_offset"] / pad.center_tolerance
+        + checks["centroid_offset"] / pad.center_tolerance
+        + abs(checks["area_ratio"] - mid) / half
+    )
+
+
+# --------------------------------------------------------------------------- candidates
+
+
+def to_gray(image: NDArray[np.uint8], name: str = "image") -> NDArray[np.uint8]:
+    """Validate a uint8 grey or BGR frame and return it as grey ``(H, W)``."""
+    arr: NDArray[Any] = np.asarray(image)
+    if arr.dtype != np.uint8:
+        raise ValueError(f"{name} must be uint8, got {arr.dtype}")
+    if arr.ndim == 3 and arr.shape[2] == 3:
+        arr = cv2.cvtColor(arr, cv2.COLOR_BGR2GRAY)
+    elif arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[:, :, 0]
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must be (H, W) or (H, W, 3), got shape {np.shape(image)}")
+    if min(arr.shape) < 16:
+        raise ValueError(f"{name} is too small: {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def _contrast(small: NDArray[np.uint8]) -> float:
+    """Grey-level spread of an image: 99th minus 1st percentile (robust to outliers)."""
+    hist = np.cumsum(cv2.calcHist([small], [0], None, [256], [0, 256]).ravel())
+    total = hist[-1]
+    lo = int(np.searchsorted(hist, 0.01 * total))
+    hi = int(np.searchsorted(hist, 0.99 * total))
+    return float(max(hi - lo, 1))
+
+
+def _octave_circles(
+    small: NDArray[np.uint8], r_lo: float, r_hi: float, params: DetectParams
+) -> list[tuple[float, float, float, float]]:
+    """Gradient Hough on one octave: ``(u, v, r, support)`` in octave pixels, best first.
+
+    Every Canny edge pixel votes for the centres at distance ``r`` along and
+    against its gradient, for each integer ``r`` in the band (a bright ring has
+    edges facing both ways). ``support`` is the votes in a 3x3 neighbourhood
+    over two adjacent radii divided by the circumference ``2 pi r``: about 1
+    per complete edge circle, whatever the scale, which is what makes a single
+    vote threshold meaningful at every octave.
+    """
+    h, w = small.shape
+    contrast = _contrast(small)
+    high = 4.0 * params.canny_frac * contrast  # a 3x3 Sobel sees a step of d as 4 d
+    edges = cv2.Canny(small, 0.5 * high, high, L2gradient=True)
+    ys, xs = np.nonzero(edges)
+    if len(xs) < 8:
+        return []
+    gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)[ys, xs]
+    gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)[ys, xs]
+    norm = np.maximum(np.hypot(gx, gy), 1e-6)
+    dx, dy = gx / norm, gy / norm
+    radii = np.arange(int(np.floor(r_lo)), int(np.ceil(r_hi)) + 1, dtype=np.float32)
+    rr = np.concatenate([radii, -radii])[:, None]  # along and against the gradient
+    cu = np.rint(xs[None, :] + rr * dx[None, :]).astype(np.intp)
+    cv_ = np.rint(ys[None, :] + rr * dy[None, :]).astype(np.intp)
+    weight = np.broadcast_to(1.0 / (2 * np.pi * np.abs(rr)), cu.shape)
+    inside = (cu >= 0) & (cu < w) & (cv_ >= 0) & (cv_ < h)
+    acc = np.bincount((cv_ * w + cu)[inside], weight[inside], minlength=h * w)
+    score = cv2.boxFilter(acc.reshape(h, w).astype(np.float32), -1, (3, 3), normalize=False)
+    k = max(3, int(2 * r_lo) | 1)
+    peaks = (score >= cv2.dilate(score, np.ones((k, k), np.uint8))) & (score >= params.hough_votes)
+    pv, pu = np.nonzero(peaks)
+    order = np.argsort(-score[pv, pu])[: params.max_candidates_per_octave]
+    out = []
+    for i in order:
+        # Radius: the most supported distance of the edge pixels from this centre.
+        d = np.hypot(xs - pu[i], ys - pv[i])
+        hist = np.bincount(np.rint(d[(d >= r_lo) & (d <= r_hi)]).astype(np.intp))
+        if hist.size == 0:
+            continue
+        r_best = float(np.argmax(hist / np.maximum(np.arange(hist.size), 1)))
+        out.append((float(pu[i]), float(pv[i]), r_best, float(score[pv[i], pu[i]])))
+    return out
+
+
+def hough_candidates(
+    gray: NDArray[np.uint8],
+    params: DetectParams = DetectParams(),
+    *,
+    radius_hint_px: float | None = None,
+) -> list[tuple[float, float, float]]:
+    """Circle candidates ``(u, v, r)`` in frame pixels, by decreasing Hough support.
+
+    See the module docstring, step 2.
+    """
+    gray = to_gray(gray, "gray")
+    lo_px = params.octave_radius_px
+    if radius_hint_px is not None:
+        if not (np.isfinite(radius_hint_px) and radius_hint_px > 0):
+            raise ValueError(f"radius_hint_px must be positive, got {radius_hint_px!r}")
+        r_min = radius_hint_px * (1 - params.hint_tolerance)
+        r_max = radius_hint_px * (1 + params.hint_tolerance)
+    else:
+        r_min = params.min_radius_px
+        r_max = params.max_radius_frac * max(gray.shape)
+    found: list[tuple[float, float, float, float]] = []
+    r0 = max(r_min, 2.0)
+    small: NDArray[Any] = gray
+    sx, sy = 1.0, 1.0
+    while r0 < r_max:
+        target = min(1.0, lo_px / r0)
+        if target < sx:  # each octave from the previous one: halving is cheap
+            small = cv2.resize(small, None, fx=target / sx, fy=target / sx,
+                               interpolation=cv2.INTER_AREA)  # fmt: skip
+            sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
+        r_hi = min(2 * r0, r_max)
+        for u, v, r, support in _octave_circles(small, r0 * sx, r_hi * sx, params):
+            # Octave pixel centres back to frame pixels.
+            found.append(((u + 0.5) / sx - 0.5, (v + 0.5) / sy - 0.5, r / sx, support))
+        r0 *= 2
+    found.sort(key=lambda c: -c[3])
+    return [(u, v, r) for u, v, r, _ in found]
+
+
+def _crop(gray: NDArray[np.uint8], center: NDArray, half: float) -> tuple[NDArray, NDArray]:
+    """Square crop of side ``2 * half`` around ``center``; outside the frame is black.
+
+    Returns the crop and its true origin (frame position of its pixel (0, 0)),
+    which is negative when the circle is cut by the top or left edge.
+    """
+    h, w = gray.shape
+    x0, y0 = round(center[0] - half), round(center[1] - half)
+    side = max(8, round(2 * half))
+    xa, ya = max(x0, 0), max(y0, 0)
+    xb, yb = min(x0 + side, w), min(y0 + side, h)
+    if xb <= xa or yb <= ya:
+        return np.zeros((side, side), np.uint8), np.array([x0, y0], np.float64)
+    patch: NDArray[Any] = gray[ya:yb, xa:xb]
+    if (xa, ya, xb, yb) != (x0, y0, x0 + side, y0 + side):
+        patch = cv2.copyMakeBorder(patch, ya - y0, y0 + side - yb, xa - x0, x0 + side - xb,
+                                   cv2.BORDER_CONSTANT, value=0)  # fmt: skip
+    return patch, np.array([x0, y0], np.float64)
+
+
+def fit_ring(
+    patch: NDArray[np.uint8],
+    center_px: ArrayLike,
+    radius_px: float,
+    params: DetectParams = DetectParams(),
+) -> Ring | None:
+    """Fit the ring's edges around a candidate in a square crop; None when there is no ring.
+
+    Works at the normalised size: Otsu threshold, connected components, then
+    rays from the candidate centre. The ring is the bright component whose
+    nearest pixel in each direction lies at a near-constant distance over
+    enough directions; those nearest pixels are its inner edge, fitted with
+    an ellipse, twice (the second time from the refined centre). Taking the
+    *nearest* pixel per direction keeps the fit clean when the ring merges
+    with bright ground beyond a mat's edge, and a ring cut by the frame edge
+    simply has fewer directions.
+
+    Parameters
+    ----------
+    patch : ndarray, shape (S, S), uint8
+        Grey crop around the candidate.
+    center_px : array_like, shape (2,)
+        The Hough centre, crop pixels.
+    radius_px : float
+        The Hough radius, crop pixels.
+    params : DetectParams
+
+    Returns
+    -------
+    Ring or None
+        In crop pixels.
+    """
+    size = params.corner.size_px
+    s = size / patch.shape[0]
+    interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
+    small = cv2.resize(patch, (size, size), interpolation=interp)
+    _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    n, labels = cv2.connectedComponents(binary, connectivity=8)
+    if n < 2:
+        return None
+    c = (np.asarray(center_px, np.float64) + 0.5) * s - 0.5
+    r = radius_px * s
+    # Only boundary pixels can be the nearest pixel of a component along a ray.
+    edge = cv2.subtract(binary, cv2.erode(binary, _CROSS))
+    ys, xs = np.nonzero(edge)
+    lab = labels[ys, xs]
+    best = -1
+    for _ in range(2):
+        dist = np.hypot(xs - c[0], ys - c[1])
+        bins = _N_RAYS
+        ray = ((np.arctan2(ys - c[1], xs - c[0]) + np.pi) * (bins / (2 * np.pi))).astype(int) % bins
+        key = lab * bins + ray
+        order = np.lexsort((dist, key))
+        first = order[np.r_[True, key[order][1:] != key[order][:-1]]]  # nearest pixel per ray
+        nearest = np.full((n, bins), np.nan)
+        nearest[lab[first], ray[first]] = dist[first]
+        if best < 0:
+            covered = np.sum(np.isfinite(nearest), axis=1) / bins
+            hit = np.isfinite(nearest)
+            filled = np.where(hit, nearest, 0.0)
+            mean = filled.sum(axis=1) / np.maximum(hit.sum(axis=1), 1)
+            var = (filled**2).sum(axis=1) / np.maximum(hit.sum(axis=1), 1) - mean**2
+            spread = np.sqrt(np.maximum(var, 0)) / np.maximum(mean, 1e-9)
+            ok = (
+                (covered >= params.ring_min_coverage) & (spread < params.ring_max_spread)
+                & (mean > 0.5 * r) & (mean < 1.6 * r)
+            )  # fmt: skip
+            ok[0] = False
+            if not ok.any():
+                return None
+            # The innermost qualifying component: bright ground around a mat also
+            # surrounds the centre at a near-constant distance, further out.
+            best = int(np.argmin(np.where(ok, mean, np.inf)))
+        sel = first[lab[first] == best]
+        pts = np.column_stack([xs[sel], ys[sel]]).astype(np.float64)
+        # The edge lies half a pixel before the first bright pixel along each ray.
+        d = pts - c
+        pts -= 0.5 * d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+        if len(pts) < 12:
+            return None
+        (cu, cv_), (w_ax, h_ax), ang = cv2.fitEllipse(pts.astype(np.float32))
+        c = np.array([cu, cv_], np.float64)
+    a, b = w_ax / 2 / s, h_ax / 2 / s
+    if not (a > 0 and b > 0 and min(a, b) / max(a, b) > 0.6):
+        return None
+    center = (c + 0.5) / s - 0.5
+    return Ring(center, (float(a), float(b)), float(ang), float("nan"))
+
+
+def _keep_mask(shape: tuple[int, int], ring: Ring, shrink: float) -> NDArray[np.uint8]:
+    keep = np.zeros(shape, np.uint8)
+    axes = (max(1, round(ring.inner_axes_px[0] * shrink)), max(1, round(ring.inner_axes_px[1] *
+            shrink)))  # fmt: skip
+    cv2.ellipse(keep, (round(ring.center_uv[0]), round(ring.center_uv[1])), axes,
+                ring.angle_deg, 0, 360, 255, -1)  # fmt: skip
+    return keep
+
+
+def _examine(
+    gray: NDArray[np.uint8], cand: tuple[float, float, float], pad: PadSpec, params: DetectParams
+) -> tuple[Candidate, Detection | None]:
+    u, v, r = cand
+    patch, origin = _crop(gray, np.array([u, v]), params.crop_margin * r)
+    ring = fit_ring(patch, np.array([u, v]) - origin, r, params)
+    if ring is None:
+        return Candidate((u, v), r, reason="no ring"), None
+    ring_frame = Ring(ring.center_uv + origin, ring.inner_axes_px, ring.angle_deg,
+                      ring.outer_radius_px)  # fmt: skip
+    # Re-crop around the refined ring so the H sits at the centre of a 228 px crop.
+    half = _H_CROP * max(ring.inner_axes_px)
+    patch2, origin2 = _crop(gray, ring_frame.center_uv, half)
+    local = Ring(ring_frame.center_uv - origin2, ring.inner_axes_px, ring.angle_deg, 0.0)
+    keep = _keep_mask(patch2.shape, local, params.keep_shrink)
+    hc = find_h_corners(patch2, params.corner, origin_uv=origin2,
+                        center_uv=ring_frame.center_uv, keep=keep)  # fmt: skip
+    if not hc:
+        return Candidate((u, v), r, ring_frame, reason=hc.reason), None
+    checks, passed = elimination_checks(hc, ring_frame.center_uv, ring.inner_radius_px,
+                                        ring.inner_area_px, pad)  # fmt: skip
+    cand_out = Candidate((u, v), r, ring_frame, checks, passed, "" if passed else "checks")
+    if not passed:
+        return cand_out, None
+    det = Detection(ring_frame.center_uv, ring.inner_radius_px, hc.corners_uv, checks,
+                    hc.labelling.half_turn, hc.bbox_uv, ring_frame)  # fmt: skip
+    return cand_out, det
+
+
+def detect(
+    image: NDArray[np.uint8],
+    pad: PadSpec,
+    params: DetectParams = DetectParams(),
+    *,
+    radius_hint_px: float | None = None,
+) -> Detection:
+    """Find the helipad in a full frame (paper section 2; module docstring).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W) or (H, W, 3), uint8
+        Grey or BGR frame.
+    pad : PadSpec
+        The pad design; its tolerances and area-ratio range are the checks'.
+    params : DetectParams
+    radius_hint_px : float, optional
+        Expected radius of the ring in pixels (e.g. from altitude, focal
+        length and ``pad.ring_outer_radius_m``); bounds the Hough search.
+
+    Returns
+    -------
+    Detection
+        Falsy when no candidate passes; ``candidates`` lists what was tried.
+    """
+    if not isinstance(pad, PadSpec):
+        raise ValueError(f"pad must be a PadSpec, got {type(pad).__name__}")
+    gray = to_gray(image)
+    cands = hough_candidates(gray, params, radius_hint_px=radius_hint_px)
+    tried: list[Candidate] = []
+    found: list[Detection] = []
+    for cand in cands[: params.max_candidates]:
+        if any(np.hypot(cand[0] - d.center_uv[0], cand[1] - d.center_uv[1]) < 0.3 * d.radius_px
+               for d in found):  # fmt: skip
+            continue  # the same ring from another octave
+        info, det = _examine(gray, cand, pad, params)
+        tried.append(info)
+        if det is not None:
+            found.append(det)
+    if not found:
+        return Detection.none(tried)
+    best = min(found, key=lambda d: (_score(d.checks, pad), -d.radius_px))
+    return Detection(best.center_uv, best.radius_px, best.corners_uv, best.checks,
+                     best.half_turn, best.bbox_uv, best.ring, tried)  # fmt: skip
+
+
+def detection_to_dict(det: Detection) -> dict[str, Any]:
+    """JSON-ready fields of a detection (``found``, ``center_uv``, ...)."""
+    if not det:
+        return {"found": False, "center_uv": None, "radius_px": None, "corners_uv": None,
+                "checks": {}}  # fmt: skip
+    return {
+        "found": True,
+        "center_uv": [round(float(x), 3) for x in det.center_uv],
+        "radius_px": round(float(det.radius_px), 3),
+        "corners_uv": [[round(float(x), 3) for x in p] for p in det.corners_uv],
+        "checks": {k: round(float(v), 5) for k, v in det.checks.items()},
+        "half_turn": bool(det.half_turn),
+        "bbox_uv": [round(float(x), 2) for x in det.bbox_uv],
+    }
