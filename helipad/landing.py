@@ -1,0 +1,374 @@
+"""Landing logic: when to servo, descend, land, search and abort.
+
+Phases (``PHASES``):
+
+``searching``
+    No track. Hold still for ``search_hold_s``, then climb at
+    ``search_climb_mps`` (a wider view) up to ``search_max_altitude_m``.
+``servoing``
+    Full 4-DOF IBVS towards ``s*`` at the reference altitude (paper section 5).
+    When the error, low-passed over ``error_filter_s`` (gusts and noise make
+    the raw one flicker), has stayed below ``land_error`` for ``dwell_s`` of
+    message time, the final approach starts.
+``landing``
+    The final approach. The paper issues the land command at the reference
+    pose, but the drone's own land manoeuvre brakes and descends blind, so a
+    pad moving at 0.3 m/s would slide ~0.3 m away during a 1 m descent. Here
+    the descent is flown by the servo instead: ``vz`` is imposed by a descent
+    law (``descent_speed_mps``, paused while the error exceeds
+    ``descent_error_gate``) and x, y, yaw keep servoing towards ``s*`` rescaled
+    to the current depth (``Reference.at_depth``, exact for a nadir camera)
+    with the integral term still feeding forward the pad's velocity. At
+    ``settle_altitude_m``, the last height with the whole H in view, the
+    descent pauses until the error has settled again. Below
+    ``blind_altitude_m`` the H may no longer fit in the image, so a lost track
+    there is not an abort: the drone continues on the integral term alone (the
+    estimated pad velocity) for at most ``blind_timeout_s``. At
+    ``land_altitude_m`` the land command is issued, so the drone's own
+    manoeuvre is short.
+``landed``
+    Land issued; nothing more is commanded.
+``aborted``
+    Track lost during the final approach above ``blind_altitude_m`` (or blind
+    for too long): stop, climb at ``abort_climb_mps`` for ``abort_climb_s``,
+    then search. A track found again while climbing resumes servoing.
+
+All durations are measured in message time (``stamp_ns``); nothing reads a clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from helipad.camera import BEBOP2, CameraIntrinsics
+from helipad.ibvs import ERROR_METRIC, IbvsController, IbvsParams
+from helipad.reference import Reference
+
+PHASES = ("searching", "servoing", "landing", "landed", "aborted")
+
+
+@dataclass(frozen=True)
+class LandingParams:
+    """Thresholds of the landing logic.
+
+    Attributes
+    ----------
+    land_error : float
+        ``‖s - s*‖`` below which the final approach may start. 0.06 is about
+        2 cm or 5° at the 1 m reference with the paper's pad (‖e‖ ≈ 3.5·δ/Z for
+        a sideways offset δ over 12 points); the paper's code uses 0.5, i.e.
+        ~15 cm: far too loose for a precise landing. The descent keeps
+        servoing, so this only has to say "close and settled".
+    dwell_s : float
+        How long the filtered error must stay below ``land_error``.
+    error_filter_s : float
+        Time constant of the first-order filter on ``‖s - s*‖``.
+    descent_speed_mps : float
+        Descent rate of the final approach.
+    descent_error_gate : float
+        The descent pauses while the error, scaled to the reference depth
+        (``‖e‖·Z/Z*``, a fixed metric offset at every height), exceeds this
+        (0.2: about 6 cm).
+    land_altitude_m : float
+        Measured altitude at which the land command is issued.
+    blind_altitude_m : float
+        Below this a lost track continues blind instead of aborting.
+    blind_timeout_s : float
+        Longest blind descent before aborting.
+    settle_altitude_m : float
+        On the way down, at this height (still in full view) the descent
+        pauses until the error, scaled to the reference depth, has again
+        stayed below ``land_error`` for ``dwell_s``: the blind part that
+        follows flies on, so the drone must enter it still and centred.
+    settle_timeout_s : float
+        Longest such pause.
+    blind_min_speed_mps : float
+        A pad-velocity estimate (the integral term) slower than this is taken
+        as zero in the blind descent: on a still pad the integral holds a few
+        cm/s of leftover from the approach, which would otherwise be flown
+        blind for a second, a few cm of drift.
+    search_hold_s, search_climb_mps, search_max_altitude_m : float
+        The search pattern: hold, then climb slowly, bounded.
+    abort_climb_mps, abort_climb_s : float
+        The abort manoeuvre.
+    altitude_timeout_s : float
+        An altitude older than this is stale: the controller holds still.
+    view_margin : (float, float)
+        Visibility guard of the servoing phase, in normalised image units:
+        the IBVS descent (vz < 0) is scaled down linearly from 1 when the
+        features are ``view_margin[1]`` or more inside the image border to 0
+        when they are ``view_margin[0]`` from it. Descending shrinks the field
+        of view on the ground, so an off-centre pad (e.g. one that moves) would
+        otherwise leave the image before the lateral error has closed.
+    """
+
+    land_error: float = 0.06
+    dwell_s: float = 0.5
+    error_filter_s: float = 0.3
+    descent_speed_mps: float = 0.35
+    descent_error_gate: float = 0.2
+    land_altitude_m: float = 0.2
+    blind_altitude_m: float = 0.6
+    blind_timeout_s: float = 2.0
+    blind_min_speed_mps: float = 0.05
+    settle_altitude_m: float = 0.55
+    settle_timeout_s: float = 3.0
+    search_hold_s: float = 1.0
+    search_climb_mps: float = 0.2
+    search_max_altitude_m: float = 6.0
+    abort_climb_mps: float = 0.4
+    abort_climb_s: float = 2.0
+    altitude_timeout_s: float = 1.0
+    view_margin: tuple[float, float] = (0.05, 0.15)
+
+    def __post_init__(self) -> None:
+        if not 0 < self.land_error < self.descent_error_gate:
+            raise ValueError("need 0 < land_error < descent_error_gate")
+        if not 0 < self.land_altitude_m < self.blind_altitude_m:
+            raise ValueError("need 0 < land_altitude_m < blind_altitude_m")
+        positive = (self.dwell_s, self.error_filter_s, self.descent_speed_mps, self.blind_timeout_s,
+                    self.search_climb_mps, self.abort_climb_mps, self.altitude_timeout_s)  # fmt: skip
+        if min(positive) <= 0 or self.search_hold_s < 0 or self.abort_climb_s < 0:
+            raise ValueError("durations and speeds must be positive")
+        if not 0 <= self.view_margin[0] < self.view_margin[1]:
+            raise ValueError("view_margin must satisfy 0 <= low < high")
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What the controller asks for after one message.
+
+    Attributes
+    ----------
+    phase : str
+        One of ``PHASES``.
+    v_body : (4,) ndarray
+        Body FLU velocity ``(vx, vy, vz, ωz)`` to fly (m/s, rad/s, ωz CCW +).
+    land : bool
+        Issue the land command now (true exactly once).
+    error_norm : float
+        ``‖s - s*‖`` of this step, NaN when there were no features.
+    gain : float
+        The servo gain λ used, NaN when not servoing.
+    reason : str
+        Why the phase is what it is (for the status message and logs).
+    metric : str
+        Name of the error metric.
+    """
+
+    phase: str
+    v_body: NDArray[np.float64]
+    land: bool = False
+    error_norm: float = float("nan")
+    gain: float = float("nan")
+    reason: str = ""
+    metric: str = ERROR_METRIC
+
+
+_ZERO = np.zeros(4)
+
+
+@dataclass
+class _Memory:
+    phase: str = "searching"
+    since_ns: int | None = None  # stamp the phase started at
+    dwell_since_ns: int | None = None
+    filtered_error: float | None = None
+    filtered_ns: int | None = None
+    settle_since_ns: int | None = None
+    settled: bool = False
+    blind_since_ns: int | None = None
+    reference: Reference | None = None  # the symmetric variant chosen for this track
+    altitude_m: float | None = None
+    altitude_ns: int | None = None
+    events: list[str] = field(default_factory=list)
+
+
+class LandingController:
+    """The phase machine around an ``IbvsController``.
+
+    Feed it ``on_altitude`` readings and one ``step`` per track message (with
+    ``None`` for no track); act on the returned ``Decision``.
+    """
+
+    def __init__(
+        self,
+        reference: Reference,
+        ibvs: IbvsParams | None = None,
+        params: LandingParams | None = None,
+        camera: CameraIntrinsics = BEBOP2,
+    ) -> None:
+        self.reference = reference
+        lo = camera.normalise([0.0, 0.0])
+        hi = camera.normalise([camera.width_px - 1.0, camera.height_px - 1.0])
+        self._image_bounds_xy = (lo, hi)
+        self.params = params or LandingParams()
+        self.servo = IbvsController(ibvs)
+        self._m = _Memory()
+
+    @property
+    def phase(self) -> str:
+        return self._m.phase
+
+    def on_altitude(self, stamp_ns: int, z_m: float) -> None:
+        """An altitude reading (metres above the pad plane)."""
+        if not (np.isfinite(z_m) and z_m >= 0):
+            raise ValueError(f"z_m must be a finite height >= 0, got {z_m!r}")
+        self._m.altitude_m, self._m.altitude_ns = float(z_m), int(stamp_ns)
+
+    def step(self, stamp_ns: int, points_xy: ArrayLike | None) -> Decision:
+        """One track message: the 12 normalised features (label order) or ``None``."""
+        m, p = self._m, self.params
+        stamp_ns = int(stamp_ns)
+        if m.since_ns is None:
+            m.since_ns = stamp_ns
+        if m.phase == "landed":
+            return Decision("landed", _ZERO.copy(), reason="land issued")
+        pts = None if points_xy is None else np.asarray(points_xy, dtype=np.float64)
+        if pts is not None and pts.shape != self.reference.xy.shape:
+            raise ValueError(f"points_xy must have shape {self.reference.xy.shape}, got {pts.shape}")
+        z = self._altitude(stamp_ns)
+        if z is None:
+            return Decision(m.phase, _ZERO.copy(), reason="no fresh altitude: holding")
+        if pts is not None:
+            return self._with_track(stamp_ns, pts, z)
+        return self._without_track(stamp_ns, z)
+
+    # -- phases --------------------------------------------------------------------------
+    def _enter(self, phase: str, stamp_ns: int) -> None:
+        if phase != self._m.phase:
+            self._m.events.append(f"{self._m.phase}->{phase}")
+        self._m.phase, self._m.since_ns = phase, stamp_ns
+        self._m.dwell_since_ns = None
+        self._m.filtered_error = None
+        self._m.settle_since_ns, self._m.settled = None, False
+        if phase != "landing":
+            self._m.blind_since_ns = None
+
+    def _with_track(self, stamp_ns: int, pts: NDArray[np.float64], z: float) -> Decision:
+        m, p = self._m, self.params
+        if m.phase in ("searching", "aborted") or m.reference is None:
+            self.servo.reset()
+            m.reference = self.reference.nearest(pts)
+            self._enter("servoing", stamp_ns)
+        ref = m.reference
+        m.blind_since_ns = None
+        if m.phase == "servoing":
+            out = self.servo.step(pts, max(z, 1e-3), ref.xy, ref.z_m, stamp_ns)
+            v = out.v_body.copy()
+            if v[2] < 0:
+                v[2] *= self._descent_scale(pts)
+            if self._filter_error(stamp_ns, out.error_norm) < p.land_error:
+                if m.dwell_since_ns is None:
+                    m.dwell_since_ns = stamp_ns
+                if (stamp_ns - m.dwell_since_ns) * 1e-9 >= p.dwell_s:
+                    self._enter("landing", stamp_ns)
+                    return Decision("landing", v, error_norm=out.error_norm,
+                                    gain=out.gain, reason="error below threshold: descending")
+            else:
+                m.dwell_since_ns = None
+            return Decision("servoing", v, error_norm=out.error_norm, gain=out.gain,
+                            reason="servoing")
+        # landing: descend under the servo, reference rescaled to the current depth
+        depth = max(z, 1e-3)
+        # The gate compares the error scaled to the reference depth, i.e. a fixed metric
+        # offset, not the raw error that grows as 1/Z on the way down.
+        e_norm = float(np.linalg.norm(pts - ref.at_depth(depth))) * depth / ref.z_m
+        vz_body = -p.descent_speed_mps if e_norm < p.descent_error_gate else 0.0
+        if z <= p.settle_altitude_m and not self._settled(stamp_ns, e_norm):
+            vz_body = 0.0  # last look before the blind part: settle first
+        out = self.servo.step(pts, depth, ref.at_depth(depth), depth, stamp_ns,
+                              vz_camera=-vz_body)
+        return self._maybe_land(stamp_ns, z, out.v_body, out.error_norm, out.gain,
+                                "final approach")
+
+    def _without_track(self, stamp_ns: int, z: float) -> Decision:
+        m, p = self._m, self.params
+        if m.phase == "servoing":
+            self.servo.reset()
+            m.reference = None
+            self._enter("searching", stamp_ns)
+        elif m.phase == "landing":
+            if z <= p.blind_altitude_m:
+                if m.blind_since_ns is None:
+                    m.blind_since_ns = stamp_ns
+                if (stamp_ns - m.blind_since_ns) * 1e-9 <= p.blind_timeout_s:
+                    ff = self.servo.params.mount.twist_to_body(self.servo.integral_twist)
+                    if float(np.hypot(ff[0], ff[1])) < p.blind_min_speed_mps:
+                        ff[:2] = 0.0
+                    v = np.array([ff[0], ff[1], -p.descent_speed_mps, ff[3]])
+                    return self._maybe_land(stamp_ns, z, v, float("nan"), float("nan"),
+                                            "blind final descent")
+            self.servo.reset()
+            m.reference = None
+            self._enter("aborted", stamp_ns)
+        since_ns = stamp_ns if m.since_ns is None else m.since_ns
+        elapsed_s = (stamp_ns - since_ns) * 1e-9
+        if m.phase == "aborted":
+            if elapsed_s < p.abort_climb_s:
+                return Decision("aborted", np.array([0.0, 0.0, p.abort_climb_mps, 0.0]),
+                                reason="track lost in final approach: climbing back")
+            self._enter("searching", stamp_ns)
+            elapsed_s = 0.0
+        if elapsed_s < p.search_hold_s or z >= p.search_max_altitude_m:
+            return Decision("searching", _ZERO.copy(), reason="no track: holding")
+        return Decision("searching", np.array([0.0, 0.0, p.search_climb_mps, 0.0]),
+                        reason="no track: climbing to widen the view")
+
+    def _maybe_land(self, stamp_ns: int, z: float, v: NDArray[np.float64], err: float,
+                    gain: float, reason: str) -> Decision:
+        if z <= self.params.land_altitude_m:
+            self._enter("landed", stamp_ns)
+            return Decision("landed", _ZERO.copy(), land=True, error_norm=err, gain=gain,
+                            reason="land altitude reached: land issued")
+        return Decision("landing", v, error_norm=err, gain=gain, reason=reason)
+
+    def _settled(self, stamp_ns: int, e_scaled: float) -> bool:
+        m, p = self._m, self.params
+        if m.settled:
+            return True
+        if m.settle_since_ns is None:
+            m.settle_since_ns = stamp_ns
+            m.filtered_error = None
+        filtered = self._filter_error(stamp_ns, e_scaled)
+        if filtered >= p.land_error:
+            m.dwell_since_ns = None
+        elif m.dwell_since_ns is None:
+            m.dwell_since_ns = stamp_ns
+        held = m.dwell_since_ns is not None and (stamp_ns - m.dwell_since_ns) * 1e-9 >= p.dwell_s
+        timed_out = (stamp_ns - m.settle_since_ns) * 1e-9 >= p.settle_timeout_s
+        m.settled = held or timed_out
+        return m.settled
+
+    def _filter_error(self, stamp_ns: int, error: float) -> float:
+        m = self._m
+        if m.filtered_error is None or m.filtered_ns is None:
+            m.filtered_error = error
+        else:
+            dt_s = max((stamp_ns - m.filtered_ns) * 1e-9, 0.0)
+            a = float(np.exp(-dt_s / self.params.error_filter_s))
+            m.filtered_error = a * m.filtered_error + (1 - a) * error
+        m.filtered_ns = stamp_ns
+        return m.filtered_error
+
+    def _descent_scale(self, pts: NDArray[np.float64]) -> float:
+        lo, hi = self._image_bounds_xy
+        margin = float(min(np.min(pts - lo), np.min(hi - pts)))
+        m0, m1 = self.params.view_margin
+        return float(np.clip((margin - m0) / (m1 - m0), 0.0, 1.0))
+
+    def _altitude(self, stamp_ns: int) -> float | None:
+        m = self._m
+        if m.altitude_m is None or m.altitude_ns is None:
+            return None
+        if (stamp_ns - m.altitude_ns) * 1e-9 > self.params.altitude_timeout_s:
+            return None
+        return m.altitude_m
+
+    @property
+    def events(self) -> list[str]:
+        """Phase transitions so far, ``"from->to"`` (for tests and logs)."""
+        return list(self._m.events)

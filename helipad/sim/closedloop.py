@@ -1,0 +1,248 @@
+"""The closed loop in one process: world -> camera -> perception -> landing -> PCMD -> drone.
+
+Schedule (message time; one tick is 1/60 s, the least common multiple of
+the rates): the camera renders every 2 ticks (30 fps), the bridge sends a
+PCMD every 3 ticks (20 Hz) from the newest velocity command that has
+cleared the link latency, the altitude and speed sensors report at their own
+rates (5 Hz by default). The dynamics integrate at 240 Hz.
+
+Perception is pluggable:
+
+* ``VisionPerception`` (``helipad.sim.vision``, ``vision_factory``) renders the frame and runs the
+  real chain (detector until first found, then the tracker);
+* ``OraclePerception`` projects the true corners (``helipad.geometry``) with
+  pixel noise: **oracle features, not the vision chain**, for fast tests of
+  the control law only.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from helipad.camera import BEBOP2, CameraIntrinsics
+from helipad.geometry import project_pad_points, wrap_angle
+from helipad.ibvs import IbvsParams
+from helipad.landing import LandingController, LandingParams
+from helipad.pad import PadSpec
+from helipad.pcmd import VelocityLoop, VelocityMapParams
+from helipad.reference import Reference, reference_from_pose
+from helipad.sim.dynamics import DroneParams, DroneState
+from helipad.sim.scenarios import TrialSetup
+from helipad.sim.sensors import AltitudeSensor, SpeedSensor
+from helipad.sim.world import Truth, World
+
+TICK_HZ = 60
+CAMERA_EVERY = 2
+PCMD_EVERY = 3
+SUBSTEPS = 4
+
+
+def tick_stamp_ns(k: int) -> int:
+    """Message time of tick ``k``."""
+    return (k * 1_000_000_000) // TICK_HZ
+
+
+class Perception(Protocol):
+    """Turns one camera instant into 12 labelled corners (pixels) or ``None``."""
+
+    name: str
+
+    def observe(self, seq: int, stamp_ns: int, truth: Truth,
+                altitude_m: float | None = None) -> NDArray[np.float64] | None: ...
+
+
+class OraclePerception:
+    """ORACLE features: true corners projected, plus pixel noise; not the vision chain.
+
+    A view counts as lost when any corner comes within ``margin_px`` of the
+    image border (a tracker could not extract it there).
+    """
+
+    name = "oracle"
+
+    def __init__(self, pad: PadSpec, camera: CameraIntrinsics, rng: np.random.Generator,
+                 *, noise_px: float = 0.3, margin_px: float = 3.0) -> None:
+        self.pad, self.camera, self._rng = pad, camera, rng
+        self.noise_px, self.margin_px = noise_px, margin_px
+        self._corners_m = pad.corners_m()
+
+    def observe(self, seq: int, stamp_ns: int, truth: Truth,
+                altitude_m: float | None = None) -> NDArray[np.float64] | None:
+        if truth.camera.z_m <= 0.05:
+            return None
+        uv = project_pad_points(self.camera, truth.camera, truth.pad, self._corners_m)
+        c, m = self.camera, self.margin_px
+        if (np.any(uv < m) or np.any(uv[:, 0] > c.width_px - 1 - m)
+                or np.any(uv[:, 1] > c.height_px - 1 - m)):
+            return None
+        return uv + self._rng.normal(0.0, self.noise_px, size=uv.shape)
+
+
+@dataclass(frozen=True)
+class LoopParams:
+    """How the closed loop is run.
+
+    Attributes
+    ----------
+    max_time_s : float
+        A trial that has not landed by then fails.
+    latency_s : float
+        Link + processing delay of a velocity command before the bridge sees it.
+    reference_altitude_m : float
+        Height of the taught/desired view ``s*`` above the pad.
+    ibvs : IbvsParams
+    landing : LandingParams
+    drone : DroneParams
+    pcmd : VelocityMapParams
+    """
+
+    max_time_s: float = 40.0
+    latency_s: float = 0.05
+    reference_altitude_m: float = 1.0
+    ibvs: IbvsParams = field(default_factory=IbvsParams)
+    landing: LandingParams = field(default_factory=LandingParams)
+    drone: DroneParams = field(default_factory=DroneParams)
+    pcmd: VelocityMapParams = field(default_factory=VelocityMapParams)
+
+
+def loop_params_for_law(law: str, **overrides: object) -> LoopParams:
+    """``ours`` (the defaults) or ``paper`` (``IbvsParams.paper()``)."""
+    if law == "ours":
+        return LoopParams(**overrides)  # type: ignore[arg-type]
+    if law == "paper":
+        return LoopParams(ibvs=IbvsParams.paper(), **overrides)  # type: ignore[arg-type]
+    raise ValueError(f"law must be 'ours' or 'paper', got {law!r}")
+
+
+@dataclass
+class TrialResult:
+    """Outcome of one closed-loop landing, with ground truth.
+
+    ``pos_err_m``: horizontal distance camera centre -> pad centre at touchdown;
+    ``yaw_err_deg``: camera yaw from the asked one, modulo 180° (the H's
+    symmetry), at touchdown. ``series`` holds per-frame time series.
+    """
+
+    scenario: str
+    seed: int
+    perception: str
+    landed: bool
+    touchdown_s: float | None
+    pos_err_m: float
+    yaw_err_deg: float
+    events: list[str]
+    series: dict[str, list[float]]
+    land_issued_s: float | None = None
+
+    def success(self, pos_tol_m: float = 0.10, yaw_tol_deg: float = 5.0) -> bool:
+        return bool(self.landed and self.pos_err_m <= pos_tol_m and self.yaw_err_deg <= yaw_tol_deg)
+
+
+def yaw_error_deg(truth: Truth, asked_yaw_rad: float) -> float:
+    """|camera yaw - pad yaw - asked| modulo 180°, in degrees."""
+    d = wrap_angle(truth.camera.yaw_rad - truth.pad.yaw_rad - asked_yaw_rad)
+    d = (d + np.pi / 2) % np.pi - np.pi / 2
+    return float(abs(np.degrees(d)))
+
+
+def run_trial(
+    setup: TrialSetup,
+    pad: PadSpec,
+    perception_factory: Callable[[TrialSetup, PadSpec, CameraIntrinsics], Perception],
+    loop: LoopParams | None = None,
+    camera: CameraIntrinsics = BEBOP2,
+    *,
+    reference: Reference | None = None,
+) -> TrialResult:
+    """Fly one trial to touchdown (or ``max_time_s``)."""
+    lp = loop or LoopParams()
+    rng = np.random.default_rng([setup.seed, 0x51])
+    ref = reference or reference_from_pose(pad, camera, lp.reference_altitude_m,
+                                           setup.asked_yaw_rad)
+    ctrl = LandingController(ref, lp.ibvs, lp.landing)
+    st = setup.start
+    world = World(DroneState(np.array([st.x_m, st.y_m, st.z_m]), yaw_rad=st.yaw_rad),
+                  setup.pad, setup.wind, np.random.default_rng([setup.seed, 0x3D]),
+                  drone_params=lp.drone, mount=lp.ibvs.mount)
+    perception = perception_factory(setup, pad, camera)
+    altimeter = AltitudeSensor(np.random.default_rng([setup.seed, 0xA1]), setup.altitude)
+    speedo = SpeedSensor(rng)
+    velocity_loop = VelocityLoop(lp.pcmd)
+    pending: deque[tuple[int, np.ndarray, bool]] = deque()
+    latest_v = np.zeros(4)
+    speed_b: np.ndarray | None = None
+    land_issued_s: float | None = None
+    altitude_m: float | None = None
+    latency_ns = int(lp.latency_s * 1e9)
+    series: dict[str, list[float]] = {"t_s": [], "error_norm": [], "z_m": [], "phase": [],
+                                      "pos_err_m": [], "yaw_err_deg": [], "vx_mps": [],
+                                      "vy_mps": [], "vz_mps": [], "wz_radps": []}
+    phase_codes = {"searching": 0, "servoing": 1, "landing": 2, "landed": 3, "aborted": 4}
+    dt_s = 1.0 / (TICK_HZ * SUBSTEPS)
+    n_ticks = int(lp.max_time_s * TICK_HZ)
+    for k in range(n_ticks):
+        stamp = tick_stamp_ns(k)
+        drone = world.drone
+        if drone.state.flying_state == "landed":
+            break
+        # The sensors keep their own rates (5 Hz each); asking every tick is harmless.
+        z = altimeter.read(stamp, float(drone.state.position_m[2]))
+        if z is not None:
+            ctrl.on_altitude(stamp, z)
+            altitude_m = z
+        sp = speedo.read(stamp, drone.velocity_body_xy())
+        if sp is not None:
+            speed_b = sp
+        if k % CAMERA_EVERY == 0 and land_issued_s is None:
+            truth = world.truth()
+            corners_uv = perception.observe(k // CAMERA_EVERY, stamp, truth, altitude_m)
+            xy = None if corners_uv is None else camera.normalise(corners_uv)
+            decision = ctrl.step(stamp, xy)
+            pending.append((stamp + latency_ns, decision.v_body, decision.land))
+            series["t_s"].append(world.t_s)
+            series["error_norm"].append(decision.error_norm)
+            series["z_m"].append(truth.camera.z_m)
+            series["phase"].append(phase_codes[decision.phase])
+            series["pos_err_m"].append(float(np.hypot(truth.camera.x_m - truth.pad.x_m,
+                                                      truth.camera.y_m - truth.pad.y_m)))
+            series["yaw_err_deg"].append(yaw_error_deg(truth, setup.asked_yaw_rad))
+            for key, value in zip(("vx_mps", "vy_mps", "vz_mps", "wz_radps"), decision.v_body,
+                                  strict=True):
+                series[key].append(float(value))
+        while pending and pending[0][0] <= stamp:
+            _, v, land = pending.popleft()
+            latest_v = v
+            if land and land_issued_s is None:
+                drone.land()
+                land_issued_s = world.t_s
+        if k % PCMD_EVERY == 0 and land_issued_s is None:
+            drone.command(velocity_loop.update(latest_v, speed_b, PCMD_EVERY / TICK_HZ))
+        for _ in range(SUBSTEPS):
+            world.advance(dt_s)
+            if world.drone.state.flying_state == "landed":
+                break
+    truth = world.truth()
+    landed = truth.flying_state == "landed"
+    return TrialResult(
+        scenario=setup.scenario,
+        seed=setup.seed,
+        perception=perception.name,
+        landed=landed,
+        touchdown_s=world.drone.state.touchdown_s,
+        pos_err_m=float(np.hypot(truth.camera.x_m - truth.pad.x_m, truth.camera.y_m - truth.pad.y_m)),
+        yaw_err_deg=yaw_error_deg(truth, setup.asked_yaw_rad),
+        events=ctrl.events,
+        series=series,
+        land_issued_s=land_issued_s,
+    )
+
+
+def oracle_factory(setup: TrialSetup, pad: PadSpec, camera: CameraIntrinsics) -> Perception:
+    """``OraclePerception`` seeded from the trial (oracle features, not vision)."""
+    return OraclePerception(pad, camera, np.random.default_rng([setup.seed, 0x0C]))

@@ -1,0 +1,457 @@
+"""The Bebop 2's H.264 video over RTP (ARStream2): receive, depacketise, decode.
+
+The Bebop 2 streams 856x480 H.264 at 30 fps as RTP (payload type 96, 90 kHz
+clock) to the port the controller named in the discovery handshake
+(``arstream2_client_stream_port``). We depacketise RFC 6184 ourselves
+(single NAL unit packets, STAP-A, FU-A), rebuild Annex-B access units and
+feed PyAV's h264 decoder with no frame threading, so each access unit comes
+out as a frame as soon as it is complete (frame threading would add one
+frame of delay per thread).
+
+Each frame is stamped at arrival (the receive time of the packet that
+completed it, from the clock passed in) and at decode, so the
+arrival-to-decoded latency is measured, not assumed.
+
+The same module holds the sending half (``H264Encoder``, ``H264Packetizer``)
+used by the fake Bebop and the benchmark: the two halves of one RFC.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import queue
+import socket
+import struct
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from fractions import Fraction
+
+import av
+import numpy as np
+from numpy.typing import NDArray
+
+log = logging.getLogger(__name__)
+
+RTP_VERSION = 2
+RTP_HEADER = struct.Struct("!BBHII")
+H264_PAYLOAD_TYPE = 96  # dynamic payload type, as ARStream2 uses
+RTP_CLOCK_HZ = 90_000
+NAL_STAP_A = 24
+NAL_FU_A = 28
+NAL_IDR = 5
+NAL_SPS = 7
+START_CODE = b"\x00\x00\x00\x01"
+
+
+@dataclass(frozen=True)
+class RtpPacket:
+    """The fields of an RTP packet (RFC 3550) that H.264 needs."""
+
+    seq: int
+    timestamp: int
+    ssrc: int
+    marker: bool
+    payload_type: int
+    payload: bytes
+
+
+def parse_rtp(data: bytes) -> RtpPacket | None:
+    """Parse one RTP datagram; None if it is not a well-formed RTP v2 packet."""
+    if len(data) < RTP_HEADER.size:
+        return None
+    b0, b1, seq, timestamp, ssrc = RTP_HEADER.unpack_from(data, 0)
+    if b0 >> 6 != RTP_VERSION:
+        return None
+    offset = RTP_HEADER.size + 4 * (b0 & 0x0F)  # CSRC list
+    if b0 & 0x10:  # header extension: 16-bit profile, 16-bit length in words
+        if len(data) < offset + 4:
+            return None
+        (ext_words,) = struct.unpack_from("!H", data, offset + 2)
+        offset += 4 + 4 * ext_words
+    end = len(data)
+    if b0 & 0x20:  # padding: the last byte says how many bytes to drop
+        if end == 0 or data[-1] == 0:
+            return None
+        end -= data[-1]
+    if offset >= end:
+        return None
+    return RtpPacket(seq, timestamp, ssrc, bool(b1 & 0x80), b1 & 0x7F, bytes(data[offset:end]))
+
+
+def build_rtp(
+    payload: bytes, *, seq: int, timestamp: int, ssrc: int, marker: bool, payload_type: int = 96
+) -> bytes:
+    """One RTP v2 packet with no CSRC, extension or padding."""
+    b1 = (0x80 if marker else 0) | (payload_type & 0x7F)
+    header = RTP_HEADER.pack(RTP_VERSION << 6, b1, seq & 0xFFFF, timestamp & 0xFFFFFFFF, ssrc)
+    return header + payload
+
+
+def split_annexb(data: bytes) -> list[bytes]:
+    """Split an Annex-B byte stream into NAL units (start codes removed)."""
+    nals: list[bytes] = []
+    i, n = 0, len(data)
+    starts: list[tuple[int, int]] = []  # (start code position, NAL start)
+    while i + 3 <= n:
+        j = data.find(b"\x00\x00\x01", i)
+        if j < 0:
+            break
+        code_at = j - 1 if j > 0 and data[j - 1] == 0 else j
+        starts.append((code_at, j + 3))
+        i = j + 3
+    for k, (_, nal_start) in enumerate(starts):
+        nal_end = starts[k + 1][0] if k + 1 < len(starts) else n
+        if nal_end > nal_start:
+            nals.append(data[nal_start:nal_end])
+    return nals
+
+
+@dataclass(frozen=True)
+class AccessUnit:
+    """One coded picture rebuilt from RTP, in Annex-B.
+
+    ``first_arrival_ns``/``arrival_ns``: receive times of its first and last packet.
+    """
+
+    annexb: bytes
+    rtp_timestamp: int
+    first_arrival_ns: int
+    arrival_ns: int
+    has_idr: bool
+
+
+@dataclass(frozen=True)
+class DepacketizerStats:
+    packets: int = 0
+    bad_packets: int = 0
+    lost_packets: int = 0
+    units: int = 0
+    units_dropped: int = 0
+
+
+class H264Depacketizer:
+    """RFC 6184 receiver: RTP packets in, complete access units out.
+
+    An access unit ends at the marker bit (or when the timestamp changes). A
+    gap in sequence numbers corrupts the unit in progress, and every unit after
+    it until the next IDR is dropped too: a decoder fed a picture whose
+    references are missing paints garbage, and a servo loop must not see that.
+    """
+
+    def __init__(self, max_unit_bytes: int = 4_000_000) -> None:
+        self._max_unit_bytes = max_unit_bytes
+        self._nals: list[bytes] = []
+        self._fu: bytearray | None = None
+        self._ts: int | None = None
+        self._first_ns = 0
+        self._last_seq: int | None = None
+        self._corrupt = False
+        self._need_idr = True  # nothing decodes before the first IDR
+        self.stats = DepacketizerStats()
+
+    def _bump(self, **d: int) -> None:
+        self.stats = replace(self.stats, **{k: getattr(self.stats, k) + v for k, v in d.items()})
+
+    def push(self, data: bytes, arrival_ns: int) -> list[AccessUnit]:
+        """Feed one datagram; returns the access units it completed (0, 1 or 2)."""
+        pkt = parse_rtp(data)
+        if pkt is None:
+            self._bump(bad_packets=1)
+            return []
+        self._bump(packets=1)
+        out: list[AccessUnit] = []
+        lost = 0
+        if self._last_seq is not None:
+            lost = (pkt.seq - self._last_seq - 1) & 0xFFFF
+            if lost >= 0x8000:  # late or duplicate: ignore it
+                return out
+        self._last_seq = pkt.seq
+        if self._ts is not None and pkt.timestamp != self._ts and (self._nals or self._fu):
+            # The previous unit never saw its marker packet: close it as corrupt.
+            self._corrupt = True
+            self._finish(arrival_ns)
+        if lost:
+            self._bump(lost_packets=lost)
+            self._corrupt = True
+            self._fu = None
+        if not self._nals and self._fu is None:
+            self._first_ns = arrival_ns
+        self._ts = pkt.timestamp
+        self._take_payload(pkt.payload)
+        if pkt.marker:
+            unit = self._finish(arrival_ns)
+            if unit is not None:
+                out.append(unit)
+        return out
+
+    def _take_payload(self, payload: bytes) -> None:
+        nal_type = payload[0] & 0x1F
+        if payload[0] & 0x80:  # forbidden_zero_bit set: not H.264
+            self._corrupt = True
+        elif 1 <= nal_type <= 23:
+            self._nals.append(payload)
+        elif nal_type == NAL_STAP_A:
+            i = 1
+            while i + 2 <= len(payload):
+                (size,) = struct.unpack_from("!H", payload, i)
+                i += 2
+                if size == 0 or i + size > len(payload):
+                    self._corrupt = True
+                    break
+                self._nals.append(payload[i : i + size])
+                i += size
+        elif nal_type == NAL_FU_A and len(payload) >= 2:
+            indicator, header = payload[0], payload[1]
+            start, end = bool(header & 0x80), bool(header & 0x40)
+            if start:
+                self._fu = bytearray([(indicator & 0xE0) | (header & 0x1F)])
+            if self._fu is None:
+                self._corrupt = True  # continuation without its start
+                return
+            self._fu += payload[2:]
+            if end:
+                self._nals.append(bytes(self._fu))
+                self._fu = None
+        else:
+            self._corrupt = True  # STAP-B, MTAP, FU-B or a truncated FU-A
+        if sum(len(n) for n in self._nals) > self._max_unit_bytes:
+            self._corrupt = True
+            self._nals.clear()
+
+    def _finish(self, arrival_ns: int) -> AccessUnit | None:
+        nals, corrupt, ts = self._nals, self._corrupt or self._fu is not None, self._ts
+        self._nals, self._fu, self._corrupt = [], None, False
+        if corrupt:
+            self._need_idr = True
+            self._bump(units_dropped=1)
+            return None
+        if not nals or ts is None:
+            return None
+        has_idr = any(n[0] & 0x1F == NAL_IDR for n in nals)
+        if self._need_idr and not has_idr:
+            self._bump(units_dropped=1)
+            return None
+        self._need_idr = False
+        self._bump(units=1)
+        annexb = b"".join(START_CODE + n for n in nals)
+        return AccessUnit(annexb, ts, self._first_ns, arrival_ns, has_idr)
+
+
+class H264Packetizer:
+    """RFC 6184 sender: Annex-B access units in, RTP packets out (single NAL or FU-A)."""
+
+    def __init__(self, ssrc: int, *, mtu: int = 1400, payload_type: int = H264_PAYLOAD_TYPE):
+        if mtu < 100:
+            raise ValueError(f"mtu must be at least 100 bytes, got {mtu}")
+        self.ssrc = ssrc & 0xFFFFFFFF
+        self.mtu = mtu
+        self.payload_type = payload_type
+        self._seq = 0
+
+    def packetize(self, annexb: bytes, rtp_timestamp: int) -> list[bytes]:
+        """The RTP packets of one access unit; the last one carries the marker bit."""
+        payloads: list[bytes] = []
+        max_payload = self.mtu - RTP_HEADER.size
+        for nal in split_annexb(annexb):
+            if len(nal) <= max_payload:
+                payloads.append(nal)
+                continue
+            indicator = (nal[0] & 0xE0) | NAL_FU_A
+            body = nal[1:]
+            step = max_payload - 2
+            for off in range(0, len(body), step):
+                start = 0x80 if off == 0 else 0
+                end = 0x40 if off + step >= len(body) else 0
+                fu_header = start | end | (nal[0] & 0x1F)
+                payloads.append(bytes([indicator, fu_header]) + body[off : off + step])
+        packets = []
+        for k, p in enumerate(payloads):
+            packets.append(
+                build_rtp(
+                    p,
+                    seq=self._seq,
+                    timestamp=rtp_timestamp,
+                    ssrc=self.ssrc,
+                    marker=k == len(payloads) - 1,
+                    payload_type=self.payload_type,
+                )
+            )
+            self._seq = (self._seq + 1) & 0xFFFF
+        return packets
+
+
+class H264Encoder:
+    """libx264 for a live stream: ultrafast, zerolatency (no B-frames, no lookahead).
+
+    SPS/PPS are repeated on every IDR (one per ``keyint`` frames), so a
+    receiver that joins late starts within a second.
+    """
+
+    def __init__(self, width_px: int = 856, height_px: int = 480, fps: int = 30, keyint: int = 30):
+        self.width_px, self.height_px = width_px, height_px
+        ctx = av.CodecContext.create("libx264", "w")
+        ctx.width, ctx.height = width_px, height_px
+        ctx.pix_fmt = "yuv420p"
+        ctx.time_base = Fraction(1, fps)
+        ctx.framerate = Fraction(fps, 1)
+        ctx.options = {
+            "preset": "ultrafast",
+            "tune": "zerolatency",
+            "x264-params": f"repeat-headers=1:keyint={keyint}:min-keyint={keyint}",
+        }
+        self._ctx = ctx
+        self._pts = 0
+
+    def encode(self, image: NDArray[np.uint8]) -> bytes:
+        """One frame (H, W) gray or (H, W, 3) BGR uint8 -> its Annex-B access unit."""
+        if image.dtype != np.uint8 or image.shape[:2] != (self.height_px, self.width_px):
+            raise ValueError(
+                f"image must be uint8 {self.height_px}x{self.width_px}, "
+                f"got {image.dtype} {image.shape}"
+            )
+        fmt = "gray" if image.ndim == 2 else "bgr24"
+        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format=fmt)
+        frame = frame.reformat(format="yuv420p")
+        frame.pts = self._pts
+        self._pts += 1
+        return b"".join(bytes(p) for p in self._ctx.encode(frame))
+
+
+class H264Decoder:
+    """PyAV's h264 decoder set up for latency: no frame threads, low-delay flag."""
+
+    LOW_DELAY_FLAG = 1 << 19  # AV_CODEC_FLAG_LOW_DELAY
+
+    def __init__(self, color: bool = False) -> None:
+        ctx = av.CodecContext.create("h264", "r")
+        ctx.thread_type = "SLICE"
+        with contextlib.suppress(AttributeError, TypeError, ValueError):
+            ctx.flags = int(ctx.flags) | self.LOW_DELAY_FLAG
+        self._ctx = ctx
+        self._fmt = "bgr24" if color else "gray"
+        self.errors = 0
+
+    def decode(self, annexb: bytes) -> list[NDArray[np.uint8]]:
+        """Decode one access unit; a corrupt unit yields [] and counts an error."""
+        try:
+            frames = self._ctx.decode(av.Packet(annexb))
+        except (av.FFmpegError, ValueError) as exc:
+            self.errors += 1
+            log.debug("h264 decode error: %s", exc)
+            return []
+        return [np.asarray(f.to_ndarray(format=self._fmt), dtype=np.uint8) for f in frames]
+
+
+@dataclass(frozen=True)
+class VideoFrame:
+    """A decoded frame and its stamps (ns, from the receiver's clock)."""
+
+    image: NDArray[np.uint8]
+    index: int
+    rtp_timestamp: int
+    first_arrival_ns: int
+    arrival_ns: int
+    decoded_ns: int
+
+    @property
+    def latency_ns(self) -> int:
+        """Arrival of the last packet -> decoded."""
+        return self.decoded_ns - self.arrival_ns
+
+
+class VideoReceiver:
+    """Receive the RTP stream on ``port`` and decode it in a thread.
+
+    Parameters
+    ----------
+    port : int
+        Local UDP port (0 picks one; read ``.port``).
+    host : str
+        Local address to bind.
+    clock_ns : callable
+        Nanosecond clock for the arrival and decode stamps.
+    on_frame : callable, optional
+        Called in the receiver thread with each ``VideoFrame``; must not block.
+        Frames also go to a one-slot queue (newest wins) read by ``get_frame``.
+    color : bool
+        Decode to BGR instead of mono8.
+    """
+
+    def __init__(
+        self,
+        port: int = 0,
+        *,
+        host: str = "127.0.0.1",
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+        on_frame: Callable[[VideoFrame], None] | None = None,
+        color: bool = False,
+    ) -> None:
+        self._clock_ns = clock_ns
+        self._on_frame = on_frame
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        self._sock.bind((host, port))
+        self._sock.settimeout(0.1)
+        self.port: int = self._sock.getsockname()[1]
+        self.depacketizer = H264Depacketizer()
+        self.decoder = H264Decoder(color=color)
+        self.frames_decoded = 0
+        self._latest: queue.Queue[VideoFrame] = queue.Queue(1)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="video-rx", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                data = self._sock.recv(65535)
+            except TimeoutError:
+                continue
+            except OSError:
+                if self._stop.is_set():
+                    return
+                continue
+            for unit in self.depacketizer.push(data, self._clock_ns()):
+                for image in self.decoder.decode(unit.annexb):
+                    frame = VideoFrame(
+                        image,
+                        self.frames_decoded,
+                        unit.rtp_timestamp,
+                        unit.first_arrival_ns,
+                        unit.arrival_ns,
+                        self._clock_ns(),
+                    )
+                    self.frames_decoded += 1
+                    self._deliver(frame)
+
+    def _deliver(self, frame: VideoFrame) -> None:
+        with contextlib.suppress(queue.Empty):
+            self._latest.get_nowait()
+        with contextlib.suppress(queue.Full):
+            self._latest.put_nowait(frame)
+        if self._on_frame is not None:
+            try:
+                self._on_frame(frame)
+            except Exception:
+                log.exception("on_frame callback failed")
+
+    def get_frame(self, timeout_s: float | None = None) -> VideoFrame | None:
+        """The newest frame not yet taken, or None after ``timeout_s``."""
+        try:
+            return self._latest.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._sock.close()
+
+    def __enter__(self) -> VideoReceiver:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
