@@ -1,0 +1,521 @@
+"""Median Flow: box tracking by forward-backward-checked Lucas-Kanade flow.
+
+Kalal, Mikolajczyk & Matas, "Forward-Backward Error: Automatic Detection of
+Tracking Failures" (ICPR 2010), the tracker the paper uses between detections
+(paper section 4). opencv-python-headless has no Median Flow (only the contrib
+wheel does), so it is built here on ``cv2.calcOpticalFlowPyrLK``:
+
+1. a regular grid of points in the box of the previous frame;
+2. pyramidal LK forward (previous -> next) and backward (next -> previous);
+   the forward-backward (FB) error of a point is the distance between where it
+   started and where the backward track ends;
+3. normalised cross-correlation (NCC) of the patches around each matched pair;
+4. of the points both directions tracked, keep those no worse than the median
+   FB error *and* no worse than the median NCC (the better half by each);
+5. the box scales by the median ratio of pairwise point distances and its
+   centre moves by the median of the kept points' votes for it (each point's
+   match minus its scaled, rotated offset from the centre; with no scale or
+   rotation change this is Kalal's median displacement, without the bias
+   off-centre points give it under zoom). The median change of pairwise
+   directions is the in-plane rotation; the box ignores it (it stays
+   axis-aligned). On the paper's pad it is biased towards zero: the ring is
+   rotation invariant and LK sees no motion along it, so the tracker measures
+   the rotation from the corners instead (``helipad.track``);
+6. failure: too few points survive, the median FB error is too large, the
+   matched patches do not correlate, the kept points disagree with the
+   estimated motion (Kalal's failure test), the scale step is implausible, or
+   the box leaves the frame.
+
+The flow runs at the finest pyramid level where the box is at most
+``max_box_px`` wide (close to the pad, full resolution windows see only flat
+paint; see ``MedianFlowParams``).
+
+Each frame's image pyramid is built once by ``build_frame`` and used for both
+directions and again as the "previous" frame of the next step. OpenCV's Python
+binding cannot take a prebuilt pyramid in ``calcOpticalFlowPyrLK`` (opencv
+issues 4777, 7236: the levels must be ROI views of one padded buffer, which
+numpy arrays are not), so the coarse-to-fine loop is run here, one
+``maxLevel=0`` LK call per level on crops around the points, with the flow of
+each level as the initial guess of the next finer one -- the same scheme OpenCV
+runs inside, without rebuilding any pyramid. Cropping also keeps the per-call
+derivative computation proportional to the box, not to the frame: only the
+coarsest level's crop spans the whole search region.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+
+@dataclass(frozen=True)
+class MedianFlowParams:
+    """Median Flow settings. Defaults are measured, not inherited (see notes).
+
+    Attributes
+    ----------
+    grid_points : int
+        Points per side of the grid placed in the box (Kalal 2010: 10x10).
+    win_size_px : int
+        Side of the LK integration window at each pyramid level. OpenCV
+        contrib's Median Flow uses 3x3, which on the paper's pad (large flat
+        black and white areas, texture only at edges) loses most points;
+        9x9 keeps enough of them at a fraction of the cost of 15x15 (measured
+        on rendered sequences in ``tests/unit/test_medianflow.py``).
+    max_level : int
+        Highest pyramid level (0 = no pyramid). Rendered flights need three
+        (1 m/s sideways at 1 m is about 18 px per frame at 30 fps), but the
+        real mat frames jump 20 to 650 px from one to the next; with five
+        levels (x32) and a 120 px margin the tracker carries 33 of them
+        instead of 20, for about 0.3 ms more per step.
+    lk_iterations : int
+        LK iteration limit per level.
+    lk_epsilon_px : float
+        LK convergence threshold per level.
+    min_eig_threshold : float
+        LK rejects a point whose window's spatial gradient matrix has a
+        minimum eigenvalue below this (OpenCV's normalised units). Flat
+        interior of the pad and ground carries no flow, so points there are
+        dropped before they can vote.
+    ncc_patch_px : int
+        Side of the patch compared by NCC around a matched pair (odd).
+    max_median_fb_px : float
+        Failure if the median FB error of the kept points exceeds this.
+    max_median_residual_px : float
+        Kalal's failure test: failure if the median distance of the kept
+        points from where the estimated motion puts them exceeds this.
+        Contrib uses 10 px; the pad and the ground around it are one plane
+        seen nearly head-on, so true matches fit the similarity to about a
+        pixel, while LK's wrong convergences scatter by several.
+    min_median_ncc : float
+        Failure if the median NCC of the kept pairs is below this: LK from
+        too far away can converge to a wrong spot both ways with a small
+        FB error, but the patches then do not match.
+    min_points : int
+        Failure if fewer points survive the filters.
+    max_scale_step : float
+        Failure if the scale changes by more than this factor in one step
+        (a 5 -> 1 m descent at 1 m/s changes scale by at most 3.5 %/frame).
+    min_box_px : float
+        Failure if the box gets smaller than this on either side.
+    min_inside_fraction : float
+        Failure if less than this fraction of the box's area lies inside the
+        image (the box is leaving the frame).
+    search_margin_px : float
+        How far a point may move between frames (plus room for the largest
+        scale step), level-0 pixels; motion beyond it is lost. Only the
+        coarsest level's crop spans it, so it costs little.
+    max_box_px : float
+        Median Flow works at the finest pyramid level at which the box is at
+        most this wide. Close to the pad (a 380 px box at 1 m) a grid point's
+        window at full resolution mostly sees flat paint, where LK slides
+        along edges; one level up the same window spans twice the detail, at
+        a quarter of the cost. Sub-pixel LK keeps the error near 0.2 px.
+    """
+
+    grid_points: int = 10
+    win_size_px: int = 9
+    max_level: int = 5
+    lk_iterations: int = 20
+    lk_epsilon_px: float = 0.03
+    min_eig_threshold: float = 1e-4
+    ncc_patch_px: int = 11
+    max_median_fb_px: float = 2.0
+    max_median_residual_px: float = 3.0
+    min_median_ncc: float = 0.5
+    min_points: int = 8
+    max_scale_step: float = 1.25
+    min_box_px: float = 8.0
+    min_inside_fraction: float = 0.6
+    search_margin_px: float = 120.0
+    max_box_px: float = 128.0
+
+    def __post_init__(self) -> None:
+        if self.grid_points < 3:
+            raise ValueError(f"grid_points must be >= 3, got {self.grid_points}")
+        if self.win_size_px < 3:
+            raise ValueError(f"win_size_px must be >= 3, got {self.win_size_px}")
+        if self.max_level < 0:
+            raise ValueError(f"max_level must be >= 0, got {self.max_level}")
+        if self.ncc_patch_px < 3 or self.ncc_patch_px % 2 == 0:
+            raise ValueError(f"ncc_patch_px must be odd and >= 3, got {self.ncc_patch_px}")
+        if self.min_points < 2:
+            raise ValueError(f"min_points must be >= 2, got {self.min_points}")
+        if self.max_scale_step <= 1.0:
+            raise ValueError(f"max_scale_step must be > 1, got {self.max_scale_step}")
+        if self.max_box_px < 4 * self.win_size_px:
+            raise ValueError(f"max_box_px must be >= 4 windows, got {self.max_box_px}")
+        if self.search_margin_px < 0:
+            raise ValueError(f"search_margin_px must be >= 0, got {self.search_margin_px}")
+        if not 0.0 < self.min_inside_fraction <= 1.0:
+            raise ValueError(
+                f"min_inside_fraction must be in (0, 1], got {self.min_inside_fraction}"
+            )
+
+
+@dataclass(frozen=True)
+class FlowFrame:
+    """One grey frame and its LK pyramid, built once and reused.
+
+    Attributes
+    ----------
+    levels : tuple of ndarray, uint8
+        ``levels[0]`` is the frame (H, W); ``levels[k]`` is ``cv2.pyrDown``
+        applied k times, so a pixel ``uv`` of level 0 is ``uv / 2**k`` there.
+    """
+
+    levels: tuple[NDArray[np.uint8], ...] = field(repr=False)
+
+    @property
+    def gray(self) -> NDArray[np.uint8]:
+        """The full-resolution frame, (H, W) uint8."""
+        return self.levels[0]
+
+    @property
+    def max_level(self) -> int:
+        """Highest pyramid level held."""
+        return len(self.levels) - 1
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(H, W)`` of the frame."""
+        return (int(self.gray.shape[0]), int(self.gray.shape[1]))
+
+
+@dataclass(frozen=True)
+class MedianFlowResult:
+    """Outcome of one Median Flow step; falsy on failure.
+
+    Attributes
+    ----------
+    ok : bool
+        Whether the step succeeded (also the truth value).
+    reason : str
+        Why it failed ("" on success).
+    box_xywh : ndarray, shape (4,), float64
+        The box in the next frame, pixels (the input box on failure).
+    shift_uv : ndarray, shape (2,)
+        Displacement of the box centre, pixels (the median of the kept
+        points' votes, see ``median_flow``).
+    scale : float
+        Median ratio of pairwise distances (next / previous).
+    rotation_rad : float
+        Median change of pairwise directions, positive from u towards v
+        (clockwise on screen).
+    median_fb_px : float
+        Median forward-backward error of the kept points.
+    n_points : int
+        Points kept after the FB and NCC filters.
+    points_prev_uv, points_next_uv : ndarray, shape (n_points, 2)
+        The kept matches.
+    """
+
+    ok: bool
+    reason: str
+    box_xywh: NDArray[np.float64]
+    shift_uv: NDArray[np.float64]
+    scale: float = 1.0
+    rotation_rad: float = 0.0
+    median_fb_px: float = float("nan")
+    n_points: int = 0
+    points_prev_uv: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+    points_next_uv: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)))
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+    def similarity(self) -> NDArray[np.float64]:
+        """2x3 similarity mapping previous-frame pixels to next-frame pixels.
+
+        Scale and rotation about the previous box centre, then ``shift_uv``:
+        the motion model the estimate assumes (identity on failure).
+        """
+        if not self.ok:
+            return np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+        c_next = self.box_xywh[:2] + 0.5 * self.box_xywh[2:]
+        c_prev = c_next - self.shift_uv
+        A = _scaled_rotation(self.scale, self.rotation_rad)
+        return np.column_stack([A, c_next - A @ c_prev])
+
+
+def _scaled_rotation(scale: float, rotation_rad: float) -> NDArray[np.float64]:
+    c, s = scale * np.cos(rotation_rad), scale * np.sin(rotation_rad)
+    return np.array([[c, -s], [s, c]])
+
+
+def build_frame(gray: ArrayLike, params: MedianFlowParams = MedianFlowParams()) -> FlowFrame:
+    """Build the LK pyramid of a grey frame once, for every step that uses it.
+
+    Parameters
+    ----------
+    gray : array_like, shape (H, W), uint8
+        The frame (grey; convert colour frames before calling).
+    params : MedianFlowParams
+        Window and pyramid depth.
+
+    Returns
+    -------
+    FlowFrame
+    """
+    img = np.asarray(gray)
+    if img.ndim != 2 or img.dtype != np.uint8:
+        raise ValueError(f"gray must be a (H, W) uint8 array, got {img.shape} {img.dtype}")
+    if min(img.shape) < 2 * params.win_size_px:
+        raise ValueError(f"gray is too small for the LK window: {img.shape}")
+    levels = [np.ascontiguousarray(img)]
+    for _ in range(params.max_level):
+        if min(levels[-1].shape) // 2 < 2 * params.win_size_px:
+            break  # a level smaller than two windows carries no usable flow
+        levels.append(cv2.pyrDown(levels[-1]))
+    return FlowFrame(tuple(levels))
+
+
+def _validate_box(box_xywh: ArrayLike) -> NDArray[np.float64]:
+    box = np.asarray(box_xywh, dtype=np.float64)
+    if box.shape != (4,) or not np.all(np.isfinite(box)):
+        raise ValueError(f"box_xywh must be 4 finite numbers (x, y, w, h), got {box_xywh!r}")
+    if box[2] <= 0 or box[3] <= 0:
+        raise ValueError(f"box_xywh must have a positive width and height, got {box}")
+    return box
+
+
+def grid_points(box_xywh: ArrayLike, n: int) -> NDArray[np.float32]:
+    """``n x n`` points at the centres of a regular grid of cells over the box.
+
+    Returns
+    -------
+    ndarray, shape (n * n, 2), float32
+        Pixel coordinates ``(u, v)``.
+    """
+    x, y, w, h = _validate_box(box_xywh)
+    f = (np.arange(n) + 0.5) / n
+    uu, vv = np.meshgrid(x + f * w, y + f * h)
+    return np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float32)
+
+
+def patch_ncc(
+    img_a: NDArray[np.uint8],
+    pts_a: NDArray[np.floating],
+    img_b: NDArray[np.uint8],
+    pts_b: NDArray[np.floating],
+    patch_px: int,
+) -> NDArray[np.float64]:
+    """NCC of the square patches around matched points (nearest pixel centres).
+
+    Parameters
+    ----------
+    img_a, img_b : ndarray, shape (H, W), uint8
+    pts_a, pts_b : ndarray, shape (N, 2)
+        Matched pixel coordinates in each image.
+    patch_px : int
+        Patch side (odd). Patches cut by the border are clamped to it.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        NCC in [-1, 1]; 0 where either patch is flat.
+    """
+    if len(pts_a) == 0:
+        return np.zeros(0)
+    r = patch_px // 2
+    off = np.arange(-r, r + 1)
+
+    def gather(img: NDArray[np.uint8], pts: NDArray[np.floating]) -> NDArray[np.float64]:
+        h, w = img.shape
+        c = np.rint(pts).astype(np.intp)
+        cu = np.clip(c[:, 0], r, w - 1 - r)
+        cv = np.clip(c[:, 1], r, h - 1 - r)
+        rows = cv[:, None, None] + off[None, :, None]
+        cols = cu[:, None, None] + off[None, None, :]
+        p = img[rows, cols].reshape(len(pts), -1).astype(np.float64)  # broadcast (N, P, P)
+        return p - p.mean(axis=1, keepdims=True)
+
+    a, b = gather(img_a, pts_a), gather(img_b, pts_b)
+    den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
+    num = (a * b).sum(axis=1)
+    return np.divide(num, den, out=np.zeros_like(num), where=den > 1e-9)
+
+
+def _pairwise(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Lengths and directions of the vectors between all point pairs i < j."""
+    i, j = np.triu_indices(len(p), k=1)
+    d = p[j] - p[i]
+    return np.hypot(d[:, 0], d[:, 1]), np.arctan2(d[:, 1], d[:, 0])
+
+
+def _inside_fraction(box: NDArray[np.float64], shape: tuple[int, int]) -> float:
+    x, y, w, h = box
+    ix = max(0.0, min(x + w, shape[1]) - max(x, 0.0))
+    iy = max(0.0, min(y + h, shape[0]) - max(y, 0.0))
+    return float(ix * iy / (w * h))
+
+
+def _search_margin_px(box: NDArray[np.float64], params: MedianFlowParams) -> float:
+    """How far (level-0 px) a point may have moved: the margin plus the largest zoom."""
+    return params.search_margin_px + 0.5 * (params.max_scale_step - 1.0) * float(max(box[2:]))
+
+
+def _lk(
+    src: FlowFrame,
+    dst: FlowFrame,
+    pts_uv: NDArray[np.float32],
+    search_px: float,
+    params: MedianFlowParams,
+    finest: int = 0,
+) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """Coarse-to-fine pyramidal LK of ``pts_uv`` from ``src`` to ``dst`` on stored levels.
+
+    Each level runs ``maxLevel=0`` LK on a crop, seeded with the flow of the
+    level above (OpenCV's own scheme, Bouguet 2000), down to level ``finest``;
+    only that level decides the status, as inside OpenCV a coarse-level miss
+    just skips that refinement. The coarsest level's crop holds the points
+    plus ``search_px`` (scaled); each finer level's crop only the points and
+    their current guesses plus a window, so a wide search costs little.
+    Points in and out are level-0 pixels.
+    """
+    win = params.win_size_px
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, params.lk_iterations,
+            params.lk_epsilon_px)  # fmt: skip
+    span = float(np.max(pts_uv.max(axis=0) - pts_uv.min(axis=0))) + 2 * search_px
+    top = min(src.max_level, dst.max_level)
+    while top > finest and span / 2**top < 2 * win:
+        top -= 1  # a search region under two windows at this level carries no flow
+    guess: NDArray[np.float32] | None = None
+    status = np.zeros(len(pts_uv), dtype=bool)
+    for level in range(top, finest - 1, -1):
+        s = float(2**level)
+        a = src.levels[level]
+        p = (pts_uv / s).astype(np.float32)
+        if guess is None:
+            g, margin = p.copy(), search_px / s + win
+        else:
+            g, margin = guess, win + 4.0  # a finer level refines by a pixel or two
+        lo = np.minimum(p.min(axis=0), g.min(axis=0)) - margin
+        hi = np.maximum(p.max(axis=0), g.max(axis=0)) + margin
+        lx0, ly0 = max(0, int(lo[0])), max(0, int(lo[1]))
+        lx1, ly1 = min(a.shape[1], int(hi[0]) + 2), min(a.shape[0], int(hi[1]) + 2)
+        off = np.array([lx0, ly0], dtype=np.float32)
+        g_out, st, _ = cv2.calcOpticalFlowPyrLK(
+            a[ly0:ly1, lx0:lx1], dst.levels[level][ly0:ly1, lx0:lx1], p - off, g - off,
+            winSize=(win, win), maxLevel=0, criteria=crit,
+            flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=params.min_eig_threshold,
+        )  # fmt: skip
+        guess = np.asarray(g_out, dtype=np.float32) + off
+        # A point that ran off beyond the search region is not followed further.
+        reach = np.float32(search_px / s + win)
+        guess = np.clip(guess, p - reach, p + reach)
+        if level > finest:
+            guess = guess * np.float32(2.0)
+        else:
+            status = st.ravel() == 1
+    assert guess is not None
+    return (guess * np.float32(2**finest)).astype(np.float32), status
+
+
+def flow_level(box_xywh: ArrayLike, params: MedianFlowParams, max_level: int) -> int:
+    """The pyramid level Median Flow works at for this box (see ``max_box_px``)."""
+    side = float(max(np.asarray(box_xywh, dtype=np.float64)[2:]))
+    level = 0
+    while level < max_level and side / 2**level > params.max_box_px:
+        level += 1
+    return level
+
+
+def median_flow(
+    prev: FlowFrame,
+    nxt: FlowFrame,
+    box_xywh: ArrayLike,
+    params: MedianFlowParams = MedianFlowParams(),
+) -> MedianFlowResult:
+    """One Median Flow step: where did the box in ``prev`` go in ``nxt``?
+
+    Parameters
+    ----------
+    prev, nxt : FlowFrame
+        Consecutive frames from ``build_frame`` with the same ``params``.
+    box_xywh : array_like, shape (4,)
+        Axis-aligned box ``(x, y, w, h)`` in ``prev``, pixels.
+    params : MedianFlowParams
+
+    Returns
+    -------
+    MedianFlowResult
+        Falsy with a ``reason`` when the step fails.
+    """
+    box = _validate_box(box_xywh)
+    if not isinstance(prev, FlowFrame) or not isinstance(nxt, FlowFrame):
+        raise ValueError("prev and nxt must be FlowFrame objects from build_frame")
+    if prev.shape != nxt.shape:
+        raise ValueError(f"prev and nxt differ in size: {prev.shape} vs {nxt.shape}")
+
+    def fail(reason: str, median_fb_px: float = np.nan, n_points: int = 0) -> MedianFlowResult:
+        return MedianFlowResult(
+            False, reason, box.copy(), np.zeros(2), median_fb_px=median_fb_px, n_points=n_points
+        )
+
+    if _inside_fraction(box, prev.shape) < params.min_inside_fraction:
+        return fail("box outside the frame")
+
+    p0 = grid_points(box, params.grid_points)
+    search = _search_margin_px(box, params)
+    finest = flow_level(box, params, min(prev.max_level, nxt.max_level))
+    p1, st1 = _lk(prev, nxt, p0, search, params, finest)
+    ok = st1
+    if ok.sum() < params.min_points:
+        return fail(f"too few points tracked forward ({int(ok.sum())})")
+    p0, p1 = p0[ok], p1[ok]
+    p0b, st2 = _lk(nxt, prev, p1, search, params, finest)
+    h, w = prev.shape
+    ok = st2 & (p1[:, 0] >= 0) & (p1[:, 0] < w) & (p1[:, 1] >= 0) & (p1[:, 1] < h)
+    if ok.sum() < params.min_points:
+        return fail(f"too few points tracked back ({int(ok.sum())})")
+    a = p0[ok].astype(np.float64)
+    b = p1[ok].astype(np.float64)
+    fb = np.linalg.norm(a - p0b[ok], axis=1)
+    s = 2.0**-finest
+    ncc = patch_ncc(prev.levels[finest], a * s, nxt.levels[finest], b * s, params.ncc_patch_px)
+    # Kalal 2010: keep the better half by FB error and the better half by NCC.
+    keep = (fb <= np.median(fb)) & (ncc >= np.median(ncc))
+    a, b, fb, ncc = a[keep], b[keep], fb[keep], ncc[keep]
+    n = len(a)
+    if n < params.min_points:
+        return fail(f"too few points survive the FB/NCC filter ({n})", n_points=n)
+    med_fb = float(np.median(fb))
+    if med_fb > params.max_median_fb_px:
+        return fail(f"median FB error {med_fb:.2f} px too large", median_fb_px=med_fb, n_points=n)
+    ncc_med = float(np.median(ncc))
+    if ncc_med < params.min_median_ncc:
+        return fail(f"median NCC {ncc_med:.2f} too low", median_fb_px=med_fb, n_points=n)
+    len_a, dir_a = _pairwise(a)
+    len_b, dir_b = _pairwise(b)
+    usable = len_a > 1.0  # near-coincident pairs give meaningless ratios and angles
+    if not np.any(usable):
+        return fail("points collapsed", median_fb_px=med_fb, n_points=n)
+    scale = float(np.median(len_b[usable] / len_a[usable]))
+    dtheta = (dir_b[usable] - dir_a[usable] + np.pi) % (2 * np.pi) - np.pi
+    rotation = float(np.median(dtheta))
+    if not 1.0 / params.max_scale_step <= scale <= params.max_scale_step:
+        return fail(f"scale step {scale:.3f} implausible", median_fb_px=med_fb, n_points=n)
+    # Kalal moves the box by the median displacement, which is biased under a
+    # scale or rotation change when the kept points are not centred in the box.
+    # Each point instead votes for where the box centre went given the
+    # estimated scale and rotation; with neither, this is Kalal's median shift.
+    c = box[:2] + 0.5 * box[2:]
+    A = _scaled_rotation(scale, rotation)
+    votes = b - (a - c) @ A.T
+    shift = np.median(votes, axis=0) - c
+    residual = float(np.median(np.linalg.norm(votes - c - shift, axis=1)))
+    if residual > params.max_median_residual_px:
+        return fail(f"displacements disagree ({residual:.1f} px)", median_fb_px=med_fb, n_points=n)
+    nw, nh = box[2] * scale, box[3] * scale
+    new_box = np.array([c[0] + shift[0] - 0.5 * nw, c[1] + shift[1] - 0.5 * nh, nw, nh])
+    if min(nw, nh) < params.min_box_px:
+        return fail(f"box shrank to {nw:.1f}x{nh:.1f} px", median_fb_px=med_fb, n_points=n)
+    if _inside_fraction(new_box, nxt.shape) < params.min_inside_fraction:
+        return fail("box left the frame", median_fb_px=med_fb, n_points=n)
+    return MedianFlowResult(
+        True, "", new_box, shift, scale, rotation, med_fb, n, a, b
+    )

@@ -1,0 +1,559 @@
+"""Tracking between detections (paper section 4), with label continuity and catch-up.
+
+The detector runs rarely (and maybe on the ground); between its answers the
+tracker follows the pad frame by frame and hands the IBVS 12 ordered corners:
+
+1. Median Flow moves the pad's box from the previous frame to this one
+   (``helipad.medianflow``).
+2. Inside the box the H is extracted and its 12 corners found and labelled by
+   the detector's own code (``helipad.corners.find_h_corners``).
+3. The paper's per-frame safeguard: the area check of section 2.4 (H area over
+   circle area within the profile's range, ``helipad.detect.area_check``), with
+   the circle taken from the tracked box. If Median Flow reports failure or the
+   check fails, the track is lost and detection takes over.
+4. Label continuity: the labeller is canonical per frame, so as the drone
+   yaws its order flips (the H's half-turn symmetry, the +-pi cut of the angle
+   sort). The corners are relabelled to the previous frame's corners moved by
+   the predicted motion (``helipad.corners.relabel_consistent``); at a fresh
+   detection, to the IBVS reference when one is given.
+
+Decisions the paper leaves open (each tested in ``tests/unit/test_track*.py``):
+
+* The box is re-anchored on the corners every frame: centre at the mean of
+  the 12 corners (the pad centre, by the H's symmetry) and side the ring's
+  outer diameter at the scale the outer quadrilateral gives. Median Flow alone
+  drifts (several px and a few % of scale over a few hundred frames); the
+  corners do not.
+* The corners are predicted with Median Flow's shift and scale and the
+  rotation the corners themselves showed over the previous frame (constant
+  yaw rate): Median Flow's own rotation is biased towards zero on this pad
+  (the ring is rotation invariant), 1.5 deg/frame at 45 deg/s, 5 px at the
+  corners seen from 1 m. A measured corner set more than
+  ``TrackParams.max_corner_residual_px`` from the prediction ends the track:
+  it is some other H (clutter) or a corner locked onto an occluder.
+* Catch-up (DESIGN section 1): a detection names the frame it was computed
+  on; the tracker keeps the last ``buffer_frames`` frames with their
+  pyramids, initialises on the named one and re-tracks forward to the newest.
+  On the frames in between only Median Flow runs, moving the corners by its
+  similarity; the full step (corners, check, relabelling) runs on the newest
+  frame, so catching up 9 frames costs one full step plus 8 Median Flow steps.
+  The propagated corners carry Median Flow's rotation bias (up to 8 x 1.5 deg),
+  far inside the 90 deg that relabelling tolerates, so the labels are right,
+  but the residual test is skipped on that step.
+* While tracking, further detections are ignored (counted): the detector only
+  sees frames sent while searching, so they are older than the track.
+
+Pure library: no clocks; time comes from the frames' ``stamp_ns``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field, replace
+from itertools import pairwise
+from typing import Protocol
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from helipad.corners import CornerParams, HCorners, find_h_corners, relabel_consistent
+from helipad.detect import area_check
+from helipad.medianflow import FlowFrame, MedianFlowParams, build_frame, median_flow
+from helipad.pad import PadSpec
+from helipad.reference import rotation_between
+
+SEARCHING = "searching"
+TRACKING = "tracking"
+LOST = "lost"
+STATUSES = (SEARCHING, TRACKING, LOST)
+
+
+class DetectionLike(Protocol):
+    """What the tracker needs of a detection (``helipad.detect.Detection`` has it)."""
+
+    @property
+    def corners_uv(self) -> NDArray[np.float64]: ...
+
+
+@dataclass(frozen=True)
+class TrackParams:
+    """Settings of the tracking step and the tracker.
+
+    Attributes
+    ----------
+    flow : MedianFlowParams
+        Median Flow settings.
+    corners : CornerParams
+        The detector's corner-extraction settings (paper section 3: 228 px).
+    buffer_frames : int
+        Frames kept for catch-up: 30 is 1 s at 30 fps, so a detection up to
+        1 s late can still start a track.
+    keep_radius_frac : float or None
+        Radius of the disc the H is looked for in, as a fraction of the box's
+        half side (the outer ring radius). Default: half way between the H's
+        half diagonal and the ring's inner edge, from the pad's geometry, so
+        the ring (a larger bright component than the H) is masked off.
+    max_corner_residual_px : float
+        Largest distance allowed between a measured corner and where the flow
+        moved it from the previous frame.
+    """
+
+    flow: MedianFlowParams = field(default_factory=MedianFlowParams)
+    corners: CornerParams = field(default_factory=CornerParams)
+    buffer_frames: int = 30
+    keep_radius_frac: float | None = None
+    max_corner_residual_px: float = 6.0
+
+    def __post_init__(self) -> None:
+        if self.buffer_frames < 1:
+            raise ValueError(f"buffer_frames must be >= 1, got {self.buffer_frames}")
+        if self.keep_radius_frac is not None and not 0 < self.keep_radius_frac <= 1:
+            raise ValueError(f"keep_radius_frac must be in (0, 1], got {self.keep_radius_frac}")
+        if self.max_corner_residual_px <= 0:
+            raise ValueError(
+                f"max_corner_residual_px must be positive, got {self.max_corner_residual_px}"
+            )
+
+
+@dataclass(frozen=True)
+class TrackResult:
+    """The tracker's answer for one frame; truthy while tracking.
+
+    Attributes
+    ----------
+    status : str
+        ``searching`` (no track: frames should go to the detector),
+        ``tracking``, or ``lost`` (the track failed on this frame; the next
+        frame is ``searching``).
+    reason : str
+        Why the track was lost, or what the tracker is waiting for.
+    bbox_uv : ndarray, shape (4,), or None
+        The pad's box ``(x, y, w, h)`` in pixels (the ring's outer extent).
+    corners_uv : ndarray, shape (12, 2), or None
+        The 12 corners in label order, pixels (None unless tracking).
+    seq, stamp_ns : int
+        The frame this result is for.
+    detection_seq : int or None
+        Frame seq of the detection that started the current track.
+    area_ratio : float
+        The area check's H / circle area ratio (NaN when not measured).
+    """
+
+    status: str
+    reason: str
+    bbox_uv: NDArray[np.float64] | None
+    corners_uv: NDArray[np.float64] | None
+    seq: int
+    stamp_ns: int
+    detection_seq: int | None = None
+    area_ratio: float = float("nan")
+
+    def __bool__(self) -> bool:
+        return self.status == TRACKING
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Outcome of ``track_step``; falsy on failure (``reason`` says why)."""
+
+    ok: bool
+    reason: str
+    bbox_uv: NDArray[np.float64]
+    corners_uv: NDArray[np.float64] | None = None
+    area_ratio: float = float("nan")
+
+    def __bool__(self) -> bool:
+        return self.ok
+
+
+@dataclass
+class TrackerStats:
+    """Counters a service reports (frames seen, how tracks started and ended)."""
+
+    frames: int = 0
+    tracked_frames: int = 0
+    tracks_started: int = 0
+    tracks_lost: int = 0
+    lost_by_flow: int = 0
+    lost_by_check: int = 0
+    lost_by_corners: int = 0
+    detections_used: int = 0
+    detections_stale: int = 0
+    detections_unknown_frame: int = 0
+    detections_while_tracking: int = 0
+    catchup_frames: int = 0
+
+
+def _as_corners(corners: ArrayLike, name: str) -> NDArray[np.float64]:
+    arr = np.asarray(corners, dtype=np.float64)
+    if arr.shape != (12, 2) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be a finite (12, 2) array, got shape {arr.shape}")
+    return arr
+
+
+def box_from_corners(corners_uv: ArrayLike, pad: PadSpec) -> NDArray[np.float64]:
+    """The pad's box (the ring's outer extent) from its 12 labelled corners.
+
+    Centre: the mean of the corners (the pad centre, by the H's half-turn
+    symmetry). Half side: the ring's outer radius at the image scale of the
+    outer quadrilateral (labels 0-3), whose metric area is ``h_width * h_height``.
+
+    Parameters
+    ----------
+    corners_uv : array_like, shape (12, 2)
+    pad : PadSpec
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        ``(x, y, w, h)`` pixels.
+    """
+    c = _as_corners(corners_uv, "corners_uv")
+    q = c[:4]
+    area_px = 0.5 * abs(float(np.dot(q[:, 0], np.roll(q[:, 1], -1))
+                              - np.dot(q[:, 1], np.roll(q[:, 0], -1))))  # fmt: skip
+    px_per_m = np.sqrt(area_px / (pad.h_width_m * pad.h_height_m))
+    r = pad.ring_outer_radius_m * px_per_m
+    center = c.mean(axis=0)
+    return np.array([center[0] - r, center[1] - r, 2 * r, 2 * r])
+
+
+def _keep_frac(pad: PadSpec, params: TrackParams) -> float:
+    if params.keep_radius_frac is not None:
+        return params.keep_radius_frac
+    half_diag = 0.5 * float(np.hypot(pad.h_width_m, pad.h_height_m))
+    return 0.5 * (half_diag + pad.ring_inner_radius_m) / pad.ring_outer_radius_m
+
+
+def corners_in_box(
+    gray: NDArray[np.uint8], box_xywh: ArrayLike, pad: PadSpec, params: TrackParams
+) -> HCorners:
+    """Extract and label the 12 corners of the H inside the pad's box (paper section 3).
+
+    The patch is the box clipped to the image (its true offset is kept); the H
+    is looked for inside a disc within the ring so the ring itself cannot be
+    taken for the H.
+    """
+    x, y, w, h = np.asarray(box_xywh, dtype=np.float64)
+    H, W = gray.shape
+    x0, y0 = max(0, int(np.floor(x))), max(0, int(np.floor(y)))
+    x1, y1 = min(W, int(np.ceil(x + w))), min(H, int(np.ceil(y + h)))
+    if x1 - x0 < 8 or y1 - y0 < 8:
+        return HCorners.failed("box too small or outside the image")
+    patch = gray[y0:y1, x0:x1]
+    center = np.array([x + 0.5 * w, y + 0.5 * h])
+    keep = np.zeros(patch.shape, np.uint8)
+    radius = _keep_frac(pad, params) * 0.25 * (w + h)
+    cv2.circle(keep, (round(center[0] - x0), round(center[1] - y0)), max(1, round(radius)), 255, -1)
+    return find_h_corners(
+        patch, params.corners, origin_uv=(x0, y0), center_uv=center, keep=keep
+    )
+
+
+def _predict(
+    corners_uv: NDArray[np.float64], similarity: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """Points moved by a 2x3 affine map."""
+    return corners_uv @ similarity[:, :2].T + similarity[:, 2]
+
+
+def track_step(
+    prev: FlowFrame,
+    nxt: FlowFrame,
+    box_xywh: ArrayLike,
+    prev_corners_uv: ArrayLike,
+    pad: PadSpec,
+    params: TrackParams = TrackParams(),
+    *,
+    rotation_rad: float | None = None,
+    check_residual: bool = True,
+) -> StepResult:
+    """One tracking step (paper section 4): Median Flow, corners, area check, labels.
+
+    Parameters
+    ----------
+    prev, nxt : FlowFrame
+        The previous and the current frame.
+    box_xywh : array_like, shape (4,)
+        The pad's box in ``prev``, pixels.
+    prev_corners_uv : array_like, shape (12, 2)
+        The labelled corners in ``prev``; the labels of the result follow them.
+    pad : PadSpec
+        The pad profile (geometry and the area check's range).
+    params : TrackParams
+    rotation_rad : float, optional
+        In-plane rotation from ``prev`` to ``nxt`` to predict the corners with
+        (u towards v positive). Default: Median Flow's estimate, which is
+        biased towards zero on this pad: the ring is rotation invariant, and
+        LK sees no motion along it. The tracker passes the rotation it last
+        measured from the corners (a constant yaw-rate model) instead.
+    check_residual : bool
+        Refuse corners farther than ``params.max_corner_residual_px`` from the
+        prediction (off after a catch-up, whose prediction is coarse).
+
+    Returns
+    -------
+    StepResult
+        Falsy with a reason (``median flow: ...``, ``corners: ...``,
+        ``area check: ...``) when the track is lost on ``nxt``.
+    """
+    prev_c = _as_corners(prev_corners_uv, "prev_corners_uv")
+    flow = median_flow(prev, nxt, box_xywh, params.flow)
+    if not flow:
+        return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh)
+    box = flow.box_xywh
+    found = corners_in_box(nxt.gray, box, pad, params)
+    if not found:
+        return StepResult(False, f"corners: {found.reason}", box)
+    # The circle is the tracked box's: a box that drifted off the pad or
+    # changed scale wrongly fails here (the paper's reason for the check).
+    inner_radius_px = 0.25 * (box[2] + box[3]) * pad.ring_inner_radius_m / pad.ring_outer_radius_m
+    check = area_check(found.area_px, pad, inner_radius_px=inner_radius_px)
+    if not check:
+        return StepResult(
+            False, f"area check: ratio {check.ratio:.3f} outside "
+            f"{pad.area_ratio_min}-{pad.area_ratio_max}", box, area_ratio=check.ratio,
+        )  # fmt: skip
+    motion = flow if rotation_rad is None else replace(flow, rotation_rad=float(rotation_rad))
+    predicted = _predict(prev_c, motion.similarity())
+    corners = relabel_consistent(found.corners_uv, predicted)
+    residual = float(np.max(np.linalg.norm(corners - predicted, axis=1)))
+    if check_residual and residual > params.max_corner_residual_px:
+        return StepResult(
+            False, f"corners: {residual:.1f} px from the flow prediction", box,
+            area_ratio=check.ratio,
+        )  # fmt: skip
+    return StepResult(True, "", box_from_corners(corners, pad), corners, check.ratio)
+
+
+@dataclass(frozen=True)
+class _Buffered:
+    seq: int
+    stamp_ns: int
+    frame: FlowFrame
+
+
+class Tracker:
+    """Frame-by-frame tracking with a ring buffer for late detections.
+
+    Feed every camera frame to ``on_frame`` and every detection to
+    ``on_detection``; both return the ``TrackResult`` to publish (for
+    ``on_detection``, the result on the newest buffered frame, or None when
+    the detection was ignored).
+
+    Parameters
+    ----------
+    pad : PadSpec
+        The pad profile being tracked.
+    params : TrackParams
+    reference_uv : array_like, shape (12, 2), optional
+        The IBVS reference features in pixels; a fresh track's labels are made
+        consistent with it (of the H's two symmetric labellings, the one
+        nearer the reference).
+    """
+
+    def __init__(
+        self,
+        pad: PadSpec,
+        params: TrackParams = TrackParams(),
+        *,
+        reference_uv: ArrayLike | None = None,
+    ) -> None:
+        if not isinstance(pad, PadSpec):
+            raise ValueError(f"pad must be a PadSpec, got {type(pad).__name__}")
+        self.pad = pad
+        self.params = params
+        self.reference_uv = None if reference_uv is None else _as_corners(
+            reference_uv, "reference_uv"
+        )
+        self.stats = TrackerStats()
+        self._buffer: deque[_Buffered] = deque(maxlen=params.buffer_frames)
+        self._status = SEARCHING
+        self._reason = "waiting for a detection"
+        self._box: NDArray[np.float64] | None = None
+        self._corners: NDArray[np.float64] | None = None
+        self._detection_seq: int | None = None
+        self._area_ratio = float("nan")
+        self._rate_rad = 0.0  # last measured in-plane rotation per frame
+
+    @property
+    def status(self) -> str:
+        """Current state: ``searching``, ``tracking`` or ``lost``."""
+        return self._status
+
+    @property
+    def buffered_seqs(self) -> list[int]:
+        """Seqs of the frames held for catch-up, oldest first."""
+        return [b.seq for b in self._buffer]
+
+    def reset(self, reason: str = "reset") -> None:
+        """Drop the track and the buffer."""
+        self._buffer.clear()
+        self._drop_track(reason, SEARCHING)
+
+    def on_frame(self, seq: int, stamp_ns: int, image: ArrayLike) -> TrackResult:
+        """Track into a new camera frame.
+
+        Parameters
+        ----------
+        seq : int
+            Frame number; must increase (a smaller one means the stream
+            restarted: the buffer and track are dropped).
+        stamp_ns : int
+            Capture time of the frame.
+        image : array_like, (H, W) uint8 grey or (H, W, 3) uint8 BGR
+
+        Returns
+        -------
+        TrackResult
+        """
+        gray = _as_gray(image)
+        seq, stamp_ns = int(seq), int(stamp_ns)
+        if self._buffer and (seq <= self._buffer[-1].seq
+                             or gray.shape != self._buffer[-1].frame.shape):  # fmt: skip
+            self.reset("frame stream restarted")
+        frame = build_frame(gray, self.params.flow)
+        prev = self._buffer[-1] if self._buffer else None
+        self._buffer.append(_Buffered(seq, stamp_ns, frame))
+        self.stats.frames += 1
+        if self._status == LOST:
+            self._drop_track(f"searching after loss ({self._reason})", SEARCHING)
+        if self._status == TRACKING and prev is not None:
+            self._advance(prev.frame, frame)
+        return self._result(seq, stamp_ns)
+
+    def on_detection(self, detection: DetectionLike, frame_seq: int) -> TrackResult | None:
+        """Start a track from a detection computed on buffered frame ``frame_seq``.
+
+        The detection's corners initialise the track on that frame, which is
+        then re-tracked forward to the newest buffered frame (catch-up).
+
+        Parameters
+        ----------
+        detection : Detection-like
+            Has ``corners_uv`` (12, 2) in label order, pixels of frame
+            ``frame_seq``.
+        frame_seq : int
+            The frame the detection was computed on.
+
+        Returns
+        -------
+        TrackResult or None
+            The result on the newest frame, or None when the detection was
+            ignored: its frame is no longer (or not yet) buffered, or a track
+            is already running (see ``stats``).
+        """
+        raw = getattr(detection, "corners_uv", None)
+        if raw is None:
+            raise ValueError("detection must have corners_uv (12, 2)")
+        corners = _as_corners(raw, "detection.corners_uv")
+        frame_seq = int(frame_seq)
+        if self._status == TRACKING:
+            self.stats.detections_while_tracking += 1
+            return None
+        seqs = self.buffered_seqs
+        if not seqs or frame_seq < seqs[0]:
+            self.stats.detections_stale += 1
+            return None
+        if frame_seq not in seqs:
+            self.stats.detections_unknown_frame += 1
+            return None
+        if self.reference_uv is not None:
+            corners = relabel_consistent(corners, self.reference_uv)
+        self.stats.detections_used += 1
+        self.stats.tracks_started += 1
+        start = seqs.index(frame_seq)
+        self._status, self._reason = TRACKING, ""
+        self._detection_seq = frame_seq
+        self._corners = corners
+        self._box = box_from_corners(corners, self.pad)
+        self._rate_rad = 0.0
+        buffered = list(self._buffer)
+        self._catch_up(buffered[start:])
+        newest = buffered[-1]
+        return self._result(newest.seq, newest.stamp_ns)
+
+    # -- internals ---------------------------------------------------------------
+
+    def _catch_up(self, frames: list[_Buffered]) -> None:
+        """Median Flow through the frames in between, the full step on the newest."""
+        assert self._box is not None and self._corners is not None
+        start_corners = self._corners
+        for prev, nxt in pairwise(frames[:-1]):
+            flow = median_flow(prev.frame, nxt.frame, self._box, self.params.flow)
+            self.stats.catchup_frames += 1
+            if not flow:
+                self._lose(f"median flow: {flow.reason}", "flow")
+                return
+            self._box = flow.box_xywh
+            self._corners = _predict(self._corners, flow.similarity())
+        if len(frames) >= 2:
+            self.stats.catchup_frames += 1
+            # The propagated corners are only good to the flow's rotation bias:
+            # enough to pick the labelling (within 90 deg), not for the residual test.
+            self._advance(frames[-2].frame, frames[-1].frame, catching_up=True)
+            if self._status == TRACKING and self._corners is not None:
+                self._rate_rad = rotation_between(start_corners, self._corners) / (len(frames) - 1)
+
+    def _advance(self, prev: FlowFrame, nxt: FlowFrame, *, catching_up: bool = False) -> None:
+        assert self._box is not None and self._corners is not None
+        step = track_step(
+            prev, nxt, self._box, self._corners, self.pad, self.params,
+            rotation_rad=None if catching_up else self._rate_rad,
+            check_residual=not catching_up,
+        )  # fmt: skip
+        if not step:
+            kind = {"median flow": "flow", "area check": "check"}.get(
+                step.reason.split(":", 1)[0], "corners"
+            )
+            self._lose(step.reason, kind)
+            return
+        assert step.corners_uv is not None
+        if not catching_up:
+            self._rate_rad = rotation_between(self._corners, step.corners_uv)
+        self._box, self._corners = step.bbox_uv, step.corners_uv
+        self._area_ratio = step.area_ratio
+
+    def _lose(self, reason: str, kind: str) -> None:
+        self.stats.tracks_lost += 1
+        if kind == "flow":
+            self.stats.lost_by_flow += 1
+        elif kind == "check":
+            self.stats.lost_by_check += 1
+        else:
+            self.stats.lost_by_corners += 1
+        self._status, self._reason = LOST, reason
+        self._corners, self._area_ratio = None, float("nan")  # the box stays: where it was lost
+
+    def _drop_track(self, reason: str, status: str) -> None:
+        self._status, self._reason = status, reason
+        self._box, self._corners, self._detection_seq = None, None, None
+        self._rate_rad = 0.0
+        self._area_ratio = float("nan")
+
+    def _result(self, seq: int, stamp_ns: int) -> TrackResult:
+        tracking = self._status == TRACKING
+        if tracking:
+            self.stats.tracked_frames += 1
+        return TrackResult(
+            self._status,
+            self._reason,
+            None if self._box is None else self._box.copy(),
+            None if not tracking or self._corners is None else self._corners.copy(),
+            seq,
+            stamp_ns,
+            self._detection_seq,
+            self._area_ratio,
+        )
+
+
+def _as_gray(image: ArrayLike) -> NDArray[np.uint8]:
+    img = np.asarray(image)
+    if img.dtype != np.uint8 or not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
+        raise ValueError(
+            f"image must be (H, W) uint8 grey or (H, W, 3) uint8 BGR, got {img.shape} {img.dtype}"
+        )
+    if img.ndim == 2:
+        return img
+    return np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)

@@ -1,0 +1,29 @@
+"""Detector + tracker over the real mat frames of datasets/heliport-landing, in order."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from services.bench.track import track_real_frames
+
+DATASET = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "heliport-landing"
+
+
+@pytest.mark.skipif(not (DATASET / "labels.csv").exists(), reason="dataset not present")
+def test_real_frames_tracked_fraction_and_handbacks_are_reported():
+    report = track_real_frames(str(DATASET), profile="mat")
+    statuses = report.pop("statuses")
+    report.pop("reasons")
+    print(f"real frames: {report}")
+    assert report["frames"] == len(statuses) == 100
+    assert set(statuses) <= {"searching", "tracking", "lost"}
+    # Sane bounds only: the detector starts tracks, the tracker follows some
+    # frames, and never tracks a pad on frames where there is none.
+    assert report["detections"] >= 1
+    assert 0.0 < report["tracked_pad_fraction"] <= 1.0
+    assert report["tracked_none_frames"] == 0
+    handbacks = report["handbacks"]
+    assert handbacks["total"] == handbacks["check"] + handbacks["flow"] + handbacks["corners"]
+    assert handbacks["total"] <= report["detections"]
