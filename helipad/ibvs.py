@@ -257,7 +257,9 @@ class IbvsParams:
 
     def __post_init__(self) -> None:
         if self.interaction not in ("current", "desired", "mean"):
-            raise ValueError(f"interaction must be current, desired or mean, got {self.interaction!r}")
+            raise ValueError(
+                f"interaction must be current, desired or mean, got {self.interaction!r}"
+            )
         if len(self.max_velocity) != 4 or min(self.max_velocity) <= 0:
             raise ValueError("max_velocity must be 4 positive bounds")
         if self.integral_gain < 0 or self.integral_window <= 0:

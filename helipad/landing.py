@@ -129,8 +129,9 @@ class LandingParams:
             raise ValueError("need 0 < land_error < descent_error_gate")
         if not 0 < self.land_altitude_m < self.blind_altitude_m:
             raise ValueError("need 0 < land_altitude_m < blind_altitude_m")
-        positive = (self.dwell_s, self.error_filter_s, self.descent_speed_mps, self.blind_timeout_s,
-                    self.search_climb_mps, self.abort_climb_mps, self.altitude_timeout_s)  # fmt: skip
+        positive = (self.dwell_s, self.error_filter_s, self.descent_speed_mps,
+                    self.blind_timeout_s, self.search_climb_mps, self.abort_climb_mps,
+                    self.altitude_timeout_s)  # fmt: skip
         if min(positive) <= 0 or self.search_hold_s < 0 or self.abort_climb_s < 0:
             raise ValueError("durations and speeds must be positive")
         if not 0 <= self.view_margin[0] < self.view_margin[1]:
@@ -221,7 +222,7 @@ class LandingController:
 
     def step(self, stamp_ns: int, points_xy: ArrayLike | None) -> Decision:
         """One track message: the 12 normalised features (label order) or ``None``."""
-        m, p = self._m, self.params
+        m = self._m
         stamp_ns = int(stamp_ns)
         if m.since_ns is None:
             m.since_ns = stamp_ns
@@ -229,7 +230,9 @@ class LandingController:
             return Decision("landed", _ZERO.copy(), reason="land issued")
         pts = None if points_xy is None else np.asarray(points_xy, dtype=np.float64)
         if pts is not None and pts.shape != self.reference.xy.shape:
-            raise ValueError(f"points_xy must have shape {self.reference.xy.shape}, got {pts.shape}")
+            raise ValueError(
+                f"points_xy must have shape {self.reference.xy.shape}, got {pts.shape}"
+            )
         z = self._altitude(stamp_ns)
         if z is None:
             return Decision(m.phase, _ZERO.copy(), reason="no fresh altitude: holding")

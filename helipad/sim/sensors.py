@@ -54,7 +54,8 @@ class SampledSensor:
         """The reading at ``stamp_ns`` if one is due, else ``None``."""
         if self._next_ns is not None and stamp_ns < self._next_ns:
             return None
-        self._next_ns = (stamp_ns if self._next_ns is None else self._next_ns) + self.params.period_ns
+        base_ns = stamp_ns if self._next_ns is None else self._next_ns
+        self._next_ns = base_ns + self.params.period_ns
         t = np.asarray(truth, dtype=np.float64)
         noise = self._rng.normal(0.0, self.params.noise_sigma, size=t.shape)
         return t + self.params.bias + noise

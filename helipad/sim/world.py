@@ -7,7 +7,7 @@ roll or pitch. Time is the simulation's, advanced by ``advance(dt_s)``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,7 +31,7 @@ class PadMotion:
         Turn rate (CCW positive).
     """
 
-    start: PadPose = PadPose()
+    start: PadPose = field(default_factory=PadPose)
     velocity_mps: tuple[float, float] = (0.0, 0.0)
     yaw_rate_radps: float = 0.0
 

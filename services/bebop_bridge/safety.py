@@ -1,0 +1,183 @@
+"""The bridge's safety gate: what velocity the vehicle may fly right now, whatever the backend.
+
+Rules (issue 6), applied in this order every time the bridge is about to send a PCMD:
+
+* no accepted velocity command for ``watchdog_s`` of WALL time -> hover (PCMD flag 0);
+* the IBVS liveliness token gone (when ``require_ibvs``) -> hover;
+* a ``cmd/hover`` -> hover until the next velocity command computed from a newer frame;
+* every accepted command is clamped to the configured limits (horizontal speed as a
+  vector, so the direction is kept; vz and yaw rate on their own);
+* a malformed command is dropped, never obeyed. The decoder already rejects NaN,
+  wrong types and wrong versions; here a command from an older frame than the last
+  obeyed one (out of order) or absurdly beyond the limits (a unit mistake, not a
+  request to be clamped) is rejected and counted.
+
+Wall time is the one clock the safety gate uses (DESIGN section 2: "only the bridge's
+safety watchdog uses wall time"); it is passed in as ``now_s`` so tests drive it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from schemas import VelocityCommand
+
+HOVER_NO_COMMAND = "no velocity command yet"
+HOVER_WATCHDOG = "watchdog: no velocity command"
+HOVER_IBVS_GONE = "ibvs liveliness token gone"
+HOVER_REQUESTED = "hover requested"
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Limits of the safety gate.
+
+    Attributes
+    ----------
+    max_speed_xy_mps : float
+        Bound on the horizontal body speed (vector norm).
+    max_vz_mps : float
+        Bound on |vz|.
+    max_yaw_rate_radps : float
+        Bound on |yaw rate|.
+    watchdog_s : float
+        Longest wall-time gap between two velocity commands before hovering (300 ms).
+    reject_factor : float
+        A command beyond ``reject_factor`` times a limit is malformed (rejected, not
+        clamped): 10 m/s asked of a 1 m/s limit is a unit error, not a request.
+    require_ibvs : bool
+        Hover while the ibvs service's liveliness token is absent.
+    """
+
+    max_speed_xy_mps: float = 1.0
+    max_vz_mps: float = 0.5
+    max_yaw_rate_radps: float = 0.8
+    watchdog_s: float = 0.3
+    reject_factor: float = 10.0
+    require_ibvs: bool = True
+
+    def __post_init__(self) -> None:
+        values = (self.max_speed_xy_mps, self.max_vz_mps, self.max_yaw_rate_radps,
+                  self.watchdog_s)  # fmt: skip
+        if not all(math.isfinite(v) and v > 0 for v in values):
+            raise ValueError(f"limits: speeds, yaw rate and watchdog_s must be > 0, got {values}")
+        if not self.reject_factor >= 1:
+            raise ValueError(f"reject_factor: must be >= 1, got {self.reject_factor}")
+
+
+@dataclass
+class SafetyCounters:
+    """What the gate did (reported in the bridge's stats)."""
+
+    accepted: int = 0
+    clamped: int = 0
+    rejected: int = 0
+    watchdog_trips: int = 0
+    ibvs_lost: int = 0
+    hover_requests: int = 0
+    reasons: dict[str, int] = field(default_factory=dict)
+
+
+class SafetyGate:
+    """Holds the last obeyed velocity command and decides hover vs. fly.
+
+    Parameters
+    ----------
+    limits : SafetyLimits
+    """
+
+    def __init__(self, limits: SafetyLimits = SafetyLimits()) -> None:
+        self.limits = limits
+        self.counters = SafetyCounters()
+        self._v: NDArray[np.float64] | None = None
+        self._v_at_s: float | None = None
+        self._last_seq: int | None = None
+        self._last_stamp_ns: int | None = None
+        self._ibvs_alive = not limits.require_ibvs
+        self._hover_requested = False
+        self._tripped = False
+        self.hover_reason: str = HOVER_NO_COMMAND
+
+    def on_velocity(self, cmd: VelocityCommand, now_s: float) -> NDArray[np.float64] | None:
+        """Accept (and clamp) or reject one command; returns the clamped (4,) or None."""
+        v = np.array([cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps])
+        reason = self._malformed(cmd, v)
+        if reason:
+            self.counters.rejected += 1
+            self.counters.reasons[reason] = self.counters.reasons.get(reason, 0) + 1
+            return None
+        clamped = self.clamp(v)
+        if not np.array_equal(clamped, v):
+            self.counters.clamped += 1
+        self.counters.accepted += 1
+        self._v, self._v_at_s = clamped, float(now_s)
+        self._last_seq, self._last_stamp_ns = cmd.seq, cmd.stamp_ns
+        self._hover_requested = False
+        self._tripped = False
+        return clamped
+
+    def on_ibvs_alive(self, alive: bool) -> None:
+        """The ibvs liveliness token appeared (True) or vanished (False)."""
+        if self._ibvs_alive and not alive:
+            self.counters.ibvs_lost += 1
+        self._ibvs_alive = bool(alive) or not self.limits.require_ibvs
+        if not alive:
+            self._v = None  # a command from a dead controller is never resumed
+
+    def on_hover(self) -> None:
+        """An explicit hover request: drop the current command."""
+        self.counters.hover_requests += 1
+        self._hover_requested = True
+        self._v = None
+
+    def reset(self) -> None:
+        """Forget the current command (take-off, landing)."""
+        self._v, self._v_at_s = None, None
+        self._last_seq = self._last_stamp_ns = None
+
+    def command(self, now_s: float) -> NDArray[np.float64] | None:
+        """The velocity to fly now, or None to hover (``hover_reason`` says why)."""
+        if not self._ibvs_alive:
+            self.hover_reason = HOVER_IBVS_GONE
+            return None
+        if self._hover_requested:
+            self.hover_reason = HOVER_REQUESTED
+            return None
+        if self._v is None or self._v_at_s is None:
+            self.hover_reason = HOVER_NO_COMMAND
+            return None
+        if now_s - self._v_at_s > self.limits.watchdog_s:
+            if not self._tripped:
+                self.counters.watchdog_trips += 1
+                self._tripped = True
+            self.hover_reason = HOVER_WATCHDOG
+            return None
+        self.hover_reason = ""
+        return self._v.copy()
+
+    def clamp(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``v`` (4,) within the limits: horizontal speed scaled as a vector, the rest clipped."""
+        lim = self.limits
+        out = np.asarray(v, dtype=np.float64).copy()
+        speed = float(np.hypot(out[0], out[1]))
+        if speed > lim.max_speed_xy_mps:
+            out[:2] *= lim.max_speed_xy_mps / speed
+        out[2] = float(np.clip(out[2], -lim.max_vz_mps, lim.max_vz_mps))
+        out[3] = float(np.clip(out[3], -lim.max_yaw_rate_radps, lim.max_yaw_rate_radps))
+        return out
+
+    def _malformed(self, cmd: VelocityCommand, v: NDArray[np.float64]) -> str:
+        lim = self.limits
+        if not np.all(np.isfinite(v)):
+            return "not finite"
+        k = lim.reject_factor
+        if (float(np.hypot(v[0], v[1])) > k * lim.max_speed_xy_mps or abs(v[2]) > k * lim.max_vz_mps
+                or abs(v[3]) > k * lim.max_yaw_rate_radps):  # fmt: skip
+            return "far beyond the limits"
+        if self._last_stamp_ns is not None and cmd.stamp_ns < self._last_stamp_ns:
+            return "older than the last obeyed command"
+        return ""

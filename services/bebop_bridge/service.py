@@ -1,0 +1,285 @@
+"""The bridge service: owns the vehicle, publishes its sensors, obeys commands safely.
+
+Publishes ``camera/image`` (every frame the backend delivers, 30 Hz), ``camera/info``
+(at start and every second), ``altitude`` (5 Hz), ``state`` (on change and twice a
+second) and, with the sim backend, ``sim/truth`` (one per frame). Obeys
+``cmd/velocity`` through ``helipad.pcmd.VelocityLoop`` (velocity -> PCMD at 20 Hz) behind
+the ``SafetyGate`` (watchdog, ibvs liveliness, clamping, malformed commands dropped),
+and ``cmd/takeoff``, ``cmd/land``, ``cmd/hover``.
+
+Latency: for every accepted velocity command the bridge records
+``backend.clock_ns() - cmd.stamp_ns`` (frame capture -> command received here, on the
+backend's clock). The summary (p50/p95/p99) is logged at exit and, with
+``--stats-file``, written there as JSON (``helipad up`` and ``helipad bench e2e`` read it).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from helipad.pcmd import HOVER, VelocityLoop
+from schemas import (
+    Altitude,
+    CameraImage,
+    CameraInfo,
+    HoverCommand,
+    LandCommand,
+    SimTruth,
+    TakeoffCommand,
+    VehicleState,
+    VelocityCommand,
+)
+from services.bebop_bridge.backend import Backend, Telemetry
+from services.bebop_bridge.safety import SafetyGate, SafetyLimits
+from services.common.node import Node
+from services.common.settings import ServiceSettings
+
+SERVICE = "bebop_bridge"
+AIRBORNE = ("hovering", "flying")
+#: Most latency samples kept (about an hour of commands at 30 Hz).
+MAX_LATENCY_SAMPLES = 120_000
+
+
+@dataclass(frozen=True)
+class BridgeSettings(ServiceSettings):
+    """Settings of the bridge.
+
+    Attributes
+    ----------
+    backend : str
+        ``sim`` (default) or ``bebop``.
+    scenario, seed : str, int
+        The simulated trial (sim backend).
+    pad : str
+        Pad profile name or YAML file drawn by the simulator.
+    fps : float
+        Camera rate of the simulator.
+    color : bool
+        Simulated frames in BGR instead of grey.
+    pcmd_hz : float
+        Rate at which PCMDs are sent (the Bebop's 20 Hz).
+    watchdog_s, max_speed_xy_mps, max_vz_mps, max_yaw_rate_radps, require_ibvs
+        The safety gate (``SafetyLimits``).
+    stats_file : str
+        Where to write the JSON summary at exit (empty: nowhere).
+    """
+
+    backend: str = "sim"
+    scenario: str = "static"
+    seed: int = 0
+    pad: str = "paper"
+    fps: float = 30.0
+    color: bool = False
+    pcmd_hz: float = 20.0
+    watchdog_s: float = 0.3
+    max_speed_xy_mps: float = 1.0
+    max_vz_mps: float = 0.5
+    max_yaw_rate_radps: float = 0.8
+    require_ibvs: bool = True
+    stats_file: str = ""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.backend not in ("sim", "bebop"):
+            raise ValueError(f"backend: must be sim or bebop, got {self.backend!r}")
+        if not 1 <= self.pcmd_hz <= 100:
+            raise ValueError(f"pcmd_hz: must be in [1, 100], got {self.pcmd_hz}")
+        self.limits()  # validates the safety values
+
+    def limits(self) -> SafetyLimits:
+        return SafetyLimits(self.max_speed_xy_mps, self.max_vz_mps, self.max_yaw_rate_radps,
+                            self.watchdog_s, require_ibvs=self.require_ibvs)  # fmt: skip
+
+
+def latency_summary(samples_ms: list[float]) -> dict[str, float | int | None]:
+    """p50/p95/p99 (milliseconds) and the count of ``samples_ms``; None when empty."""
+    if not samples_ms:
+        return {"p50": None, "p95": None, "p99": None, "n": 0}
+    p50, p95, p99 = np.percentile(np.asarray(samples_ms), [50, 95, 99])
+    return {"p50": round(float(p50), 3), "p95": round(float(p95), 3),
+            "p99": round(float(p99), 3), "n": len(samples_ms)}  # fmt: skip
+
+
+def make_backend(settings: BridgeSettings) -> Backend:
+    """The backend ``settings.backend`` names.
+
+    Raises
+    ------
+    ValueError
+        For ``bebop`` until the ARSDK3 adapter exists, or a bad scenario/pad.
+    """
+    if settings.backend == "sim":
+        from services.bebop_bridge.sim import SimBackend
+        from services.padfile import load_pad
+
+        return SimBackend(load_pad(settings.pad), settings.scenario, settings.seed,
+                          fps=settings.fps, color=settings.color)  # fmt: skip
+    try:
+        adapter = importlib.import_module("services.bebop_bridge.bebop")
+    except ImportError:
+        raise ValueError(
+            "backend: the bebop backend adapter (services/bebop_bridge/bebop.py) is not built "
+            "yet; use --backend sim"
+        ) from None
+    backend: Backend = adapter.BebopBackend(settings)
+    return backend
+
+
+class Bridge:
+    """The bridge's loop over one node and one backend (tested with the in-memory node)."""
+
+    def __init__(self, node: Node, settings: BridgeSettings, backend: Backend) -> None:
+        self.node, self.settings, self.backend = node, settings, backend
+        self.gate = SafetyGate(settings.limits())
+        self.loop = VelocityLoop()
+        self.latency_ms: list[float] = []
+        self.frames_published = 0
+        self.flying_state = "unknown"
+        self._speed_b: NDArray[np.float64] | None = None
+        self._ibvs_changed = False
+        self._pub_image = node.publisher("camera/image", CameraImage)
+        self._pub_info = node.publisher("camera/info", CameraInfo)
+        self._pub_alt = node.publisher("altitude", Altitude)
+        self._pub_state = node.publisher("state", VehicleState)
+        self._pub_truth = node.publisher("sim/truth", SimTruth)
+        self._sub_vel = node.subscribe("cmd/velocity", VelocityCommand, depth=8)
+        self._sub_land = node.subscribe("cmd/land", LandCommand, depth=8)
+        self._sub_takeoff = node.subscribe("cmd/takeoff", TakeoffCommand, depth=8)
+        self._sub_hover = node.subscribe("cmd/hover", HoverCommand, depth=8)
+        self._ibvs = node.watch_alive("ibvs")
+
+    def run(self) -> None:
+        """Start the backend, loop until the node stops, stop the backend, write the stats."""
+        period_s = 1.0 / self.settings.pcmd_hz
+        self.backend.start()
+        try:
+            now = self.node.now_s()
+            next_pcmd = now
+            next_state = now
+            next_info = now
+            last_state = ""
+            while self.node.ok():
+                now = self.node.now_s()
+                self._commands(now)
+                telemetry = self.backend.poll()
+                self._publish(telemetry)
+                if now >= next_pcmd:
+                    self._send_pcmd(now, period_s)
+                    next_pcmd = max(next_pcmd + period_s, now)
+                if telemetry.flying_state != last_state or now >= next_state:
+                    self._pub_state.put(self._state(telemetry))
+                    last_state = telemetry.flying_state
+                    next_state = now + 0.5
+                if now >= next_info:
+                    stamp = self.backend.clock_ns()
+                    self._pub_info.put(CameraInfo.from_intrinsics(
+                        self.backend.camera, stamp, self.backend.camera_id))  # fmt: skip
+                    next_info = now + 1.0
+                wait_s = min(next_pcmd - now, self._next_frame_in_s(), 0.05)
+                self.node.wait(max(0.0, wait_s))
+        finally:
+            self.backend.stop()
+            self._finish()
+
+    # -- inputs ------------------------------------------------------------------------
+
+    def _commands(self, now_s: float) -> None:
+        self.gate.on_ibvs_alive(self._ibvs.alive)
+        for _ in self._sub_takeoff.drain():
+            self.node.log.info("take-off")
+            self.gate.reset()
+            self.loop.reset()
+            self.backend.takeoff()
+        for land in self._sub_land.drain():
+            self.node.log.info("land: %s", land.reason)
+            self.gate.reset()
+            self.loop.reset()
+            self.backend.land()
+        for hover in self._sub_hover.drain():
+            self.node.log.info("hover: %s", hover.reason)
+            self.gate.on_hover()
+            self.loop.reset()
+        for cmd in self._sub_vel.drain():
+            if self.gate.on_velocity(cmd, now_s) is None:
+                self.node.log.warning("velocity command dropped (seq %d): %s", cmd.seq,
+                                      self._last_reject())  # fmt: skip
+                continue
+            if len(self.latency_ms) < MAX_LATENCY_SAMPLES:
+                self.latency_ms.append((self.backend.clock_ns() - cmd.stamp_ns) * 1e-6)
+
+    def _last_reject(self) -> str:
+        reasons = self.gate.counters.reasons
+        return ", ".join(f"{k} x{v}" for k, v in sorted(reasons.items()))
+
+    def _send_pcmd(self, now_s: float, period_s: float) -> None:
+        if self.flying_state not in AIRBORNE:
+            return
+        v = self.gate.command(now_s)
+        if v is None:
+            self.loop.reset()
+            self.backend.send_pcmd(HOVER)
+            return
+        self.backend.send_pcmd(self.loop.update(v, self._speed_b, period_s))
+
+    # -- outputs -----------------------------------------------------------------------
+
+    def _publish(self, tel: Telemetry) -> None:
+        self.flying_state = tel.flying_state
+        if tel.speed_body_mps is not None:
+            self._speed_b = tel.speed_body_mps
+        for alt in tel.altitudes:
+            self._pub_alt.put(Altitude(alt.stamp_ns, alt.seq, alt.z_m, alt.source))
+        for frame in tel.frames:
+            self._pub_image.put(CameraImage.from_array(frame.image, frame.stamp_ns, frame.seq))
+            self.frames_published += 1
+        for truth in tel.truth:
+            self._pub_truth.put(truth)
+
+    def _state(self, tel: Telemetry) -> VehicleState:
+        return VehicleState(self.backend.clock_ns(), tel.flying_state, tel.battery_pct,
+                            self.backend.name, tel.connected)  # fmt: skip
+
+    def _next_frame_in_s(self) -> float:
+        due = getattr(self.backend, "next_frame_in_s", None)
+        return float(due()) if callable(due) else 0.01
+
+    def stats(self) -> dict[str, Any]:
+        """The bridge's summary: latency, frames, what the safety gate did, bad input."""
+        c = self.gate.counters
+        undecodable = {k: v.undecodable for k, v in self.node.counters().items() if v.undecodable}
+        return {
+            "latency_ms": latency_summary(self.latency_ms),
+            "frames_published": self.frames_published,
+            "frames_skipped": int(getattr(self.backend, "frames_skipped", 0)),
+            "commands_accepted": c.accepted,
+            "commands_clamped": c.clamped,
+            "commands_rejected": c.rejected,
+            "watchdog_trips": c.watchdog_trips,
+            "ibvs_lost": c.ibvs_lost,
+            "hover_requests": c.hover_requests,
+            "undecodable": undecodable,
+            "flying_state": self.flying_state,
+        }
+
+    def _finish(self) -> None:
+        stats = self.stats()
+        self.node.log.info("bridge summary: %s", json.dumps(stats, sort_keys=True))
+        if self.settings.stats_file:
+            path = Path(self.settings.stats_file)
+            tmp = path.with_suffix(path.suffix + ".tmp")
+            tmp.write_text(json.dumps(stats, sort_keys=True, allow_nan=False), encoding="utf-8")
+            tmp.replace(path)  # atomic: a reader never sees half a file
+
+
+def run(node: Node, settings: BridgeSettings) -> None:
+    """The service logic: build the backend and run the bridge until stopped."""
+    Bridge(node, settings, make_backend(settings)).run()
+
+

@@ -1,0 +1,218 @@
+"""The ``sim`` backend: the simulated world (``helipad.sim``) flown in wall-clock time.
+
+The world (dynamics, wind, a possibly moving pad) integrates at 240 Hz up to the
+current wall time at every ``poll``; the camera renders at ``fps`` (856x480 Bebop
+intrinsics) and the altitude and speed sensors report at 5 Hz, each stamped with
+the instant it stands for. If rendering falls behind, frames whose instant has
+passed are skipped (counted in ``frames_skipped``), never queued: a real camera does
+not wait either.
+
+Clock: ``clock_ns()`` is a sim clock anchored at ``start()`` on the wall clock
+(``time.time_ns()`` then) and advanced by ``time.monotonic_ns()``, so every stamp is
+a plausible epoch time and the bridge's latency ``clock_ns() - cmd.stamp_ns`` is
+measured on the same clock as the frame stamps.
+
+The trial (start pose, pad motion, wind, sensor errors, image conditions) is drawn
+by ``helipad.sim.scenarios.sample_trial`` from the scenario and the seed. The drone
+starts landed under the trial's start position; the take-off climbs to the trial's
+start altitude (standing for the operator flying it up to where the trial begins).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+
+from helipad.camera import BEBOP2, CameraIntrinsics
+from helipad.pad import PadSpec
+from helipad.pcmd import Pcmd
+from helipad.render import make_background, render_view
+from helipad.sim.dynamics import DroneParams, DroneState
+from helipad.sim.scenarios import get_scenario, sample_trial
+from helipad.sim.sensors import AltitudeSensor, SpeedSensor
+from helipad.sim.world import Truth, World
+from schemas import SimTruth
+from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry
+
+PHYSICS_HZ = 240
+#: Take-off climb rate of the simulated drone (the Bebop climbs at about its max vertical speed).
+TAKEOFF_SPEED_MPS = 1.0
+
+
+class SimBackend:
+    """The simulator behind the ``Backend`` interface.
+
+    Parameters
+    ----------
+    pad : PadSpec
+        The pad profile drawn in the world.
+    scenario : str
+        Name in ``helipad.sim.scenarios.SCENARIOS``.
+    seed : int
+        Trial seed.
+    fps : float
+        Camera rate (30).
+    camera : CameraIntrinsics
+        Intrinsics of the simulated camera.
+    color : bool
+        Render BGR frames instead of grey.
+    """
+
+    name = "sim"
+    camera_id = "sim"
+
+    def __init__(
+        self,
+        pad: PadSpec,
+        scenario: str = "static",
+        seed: int = 0,
+        *,
+        fps: float = 30.0,
+        camera: CameraIntrinsics = BEBOP2,
+        color: bool = False,
+        monotonic_ns: Callable[[], int] = time.monotonic_ns,
+        epoch_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
+        if not 1 <= fps <= 120:
+            raise ValueError(f"fps: must be in [1, 120], got {fps}")
+        self.pad = pad
+        self.camera = camera
+        self.color = color
+        self._monotonic_ns = monotonic_ns
+        self._epoch_ns = epoch_ns
+        self.setup = sample_trial(get_scenario(scenario), seed, pad, camera)
+        self.frame_period_s = 1.0 / fps
+        self.frames_rendered = 0
+        self.frames_skipped = 0
+        self._world: World | None = None
+        self._anchor_ns = 0
+        self._mono0_ns = 0
+        self._next_frame_s = 0.0
+        self._frame_seq = 0
+        self._alt_seq = 0
+
+    # -- Backend ----------------------------------------------------------------------
+
+    def start(self) -> None:
+        st = self.setup.start
+        drone_params = replace(DroneParams(), takeoff_altitude_m=float(st.z_m),
+                               takeoff_speed_mps=TAKEOFF_SPEED_MPS)  # fmt: skip
+        gear = drone_params.gear_height_m
+        state = DroneState(np.array([st.x_m, st.y_m, gear]), yaw_rad=float(st.yaw_rad),
+                           flying_state="landed")  # fmt: skip
+        self._world = World(state, self.setup.pad, self.setup.wind,
+                            np.random.default_rng([self.setup.seed, 0x3D]),
+                            drone_params=drone_params)  # fmt: skip
+        pad0 = self.setup.pad.start
+        self._background = make_background(
+            self.camera, np.random.default_rng(self.setup.background_seed),
+            keep_clear=((pad0.x_m, pad0.y_m, 1.5 * self.pad.ring_outer_radius_m),),
+        )
+        self._frame_rng = np.random.default_rng([self.setup.seed, self.setup.frame_seed])
+        self._altimeter = AltitudeSensor(np.random.default_rng([self.setup.seed, 0xA1]),
+                                         self.setup.altitude)  # fmt: skip
+        self._speedo = SpeedSensor(np.random.default_rng([self.setup.seed, 0x5E]))
+        self._anchor_ns = self._epoch_ns()
+        self._mono0_ns = self._monotonic_ns()
+        self._next_frame_s = 0.0
+
+    def stop(self) -> None:
+        self._world = None
+
+    def clock_ns(self) -> int:
+        return self._anchor_ns + (self._monotonic_ns() - self._mono0_ns)
+
+    def sim_time_s(self) -> float:
+        """Seconds of world time so far."""
+        return 0.0 if self._world is None else self._world.t_s
+
+    def next_frame_in_s(self) -> float:
+        """Wall seconds until the next frame is due (<= 0: due now)."""
+        now_s = (self._monotonic_ns() - self._mono0_ns) * 1e-9
+        return self._next_frame_s - now_s
+
+    def poll(self) -> Telemetry:
+        world = self._require_world()
+        now_s = (self._monotonic_ns() - self._mono0_ns) * 1e-9
+        out = Telemetry(connected=True)
+        due: list[tuple[float, Truth]] = []
+        while self._next_frame_s <= now_s:
+            self._advance_to(self._next_frame_s)
+            t_ns = self._anchor_ns + round(self._next_frame_s * 1e9)
+            self._sense(t_ns, out)
+            due.append((self._next_frame_s, world.truth()))
+            self._next_frame_s += self.frame_period_s
+        self._advance_to(now_s)
+        if due:
+            # Only the newest due instant is rendered: older ones are already late.
+            self.frames_skipped += len(due) - 1
+            t_s, truth = due[-1]
+            out.frames.append(self._render(t_s, truth))
+            out.truth.append(self._truth_msg(t_s, truth))
+        drone = world.drone.state
+        out.flying_state = drone.flying_state
+        out.battery_pct = max(0.0, 100.0 - 0.05 * world.t_s)
+        return out
+
+    def send_pcmd(self, pcmd: Pcmd) -> None:
+        self._require_world().drone.command(pcmd)
+
+    def takeoff(self) -> None:
+        self._require_world().drone.takeoff()
+
+    def land(self) -> None:
+        self._require_world().drone.land()
+
+    def emergency(self) -> None:
+        # The simulated drone has no motors to cut: it drops where it is.
+        world = self._require_world()
+        world.drone.state.position_m[2] = world.drone.params.gear_height_m
+        world.drone.land()
+        world.drone.step(1e-3)
+
+    # -- internals ---------------------------------------------------------------------
+
+    def _require_world(self) -> World:
+        if self._world is None:
+            raise RuntimeError("the sim backend is not started")
+        return self._world
+
+    def _advance_to(self, t_s: float) -> None:
+        world = self._require_world()
+        dt = 1.0 / PHYSICS_HZ
+        while world.t_s + dt <= t_s + 1e-12:
+            world.advance(dt)
+
+    def _sense(self, stamp_ns: int, out: Telemetry) -> None:
+        world = self._require_world()
+        z = self._altimeter.read(stamp_ns, float(world.drone.state.position_m[2]))
+        if z is not None:
+            out.altitudes.append(AltitudeReading(self._alt_seq, stamp_ns, z, "sim"))
+            self._alt_seq += 1
+        speed = self._speedo.read(stamp_ns, world.drone.velocity_body_xy())
+        if speed is not None:
+            out.speed_body_mps = speed
+
+    def _render(self, t_s: float, truth: Truth) -> Frame:
+        result = render_view(self.pad, self.camera, truth.camera, truth.pad, self._frame_rng,
+                             self.setup.conditions, background=self._background,
+                             color=self.color)  # fmt: skip
+        seq = self._frame_seq
+        self._frame_seq += 1
+        self.frames_rendered += 1
+        return Frame(seq, self._anchor_ns + round(t_s * 1e9), result.image)
+
+    def _truth_msg(self, t_s: float, truth: Truth) -> SimTruth:
+        st = self._require_world().drone.state
+        v = truth.drone_velocity_mps
+        return SimTruth(
+            stamp_ns=self._anchor_ns + round(t_s * 1e9), seq=self._frame_seq - 1,
+            drone_x_m=truth.camera.x_m, drone_y_m=truth.camera.y_m, drone_z_m=truth.camera.z_m,
+            drone_roll_rad=st.roll_rad, drone_pitch_rad=st.pitch_rad,
+            drone_yaw_rad=truth.camera.yaw_rad,
+            drone_vx_mps=float(v[0]), drone_vy_mps=float(v[1]), drone_vz_mps=float(v[2]),
+            pad_x_m=truth.pad.x_m, pad_y_m=truth.pad.y_m, pad_yaw_rad=truth.pad.yaw_rad,
+        )

@@ -1,0 +1,133 @@
+"""The detector service: one ``detection`` (found or not) per search frame.
+
+Consumes ``camera/search`` (JPEG frames the tracker sends while searching, latest value
+only: the detector is the slow part, an older frame is never worth finishing) or, with
+``--source image``, raw ``camera/image`` frames. Runs ``helipad.detect.detect`` with the
+pad profile (paper sections 2-3) and publishes ``detection`` stamped with the frame's
+``seq``/``stamp_ns``, coordinates mapped back to full-frame pixels.
+
+A JPEG that does not decode is counted and logged, and nothing is published for it
+(it is not a frame the detector saw).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from helipad.detect import Detection as PadDetection
+from helipad.detect import DetectParams, detect
+from helipad.pad import PadSpec
+from schemas import CameraImage, Detection, SearchFrame
+from schemas.messages import corners_from_array
+from services.common.node import Node
+from services.common.settings import ServiceSettings
+
+SERVICE = "detector"
+SOURCES = ("search", "image")
+
+
+@dataclass(frozen=True)
+class DetectorSettings(ServiceSettings):
+    """Settings of the detector service.
+
+    Attributes
+    ----------
+    pad : str
+        Pad profile name or YAML file (``services.padfile.load_pad``).
+    source : str
+        ``search`` (``camera/search`` JPEGs, default) or ``image`` (raw ``camera/image``).
+    """
+
+    pad: str = "paper"
+    source: str = "search"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.source not in SOURCES:
+            raise ValueError(f"source: must be one of {SOURCES}, got {self.source!r}")
+
+
+def decode_search_frame(msg: SearchFrame) -> NDArray[np.uint8] | None:
+    """The grey image in a search frame, or None when the JPEG does not decode to its size."""
+    image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    if image is None or image.shape != (msg.height_px, msg.width_px):
+        return None
+    return np.asarray(image, dtype=np.uint8)
+
+
+def detection_message(
+    found: PadDetection, stamp_ns: int, seq: int, scale_uv: tuple[float, float], detect_ms: float
+) -> Detection:
+    """The wire form of a detection, pixel coordinates multiplied by ``scale_uv``."""
+    if not found:
+        return Detection.not_found(stamp_ns, seq, detect_ms)
+    s = np.asarray(scale_uv, dtype=np.float64)
+    center = np.asarray(found.center_uv, dtype=np.float64) * s
+    return Detection(
+        stamp_ns=stamp_ns,
+        seq=seq,
+        found=True,
+        center_uv=(float(center[0]), float(center[1])),
+        radius_px=float(found.radius_px) * float(s.mean()),
+        corners_uv=corners_from_array(np.asarray(found.corners_uv) * s),
+        diag_offset=float(found.checks.get("diag_offset", 0.0)),
+        centroid_offset=float(found.checks.get("centroid_offset", 0.0)),
+        area_ratio=float(found.checks.get("area_ratio", 0.0)),
+        half_turn=bool(found.half_turn),
+        detect_ms=detect_ms,
+    )
+
+
+def detect_frame(
+    image: NDArray[np.uint8], pad: PadSpec, params: DetectParams, stamp_ns: int, seq: int,
+    scale_uv: tuple[float, float] = (1.0, 1.0),
+) -> Detection:
+    """Run the detector on one frame and build its message (compute time included)."""
+    t0 = time.perf_counter()  # the compute time is a measurement, not a decision
+    found = detect(image, pad, params)
+    detect_ms = (time.perf_counter() - t0) * 1e3
+    return detection_message(found, stamp_ns, seq, scale_uv, detect_ms)
+
+
+def run(node: Node, settings: DetectorSettings) -> None:
+    """The detector's loop (see the module docstring)."""
+    from services.padfile import load_pad
+
+    pad = load_pad(settings.pad)
+    params = DetectParams()
+    pub = node.publisher("detection", Detection)
+    if settings.source == "search":
+        search = node.subscribe("camera/search", SearchFrame)
+    else:
+        raw = node.subscribe("camera/image", CameraImage)
+    bad_jpeg = 0
+    while node.ok():
+        if settings.source == "search":
+            msg = search.recv(timeout_s=0.5)
+            if msg is None:
+                continue
+            image = decode_search_frame(msg)
+            if image is None:
+                bad_jpeg += 1
+                node.log.warning("search frame %d: JPEG does not decode to %dx%d [%d so far]",
+                                 msg.seq, msg.width_px, msg.height_px, bad_jpeg)  # fmt: skip
+                continue
+            stamp_ns, seq, scale = msg.stamp_ns, msg.seq, msg.scale_to_source
+        else:
+            frame = raw.recv(timeout_s=0.5)
+            if frame is None:
+                continue
+            image, stamp_ns, seq, scale = frame.to_array(), frame.stamp_ns, frame.seq, (1.0, 1.0)
+        try:
+            out = detect_frame(image, pad, params, stamp_ns, seq, scale)
+        except ValueError as exc:
+            node.log.warning("frame %d not examined: %s", seq, exc)
+            continue
+        pub.put(out)
+        if out.found:
+            node.log.info("pad found on frame %d in %.1f ms", seq, out.detect_ms)

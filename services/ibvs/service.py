@@ -1,0 +1,184 @@
+"""The IBVS service: tracks and altitude in, velocity commands and the landing out.
+
+For every ``track`` message: the depth is the newest ``altitude`` stamped at or before the
+track's frame (a short history is kept, so a late track still gets the altitude of its
+own instant), the 12 corners are normalised with ``camera/info``, and
+``helipad.landing.LandingController`` (4-DOF IBVS, paper section 5, plus the landing
+phases) decides. The service publishes ``cmd/velocity`` and ``ibvs/status`` stamped with
+the track's frame, and ``cmd/land`` once when the landing logic says so.
+
+Only message stamps are used, never the wall clock, so a replay behaves like the live
+run. The controller runs only while ``state`` says the vehicle is airborne; a new
+take-off starts a fresh controller.
+"""
+
+from __future__ import annotations
+
+import bisect
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from helipad.camera import CameraIntrinsics
+from helipad.landing import Decision, LandingController
+from helipad.reference import reference_from_pose
+from schemas import (
+    Altitude,
+    CameraInfo,
+    IbvsStatus,
+    LandCommand,
+    Track,
+    VehicleState,
+    VelocityCommand,
+)
+from services.common.node import Node
+from services.common.settings import ServiceSettings
+
+SERVICE = "ibvs"
+AIRBORNE = ("hovering", "flying")
+
+
+@dataclass(frozen=True)
+class IbvsSettings(ServiceSettings):
+    """Settings of the IBVS service.
+
+    Attributes
+    ----------
+    pad : str
+        Pad profile name or YAML file (``services.padfile.load_pad``).
+    reference_altitude_m : float
+        Height of the desired view ``s*`` above the pad (``helipad.sim.closedloop``'s 1 m).
+    landing_yaw_deg : float
+        Landing yaw relative to the pad (0: the H upright in the image).
+    altitude_history : int
+        Altitude readings kept to match tracks to (5 Hz: 50 is 10 s).
+    """
+
+    pad: str = "paper"
+    reference_altitude_m: float = 1.0
+    landing_yaw_deg: float = 0.0
+    altitude_history: int = 50
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0.3 < self.reference_altitude_m <= 20:
+            raise ValueError(f"reference_altitude_m: must be in (0.3, 20], "
+                             f"got {self.reference_altitude_m}")  # fmt: skip
+        if self.altitude_history < 1:
+            raise ValueError(f"altitude_history: must be >= 1, got {self.altitude_history}")
+
+
+class AltitudeHistory:
+    """The last ``n`` altitude readings, looked up by stamp."""
+
+    def __init__(self, n: int) -> None:
+        self._items: deque[tuple[int, float]] = deque(maxlen=n)
+
+    def add(self, stamp_ns: int, z_m: float) -> None:
+        """Keep one reading (out-of-order readings are inserted in stamp order)."""
+        if self._items and stamp_ns < self._items[-1][0]:
+            items = sorted([*self._items, (stamp_ns, z_m)])
+            self._items.clear()
+            self._items.extend(items[-(self._items.maxlen or len(items)):])
+            return
+        self._items.append((stamp_ns, z_m))
+
+    def at(self, stamp_ns: int) -> tuple[int, float] | None:
+        """The newest reading stamped at or before ``stamp_ns``, or None."""
+        stamps = [s for s, _ in self._items]
+        i = bisect.bisect_right(stamps, stamp_ns)
+        return None if i == 0 else self._items[i - 1]
+
+
+class IbvsService:
+    """The service's logic on decoded messages (the loop in ``run`` feeds it)."""
+
+    def __init__(self, node: Node, settings: IbvsSettings) -> None:
+        from services.padfile import load_pad
+
+        self.node, self.settings = node, settings
+        self.pad = load_pad(settings.pad)
+        self.altitudes = AltitudeHistory(settings.altitude_history)
+        self.camera: CameraIntrinsics | None = None
+        self.controller: LandingController | None = None
+        self.flying_state = "unknown"
+        self.land_sent = False
+        self._pub_vel = node.publisher("cmd/velocity", VelocityCommand)
+        self._pub_status = node.publisher("ibvs/status", IbvsStatus)
+        self._pub_land = node.publisher("cmd/land", LandCommand)
+
+    def on_camera_info(self, info: CameraInfo) -> None:
+        camera = info.to_intrinsics()
+        if camera != self.camera:
+            self.node.log.info("camera %s %dx%d", info.camera_id, info.width_px, info.height_px)
+            self.camera = camera
+            self.controller = None  # its reference and image bounds depend on the camera
+
+    def on_state(self, state: VehicleState) -> None:
+        if state.flying_state == "takingoff" and self.flying_state != "takingoff":
+            self.controller, self.land_sent = None, False  # a new flight, a fresh controller
+        self.flying_state = state.flying_state
+
+    def on_altitude(self, alt: Altitude) -> None:
+        self.altitudes.add(alt.stamp_ns, alt.z_m)
+
+    def on_track(self, track: Track) -> Decision | None:
+        """Step the controller on one track; publish its outputs. None when not stepped."""
+        if self.camera is None or self.flying_state not in AIRBORNE or self.land_sent:
+            return None
+        ctrl = self._controller(self.camera)
+        reading = self.altitudes.at(track.stamp_ns)
+        if reading is not None:
+            ctrl.on_altitude(reading[0], max(0.0, reading[1]))
+        xy = None
+        if track.status == "tracking":
+            xy = self.camera.normalise(track.corners_array())
+        decision = ctrl.step(track.stamp_ns, xy)
+        vx, vy, vz, wz = (float(x) for x in np.asarray(decision.v_body, dtype=np.float64))
+        self._pub_vel.put(VelocityCommand(track.stamp_ns, track.seq, vx, vy, vz, wz))
+        self._pub_status.put(IbvsStatus(
+            track.stamp_ns, track.seq, decision.phase, _finite(decision.error_norm),
+            decision.metric, vx, vy, vz, wz, _finite(decision.gain),
+            float(reading[1]) if reading is not None else 0.0,
+        ))  # fmt: skip
+        if decision.land and not self.land_sent:
+            self.land_sent = True
+            self.node.log.info("land: %s (frame %d)", decision.reason, track.seq)
+            self._pub_land.put(LandCommand(track.stamp_ns, decision.reason[:200]))
+        return decision
+
+    def _controller(self, camera: CameraIntrinsics) -> LandingController:
+        if self.controller is None:
+            ref = reference_from_pose(self.pad, camera, self.settings.reference_altitude_m,
+                                      float(np.radians(self.settings.landing_yaw_deg)))  # fmt: skip
+            self.controller = LandingController(ref, camera=camera)
+        return self.controller
+
+
+def _finite(x: float) -> float:
+    # The wire forbids NaN; "not measured" (no features, not servoing) is sent as 0.
+    return float(x) if np.isfinite(x) else 0.0
+
+
+def run(node: Node, settings: IbvsSettings) -> None:
+    """The IBVS loop: drain the small inputs first, then every pending track in order."""
+    service = IbvsService(node, settings)
+    infos = node.subscribe("camera/info", CameraInfo)
+    states = node.subscribe("state", VehicleState, depth=16)
+    altitudes = node.subscribe("altitude", Altitude, depth=32)
+    tracks = node.subscribe("track", Track, depth=4)
+    while node.ok():
+        if not node.wait(timeout_s=0.5):
+            continue
+        for info in infos.drain():
+            service.on_camera_info(info)
+        for state in states.drain():
+            service.on_state(state)
+        for alt in altitudes.drain():
+            service.on_altitude(alt)
+        for track in tracks.drain():
+            try:
+                service.on_track(track)
+            except ValueError as exc:
+                node.log.warning("track %d ignored: %s", track.seq, exc)

@@ -1,0 +1,465 @@
+"""Starting the whole system as processes: routers, every service, liveliness, clean stop.
+
+Used by ``helipad up``, ``helipad bench e2e`` and the integration tests, so all of them
+start the system the same way (the command lines here are also what docker-compose runs)
+and none leaves a process behind. Process plumbing (free ports, starting a module, a
+router, SIGTERM-then-SIGKILL) is ``services.common.procs``.
+
+One machine: one router, every service its client on loopback (scouting off). Split:
+an air router (bridge, tracker, ibvs) and a ground router (detector, recorder) joined by
+one link endpoint; ``config/air-router.json5`` and ``config/ground-router.json5`` hold
+the access-control and downsampling rules that keep raw frames on board.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import subprocess
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from schemas import HoverCommand, LandCommand, SimTruth, TakeoffCommand, Track, VehicleState
+from services.common.procs import LOOPBACK, client_args, free_tcp_port, start_module, stop_process
+from services.common.procs import start_router as _start_router
+from services.common.runner import ZenohNode, stop_on_signals
+from services.common.zenoh_config import build_config
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIG_DIR = REPO / "config"
+AIR_ROUTER_CONFIG = CONFIG_DIR / "air-router.json5"
+GROUND_ROUTER_CONFIG = CONFIG_DIR / "ground-router.json5"
+
+#: Services of the landing, in start order; the detector is the ground side's.
+AIR_SERVICES = ("bebop_bridge", "tracker", "ibvs")
+GROUND_SERVICES = ("detector",)
+SERVICES = (*AIR_SERVICES, *GROUND_SERVICES)
+
+
+@dataclass(frozen=True)
+class ServiceSpec:
+    """How one service is started: ``python -m <module> <zenoh flags> <args>``."""
+
+    name: str
+    module: str
+    args: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What a landing run is made of (``helipad up`` flags)."""
+
+    vehicle: str = "bebop1"
+    backend: str = "sim"
+    scenario: str = "static"
+    seed: int = 0
+    pad: str = "paper"
+    record: str | None = None
+    stats_file: str | None = None
+    log_level: str = "INFO"
+
+
+def service_specs(opts: RunOptions) -> list[ServiceSpec]:
+    """Every service of a run with its flags (Zenoh flags are added at start)."""
+    common = ("--vehicle", opts.vehicle, "--log-level", opts.log_level)
+    bridge = [*common, "--backend", opts.backend, "--scenario", opts.scenario,
+              "--seed", str(opts.seed), "--pad", opts.pad]  # fmt: skip
+    if opts.stats_file:
+        bridge += ["--stats-file", opts.stats_file]
+    specs = []
+    if opts.record:
+        specs.append(ServiceSpec("recorder", "services.recorder",
+                                 (*common, "--output", opts.record)))  # fmt: skip
+    specs += [
+        ServiceSpec("bebop_bridge", "services.bebop_bridge", tuple(bridge)),
+        ServiceSpec("tracker", "services.tracker", (*common, "--pad", opts.pad)),
+        ServiceSpec("detector", "services.detector", (*common, "--pad", opts.pad)),
+        ServiceSpec("ibvs", "services.ibvs", (*common, "--pad", opts.pad)),
+    ]
+    return specs
+
+
+def is_ground(spec: ServiceSpec) -> bool:
+    """Whether a service runs on the ground side of a split deployment."""
+    return spec.name in (*GROUND_SERVICES, "recorder")
+
+
+@dataclass
+class Launched:
+    """A process this stack started, its stderr in ``log_path``."""
+
+    name: str
+    popen: subprocess.Popen[bytes]
+    log_path: Path
+    argv: list[str] = field(default_factory=list)
+    port: int | None = None
+
+    def log(self) -> str:
+        return self.log_path.read_text(encoding="utf-8", errors="replace")
+
+
+class Stack:
+    """Processes started together and stopped together (services first, routers last).
+
+    Parameters
+    ----------
+    log_dir : Path
+        Each process's stderr goes to ``<log_dir>/<name>.log``.
+    env : mapping, optional
+        Environment of the children (default: this one without ``ZENOH_CONFIG`` and
+        ``HELIPAD_SETTINGS``, so a stray variable cannot change the run).
+    """
+
+    def __init__(self, log_dir: Path, env: dict[str, str] | None = None) -> None:
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        base = dict(os.environ if env is None else env)
+        base.pop("ZENOH_CONFIG", None)
+        base.pop("HELIPAD_SETTINGS", None)
+        base["PYTHONUNBUFFERED"] = "1"
+        self.env = base
+        self.routers: list[Launched] = []
+        self.services: list[Launched] = []
+        self._logs: list[IO[bytes]] = []
+
+    def __enter__(self) -> Stack:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def _log_file(self, name: str) -> tuple[Path, IO[bytes]]:
+        path = self.log_dir / f"{name}.log"
+        handle = open(path, "ab")  # noqa: SIM115 - closed in stop()
+        self._logs.append(handle)
+        return path, handle
+
+    def start_router(
+        self, name: str = "router", *, port: int | None = None, config: Path | None = None,
+        connect: Sequence[str] = (), extra: Sequence[str] = (),
+    ) -> str:
+        """Start a router on a free loopback port; returns its endpoint."""
+        args = list(extra)
+        if config is not None:
+            args += ["--config", str(config)]
+        for endpoint in connect:
+            args += ["--connect", endpoint]
+        path, log = self._log_file(name)
+        port = free_tcp_port() if port is None else port
+        proc, endpoint = _start_router(port, extra_args=args, stderr=log, env=self.env)
+        self.routers.append(Launched(name, proc, path, args, port))
+        return endpoint
+
+    def start_service(self, spec: ServiceSpec, endpoint: str) -> Launched:
+        """Start one service as a client of the router at ``endpoint``."""
+        argv = [*client_args(endpoint), *spec.args]
+        path, log = self._log_file(spec.name)
+        proc = start_module(spec.module, argv, stderr=log, env=self.env, cwd=str(REPO))
+        launched = Launched(spec.name, proc, path, argv)
+        self.services.append(launched)
+        return launched
+
+    def find(self, name: str) -> Launched:
+        """The newest process started under ``name``."""
+        for p in reversed((*self.services, *self.routers)):
+            if p.name == name:
+                return p
+        raise KeyError(name)
+
+    def exited(self) -> list[Launched]:
+        """Services that are no longer running."""
+        return [p for p in self.services if p.popen.poll() is not None]
+
+    def stop(self, timeout_s: float = 5.0) -> list[str]:
+        """SIGTERM every service, then every router; returns the names that had to be killed."""
+        killed = []
+        for p in reversed(self.services):
+            if stop_process(p.popen, timeout_s)[1]:
+                killed.append(p.name)
+        for p in reversed(self.routers):
+            if stop_process(p.popen, timeout_s)[1]:
+                killed.append(p.name)
+        for handle in self._logs:
+            with contextlib.suppress(OSError):
+                handle.close()
+        self._logs.clear()
+        return killed
+
+
+def client_node(
+    endpoint: str, service: str, vehicle: str
+) -> contextlib.AbstractContextManager[ZenohNode]:
+    """An in-process Zenoh client node of the router at ``endpoint`` (scouting off)."""
+    config = build_config(mode="client", connect=[endpoint], multicast_scouting=False, env={})
+    return ZenohNode.open(service, vehicle, config)
+
+
+def wait_alive(
+    node: ZenohNode, services: Sequence[str], stack: Stack | None = None, timeout_s: float = 30.0
+) -> None:
+    """Wait until every service's liveliness token is seen.
+
+    Raises
+    ------
+    RuntimeError
+        Naming the services still missing after ``timeout_s``, or one that exited.
+    """
+    watches = {name: node.watch_alive(name) for name in services}
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if all(w.alive for w in watches.values()):
+            return
+        if stack is not None and (dead := stack.exited()):
+            names = ", ".join(f"{p.name} (exit {p.popen.returncode}, log {p.log_path})"
+                              for p in dead)  # fmt: skip
+            raise RuntimeError(f"exited before the run started: {names}")
+        node.sleep(0.05)
+        if not node.ok():
+            raise RuntimeError("interrupted while waiting for the services")
+    missing = [n for n, w in watches.items() if not w.alive]
+    raise RuntimeError(f"no liveliness token after {timeout_s} s from: {', '.join(missing)}")
+
+
+@contextlib.contextmanager
+def one_machine(opts: RunOptions, log_dir: Path) -> Iterator[tuple[Stack, str]]:
+    """Router + every service on loopback; yields the stack and the router endpoint."""
+    with Stack(log_dir) as stack:
+        endpoint = stack.start_router("router")
+        for spec in service_specs(opts):
+            stack.start_service(spec, endpoint)
+        yield stack, endpoint
+
+
+@contextlib.contextmanager
+def split(
+    opts: RunOptions, log_dir: Path, *, ground_port: int | None = None
+) -> Iterator[tuple[Stack, str, str]]:
+    """Air and ground routers joined over loopback, each side's services on its router.
+
+    The ground router listens on ``ground_port`` (the link endpoint) with
+    ``config/ground-router.json5``; the air router connects to it with
+    ``config/air-router.json5``. Yields the stack, the air and the ground endpoints.
+    """
+    with Stack(log_dir) as stack:
+        port = ground_port if ground_port is not None else free_tcp_port()
+        ground = stack.start_router("ground-router", port=port, config=GROUND_ROUTER_CONFIG)
+        air = stack.start_router("air-router", config=AIR_ROUTER_CONFIG, connect=[ground])
+        for spec in service_specs(opts):
+            stack.start_service(spec, ground if is_ground(spec) else air)
+        yield stack, air, ground
+
+
+def restart_router(stack: Stack, name: str) -> str:
+    """Start again a stopped router of ``stack`` on the same port with the same flags."""
+    old = stack.find(name)
+    if old.popen.poll() is None:
+        raise RuntimeError(f"{name} is still running")
+    assert old.port is not None
+    path, log = stack._log_file(name)
+    proc, endpoint = _start_router(old.port, extra_args=old.argv, stderr=log, env=stack.env)
+    stack.routers.append(Launched(name, proc, path, old.argv, old.port))
+    return endpoint
+
+
+# -- one landing, observed ------------------------------------------------------------
+
+
+@dataclass
+class Observation:
+    """What ``fly`` saw on the bus."""
+
+    airborne: bool = False
+    landed: bool = False
+    last_state: str = ""
+    truth: SimTruth | None = None
+    track_seqs: set[int] = field(default_factory=set)
+    takeoff_at_s: float | None = None
+    landed_at_s: float | None = None
+
+    def on_state(self, state: VehicleState, now_s: float) -> None:
+        self.last_state = state.flying_state
+        if state.flying_state in ("takingoff", "hovering", "flying"):
+            self.airborne = True
+        elif state.flying_state == "landed" and self.airborne and not self.landed:
+            self.landed, self.landed_at_s = True, now_s
+
+    def dropped(self) -> int:
+        """Frames the tracker skipped: gaps in the seqs of its tracks."""
+        if not self.track_seqs:
+            return 0
+        return max(self.track_seqs) - min(self.track_seqs) + 1 - len(self.track_seqs)
+
+
+def truth_errors(truth: SimTruth | None, asked_yaw_rad: float = 0.0) -> tuple[float | None, ...]:
+    """``(pos_err_m, yaw_err_deg)`` of the drone over the pad; yaw modulo 180 (the H's symmetry)."""
+    if truth is None:
+        return None, None
+    pos = math.hypot(truth.drone_x_m - truth.pad_x_m, truth.drone_y_m - truth.pad_y_m)
+    d = truth.drone_yaw_rad - truth.pad_yaw_rad - asked_yaw_rad
+    d = (d + math.pi / 2) % math.pi - math.pi / 2
+    return round(pos, 4), round(abs(math.degrees(d)), 3)
+
+
+class Observer:
+    """Watches a flight from an in-process node: state, truth, tracks; takes off, waits.
+
+    Used by ``fly`` and by the integration tests (which add their own faults meanwhile).
+    """
+
+    def __init__(self, node: ZenohNode) -> None:
+        self.node = node
+        self.obs = Observation()
+        self._states = node.subscribe("state", VehicleState, depth=64)
+        self._truths = node.subscribe("sim/truth", SimTruth)
+        self._tracks = node.subscribe("track", Track, depth=256)
+        self.last_track: Track | None = None
+
+    def poll(self) -> Observation:
+        """Take in everything received so far."""
+        now = self.node.now_s()
+        for state in self._states.drain():
+            self.obs.on_state(state, now)
+        truth = self._truths.try_recv()
+        if truth is not None:
+            self.obs.truth = truth
+        for track in self._tracks.drain():
+            self.obs.track_seqs.add(track.seq)
+            self.last_track = track
+        return self.obs
+
+    def take_off(self, stack: Stack, timeout_s: float = 20.0) -> None:
+        """Send ``cmd/takeoff`` until the bridge reports leaving the ground.
+
+        Raises
+        ------
+        RuntimeError
+            If a service exits or the vehicle does not leave the ground in time.
+        """
+        takeoff = self.node.publisher("cmd/takeoff", TakeoffCommand)
+        deadline = time.monotonic() + timeout_s
+        next_send = 0.0
+        while self.node.ok() and time.monotonic() < deadline:
+            if self.poll().airborne:
+                self.obs.takeoff_at_s = self.node.now_s()
+                return
+            if self.obs.last_state and time.monotonic() >= next_send:
+                # The bridge's first state may precede its subscribers being matched: repeat.
+                takeoff.put(TakeoffCommand(time.time_ns(), "helipad up"))
+                next_send = time.monotonic() + 0.5
+            if stack.exited():
+                raise RuntimeError(f"a service exited before take-off; logs in {stack.log_dir}")
+            self.node.wait(0.05)
+        if self.node.ok():
+            raise RuntimeError(f"the vehicle did not take off within {timeout_s} s (last state "
+                               f"{self.obs.last_state or 'none'}); logs in {stack.log_dir}")
+
+    def until_landed(
+        self, stack: Stack, timeout_s: float,
+        on_tick: Callable[[Observer], None] | None = None,
+    ) -> bool:
+        """Wait for the touchdown; False on timeout, interruption or a service exiting."""
+        deadline = time.monotonic() + timeout_s
+        while self.node.ok() and time.monotonic() < deadline:
+            self.node.wait(0.05)
+            if self.poll().landed:
+                return True
+            if on_tick is not None:
+                on_tick(self)
+            if dead := stack.exited():
+                self.node.log.error("a service exited mid-flight: %s",
+                                    ", ".join(f"{p.name} ({p.popen.returncode})" for p in dead))
+                return False
+        return False
+
+    def bring_down(self, backend: str, wait_s: float) -> None:
+        """Interrupted or timed out: land the simulated drone, hover a real one."""
+        if not self.obs.airborne or self.obs.landed:
+            return
+        if backend != "sim":
+            self.node.log.warning("hovering the drone before stopping: land it by hand")
+            self.node.publisher("cmd/hover", HoverCommand).put(
+                HoverCommand(time.time_ns(), "helipad up stop"))  # fmt: skip
+            return
+        self.node.log.warning("landing the drone before stopping")
+        self.node.publisher("cmd/land", LandCommand).put(
+            LandCommand(time.time_ns(), "helipad up stop"))  # fmt: skip
+        deadline = time.monotonic() + wait_s
+        with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: stop waiting
+            while time.monotonic() < deadline and not self.obs.landed:
+                time.sleep(0.05)  # the node may be stopping: its waits would return at once
+                self.poll()
+
+
+def fly(opts: RunOptions, log_dir: Path, *, timeout_s: float, split_run: bool = False,
+        land_wait_s: float = 8.0) -> dict[str, Any]:
+    """Start everything, take off, let the landing logic land, stop everything; the summary.
+
+    SIGINT/SIGTERM while flying: land (sim) or hover (bebop), wait up to ``land_wait_s``
+    for the touchdown, then stop. A touchdown forced that way (or after the timeout) is
+    not a landing: ``landed`` is false. Raises RuntimeError when the system does not start.
+    """
+    # The recorder is not waited for: its liveliness token is not seen here (reported to
+    # its owner); it is running once its process is, and it is started first.
+    names = list(SERVICES)
+    interrupted = landed = False
+    with stop_on_signals() as signals:
+        ctx = split(opts, log_dir) if split_run else one_machine(opts, log_dir)
+        with ctx as started:
+            stack, endpoint = started[0], started[1]
+            with client_node(endpoint, "up", opts.vehicle) as node:
+                signals.attach(node)
+                observer = Observer(node)
+                wait_alive(node, names, stack)
+                observer.take_off(stack)
+                landed = observer.until_landed(stack, timeout_s)
+                interrupted = not node.ok()
+                if not landed:
+                    observer.bring_down(opts.backend, land_wait_s)
+                obs = observer.obs
+    stats = _read_stats(opts.stats_file)
+    pos_err, yaw_err = truth_errors(obs.truth)
+    flight_s = None
+    if obs.takeoff_at_s is not None and obs.landed_at_s is not None:
+        flight_s = round(obs.landed_at_s - obs.takeoff_at_s, 2)
+    lat = stats.get("latency_ms", {})
+    return {
+        "landed": bool(landed and not interrupted),
+        "pos_err_m": pos_err,
+        "yaw_err_deg": yaw_err,
+        "time_s": flight_s,
+        "frames": stats.get("frames_published"),
+        "latency_ms": {k: lat.get(k) for k in ("p50", "p95", "p99")},
+        "dropped": obs.dropped(),
+        "record": opts.record,
+        "interrupted": interrupted,
+        "bridge": stats,
+    }
+
+
+def _read_stats(path: str | None) -> dict[str, Any]:
+    if not path:
+        return {}
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+__all__ = [
+    "LOOPBACK",
+    "RunOptions",
+    "ServiceSpec",
+    "Stack",
+    "client_node",
+    "fly",
+    "one_machine",
+    "service_specs",
+    "split",
+    "wait_alive",
+]

@@ -1,0 +1,94 @@
+"""The ibvs service's logic on scripted message sequences (in-memory node, real controller)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from helipad.camera import BEBOP2
+from helipad.geometry import CameraPose, PadPose, project_pad_points
+from helipad.landing import LandingParams
+from helipad.pad import get_profile
+from schemas import Altitude, CameraInfo, Track, VehicleState
+from schemas.messages import corners_from_array
+from services.common.testing import FakeNode
+from services.ibvs.service import AltitudeHistory, IbvsSettings, run
+
+PAD = get_profile("paper")
+NS = 1_000_000_000
+
+
+def _track(seq: int, stamp_ns: int, z_m: float, x_m: float = 0.0) -> Track:
+    uv = project_pad_points(BEBOP2, CameraPose(x_m, 0.0, z_m, 0.0), PadPose(), PAD.corners_m())
+    return Track(stamp_ns, seq, "tracking", "", (0.0, 0.0, 1.0, 1.0), corners_from_array(uv), 0)
+
+
+def _node(state: str = "hovering") -> FakeNode:
+    node = FakeNode("ibvs")
+    node.feed("camera/info", CameraInfo.from_intrinsics(BEBOP2, 0, "sim"))
+    node.feed("state", VehicleState(0, state, 90.0, "sim", True))
+    return node
+
+
+def test_altitude_history_gives_the_newest_reading_at_or_before_a_stamp() -> None:
+    h = AltitudeHistory(3)
+    for stamp, z in [(10, 1.0), (30, 3.0), (20, 2.0)]:
+        h.add(stamp, z)
+    assert h.at(5) is None
+    assert h.at(25) == (20, 2.0)
+    assert h.at(30) == (30, 3.0)
+    h.add(40, 4.0)  # the oldest falls out
+    assert h.at(15) is None
+
+
+def test_every_track_gives_a_velocity_command_with_its_frame_stamp_and_seq() -> None:
+    node = _node()
+    node.feed("altitude", Altitude(0, 0, 2.0, "sim"))
+    node.feed("altitude", Altitude(NS // 2, 1, 1.5, "sim"))
+    for seq in range(3):
+        node.feed("track", _track(seq, seq * NS // 10, 2.0, x_m=0.3))
+    run(node, IbvsSettings())
+    cmds = node.published("cmd/velocity")
+    assert [(c.seq, c.stamp_ns) for c in cmds] == [(s, s * NS // 10) for s in range(3)]
+    status = node.published("ibvs/status")
+    # The track at 0.2 s gets the reading of 0 s, not the later one of 0.5 s.
+    assert [s.z_m for s in status] == [2.0, 2.0, 2.0]
+    assert all(s.phase == "servoing" for s in status)
+    # The pad is behind the camera's x (forward): the drone is asked to move back.
+    assert cmds[-1].vx_mps < 0
+
+
+def test_nothing_is_commanded_while_the_vehicle_is_on_the_ground() -> None:
+    node = _node("landed")
+    node.feed("altitude", Altitude(0, 0, 2.0, "sim")).feed("track", _track(0, 1, 2.0))
+    run(node, IbvsSettings())
+    assert node.published("cmd/velocity") == []
+
+
+def test_garbage_on_track_is_counted_and_the_next_track_is_served() -> None:
+    node = _node()
+    node.feed("altitude", Altitude(0, 0, 2.0, "sim"))
+    node.feed("track", b"\x00not msgpack").feed("track", _track(1, 10, 2.0))
+    run(node, IbvsSettings())
+    assert node.counters()["track"].undecodable == 1
+    assert [c.seq for c in node.published("cmd/velocity")] == [1]
+
+
+def test_land_is_issued_once_after_dwelling_on_target_and_descending() -> None:
+    node = _node()
+    seq = 0
+    for k in range(40):  # 1.3 s at the reference view, 1 m up: dwell passes
+        stamp = k * NS // 30
+        node.feed("altitude", Altitude(stamp, seq, 1.0, "sim")).feed("track", _track(k, stamp, 1.0))
+        seq += 1
+    low_m = 0.8 * LandingParams().land_altitude_m
+    for k in range(40, 50):  # lower than the land altitude
+        stamp = k * NS // 30
+        node.feed("altitude", Altitude(stamp, seq, low_m, "sim"))
+        node.feed("track", _track(k, stamp, low_m))
+        seq += 1
+    run(node, IbvsSettings())
+    lands = node.published("cmd/land")
+    assert len(lands) == 1
+    phases = [s.phase for s in node.published("ibvs/status")]
+    assert "landing" in phases and phases[-1] == "landed"
+    assert np.isfinite([s.error_norm for s in node.published("ibvs/status")]).all()

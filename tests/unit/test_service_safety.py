@@ -1,0 +1,94 @@
+"""The bridge's safety gate: watchdog, liveliness, clamping, malformed commands."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from schemas import VelocityCommand
+from services.bebop_bridge.safety import (
+    HOVER_IBVS_GONE,
+    HOVER_NO_COMMAND,
+    HOVER_REQUESTED,
+    HOVER_WATCHDOG,
+    SafetyGate,
+    SafetyLimits,
+)
+
+
+def _cmd(stamp_ns: int = 1_000, vx: float = 0.2, vy: float = 0.0, vz: float = 0.0,
+         wz: float = 0.0) -> VelocityCommand:
+    return VelocityCommand(stamp_ns, stamp_ns // 1000, vx, vy, vz, wz)
+
+
+def _gate(**kw: object) -> SafetyGate:
+    gate = SafetyGate(SafetyLimits(**kw))  # type: ignore[arg-type]
+    gate.on_ibvs_alive(True)
+    return gate
+
+
+def test_no_command_yet_means_hover() -> None:
+    gate = _gate()
+    assert gate.command(0.0) is None and gate.hover_reason == HOVER_NO_COMMAND
+
+
+def test_a_fresh_command_is_flown_and_goes_stale_after_300_ms_of_wall_time() -> None:
+    gate = _gate()
+    gate.on_velocity(_cmd(), now_s=10.0)
+    assert np.allclose(np.asarray(gate.command(10.29)), [0.2, 0, 0, 0])
+    assert gate.command(10.31) is None and gate.hover_reason == HOVER_WATCHDOG
+    assert gate.counters.watchdog_trips == 1
+    gate.command(10.5)
+    assert gate.counters.watchdog_trips == 1  # one trip per silence, not one per call
+
+
+def test_ibvs_token_gone_hovers_at_once_and_the_old_command_is_never_resumed() -> None:
+    gate = _gate()
+    gate.on_velocity(_cmd(), now_s=0.0)
+    gate.on_ibvs_alive(False)
+    assert gate.command(0.01) is None and gate.hover_reason == HOVER_IBVS_GONE
+    gate.on_ibvs_alive(True)
+    assert gate.command(0.02) is None and gate.hover_reason == HOVER_NO_COMMAND
+
+
+def test_without_require_ibvs_the_token_does_not_matter() -> None:
+    gate = SafetyGate(SafetyLimits(require_ibvs=False))
+    gate.on_velocity(_cmd(), now_s=0.0)
+    assert gate.command(0.1) is not None
+
+
+def test_commands_are_clamped_keeping_the_horizontal_direction() -> None:
+    gate = _gate(max_speed_xy_mps=1.0, max_vz_mps=0.5, max_yaw_rate_radps=0.8)
+    out = gate.on_velocity(_cmd(vx=3.0, vy=4.0, vz=-2.0, wz=5.0), now_s=0.0)
+    assert out is not None
+    assert np.allclose(out, [0.6, 0.8, -0.5, 0.8])
+    assert gate.counters.clamped == 1
+
+
+def test_absurd_values_are_rejected_not_clamped() -> None:
+    gate = _gate(max_speed_xy_mps=1.0)
+    assert gate.on_velocity(_cmd(vx=50.0), now_s=0.0) is None
+    assert gate.counters.rejected == 1 and gate.command(0.0) is None
+
+
+def test_a_command_older_than_the_last_obeyed_one_is_dropped() -> None:
+    gate = _gate()
+    gate.on_velocity(_cmd(stamp_ns=2_000, vx=0.3), now_s=0.0)
+    assert gate.on_velocity(_cmd(stamp_ns=1_000, vx=-0.3), now_s=0.01) is None
+    assert np.allclose(np.asarray(gate.command(0.02)), [0.3, 0, 0, 0])
+
+
+def test_hover_request_holds_until_a_new_command() -> None:
+    gate = _gate()
+    gate.on_velocity(_cmd(stamp_ns=1_000), now_s=0.0)
+    gate.on_hover()
+    assert gate.command(0.01) is None and gate.hover_reason == HOVER_REQUESTED
+    gate.on_velocity(_cmd(stamp_ns=2_000), now_s=0.02)
+    assert gate.command(0.03) is not None
+
+
+@pytest.mark.parametrize("kw", [{"watchdog_s": 0.0}, {"max_vz_mps": -1.0},
+                                {"max_speed_xy_mps": float("nan")}, {"reject_factor": 0.5}])
+def test_bad_limits_are_a_clear_error(kw: dict[str, float]) -> None:
+    with pytest.raises(ValueError):
+        SafetyLimits(**kw)  # type: ignore[arg-type]

@@ -1,0 +1,86 @@
+"""Tracker and detector services on rendered frames, through the in-memory node."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from helipad.camera import BEBOP2
+from helipad.detect import DetectParams
+from helipad.geometry import CameraPose, PadPose
+from helipad.pad import get_profile
+from helipad.render import RenderConditions, render_view
+from schemas import CameraImage, SearchFrame
+from services.common.testing import FakeNode
+from services.detector.service import DetectorSettings, detect_frame
+from services.detector.service import run as run_detector
+from services.tracker.service import TrackerSettings, search_frame
+from services.tracker.service import run as run_tracker
+
+PAD = get_profile("paper")
+POSE = CameraPose(0.1, -0.05, 1.8, 0.4)
+NS = 1_000_000_000
+
+
+@pytest.fixture(scope="module")
+def frames() -> list[tuple[np.ndarray, np.ndarray]]:
+    rng = np.random.default_rng(7)
+    out = []
+    for k in range(8):
+        pose = CameraPose(POSE.x_m + 0.002 * k, POSE.y_m, POSE.z_m, POSE.yaw_rad)
+        r = render_view(PAD, BEBOP2, pose, PadPose(), rng, RenderConditions(noise_sigma=1.0))
+        out.append((r.image, r.corners_uv))
+    return out
+
+
+def test_detector_maps_a_downscaled_search_frame_back_to_full_frame_pixels(frames) -> None:
+    image, corners = frames[0]
+    msg = search_frame(image, 5, 123, scale=0.5, quality=90)
+    assert msg is not None and msg.source_width_px == 856 and msg.width_px == 428
+    node = FakeNode("detector").feed("camera/search", msg)
+    run_detector(node, DetectorSettings())
+    (det,) = node.published("detection")
+    assert det.found and (det.seq, det.stamp_ns) == (5, 123)
+    err = np.abs(det.corners_array() - corners).max()
+    assert err < 4.0, f"corners {err:.1f} px off"
+
+
+def test_detector_drops_a_jpeg_that_does_not_decode(frames) -> None:
+    bad = SearchFrame(1, 1, 428, 240, 856, 480, "jpeg", b"\xff\xd8not really a jpeg")
+    node = FakeNode("detector").feed("camera/search", bad).feed("camera/search", b"garbage")
+    run_detector(node, DetectorSettings())
+    assert node.published("detection") == []
+    assert node.counters()["camera/search"].undecodable == 1
+
+
+def test_tracker_sends_rate_limited_search_frames_then_tracks_after_a_detection(frames) -> None:
+    node = FakeNode("tracker")
+    for k, (image, _) in enumerate(frames[:4]):  # 0.1 s apart: search at 5 Hz takes 0 and 2
+        node.feed("camera/image", CameraImage.from_array(image, k * NS // 10, k))
+    det = detect_frame(frames[1][0], PAD, DetectParams(), NS // 10, 1)
+    assert det.found
+    node.feed("detection", det)
+    for k in range(4, 8):
+        node.feed("camera/image", CameraImage.from_array(frames[k][0], k * NS // 10, k))
+    run_tracker(node, TrackerSettings(search_hz=5.0))
+    assert [s.seq for s in node.published("camera/search")] == [0, 2]
+    tracks = node.published("track")
+    assert [t.status for t in tracks[:4]] == ["searching"] * 4
+    assert tracks[-1].status == "tracking" and tracks[-1].seq == 7
+    assert tracks[-1].detection_seq == 1  # initialised on the frame the detection named
+    err = np.abs(tracks[-1].corners_array() - frames[7][1]).max()
+    assert err < 3.0, f"tracked corners {err:.1f} px off"
+
+
+def test_tracker_counts_garbage_frames_and_keeps_going(frames) -> None:
+    node = FakeNode("tracker")
+    node.feed("camera/image", b"\x81\xa6schema\xa3bad")
+    node.feed("camera/image", CameraImage.from_array(frames[0][0], 0, 0))
+    run_tracker(node, TrackerSettings())
+    assert node.counters()["camera/image"].undecodable == 1
+    assert [t.seq for t in node.published("track")] == [0]
+
+
+def test_bad_tracker_settings_are_a_clear_error() -> None:
+    with pytest.raises(ValueError, match="search_scale"):
+        TrackerSettings(search_scale=0.0)
