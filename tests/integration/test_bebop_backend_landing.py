@@ -1,0 +1,113 @@
+"""End to end with the bebop backend: the fake Bebop 2 is landed on its pad by the system.
+
+Two ways in:
+
+* ``helipad up --backend bebop --ip 127.0.0.1 --discovery-port P`` against
+  ``python -m services.fake_bebop --discovery-port P``: every part a process, exactly
+  as a user runs it (needs the bridge's ``ip``/``discovery_port`` settings and the two
+  ``helipad up`` flags; skipped, saying so, while they are missing);
+* the bridge with a real ``BebopBackend`` in a thread of the test, the router, tracker,
+  detector and ibvs as processes (``services.launch``), the fake in-process so its
+  simulator's ground truth gives the touchdown error.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services.bebop_bridge.bebop import BebopBackend, BebopOptions
+from services.bebop_bridge.service import Bridge, BridgeSettings
+from services.common.procs import free_tcp_port
+from services.fake_bebop import FakeBebop, FakeConfig
+from services.launch import Observer, RunOptions, Stack, client_node, service_specs, wait_alive
+from tests.integration.conftest import Processes
+
+pytestmark = pytest.mark.integration
+REPO = Path(__file__).resolve().parents[2]
+VEHICLE = "bebopland"
+
+
+def _up_supports_bebop_address() -> bool:
+    out = subprocess.run([sys.executable, "-m", "services.cli", "up", "--help"], cwd=REPO,
+                         capture_output=True, text=True, timeout=30).stdout  # fmt: skip
+    return "--ip" in out and "--discovery-port" in out
+
+
+@pytest.mark.timeout(150)
+def test_helipad_up_with_the_bebop_backend_lands_the_fake_bebop(
+    tmp_path: Path, processes: Processes
+) -> None:
+    if not _up_supports_bebop_address():
+        pytest.skip("helipad up has no --ip/--discovery-port yet (services area)")
+    port = free_tcp_port()
+    fake = processes.start("fake-bebop", ["-m", "services.fake_bebop", "--discovery-port",
+                                          str(port)])  # fmt: skip
+    up = subprocess.run(
+        [sys.executable, "-m", "services.cli", "up", "--backend", "bebop", "--ip", "127.0.0.1",
+         "--discovery-port", str(port), "--json", "--timeout", "70",
+         "--log-dir", str(tmp_path / "logs")],
+        cwd=REPO, capture_output=True, text=True, timeout=140,
+    )  # fmt: skip
+    assert fake.popen.poll() is None, f"the fake Bebop died:\n{fake.log()[-2000:]}"
+    assert up.returncode == 0, f"exit {up.returncode}\n{up.stdout}\n{up.stderr[-3000:]}"
+    summary = json.loads(up.stdout.strip().splitlines()[-1])
+    print(json.dumps({k: summary[k] for k in ("landed", "time_s", "frames", "latency_ms",
+                                              "dropped")}))  # fmt: skip
+    assert summary["landed"] is True
+    assert summary["frames"] > 100
+    assert summary["latency_ms"]["p50"] is not None and summary["latency_ms"]["p50"] > 0
+    assert summary["pos_err_m"] is None  # no ground truth from a (fake) real drone
+
+
+@pytest.mark.timeout(150)
+def test_the_bebop_backend_lands_the_fake_on_its_pad_like_the_sim_backend(tmp_path: Path) -> None:
+    opts = RunOptions(vehicle=VEHICLE, backend="bebop")
+    specs = [s for s in service_specs(opts) if s.name != "bebop_bridge"]
+    with Stack(tmp_path / "logs") as stack, FakeBebop(FakeConfig()) as fake:
+        endpoint = stack.start_router("router")
+        for spec in specs:
+            stack.start_service(spec, endpoint)
+        backend = BebopBackend(BebopOptions(ip="127.0.0.1", discovery_port=fake.discovery_port))
+        settings = BridgeSettings(vehicle=VEHICLE, backend="bebop")
+        with client_node(endpoint, "bebop_bridge", VEHICLE) as bridge_node, \
+                client_node(endpoint, "up", VEHICLE) as node:  # fmt: skip
+            bridge = Bridge(bridge_node, settings, backend)
+            thread = threading.Thread(target=bridge.run, name="bridge", daemon=True)
+            thread.start()
+            try:
+                observer = Observer(node)
+                wait_alive(node, ["bebop_bridge", *(s.name for s in specs)], stack)
+                observer.take_off(stack)
+                landed = observer.until_landed(stack, 70.0)
+            finally:
+                bridge_node.request_stop("test over")
+                thread.join(10.0)
+        assert not thread.is_alive()
+        world = fake.vehicle.world
+        drone, pad = world.drone.state, world.pad_pose()
+        pos_err_m = math.hypot(drone.position_m[0] - pad.x_m, drone.position_m[1] - pad.y_m)
+        yaw_err = (drone.yaw_rad - pad.yaw_rad + math.pi / 2) % math.pi - math.pi / 2
+        stats = bridge.stats()
+        gaps_ms = np.diff([p.t_s for p in fake.pcmds]) * 1e3
+        pcmd_intervals_ms = {"median": round(float(np.median(gaps_ms)), 2),
+                             "p95": round(float(np.percentile(gaps_ms, 95)), 2)}  # fmt: skip
+        print(json.dumps({"landed": landed, "pos_err_m": round(pos_err_m, 4),
+                          "yaw_err_deg": round(abs(math.degrees(yaw_err)), 2),
+                          "latency_ms": stats["latency_ms"], "frames": stats["frames_published"],
+                          "dropped": observer.obs.dropped(),
+                          "pcmd_interval_ms": pcmd_intervals_ms}))  # fmt: skip
+    assert landed, f"no landing; logs in {tmp_path / 'logs'}"
+    assert drone.flying_state == "landed"
+    assert pos_err_m < 0.10
+    assert abs(math.degrees(yaw_err)) < 5.0
+    assert stats["frames_published"] > 100 and stats["commands_accepted"] > 30
+    assert stats["latency_ms"]["p50"] is not None and stats["latency_ms"]["p50"] > 0
+    assert 45.0 <= pcmd_intervals_ms["median"] <= 55.0  # one 20 Hz pacer on the wire
