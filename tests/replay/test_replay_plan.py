@@ -1,0 +1,192 @@
+"""Replay without a bus: reading run files, planning the sends, comparing outputs, bad files."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import schemas
+from schemas import keys
+from services.cli import main as cli_main
+from services.mcaptools.synthetic import SyntheticRun, synthetic_run
+from services.mcaptools.writer import RunWriter
+from services.replay.compare import compare_outputs
+from services.replay.plan import build_plan, decode_recorded, detector_vehicle
+from services.replay.recording import INPUT_KEYS, ReplayError, load_recording, select_keys
+
+RUN = SyntheticRun(duration_s=1.2)
+
+
+def _items(drop=lambda key, msg: False):
+    out = []
+    for key, payload, log_ns in synthetic_run(RUN, seed=3):
+        _, spec = keys.spec_for_key_expr(key)
+        if not drop(spec.name, schemas.decode(payload, spec.msg_type)):
+            out.append((key, payload, log_ns))
+    return out
+
+
+def _write(path: Path, items) -> Path:
+    with RunWriter(path) as writer:
+        for key, payload, log_ns in items:
+            writer.write(key, payload, log_ns)
+    return path
+
+
+@pytest.fixture(scope="module")
+def run_file(tmp_path_factory) -> Path:
+    return _write(tmp_path_factory.mktemp("plan") / "run.mcap", _items())
+
+
+def test_recording_holds_raw_channels_in_log_time_order_without_viewing_channels(run_file):
+    rec = load_recording(run_file)
+    items = _items()
+    assert rec.vehicle == keys.DEFAULT_VEHICLE
+    assert rec.skipped_view > 0
+    by_log = sorted(enumerate(items), key=lambda t: (t[1][2], t[0]))
+    assert [m.payload for m in rec.messages] == [it[1] for _, it in by_log]
+    assert all(not m.key_expr.startswith("view/") for m in rec.messages)
+    logs = [m.log_time_ns for m in rec.messages]
+    assert logs == sorted(logs)
+
+
+def test_plain_plan_sends_only_the_inputs_in_recorded_order(run_file):
+    rec = load_recording(run_file)
+    plan = build_plan(rec, select_keys(rec.names(), None), compare=False)
+    items = sorted(enumerate(_items()), key=lambda t: (t[1][2], t[0]))
+    expected = [p for _, (k, p, _) in items if keys.spec_for_key_expr(k)[1].name in INPUT_KEYS]
+    assert [s.message.payload for s in plan.main] == expected
+    assert {s.key_expr for s in plan.main} == {keys.key_expr(n) for n in INPUT_KEYS}
+    assert plan.detector == []
+    frames = [s for s in plan.main if s.message.name == "camera/image"]
+    assert all(s.expect[0].name == "track" and s.expect[0].seq == s.seq for s in frames)
+
+
+def test_keys_pattern_restricts_the_inputs_and_rejects_what_matches_none(run_file):
+    names = load_recording(run_file).names()
+    assert select_keys(names, "camera/*") == ("camera/image", "camera/info")
+    assert select_keys(names, "altitude, state") == ("altitude", "state")
+    with pytest.raises(ValueError, match="matches none"):
+        select_keys(names, "track")
+    with pytest.raises(ValueError, match="empty"):
+        select_keys(names, " , ")
+
+
+def test_compare_plan_sends_a_used_detection_after_the_frame_its_catch_up_track_names(run_file):
+    rec = load_recording(run_file)
+    plan = build_plan(rec, select_keys(rec.names(), None), compare=True)
+    steps = plan.main
+    i = next(i for i, s in enumerate(steps) if s.message.name == "detection")
+    det = decode_recorded(steps[i].message)
+    first_track = next(decode_recorded(m) for m in rec.by_name("track")
+                       if decode_recorded(m).detection_seq == det.seq)
+    previous_frame = next(s for s in reversed(steps[:i]) if s.message.name == "camera/image")
+    assert previous_frame.seq == first_track.seq
+    # By log time alone it would have gone earlier: the tracker applied it frames later.
+    by_log = [s for s in steps[:i] if s.message.log_time_ns > steps[i].message.log_time_ns]
+    assert by_log, "the synthetic detection should arrive before the frame it was applied after"
+    # The recorded search frames go to the detector lane, on its own vehicle.
+    lane_key = keys.key_expr("camera/search", detector_vehicle(rec.vehicle))
+    assert plan.detector and {s.key_expr for s in plan.detector} == {lane_key}
+
+
+def test_compare_plan_leaves_out_frames_the_tracker_skipped_live(tmp_path):
+    items = _items(lambda name, msg: name == "track" and msg.seq == 7)
+    path = _write(tmp_path / "skip.mcap", items)
+    rec = load_recording(path)
+    plan = build_plan(rec, select_keys(rec.names(), None), compare=True)
+    seqs = [s.seq for s in plan.main if s.message.name == "camera/image"]
+    assert 7 not in seqs and 6 in seqs and 8 in seqs
+    assert plan.skipped_live == 1
+    assert 7 in [s.seq for s in build_plan(rec, ("camera/image",), compare=False).main]
+
+
+def test_compare_needs_recorded_outputs(tmp_path):
+    path = _write(tmp_path / "inputs.mcap",
+                  _items(lambda name, msg: name not in INPUT_KEYS))  # fmt: skip
+    rec = load_recording(path)
+    with pytest.raises(ValueError, match="no recorded outputs"):
+        build_plan(rec, select_keys(rec.names(), None), compare=True)
+
+
+def _payloads(run_file, name):
+    return [m.payload for m in load_recording(run_file).by_name(name)]
+
+
+def test_identical_outputs_compare_identical_and_detect_ms_is_not_a_decision(run_file):
+    rec = {n: _payloads(run_file, n) for n in ("track", "detection", "cmd/velocity")}
+    fresh = {n: list(p) for n, p in rec.items()}
+    det = schemas.decode(fresh["detection"][0], schemas.Detection)
+    fresh["detection"][0] = schemas.encode(dataclasses.replace(det, detect_ms=det.detect_ms + 9))
+    result = compare_outputs(rec, fresh)
+    assert result.all_identical
+    assert result.identical == sum(len(p) for p in rec.values())
+    assert result.max_corner_diff_px == 0.0
+
+
+def test_moved_corners_changed_velocity_and_lost_messages_are_reported(run_file):
+    tracks = _payloads(run_file, "track")
+    vels = _payloads(run_file, "cmd/velocity")
+    fresh_tracks = list(tracks)
+    i = next(i for i, p in enumerate(tracks) if schemas.decode(p, schemas.Track).status
+             == "tracking")  # fmt: skip
+    t = schemas.decode(tracks[i], schemas.Track)
+    moved = t.corners_array()
+    moved[5] += (0.3, -0.4)
+    fresh_tracks[i] = schemas.encode(
+        dataclasses.replace(t, corners_uv=schemas.corners_from_array(moved)))
+    v = schemas.decode(vels[3], schemas.VelocityCommand)
+    fresh_vels = [*vels[:3], schemas.encode(dataclasses.replace(v, vy_mps=v.vy_mps - 0.25)),
+                  *vels[4:-1]]  # fmt: skip
+    result = compare_outputs({"track": tracks, "cmd/velocity": vels},
+                             {"track": fresh_tracks, "cmd/velocity": fresh_vels})  # fmt: skip
+    assert not result.all_identical
+    assert result.per_key["track"].different == 1
+    assert result.per_key["cmd/velocity"].different == 1
+    assert result.per_key["cmd/velocity"].missing == 1
+    assert result.max_corner_diff_px == pytest.approx(0.5)
+    assert result.max_velocity_diff == pytest.approx(0.25)
+    first = result.first_differences(10)
+    assert any(f"track seq {t.seq}" in line and "corners" in line for line in first)
+    assert any("recorded, not produced" in line for line in first)
+    assert np.isfinite(result.to_dict()["max_velocity_diff"])
+
+
+# -- bad input: a clear error, exit status 2, nothing raised -------------------------
+
+
+def _cli(capsys, *argv):
+    code = cli_main(["replay", *map(str, argv), "--fast"])
+    return code, capsys.readouterr()
+
+
+def test_a_file_that_is_not_mcap_is_refused(tmp_path, capsys):
+    path = tmp_path / "notes.mcap"
+    path.write_text("not a recording\n")
+    code, out = _cli(capsys, path)
+    assert code == 2
+    assert "not an MCAP file" in out.err and out.out == ""
+    code, out = _cli(capsys, tmp_path / "missing.mcap")
+    assert code == 2 and "no such file" in out.err
+
+
+def test_a_truncated_file_is_refused_with_the_way_to_recover_it(tmp_path, run_file, capsys):
+    data = run_file.read_bytes()
+    path = tmp_path / "cut.mcap"
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(ReplayError, match="not a finished recording"):
+        load_recording(path)
+    code, out = _cli(capsys, path)
+    assert code == 2
+    assert "helipad mcap recover" in out.err and "Traceback" not in out.err
+
+
+def test_a_file_with_no_inputs_is_refused(tmp_path, capsys):
+    path = _write(tmp_path / "outputs.mcap", _items(lambda name, msg: name in INPUT_KEYS))
+    code, out = _cli(capsys, path)
+    assert code == 2 and "nothing to replay" in out.err
+    code, out = _cli(capsys, path, "--keys", "sim/*")
+    assert code == 2 and "matches none" in out.err
