@@ -148,9 +148,24 @@ class H264Depacketizer:
         self._ts: int | None = None
         self._first_ns = 0
         self._last_seq: int | None = None
+        self._ssrc: int | None = None
+        self._late_run = 0
         self._corrupt = False
         self._need_idr = True  # nothing decodes before the first IDR
         self.stats = DepacketizerStats()
+
+    #: Consecutive "late" packets after which the sender is taken to have restarted
+    #: with a lower sequence number (a reordered stray is one or two packets, not 8).
+    RESYNC_AFTER_LATE = 8
+
+    def _resync(self) -> None:
+        """Forget the old stream: a restarted sender starts again at its next IDR."""
+        self._nals = []
+        self._fu = None
+        self._ts = None
+        self._last_seq = None
+        self._late_run = 0
+        self._need_idr = True
 
     def _bump(self, **d: int) -> None:
         self.stats = replace(self.stats, **{k: getattr(self.stats, k) + v for k, v in d.items()})
@@ -164,10 +179,18 @@ class H264Depacketizer:
         self._bump(packets=1)
         out: list[AccessUnit] = []
         lost = 0
+        if self._ssrc is not None and pkt.ssrc != self._ssrc:
+            self._resync()  # a new stream (the drone or the fake restarted)
+        self._ssrc = pkt.ssrc
         if self._last_seq is not None:
             lost = (pkt.seq - self._last_seq - 1) & 0xFFFF
-            if lost >= 0x8000:  # late or duplicate: ignore it
-                return out
+            if lost >= 0x8000:  # late or duplicate: ignore it, unless the sender restarted
+                self._late_run += 1
+                if self._late_run < self.RESYNC_AFTER_LATE:
+                    return out
+                self._resync()
+                lost = 0
+        self._late_run = 0
         self._last_seq = pkt.seq
         if self._ts is not None and pkt.timestamp != self._ts and (self._nals or self._fu):
             # The previous unit never saw its marker packet: close it as corrupt.

@@ -123,3 +123,30 @@ def test_decoder_counts_garbage_instead_of_raising():
 def test_encoder_rejects_the_wrong_image_size():
     with pytest.raises(ValueError, match="856"):
         H264Encoder().encode(np.zeros((10, 10), np.uint8))
+
+
+def test_a_sender_restarted_with_a_lower_sequence_number_is_resynced_at_its_idr():
+    dep = H264Depacketizer()
+    for seq in range(200, 210):
+        dep.push(rtp(IDR if seq == 200 else P_SLICE, seq, ts=3000 * seq, marker=True), seq)
+    # The fake (same SSRC) restarts at seq 0: a few strays are ignored as late, a run resyncs.
+    delivered = []
+    for seq in range(0, 12):
+        payload = IDR if seq == 9 else P_SLICE
+        delivered += dep.push(rtp(payload, seq, ts=90_000 + 3000 * seq, marker=True), 1000 + seq)
+    assert len(delivered) == 3  # the IDR at seq 9 and the two P frames after it
+    assert delivered[0].has_idr
+
+
+def test_a_new_ssrc_starts_a_new_stream():
+    dep = H264Depacketizer()
+    dep.push(rtp(IDR, 500, ts=0, marker=True), 0)
+    other = build_rtp(IDR, seq=3, timestamp=10, ssrc=0x1234, marker=True)
+    assert len(dep.push(other, 1)) == 1
+
+
+def test_one_late_stray_packet_is_still_ignored():
+    dep = H264Depacketizer()
+    dep.push(rtp(IDR, 50, ts=0, marker=True), 0)
+    assert dep.push(rtp(P_SLICE, 49, ts=3000, marker=True), 1) == []
+    assert len(dep.push(rtp(P_SLICE, 51, ts=6000, marker=True), 2)) == 1
