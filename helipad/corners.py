@@ -55,6 +55,8 @@ _MAX_OFF_LINE = 0.1
 _MIN_ELONGATION = 0.05
 
 _ONE_QUAD = np.arange(4, dtype=np.intp)[None]
+#: Row k: the indices of a group of 4 cyclically rotated by k (``np.roll(g, -k)``).
+_SHIFTS = (np.arange(4)[:, None] + np.arange(4)[None, :]) % 4
 
 #: Label slices of the outer border, the inner border and the crossbar.
 GROUPS = (slice(0, 4), slice(4, 8), slice(8, 12))
@@ -127,6 +129,13 @@ def convex_quad_areas(points: NDArray[np.float64], combos: NDArray[np.intp]) -> 
     return np.where(convex, hull, -np.inf)
 
 
+def _complement(idx: NDArray[np.intp], n: int) -> NDArray[np.intp]:
+    """Sorted indices of ``range(n)`` not in ``idx`` (``np.setdiff1d`` without its sort)."""
+    keep = np.ones(n, bool)
+    keep[idx] = False
+    return np.flatnonzero(keep)
+
+
 def _angles(points: NDArray, center: NDArray) -> NDArray:
     d = points - center
     a = np.arctan2(d[:, 1], d[:, 0])
@@ -141,11 +150,9 @@ def _align_to(group: NDArray, reference: NDArray, center: NDArray) -> NDArray:
     """Cyclic rotation of ``group`` whose points best share directions with ``reference``."""
     a = _angles(group, center)
     ref = _angles(reference, center)
-    costs = []
-    for k in range(4):
-        diff = np.angle(np.exp(1j * (np.roll(a, -k) - ref)))
-        costs.append(float(np.sum(diff**2)))
-    return np.roll(group, -int(np.argmin(costs)), axis=0)
+    diff = a[_SHIFTS] - ref[None, :]  # row k: the group rotated by k
+    diff = (diff + np.pi) % (2 * np.pi) - np.pi  # wrapped to [-pi, pi)
+    return np.roll(group, -int(np.argmin(np.sum(diff**2, axis=1))), axis=0)
 
 
 def _elongation(group: NDArray) -> float:
@@ -219,13 +226,13 @@ def label_corners(points: ArrayLike, center: ArrayLike) -> Labelling:
     if not np.isfinite(areas12[best]):
         return Labelling.failed("no convex outer quadrilateral")
     outer_idx = _COMBOS_12[best]
-    rest = np.setdiff1d(np.arange(12), outer_idx)
+    rest = _complement(outer_idx, 12)
     areas8 = convex_quad_areas(pts[rest], _COMBOS_8)
     best8 = int(np.argmax(areas8))
     if not np.isfinite(areas8[best8]):
         return Labelling.failed("no convex inner quadrilateral")
     inner_idx = rest[_COMBOS_8[best8]]
-    bar_idx = np.setdiff1d(rest, inner_idx)
+    bar_idx = rest[_complement(_COMBOS_8[best8], 8)]
 
     outer = _sort_desc(pts[outer_idx], c)
     scale = float(np.sqrt(areas12[best]))
@@ -507,6 +514,15 @@ def find_h_corners(
     area_px = area_small / (sx * sy)
     if area_small < params.min_h_area_px:
         return HCorners.failed("no H component", area_px)
+    # The rest works on the H's bounding box plus a margin wider than the blur and
+    # the corner window: everything outside it is zero, so the results are those of
+    # the whole patch at a fraction of the cost.
+    margin = params.blur_ksize + params.block_size + 2
+    bx0, by0 = max(int(stats[0]) - margin, 0), max(int(stats[1]) - margin, 0)
+    bx1 = min(int(stats[0] + stats[2]) + margin, mask.shape[1])
+    by1 = min(int(stats[1] + stats[3]) + margin, mask.shape[0])
+    mask = np.ascontiguousarray(mask[by0:by1, bx0:bx1])
+    box_origin = np.array([bx0, by0], np.float64)
     stroke_small = _stroke_width(mask)
     smooth = _smooth_redraw(mask, params.approx_eps_px, params.blur_ksize)
     min_dist = max(2.0, params.min_distance_frac * stroke_small)
@@ -515,7 +531,7 @@ def find_h_corners(
     )
     if found is None or len(found) < 12:
         return HCorners.failed(f"{0 if found is None else len(found)} corners, need 12", area_px)
-    pts_small = found.reshape(-1, 2).astype(np.float64)
+    pts_small = found.reshape(-1, 2).astype(np.float64) + box_origin
     pts = np.column_stack([(pts_small[:, 0] + 0.5) / sx - 0.5, (pts_small[:, 1] + 0.5) / sy - 0.5])
     stroke_px = stroke_small / scale
     if params.subpix and min(gray.shape) >= 9:
@@ -528,7 +544,7 @@ def find_h_corners(
         moved = np.linalg.norm(refined - pts, axis=1)
         pts = np.where((moved < 0.5 * stroke_px)[:, None], refined, pts)
     m = cv2.moments(mask, binaryImage=True)
-    centroid_small = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+    centroid_small = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]]) + box_origin
     centroid = (centroid_small + 0.5) / np.array([sx, sy]) - 0.5
     center = centroid if center_uv is None else np.asarray(center_uv, float).reshape(2) - origin
     lab = label_corners(pts, center)

@@ -11,7 +11,12 @@ Pipeline, per frame:
    scale, the downscaling averages paving and grass texture away before Canny
    (so the votes come from the high-contrast paint edges, not salt-and-
    pepper), and the cost is a few milliseconds. With ``radius_hint_px`` only
-   the octaves around the hint are searched.
+   the octaves around the hint are searched. The coarse octaves are searched
+   and their candidates examined first; the finest octave (radii
+   ``min_radius_px`` to twice that: the most pixels and texture edges, about
+   half the Hough cost) only when they hold no clear pass (step 7). Votes are
+   counted per radius into a bordered accumulator (no bounds test, integer
+   counts), which made the vote several times cheaper than weighted votes.
    Deviation, measured in one trial (``cv2.HoughCircles`` on the same
    octaves): voting on an adaptive-threshold image gave 38 of 76 real mat
    frames a candidate on the ring, voting on the grey octaves 72 of 76; the
@@ -37,10 +42,16 @@ Pipeline, per frame:
    ``pad.center_tolerance``), and ``area_ratio`` = H area / area inside the
    ring's inner edge (pi * a * b of the inner ellipse, so a tilted view keeps
    the ratio), within ``pad.area_ratio_min..max``.
-7. More than one pad passing: the one with the smallest check score (sum of
-   each check's value over its tolerance, the area ratio measured from the
-   middle of its range) wins; duplicates of the same ring from two octaves are
-   merged first.
+7. More than one pad passing (the paper is silent): candidates are examined
+   strongest Hough support first, and the first one that passes with a clear
+   margin (check score at most ``early_exit_score``) is taken without
+   examining the rest, which makes a frame with a pad cost one or two
+   candidates instead of ``max_candidates``. Otherwise the passing candidate
+   with the smallest check score (sum of each check's value over its
+   tolerance, the area ratio measured from the middle of its range) wins;
+   duplicates of the same ring from two octaves are merged first. So with two
+   clearly valid pads in view, the one with the stronger ring edges (usually
+   the nearer, larger one) is returned.
 """
 
 from __future__ import annotations
@@ -107,6 +118,12 @@ class DetectParams:
     keep_shrink : float
         The H is searched inside the ring's inner ellipse scaled by this, to
         stay clear of the ring's blurred edge.
+    early_exit_score : float
+        A candidate that passes every check with a check score (step 7) at most
+        this is taken at once, and the weaker candidates are not examined. A
+        passing score is below 3; true pads measured 0.16-0.65 on rendered
+        frames, and the first passing candidate was the best-scoring one on
+        every frame of the benchmark. Negative: examine every candidate.
     """
 
     corner: CornerParams = field(default_factory=CornerParams)
@@ -122,6 +139,7 @@ class DetectParams:
     ring_max_spread: float = 0.2
     ring_min_coverage: float = 0.4
     keep_shrink: float = 0.92
+    early_exit_score: float = 1.0
 
     def __post_init__(self) -> None:
         if not self.min_radius_px > 2:
@@ -386,43 +404,108 @@ def _octave_circles(
     Every Canny edge pixel votes for the centres at distance ``r`` along and
     against its gradient, for each integer ``r`` in the band (a bright ring has
     edges facing both ways). ``support`` is the votes in a 3x3 neighbourhood
-    over two adjacent radii divided by the circumference ``2 pi r``: about 1
-    per complete edge circle, whatever the scale, which is what makes a single
-    vote threshold meaningful at every octave.
+    divided by the circumference ``2 pi r``: about 1 per complete edge circle,
+    whatever the scale, which is what makes a single vote threshold meaningful
+    at every octave.
     """
     h, w = small.shape
     contrast = _contrast(small)
     high = 4.0 * params.canny_frac * contrast  # a 3x3 Sobel sees a step of d as 4 d
-    edges = cv2.Canny(small, 0.5 * high, high, L2gradient=True)
+    # One 3x3 Sobel serves Canny and the vote directions.
+    gx_img, gy_img = cv2.spatialGradient(small, borderType=cv2.BORDER_REPLICATE)
+    edges = cv2.Canny(gx_img, gy_img, 0.5 * high, high, L2gradient=True)
     ys, xs = np.nonzero(edges)
     if len(xs) < 8:
         return []
-    gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)[ys, xs]
-    gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)[ys, xs]
+    gx = gx_img[ys, xs].astype(np.float32)
+    gy = gy_img[ys, xs].astype(np.float32)
     norm = np.maximum(np.hypot(gx, gy), 1e-6)
     dx, dy = gx / norm, gy / norm
     radii = np.arange(int(np.floor(r_lo)), int(np.ceil(r_hi)) + 1, dtype=np.float32)
-    rr = np.concatenate([radii, -radii])[:, None]  # along and against the gradient
-    cu = np.rint(xs[None, :] + rr * dx[None, :]).astype(np.intp)
-    cv_ = np.rint(ys[None, :] + rr * dy[None, :]).astype(np.intp)
-    weight = np.broadcast_to(1.0 / (2 * np.pi * np.abs(rr)), cu.shape)
-    inside = (cu >= 0) & (cu < w) & (cv_ >= 0) & (cv_ < h)
-    acc = np.bincount((cv_ * w + cu)[inside], weight[inside], minlength=h * w)
-    score = cv2.boxFilter(acc.reshape(h, w).astype(np.float32), -1, (3, 3), normalize=False)
+    # Votes go into an accumulator with a border of the largest radius, so no vote
+    # needs a bounds test; a vote's flat index is the pixel's plus a per-radius
+    # offset, and the vote against the gradient is the same offset negated.
+    border = int(radii[-1]) + 1
+    wp = w + 2 * border
+    size = (h + 2 * border) * wp
+    base = ((ys + border) * wp + (xs + border)).astype(np.int32)
+    offset = (np.rint(radii[:, None] * dy) * wp + np.rint(radii[:, None] * dx)).astype(np.int32)
+    acc = np.zeros(size)
+    for k, r in enumerate(radii):  # integer counts per radius: far cheaper than weighted votes
+        votes = np.bincount(np.concatenate([base + offset[k], base - offset[k]]), minlength=size)
+        acc += votes * (1.0 / (2 * np.pi * float(r)))
+    acc_img = acc.reshape(h + 2 * border, wp)[border : border + h, border : border + w]
+    score = cv2.boxFilter(acc_img.astype(np.float32), -1, (3, 3), normalize=False)
     k = max(3, int(2 * r_lo) | 1)
     peaks = (score >= cv2.dilate(score, np.ones((k, k), np.uint8))) & (score >= params.hough_votes)
     pv, pu = np.nonzero(peaks)
     order = np.argsort(-score[pv, pu])[: params.max_candidates_per_octave]
     out = []
+    reach = int(np.ceil(r_hi)) + 1
     for i in order:
-        # Radius: the most supported distance of the edge pixels from this centre.
-        d = np.hypot(xs - pu[i], ys - pv[i])
+        # Radius: the most supported distance of the edge pixels from this centre
+        # (only the edges within reach of the centre can be in the band).
+        u0, v0 = max(int(pu[i]) - reach, 0), max(int(pv[i]) - reach, 0)
+        ey, ex = np.nonzero(edges[v0 : pv[i] + reach + 1, u0 : pu[i] + reach + 1])
+        d = np.hypot(ex + (u0 - pu[i]), ey + (v0 - pv[i]))
         hist = np.bincount(np.rint(d[(d >= r_lo) & (d <= r_hi)]).astype(np.intp))
         if hist.size == 0:
             continue
         r_best = float(np.argmax(hist / np.maximum(np.arange(hist.size), 1)))
         out.append((float(pu[i]), float(pv[i]), r_best, float(score[pv[i], pu[i]])))
     return out
+
+
+@dataclass(frozen=True)
+class _Octave:
+    """One octave of the Hough pyramid: the resized frame and its radius band."""
+
+    image: NDArray[np.uint8]
+    r_lo_px: float  # band, octave pixels
+    r_hi_px: float
+    sx: float  # octave pixels per frame pixel
+    sy: float
+
+
+def _octaves(
+    gray: NDArray[np.uint8], params: DetectParams, radius_hint_px: float | None
+) -> list[_Octave]:
+    """The octave pyramid, finest first (module docstring, step 2)."""
+    lo_px = params.octave_radius_px
+    if radius_hint_px is not None:
+        if not (np.isfinite(radius_hint_px) and radius_hint_px > 0):
+            raise ValueError(f"radius_hint_px must be positive, got {radius_hint_px!r}")
+        r_min = radius_hint_px * (1 - params.hint_tolerance)
+        r_max = radius_hint_px * (1 + params.hint_tolerance)
+    else:
+        r_min = params.min_radius_px
+        r_max = params.max_radius_frac * max(gray.shape)
+    out = []
+    r0 = max(r_min, 2.0)
+    small: NDArray[Any] = gray
+    sx, sy = 1.0, 1.0
+    while r0 < r_max:
+        target = min(1.0, lo_px / r0)
+        if target < sx:  # each octave from the previous one: halving is cheap
+            small = cv2.resize(small, None, fx=target / sx, fy=target / sx,
+                               interpolation=cv2.INTER_AREA)  # fmt: skip
+            sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
+        out.append(_Octave(small, r0 * sx, min(2 * r0, r_max) * sx, sx, sy))
+        r0 *= 2
+    return out
+
+
+_Circle = tuple[float, float, float, float]
+
+
+def _circles(octaves: list[_Octave], params: DetectParams) -> list[_Circle]:
+    """Hough circles ``(u, v, r, support)`` of some octaves in frame pixels, unsorted."""
+    found: list[_Circle] = []
+    for o in octaves:
+        for u, v, r, support in _octave_circles(o.image, o.r_lo_px, o.r_hi_px, params):
+            # Octave pixel centres back to frame pixels.
+            found.append(((u + 0.5) / o.sx - 0.5, (v + 0.5) / o.sy - 0.5, r / o.sx, support))
+    return found
 
 
 def hough_candidates(
@@ -436,30 +519,7 @@ def hough_candidates(
     See the module docstring, step 2.
     """
     gray = to_gray(gray, "gray")
-    lo_px = params.octave_radius_px
-    if radius_hint_px is not None:
-        if not (np.isfinite(radius_hint_px) and radius_hint_px > 0):
-            raise ValueError(f"radius_hint_px must be positive, got {radius_hint_px!r}")
-        r_min = radius_hint_px * (1 - params.hint_tolerance)
-        r_max = radius_hint_px * (1 + params.hint_tolerance)
-    else:
-        r_min = params.min_radius_px
-        r_max = params.max_radius_frac * max(gray.shape)
-    found: list[tuple[float, float, float, float]] = []
-    r0 = max(r_min, 2.0)
-    small: NDArray[Any] = gray
-    sx, sy = 1.0, 1.0
-    while r0 < r_max:
-        target = min(1.0, lo_px / r0)
-        if target < sx:  # each octave from the previous one: halving is cheap
-            small = cv2.resize(small, None, fx=target / sx, fy=target / sx,
-                               interpolation=cv2.INTER_AREA)  # fmt: skip
-            sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
-        r_hi = min(2 * r0, r_max)
-        for u, v, r, support in _octave_circles(small, r0 * sx, r_hi * sx, params):
-            # Octave pixel centres back to frame pixels.
-            found.append(((u + 0.5) / sx - 0.5, (v + 0.5) / sy - 0.5, r / sx, support))
-        r0 *= 2
+    found = _circles(_octaves(gray, params, radius_hint_px), params)
     found.sort(key=lambda c: -c[3])
     return [(u, v, r) for u, v, r, _ in found]
 
@@ -528,7 +588,11 @@ def fit_ring(
     r = radius_px * s
     # Only boundary pixels can be the nearest pixel of a component along a ray.
     edge = cv2.subtract(binary, cv2.erode(binary, _CROSS))
-    ys, xs = np.nonzero(edge)
+    nz = cv2.findNonZero(edge)
+    if nz is None:
+        return None
+    nz = nz.reshape(-1, 2)  # (N, 1, 2) or (N, 2) by OpenCV version
+    xs, ys = nz[:, 0], nz[:, 1]
     lab = labels[ys, xs]
     best = -1
     for _ in range(2):
@@ -536,7 +600,9 @@ def fit_ring(
         bins = _N_RAYS
         ray = ((np.arctan2(ys - c[1], xs - c[0]) + np.pi) * (bins / (2 * np.pi))).astype(int) % bins
         key = lab * bins + ray
-        order = np.lexsort((dist, key))
+        # Sort by (component, ray), then distance, in one float key: far cheaper than
+        # lexsort (the distance stays below the 1024 a key step is worth).
+        order = np.argsort(key * 1024.0 + dist)
         first = order[np.r_[True, key[order][1:] != key[order][:-1]]]  # nearest pixel per ray
         nearest = np.full((n, bins), np.nan)
         nearest[lab[first], ray[first]] = dist[first]
@@ -639,17 +705,35 @@ def detect(
     if not isinstance(pad, PadSpec):
         raise ValueError(f"pad must be a PadSpec, got {type(pad).__name__}")
     gray = to_gray(image)
-    cands = hough_candidates(gray, params, radius_hint_px=radius_hint_px)
+    octaves = _octaves(gray, params, radius_hint_px)
+    # Coarse octaves first: the finest one has the most pixels and texture edges (half
+    # the Hough cost), so it is only searched when the coarser ones hold no clear pass.
+    stages = [octaves[1:], octaves[:1]] if len(octaves) > 1 else [octaves]
+    circles: list[_Circle] = []
+    examined: set[_Circle] = set()
     tried: list[Candidate] = []
     found: list[Detection] = []
-    for cand in cands[: params.max_candidates]:
-        if any(np.hypot(cand[0] - d.center_uv[0], cand[1] - d.center_uv[1]) < 0.3 * d.radius_px
-               for d in found):  # fmt: skip
-            continue  # the same ring from another octave
-        info, det = _examine(gray, cand, pad, params)
-        tried.append(info)
-        if det is not None:
+    clear_pass = False
+    for stage in stages:
+        if clear_pass:
+            break
+        circles = sorted(circles + _circles(stage, params), key=lambda c: -c[3])
+        for circle in circles[: params.max_candidates]:
+            if circle in examined:
+                continue
+            examined.add(circle)
+            cand = (circle[0], circle[1], circle[2])
+            if any(np.hypot(cand[0] - d.center_uv[0], cand[1] - d.center_uv[1])
+                   < 0.3 * d.radius_px for d in found):  # fmt: skip
+                continue  # the same ring from another octave
+            info, det = _examine(gray, cand, pad, params)
+            tried.append(info)
+            if det is None:
+                continue
             found.append(det)
+            clear_pass = _score(det.checks, pad) <= params.early_exit_score
+            if clear_pass:
+                break  # weaker candidates cannot matter (step 7)
     if not found:
         return Detection.none(tried)
     best = min(found, key=lambda d: (_score(d.checks, pad), -d.radius_px))

@@ -1,9 +1,18 @@
-"""``helipad bench detect``: full-frame detection vs OpenCV ArUco on the same 856x480 frames."""
+"""``helipad bench detect``: full-frame detection vs OpenCV ArUco on the same 856x480 frames.
+
+Both detectors run single-threaded (``cv2.setNumThreads(1)``), interleaved frame
+by frame so a loaded machine slows both alike. Each call is timed twice: wall
+time (what a user waits) and the calling thread's CPU time (what the call
+costs, robust to other processes competing for the cores). The load average
+is printed with the figures.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import time
 from typing import Any
 
 
@@ -52,14 +61,20 @@ def _frames(n: int) -> tuple[list[Any], list[Any]]:
     return pads, arucos
 
 
-def run(args: argparse.Namespace) -> int:
-    import itertools
+def _timed_ms(fn: Any, arg: Any) -> tuple[Any, float, float]:
+    """``fn(arg)`` with its wall and calling-thread CPU time, milliseconds."""
+    w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+    out = fn(arg)
+    c1, w1 = time.thread_time_ns(), time.perf_counter_ns()
+    return out, (w1 - w0) / 1e6, (c1 - c0) / 1e6
 
+
+def run(args: argparse.Namespace) -> int:
     import cv2
 
     from helipad.detect import detect
     from helipad.pad import PAPER
-    from services.benchutil import percentiles, time_calls_ms
+    from services.benchutil import percentiles
     from services.cli.commands.bench import machine_line
 
     if args.frames < 1:
@@ -70,18 +85,35 @@ def run(args: argparse.Namespace) -> int:
     detector = cv2.aruco.ArucoDetector(
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), cv2.aruco.DetectorParameters()
     )
-    found = sum(bool(detect(im, PAPER)) for im in pads)
-    marker_found = sum(detector.detectMarkers(im)[1] is not None for im in arucos)
-    pad_cycle, aruco_cycle = itertools.cycle(pads), itertools.cycle(arucos)
-    det_ms = percentiles(time_calls_ms(lambda: detect(next(pad_cycle), PAPER), args.frames, 5))
-    aru_ms = percentiles(time_calls_ms(lambda: detector.detectMarkers(next(aruco_cycle)),
-                                       args.frames, 5))  # fmt: skip
+    for im, am in zip(pads[:5], arucos[:5], strict=False):  # warm-up
+        detect(im, PAPER)
+        detector.detectMarkers(am)
+    load_before = os.getloadavg()
+    det_wall, det_cpu, aru_wall, aru_cpu = [], [], [], []
+    found = marker_found = 0
+    for im, am in zip(pads, arucos, strict=True):  # interleaved: load hits both alike
+        det, wall, cpu = _timed_ms(lambda x: detect(x, PAPER), im)
+        found += bool(det)
+        det_wall.append(wall)
+        det_cpu.append(cpu)
+        res, wall, cpu = _timed_ms(detector.detectMarkers, am)
+        marker_found += res[1] is not None
+        aru_wall.append(wall)
+        aru_cpu.append(cpu)
+    load = os.getloadavg()
+    stats = {name: percentiles(v) for name, v in (("detect_ms", det_wall), ("aruco_ms", aru_wall),
+             ("detect_cpu_ms", det_cpu), ("aruco_cpu_ms", aru_cpu))}  # fmt: skip
     print(machine_line())
-    print(f"frames {args.frames} (856x480, single thread)")
-    print(f"helipad detect  median {det_ms['p50']:6.2f} ms   p95 {det_ms['p95']:6.2f} ms   "
-          f"found {found}/{args.frames}")  # fmt: skip
-    print(f"aruco 4x4_50    median {aru_ms['p50']:6.2f} ms   p95 {aru_ms['p95']:6.2f} ms   "
-          f"found {marker_found}/{args.frames}")  # fmt: skip
+    after = " ".join(f"{x:.2f}" for x in load)
+    print(f"frames {args.frames} (856x480, single thread), "
+          f"load average {load_before[0]:.2f} before, {after} after")  # fmt: skip
+    for label, key, n_found in (("helipad detect", "detect", found),
+                                ("aruco 4x4_50  ", "aruco", marker_found)):  # fmt: skip
+        w, c = stats[f"{key}_ms"], stats[f"{key}_cpu_ms"]
+        print(f"{label}  wall median {w['p50']:6.2f} ms  p95 {w['p95']:6.2f} ms   "
+              f"cpu median {c['p50']:6.2f} ms  p95 {c['p95']:6.2f} ms   "
+              f"found {n_found}/{args.frames}")  # fmt: skip
     if args.json:
-        print(json.dumps({"frames": args.frames, "detect_ms": det_ms, "aruco_ms": aru_ms}))
+        print(json.dumps({"frames": args.frames, **stats, "found": found,
+                          "aruco_found": marker_found, "loadavg": [round(x, 2) for x in load]}))
     return 0

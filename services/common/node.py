@@ -271,6 +271,7 @@ class Node:
         self.inbox = inbox if inbox is not None else Inbox()
         self.log = logging.getLogger(f"helipad.{service}")
         self._rate_log = RateLimitedLog(self.log, clock=self.now_s)
+        self.library_errors = 0
         self._counters: dict[str, KeyCounters] = {}
         self._counters_lock = threading.Lock()
         self._publishers: dict[str, Publisher[Any]] = {}
@@ -444,6 +445,21 @@ class Node:
             total.published += c.published
         return total
 
+    def library_error(self, what: str) -> None:
+        """Count and log (rate-limited, with the traceback) an unexpected library failure.
+
+        Call it from an ``except Exception`` around the one library call of a loop step:
+        a bug met on one odd frame must cost that frame, not the whole service.
+        """
+        import traceback
+
+        self.library_errors += 1
+        self._rate_log.warning(
+            f"library:{what}",
+            f"{what} failed unexpectedly [{self.library_errors} so far]:\n"
+            + traceback.format_exc().rstrip(),
+        )
+
     def status_line(self) -> str:
         """One line for the periodic status log: counters per key, totals, watches."""
         parts = []
@@ -459,6 +475,8 @@ class Node:
             f"total received={t.received} published={t.published} "
             f"dropped={t.dropped} undecodable={t.undecodable}"
         )
+        if self.library_errors:
+            parts.append(f"library_errors={self.library_errors}")
         for w in self._watches:
             parts.append(f"alive {w.service}={'yes' if w.alive else 'no'}")
         return f"status {self.service}@{self.vehicle}: " + "; ".join(parts)

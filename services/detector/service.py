@@ -128,6 +128,9 @@ def run(node: Node, settings: DetectorSettings) -> None:
         except ValueError as exc:
             node.log.warning("frame %d not examined: %s", seq, exc)
             continue
+        except Exception:  # a detector bug costs this frame, not the service
+            node.library_error(f"detect on frame {seq}")
+            continue
         pub.put(out)
         if out.found:
             node.log.info("pad found on frame %d in %.1f ms", seq, out.detect_ms)

@@ -182,3 +182,5 @@ def run(node: Node, settings: IbvsSettings) -> None:
                 service.on_track(track)
             except ValueError as exc:
                 node.log.warning("track %d ignored: %s", track.seq, exc)
+            except Exception:  # no command for this track: the bridge's watchdog hovers
+                node.library_error(f"ibvs step on track {track.seq}")

@@ -127,6 +127,10 @@ def run(node: Node, settings: TrackerSettings) -> None:
             except ValueError as exc:
                 node.log.warning("detection on frame %d ignored: %s", det.seq, exc)
                 continue
+            except Exception:  # a library bug costs this detection, not the service
+                node.library_error(f"catch-up from detection on frame {det.seq}")
+                tracker.reset()
+                continue
             if result is not None:
                 node.log.info("track started from detection on frame %d (newest %d): %s",
                               det.seq, result.seq, result.status)  # fmt: skip
@@ -139,6 +143,10 @@ def run(node: Node, settings: TrackerSettings) -> None:
             result = tracker.on_frame(frame.seq, frame.stamp_ns, image)
         except ValueError as exc:
             node.log.warning("frame %d ignored: %s", frame.seq, exc)
+            continue
+        except Exception:  # a library bug: drop the track (ibvs holds) rather than the service
+            node.library_error(f"tracking frame {frame.seq}")
+            tracker.reset()
             continue
         pub_track.put(track_message(result))
         if result.status == TRACKING or period_ns is None:

@@ -161,3 +161,15 @@ def test_low_light_view_is_found():
     r = view(PAPER, 3.0, conditions=RenderConditions.low_light(), seed=3)
     det = detect(r.image, PAPER)
     assert det and np.linalg.norm(det.center_uv - r.center_uv) < 1.5
+
+
+def test_a_clear_pass_ends_the_search_with_the_answer_of_the_full_search():
+    # Step 7: the first candidate passing with a clear margin is taken; examining
+    # every candidate (a negative early_exit_score) must give the same pad.
+    r = view(PAPER, 4.0, pad_xy=(0.5, -0.8), seed=5)
+    fast = detect(r.image, PAPER)
+    full = detect(r.image, PAPER, DetectParams(early_exit_score=-1.0))
+    assert fast and full
+    assert len(fast.candidates) < len(full.candidates)
+    np.testing.assert_allclose(fast.corners_uv, full.corners_uv, atol=1e-9)
+    assert np.linalg.norm(fast.center_uv - r.center_uv) < 0.5
