@@ -23,7 +23,10 @@ def test_version_json(capsys):
 
 def test_console_script_runs_as_module():
     proc = subprocess.run(
-        [sys.executable, "-m", "services.cli", "version"], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "services.cli", "version"],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert proc.returncode == 0
     assert proc.stdout.startswith("helipad ")

@@ -17,7 +17,7 @@ def run(args: argparse.Namespace) -> int:
 
     import helipad
 
-    versions = {"helipad": helipad.__version__}
+    versions: dict[str, str | None] = {"helipad": helipad.__version__}
     for dist in ("eclipse-zenoh", "opencv-python-headless", "numpy", "msgpack", "mcap"):
         try:
             versions[dist] = md.version(dist)
