@@ -17,13 +17,16 @@ from dataclasses import dataclass
 
 from schemas.messages import (
     Altitude,
+    BridgeStatus,
     CameraImage,
     CameraInfo,
     Detection,
+    EmergencyCommand,
     HoverCommand,
     IbvsStatus,
     LandCommand,
     Message,
+    ResumeCommand,
     SearchFrame,
     SimTruth,
     TakeoffCommand,
@@ -82,13 +85,25 @@ KEYS: tuple[KeySpec, ...] = (
     ),
     KeySpec("altitude", Altitude, 5.0, True, True, "height above take-off (IBVS depth)"),
     KeySpec("state", VehicleState, 1.0, True, True, "flying state, battery, backend"),
+    KeySpec(
+        "bridge/status",
+        BridgeStatus,
+        1.0,
+        True,
+        True,
+        "bridge health: safety state, latency, frames, command counters (and on every command)",
+    ),
     KeySpec("detection", Detection, 5.0, True, True, "detector result on one search frame"),
     KeySpec("track", Track, 30.0, True, False, "tracker status, box and 12 ordered corners"),
     KeySpec("ibvs/status", IbvsStatus, 30.0, True, True, "IBVS phase, error, velocity, gain"),
     KeySpec("cmd/velocity", VelocityCommand, 30.0, True, False, "body-frame velocity set-point"),
     KeySpec("cmd/land", LandCommand, 0.0, True, True, "land now"),
     KeySpec("cmd/takeoff", TakeoffCommand, 0.0, True, True, "take off"),
-    KeySpec("cmd/hover", HoverCommand, 0.0, True, True, "stop and hold position"),
+    KeySpec("cmd/hover", HoverCommand, 0.0, True, True, "stop and HOLD position until resume"),
+    KeySpec("cmd/resume", ResumeCommand, 0.0, True, True, "end a hover hold or emergency latch"),
+    KeySpec(
+        "cmd/emergency", EmergencyCommand, 0.0, True, True, "CUT THE MOTORS (the vehicle falls)"
+    ),
     KeySpec("sim/truth", SimTruth, 30.0, True, False, "simulator ground truth (sim only)"),
 )
 

@@ -251,6 +251,80 @@ class VehicleState(Message):
     connected: bool = bool_field("whether the bridge currently hears the vehicle")
 
 
+#: What the bridge's safety gate lets the vehicle fly (``services.bebop_bridge.safety``).
+SAFETY_STATES = (
+    "obeying",  # a fresh velocity command is flown
+    "hover_no_command",  # no velocity command since start, take-off, landing or resume
+    "hover_watchdog",  # no velocity command for watchdog_s of wall time
+    "hover_ibvs_lost",  # the ibvs liveliness token is gone
+    "hover_operator",  # an operator hover HOLD, until cmd/resume
+    "emergency",  # motors cut; nothing is flown until cmd/resume
+)
+#: The commands the bridge reports in ``BridgeStatus.last_command`` ("none" before any).
+BRIDGE_COMMANDS = ("none", "takeoff", "land", "hover", "resume", "emergency")
+
+
+def _count(doc: str) -> Any:
+    return int_field(doc, ge=0)
+
+
+@dataclass(frozen=True)
+class BridgeStatus(Message):
+    """The bridge's health and what its safety gate is doing, once a second and on change.
+
+    Published at 1 Hz, at once after every command on ``cmd/takeoff``, ``cmd/land``,
+    ``cmd/hover``, ``cmd/resume`` and ``cmd/emergency`` (so an operator sees it
+    acknowledged) and when the flying state changes. Counters are totals since the
+    bridge started.
+
+    Latency is frame availability -> velocity command received by the bridge, on the
+    backend's clock: a frame is stamped when it becomes available to the bridge (the
+    real Bebop: when the decoded frame arrives; the simulator: when it is rendered),
+    so the simulator's render time is not in it and is reported on its own
+    (``render_p50_ms``, ``render_p95_ms``; 0 for backends that do not render).
+    """
+
+    SCHEMA: ClassVar[str] = "helipad.BridgeStatus"
+
+    stamp_ns: int = int_field("when it was published, on the backend's clock, ns", ge=0)
+    backend: str = enum_field("which backend the bridge drives", BACKENDS)
+    connected: bool = bool_field("whether the bridge currently hears the vehicle")
+    flying_state: str = enum_field("flying state as the vehicle reports it", FLYING_STATES)
+    safety_state: str = enum_field("what the safety gate lets the vehicle fly", SAFETY_STATES)
+    hover_reason: str = str_field("why the gate hovers the vehicle, '' while obeying")
+    latency_p50_ms: float = float_field(
+        "median frame -> velocity command latency, ms (0 when latency_count is 0)"
+    )
+    latency_p95_ms: float = float_field("95th percentile of the same latency, ms")
+    latency_p99_ms: float = float_field("99th percentile of the same latency, ms")
+    latency_count: int = _count("velocity commands the latency is computed over")
+    render_p50_ms: float = float_field(
+        "median time to render a frame, ms (simulator only, else 0)", ge=0.0
+    )
+    render_p95_ms: float = float_field("95th percentile of the render time, ms", ge=0.0)
+    frames_published: int = _count("camera frames published")
+    frames_skipped: int = _count("camera frames the backend skipped (late, never queued)")
+    commands_accepted: int = _count("velocity commands accepted by the safety gate")
+    commands_rejected: int = _count("velocity commands rejected as malformed")
+    commands_clamped: int = _count("accepted velocity commands clamped to the limits")
+    commands_held: int = _count(
+        "velocity commands received but not obeyed (operator hold or emergency)"
+    )
+    watchdog_trips: int = _count("times the 300 ms watchdog hovered the vehicle")
+    ibvs_lost: int = _count("times the ibvs liveliness token vanished")
+    undecodable: int = _count("undecodable messages on the keys the bridge reads")
+    last_command: str = enum_field(
+        "last command handled on cmd/takeoff|land|hover|resume|emergency, 'none' if none",
+        BRIDGE_COMMANDS,
+    )
+    last_command_stamp_ns: int = int_field(
+        "stamp_ns of that command as its sender set it, 0 if none", ge=0
+    )
+    last_command_accepted: bool = bool_field(
+        "whether it was carried out (a take-off during an emergency latch is refused)"
+    )
+
+
 _ZERO_CORNERS = ((0.0, 0.0),) * N_CORNERS
 
 
@@ -403,12 +477,53 @@ class TakeoffCommand(Message):
 
 @dataclass(frozen=True)
 class HoverCommand(Message):
-    """Stop moving and hold position (PCMD flag 0)."""
+    """Stop moving and HOLD position (PCMD flag 0) until a ``ResumeCommand``.
+
+    Velocity commands cannot end the hold (the controller sends 30 a second); only
+    ``cmd/resume`` does. Land and emergency still win over it.
+    """
 
     SCHEMA: ClassVar[str] = "helipad.HoverCommand"
     MAX_BYTES: ClassVar[int] = _COMMAND_MAX_BYTES
 
     stamp_ns: int = _stamp()
+    reason: str = _command_reason()
+
+
+def _operator_stamp() -> Any:
+    return int_field("when the sender issued it, its wall clock, ns", ge=0)
+
+
+@dataclass(frozen=True)
+class ResumeCommand(Message):
+    """End an operator hover hold (and an emergency latch).
+
+    Velocity commands are obeyed again from the next one received after it; the one
+    flown before the hold is never resumed.
+    """
+
+    SCHEMA: ClassVar[str] = "helipad.ResumeCommand"
+    MAX_BYTES: ClassVar[int] = _COMMAND_MAX_BYTES
+
+    stamp_ns: int = _operator_stamp()
+    reason: str = _command_reason()
+
+
+@dataclass(frozen=True)
+class EmergencyCommand(Message):
+    """CUT THE MOTORS NOW: the vehicle falls from where it is.
+
+    DANGER: a Bebop 2 stops its propellers at once and drops; from a few metres it
+    breaks, and it falls on whatever is below. Use it only when flying on is worse
+    (about to hit someone); ``cmd/hover`` or ``cmd/land`` is almost always the right
+    command. The bridge latches it: no velocity command and no take-off are obeyed
+    until a ``cmd/resume``.
+    """
+
+    SCHEMA: ClassVar[str] = "helipad.EmergencyCommand"
+    MAX_BYTES: ClassVar[int] = _COMMAND_MAX_BYTES
+
+    stamp_ns: int = _operator_stamp()
     reason: str = _command_reason()
 
 
@@ -444,6 +559,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     SearchFrame,
     Altitude,
     VehicleState,
+    BridgeStatus,
     Detection,
     Track,
     IbvsStatus,
@@ -451,6 +567,8 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     LandCommand,
     TakeoffCommand,
     HoverCommand,
+    ResumeCommand,
+    EmergencyCommand,
     SimTruth,
 )
 

@@ -24,7 +24,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from schemas import HoverCommand, LandCommand, SimTruth, TakeoffCommand, Track, VehicleState
+from schemas import (
+    BridgeStatus,
+    HoverCommand,
+    LandCommand,
+    SimTruth,
+    TakeoffCommand,
+    Track,
+    VehicleState,
+    to_json_dict,
+)
 from services.common.procs import LOOPBACK, client_args, free_tcp_port, start_module, stop_process
 from services.common.procs import start_router as _start_router
 from services.common.runner import ZenohNode, stop_on_signals
@@ -62,6 +71,11 @@ class RunOptions:
     record: str | None = None
     stats_file: str | None = None
     log_level: str = "INFO"
+    #: The Bebop's address and discovery port (``--backend bebop`` only).
+    ip: str = "192.168.42.1"
+    discovery_port: int = 44444
+    #: Loopback port of the router (of the air router when split); None: a free one.
+    router_port: int | None = None
 
 
 def service_specs(opts: RunOptions) -> list[ServiceSpec]:
@@ -71,6 +85,8 @@ def service_specs(opts: RunOptions) -> list[ServiceSpec]:
               "--seed", str(opts.seed), "--pad", opts.pad]  # fmt: skip
     if opts.stats_file:
         bridge += ["--stats-file", opts.stats_file]
+    if opts.backend == "bebop":
+        bridge += ["--ip", opts.ip, "--discovery-port", str(opts.discovery_port)]
     specs = []
     if opts.record:
         specs.append(ServiceSpec("recorder", "services.recorder",
@@ -229,7 +245,7 @@ def wait_alive(
 def one_machine(opts: RunOptions, log_dir: Path) -> Iterator[tuple[Stack, str]]:
     """Router + every service on loopback; yields the stack and the router endpoint."""
     with Stack(log_dir) as stack:
-        endpoint = stack.start_router("router")
+        endpoint = stack.start_router("router", port=opts.router_port)
         for spec in service_specs(opts):
             stack.start_service(spec, endpoint)
         yield stack, endpoint
@@ -248,7 +264,8 @@ def split(
     with Stack(log_dir) as stack:
         port = ground_port if ground_port is not None else free_tcp_port()
         ground = stack.start_router("ground-router", port=port, config=GROUND_ROUTER_CONFIG)
-        air = stack.start_router("air-router", config=AIR_ROUTER_CONFIG, connect=[ground])
+        air = stack.start_router("air-router", port=opts.router_port, config=AIR_ROUTER_CONFIG,
+                                 connect=[ground])  # fmt: skip
         for spec in service_specs(opts):
             stack.start_service(spec, ground if is_ground(spec) else air)
         yield stack, air, ground
@@ -317,7 +334,10 @@ class Observer:
         self._states = node.subscribe("state", VehicleState, depth=64)
         self._truths = node.subscribe("sim/truth", SimTruth)
         self._tracks = node.subscribe("track", Track, depth=256)
+        self._status = node.subscribe("bridge/status", BridgeStatus)
         self.last_track: Track | None = None
+        #: The newest ``bridge/status``: the source of the run's summary figures.
+        self.last_status: BridgeStatus | None = None
 
     def poll(self) -> Observation:
         """Take in everything received so far."""
@@ -330,7 +350,23 @@ class Observer:
         for track in self._tracks.drain():
             self.obs.track_seqs.add(track.seq)
             self.last_track = track
+        status = self._status.try_recv()
+        if status is not None:
+            self.last_status = status
         return self.obs
+
+    def wait_status(
+        self, predicate: Callable[[BridgeStatus], bool], timeout_s: float
+    ) -> BridgeStatus | None:
+        """The first ``bridge/status`` (the last one held included) that satisfies ``predicate``."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.poll()
+            if self.last_status is not None and predicate(self.last_status):
+                return self.last_status
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.02)  # the node may be stopping: its waits would return at once
 
     def take_off(self, stack: Stack, timeout_s: float = 20.0) -> None:
         """Send ``cmd/takeoff`` until the bridge reports leaving the ground.
@@ -403,9 +439,7 @@ def fly(opts: RunOptions, log_dir: Path, *, timeout_s: float, split_run: bool = 
     for the touchdown, then stop. A touchdown forced that way (or after the timeout) is
     not a landing: ``landed`` is false. Raises RuntimeError when the system does not start.
     """
-    # The recorder is not waited for: its liveliness token is not seen here (reported to
-    # its owner); it is running once its process is, and it is started first.
-    names = list(SERVICES)
+    names = [*SERVICES, *(["recorder"] if opts.record else [])]
     interrupted = landed = False
     with stop_on_signals() as signals:
         ctx = split(opts, log_dir) if split_run else one_machine(opts, log_dir)
@@ -420,24 +454,38 @@ def fly(opts: RunOptions, log_dir: Path, *, timeout_s: float, split_run: bool = 
                 interrupted = not node.ok()
                 if not landed:
                     observer.bring_down(opts.backend, land_wait_s)
+                # The bridge publishes bridge/status on the touchdown: the final figures.
+                status = observer.wait_status(lambda s: s.flying_state == "landed", 1.5)
+                status = status or observer.last_status
                 obs = observer.obs
     stats = _read_stats(opts.stats_file)
+    if status is not None and status.safety_state == "emergency":
+        landed = False  # put down by an emergency stop: not a landing
     pos_err, yaw_err = truth_errors(obs.truth)
     flight_s = None
     if obs.takeoff_at_s is not None and obs.landed_at_s is not None:
         flight_s = round(obs.landed_at_s - obs.takeoff_at_s, 2)
     lat = stats.get("latency_ms", {})
+    latency = {k: lat.get(k) for k in ("p50", "p95", "p99")}
+    frames = stats.get("frames_published")
+    if status is not None:  # the source; the stats file is the fallback
+        frames = status.frames_published
+        counted = status.latency_count > 0
+        latency = {"p50": status.latency_p50_ms if counted else None,
+                   "p95": status.latency_p95_ms if counted else None,
+                   "p99": status.latency_p99_ms if counted else None}  # fmt: skip
     return {
         "landed": bool(landed and not interrupted),
         "pos_err_m": pos_err,
         "yaw_err_deg": yaw_err,
         "time_s": flight_s,
-        "frames": stats.get("frames_published"),
-        "latency_ms": {k: lat.get(k) for k in ("p50", "p95", "p99")},
+        "frames": frames,
+        "latency_ms": latency,
         "dropped": obs.dropped(),
         "record": opts.record,
         "interrupted": interrupted,
         "bridge": stats,
+        "bridge_status": None if status is None else to_json_dict(status),
     }
 
 

@@ -2,15 +2,29 @@
 
 Rules (issue 6), applied in this order every time the bridge is about to send a PCMD:
 
-* no accepted velocity command for ``watchdog_s`` of WALL time -> hover (PCMD flag 0);
+* an EMERGENCY (``cmd/emergency``) is latched: the motors were cut, nothing is flown,
+  and no take-off is obeyed, until an explicit ``cmd/resume``;
+* an operator HOVER HOLD (``cmd/hover``, whoever sends it) -> hover (PCMD flag 0)
+  until an explicit ``cmd/resume``. Velocity commands cannot end it: the controller
+  sends 30 a second and would otherwise override the operator at once. They are
+  counted (``held``) and dropped, never obeyed, and the command flown before the hold
+  is never resumed: after ``cmd/resume`` the gate waits for the next velocity command;
 * the IBVS liveliness token gone (when ``require_ibvs``) -> hover;
-* a ``cmd/hover`` -> hover until the next velocity command computed from a newer frame;
+* no accepted velocity command for ``watchdog_s`` of WALL time -> hover;
 * every accepted command is clamped to the configured limits (horizontal speed as a
   vector, so the direction is kept; vz and yaw rate on their own);
 * a malformed command is dropped, never obeyed. The decoder already rejects NaN,
   wrong types and wrong versions; here a command from an older frame than the last
   obeyed one (out of order) or absurdly beyond the limits (a unit mistake, not a
   request to be clamped) is rejected and counted.
+
+Land and emergency always win: ``cmd/land`` is carried out during a hold or a latch
+(the bridge calls the backend whatever the gate says; the hold survives the landing
+and still needs a resume), and ``cmd/emergency`` is carried out in any state.
+
+``schemas.messages.SAFETY_STATES`` names the state :meth:`SafetyGate.command`
+leaves in ``state``; ``hover_reason`` says it in words ("" while obeying). Both travel
+on ``bridge/status``.
 
 Wall time is the one clock the safety gate uses (DESIGN section 2: "only the bridge's
 safety watchdog uses wall time"); it is passed in as ``now_s`` so tests drive it.
@@ -29,7 +43,18 @@ from schemas import VelocityCommand
 HOVER_NO_COMMAND = "no velocity command yet"
 HOVER_WATCHDOG = "watchdog: no velocity command"
 HOVER_IBVS_GONE = "ibvs liveliness token gone"
-HOVER_REQUESTED = "hover requested"
+HOVER_REQUESTED = "operator hover hold (until cmd/resume)"
+HOVER_EMERGENCY = "emergency: motors cut (until cmd/resume)"
+
+#: ``state`` for each ``hover_reason`` ("" is obeying).
+STATE_OF_REASON = {
+    "": "obeying",
+    HOVER_NO_COMMAND: "hover_no_command",
+    HOVER_WATCHDOG: "hover_watchdog",
+    HOVER_IBVS_GONE: "hover_ibvs_lost",
+    HOVER_REQUESTED: "hover_operator",
+    HOVER_EMERGENCY: "emergency",
+}
 
 
 @dataclass(frozen=True)
@@ -71,14 +96,18 @@ class SafetyLimits:
 
 @dataclass
 class SafetyCounters:
-    """What the gate did (reported in the bridge's stats)."""
+    """What the gate did (reported on ``bridge/status`` and in the bridge's stats)."""
 
     accepted: int = 0
     clamped: int = 0
     rejected: int = 0
+    held: int = 0
     watchdog_trips: int = 0
     ibvs_lost: int = 0
     hover_requests: int = 0
+    resumes: int = 0
+    emergencies: int = 0
+    takeoffs_refused: int = 0
     reasons: dict[str, int] = field(default_factory=dict)
 
 
@@ -98,12 +127,31 @@ class SafetyGate:
         self._last_seq: int | None = None
         self._last_stamp_ns: int | None = None
         self._ibvs_alive = not limits.require_ibvs
-        self._hover_requested = False
+        self._ibvs_token = False  # the token as last seen, whatever require_ibvs says
+        self._hold = False
+        self._emergency = False
         self._tripped = False
         self.hover_reason: str = HOVER_NO_COMMAND
 
+    @property
+    def state(self) -> str:
+        """One of ``SAFETY_STATES``, as of the last :meth:`command`."""
+        return STATE_OF_REASON[self.hover_reason]
+
+    @property
+    def holding(self) -> bool:
+        """True during an operator hover hold or an emergency latch."""
+        return self._hold or self._emergency
+
     def on_velocity(self, cmd: VelocityCommand, now_s: float) -> NDArray[np.float64] | None:
-        """Accept (and clamp) or reject one command; returns the clamped (4,) or None."""
+        """Accept (and clamp) or drop one command; returns the clamped (4,) or None.
+
+        During a hold or an emergency latch every command is dropped and counted as
+        ``held`` (not ``rejected``: nothing is wrong with it).
+        """
+        if self.holding:
+            self.counters.held += 1
+            return None
         v = np.array([cmd.vx_mps, cmd.vy_mps, cmd.vz_mps, cmd.yaw_rate_radps])
         reason = self._malformed(cmd, v)
         if reason:
@@ -116,48 +164,82 @@ class SafetyGate:
         self.counters.accepted += 1
         self._v, self._v_at_s = clamped, float(now_s)
         self._last_seq, self._last_stamp_ns = cmd.seq, cmd.stamp_ns
-        self._hover_requested = False
         self._tripped = False
         return clamped
 
     def on_ibvs_alive(self, alive: bool) -> None:
-        """The ibvs liveliness token appeared (True) or vanished (False)."""
-        if self._ibvs_alive and not alive:
+        """The ibvs liveliness token's current state (called every loop turn).
+
+        Only a change counts: a token seen, then gone, is one ``ibvs_lost``. With
+        ``require_ibvs`` off, the token's absence neither hovers nor drops commands.
+        """
+        alive = bool(alive)
+        lost = self._ibvs_token and not alive
+        self._ibvs_token = alive
+        if not self.limits.require_ibvs:
+            self._ibvs_alive = True
+            return
+        if lost:
             self.counters.ibvs_lost += 1
-        self._ibvs_alive = bool(alive) or not self.limits.require_ibvs
         if not alive:
             self._v = None  # a command from a dead controller is never resumed
+        self._ibvs_alive = alive
 
     def on_hover(self) -> None:
-        """An explicit hover request: drop the current command."""
+        """An operator hover: HOLD (drop the current command) until :meth:`on_resume`."""
         self.counters.hover_requests += 1
-        self._hover_requested = True
+        self._hold = True
         self._v = None
 
+    def on_resume(self) -> None:
+        """End a hold and an emergency latch; fly again from the next velocity command."""
+        self.counters.resumes += 1
+        self._hold = self._emergency = False
+        self._v, self._v_at_s = None, None
+
+    def on_emergency(self) -> None:
+        """Motors cut: latch, fly nothing and refuse take-offs until :meth:`on_resume`."""
+        self.counters.emergencies += 1
+        self._emergency = True
+        self._v, self._v_at_s = None, None
+
+    def may_take_off(self) -> bool:
+        """Whether a take-off may be carried out now (not during an emergency latch)."""
+        if self._emergency:
+            self.counters.takeoffs_refused += 1
+            return False
+        return True
+
     def reset(self) -> None:
-        """Forget the current command (take-off, landing)."""
+        """Forget the current command (take-off, landing); a hold or latch stays."""
         self._v, self._v_at_s = None, None
         self._last_seq = self._last_stamp_ns = None
 
     def command(self, now_s: float) -> NDArray[np.float64] | None:
-        """The velocity to fly now, or None to hover (``hover_reason`` says why)."""
+        """The velocity to fly now, or None to hover (``hover_reason`` and ``state`` say why)."""
+        self.hover_reason = self._hover_reason(now_s)
+        return None if self.hover_reason or self._v is None else self._v.copy()
+
+    def peek(self, now_s: float) -> tuple[str, str]:
+        """``(state, hover_reason)`` :meth:`command` would give now, counting nothing."""
+        reason = self._hover_reason(now_s, count=False)
+        return STATE_OF_REASON[reason], reason
+
+    def _hover_reason(self, now_s: float, *, count: bool = True) -> str:
+        if self._emergency:
+            return HOVER_EMERGENCY
+        if self._hold:
+            return HOVER_REQUESTED
         if not self._ibvs_alive:
-            self.hover_reason = HOVER_IBVS_GONE
-            return None
-        if self._hover_requested:
-            self.hover_reason = HOVER_REQUESTED
-            return None
+            return HOVER_IBVS_GONE
         if self._v is None or self._v_at_s is None:
-            self.hover_reason = HOVER_NO_COMMAND
-            return None
+            return HOVER_NO_COMMAND
         if now_s - self._v_at_s > self.limits.watchdog_s:
-            if not self._tripped:
+            if count and not self._tripped:
                 self.counters.watchdog_trips += 1
                 self._tripped = True
-            self.hover_reason = HOVER_WATCHDOG
-            return None
-        self.hover_reason = ""
-        return self._v.copy()
+            return HOVER_WATCHDOG
+        return ""
 
     def clamp(self, v: NDArray[np.float64]) -> NDArray[np.float64]:
         """``v`` (4,) within the limits: horizontal speed scaled as a vector, the rest clipped."""

@@ -2,21 +2,32 @@
 
 Publishes ``camera/image`` (every frame the backend delivers, 30 Hz), ``camera/info``
 (at start and every second), ``altitude`` (5 Hz), ``state`` (on change and twice a
-second) and, with the sim backend, ``sim/truth`` (one per frame). Obeys
-``cmd/velocity`` through ``helipad.pcmd.VelocityLoop`` (velocity -> PCMD at 20 Hz) behind
-the ``SafetyGate`` (watchdog, ibvs liveliness, clamping, malformed commands dropped),
-and ``cmd/takeoff``, ``cmd/land``, ``cmd/hover``.
+second), ``bridge/status`` (``BridgeStatus``: once a second, on a flying-state change
+and right after every operator command, so the sender sees it acknowledged) and,
+with the sim backend, ``sim/truth`` (one per frame). Obeys ``cmd/velocity`` through
+``helipad.pcmd.VelocityLoop`` (velocity -> PCMD at 20 Hz) behind the ``SafetyGate``
+(emergency latch, operator hover hold, ibvs liveliness, watchdog, clamping, malformed
+commands dropped), and ``cmd/takeoff``, ``cmd/land``, ``cmd/hover``, ``cmd/resume``,
+``cmd/emergency`` (see ``services.bebop_bridge.safety`` for what each one does).
+
+Command order: the velocity commands drained in one loop turn are judged first, then
+the other commands of that turn in the order of their ``stamp_ns``, so a hover (or a
+land, an emergency) received together with velocity commands takes effect before the
+next PCMD, and a hover sent after a resume is not undone by it.
 
 Latency: for every accepted velocity command the bridge records
-``backend.clock_ns() - cmd.stamp_ns`` (frame capture -> command received here, on the
-backend's clock). The summary (p50/p95/p99) is logged at exit and, with
-``--stats-file``, written there as JSON (``helipad up`` and ``helipad bench e2e`` read it).
+``backend.clock_ns() - cmd.stamp_ns``: frame available to the bridge -> command
+received here, on the backend's clock (a frame is stamped when it becomes available:
+on arrival from a Bebop, after rendering in the simulator). Its p50/p95/p99 travel on
+``bridge/status`` (the source ``helipad up`` reads), are logged at exit and, with
+``--stats-file``, written there as JSON.
 """
 
 from __future__ import annotations
 
 import importlib
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,10 +38,13 @@ from numpy.typing import NDArray
 from helipad.pcmd import HOVER, VelocityLoop
 from schemas import (
     Altitude,
+    BridgeStatus,
     CameraImage,
     CameraInfo,
+    EmergencyCommand,
     HoverCommand,
     LandCommand,
+    ResumeCommand,
     SimTruth,
     TakeoffCommand,
     VehicleState,
@@ -45,6 +59,14 @@ SERVICE = "bebop_bridge"
 AIRBORNE = ("hovering", "flying")
 #: Most latency samples kept (about an hour of commands at 30 Hz).
 MAX_LATENCY_SAMPLES = 120_000
+#: Something due within this much of now is due now (float sums of periods never land
+#: exactly on the clock; waiting out a sub-microsecond gap only spins the loop).
+DUE_TOLERANCE_S = 1e-6
+#: Period of ``bridge/status``, seconds.
+STATUS_PERIOD_S = 1.0
+#: The Bebop 2's own address on its Wi-Fi, and its ARSDK3 discovery (handshake) port.
+BEBOP_IP = "192.168.42.1"
+BEBOP_DISCOVERY_PORT = 44444
 
 
 @dataclass(frozen=True)
@@ -69,6 +91,9 @@ class BridgeSettings(ServiceSettings):
         The safety gate (``SafetyLimits``).
     stats_file : str
         Where to write the JSON summary at exit (empty: nowhere).
+    ip, discovery_port : str, int
+        Address of the Bebop and its ARSDK3 discovery TCP port (bebop backend;
+        ``192.168.42.1`` and ``44444``, the drone's own, by default).
     """
 
     backend: str = "sim"
@@ -84,11 +109,17 @@ class BridgeSettings(ServiceSettings):
     max_yaw_rate_radps: float = 0.8
     require_ibvs: bool = True
     stats_file: str = ""
+    ip: str = BEBOP_IP
+    discovery_port: int = BEBOP_DISCOVERY_PORT
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.backend not in ("sim", "bebop"):
             raise ValueError(f"backend: must be sim or bebop, got {self.backend!r}")
+        if not self.ip.strip() or any(c.isspace() for c in self.ip):
+            raise ValueError(f"ip: must be a host name or address, got {self.ip!r}")
+        if not 1 <= self.discovery_port <= 65535:
+            raise ValueError(f"discovery_port: must be in [1, 65535], got {self.discovery_port}")
         if not 1 <= self.pcmd_hz <= 100:
             raise ValueError(f"pcmd_hz: must be in [1, 100], got {self.pcmd_hz}")
         self.limits()  # validates the safety values
@@ -142,6 +173,8 @@ class Bridge:
         self.latency_ms: list[float] = []
         self.frames_published = 0
         self.flying_state = "unknown"
+        self.connected = False
+        self.last_command = ("none", 0, False)  # (name, sender's stamp_ns, carried out)
         self._speed_b: NDArray[np.float64] | None = None
         self._ibvs_changed = False
         self._pub_image = node.publisher("camera/image", CameraImage)
@@ -149,10 +182,13 @@ class Bridge:
         self._pub_alt = node.publisher("altitude", Altitude)
         self._pub_state = node.publisher("state", VehicleState)
         self._pub_truth = node.publisher("sim/truth", SimTruth)
+        self._pub_status = node.publisher("bridge/status", BridgeStatus)
         self._sub_vel = node.subscribe("cmd/velocity", VelocityCommand, depth=8)
         self._sub_land = node.subscribe("cmd/land", LandCommand, depth=8)
         self._sub_takeoff = node.subscribe("cmd/takeoff", TakeoffCommand, depth=8)
         self._sub_hover = node.subscribe("cmd/hover", HoverCommand, depth=8)
+        self._sub_resume = node.subscribe("cmd/resume", ResumeCommand, depth=8)
+        self._sub_emergency = node.subscribe("cmd/emergency", EmergencyCommand, depth=8)
         self._ibvs = node.watch_alive("ibvs")
 
     def run(self) -> None:
@@ -164,19 +200,26 @@ class Bridge:
             next_pcmd = now
             next_state = now
             next_info = now
+            next_status = now
             last_state = ""
             while self.node.ok():
                 now = self.node.now_s()
-                self._commands(now)
+                if self._commands(now):
+                    next_status = now  # acknowledge operator commands at once
                 telemetry = self.backend.poll()
                 self._publish(telemetry)
-                if now >= next_pcmd:
+                if now >= next_pcmd - DUE_TOLERANCE_S:
                     self._send_pcmd(now, period_s)
                     next_pcmd = max(next_pcmd + period_s, now)
                 if telemetry.flying_state != last_state or now >= next_state:
                     self._pub_state.put(self._state(telemetry))
+                    if telemetry.flying_state != last_state:
+                        next_status = now
                     last_state = telemetry.flying_state
                     next_state = now + 0.5
+                if now >= next_status - DUE_TOLERANCE_S:
+                    self._pub_status.put(self.status(now))
+                    next_status = now + STATUS_PERIOD_S
                 if now >= next_info:
                     stamp = self.backend.clock_ns()
                     self._pub_info.put(CameraInfo.from_intrinsics(
@@ -190,29 +233,73 @@ class Bridge:
 
     # -- inputs ------------------------------------------------------------------------
 
-    def _commands(self, now_s: float) -> None:
+    def _commands(self, now_s: float) -> bool:
+        """Judge this turn's velocity commands, then carry out the others; True if any."""
         self.gate.on_ibvs_alive(self._ibvs.alive)
-        for _ in self._sub_takeoff.drain():
-            self.node.log.info("take-off")
-            self.gate.reset()
-            self.loop.reset()
-            self.backend.takeoff()
-        for land in self._sub_land.drain():
-            self.node.log.info("land: %s", land.reason)
-            self.gate.reset()
-            self.loop.reset()
-            self.backend.land()
-        for hover in self._sub_hover.drain():
-            self.node.log.info("hover: %s", hover.reason)
-            self.gate.on_hover()
-            self.loop.reset()
         for cmd in self._sub_vel.drain():
             if self.gate.on_velocity(cmd, now_s) is None:
-                self.node.log.warning("velocity command dropped (seq %d): %s", cmd.seq,
-                                      self._last_reject())  # fmt: skip
+                if not self.gate.holding:
+                    self.node.log.warning("velocity command dropped (seq %d): %s", cmd.seq,
+                                          self._last_reject())  # fmt: skip
                 continue
             if len(self.latency_ms) < MAX_LATENCY_SAMPLES:
                 self.latency_ms.append((self.backend.clock_ns() - cmd.stamp_ns) * 1e-6)
+        handlers: dict[type, tuple[str, Callable[[Any], bool]]] = {
+            TakeoffCommand: ("takeoff", self._takeoff),
+            HoverCommand: ("hover", self._hover),
+            ResumeCommand: ("resume", self._resume),
+            LandCommand: ("land", self._land),
+            EmergencyCommand: ("emergency", self._emergency),
+        }
+        received: list[Any] = [*self._sub_takeoff.drain(), *self._sub_hover.drain(),
+                               *self._sub_resume.drain(), *self._sub_land.drain(),
+                               *self._sub_emergency.drain()]  # fmt: skip
+        # Stable sort: in the order the senders issued them (ties keep the order above).
+        for msg in sorted(received, key=lambda m: m.stamp_ns):
+            name, handle = handlers[type(msg)]
+            self.node.log.info("%s: %s", name, msg.reason)
+            try:
+                done = handle(msg)
+            except Exception:  # a backend failing a manoeuvre must not end the bridge
+                self.node.log.exception("%s failed", name)
+                done = False
+            self.last_command = (name, msg.stamp_ns, done)
+        return bool(received)
+
+    def _takeoff(self, msg: TakeoffCommand) -> bool:
+        if not self.gate.may_take_off():
+            self.node.log.warning("take-off refused: emergency latched (send cmd/resume first)")
+            return False
+        self.node.log.info("take-off")
+        self.gate.reset()
+        self.loop.reset()
+        self.backend.takeoff()
+        return True
+
+    def _hover(self, msg: HoverCommand) -> bool:
+        self.gate.on_hover()
+        self.loop.reset()
+        return True
+
+    def _resume(self, msg: ResumeCommand) -> bool:
+        self.gate.on_resume()
+        self.loop.reset()
+        return True
+
+    def _land(self, msg: LandCommand) -> bool:
+        # Land always wins: carried out during a hold or an emergency latch too.
+        self.gate.reset()
+        self.loop.reset()
+        self.backend.land()
+        return True
+
+    def _emergency(self, msg: EmergencyCommand) -> bool:
+        # Always carried out. DANGER: a real Bebop's motors stop and it falls.
+        self.node.log.warning("EMERGENCY: cutting the motors (%s)", msg.reason)
+        self.gate.on_emergency()
+        self.loop.reset()
+        self.backend.emergency()
+        return True
 
     def _last_reject(self) -> str:
         reasons = self.gate.counters.reasons
@@ -232,6 +319,7 @@ class Bridge:
 
     def _publish(self, tel: Telemetry) -> None:
         self.flying_state = tel.flying_state
+        self.connected = tel.connected
         if tel.speed_body_mps is not None:
             self._speed_b = tel.speed_body_mps
         for alt in tel.altitudes:
@@ -250,25 +338,59 @@ class Bridge:
         due = getattr(self.backend, "next_frame_in_s", None)
         return float(due()) if callable(due) else 0.01
 
+    def status(self, now_s: float) -> BridgeStatus:
+        """The ``bridge/status`` message as of now (wall time ``now_s`` for the watchdog)."""
+        c = self.gate.counters
+        state, reason = self.gate.peek(now_s)
+        lat = latency_summary(self.latency_ms)
+        render = _render_ms(self.backend)
+        name, stamp_ns, done = self.last_command
+        undecodable = sum(v.undecodable for v in self.node.counters().values())
+        return BridgeStatus(
+            stamp_ns=self.backend.clock_ns(), backend=self.backend.name,
+            connected=self.connected, flying_state=self.flying_state,
+            safety_state=state, hover_reason=reason,
+            latency_p50_ms=float(lat["p50"] or 0.0), latency_p95_ms=float(lat["p95"] or 0.0),
+            latency_p99_ms=float(lat["p99"] or 0.0), latency_count=int(lat["n"] or 0),
+            render_p50_ms=render[0], render_p95_ms=render[1],
+            frames_published=self.frames_published,
+            frames_skipped=int(getattr(self.backend, "frames_skipped", 0)),
+            commands_accepted=c.accepted, commands_rejected=c.rejected,
+            commands_clamped=c.clamped, commands_held=c.held,
+            watchdog_trips=c.watchdog_trips, ibvs_lost=c.ibvs_lost, undecodable=undecodable,
+            last_command=name, last_command_stamp_ns=stamp_ns, last_command_accepted=done,
+        )
+
     def stats(self) -> dict[str, Any]:
         """The bridge's summary: latency, frames, what the safety gate did, bad input."""
         c = self.gate.counters
         undecodable = {k: v.undecodable for k, v in self.node.counters().items() if v.undecodable}
+        render = _render_ms(self.backend)
         return {
             "latency_ms": latency_summary(self.latency_ms),
+            "render_ms": {"p50": render[0], "p95": render[1]},
             "frames_published": self.frames_published,
             "frames_skipped": int(getattr(self.backend, "frames_skipped", 0)),
             "commands_accepted": c.accepted,
             "commands_clamped": c.clamped,
             "commands_rejected": c.rejected,
+            "commands_held": c.held,
             "watchdog_trips": c.watchdog_trips,
             "ibvs_lost": c.ibvs_lost,
             "hover_requests": c.hover_requests,
+            "resumes": c.resumes,
+            "emergencies": c.emergencies,
+            "takeoffs_refused": c.takeoffs_refused,
             "undecodable": undecodable,
             "flying_state": self.flying_state,
+            "safety_state": self.gate.peek(self.node.now_s())[0],
         }
 
     def _finish(self) -> None:
+        try:
+            self._pub_status.put(self.status(self.node.now_s()))  # the final figures
+        except Exception as exc:  # the session may already be closing
+            self.node.log.debug("final bridge/status not sent: %s", exc)
         stats = self.stats()
         self.node.log.info("bridge summary: %s", json.dumps(stats, sort_keys=True))
         if self.settings.stats_file:
@@ -276,6 +398,15 @@ class Bridge:
             tmp = path.with_suffix(path.suffix + ".tmp")
             tmp.write_text(json.dumps(stats, sort_keys=True, allow_nan=False), encoding="utf-8")
             tmp.replace(path)  # atomic: a reader never sees half a file
+
+
+def _render_ms(backend: Backend) -> tuple[float, float]:
+    """p50 and p95 of the backend's recent render times, ms (0, 0 if it renders nothing)."""
+    samples = list(getattr(backend, "render_ms", ()) or ())
+    if not samples:
+        return 0.0, 0.0
+    p50, p95 = np.percentile(np.asarray(samples, dtype=np.float64), [50, 95])
+    return round(max(0.0, float(p50)), 3), round(max(0.0, float(p95)), 3)
 
 
 def run(node: Node, settings: BridgeSettings) -> None:

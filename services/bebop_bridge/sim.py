@@ -2,10 +2,29 @@
 
 The world (dynamics, wind, a possibly moving pad) integrates at 240 Hz up to the
 current wall time at every ``poll``; the camera renders at ``fps`` (856x480 Bebop
-intrinsics) and the altitude and speed sensors report at 5 Hz, each stamped with
-the instant it stands for. If rendering falls behind, frames whose instant has
-passed are skipped (counted in ``frames_skipped``), never queued: a real camera does
-not wait either.
+intrinsics) and the altitude and speed sensors sample at 5 Hz. If rendering falls
+behind, frames whose instant has passed are skipped (counted in ``frames_skipped``),
+never queued: a real camera does not wait either.
+
+Frame stamps (the latency definition): a frame's ``stamp_ns`` is when it becomes
+available to the bridge, i.e. right AFTER it is rendered, as the Bebop backend stamps
+a frame when its decoded image arrives. The picture shows the world at the frame's
+due instant (a few milliseconds earlier: the render time plus the poll's lag), the
+way a real frame shows the scene at exposure, before encoding, Wi-Fi and decoding.
+So the bridge's frame -> command latency does not contain the simulator's render
+time (about 9 ms at 856x480, an artefact of simulating); that is measured on its own
+(``render_ms``: wall milliseconds of the last renders, reported on ``bridge/status``
+as ``render_p50_ms`` / ``render_p95_ms``). ``sim/truth`` for a frame carries the
+frame's seq and stamp and the world state at the rendered instant.
+
+Altitude stamps follow the same rule: a reading is stamped when it becomes available
+(the poll that produced it, before that poll's frame is rendered), as the Bebop
+backend stamps ``AltitudeChanged`` at arrival. So every reading stamped at or before a
+frame is published before that frame, and the ibvs's "latest altitude at or before
+the frame's stamp" never depends on which of two messages won a race: a replay
+reproduces it exactly, even when the live bridge ran late. (Stamped at its sampling
+instant instead, a reading sampled between a late frame's due instant and its render
+could be published after the frame yet predate it.)
 
 Clock: ``clock_ns()`` is a sim clock anchored at ``start()`` on the wall clock
 (``time.time_ns()`` then) and advanced by ``time.monotonic_ns()``, so every stamp is
@@ -20,6 +39,7 @@ start altitude (standing for the operator flying it up to where the trial begins
 
 from __future__ import annotations
 
+import collections
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -38,6 +58,11 @@ from schemas import SimTruth
 from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry
 
 PHYSICS_HZ = 240
+#: Render times kept for ``render_ms`` (the last 10 s at 30 fps).
+RENDER_SAMPLES = 300
+#: A frame due within this much of now is due now: float sums of 1/fps never land
+#: exactly on a clock's nanosecond, and waiting out a sub-microsecond gap only spins.
+DUE_TOLERANCE_S = 1e-6
 #: Take-off climb rate of the simulated drone (the Bebop climbs at about its max vertical speed).
 TAKEOFF_SPEED_MPS = 1.0
 
@@ -87,6 +112,8 @@ class SimBackend:
         self.frame_period_s = 1.0 / fps
         self.frames_rendered = 0
         self.frames_skipped = 0
+        #: Wall milliseconds each of the last ``RENDER_SAMPLES`` renders took.
+        self.render_ms: collections.deque[float] = collections.deque(maxlen=RENDER_SAMPLES)
         self._world: World | None = None
         self._anchor_ns = 0
         self._mono0_ns = 0
@@ -139,19 +166,23 @@ class SimBackend:
         now_s = (self._monotonic_ns() - self._mono0_ns) * 1e-9
         out = Telemetry(connected=True)
         due: list[tuple[float, Truth]] = []
-        while self._next_frame_s <= now_s:
+        while self._next_frame_s <= now_s + DUE_TOLERANCE_S:
             self._advance_to(self._next_frame_s)
             t_ns = self._anchor_ns + round(self._next_frame_s * 1e9)
             self._sense(t_ns, out)
             due.append((self._next_frame_s, world.truth()))
             self._next_frame_s += self.frame_period_s
         self._advance_to(now_s)
+        if out.altitudes:  # stamped at availability (module docstring), before the frame
+            available_ns = max(self.clock_ns(), max(a.stamp_ns for a in out.altitudes))
+            out.altitudes = [replace(a, stamp_ns=available_ns) for a in out.altitudes]
         if due:
             # Only the newest due instant is rendered: older ones are already late.
             self.frames_skipped += len(due) - 1
-            t_s, truth = due[-1]
-            out.frames.append(self._render(t_s, truth))
-            out.truth.append(self._truth_msg(t_s, truth))
+            truth = due[-1][1]
+            frame = self._render(truth)
+            out.frames.append(frame)
+            out.truth.append(self._truth_msg(frame, truth))
         drone = world.drone.state
         out.flying_state = drone.flying_state
         out.battery_pct = max(0.0, 100.0 - 0.05 * world.t_s)
@@ -167,11 +198,16 @@ class SimBackend:
         self._require_world().drone.land()
 
     def emergency(self) -> None:
-        # The simulated drone has no motors to cut: it drops where it is.
+        # The simulated drone has no motors to cut: it is put down where it is, at once
+        # (a real Bebop falls; nothing here models the fall or the damage).
         world = self._require_world()
-        world.drone.state.position_m[2] = world.drone.params.gear_height_m
-        world.drone.land()
-        world.drone.step(1e-3)
+        drone = world.drone
+        if drone.state.flying_state == "landed":
+            return
+        drone.state.position_m[2] = drone.params.gear_height_m
+        drone.state.velocity_mps = np.zeros(3)  # or a climb in progress lifts it again
+        drone.land()
+        drone.step(1e-3)
 
     # -- internals ---------------------------------------------------------------------
 
@@ -196,20 +232,24 @@ class SimBackend:
         if speed is not None:
             out.speed_body_mps = speed
 
-    def _render(self, t_s: float, truth: Truth) -> Frame:
+    def _render(self, truth: Truth) -> Frame:
+        """Render the world as ``truth`` has it; stamped when the image is ready."""
+        start_ns = self._monotonic_ns()
         result = render_view(self.pad, self.camera, truth.camera, truth.pad, self._frame_rng,
                              self.setup.conditions, background=self._background,
                              color=self.color)  # fmt: skip
+        stamp_ns = self.clock_ns()  # available now: after rendering (module docstring)
+        self.render_ms.append((self._monotonic_ns() - start_ns) * 1e-6)
         seq = self._frame_seq
         self._frame_seq += 1
         self.frames_rendered += 1
-        return Frame(seq, self._anchor_ns + round(t_s * 1e9), result.image)
+        return Frame(seq, stamp_ns, result.image)
 
-    def _truth_msg(self, t_s: float, truth: Truth) -> SimTruth:
+    def _truth_msg(self, frame: Frame, truth: Truth) -> SimTruth:
         st = self._require_world().drone.state
         v = truth.drone_velocity_mps
         return SimTruth(
-            stamp_ns=self._anchor_ns + round(t_s * 1e9), seq=self._frame_seq - 1,
+            stamp_ns=frame.stamp_ns, seq=frame.seq,
             drone_x_m=truth.camera.x_m, drone_y_m=truth.camera.y_m, drone_z_m=truth.camera.z_m,
             drone_roll_rad=st.roll_rad, drone_pitch_rad=st.pitch_rad,
             drone_yaw_rad=truth.camera.yaw_rad,

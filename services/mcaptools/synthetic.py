@@ -117,6 +117,14 @@ def synthetic_run(
             put("camera/info", schemas.CameraInfo.from_intrinsics(camera, stamp, "sim"), 1_000_000)
             state = "landed" if landed_at is not None else "flying"
             put("state", schemas.VehicleState(stamp, state, 90.0 - t_s, "sim", True), 1_000_000)
+            put("bridge/status", schemas.BridgeStatus(
+                stamp_ns=stamp, backend="sim", connected=True, flying_state=state,
+                safety_state="obeying" if i else "hover_no_command", hover_reason="",
+                latency_p50_ms=7.0, latency_p95_ms=9.0, latency_p99_ms=14.0, latency_count=i,
+                render_p50_ms=6.0, render_p95_ms=7.5, frames_published=i, frames_skipped=0,
+                commands_accepted=i, commands_rejected=0, commands_clamped=0, commands_held=0,
+                watchdog_trips=0, ibvs_lost=0, undecodable=0, last_command="takeoff",
+                last_command_stamp_ns=run.t0_ns, last_command_accepted=True), 1_200_000)
         if i % 6 == 0:
             put("altitude", schemas.Altitude(stamp, i // 6, z_m, "sim"), 1_500_000)
         truth = schemas.SimTruth(stamp, i, pose.x_m, pose.y_m, z_m, 0.0, 0.0, pose.yaw_rad,

@@ -4,7 +4,8 @@ Reads: parse settings -> open the writer and the session (the shared
 ``ZenohNode``: liveliness token, signals, guaranteed close) -> subscribe the
 wildcard raw with a callback that only enqueues (the node's typed, bounded
 subscriptions may drop; the recorder must not, and needs the receive time)
--> loop (take with timeout, write, flush due chunks, log counts) -> on
+-> declare the liveliness token ``helipad/<vehicle>/alive/recorder`` -> loop
+(take with timeout, write, flush due chunks, log counts) -> on
 SIGINT/SIGTERM undeclare, drain, close the session, finish the file.
 """
 
@@ -158,6 +159,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         ):
             signals.attach(node)
             subscriber = node.session.declare_subscriber(pattern, _enqueue_to(inbox))
+            # The runner declares the liveliness token at the logic's first receive, wait
+            # or sleep; this loop does none of those (it takes from its own queue), so the
+            # token is declared here, once the subscriber is: whoever sees it knows what it
+            # publishes from now on is recorded.
+            node.announce()
             log.info("recording %s to %s", pattern, args.output)
             try:
                 record_loop(inbox, writer, node.ok, status_period_s=settings.status_period_s)

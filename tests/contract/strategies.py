@@ -123,11 +123,14 @@ def example(msg_type: type[M]) -> M:
     """One deterministic, realistic valid message of each type."""
     from schemas import (
         Altitude,
+        BridgeStatus,
         CameraInfo,
         Detection,
+        EmergencyCommand,
         HoverCommand,
         IbvsStatus,
         LandCommand,
+        ResumeCommand,
         SimTruth,
         TakeoffCommand,
         Track,
@@ -157,6 +160,13 @@ def example(msg_type: type[M]) -> M:
         LandCommand: LandCommand(stamp, "error below threshold"),
         TakeoffCommand: TakeoffCommand(stamp, "operator"),
         HoverCommand: HoverCommand(stamp, "track lost"),
+        ResumeCommand: ResumeCommand(stamp, "operator: area clear"),
+        EmergencyCommand: EmergencyCommand(stamp, "operator: person under the drone"),
+        BridgeStatus: BridgeStatus(
+            stamp, "sim", True, "flying", "hover_operator", "operator hover hold",
+            6.5, 11.25, 17.0, 812, 8.75, 10.5, 930, 2, 812, 3, 5, 41, 1, 0, 0,
+            "hover", stamp - 1_000, True,
+        ),
         SimTruth: SimTruth(
             stamp, seq, 0.5, -0.2, 3.0, 0.0, 0.01, 0.3, 0.1, 0.0, -0.1, 0.0, 0.0, 0.5
         ),

@@ -28,6 +28,7 @@ def test_design_keys_are_all_present_with_separate_commands():
         "camera/search",
         "altitude",
         "state",
+        "bridge/status",
         "detection",
         "track",
         "ibvs/status",
@@ -35,6 +36,8 @@ def test_design_keys_are_all_present_with_separate_commands():
         "cmd/land",
         "cmd/takeoff",
         "cmd/hover",
+        "cmd/resume",
+        "cmd/emergency",
         "sim/truth",
     }
 
@@ -126,4 +129,15 @@ def test_rates_are_non_negative_and_streams_have_a_rate():
         assert spec.rate_hz >= 0.0
         assert spec.description
     assert keys.spec_for("camera/image").rate_hz == 30.0
-    assert all(keys.spec_for(n).rate_hz == 0.0 for n in ("cmd/land", "cmd/takeoff", "cmd/hover"))
+    assert all(keys.spec_for(n).rate_hz == 0.0 for n in OPERATOR_KEYS)
+
+
+OPERATOR_KEYS = ("cmd/land", "cmd/takeoff", "cmd/hover", "cmd/resume", "cmd/emergency")
+
+
+def test_operator_commands_and_the_bridge_status_cross_the_link_and_are_recorded():
+    # A ground station must be able to stop the drone and see that it did.
+    for name in (*OPERATOR_KEYS, "bridge/status"):
+        spec = keys.spec_for(name)
+        assert spec.crosses_link and spec.recorded, name
+    assert keys.spec_for("bridge/status").rate_hz == 1.0

@@ -4,8 +4,7 @@ Two ways in:
 
 * ``helipad up --backend bebop --ip 127.0.0.1 --discovery-port P`` against
   ``python -m services.fake_bebop --discovery-port P``: every part a process, exactly
-  as a user runs it (needs the bridge's ``ip``/``discovery_port`` settings and the two
-  ``helipad up`` flags; skipped, saying so, while they are missing);
+  as a user runs it;
 * the bridge with a real ``BebopBackend`` in a thread of the test, the router, tracker,
   detector and ibvs as processes (``services.launch``), the fake in-process so its
   simulator's ground truth gives the touchdown error.
@@ -25,7 +24,7 @@ import pytest
 
 from services.bebop_bridge.bebop import BebopBackend, BebopOptions
 from services.bebop_bridge.service import Bridge, BridgeSettings
-from services.common.procs import free_tcp_port
+from services.common.procs import free_tcp_port, wait_for_tcp
 from services.fake_bebop import FakeBebop, FakeConfig
 from services.launch import Observer, RunOptions, Stack, client_node, service_specs, wait_alive
 from tests.integration.conftest import Processes
@@ -35,21 +34,14 @@ REPO = Path(__file__).resolve().parents[2]
 VEHICLE = "bebopland"
 
 
-def _up_supports_bebop_address() -> bool:
-    out = subprocess.run([sys.executable, "-m", "services.cli", "up", "--help"], cwd=REPO,
-                         capture_output=True, text=True, timeout=30).stdout  # fmt: skip
-    return "--ip" in out and "--discovery-port" in out
-
-
 @pytest.mark.timeout(150)
 def test_helipad_up_with_the_bebop_backend_lands_the_fake_bebop(
     tmp_path: Path, processes: Processes
 ) -> None:
-    if not _up_supports_bebop_address():
-        pytest.skip("helipad up has no --ip/--discovery-port yet (services area)")
     port = free_tcp_port()
     fake = processes.start("fake-bebop", ["-m", "services.fake_bebop", "--discovery-port",
                                           str(port)])  # fmt: skip
+    wait_for_tcp(port, fake.popen, 20.0)  # the drone is on before the bridge connects
     up = subprocess.run(
         [sys.executable, "-m", "services.cli", "up", "--backend", "bebop", "--ip", "127.0.0.1",
          "--discovery-port", str(port), "--json", "--timeout", "70",

@@ -26,7 +26,9 @@ from tests.integration.conftest import sample_messages
 
 #: The keys each service reads.
 INPUTS = {
-    "bebop_bridge": ("cmd/velocity", "cmd/land", "cmd/takeoff", "cmd/hover"),
+    "bebop_bridge": (
+        "cmd/velocity", "cmd/land", "cmd/takeoff", "cmd/hover", "cmd/resume", "cmd/emergency"
+    ),
     "tracker": ("camera/image", "detection"),
     "detector": ("camera/search",),
     "ibvs": ("camera/info", "state", "altitude", "track"),

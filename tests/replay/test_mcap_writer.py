@@ -57,7 +57,8 @@ def test_every_key_is_recorded_byte_identical_with_equal_counts(run_file):
     sent: dict[str, list[tuple[bytes, int]]] = defaultdict(list)
     for key, payload, log_ns in items:
         sent[key].append((payload, log_ns))
-    assert {spec.name for spec in keys.KEYS} - {"cmd/takeoff", "cmd/hover"} <= {
+    operator_only = {"cmd/takeoff", "cmd/hover", "cmd/resume", "cmd/emergency"}
+    assert {spec.name for spec in keys.KEYS} - operator_only <= {
         keys.spec_for_key_expr(k)[1].name for k in sent
     }, "the synthetic run must exercise (almost) every key"
     for key, expected in sent.items():

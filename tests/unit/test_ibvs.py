@@ -17,8 +17,9 @@ from helipad.pad import PAPER
 CORNERS_M = PAPER.h_vertices_m()  # any fixed order works for the control law itself
 
 
-def features(pose: CameraPose, pad: PadPose = PadPose()) -> np.ndarray:
-    return BEBOP2.normalise(project_pad_points(BEBOP2, pose, pad, CORNERS_M))
+def features(pose: CameraPose, pad: PadPose | None = None) -> np.ndarray:
+    uv = project_pad_points(BEBOP2, pose, pad or PadPose(), CORNERS_M)
+    return BEBOP2.normalise(uv)
 
 
 def chaumette_point_matrix(x: float, y: float, z: float) -> np.ndarray:
@@ -249,3 +250,18 @@ def test_bad_parameters_are_rejected():
         Gain(-1.0, 0.0, 1.0)
     with pytest.raises(ValueError, match="max_velocity"):
         IbvsParams(max_velocity=(1.0, 1.0, 0.0, 1.0))
+
+
+def test_derivative_term_damps_the_approach():
+    # Two frames closing on the goal: the damping term brakes the approach command.
+    ref = features(CameraPose(0.0, 0.0, 1.0, 0.0))
+    frames = [features(CameraPose(0.10, 0.0, 1.0, 0.0)), features(CameraPose(0.08, 0.0, 1.0, 0.0))]
+    out = {}
+    for kd in (0.0, 0.2):
+        ctrl = IbvsController(IbvsParams(gain=Gain.constant(1.0), integral_gain=0.0,
+                                         derivative_gain=kd, derivative_filter_s=1e-3))
+        ctrl.step(frames[0], 1.0, ref, 1.0, 0)
+        out[kd] = ctrl.step(frames[1], 1.0, ref, 1.0, 100_000_000).v_body
+    # closing at 0.2 m/s: the command back (vx < 0) is smaller by about k_d * 0.2
+    assert out[0.0][0] < out[0.2][0] < 0
+    assert out[0.2][0] - out[0.0][0] == pytest.approx(0.2 * 0.2, rel=0.2)

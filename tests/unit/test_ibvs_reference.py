@@ -15,8 +15,9 @@ from helipad.reference import (
 )
 
 
-def view_xy(pose: CameraPose, pad: PadPose = PadPose()) -> np.ndarray:
-    return BEBOP2.normalise(project_pad_points(BEBOP2, pose, pad, PAPER.corners_m()))
+def view_xy(pose: CameraPose, pad: PadPose | None = None) -> np.ndarray:
+    uv = project_pad_points(BEBOP2, pose, pad or PadPose(), PAPER.corners_m())
+    return BEBOP2.normalise(uv)
 
 
 def test_reference_from_pose_is_the_projected_label_order_view():

@@ -139,6 +139,8 @@ def test_sensors_are_deterministic_for_a_seed():
     b = SpeedSensor(np.random.default_rng(7))
     ra = [a.read(k * 50_000_000, [0.1, 0.2]) for k in range(20)]
     rb = [b.read(k * 50_000_000, [0.1, 0.2]) for k in range(20)]
-    assert all((x is None and y is None) or np.array_equal(x, y) for x, y in zip(ra, rb))
+    assert [x is None for x in ra] == [y is None for y in rb]
+    pairs = [(x, y) for x, y in zip(ra, rb, strict=True) if x is not None and y is not None]
+    assert all(np.array_equal(x, y) for x, y in pairs)
     with pytest.raises(ValueError, match="rate_hz"):
         SensorParams(rate_hz=0.0)

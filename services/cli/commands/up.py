@@ -9,12 +9,22 @@ everything is stopped and a summary printed; with ``--json`` the last stdout lin
     {"landed", "pos_err_m", "yaw_err_deg", "time_s", "frames",
      "latency_ms": {"p50", "p95", "p99"}, "dropped", "record"}
 
-``latency_ms`` is frame capture -> velocity command received by the bridge (the
-bridge's own measurement, from its stats file); ``dropped`` counts frames the tracker
+``frames`` and ``latency_ms`` come from the bridge's last ``bridge/status`` (published
+at touchdown; the bridge's stats file is the fallback). ``latency_ms`` is frame available
+to the bridge -> velocity command received by it (the bridge's own measurement; the
+simulator stamps a frame after rendering it, as the Bebop backend stamps one on
+arrival, so the render time is not in it); ``dropped`` counts frames the tracker
 never processed (gaps in the seqs of its ``track`` messages); ``pos_err_m`` and
 ``yaw_err_deg`` come from ``sim/truth`` at touchdown (null with the bebop backend).
-Exit code 0 only when the drone landed. Ctrl-C or SIGTERM lands the drone (sim) or
-hovers it (bebop), then stops everything.
+Exit code 0 only when the drone landed (an emergency stop is not a landing). Ctrl-C or
+SIGTERM lands the drone (sim) or hovers it (bebop), then stops everything.
+
+The router listens on loopback, ``--port`` or a free port, printed on stderr, so an
+operator can step in from another terminal: ``helipad cmd hover --connect
+tcp/127.0.0.1:PORT`` (then ``resume``, ``land``, ``emergency``, ``status``). With
+``--backend bebop``, ``--ip`` and ``--discovery-port`` say where the drone is (a real
+Bebop 2 on its own Wi-Fi by default, or ``helipad fake-bebop``). With ``--record``,
+the run waits for the recorder's liveliness too.
 """
 
 from __future__ import annotations
@@ -30,6 +40,12 @@ from typing import Any
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("up", help="run a landing end to end (router + every service)")
     p.add_argument("--backend", choices=["sim", "bebop"], default="sim")
+    p.add_argument("--ip", default="192.168.42.1",
+                   help="bebop backend: the drone's address (default 192.168.42.1)")
+    p.add_argument("--discovery-port", type=int, default=44444,
+                   help="bebop backend: ARSDK3 discovery TCP port (default 44444)")
+    p.add_argument("--port", type=int, default=None,
+                   help="loopback port of the router (default: a free one, printed on stderr)")
     p.add_argument("--scenario", default="static", help="sim scenario (default static)")
     p.add_argument("--seed", type=int, default=0, help="sim trial seed (default 0)")
     p.add_argument("--pad", default="paper", help="pad profile name or YAML file")
@@ -44,11 +60,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from services.common.procs import LOOPBACK, free_tcp_port
     from services.launch import RunOptions, fly
 
     if args.timeout <= 0:
         print("helipad up: error: --timeout must be positive", file=sys.stderr)
         return 2
+    for flag, port in (("--discovery-port", args.discovery_port), ("--port", args.port)):
+        if port is not None and not 1 <= port <= 65535:
+            print(f"helipad up: error: {flag} must be in [1, 65535], got {port}", file=sys.stderr)
+            return 2
+    router_port = args.port if args.port is not None else free_tcp_port()
     record = None
     if args.record:
         record = str(Path(args.record).resolve())
@@ -60,7 +82,12 @@ def run(args: argparse.Namespace) -> int:
         log_dir = Path(args.log_dir) if args.log_dir else Path(tmp)
         opts = RunOptions(vehicle=args.vehicle, backend=args.backend, scenario=args.scenario,
                           seed=args.seed, pad=args.pad, record=record,
-                          stats_file=str(Path(tmp) / "bridge-stats.json"))  # fmt: skip
+                          stats_file=str(Path(tmp) / "bridge-stats.json"), ip=args.ip,
+                          discovery_port=args.discovery_port, router_port=router_port)  # fmt: skip
+        endpoint = f"tcp/{LOOPBACK}:{router_port}"
+        print(f"helipad up: router at {endpoint}; operator commands: helipad cmd "
+              f"{{hover,resume,land,emergency,status}} --connect {endpoint} "
+              f"--vehicle {args.vehicle}", file=sys.stderr, flush=True)  # fmt: skip
         try:
             summary = fly(opts, log_dir, timeout_s=args.timeout, split_run=args.split)
         except (RuntimeError, ValueError) as exc:

@@ -1,0 +1,103 @@
+"""In-process closed-loop landing trials and their statistics (``helipad eval``).
+
+Trial ``i`` of a run with seed ``S`` is ``sample_trial(scenario, S + i)``, so
+any single trial can be rerun alone. A trial succeeds when the drone lands
+within ``POS_TOL_M`` and ``YAW_TOL_DEG`` (yaw modulo 180°, the H's symmetry).
+Position and yaw statistics are over the trials that landed; the success
+rate is over all trials.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+from helipad.camera import BEBOP2
+from helipad.pad import PadSpec, get_profile
+from helipad.sim.closedloop import TrialResult, loop_params_for_law, oracle_factory, run_trial
+from helipad.sim.scenarios import get_scenario, sample_trial
+
+POS_TOL_M = 0.10
+YAW_TOL_DEG = 5.0
+PERCEPTIONS = ("vision", "oracle")
+LAWS = ("ours", "paper")
+
+
+def run_one(
+    scenario: str,
+    seed: int,
+    *,
+    law: str = "ours",
+    perception: str = "vision",
+    pad: str | PadSpec = "paper",
+    pad_speed_mps: float | None = None,
+) -> TrialResult:
+    """Fly trial ``seed`` of ``scenario`` with the ``ours`` or ``paper`` law.
+
+    ``perception="vision"`` runs renderer -> detector -> tracker;
+    ``"oracle"`` uses projected true corners (fast, for control-law tests only).
+    """
+    if perception not in PERCEPTIONS:
+        raise ValueError(f"perception must be one of {PERCEPTIONS}, got {perception!r}")
+    spec = get_profile(pad) if isinstance(pad, str) else pad
+    setup = sample_trial(get_scenario(scenario, pad_speed_mps=pad_speed_mps), seed, spec, BEBOP2)
+    if perception == "vision":
+        from helipad.sim.vision import vision_factory  # the renderer/detector stack
+
+        factory: Any = vision_factory
+    else:
+        factory = oracle_factory
+    return run_trial(setup, spec, factory, loop_params_for_law(law), BEBOP2)
+
+
+def _percentiles(values: list[float], qs: Iterable[float]) -> list[float | None]:
+    if not values:
+        return [None for _ in qs]
+    return [float(np.percentile(values, q)) for q in qs]
+
+
+def summarise(results: list[TrialResult], scenario: str) -> dict[str, Any]:
+    """The ``helipad eval --json`` figures for a list of trials."""
+    landed = [r for r in results if r.landed]
+    pos = [r.pos_err_m for r in landed]
+    yaw = [r.yaw_err_deg for r in landed]
+    t_land = [r.touchdown_s for r in landed if r.touchdown_s is not None]
+    ok = sum(r.success(POS_TOL_M, YAW_TOL_DEG) for r in results)
+    p50, p95 = _percentiles(pos, (50, 95))
+    y50, y95 = _percentiles(yaw, (50, 95))
+    t50, t95 = _percentiles(t_land, (50, 95))
+    return {
+        "scenario": scenario,
+        "trials": len(results),
+        "landed": len(landed),
+        "success_rate": ok / len(results) if results else 0.0,
+        "pos_err_m": {"p50": p50, "p95": p95, "max": max(pos) if pos else None},
+        "yaw_err_deg": {"p50": y50, "p95": y95, "max": max(yaw) if yaw else None},
+        "time_to_land_s": {"p50": t50, "p95": t95},
+    }
+
+
+def run_trials(
+    scenario: str,
+    trials: int,
+    seed: int = 0,
+    *,
+    law: str = "ours",
+    perception: str = "vision",
+    pad: str = "paper",
+    pad_speed_mps: float | None = None,
+    progress: Callable[[int, TrialResult], None] | None = None,
+) -> list[TrialResult]:
+    """Trials ``seed .. seed + trials - 1`` in this process, in order."""
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    out = []
+    for i in range(trials):
+        r = run_one(scenario, seed + i, law=law, perception=perception, pad=pad,
+                    pad_speed_mps=pad_speed_mps)
+        out.append(r)
+        if progress is not None:
+            progress(i, r)
+    return out

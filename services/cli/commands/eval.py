@@ -1,0 +1,143 @@
+"""``helipad eval``: closed-loop landings in process (no Zenoh), with statistics.
+
+The default perception is the real vision chain (renderer -> detector ->
+tracker); ``--oracle`` swaps in projected true corners for a fast check of
+the control law, and says so in the output.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from helipad.sim.scenarios import SCENARIOS
+
+    p = sub.add_parser("eval", help="fly simulated closed-loop landings and print statistics")
+    p.add_argument("--scenario", default="static", choices=sorted(SCENARIOS),
+                   help="scenario (default static)")
+    p.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="trial i uses seed SEED + i (default 0)")
+    p.add_argument("--law", default="ours", choices=("ours", "paper"),
+                   help="our servo law or the paper's plain one (default ours)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("--pad", default="paper", help="pad profile (default paper)")
+    p.add_argument("--pad-speed", type=float, default=None,
+                   help="fix the pad speed in m/s, 0-0.5 (default: the scenario's)")
+    p.add_argument("--oracle", action="store_true",
+                   help="ORACLE features (projected true corners) instead of the vision chain")
+    p.add_argument("--plot", metavar="DIR", type=Path, default=None,
+                   help="write a PNG of error norm against time for the first trial")
+    p.add_argument("--json", action="store_true", help="print the figures as one JSON line")
+    p.set_defaults(func=run)
+
+
+def _progress(done: int, total: int, ok: int) -> None:
+    width = 30
+    filled = int(width * done / total)
+    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} ok {ok}")
+    if done == total:
+        sys.stderr.write("\n")
+    sys.stderr.flush()
+
+
+def _one(job: tuple[str, int, str, str, str, float | None]) -> Any:
+    from helipad.evaluate import run_one
+
+    scenario, seed, law, perception, pad, speed = job
+    return run_one(scenario, seed, law=law, perception=perception, pad=pad, pad_speed_mps=speed)
+
+
+def run(args: argparse.Namespace) -> int:
+    from helipad.evaluate import POS_TOL_M, YAW_TOL_DEG, summarise
+    from helipad.pad import get_profile
+
+    if args.trials < 1 or args.jobs < 1:
+        print("helipad eval: --trials and --jobs must be >= 1", file=sys.stderr)
+        return 2
+    try:
+        get_profile(args.pad)
+        if args.pad_speed is not None and not 0 <= args.pad_speed <= 0.5:
+            raise ValueError("--pad-speed must be in [0, 0.5] m/s")
+    except ValueError as exc:
+        print(f"helipad eval: {exc}", file=sys.stderr)
+        return 2
+    perception = "oracle" if args.oracle else "vision"
+    jobs = [(args.scenario, args.seed + i, args.law, perception, args.pad, args.pad_speed)
+            for i in range(args.trials)]
+    results: list[Any] = []
+    ok = 0
+    if args.jobs == 1:
+        for job in jobs:
+            results.append(_one(job))
+            ok += results[-1].success(POS_TOL_M, YAW_TOL_DEG)
+            _progress(len(results), len(jobs), ok)
+    else:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            for r in pool.map(_one, jobs):
+                results.append(r)
+                ok += r.success(POS_TOL_M, YAW_TOL_DEG)
+                _progress(len(results), len(jobs), ok)
+    summary = summarise(results, args.scenario)
+    summary.update({"law": args.law, "perception": perception, "seed": args.seed})
+    if args.plot is not None:
+        path = write_plot(results[0], args.plot, args.law)
+        summary["plot"] = str(path)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        _print_table(summary)
+    return 0
+
+
+def _fmt(value: float | None, scale: float = 1.0, unit: str = "") -> str:
+    return "-" if value is None else f"{value * scale:.2f}{unit}"
+
+
+def _print_table(s: dict[str, Any]) -> None:
+    print(f"scenario {s['scenario']}  law {s['law']}  perception {s['perception']}  "
+          f"trials {s['trials']}  landed {s['landed']}  success {100 * s['success_rate']:.1f} %")
+    pe, ye, tl = s["pos_err_m"], s["yaw_err_deg"], s["time_to_land_s"]
+    print(f"pos_err  p50 {_fmt(pe['p50'], 100, ' cm')}  p95 {_fmt(pe['p95'], 100, ' cm')}  "
+          f"max {_fmt(pe['max'], 100, ' cm')}")
+    print(f"yaw_err  p50 {_fmt(ye['p50'], 1, '°')}  p95 {_fmt(ye['p95'], 1, '°')}  "
+          f"max {_fmt(ye['max'], 1, '°')}")
+    print(f"time_to_land  p50 {_fmt(tl['p50'], 1, ' s')}  p95 {_fmt(tl['p95'], 1, ' s')}")
+    if "plot" in s:
+        print(f"plot {s['plot']}")
+
+
+def write_plot(result: Any, out_dir: Path, law: str) -> Path:
+    """Error norm, altitude and horizontal offset against time for one landing (paper figs 4-6)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    s = result.series
+    fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
+    axes[0].plot(s["t_s"], s["error_norm"], lw=1.2)
+    axes[0].set_ylabel("‖s - s*‖")
+    axes[0].set_yscale("log")
+    axes[0].set_title(f"{result.scenario}, law {law}, {result.perception}, seed {result.seed}: "
+                      f"{'landed' if result.landed else 'not landed'}, "
+                      f"{100 * result.pos_err_m:.1f} cm, {result.yaw_err_deg:.1f}°")
+    axes[1].plot(s["t_s"], s["z_m"], lw=1.2)
+    axes[1].set_ylabel("height (m)")
+    axes[2].plot(s["t_s"], [100 * v for v in s["pos_err_m"]], lw=1.2)
+    axes[2].set_ylabel("offset (cm)")
+    axes[2].set_xlabel("time (s)")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    path = out_dir / f"eval_{result.scenario}_{law}_{result.perception}_seed{result.seed}.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,204 @@
+"""docker-compose.yml, checked without a Docker engine.
+
+The file parses; every profile has one router and the services DESIGN puts on its side;
+every config file it mounts exists and resolves for every service; and every command it
+names starts here with the same arguments (ports swapped for free ones, /config and /data
+mapped to folders here, the eclipse/zenoh router replaced by our Python router with the
+same flags and config file) and declares its liveliness token, then ends cleanly on
+SIGTERM.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from services.common.procs import free_tcp_port, stop_process, wait_for_tcp
+from services.launch import (
+    AIR_ROUTER_CONFIG,
+    AIR_SERVICES,
+    GROUND_ROUTER_CONFIG,
+    GROUND_SERVICES,
+    client_node,
+    wait_alive,
+)
+
+pytestmark = pytest.mark.integration
+
+REPO = Path(__file__).resolve().parents[2]
+COMPOSE = yaml.safe_load((REPO / "docker-compose.yml").read_text())
+SERVICES = COMPOSE["services"]
+ROUTERS = {"local": "router", "air": "air-router", "ground": "ground-router"}
+OUR_SERVICES = {"bebop_bridge", "tracker", "ibvs", "detector", "recorder"}
+
+
+def _profile(profile: str) -> set[str]:
+    return {name for name, svc in SERVICES.items() if profile in svc.get("profiles", [])}
+
+
+def _dotenv() -> dict[str, str]:
+    env = {}
+    for line in (REPO / ".env").read_text().splitlines():
+        if line.strip() and not line.startswith("#"):
+            key, _, value = line.partition("=")
+            env[key.strip()] = value.strip()
+    return env
+
+
+def _interpolate(value: str, env: dict[str, str]) -> str:
+    """Compose's ``${VAR:-default}`` interpolation."""
+
+    def sub(m: re.Match[str]) -> str:
+        return env.get(m.group(1)) or (m.group(3) or "")
+
+    return re.sub(r"\$\{(\w+)(:-([^}]*))?\}", sub, value)
+
+
+def test_compose_parses_with_a_router_and_restart_policy_everywhere():
+    assert set(SERVICES) == set(ROUTERS.values()) | OUR_SERVICES
+    for name, svc in SERVICES.items():
+        assert svc["restart"] == "on-failure", name
+        assert svc["network_mode"] == "host", name
+        assert svc.get("profiles"), f"{name} has no profile: it would start in every deployment"
+    for name in OUR_SERVICES:
+        assert SERVICES[name]["build"]["dockerfile"] == "docker/Dockerfile"
+        assert SERVICES[name]["environment"]["HELIPAD_SETTINGS"] == "/config/helipad.yaml"
+    for name in ROUTERS.values():
+        assert SERVICES[name]["image"].startswith("eclipse/zenoh:")
+
+
+def test_default_profile_is_the_whole_system_on_one_machine():
+    assert _dotenv()["COMPOSE_PROFILES"] == "local"
+    assert _profile("local") == {"router"} | OUR_SERVICES
+
+
+def test_split_profiles_match_the_tested_split_configuration():
+    # The same sides as services.launch.split (tests/integration/test_split_landing.py).
+    assert _profile("air") == {"air-router", *AIR_SERVICES}
+    assert _profile("ground") == {"ground-router", *GROUND_SERVICES, "recorder"}
+    air_cmd = SERVICES["air-router"]["command"]
+    ground_cmd = SERVICES["ground-router"]["command"]
+    assert air_cmd[air_cmd.index("-c") + 1] == f"/config/{AIR_ROUTER_CONFIG.name}"
+    assert ground_cmd[ground_cmd.index("-c") + 1] == f"/config/{GROUND_ROUTER_CONFIG.name}"
+    # the air router reaches the ground router's link port, which the ground config listens on
+    link = _interpolate(air_cmd[air_cmd.index("--connect") + 1], _dotenv())
+    assert link.endswith(":7448")
+    assert "tcp/0.0.0.0:7448" in ground_cmd
+    assert "7448" in GROUND_ROUTER_CONFIG.read_text()
+
+
+def test_every_mounted_file_exists_and_settings_resolve_for_every_service():
+    from services.bebop_bridge.service import BridgeSettings
+    from services.common.settings import resolve_settings
+    from services.detector.service import DetectorSettings
+    from services.ibvs.service import IbvsSettings
+    from services.recorder.__main__ import RecorderSettings
+    from services.tracker.service import TrackerSettings
+
+    for name, svc in SERVICES.items():
+        for volume in svc.get("volumes", []):
+            host = volume.split(":")[0]
+            assert (REPO / host).exists() or host == "./data", f"{name}: {host} missing"
+        for word in svc.get("command", []):
+            if str(word).startswith("/config/"):
+                assert (REPO / "config" / word.removeprefix("/config/")).is_file(), word
+    settings_file = REPO / "config" / "helipad.yaml"
+    classes = {
+        "bebop_bridge": BridgeSettings,
+        "tracker": TrackerSettings,
+        "detector": DetectorSettings,
+        "ibvs": IbvsSettings,
+        "recorder": RecorderSettings,
+    }
+    for service, cls in classes.items():
+        resolve_settings(cls, service=service, file=settings_file, env={})
+
+
+def test_dockerfile_copies_what_exists_and_installs_from_constraints():
+    text = (REPO / "docker" / "Dockerfile").read_text()
+    for line in text.splitlines():
+        if line.startswith("COPY"):
+            for src in line.split()[1:-1]:
+                assert (REPO / src).exists(), src
+    assert "-c constraints.txt" in text
+
+
+def _local_argv(
+    command: list[str], ports: dict[str, str], config_dir: Path, data: Path
+) -> list[str]:
+    out = []
+    for word in command:
+        word = _interpolate(str(word), {})
+        for old, new in ports.items():
+            word = word.replace(f":{old}", f":{new}")
+        word = word.replace("/config/", f"{config_dir}/").replace("/data/", f"{data}/")
+        out.append(word)
+    return out
+
+
+def _router_argv(command: list[str]) -> list[str]:
+    """eclipse/zenoh's zenohd flags as our router's: same flags, ``-c`` is ``--config``."""
+    return [sys.executable, "-m", "services.router",
+            *["--config" if w == "-c" else w for w in command]]  # fmt: skip
+
+
+@pytest.mark.parametrize("profile", ["local", "air", "ground"])
+def test_every_command_of_a_profile_starts_here_and_declares_liveliness(profile, tmp_path):
+    ports = {"7447": str(free_tcp_port()), "7448": str(free_tcp_port())}
+    env_file = _dotenv() | {"HELIPAD_GROUND_LINK": "tcp/127.0.0.1:7448"}
+    names = sorted(_profile(profile) - {ROUTERS[profile]})
+    procs: list[subprocess.Popen[bytes]] = []
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    with contextlib.ExitStack() as files:
+        try:
+            router_cmd = [
+                _interpolate(str(w), env_file) for w in SERVICES[ROUTERS[profile]]["command"]
+            ]
+            argv = _router_argv(_local_argv(router_cmd, ports, REPO / "config", tmp_path))
+            router_log = files.enter_context(open(logs / "router.log", "wb"))
+            router = subprocess.Popen(argv, stderr=router_log)
+            procs.append(router)
+            wait_for_tcp(int(ports["7447"]), router, 10.0)
+            for name in names:
+                svc = SERVICES[name]
+                env = dict(os.environ)
+                for key, value in svc["environment"].items():
+                    value = _interpolate(str(value), env_file)
+                    env[key] = value.replace("/config/", f"{REPO}/config/")
+                argv = _local_argv(svc["command"], ports, REPO / "config", tmp_path)
+                assert argv[:2] == ["python", "-m"], name
+                log = files.enter_context(open(logs / f"{name}.log", "wb"))
+                procs.append(
+                    subprocess.Popen(
+                        [sys.executable, *argv[1:]],
+                        env=env,
+                        stdin=subprocess.DEVNULL,
+                        stdout=subprocess.DEVNULL,
+                        stderr=log,
+                    )
+                )
+            endpoint = f"tcp/127.0.0.1:{ports['7447']}"
+            with client_node(endpoint, "compose-test", "bebop1") as node:
+                try:
+                    wait_alive(node, names, timeout_s=45.0)
+                except RuntimeError as exc:
+                    tails = {p.name: p.read_text()[-800:] for p in logs.iterdir()}
+                    pytest.fail(f"{exc}\n{tails}")
+            for proc in procs[1:]:
+                proc.send_signal(signal.SIGTERM)
+            for name, proc in zip(names, procs[1:], strict=True):
+                code, killed = stop_process(proc, timeout_s=5.0)
+                assert not killed and code == 0, f"{name}: exit {code}, killed={killed}"
+        finally:
+            for proc in procs:
+                if proc.poll() is None:
+                    stop_process(proc)

@@ -1,0 +1,55 @@
+"""Sim backend stamps: every altitude stamped at or before a frame is published before it.
+
+That ordering is what makes the ibvs's "latest altitude at or before the frame's stamp"
+independent of message races, so a replay reproduces the live run exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from helipad.pad import get_profile
+from services.bebop_bridge.sim import SimBackend
+
+
+class SteppedClock:
+    """A monotonic clock that jumps by scripted amounts (a late, loaded bridge).
+
+    Every read also moves it on by ``per_read_ns``: work between two reads (rendering)
+    takes time, as it does on the real clock.
+    """
+
+    def __init__(self, per_read_ns: int = 9_000_000) -> None:
+        self.t_ns = 0
+        self.per_read_ns = per_read_ns
+
+    def __call__(self) -> int:
+        self.t_ns += self.per_read_ns
+        return self.t_ns
+
+
+def test_no_altitude_published_after_a_frame_predates_it_even_when_the_bridge_runs_late():
+    clock = SteppedClock()
+    backend = SimBackend(get_profile("paper"), "static", 3, monotonic_ns=clock,
+                         epoch_ns=lambda: 1_000_000_000_000)  # fmt: skip
+    backend.start()
+    try:
+        published: list[tuple[str, int]] = []  # (kind, stamp) in publication order
+        rng = np.random.default_rng(0)
+        for _ in range(120):
+            clock.t_ns += int(rng.choice([20e6, 33e6, 70e6, 140e6]))  # on time .. very late
+            tel = backend.poll()
+            published += [("altitude", a.stamp_ns) for a in tel.altitudes]
+            published += [("frame", f.stamp_ns) for f in tel.frames]
+        frames = [s for kind, s in published if kind == "frame"]
+        altitudes = [s for kind, s in published if kind == "altitude"]
+        assert len(frames) > 50 and len(altitudes) > 10
+        newest_frame = -1
+        for kind, stamp in published:
+            if kind == "frame":
+                newest_frame = max(newest_frame, stamp)
+            else:
+                assert stamp > newest_frame, "an altitude older than a published frame came late"
+        assert altitudes == sorted(altitudes)
+    finally:
+        backend.stop()

@@ -1,0 +1,70 @@
+"""Closed-loop landings: a handful per scenario, fixed seeds.
+
+Most use ORACLE features (projected true corners) so the control law,
+landing logic, PCMD mapping and dynamics are exercised in well under a second
+per trial; one flies the real vision chain (renderer -> detector -> tracker).
+"""
+
+import numpy as np
+import pytest
+
+from helipad.evaluate import POS_TOL_M, YAW_TOL_DEG, run_one
+from helipad.pad import PAPER
+from helipad.sim.closedloop import TICK_HZ, oracle_factory, run_trial, tick_stamp_ns
+from helipad.sim.scenarios import get_scenario, sample_trial
+
+SEEDS = (500, 501)
+
+
+@pytest.mark.parametrize("scenario", ["static", "moving", "wind", "lowlight", "sonar-noise"])
+def test_oracle_trials_land_precisely(scenario):
+    for seed in SEEDS:
+        r = run_one(scenario, seed, perception="oracle")
+        assert r.landed, (scenario, seed, r.events)
+        assert r.success(POS_TOL_M, YAW_TOL_DEG), (scenario, seed, r.pos_err_m, r.yaw_err_deg)
+        assert r.events[0] == "searching->servoing" and r.events[-1] == "landing->landed"
+
+
+def test_oracle_full_scenario_trial_lands():
+    r = run_one("full", 502, perception="oracle")
+    assert r.success(POS_TOL_M, YAW_TOL_DEG), (r.pos_err_m, r.yaw_err_deg, r.events)
+
+
+def test_a_trial_is_deterministic_for_its_seed():
+    a = run_one("wind", 503, perception="oracle")
+    b = run_one("wind", 503, perception="oracle")
+    assert a.pos_err_m == b.pos_err_m and a.touchdown_s == b.touchdown_s
+    assert a.series["error_norm"][:100] == b.series["error_norm"][:100]
+
+
+def test_paper_law_trails_a_moving_pad_that_ours_lands_on():
+    ours = run_one("moving", 504, perception="oracle", law="ours")
+    paper = run_one("moving", 504, perception="oracle", law="paper")
+    assert ours.success()
+    # constant gain, no integral: the error never gets below the land threshold (lag v/λ)
+    tail = np.array(paper.series["pos_err_m"][-150:])
+    assert not paper.success()
+    assert np.all(tail > 0.1)
+
+
+def test_error_norm_decreases_and_touchdown_is_recorded():
+    setup = sample_trial(get_scenario("static"), 505, PAPER)
+    r = run_trial(setup, PAPER, oracle_factory)
+    err = np.array(r.series["error_norm"])
+    phase = np.array(r.series["phase"])
+    servo = err[phase == 1]
+    assert servo[0] > 5 * np.nanmin(servo)
+    assert r.land_issued_s is not None and r.touchdown_s is not None
+    assert r.touchdown_s > r.land_issued_s
+
+
+def test_message_time_is_integer_nanoseconds_at_the_tick_rate():
+    assert tick_stamp_ns(0) == 0
+    assert tick_stamp_ns(TICK_HZ) == 1_000_000_000
+    assert isinstance(tick_stamp_ns(7), int)
+
+
+def test_vision_chain_trial_lands_on_a_moving_pad():
+    r = run_one("moving", 506, perception="vision")
+    assert r.perception == "vision"
+    assert r.success(POS_TOL_M, YAW_TOL_DEG), (r.pos_err_m, r.yaw_err_deg, r.events)
