@@ -48,7 +48,7 @@ import numpy as np
 
 from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.pad import PadSpec
-from helipad.pcmd import Pcmd
+from helipad.pcmd import HOVER, Pcmd
 from helipad.render import make_background, render_view
 from helipad.sim.dynamics import DroneParams, DroneState
 from helipad.sim.scenarios import get_scenario, sample_trial
@@ -65,6 +65,12 @@ RENDER_SAMPLES = 300
 DUE_TOLERANCE_S = 1e-6
 #: Take-off climb rate of the simulated drone (the Bebop climbs at about its max vertical speed).
 TAKEOFF_SPEED_MPS = 1.0
+
+
+#: A piloting command older than this is replaced by hover, as the Bebop client does
+#: (``ClientConfig.pcmd_max_age_s``): if the bridge itself stalls, the simulated drone
+#: stops obeying its last command instead of flying it into the ground.
+PCMD_MAX_AGE_S = 0.5
 
 
 class SimBackend:
@@ -145,6 +151,8 @@ class SimBackend:
         self._anchor_ns = self._epoch_ns()
         self._mono0_ns = self._monotonic_ns()
         self._next_frame_s = 0.0
+        self._pcmd_at_s: float | None = None  # world time of the last fresh PCMD
+        self.stale_pcmd_hovers = 0
 
     def stop(self) -> None:
         self._world = None
@@ -189,7 +197,9 @@ class SimBackend:
         return out
 
     def send_pcmd(self, pcmd: Pcmd) -> None:
-        self._require_world().drone.command(pcmd)
+        world = self._require_world()
+        world.drone.command(pcmd)
+        self._pcmd_at_s = world.t_s if pcmd.flag == 1 else None
 
     def takeoff(self) -> None:
         self._require_world().drone.takeoff()
@@ -220,6 +230,10 @@ class SimBackend:
         world = self._require_world()
         dt = 1.0 / PHYSICS_HZ
         while world.t_s + dt <= t_s + 1e-12:
+            if self._pcmd_at_s is not None and world.t_s - self._pcmd_at_s > PCMD_MAX_AGE_S:
+                world.drone.command(HOVER)  # the bridge went quiet: hover (see PCMD_MAX_AGE_S)
+                self._pcmd_at_s = None
+                self.stale_pcmd_hovers += 1
             world.advance(dt)
 
     def _sense(self, stamp_ns: int, out: Telemetry) -> None:

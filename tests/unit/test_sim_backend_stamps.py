@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from helipad.pad import get_profile
+from helipad.pcmd import Pcmd
 from services.bebop_bridge.sim import SimBackend
 
 
@@ -51,5 +52,49 @@ def test_no_altitude_published_after_a_frame_predates_it_even_when_the_bridge_ru
             else:
                 assert stamp > newest_frame, "an altitude older than a published frame came late"
         assert altitudes == sorted(altitudes)
+    finally:
+        backend.stop()
+
+
+def _flying_backend(clock: SteppedClock) -> SimBackend:
+    backend = SimBackend(get_profile("paper"), "static", 5, monotonic_ns=clock,
+                         epoch_ns=lambda: 1_000_000_000_000)  # fmt: skip
+    backend.start()
+    backend.takeoff()
+    for _ in range(400):
+        clock.t_ns += 33_000_000
+        if backend.poll().flying_state == "hovering":
+            return backend
+    raise AssertionError("the simulated drone never finished its take-off")
+
+
+def test_a_stalled_bridge_does_not_fly_its_last_command_into_the_ground():
+    clock = SteppedClock(per_read_ns=0)
+    backend = _flying_backend(clock)
+    try:
+        world = backend._require_world()
+        z0 = float(world.drone.state.position_m[2])
+        backend.send_pcmd(Pcmd(1, 0, 0, 0, -100))  # full descent, then the bridge stalls
+        clock.t_ns += 2_000_000_000
+        backend.poll()
+        dropped_m = z0 - float(world.drone.state.position_m[2])
+        # at most ~0.5 s of a 1 m/s descent (plus the lag to stop), not 2 s of it
+        assert 0.1 < dropped_m < 0.75, dropped_m
+        assert backend.stale_pcmd_hovers == 1
+        assert world.drone.state.flying_state == "hovering"
+    finally:
+        backend.stop()
+
+
+def test_commands_sent_at_the_pcmd_rate_are_never_taken_for_stale():
+    clock = SteppedClock(per_read_ns=0)
+    backend = _flying_backend(clock)
+    try:
+        for _ in range(60):  # 3 s of 20 Hz forward commands
+            backend.send_pcmd(Pcmd(1, 0, 20, 0, 0))
+            clock.t_ns += 50_000_000
+            backend.poll()
+        assert backend.stale_pcmd_hovers == 0
+        assert backend._require_world().drone.state.flying_state == "flying"
     finally:
         backend.stop()
