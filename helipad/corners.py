@@ -54,9 +54,16 @@ _MAX_OFF_LINE = 0.1
 #: Below this total evidence the short/long rule cannot orient the H.
 _MIN_ELONGATION = 0.05
 
-_ONE_QUAD = np.arange(4, dtype=np.intp)[None]
 #: Row k: the indices of a group of 4 cyclically rotated by k (``np.roll(g, -k)``).
 _SHIFTS = (np.arange(4)[:, None] + np.arange(4)[None, :]) % 4
+_NEXT = _SHIFTS[1]
+#: The C(12,3) triangles of 12 points (ascending indices), and for each triple
+#: ``i < j < k`` its row there. ``label_corners`` computes the 220 triangle areas
+#: once and looks up every 4-subset's four triangles (of all 12 points and of the
+#: 8 left after the outer group) instead of recomputing them per subset.
+_TRIPLES_12 = np.array(list(combinations(range(12), 3)), dtype=np.intp)  # (220, 3)
+_TRIPLE_ID = np.full((12, 12, 12), -1, dtype=np.intp)
+_TRIPLE_ID[_TRIPLES_12[:, 0], _TRIPLES_12[:, 1], _TRIPLES_12[:, 2]] = np.arange(len(_TRIPLES_12))
 
 #: Label slices of the outer border, the inner border and the crossbar.
 GROUPS = (slice(0, 4), slice(4, 8), slice(8, 12))
@@ -123,17 +130,50 @@ def convex_quad_areas(points: NDArray[np.float64], combos: NDArray[np.intp]) -> 
     """
     quads = points[combos]  # (M, 4, 2)
     tri = quads[:, _TRIANGLES]  # (M, 4, 3, 2)
-    t = 0.5 * np.abs(_cross(tri[:, :, 0], tri[:, :, 1], tri[:, :, 2]))  # (M, 4)
+    return _hull_areas(0.5 * np.abs(_cross(tri[:, :, 0], tri[:, :, 1], tri[:, :, 2])))
+
+
+def _hull_areas(t: NDArray[np.float64]) -> NDArray[np.float64]:
+    """From the four triangle areas (M, 4) of 4-subsets: hull areas, ``-inf`` if not convex."""
     hull = 0.5 * t.sum(axis=1)
     convex = (t.max(axis=1) < _CONVEX_TOL * hull) & (hull > 0)
     return np.where(convex, hull, -np.inf)
 
 
-def _complement(idx: NDArray[np.intp], n: int) -> NDArray[np.intp]:
-    """Sorted indices of ``range(n)`` not in ``idx`` (``np.setdiff1d`` without its sort)."""
-    keep = np.ones(n, bool)
-    keep[idx] = False
-    return np.flatnonzero(keep)
+def _subset_areas(tri_area: NDArray[np.float64], quads: NDArray[np.intp]) -> NDArray[np.float64]:
+    """``convex_quad_areas`` of 4-subsets (ascending point indices, (M, 4)) of the 12
+    points whose 220 triangle areas (rows of ``_TRIPLES_12``) are ``tri_area``.
+
+    The same arithmetic per triangle as ``convex_quad_areas``, so the same values.
+    """
+    tri = quads[:, _TRIANGLES]  # (M, 4, 3) point indices, ascending within a triangle
+    return _hull_areas(tri_area[_TRIPLE_ID[tri[..., 0], tri[..., 1], tri[..., 2]]])
+
+
+#: The four triangles of each 4-subset of 12 points, as rows of ``_TRIPLES_12``.
+_QUAD_TRIPLES_12 = _TRIPLE_ID[
+    _COMBOS_12[:, _TRIANGLES][..., 0], _COMBOS_12[:, _TRIANGLES][..., 1],
+    _COMBOS_12[:, _TRIANGLES][..., 2]
+]  # fmt: skip
+
+
+def _complements(combos: NDArray[np.intp], n: int) -> NDArray[np.intp]:
+    """Row k: the sorted indices of ``range(n)`` not in ``combos[k]``."""
+    keep = np.ones((len(combos), n), bool)
+    keep[np.arange(len(combos))[:, None], combos] = False
+    return np.nonzero(keep)[1].reshape(len(combos), n - combos.shape[1])
+
+
+#: The points left by each outer 4-subset of 12, and by each inner 4-subset of 8.
+_REST_12 = _complements(_COMBOS_12, 12)  # (495, 8)
+_REST_8 = _complements(_COMBOS_8, 8)  # (70, 4)
+#: For each outer 4-subset, the four triangles (rows of ``_TRIPLES_12``) of each
+#: 4-subset of the 8 points it leaves (ascending indices, as ``convex_quad_areas``).
+_INNER_QUADS = _REST_12[:, _COMBOS_8][:, :, _TRIANGLES]  # (495, 70, 4, 3)
+_INNER_TRIPLES = _TRIPLE_ID[
+    _INNER_QUADS[..., 0], _INNER_QUADS[..., 1], _INNER_QUADS[..., 2]
+].astype(np.int16)  # (495, 70, 4)
+del _INNER_QUADS
 
 
 def _angles(points: NDArray, center: NDArray) -> NDArray:
@@ -142,55 +182,63 @@ def _angles(points: NDArray, center: NDArray) -> NDArray:
     return np.where(a <= -np.pi, np.pi, a)  # the paper's domain is (-pi, pi]
 
 
-def _sort_desc(group: NDArray, center: NDArray) -> NDArray:
-    return group[np.argsort(-_angles(group, center), kind="stable")]
+def _sort_desc(group: NDArray, angles: NDArray) -> tuple[NDArray, NDArray]:
+    """The group and its ``_angles`` sorted by angle, descending."""
+    order = np.argsort(-angles, kind="stable")
+    return group[order], angles[order]
 
 
-def _align_to(group: NDArray, reference: NDArray, center: NDArray) -> NDArray:
-    """Cyclic rotation of ``group`` whose points best share directions with ``reference``."""
-    a = _angles(group, center)
-    ref = _angles(reference, center)
-    diff = a[_SHIFTS] - ref[None, :]  # row k: the group rotated by k
+def _align_to(group: NDArray, angles: NDArray, ref_angles: NDArray) -> NDArray:
+    """Cyclic rotation of ``group`` whose points best share directions with a reference.
+
+    ``angles`` and ``ref_angles`` (4,) are the ``_angles`` of the group and of
+    the reference group.
+    """
+    diff = angles[_SHIFTS] - ref_angles[None, :]  # row k: the group rotated by k
     diff = (diff + np.pi) % (2 * np.pi) - np.pi  # wrapped to [-pi, pi)
-    return np.roll(group, -int(np.argmin(np.sum(diff**2, axis=1))), axis=0)
+    return group[_SHIFTS[int(np.argmin(np.sum(diff**2, axis=1)))]]
 
 
-def _elongation(group: NDArray) -> float:
-    """(sides 1-2, 3-0) minus (sides 0-1, 2-3), normalised: > 0 when 0-1 is short."""
-    s = np.linalg.norm(group - np.roll(group, -1, axis=0), axis=1)
-    a, b = s[0] + s[2], s[1] + s[3]
-    return float((b - a) / (a + b)) if a + b > 0 else 0.0
+def _elongations(groups: NDArray) -> NDArray:
+    """Per group of 4 ((G, 4, 2)): (sides 1-2, 3-0) minus (sides 0-1, 2-3), normalised.
+
+    > 0 when side 0-1 is short; 0 for a degenerate group.
+    """
+    d = groups - groups[:, _NEXT]
+    s = np.sqrt((d * d).sum(axis=2))  # side lengths, as np.linalg.norm
+    a, b = s[:, 0] + s[:, 2], s[:, 1] + s[:, 3]
+    total = a + b
+    return np.where(total > 0, (b - a) / np.where(total > 0, total, 1.0), 0.0)
 
 
 def _inside_convex(points: NDArray, quad: NDArray, tol: float) -> bool:
     """All ``points`` inside the convex, ordered ``quad`` by more than ``tol`` (length units)."""
-    nxt = np.roll(quad, -1, axis=0)
-    orientation = np.sign(np.sum(_cross(np.zeros(2), quad, nxt)))  # shoelace sign
+    nxt = quad[_NEXT]
+    orientation = np.sign(np.sum(quad[:, 0] * nxt[:, 1] - quad[:, 1] * nxt[:, 0]))  # shoelace
     edges = nxt - quad
     rel = points[:, None, :] - quad[None, :, :]
     side = edges[None, :, 0] * rel[..., 1] - edges[None, :, 1] * rel[..., 0]
-    dist = orientation * side / np.linalg.norm(edges, axis=1)[None, :]
-    return bool(np.all(dist > tol))
+    dist = orientation * side / np.sqrt((edges * edges).sum(axis=1))[None, :]
+    return bool((dist > tol).all())
 
 
-def _line_distance(p: NDArray, a: NDArray, b: NDArray) -> NDArray:
-    d = b - a
-    return np.abs(_cross(a, b, p)) / max(float(np.hypot(d[0], d[1])), 1e-12)
+#: The H edge lines corners must lie on, in label order: corner ``_ON_LINE[k]`` on the
+#: line through corners ``_LINE_A[k]`` and ``_LINE_B[k]``. The bar ends (labels 4, 5 and
+#: 6, 7) lie on the outer top and bottom edges (0-1, 2-3), the crossbar corners (8, 11
+#: and 9, 10) on the inner sides (7-4, 5-6).
+_ON_LINE = np.array([4, 5, 6, 7, 8, 11, 9, 10])
+_LINE_A = np.array([0, 0, 2, 2, 7, 7, 5, 5])
+_LINE_B = np.array([1, 1, 3, 3, 4, 4, 6, 6])
 
 
-def _off_h_lines(outer: NDArray, inner: NDArray, bar: NDArray) -> float:
-    """Largest distance of a corner from the H edge line it must lie on.
+def _off_h_lines(labelled: NDArray) -> float:
+    """Largest distance of a corner of ``labelled`` (12, 2) from the H edge line it must lie on.
 
-    An H's bar ends (labels 4, 5 and 6, 7) lie on its outer top and bottom edges
-    (0-1, 2-3) and the crossbar corners (8, 11 and 9, 10) on the inner sides
-    (7-4, 5-6). Collinearity survives perspective, so this holds in any view.
+    Collinearity survives perspective, so this holds in any view.
     """
-    return float(max(
-        _line_distance(inner[[0, 1]], outer[0], outer[1]).max(),
-        _line_distance(inner[[2, 3]], outer[2], outer[3]).max(),
-        _line_distance(bar[[0, 3]], inner[3], inner[0]).max(),
-        _line_distance(bar[[1, 2]], inner[1], inner[2]).max(),
-    ))  # fmt: skip
+    a, b, p = labelled[_LINE_A], labelled[_LINE_B], labelled[_ON_LINE]
+    d = b - a
+    return float((np.abs(_cross(a, b, p)) / np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)).max())
 
 
 def label_corners(points: ArrayLike, center: ArrayLike) -> Labelling:
@@ -221,31 +269,35 @@ def label_corners(points: ArrayLike, center: ArrayLike) -> Labelling:
     if not (np.all(np.isfinite(pts)) and np.all(np.isfinite(c))):
         return Labelling.failed("non-finite input")
 
-    areas12 = convex_quad_areas(pts, _COMBOS_12)
+    tri = pts[_TRIPLES_12]  # (220, 3, 2): every triangle's area once, shared below
+    tri_area = 0.5 * np.abs(_cross(tri[:, 0], tri[:, 1], tri[:, 2]))
+    areas12 = _hull_areas(tri_area[_QUAD_TRIPLES_12])
     best = int(np.argmax(areas12))
     if not np.isfinite(areas12[best]):
         return Labelling.failed("no convex outer quadrilateral")
     outer_idx = _COMBOS_12[best]
-    rest = _complement(outer_idx, 12)
-    areas8 = convex_quad_areas(pts[rest], _COMBOS_8)
+    rest = _REST_12[best]
+    areas8 = _hull_areas(tri_area[_INNER_TRIPLES[best]])
     best8 = int(np.argmax(areas8))
     if not np.isfinite(areas8[best8]):
         return Labelling.failed("no convex inner quadrilateral")
     inner_idx = rest[_COMBOS_8[best8]]
-    bar_idx = rest[_complement(_COMBOS_8[best8], 8)]
+    bar_idx = rest[_REST_8[best8]]
 
-    outer = _sort_desc(pts[outer_idx], c)
+    angles = _angles(pts, c)
+    outer, outer_angles = _sort_desc(pts[outer_idx], angles[outer_idx])
     scale = float(np.sqrt(areas12[best]))
-    if not np.isfinite(convex_quad_areas(pts[bar_idx], _ONE_QUAD)[0]):
+    if not np.isfinite(_subset_areas(tri_area, bar_idx[None])[0]):
         return Labelling.failed("crossbar points not a convex quadrilateral")
     if not _inside_convex(pts[rest], outer, tol=-0.03 * scale):
         return Labelling.failed("inner points outside the outer border")
-    inner = _align_to(_sort_desc(pts[inner_idx], c), outer, c)
-    bar = _align_to(_sort_desc(pts[bar_idx], c), outer, c)
+    inner = _align_to(*_sort_desc(pts[inner_idx], angles[inner_idx]), outer_angles)
+    bar = _align_to(*_sort_desc(pts[bar_idx], angles[bar_idx]), outer_angles)
 
     # Cyclic-shift rule (paper section 3), decided jointly: edge 0-1 short for the
     # outer and inner groups, long for the crossbar ("the rule is inverted").
-    evidence = _elongation(outer) + _elongation(inner) - _elongation(bar)
+    e_outer, e_inner, e_bar = _elongations(np.stack((outer, inner, bar))).tolist()
+    evidence = e_outer + e_inner - e_bar
     if abs(evidence) < _MIN_ELONGATION:
         return Labelling.failed("no elongated group: orientation undefined")
     shift = 0 if evidence > 0 else 1
@@ -253,19 +305,19 @@ def label_corners(points: ArrayLike, center: ArrayLike) -> Labelling:
     literal = shift
     # Canonical half turn: the H's down axis (midpoint of edge 2-3 -> midpoint of
     # edge 0-1) points down the image.
-    cand = np.roll(outer, -shift, axis=0)
+    cand = outer[_SHIFTS[shift]]
     down = 0.5 * (cand[0] + cand[1] - cand[2] - cand[3])
     if down[1] < 0 or (down[1] == 0 and down[0] < 0):
         shift += 2
-    groups = [np.roll(g, -shift, axis=0) for g in (outer, inner, bar)]
-    off = _off_h_lines(*groups) / scale
+    labelled = np.concatenate([g[_SHIFTS[shift]] for g in (outer, inner, bar)])
+    off = _off_h_lines(labelled) / scale
     if off > _MAX_OFF_LINE:
         return Labelling.failed(f"not an H: a corner lies {off:.2f} of the size off its edge")
     half_turn = (shift - literal) % 4 == 2
     reason = "upright: label 0-1 edge towards +v" + (
         " (half turn of the paper's ±pi-cut start)" if half_turn else ""
     )
-    return Labelling(np.concatenate(groups).astype(np.float64), half_turn, reason)
+    return Labelling(labelled, half_turn, reason)
 
 
 def half_turn_relabel(corners: ArrayLike) -> NDArray[np.float64]:
@@ -441,18 +493,34 @@ def extract_h_mask(
         ``x, y, w, h, area`` of that component (zeros when none).
     """
     src = binary if keep is None else cv2.bitwise_and(binary, keep)
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(src, connectivity=8)
+    # BBDT (Grana 2010) rather than the default (Spaghetti): both scan 2x2 blocks
+    # and number components in the same order, but BBDT with statistics measured
+    # about 2x faster on the tracker's 228 px patches with this OpenCV build.
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        src, 8, cv2.CV_32S, cv2.CCL_BBDT
+    )
     if n < 2:
         return np.zeros_like(binary), np.zeros(5)
     best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    return (labels == best).astype(np.uint8) * 255, stats[best].astype(np.float64)
+    return np.multiply(labels == best, 255, dtype=np.uint8), stats[best].astype(np.float64)
 
 
 def _stroke_width(mask: NDArray[np.uint8]) -> float:
     """Typical stroke width of a 0/255 mask: twice its median inner distance, px."""
     dist = cv2.distanceTransform(mask, cv2.DIST_L2, 3)
-    ridge = dist[dist >= 0.5 * dist.max()] if dist.max() > 0 else dist.ravel()
-    return float(2.0 * np.median(ridge)) if ridge.size else 0.0
+    top = dist.max()
+    ridge = dist[dist >= 0.5 * top] if top > 0 else dist.ravel()
+    n = ridge.size
+    if n == 0:
+        return 0.0
+    # np.median (float32: the two middle values' float32 mean), by one partition.
+    k = n // 2
+    if n % 2:
+        median = np.partition(ridge, k)[k]
+    else:
+        part = np.partition(ridge, (k - 1, k))
+        median = (part[k - 1] + part[k]) / 2
+    return float(2.0 * median)
 
 
 def find_h_corners(
@@ -506,22 +574,31 @@ def find_h_corners(
         _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     else:
         _, binary = cv2.threshold(small, threshold, 255, cv2.THRESH_BINARY)
-    keep_small = None
-    if keep is not None:
-        keep_small = np.asarray(cv2.resize(keep, size, interpolation=cv2.INTER_NEAREST), np.uint8)
-    mask, stats = extract_h_mask(np.asarray(binary, np.uint8), keep_small)
-    area_small = float(stats[4])
-    area_px = area_small / (sx * sy)
-    if area_small < params.min_h_area_px:
-        return HCorners.failed("no H component", area_px)
     # The rest works on the H's bounding box plus a margin wider than the blur and
     # the corner window: everything outside it is zero, so the results are those of
     # the whole patch at a fraction of the cost.
     margin = params.blur_ksize + params.block_size + 2
+    keep_small = None
+    rx0, ry0, rx1, ry1 = 0, 0, size[0], size[1]
+    if keep is not None:
+        keep_small = np.asarray(cv2.resize(keep, size, interpolation=cv2.INTER_NEAREST), np.uint8)
+        # Only the keep region can hold the H: components are labelled in its
+        # bounding box plus that margin, which contains the H's box plus margin
+        # below, so the mask and its statistics are those of the whole patch.
+        kx, ky, kw, kh = cv2.boundingRect(keep_small)
+        rx0, ry0 = max(kx - margin, 0), max(ky - margin, 0)
+        rx1, ry1 = min(kx + kw + margin, size[0]), min(ky + kh + margin, size[1])
+        keep_small = keep_small[ry0:ry1, rx0:rx1]
+    mask, stats = extract_h_mask(np.asarray(binary, np.uint8)[ry0:ry1, rx0:rx1], keep_small)
+    area_small = float(stats[4])
+    area_px = area_small / (sx * sy)
+    if area_small < params.min_h_area_px:
+        return HCorners.failed("no H component", area_px)
+    stats[:2] += (rx0, ry0)
     bx0, by0 = max(int(stats[0]) - margin, 0), max(int(stats[1]) - margin, 0)
-    bx1 = min(int(stats[0] + stats[2]) + margin, mask.shape[1])
-    by1 = min(int(stats[1] + stats[3]) + margin, mask.shape[0])
-    mask = np.ascontiguousarray(mask[by0:by1, bx0:bx1])
+    bx1 = min(int(stats[0] + stats[2]) + margin, size[0])
+    by1 = min(int(stats[1] + stats[3]) + margin, size[1])
+    mask = np.ascontiguousarray(mask[by0 - ry0 : by1 - ry0, bx0 - rx0 : bx1 - rx0])
     box_origin = np.array([bx0, by0], np.float64)
     stroke_small = _stroke_width(mask)
     smooth = _smooth_redraw(mask, params.approx_eps_px, params.blur_ksize)

@@ -45,6 +45,7 @@ coarsest level's crop spans the whole search region.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -290,10 +291,23 @@ def grid_points(box_xywh: ArrayLike, n: int) -> NDArray[np.float32]:
     ndarray, shape (n * n, 2), float32
         Pixel coordinates ``(u, v)``.
     """
-    x, y, w, h = _validate_box(box_xywh)
-    f = (np.arange(n) + 0.5) / n
-    uu, vv = np.meshgrid(x + f * w, y + f * h)
-    return np.column_stack([uu.ravel(), vv.ravel()]).astype(np.float32)
+    return _grid(_validate_box(box_xywh), n)
+
+
+@lru_cache(maxsize=8)
+def _cell_centres(n: int) -> NDArray[np.float64]:
+    """Fractions ``(k + 0.5) / n`` of the box side at which the grid points lie."""
+    return (np.arange(n) + 0.5) / n
+
+
+def _grid(box: NDArray[np.float64], n: int) -> NDArray[np.float32]:
+    """``grid_points`` of a validated box: row by row, u varying fastest."""
+    x, y, w, h = box.tolist()
+    f = _cell_centres(n)
+    out = np.empty((n * n, 2), dtype=np.float32)  # float64 -> float32 on assignment
+    out[:, 0] = np.tile(x + f * w, n)
+    out[:, 1] = np.repeat(y + f * h, n)
+    return out
 
 
 def patch_ncc(
@@ -318,36 +332,66 @@ def patch_ncc(
     ndarray, shape (N,)
         NCC in [-1, 1]; 0 where either patch is flat.
     """
+    if len(pts_a) != len(pts_b):
+        raise ValueError(f"pts_a and pts_b must match in length, got {len(pts_a)}, {len(pts_b)}")
     if len(pts_a) == 0:
         return np.zeros(0)
     r = patch_px // 2
-    off = np.arange(-r, r + 1)
 
-    def gather(img: NDArray[np.uint8], pts: NDArray[np.floating]) -> NDArray[np.float64]:
+    def gather(img: NDArray[np.uint8], pts: NDArray[np.floating]) -> NDArray[np.uint8]:
         h, w = img.shape
         c = np.rint(pts).astype(np.intp)
-        cu = np.clip(c[:, 0], r, w - 1 - r)
-        cv = np.clip(c[:, 1], r, h - 1 - r)
-        rows = cv[:, None, None] + off[None, :, None]
-        cols = cu[:, None, None] + off[None, None, :]
-        p = img[rows, cols].reshape(len(pts), -1).astype(np.float64)  # broadcast (N, P, P)
-        return p - p.mean(axis=1, keepdims=True)
+        # Top-left corners of the patches, clamped inside the image; one fancy
+        # index into the view of all patch_px x patch_px windows copies them out.
+        u0 = np.minimum(np.maximum(c[:, 0], r), w - 1 - r) - r
+        v0 = np.minimum(np.maximum(c[:, 1], r), h - 1 - r) - r
+        # As np.lib.stride_tricks.sliding_window_view, without its checks (read only).
+        windows = np.lib.stride_tricks.as_strided(
+            img, (h - patch_px + 1, w - patch_px + 1, patch_px, patch_px), img.strides * 2,
+            writeable=False,
+        )  # fmt: skip
+        return windows[v0, u0].reshape(len(pts), -1)  # (N, P * P)
 
-    a, b = gather(img_a, pts_a), gather(img_b, pts_b)
+    n = len(pts_a)
+    # Both sets of patches in one array: one conversion and one mean removal.
+    p = np.concatenate((gather(img_a, pts_a), gather(img_b, pts_b))).astype(np.float64)
+    p -= p.mean(axis=1, keepdims=True)
+    a, b = p[:n], p[n:]
     den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
     num = (a * b).sum(axis=1)
     return np.divide(num, den, out=np.zeros_like(num), where=den > 1e-9)
 
 
+@lru_cache(maxsize=128)
+def _pair_indices(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """``np.triu_indices(n, 1)``, built once per point count (at most grid_points**2)."""
+    i, j = np.triu_indices(n, k=1)
+    return i, j
+
+
 def _pairwise(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Lengths and directions of the vectors between all point pairs i < j."""
-    i, j = np.triu_indices(len(p), k=1)
+    i, j = _pair_indices(len(p))
     d = p[j] - p[i]
     return np.hypot(d[:, 0], d[:, 1]), np.arctan2(d[:, 1], d[:, 0])
 
 
+def _median(x: NDArray[np.float64]) -> float:
+    """``np.median`` of a non-empty 1-D array without its overhead (a few dozen values).
+
+    The mean of the two middle values for an even count, as ``np.median``
+    (``0.5 * (a + b)`` is bit-identical to its ``(a + b) / 2``).
+    """
+    n = len(x)
+    m = n // 2
+    if n % 2:
+        return float(np.partition(x, m)[m])
+    s = np.partition(x, (m - 1, m))
+    return 0.5 * (float(s[m - 1]) + float(s[m]))
+
+
 def _inside_fraction(box: NDArray[np.float64], shape: tuple[int, int]) -> float:
-    x, y, w, h = box
+    x, y, w, h = box.tolist()
     ix = max(0.0, min(x + w, shape[1]) - max(x, 0.0))
     iy = max(0.0, min(y + h, shape[0]) - max(y, 0.0))
     return float(ix * iy / (w * h))
@@ -355,7 +399,8 @@ def _inside_fraction(box: NDArray[np.float64], shape: tuple[int, int]) -> float:
 
 def _search_margin_px(box: NDArray[np.float64], params: MedianFlowParams) -> float:
     """How far (level-0 px) a point may have moved: the margin plus the largest zoom."""
-    return params.search_margin_px + 0.5 * (params.max_scale_step - 1.0) * float(max(box[2:]))
+    _, _, w, h = box.tolist()
+    return params.search_margin_px + 0.5 * (params.max_scale_step - 1.0) * max(w, h)
 
 
 def _lk(
@@ -379,7 +424,11 @@ def _lk(
     win = params.win_size_px
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, params.lk_iterations,
             params.lk_epsilon_px)  # fmt: skip
-    span = float(np.max(pts_uv.max(axis=0) - pts_uv.min(axis=0))) + 2 * search_px
+    pts_uv = np.asarray(pts_uv, dtype=np.float32)
+    # Scaling by a power of two is exact in float32, so the points' extent at a
+    # level is their level-0 extent scaled: computed once, not per level.
+    pts_min, pts_max = pts_uv.min(axis=0), pts_uv.max(axis=0)
+    span = float(np.max(pts_max - pts_min)) + 2 * search_px
     top = min(src.max_level, dst.max_level)
     while top > finest and span / 2**top < 2 * win:
         top -= 1  # a search region under two windows at this level carries no flow
@@ -388,13 +437,16 @@ def _lk(
     for level in range(top, finest - 1, -1):
         s = float(2**level)
         a = src.levels[level]
-        p = (pts_uv / s).astype(np.float32)
+        p = pts_uv / s  # float32
+        p_min, p_max = pts_min / s, pts_max / s
         if guess is None:
-            g, margin = p.copy(), search_px / s + win
+            g, margin = p, search_px / s + win
+            g_min, g_max = p_min, p_max
         else:
             g, margin = guess, win + 4.0  # a finer level refines by a pixel or two
-        lo = np.minimum(p.min(axis=0), g.min(axis=0)) - margin
-        hi = np.maximum(p.max(axis=0), g.max(axis=0)) + margin
+            g_min, g_max = g.min(axis=0), g.max(axis=0)
+        lo = (np.minimum(p_min, g_min) - margin).tolist()
+        hi = (np.maximum(p_max, g_max) + margin).tolist()
         lx0, ly0 = max(0, int(lo[0])), max(0, int(lo[1]))
         lx1, ly1 = min(a.shape[1], int(hi[0]) + 2), min(a.shape[0], int(hi[1]) + 2)
         off = np.array([lx0, ly0], dtype=np.float32)
@@ -404,9 +456,11 @@ def _lk(
             flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=params.min_eig_threshold,
         )  # fmt: skip
         guess = np.asarray(g_out, dtype=np.float32) + off
-        # A point that ran off beyond the search region is not followed further.
+        # A point that ran off beyond the search region is not followed further
+        # (np.clip's result, without its overhead).
         reach = np.float32(search_px / s + win)
-        guess = np.clip(guess, p - reach, p + reach)
+        np.maximum(guess, p - reach, out=guess)
+        np.minimum(guess, p + reach, out=guess)
         if level > finest:
             guess = guess * np.float32(2.0)
         else:
@@ -417,7 +471,8 @@ def _lk(
 
 def flow_level(box_xywh: ArrayLike, params: MedianFlowParams, max_level: int) -> int:
     """The pyramid level Median Flow works at for this box (see ``max_box_px``)."""
-    side = float(max(np.asarray(box_xywh, dtype=np.float64)[2:]))
+    _, _, w, h = np.asarray(box_xywh, dtype=np.float64).tolist()
+    side = max(w, h)
     level = 0
     while level < max_level and side / 2**level > params.max_box_px:
         level += 1
@@ -459,44 +514,45 @@ def median_flow(
     if _inside_fraction(box, prev.shape) < params.min_inside_fraction:
         return fail("box outside the frame")
 
-    p0 = grid_points(box, params.grid_points)
+    p0 = _grid(box, params.grid_points)
     search = _search_margin_px(box, params)
     finest = flow_level(box, params, min(prev.max_level, nxt.max_level))
-    p1, st1 = _lk(prev, nxt, p0, search, params, finest)
-    ok = st1
-    if ok.sum() < params.min_points:
-        return fail(f"too few points tracked forward ({int(ok.sum())})")
+    p1, ok = _lk(prev, nxt, p0, search, params, finest)
+    n_ok = int(np.count_nonzero(ok))
+    if n_ok < params.min_points:
+        return fail(f"too few points tracked forward ({n_ok})")
     p0, p1 = p0[ok], p1[ok]
     p0b, st2 = _lk(nxt, prev, p1, search, params, finest)
     h, w = prev.shape
     ok = st2 & (p1[:, 0] >= 0) & (p1[:, 0] < w) & (p1[:, 1] >= 0) & (p1[:, 1] < h)
-    if ok.sum() < params.min_points:
-        return fail(f"too few points tracked back ({int(ok.sum())})")
+    n_ok = int(np.count_nonzero(ok))
+    if n_ok < params.min_points:
+        return fail(f"too few points tracked back ({n_ok})")
     a = p0[ok].astype(np.float64)
     b = p1[ok].astype(np.float64)
     fb = np.linalg.norm(a - p0b[ok], axis=1)
     s = 2.0**-finest
     ncc = patch_ncc(prev.levels[finest], a * s, nxt.levels[finest], b * s, params.ncc_patch_px)
     # Kalal 2010: keep the better half by FB error and the better half by NCC.
-    keep = (fb <= np.median(fb)) & (ncc >= np.median(ncc))
+    keep = (fb <= _median(fb)) & (ncc >= _median(ncc))
     a, b, fb, ncc = a[keep], b[keep], fb[keep], ncc[keep]
     n = len(a)
     if n < params.min_points:
         return fail(f"too few points survive the FB/NCC filter ({n})", n_points=n)
-    med_fb = float(np.median(fb))
+    med_fb = _median(fb)
     if med_fb > params.max_median_fb_px:
         return fail(f"median FB error {med_fb:.2f} px too large", median_fb_px=med_fb, n_points=n)
-    ncc_med = float(np.median(ncc))
+    ncc_med = _median(ncc)
     if ncc_med < params.min_median_ncc:
         return fail(f"median NCC {ncc_med:.2f} too low", median_fb_px=med_fb, n_points=n)
     len_a, dir_a = _pairwise(a)
     len_b, dir_b = _pairwise(b)
     usable = len_a > 1.0  # near-coincident pairs give meaningless ratios and angles
-    if not np.any(usable):
+    if not usable.any():
         return fail("points collapsed", median_fb_px=med_fb, n_points=n)
-    scale = float(np.median(len_b[usable] / len_a[usable]))
+    scale = _median(len_b[usable] / len_a[usable])
     dtheta = (dir_b[usable] - dir_a[usable] + np.pi) % (2 * np.pi) - np.pi
-    rotation = float(np.median(dtheta))
+    rotation = _median(dtheta)
     if not 1.0 / params.max_scale_step <= scale <= params.max_scale_step:
         return fail(f"scale step {scale:.3f} implausible", median_fb_px=med_fb, n_points=n)
     # Kalal moves the box by the median displacement, which is biased under a
@@ -506,8 +562,8 @@ def median_flow(
     c = box[:2] + 0.5 * box[2:]
     A = _scaled_rotation(scale, rotation)
     votes = b - (a - c) @ A.T
-    shift = np.median(votes, axis=0) - c
-    residual = float(np.median(np.linalg.norm(votes - c - shift, axis=1)))
+    shift = np.array([_median(votes[:, 0]), _median(votes[:, 1])]) - c
+    residual = _median(np.linalg.norm(votes - c - shift, axis=1))
     if residual > params.max_median_residual_px:
         return fail(f"displacements disagree ({residual:.1f} px)", median_fb_px=med_fb, n_points=n)
     nw, nh = box[2] * scale, box[3] * scale

@@ -48,6 +48,7 @@ Pure library: no clocks; time comes from the frames' ``stamp_ns``.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field, replace
 from itertools import pairwise
@@ -67,6 +68,8 @@ SEARCHING = "searching"
 TRACKING = "tracking"
 LOST = "lost"
 STATUSES = (SEARCHING, TRACKING, LOST)
+
+_NEXT_OF_4 = np.array([1, 2, 3, 0])
 
 
 class DetectionLike(Protocol):
@@ -211,8 +214,9 @@ def box_from_corners(corners_uv: ArrayLike, pad: PadSpec) -> NDArray[np.float64]
     """
     c = _as_corners(corners_uv, "corners_uv")
     q = c[:4]
-    area_px = 0.5 * abs(float(np.dot(q[:, 0], np.roll(q[:, 1], -1))
-                              - np.dot(q[:, 1], np.roll(q[:, 0], -1))))  # fmt: skip
+    q_next = q[_NEXT_OF_4]  # np.roll(q, -1, axis=0)
+    area_px = 0.5 * abs(float(np.dot(q[:, 0], q_next[:, 1])
+                              - np.dot(q[:, 1], q_next[:, 0])))  # fmt: skip
     px_per_m = np.sqrt(area_px / (pad.h_width_m * pad.h_height_m))
     r = pad.ring_outer_radius_m * px_per_m
     center = c.mean(axis=0)
@@ -235,19 +239,19 @@ def corners_in_box(
     is looked for inside a disc within the ring so the ring itself cannot be
     taken for the H.
     """
-    x, y, w, h = np.asarray(box_xywh, dtype=np.float64)
+    x, y, w, h = np.asarray(box_xywh, dtype=np.float64).tolist()
     H, W = gray.shape
-    x0, y0 = max(0, int(np.floor(x))), max(0, int(np.floor(y)))
-    x1, y1 = min(W, int(np.ceil(x + w))), min(H, int(np.ceil(y + h)))
+    x0, y0 = max(0, math.floor(x)), max(0, math.floor(y))
+    x1, y1 = min(W, math.ceil(x + w)), min(H, math.ceil(y + h))
     if x1 - x0 < 8 or y1 - y0 < 8:
         return HCorners.failed("box too small or outside the image")
     patch = gray[y0:y1, x0:x1]
-    center = np.array([x + 0.5 * w, y + 0.5 * h])
+    cu, cv = x + 0.5 * w, y + 0.5 * h
     keep = np.zeros(patch.shape, np.uint8)
     radius = _keep_frac(pad, params) * 0.25 * (w + h)
-    cv2.circle(keep, (round(center[0] - x0), round(center[1] - y0)), max(1, round(radius)), 255, -1)
+    cv2.circle(keep, (round(cu - x0), round(cv - y0)), max(1, round(radius)), 255, -1)
     return find_h_corners(
-        patch, params.corners, origin_uv=(x0, y0), center_uv=center, keep=keep
+        patch, params.corners, origin_uv=(x0, y0), center_uv=(cu, cv), keep=keep
     )
 
 

@@ -57,6 +57,35 @@ def test_largest_convex_quad_area_is_vectorised_hull_area():
     assert areas[2] == pytest.approx(4.0)  # the order of the indices does not matter
 
 
+def test_shared_triangle_table_gives_convex_quad_areas_of_every_subset():
+    # label_corners looks the 4-subsets' triangles up in one table of the 220
+    # triangles instead of calling convex_quad_areas; the values must be the same.
+    from helipad.corners import (
+        _COMBOS_8,
+        _COMBOS_12,
+        _INNER_TRIPLES,
+        _QUAD_TRIPLES_12,
+        _REST_12,
+        _TRIPLES_12,
+        _cross,
+        _hull_areas,
+    )
+
+    rng = np.random.default_rng(7)
+    for pts in (h_in_image(theta=0.3), rng.uniform(0, 100, (12, 2)), np.zeros((12, 2))):
+        tri = pts[_TRIPLES_12]
+        tri_area = 0.5 * np.abs(_cross(tri[:, 0], tri[:, 1], tri[:, 2]))
+        np.testing.assert_array_equal(
+            _hull_areas(tri_area[_QUAD_TRIPLES_12]), convex_quad_areas(pts, _COMBOS_12)
+        )
+        for k in rng.choice(len(_COMBOS_12), 20, replace=False):
+            rest = _REST_12[k]
+            assert not set(rest) & set(_COMBOS_12[k]) and len(set(rest)) == 8
+            np.testing.assert_array_equal(
+                _hull_areas(tri_area[_INNER_TRIPLES[k]]), convex_quad_areas(pts[rest], _COMBOS_8)
+            )
+
+
 @pytest.mark.parametrize("theta", np.linspace(-np.pi, np.pi, 73))
 def test_labels_follow_the_h_under_rotation_up_to_the_half_turn(theta):
     rng = np.random.default_rng(int(1000 * (theta + 4)))

@@ -202,6 +202,39 @@ def test_patch_ncc_is_one_for_equal_minus_one_for_inverted_zero_for_flat():
     np.testing.assert_array_equal(patch_ncc(img, pts, flat, pts, 11), 0.0)
 
 
+
+def test_patch_ncc_matches_a_per_patch_reference_and_rejects_unmatched_points():
+    # The patches are cut by one strided gather; check it against plain slicing,
+    # including patches clamped at the border.
+    img_a, img_b = texture(16), texture(17)
+    rng = np.random.default_rng(16)
+    pts_a = np.vstack([rng.uniform(0, [W, H], (40, 2)), [[0.0, 0.0], [W - 1.0, H - 1.0]]])
+    pts_b = pts_a + rng.normal(0.0, 3.0, pts_a.shape)
+
+    def patch(img, uv):
+        u = int(np.clip(np.rint(uv[0]), 5, W - 6))
+        v = int(np.clip(np.rint(uv[1]), 5, H - 6))
+        p = img[v - 5 : v + 6, u - 5 : u + 6].astype(np.float64).ravel()
+        return p - p.mean()
+
+    want = []
+    for ua, ub in zip(pts_a, pts_b, strict=True):
+        a, b = patch(img_a, ua), patch(img_b, ub)
+        want.append(a @ b / np.sqrt((a @ a) * (b @ b)))
+    np.testing.assert_allclose(patch_ncc(img_a, pts_a, img_b, pts_b, 11), want, atol=1e-12)
+    with pytest.raises(ValueError, match="pts_a and pts_b"):
+        patch_ncc(img_a, pts_a, img_b, pts_b[:-1], 11)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 10, 49, 50, 1225])
+def test_median_helper_equals_numpy_median(n):
+    from helipad.medianflow import _median
+
+    rng = np.random.default_rng(n)
+    for x in (rng.normal(size=n), rng.integers(0, 4, n).astype(np.float64)):
+        assert _median(x) == float(np.median(x))
+
+
 @pytest.mark.parametrize(
     "box",
     [[1.0, 2.0, 3.0], [np.nan, 0.0, 10.0, 10.0], [0.0, 0.0, -5.0, 10.0], [0.0, 0.0, 10.0, 0.0]],
