@@ -142,7 +142,11 @@ def test_a_changed_tracker_parameter_shows_up_as_differences(landing):
     assert code == 1, text
     assert not c["all_identical"]
     search = c["per_key"]["camera/search"]
-    assert search["different"] == search["recorded"] > 0
+    # Every recorded search frame changed: resized, or (the tracking itself changed with
+    # the one-frame buffer) not sent at all on that frame. None came out the same.
+    assert search["recorded"] > 0 and search["different"] > 0
+    assert search["identical"] == 0
+    assert search["different"] + search["missing"] == search["recorded"]
     assert any("camera/search seq" in line and "width_px" in line
                for line in c["first_differences"]), c["first_differences"]  # fmt: skip
     tracks = [decode_recorded(m) for m in load_recording(landing).by_name("track")]
