@@ -196,8 +196,12 @@ def test_every_command_of_a_profile_starts_here_and_declares_liveliness(profile,
             for proc in procs[1:]:
                 proc.send_signal(signal.SIGTERM)
             for name, proc in zip(names, procs[1:], strict=True):
-                code, killed = stop_process(proc, timeout_s=5.0)
-                assert not killed and code == 0, f"{name}: exit {code}, killed={killed}"
+                # One SIGTERM only: a second one is the runner's "stop now" (KeyboardInterrupt).
+                try:
+                    code = proc.wait(timeout=10.0)
+                except subprocess.TimeoutExpired:
+                    pytest.fail(f"{name} did not end within 10 s of SIGTERM")
+                assert code == 0, f"{name}: exit {code} after SIGTERM"
         finally:
             for proc in procs:
                 if proc.poll() is None:
