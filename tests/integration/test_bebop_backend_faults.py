@@ -229,9 +229,12 @@ def test_after_a_reconnection_the_backend_hovers_until_a_frame_from_after_it_arr
             backend.send_pcmd(forward)  # the bridge keeps asking for the old command
             time.sleep(0.02)
         assert first_frame_s is not None and backend.reconnects == 1
-        held = [p for p in fake.pcmds if p.t_s < first_frame_s]
-        assert held and backend.pcmd_held > 0
-        assert all((p.flag, p.pitch) == (0, 0) for p in held)
+        # The bridge asked for the old command all along; none of it reached the drone
+        # before a fresh frame: it was refused while disconnected, held (sent as hover)
+        # once connected. How many of each depends on when the first frame came.
+        before_frame = [p for p in fake.pcmds if p.t_s < first_frame_s]
+        assert backend.pcmd_held + backend.pcmd_refused > 0
+        assert all((p.flag, p.pitch) == (0, 0) for p in before_frame)
         assert wait_until(flies_forward, 2.0, 0.02)
     finally:
         backend.stop()
