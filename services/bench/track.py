@@ -235,6 +235,7 @@ def _run(args: argparse.Namespace) -> int:
     from helipad.corners import half_turn_relabel
     from helipad.detect import detect
     from helipad.track import SEARCHING, TRACKING, Tracker
+    from services.benchutil import percentiles
     from services.cli.commands.bench import machine_line
 
     cv2.setNumThreads(1)
@@ -276,14 +277,12 @@ def _run(args: argparse.Namespace) -> int:
                       np.abs(caught.corners_uv - half_turn_relabel(truth)).max())
             catchup_ok += int(err < 2.0)
     fraction = tracked / len(frames)
-    p50, p95 = (float(np.percentile(step_ms, q)) if step_ms else float("nan") for q in (50, 95))
-    c50, c95 = (float(np.percentile(catchup_ms, q)) if catchup_ms else float("nan")
-                for q in (50, 95))  # fmt: skip
+    p50, p95 = percentiles(step_ms).values()
+    c50, c95 = percentiles(catchup_ms).values()
     print(f"machine: {machine_line()}, cv2 threads 1")
     print(f"flight {args.flight} seed {args.seed}: {len(frames)} frames 856x480, "
           f"tracked {fraction:.4f}")  # fmt: skip
-    cpu50, cpu95 = (float(np.percentile(step_cpu_ms, q)) if step_cpu_ms else float("nan")
-                    for q in (50, 95))  # fmt: skip
+    cpu50, cpu95 = percentiles(step_cpu_ms).values()
     print(f"tracking step (pyramid + Median Flow + area check + 12 corners): "
           f"median {p50:.2f} ms, p95 {p95:.2f} ms wall over {len(step_ms)} steps "
           f"(process CPU: median {cpu50:.2f} ms, p95 {cpu95:.2f} ms)")  # fmt: skip
