@@ -248,6 +248,8 @@ def one_machine(opts: RunOptions, log_dir: Path) -> Iterator[tuple[Stack, str]]:
         endpoint = stack.start_router("router", port=opts.router_port)
         for spec in service_specs(opts):
             stack.start_service(spec, endpoint)
+            if spec.name == "recorder":
+                _wait_recorder(stack, endpoint, opts.vehicle)
         yield stack, endpoint
 
 
@@ -268,7 +270,21 @@ def split(
                                  connect=[ground])  # fmt: skip
         for spec in service_specs(opts):
             stack.start_service(spec, ground if is_ground(spec) else air)
+            if spec.name == "recorder":
+                _wait_recorder(stack, air, opts.vehicle)
         yield stack, air, ground
+
+
+def _wait_recorder(stack: Stack, endpoint: str, vehicle: str) -> None:
+    """Wait for the recorder's token (declared once it subscribes) before anything publishes.
+
+    A sample put before a subscription has reached the router is not delivered to it:
+    without this wait the bridge's first frames could be missing from the recording.
+    The token is awaited through ``endpoint`` (the air router when split), so the
+    subscription is known on the side where the publishers are.
+    """
+    with client_node(endpoint, "up-recorder-wait", vehicle) as node:
+        wait_alive(node, ["recorder"], stack)
 
 
 def restart_router(stack: Stack, name: str) -> str:

@@ -28,6 +28,15 @@ ZENOH_CONFIG_ENV = "ZENOH_CONFIG"
 
 # Protocols whose address is host:port; an endpoint on one of these without a valid
 # port is the most common typo ("tcp/127.0.0.1"), and Zenoh only notices it at open.
+#: Batches (64 KiB each) of the ``data`` priority's transmit queue when no config file
+#: is given. Zenoh's default, 2, holds a third of one 856x480 mono8 frame (411 KB); a
+#: frame published while the link is briefly slow (a router busy with connecting
+#: clients, a loaded 2-core machine) waits at most 50 ms for room for its fragments and
+#: is then dropped whole. 16 (Zenoh's maximum) holds two frames; frames are still
+#: dropped, as ``CongestionControl.DROP`` means, when the link stays congested.
+#: Our config files under ``config/`` set the same value.
+TX_DATA_QUEUE_BATCHES = 16
+
 _HOST_PORT_PROTOCOLS = frozenset({"tcp", "udp", "tls", "quic", "ws"})
 _ENDPOINT_RE = re.compile(r"^(?P<proto>[a-z][a-z0-9-]*)/(?P<address>[^?#]+)(?P<rest>[?#].*)?$")
 
@@ -157,6 +166,7 @@ def build_config(
         config = load_config_file(environ[ZENOH_CONFIG_ENV], source=ZENOH_CONFIG_ENV)
     else:
         config = zenoh.Config()
+        _insert(config, "transport/link/tx/queue/size/data", TX_DATA_QUEUE_BATCHES, "default")
     if mode is not None:
         if mode not in MODES:
             raise ValueError(f"--mode: must be one of {', '.join(MODES)}, got {mode!r}")

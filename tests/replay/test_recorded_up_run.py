@@ -47,6 +47,7 @@ def test_every_key_is_recorded_and_no_frame_is_dropped(recorded):
     path, summary = recorded
     assert summary["landed"] and summary["record"] == str(path)
     counts: Counter[str] = Counter()
+    frame_seqs: list[int] = []
     with open(path, "rb") as f:
         for _, channel, message in make_reader(f).iter_messages():
             if channel.topic.startswith("helipad/"):
@@ -54,10 +55,15 @@ def test_every_key_is_recorded_and_no_frame_is_dropped(recorded):
                 counts[spec.name] += 1
                 msg = decode_any(message.data)  # raises on any bad payload
                 assert type(msg) is spec.msg_type
+                if spec.name == "camera/image":
+                    frame_seqs.append(msg.seq)
                 if hasattr(msg, "stamp_ns"):
                     assert message.publish_time == msg.stamp_ns
     assert set(counts) >= LANDING_KEYS, f"missing: {LANDING_KEYS - set(counts)}"
-    assert counts["camera/image"] == summary["bridge"]["frames_published"]
+    published = summary["bridge"]["frames_published"]
+    missing = sorted(set(range(published)) - set(frame_seqs))
+    assert not missing, f"frames not recorded (seq): {missing[:20]}"
+    assert counts["camera/image"] == published
     assert counts["sim/truth"] == counts["camera/image"]
 
 

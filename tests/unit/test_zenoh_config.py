@@ -143,3 +143,30 @@ def test_example_router_config_parses():
     config = load_config_file(path)
     assert _get(config, "mode") == "router"
     assert _get(config, "access_control/enabled") is True
+
+
+def test_without_a_file_the_data_queue_holds_two_raw_frames():
+    from services.common.zenoh_config import TX_DATA_QUEUE_BATCHES
+
+    config = config_from_args(_parse([]), env={})
+    batches = _get(config, "transport/link/tx/queue/size/data")
+    assert batches == TX_DATA_QUEUE_BATCHES
+    batch_bytes = _get(config, "transport/link/tx/batch_size")
+    assert batches * batch_bytes >= 2 * 856 * 480  # two mono8 frames fit
+
+
+@pytest.mark.parametrize("name", ["router.json5", "air-router.json5", "ground-router.json5"])
+def test_shipped_config_files_size_the_queue_like_the_default(name):
+    from pathlib import Path
+
+    from services.common.zenoh_config import TX_DATA_QUEUE_BATCHES, load_config_file
+
+    config = load_config_file(Path(__file__).resolve().parents[2] / "config" / name)
+    assert _get(config, "transport/link/tx/queue/size/data") == TX_DATA_QUEUE_BATCHES
+
+
+def test_a_config_file_keeps_its_own_queue_size(tmp_path):
+    f = tmp_path / "z.json5"
+    f.write_text('{ transport: { link: { tx: { queue: { size: { data: 4 } } } } } }\n')
+    config = config_from_args(_parse([]), env={"ZENOH_CONFIG": str(f)})
+    assert _get(config, "transport/link/tx/queue/size/data") == 4
