@@ -230,6 +230,12 @@ class IbvsParams:
         first, large transient. A pad gliding at 0.3 m/s is followed with about
         0.3 m of proportional lag while λ is still low, ``‖e‖·Z`` ≈ 1, inside
         the default 2.0.
+    integral_yaw_window : float
+        Integrate ωZ only while the yaw error ``|(L⁺e)_ωZ|`` (rad) is below this: a
+        first view up to 90° off would otherwise fill the yaw integral to its bound
+        on the way and overshoot the asked orientation by degrees, unwinding for
+        seconds (a pad that turns, a ship's deck, turns slowly: it is followed
+        from inside the window).
     integral_limit : tuple of 4 floats
         Bound on the integral contribution per component (anti-windup), in the
         units of the twist: the fastest pad (0.5 m/s) plus margin, and a slow
@@ -250,6 +256,7 @@ class IbvsParams:
     integral_gain: float = 0.4
     integral_axes: tuple[bool, bool, bool, bool] = (True, True, False, True)
     integral_window: float = 2.0
+    integral_yaw_window: float = 0.05
     integral_limit: tuple[float, float, float, float] = (0.6, 0.6, 0.0, 0.1)
     derivative_gain: float = 0.2
     derivative_filter_s: float = 0.1
@@ -262,8 +269,10 @@ class IbvsParams:
             )
         if len(self.max_velocity) != 4 or min(self.max_velocity) <= 0:
             raise ValueError("max_velocity must be 4 positive bounds")
-        if self.integral_gain < 0 or self.integral_window <= 0:
-            raise ValueError("integral_gain must be >= 0 and integral_window > 0")
+        if self.integral_gain < 0 or self.integral_window <= 0 or self.integral_yaw_window <= 0:
+            raise ValueError(
+                "integral_gain must be >= 0, integral_window and integral_yaw_window > 0"
+            )
         if self.derivative_gain < 0 or self.derivative_filter_s <= 0:
             raise ValueError("derivative_gain must be >= 0 and derivative_filter_s > 0")
         if len(self.integral_axes) != 4 or len(self.integral_limit) != 4:
@@ -329,6 +338,16 @@ class IbvsController:
         self._rate = np.zeros(4)
 
     @property
+    def pose_error(self) -> NDArray[np.float64]:
+        """The last step's pose error ``L⁺e`` (camera frame, m and rad; zeros before one)."""
+        return np.zeros(4) if self._last_pose_err is None else self._last_pose_err.copy()
+
+    @property
+    def pose_error_rate(self) -> NDArray[np.float64]:
+        """Its filtered rate: the camera's velocity relative to the pad (camera frame)."""
+        return self._rate.copy()
+
+    @property
     def integral_twist(self) -> NDArray[np.float64]:
         """The integral contribution ``-k_i ∫ L⁺e dt`` (camera twist), a velocity feed-forward."""
         return -self.params.integral_gain * self._integral
@@ -390,14 +409,15 @@ class IbvsController:
         if vz_camera is not None:
             axes = axes & np.array([True, True, False, True])
         v = v + np.where(axes, self.integral_twist, 0.0)
+        rate = self._pose_error_rate(pose_err, dt_s)  # also read by the landing logic
         if p.derivative_gain > 0:
-            v = v - p.derivative_gain * np.where(self._DERIVATIVE_AXES,
-                                                 self._pose_error_rate(pose_err, dt_s), 0.0)
+            v = v - p.derivative_gain * np.where(self._DERIVATIVE_AXES, rate, 0.0)
         v, limited = self._bound(v)
         # Anti-windup: integrate only near the goal and only the components not at a bound
         # (camera X/Y are the horizontal pair, which is bounded as a whole).
         if p.integral_gain > 0 and err * float(z_m) < p.integral_window and dt_s > 0:
             grow = axes & ~limited
+            grow[3] &= abs(float(pose_err[3])) < p.integral_yaw_window
             self._integral = self._integral + np.where(grow, pose_err, 0.0) * dt_s
             limit = np.asarray(p.integral_limit) / p.integral_gain
             self._integral = np.clip(self._integral, -limit, limit)

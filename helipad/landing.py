@@ -15,17 +15,25 @@ Phases (``PHASES``):
     pose, but the drone's own land manoeuvre brakes and descends blind, so a
     pad moving at 0.3 m/s would slide ~0.3 m away during a 1 m descent. Here
     the descent is flown by the servo instead: ``vz`` is imposed by a descent
-    law (``descent_speed_mps``, paused while the error exceeds
-    ``descent_error_gate``) and x, y, yaw keep servoing towards ``s*`` rescaled
-    to the current depth (``Reference.at_depth``, exact for a nadir camera)
-    with the integral term still feeding forward the pad's velocity. At
-    ``settle_altitude_m``, the last height with the whole H in view, the
-    descent pauses until the error has settled again. Below
+    law (``descent_speed_mps``, paused while the servo's lateral pose error
+    exceeds ``descent_offset_m``) and x, y, yaw keep servoing towards ``s*``
+    rescaled to the current depth (``Reference.at_depth``, exact for a nadir
+    camera) with the integral term still feeding forward the pad's velocity.
+    At ``settle_altitude_m``, still in full view, the descent pauses until the
+    drone is *on target*: where its own land manoeuvre would put it down (the
+    lateral offset plus ``land_brake_s`` times the speed relative to the pad)
+    is within ``land_offset_m`` and the yaw within ``land_yaw_deg``, for
+    ``settle_dwell_s``. Over a still pad (integral term below
+    ``blind_min_speed_mps``) the land command is issued there: the autopilot
+    holds its ground position on the way down by optical flow, at a far
+    higher rate than the 5 Hz speed report our velocity loop has. Over a
+    moving pad, or after ``settle_timeout_s``, the servoed descent goes on
+    (and still lands over a still pad as soon as it is on target). Below
     ``blind_altitude_m`` the H may no longer fit in the image, so a lost track
-    there is not an abort: the drone continues on the integral term alone (the
-    estimated pad velocity) for at most ``blind_timeout_s``. At
-    ``land_altitude_m`` the land command is issued, so the drone's own
-    manoeuvre is short.
+    there is not an abort: over a still pad the land command is issued at
+    once; over a moving one the drone continues on the integral term alone
+    (the estimated pad velocity) for at most ``blind_timeout_s``. At
+    ``land_altitude_m`` the land command is issued in any case.
 ``landed``
     Land issued; nothing more is commanded.
 ``aborted``
@@ -57,39 +65,46 @@ class LandingParams:
     Attributes
     ----------
     land_error : float
-        ``‖s - s*‖`` below which the final approach may start. 0.06 is about
-        2 cm or 5° at the 1 m reference with the paper's pad (‖e‖ ≈ 3.5·δ/Z for
+        ``‖s - s*‖`` below which the final approach may start. 0.1 is about
+        3 cm or 8° at the 1 m reference with the paper's pad (‖e‖ ≈ 3.5·δ/Z for
         a sideways offset δ over 12 points); the paper's code uses 0.5, i.e.
         ~15 cm: far too loose for a precise landing. The descent keeps
-        servoing, so this only has to say "close and settled".
+        servoing and the settle step below decides the landing, so this only
+        has to say "close and steady"; tighter (0.06) keeps a drone in gusts
+        hovering at the reference for tens of seconds.
     dwell_s : float
         How long the filtered error must stay below ``land_error``.
     error_filter_s : float
         Time constant of the first-order filter on ``‖s - s*‖``.
     descent_speed_mps : float
         Descent rate of the final approach.
-    descent_error_gate : float
-        The descent pauses while the error, scaled to the reference depth
-        (``‖e‖·Z/Z*``, a fixed metric offset at every height), exceeds this
-        (0.2: about 6 cm).
+    descent_offset_m : float
+        The descent pauses while the servo's lateral pose error ``(L⁺e)_xy``
+        (metres, the same at every height) exceeds this.
     land_altitude_m : float
         Measured altitude at which the land command is issued.
     blind_altitude_m : float
-        Below this a lost track continues blind instead of aborting.
+        Below this a lost track continues blind (or lands, over a still pad)
+        instead of aborting.
     blind_timeout_s : float
         Longest blind descent before aborting.
     settle_altitude_m : float
-        On the way down, at this height (still in full view) the descent
-        pauses until the error, scaled to the reference depth, has again
-        stayed below ``land_error`` for ``dwell_s``: the blind part that
-        follows flies on, so the drone must enter it still and centred.
+        On the way down, the height (H still in full view) at which the
+        descent pauses until the drone is on target (see ``landing`` above).
     settle_timeout_s : float
-        Longest such pause.
+        Longest such pause; then the servoed descent goes on.
+    settle_dwell_s : float
+        How long it must stay on target before the land command.
+    land_brake_s : float
+        Time constant with which the drone's own land manoeuvre brakes its
+        ground speed (the simulator's ``hover_brake_tau_s``): it comes down
+        about ``offset + land_brake_s · relative speed`` from where it was.
+    land_offset_m, land_yaw_deg : float
+        "On target": that predicted touchdown offset and the yaw error below these.
     blind_min_speed_mps : float
-        A pad-velocity estimate (the integral term) slower than this is taken
-        as zero in the blind descent: on a still pad the integral holds a few
-        cm/s of leftover from the approach, which would otherwise be flown
-        blind for a second, a few cm of drift.
+        A pad-velocity estimate (the integral term) slower than this means a
+        still pad: on one the integral holds a few cm/s of leftover from the
+        approach, which would otherwise be flown blind for a second.
     search_hold_s, search_climb_mps, search_max_altitude_m : float
         The search pattern: hold, then climb slowly, bounded.
     abort_climb_mps, abort_climb_s : float
@@ -105,17 +120,21 @@ class LandingParams:
         otherwise leave the image before the lateral error has closed.
     """
 
-    land_error: float = 0.06
+    land_error: float = 0.1
     dwell_s: float = 0.5
     error_filter_s: float = 0.3
     descent_speed_mps: float = 0.35
-    descent_error_gate: float = 0.2
+    descent_offset_m: float = 0.06
     land_altitude_m: float = 0.2
     blind_altitude_m: float = 0.6
     blind_timeout_s: float = 2.0
     blind_min_speed_mps: float = 0.05
-    settle_altitude_m: float = 0.55
+    settle_altitude_m: float = 0.7
     settle_timeout_s: float = 3.0
+    settle_dwell_s: float = 0.2
+    land_brake_s: float = 0.5
+    land_offset_m: float = 0.03
+    land_yaw_deg: float = 1.0
     search_hold_s: float = 1.0
     search_climb_mps: float = 0.2
     search_max_altitude_m: float = 6.0
@@ -125,8 +144,10 @@ class LandingParams:
     view_margin: tuple[float, float] = (0.05, 0.15)
 
     def __post_init__(self) -> None:
-        if not 0 < self.land_error < self.descent_error_gate:
-            raise ValueError("need 0 < land_error < descent_error_gate")
+        if not self.land_error > 0:
+            raise ValueError("need land_error > 0")
+        if min(self.descent_offset_m, self.land_offset_m, self.land_yaw_deg) <= 0:
+            raise ValueError("descent_offset_m, land_offset_m and land_yaw_deg must be > 0")
         if not 0 < self.land_altitude_m < self.blind_altitude_m:
             raise ValueError("need 0 < land_altitude_m < blind_altitude_m")
         positive = (self.dwell_s, self.error_filter_s, self.descent_speed_mps,
@@ -275,14 +296,18 @@ class LandingController:
                 m.dwell_since_ns = None
             return Decision("servoing", v, error_norm=out.error_norm, gain=out.gain,
                             reason="servoing")
-        # landing: descend under the servo, reference rescaled to the current depth
+        # landing: descend under the servo, reference rescaled to the current depth.
+        # The gate and the settling read the servo's lateral pose error (metres), not
+        # ‖e‖: a noisy altitude rescales s* and adds to ‖e‖ an error that is no offset.
         depth = max(z, 1e-3)
-        # The gate compares the error scaled to the reference depth, i.e. a fixed metric
-        # offset, not the raw error that grows as 1/Z on the way down.
-        e_norm = float(np.linalg.norm(pts - ref.at_depth(depth))) * depth / ref.z_m
-        vz_body = -p.descent_speed_mps if e_norm < p.descent_error_gate else 0.0
-        if z <= p.settle_altitude_m and not self._settled(stamp_ns, e_norm):
-            vz_body = 0.0  # last look before the blind part: settle first
+        vz_body = -p.descent_speed_mps if self._offset_m() < p.descent_offset_m else 0.0
+        if z <= p.settle_altitude_m:
+            if self._settle(stamp_ns) == "land":
+                self._enter("landed", stamp_ns)
+                return Decision("landed", _ZERO.copy(), land=True,
+                                reason="settled over a still pad: land issued")
+            if not m.settled:
+                vz_body = 0.0  # last look before the blind part: settle first
         out = self.servo.step(pts, depth, ref.at_depth(depth), depth, stamp_ns,
                               vz_camera=-vz_body)
         return self._maybe_land(stamp_ns, z, out.v_body, out.error_norm, out.gain,
@@ -301,7 +326,9 @@ class LandingController:
                 if (stamp_ns - m.blind_since_ns) * 1e-9 <= p.blind_timeout_s:
                     ff = self.servo.params.mount.twist_to_body(self.servo.integral_twist)
                     if float(np.hypot(ff[0], ff[1])) < p.blind_min_speed_mps:
-                        ff[:2] = 0.0
+                        self._enter("landed", stamp_ns)
+                        return Decision("landed", _ZERO.copy(), land=True,
+                                        reason="blind over a still pad: land issued")
                     v = np.array([ff[0], ff[1], -p.descent_speed_mps, ff[3]])
                     return self._maybe_land(stamp_ns, z, v, float("nan"), float("nan"),
                                             "blind final descent")
@@ -329,22 +356,41 @@ class LandingController:
                             reason="land altitude reached: land issued")
         return Decision("landing", v, error_norm=err, gain=gain, reason=reason)
 
-    def _settled(self, stamp_ns: int, e_scaled: float) -> bool:
+    def _settle(self, stamp_ns: int) -> str:
+        """At the settle height: ``"land"``, or update ``settled`` (True: go on down)."""
         m, p = self._m, self.params
-        if m.settled:
-            return True
         if m.settle_since_ns is None:
             m.settle_since_ns = stamp_ns
-            m.filtered_error = None
-        filtered = self._filter_error(stamp_ns, e_scaled)
-        if filtered >= p.land_error:
+        on_target = self._on_target()
+        if m.settled:  # timed out, or settled over a moving pad: descending
+            return "land" if on_target and self._pad_still() else ""
+        if not on_target:
             m.dwell_since_ns = None
         elif m.dwell_since_ns is None:
             m.dwell_since_ns = stamp_ns
-        held = m.dwell_since_ns is not None and (stamp_ns - m.dwell_since_ns) * 1e-9 >= p.dwell_s
+        held = m.dwell_since_ns is not None and (
+            (stamp_ns - m.dwell_since_ns) * 1e-9 >= p.settle_dwell_s)
+        if held and self._pad_still():
+            return "land"
         timed_out = (stamp_ns - m.settle_since_ns) * 1e-9 >= p.settle_timeout_s
         m.settled = held or timed_out
-        return m.settled
+        return ""
+
+    def _offset_m(self) -> float:
+        """Lateral distance to the goal at the last servo step, metres."""
+        return float(np.hypot(*self.servo.pose_error[:2]))
+
+    def _on_target(self) -> bool:
+        # The drone's own land manoeuvre brakes its ground speed with a time constant of
+        # about land_brake_s: it comes down near offset + land_brake_s * relative speed.
+        pose, rate = self.servo.pose_error, self.servo.pose_error_rate
+        predicted = pose[:2] + self.params.land_brake_s * rate[:2]
+        return (float(np.hypot(*predicted)) < self.params.land_offset_m
+                and abs(float(pose[3])) < np.radians(self.params.land_yaw_deg))
+
+    def _pad_still(self) -> bool:
+        ff = self.servo.params.mount.twist_to_body(self.servo.integral_twist)
+        return float(np.hypot(ff[0], ff[1])) < self.params.blind_min_speed_mps
 
     def _filter_error(self, stamp_ns: int, error: float) -> float:
         m = self._m

@@ -265,3 +265,31 @@ def test_derivative_term_damps_the_approach():
     # closing at 0.2 m/s: the command back (vx < 0) is smaller by about k_d * 0.2
     assert out[0.0][0] < out[0.2][0] < 0
     assert out[0.2][0] - out[0.0][0] == pytest.approx(0.2 * 0.2, rel=0.2)
+
+
+def test_a_large_yaw_error_does_not_fill_the_yaw_integral():
+    # A first view 40° off: integrating ωZ on the way would overshoot the asked yaw.
+    ctrl = IbvsController()
+    ref = features(CameraPose(0.0, 0.0, 1.0, 0.0))
+    cur = features(CameraPose(0.0, 0.0, 1.0, np.radians(40)))
+    for k in range(30):
+        ctrl.step(cur, 1.0, ref, 1.0, k * 33_000_000)
+    assert ctrl.integral_twist[3] == 0.0
+    near = features(CameraPose(0.0, 0.0, 1.0, np.radians(1)))  # inside the yaw window
+    for k in range(30, 60):
+        ctrl.step(near, 1.0, ref, 1.0, k * 33_000_000)
+    assert ctrl.integral_twist[3] != 0.0
+
+
+def test_pose_error_and_its_rate_measure_the_offset_and_the_relative_speed():
+    ctrl = IbvsController(IbvsParams(derivative_gain=0.0))  # measured even when unused
+    ref = features(CameraPose(0.0, 0.0, 1.0, 0.0))
+    assert np.all(ctrl.pose_error == 0) and np.all(ctrl.pose_error_rate == 0)
+    dt_ns = 33_333_333
+    for k in range(60):  # the camera glides at 0.1 m/s along world x, 3 cm off in y
+        cur = features(CameraPose(0.1 * k * dt_ns * 1e-9, 0.03, 1.0, 0.0))
+        ctrl.step(cur, 1.0, ref, 1.0, k * dt_ns)
+    offset_m = float(np.hypot(*ctrl.pose_error[:2]))
+    speed_mps = float(np.hypot(*ctrl.pose_error_rate[:2]))
+    assert offset_m == pytest.approx(np.hypot(0.1 * 59 * dt_ns * 1e-9, 0.03), rel=0.05)
+    assert speed_mps == pytest.approx(0.1, rel=0.05)

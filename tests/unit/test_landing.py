@@ -135,22 +135,74 @@ def test_track_regained_while_aborting_resumes_servoing():
     assert d.phase == "servoing"
 
 
-def test_track_lost_low_continues_blind_then_lands():
+def test_track_lost_low_over_a_still_pad_lands_at_once():
+    # The drone's own land manoeuvre holds its ground position (optical flow) better
+    # than a blind descent flown on the 5 Hz speed report.
     p = LandingParams()
     ctrl = controller()
     t = settle_into_landing(ctrl)
     z = 0.5 * (p.blind_altitude_m + p.land_altitude_m)
     blind = run(ctrl, t, 0.3, None, z)
-    assert all(d.phase == "landing" for d in blind)
+    assert blind[0].land and blind[0].phase == "landed" and "still pad" in blind[0].reason
+    assert not any(d.land for d in blind[1:])
+
+
+def follow_a_gliding_pad(ctrl, t_ms: int) -> int:
+    """Servo 4 s above the settle height on a pad kept 5 cm ahead (a moving pad)."""
+    run(ctrl, t_ms, 4.0, view(x=-0.05, z=0.8), 0.8)
+    return t_ms + 4000
+
+
+def test_track_lost_low_over_a_moving_pad_continues_blind_on_its_velocity_then_lands():
+    p = LandingParams()
+    ctrl = controller()
+    t = follow_a_gliding_pad(ctrl, settle_into_landing(ctrl))
+    z = 0.5 * (p.blind_altitude_m + p.land_altitude_m)
+    blind = run(ctrl, t, 0.3, None, z)
+    assert all(d.phase == "landing" and not d.land for d in blind)
     assert blind[-1].v_body[2] == pytest.approx(-p.descent_speed_mps)
+    assert blind[-1].v_body[0] > p.blind_min_speed_mps  # after the pad, forward
     d = run(ctrl, t + 300, 0.04, None, 0.9 * p.land_altitude_m)[0]
     assert d.land and d.phase == "landed"
+
+
+def test_settling_over_a_still_pad_centred_lands_after_the_settle_dwell():
+    p = LandingParams()
+    ctrl = controller()
+    t = settle_into_landing(ctrl)
+    z = p.settle_altitude_m - 0.05
+    decisions = run(ctrl, t, 1.0, view(z=z), z)
+    first = next(i for i, d in enumerate(decisions) if d.land)
+    assert all(d.v_body[2] == 0.0 for d in decisions[:first])  # hovering while it settles
+    assert p.settle_dwell_s <= first / 30 <= p.settle_dwell_s + 0.1
+    assert "settled" in decisions[first].reason
+
+
+def test_settling_off_target_hovers_until_the_settle_timeout_then_descends():
+    p = LandingParams()
+    ctrl = controller()
+    t = settle_into_landing(ctrl)
+    z = p.settle_altitude_m - 0.05
+    off = view(x=0.04, z=z)  # 4 cm off: descending is allowed, landing from here is not
+    waiting = run(ctrl, t, 0.9 * p.settle_timeout_s, off, z)
+    assert all(d.phase == "landing" and d.v_body[2] == 0.0 and not d.land for d in waiting)
+    later = run(ctrl, t + round(1000 * p.settle_timeout_s) + 100, 0.2, off, z)
+    assert later[-1].v_body[2] == pytest.approx(-p.descent_speed_mps)
+
+
+def test_a_yaw_error_keeps_it_from_landing_at_the_settle_height():
+    p = LandingParams()
+    ctrl = controller()
+    t = settle_into_landing(ctrl)
+    z = p.settle_altitude_m - 0.05
+    turned = view(z=z, yaw=np.radians(3 * p.land_yaw_deg))
+    assert not any(d.land for d in run(ctrl, t, 0.9 * p.settle_timeout_s, turned, z))
 
 
 def test_blind_descent_is_bounded_in_time():
     p = LandingParams()
     ctrl = controller()
-    t = settle_into_landing(ctrl)
+    t = follow_a_gliding_pad(ctrl, settle_into_landing(ctrl))  # a still pad lands at once
     z = 0.5 * (p.blind_altitude_m + p.land_altitude_m)
     decisions = run(ctrl, t, p.blind_timeout_s + 0.2, None, z)  # altitude stuck
     assert decisions[-1].phase == "aborted"
@@ -193,4 +245,6 @@ def test_bad_input_is_rejected_by_name():
     with pytest.raises(ValueError, match="land_altitude_m"):
         LandingParams(land_altitude_m=0.8, blind_altitude_m=0.6)
     with pytest.raises(ValueError, match="land_error"):
-        LandingParams(land_error=0.5, descent_error_gate=0.2)
+        LandingParams(land_error=0.0)
+    with pytest.raises(ValueError, match="land_offset_m"):
+        LandingParams(land_offset_m=-0.01)
