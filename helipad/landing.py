@@ -91,6 +91,10 @@ class LandingParams:
     settle_altitude_m : float
         On the way down, the height (H still in full view) at which the
         descent pauses until the drone is on target (see ``landing`` above).
+    settle_slowdown_m : float
+        Over this last stretch above the settle height the descent slows down
+        linearly, to a quarter of ``descent_speed_mps`` at the least, so the
+        drone stops at the settle height rather than ~10 cm below it.
     settle_timeout_s : float
         Longest such pause; then the servoed descent goes on.
     settle_dwell_s : float
@@ -130,10 +134,11 @@ class LandingParams:
     blind_timeout_s: float = 2.0
     blind_min_speed_mps: float = 0.05
     settle_altitude_m: float = 0.7
-    settle_timeout_s: float = 3.0
+    settle_slowdown_m: float = 0.2
+    settle_timeout_s: float = 5.0
     settle_dwell_s: float = 0.2
     land_brake_s: float = 0.5
-    land_offset_m: float = 0.03
+    land_offset_m: float = 0.02
     land_yaw_deg: float = 1.0
     search_hold_s: float = 1.0
     search_climb_mps: float = 0.2
@@ -146,8 +151,10 @@ class LandingParams:
     def __post_init__(self) -> None:
         if not self.land_error > 0:
             raise ValueError("need land_error > 0")
-        if min(self.descent_offset_m, self.land_offset_m, self.land_yaw_deg) <= 0:
-            raise ValueError("descent_offset_m, land_offset_m and land_yaw_deg must be > 0")
+        if min(self.descent_offset_m, self.land_offset_m, self.land_yaw_deg,
+               self.settle_slowdown_m, self.settle_dwell_s) <= 0:
+            raise ValueError("descent_offset_m, land_offset_m, land_yaw_deg, settle_slowdown_m "
+                             "and settle_dwell_s must be > 0")
         if not 0 < self.land_altitude_m < self.blind_altitude_m:
             raise ValueError("need 0 < land_altitude_m < blind_altitude_m")
         positive = (self.dwell_s, self.error_filter_s, self.descent_speed_mps,
@@ -301,6 +308,9 @@ class LandingController:
         # ‖e‖: a noisy altitude rescales s* and adds to ‖e‖ an error that is no offset.
         depth = max(z, 1e-3)
         vz_body = -p.descent_speed_mps if self._offset_m() < p.descent_offset_m else 0.0
+        if not m.settled:  # slow down into the settle height: stop there, not 10 cm below
+            above_m = z - p.settle_altitude_m
+            vz_body *= float(np.clip(above_m / p.settle_slowdown_m, 0.25, 1.0))
         if z <= p.settle_altitude_m:
             if self._settle(stamp_ns) == "land":
                 self._enter("landed", stamp_ns)

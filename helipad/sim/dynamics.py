@@ -11,8 +11,10 @@ Model (per axis, world frame, z up):
   nose down -> forward, roll + right side down -> right), against linear drag
   on the air-relative velocity, ``-k·(v - wind)``.
 * flag 0 (hover): the autopilot picks the tilt that brakes the ground speed
-  with time constant ``hover_brake_tau_s``, cancelling drag (it sees its
-  ground speed by optical flow), within max tilt.
+  with time constant ``hover_brake_tau_s`` (it sees its ground speed by
+  optical flow), within max tilt, and cancels the drag it has estimated: its
+  estimate follows the true drag ``k·(v - wind)`` with the lag
+  ``autopilot_drag_tau_s``, so a gust pushes it until the estimate catches up.
 * flying states: ``landed`` -> ``takingoff`` (climb to ``takeoff_altitude_m``)
   -> ``hovering``/``flying`` -> ``landing`` (brake and descend at
   ``land_speed_mps``, the drone's own manoeuvre) -> ``landed`` when the
@@ -54,6 +56,9 @@ class DroneParams:
         Descent speed of the drone's own landing manoeuvre.
     gear_height_m : float
         Camera height above the ground when standing on it.
+    autopilot_drag_tau_s : float
+        Lag of the autopilot's own estimate of the drag (wind) it cancels in
+        hover and in its manoeuvres.
     """
 
     limits: PcmdLimits = field(default_factory=PcmdLimits)
@@ -66,9 +71,11 @@ class DroneParams:
     takeoff_speed_mps: float = 0.6
     land_speed_mps: float = 0.5
     gear_height_m: float = 0.05
+    autopilot_drag_tau_s: float = 0.5
 
     def __post_init__(self) -> None:
-        taus = (self.tilt_tau_s, self.yaw_tau_s, self.vz_tau_s, self.hover_brake_tau_s)
+        taus = (self.tilt_tau_s, self.yaw_tau_s, self.vz_tau_s, self.hover_brake_tau_s,
+                self.autopilot_drag_tau_s)
         if min(taus) <= 0:
             raise ValueError("time constants must be positive")
         if self.drag_per_s < 0 or self.land_speed_mps <= 0 or self.takeoff_speed_mps <= 0:
@@ -109,6 +116,7 @@ class Drone:
         self.state.velocity_mps = np.asarray(state.velocity_mps, dtype=np.float64).copy()
         self.pcmd: Pcmd = HOVER
         self.time_s = 0.0
+        self._drag_estimate_mps2 = np.zeros(2)  # the autopilot's, world frame
 
     # -- commands ------------------------------------------------------------------------
     def command(self, pcmd: Pcmd) -> None:
@@ -142,10 +150,13 @@ class Drone:
         lim = p.limits
         c, s = np.cos(st.yaw_rad), np.sin(st.yaw_rad)
 
+        v_xy = st.velocity_mps[:2]
+        a = float(np.exp(-dt_s / p.autopilot_drag_tau_s))
+        drag = p.drag_per_s * (v_xy - wind)
+        self._drag_estimate_mps2 = a * self._drag_estimate_mps2 + (1 - a) * drag
         braking = self.pcmd.flag == 0 or st.flying_state in ("landing", "takingoff")
         if braking:
-            v_xy = st.velocity_mps[:2]
-            a_w = -v_xy / p.hover_brake_tau_s + p.drag_per_s * (v_xy - wind)
+            a_w = -v_xy / p.hover_brake_tau_s + self._drag_estimate_mps2
             a_b = np.array([c * a_w[0] + s * a_w[1], -s * a_w[0] + c * a_w[1]])
             pitch_t = float(np.arctan(a_b[0] / GRAVITY_MPS2))
             roll_t = float(-np.arctan(a_b[1] / GRAVITY_MPS2))

@@ -85,12 +85,17 @@ def test_final_approach_descends_while_servoing_against_the_rescaled_reference()
     p = LandingParams()
     ctrl = controller()
     t = settle_into_landing(ctrl)
-    d = run(ctrl, t, 0.2, view(z=0.8), 0.8)[-1]  # centred at 0.8 m
+    high = p.settle_altitude_m + p.settle_slowdown_m + 0.05  # above the slow-down band
+    d = run(ctrl, t, 0.2, view(z=high), high)[-1]  # centred
     assert d.phase == "landing"
     assert d.v_body[2] == pytest.approx(-p.descent_speed_mps)
     assert np.allclose(d.v_body[[0, 1, 3]], 0.0, atol=0.01)
-    d = run(ctrl, t + 200, 0.1, view(x=0.02, z=0.8), 0.8)[-1]  # 2 cm forward of the pad
+    d = run(ctrl, t + 200, 0.1, view(x=0.02, z=high), high)[-1]  # 2 cm forward of the pad
     assert d.v_body[0] < -0.01 and d.v_body[2] == pytest.approx(-p.descent_speed_mps)
+    # into the settle height the descent slows down, to a quarter at most
+    mid = p.settle_altitude_m + 0.5 * p.settle_slowdown_m
+    d = run(ctrl, t + 300, 0.1, view(z=mid), mid)[-1]
+    assert d.v_body[2] == pytest.approx(-0.5 * p.descent_speed_mps)
 
 
 def test_descent_pauses_while_the_error_is_large():

@@ -144,3 +144,23 @@ def test_sensors_are_deterministic_for_a_seed():
     assert all(np.array_equal(x, y) for x, y in pairs)
     with pytest.raises(ValueError, match="rate_hz"):
         SensorParams(rate_hz=0.0)
+
+
+def test_a_wind_step_pushes_a_hovering_drone_until_the_autopilot_has_caught_up():
+    # The autopilot cancels the drag it has estimated, with a lag: a new wind drifts it
+    # a few cm, then it holds still again.
+    d = airborne()
+    fly(d, HOVER, 2.0)  # calm: settled
+    start = d.state.position_m[:2].copy()
+    fly(d, HOVER, 0.5, wind=(1.0, 0.0))
+    assert d.state.velocity_mps[0] > 0.02  # pushed downwind
+    fly(d, HOVER, 5.0, wind=(1.0, 0.0))
+    assert np.linalg.norm(d.state.velocity_mps[:2]) < 0.01
+    drift_m = d.state.position_m[0] - start[0]
+    assert 0.02 < drift_m < 0.5
+    # with an instantaneous estimate only the tilt lag lets it drift
+    fast = Drone(DroneState(np.array([0.0, 0.0, 2.0])), DroneParams(autopilot_drag_tau_s=1e-3))
+    fly(fast, HOVER, 2.0)
+    before = fast.state.position_m[0]
+    fly(fast, HOVER, 5.5, wind=(1.0, 0.0))
+    assert abs(fast.state.position_m[0] - before) < drift_m / 3
