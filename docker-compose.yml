@@ -2,7 +2,8 @@
 #
 #   docker compose up                          # one machine, simulated Bebop (profile local)
 #   COMPOSE_PROFILES=air docker compose up     # on the drone: air router, bridge, tracker, ibvs
-#   COMPOSE_PROFILES=ground docker compose up  # on the ground: ground router, detector, recorder
+#   COMPOSE_PROFILES=ground docker compose up  # on the ground: ground router, detector, recorder,
+#                                              # live view (Foxglove: ws://localhost:8765)
 #
 # Everything uses the host network: the bridge must reach the Bebop's Wi-Fi (TCP 44444, UDP
 # for commands and RTP video) and the routers must reach each other across the link, so every
@@ -103,3 +104,13 @@ services:
     command:
       [python, -m, services.recorder, --mode, client, --connect, "tcp/127.0.0.1:7447",
        --no-multicast-scouting, --output, /data/run.mcap]
+
+  # The live view: the recorder's Foxglove channels over WebSocket (foxglove-sdk). In
+  # Foxglove, "Open connection", ws://localhost:8765 (set --host 0.0.0.0 to serve other
+  # machines of the ground network).
+  viz:
+    <<: *helipad
+    profiles: [local, ground]
+    command:
+      [python, -m, services.viz, --mode, client, --connect, "tcp/127.0.0.1:7447",
+       --no-multicast-scouting, --port, "8765"]

@@ -12,7 +12,7 @@ COPY pyproject.toml constraints.txt README.md ./
 COPY helipad ./helipad
 COPY schemas ./schemas
 COPY services ./services
-RUN pip install --no-cache-dir -c constraints.txt . \
+RUN pip install --no-cache-dir -c constraints.txt '.[viz]' \
  && useradd --create-home --uid 1000 helipad \
  && mkdir -p /data && chown helipad /data
 USER helipad

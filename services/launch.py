@@ -76,6 +76,8 @@ class RunOptions:
     discovery_port: int = 44444
     #: Loopback port of the router (of the air router when split); None: a free one.
     router_port: int | None = None
+    #: WebSocket port of the live view (``services.viz``); None: no live view.
+    viz_port: int | None = None
 
 
 def service_specs(opts: RunOptions) -> list[ServiceSpec]:
@@ -97,12 +99,14 @@ def service_specs(opts: RunOptions) -> list[ServiceSpec]:
         ServiceSpec("detector", "services.detector", (*common, "--pad", opts.pad)),
         ServiceSpec("ibvs", "services.ibvs", (*common, "--pad", opts.pad)),
     ]
+    if opts.viz_port is not None:
+        specs.append(ServiceSpec("viz", "services.viz", (*common, "--port", str(opts.viz_port))))
     return specs
 
 
 def is_ground(spec: ServiceSpec) -> bool:
     """Whether a service runs on the ground side of a split deployment."""
-    return spec.name in (*GROUND_SERVICES, "recorder")
+    return spec.name in (*GROUND_SERVICES, "recorder", "viz")
 
 
 @dataclass
@@ -455,7 +459,8 @@ def fly(opts: RunOptions, log_dir: Path, *, timeout_s: float, split_run: bool = 
     for the touchdown, then stop. A touchdown forced that way (or after the timeout) is
     not a landing: ``landed`` is false. Raises RuntimeError when the system does not start.
     """
-    names = [*SERVICES, *(["recorder"] if opts.record else [])]
+    names = [*SERVICES, *(["recorder"] if opts.record else []),
+             *(["viz"] if opts.viz_port is not None else [])]
     interrupted = landed = False
     with stop_on_signals() as signals:
         ctx = split(opts, log_dir) if split_run else one_machine(opts, log_dir)

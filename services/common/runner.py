@@ -46,6 +46,13 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_USAGE = 2
 
+
+class ServiceStartError(RuntimeError):
+    """A service cannot start for a reason its user can fix (a port in use, say).
+
+    ``run_service`` logs its message alone, without a traceback, and exits 1.
+    """
+
 LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
 _log = logging.getLogger("helipad.runner")
@@ -295,6 +302,9 @@ def run_service(
                 )
         except zenoh.ZError as exc:
             log.error("%s: Zenoh session failed: %s", service, exc)
+            return EXIT_FAILED
+        except ServiceStartError as exc:
+            log.error("%s: %s", service, exc)
             return EXIT_FAILED
         except Exception:
             log.exception("%s failed", service)

@@ -32,19 +32,12 @@ from mcap.writer import CompressionType, Writer
 import schemas
 from schemas import DecodeError
 from schemas import keys as schema_keys
-from services.mcaptools import foxglove
+from services.mcaptools import foxglove, views
 
 log = logging.getLogger(__name__)
 
-#: Topic prefix of the viewing channels (not a Zenoh key: replay never republishes them).
-VIEW_PREFIX = "view"
-
-#: Key names (schemas.keys) whose messages get a viewing message.
-CAMERA_KEY = "camera/image"
-SEARCH_KEY = "camera/search"
-DETECTION_KEY = "detection"
-TRACK_KEY = "track"
-PLOT_KEYS = {"ibvs/status": "ibvs_status", "cmd/velocity": "cmd_velocity", "altitude": "altitude"}
+# Re-exported: the recorder's viewing channels are the views of ``views.py``.
+VIEW_PREFIX, CAMERA_KEY = views.VIEW_PREFIX, views.CAMERA_KEY
 
 _COMPRESSION = {
     "zstd": CompressionType.ZSTD,
@@ -352,33 +345,14 @@ class RunWriter:
                 except queue.Full:
                     self.stats.view_dropped += 1
                 return
-            view = self._light_view(name, msg)
+            view = views.light_view(name, msg)
         except (ValueError, TypeError, AttributeError) as exc:
             self.stats.view_errors += 1
             log.debug("no viewing message for %s: %s", name, exc)
             return
         if view is not None:
-            suffix, schema_name, body = view
-            self._write_view(f"{VIEW_PREFIX}/{vehicle}/{suffix}", schema_name, body,
-                             log_time_ns, msg.stamp_ns)
-
-    def _light_view(self, name: str, msg: Any) -> tuple[str, str, dict] | None:
-        if name == SEARCH_KEY:
-            fmt = getattr(msg, "format", "jpeg")
-            return "search", "foxglove.CompressedImage", foxglove.compressed_image(
-                msg.data, msg.stamp_ns, "camera", fmt)
-        if name == DETECTION_KEY:
-            if not msg.found:
-                return None
-            return "detection", "foxglove.ImageAnnotations", foxglove.detection_annotations(
-                msg.center_uv, msg.radius_px, msg.corners_uv, msg.stamp_ns)
-        if name == TRACK_KEY:
-            return "track", "foxglove.ImageAnnotations", foxglove.track_annotations(
-                msg.bbox_uv, msg.corners_uv, msg.status, msg.stamp_ns)
-        if name in PLOT_KEYS:
-            return f"plot/{PLOT_KEYS[name]}", "helipad.PlotSample", foxglove.plot_sample(
-                _fields(msg), msg.stamp_ns)
-        return None
+            self._write_view(views.view_topic(vehicle, view.suffix), view.schema_name,
+                             view.body, log_time_ns, msg.stamp_ns)
 
     def _write_view(
         self, topic: str, schema_name: str, body: dict, log_time_ns: int, stamp_ns: int
@@ -405,18 +379,9 @@ class RunWriter:
                 return
             vehicle, msg, log_time_ns = item
             try:
-                jpeg = foxglove.encode_jpeg(msg.to_array(), self.params.jpeg_quality)
-                body = foxglove.compressed_image(jpeg, msg.stamp_ns, "camera")
-                self._write_view(f"{VIEW_PREFIX}/{vehicle}/camera", "foxglove.CompressedImage",
-                                 body, log_time_ns, msg.stamp_ns)
+                view = views.camera_view(msg, self.params.jpeg_quality)
+                self._write_view(views.view_topic(vehicle, view.suffix), view.schema_name,
+                                 view.body, log_time_ns, msg.stamp_ns)
             except Exception as exc:  # a bad frame must not kill the viewing thread
                 self.stats.view_errors += 1
                 log.warning("camera frame not JPEG-encoded: %s", exc)
-
-
-def _fields(msg: Any) -> dict[str, Any]:
-    """The fields of a schemas dataclass as a dict (shallow)."""
-    names = getattr(msg, "__dataclass_fields__", None)
-    if names is None:
-        raise TypeError(f"not a message dataclass: {type(msg).__name__}")
-    return {n: getattr(msg, n) for n in names}

@@ -37,7 +37,7 @@ REPO = Path(__file__).resolve().parents[2]
 COMPOSE = yaml.safe_load((REPO / "docker-compose.yml").read_text())
 SERVICES = COMPOSE["services"]
 ROUTERS = {"local": "router", "air": "air-router", "ground": "ground-router"}
-OUR_SERVICES = {"bebop_bridge", "tracker", "ibvs", "detector", "recorder"}
+OUR_SERVICES = {"bebop_bridge", "tracker", "ibvs", "detector", "recorder", "viz"}
 
 
 def _profile(profile: str) -> set[str]:
@@ -83,7 +83,7 @@ def test_default_profile_is_the_whole_system_on_one_machine():
 def test_split_profiles_match_the_tested_split_configuration():
     # The same sides as services.launch.split (tests/integration/test_split_landing.py).
     assert _profile("air") == {"air-router", *AIR_SERVICES}
-    assert _profile("ground") == {"ground-router", *GROUND_SERVICES, "recorder"}
+    assert _profile("ground") == {"ground-router", *GROUND_SERVICES, "recorder", "viz"}
     air_cmd = SERVICES["air-router"]["command"]
     ground_cmd = SERVICES["ground-router"]["command"]
     assert air_cmd[air_cmd.index("-c") + 1] == f"/config/{AIR_ROUTER_CONFIG.name}"
@@ -102,6 +102,7 @@ def test_every_mounted_file_exists_and_settings_resolve_for_every_service():
     from services.ibvs.service import IbvsSettings
     from services.recorder.__main__ import RecorderSettings
     from services.tracker.service import TrackerSettings
+    from services.viz.service import VizSettings
 
     for name, svc in SERVICES.items():
         for volume in svc.get("volumes", []):
@@ -117,6 +118,7 @@ def test_every_mounted_file_exists_and_settings_resolve_for_every_service():
         "detector": DetectorSettings,
         "ibvs": IbvsSettings,
         "recorder": RecorderSettings,
+        "viz": VizSettings,
     }
     for service, cls in classes.items():
         resolve_settings(cls, service=service, file=settings_file, env={})
@@ -137,6 +139,7 @@ def _local_argv(
     out = []
     for word in command:
         word = _interpolate(str(word), {})
+        word = ports.get(word, word)  # a bare port number (--port 8765)
         for old, new in ports.items():
             word = word.replace(f":{old}", f":{new}")
         word = word.replace("/config/", f"{config_dir}/").replace("/data/", f"{data}/")
@@ -152,7 +155,8 @@ def _router_argv(command: list[str]) -> list[str]:
 
 @pytest.mark.parametrize("profile", ["local", "air", "ground"])
 def test_every_command_of_a_profile_starts_here_and_declares_liveliness(profile, tmp_path):
-    ports = {"7447": str(free_tcp_port()), "7448": str(free_tcp_port())}
+    ports = {"7447": str(free_tcp_port()), "7448": str(free_tcp_port()),
+             "8765": str(free_tcp_port())}
     env_file = _dotenv() | {"HELIPAD_GROUND_LINK": "tcp/127.0.0.1:7448"}
     names = sorted(_profile(profile) - {ROUTERS[profile]})
     procs: list[subprocess.Popen[bytes]] = []

@@ -24,7 +24,9 @@ operator can step in from another terminal: ``helipad cmd hover --connect
 tcp/127.0.0.1:PORT`` (then ``resume``, ``land``, ``emergency``, ``status``). With
 ``--backend bebop``, ``--ip`` and ``--discovery-port`` say where the drone is (a real
 Bebop 2 on its own Wi-Fi by default, or ``helipad fake-bebop``). With ``--record``,
-the run waits for the recorder's liveliness too.
+the run waits for the recorder's liveliness too. With ``--viz`` the live view serves
+the recorder's Foxglove channels over WebSocket (``ws://localhost:8765``, or
+``--viz-port``) for the length of the run.
 """
 
 from __future__ import annotations
@@ -56,6 +58,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="air and ground routers joined over loopback (config/*-router.json5)")
     p.add_argument("--log-dir", default=None, help="keep every process's log here")
     p.add_argument("--json", action="store_true", help="last stdout line is the JSON summary")
+    p.add_argument("--viz", action="store_true",
+                   help="serve the viewing channels live to Foxglove (extra 'viz')")
+    p.add_argument("--viz-port", type=int, default=8765,
+                   help="WebSocket port of --viz (default 8765; Foxglove: ws://localhost:PORT)")
     p.set_defaults(func=run)
 
 
@@ -66,7 +72,9 @@ def run(args: argparse.Namespace) -> int:
     if args.timeout <= 0:
         print("helipad up: error: --timeout must be positive", file=sys.stderr)
         return 2
-    for flag, port in (("--discovery-port", args.discovery_port), ("--port", args.port)):
+    ports = (("--discovery-port", args.discovery_port), ("--port", args.port),
+             ("--viz-port", args.viz_port))
+    for flag, port in ports:
         if port is not None and not 1 <= port <= 65535:
             print(f"helipad up: error: {flag} must be in [1, 65535], got {port}", file=sys.stderr)
             return 2
@@ -83,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
         opts = RunOptions(vehicle=args.vehicle, backend=args.backend, scenario=args.scenario,
                           seed=args.seed, pad=args.pad, record=record,
                           stats_file=str(Path(tmp) / "bridge-stats.json"), ip=args.ip,
-                          discovery_port=args.discovery_port, router_port=router_port)  # fmt: skip
+                          discovery_port=args.discovery_port, router_port=router_port,
+                          viz_port=args.viz_port if args.viz else None)  # fmt: skip
         endpoint = f"tcp/{LOOPBACK}:{router_port}"
         print(f"helipad up: router at {endpoint}; operator commands: helipad cmd "
               f"{{hover,resume,land,emergency,status}} --connect {endpoint} "

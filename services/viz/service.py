@@ -1,0 +1,201 @@
+"""The live view service: viewing messages of the newest samples, to a Foxglove sink.
+
+Reads ``camera/image`` (newest frame only, JPEG-encoded at most ``camera_hz``),
+``camera/search``, ``detection``, ``track``, ``ibvs/status``, ``cmd/velocity`` and
+``altitude`` of one vehicle, turns each into the same viewing message the recorder
+writes (``services.mcaptools.views``: ``view/<vehicle>/camera``, ``.../track``,
+``.../plot/altitude``, ...; Foxglove JSON schemas) and logs it to a sink: the
+foxglove-sdk WebSocket server, or any callable in tests.
+
+A live view may drop (a slow viewer must never slow the landing): every
+subscription but the plots keeps only the newest few messages, and drops are
+counted in the status line like any service's. Undecodable payloads are counted
+and skipped by the node; a message that cannot be shown costs that message.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from services.common.node import LATEST, Node
+from services.common.runner import ServiceStartError, run_service
+from services.common.settings import ServiceSettings
+from services.mcaptools import foxglove, views
+
+SERVICE = "viz"
+
+log = logging.getLogger("helipad.viz")
+
+#: What the view subscribes to, with its FIFO depth (plots keep every sample).
+SUBSCRIPTIONS = {
+    views.CAMERA_KEY: LATEST,
+    views.SEARCH_KEY: 2,
+    views.DETECTION_KEY: 4,
+    views.TRACK_KEY: 4,
+    **{name: 64 for name in views.PLOT_KEYS},
+}
+
+#: A sink: ``(topic, schema name, JSON bytes, log time ns)``.
+Sink = Callable[[str, str, bytes, int], None]
+
+
+@dataclass(frozen=True)
+class VizSettings(ServiceSettings):
+    """Live view settings (defaults < settings file < HELIPAD_* env < flags).
+
+    Attributes
+    ----------
+    host : str
+        Address the WebSocket server binds (``0.0.0.0`` to serve another machine).
+    port : int
+        Its port (Foxglove's default 8765; 0 picks a free one, logged).
+    camera_hz : float
+        Highest rate of the JPEG camera channel (encoding costs ~2 ms a frame).
+    jpeg_quality : int
+        Quality of that channel.
+    """
+
+    host: str = "127.0.0.1"
+    port: int = 8765
+    camera_hz: float = 10.0
+    jpeg_quality: int = 70
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0 <= self.port <= 65535:
+            raise ValueError(f"port: must be in 0..65535, got {self.port}")
+        if not self.camera_hz > 0:
+            raise ValueError(f"camera_hz: must be > 0, got {self.camera_hz}")
+        if not 1 <= self.jpeg_quality <= 100:
+            raise ValueError(f"jpeg_quality: must be in 1..100, got {self.jpeg_quality}")
+        if not self.host:
+            raise ValueError("host: must not be empty")
+
+
+class LiveView:
+    """Turns messages into viewing messages and hands them to a sink.
+
+    Parameters
+    ----------
+    vehicle : str
+        The ``<vehicle>`` of the viewing topics.
+    sink : Sink
+        Where the viewing messages go.
+    camera_hz, jpeg_quality : float, int
+        See ``VizSettings``.
+    clock_ns : callable
+        Log time of the messages (wall clock by default).
+    """
+
+    def __init__(self, vehicle: str, sink: Sink, *, camera_hz: float = 10.0,
+                 jpeg_quality: int = 70, clock_ns: Callable[[], int] = time.time_ns) -> None:
+        self.vehicle, self.sink = vehicle, sink
+        self.camera_period_ns = int(1e9 / camera_hz)
+        self.jpeg_quality = jpeg_quality
+        self.clock_ns = clock_ns
+        self.sent = 0
+        self.errors = 0
+        self._camera_due_ns: int | None = None
+
+    def show(self, name: str, msg: Any) -> bool:
+        """Send the view of ``msg`` (arrived on key ``name``); True if one was sent."""
+        try:
+            view = self._view(name, msg)
+        except (ValueError, TypeError, AttributeError) as exc:
+            self.errors += 1
+            log.debug("no viewing message for %s: %s", name, exc)
+            return False
+        if view is None:
+            return False
+        topic = views.view_topic(self.vehicle, view.suffix)
+        self.sink(topic, view.schema_name, foxglove.to_json_bytes(view.body), self.clock_ns())
+        self.sent += 1
+        return True
+
+    def _view(self, name: str, msg: Any) -> views.View | None:
+        if name != views.CAMERA_KEY:
+            return views.light_view(name, msg)
+        # A schedule of due times one period apart (a frame within a tenth of a period of
+        # its due time counts), restarted by a gap or a jump back (a replay restarting).
+        period, due, stamp = self.camera_period_ns, self._camera_due_ns, msg.stamp_ns
+        if due is not None and due - 2 * period <= stamp < due - period // 10:
+            return None  # over the camera rate: this frame is not encoded
+        on_schedule = due is not None and abs(stamp - due) < period
+        self._camera_due_ns = (due if on_schedule and due is not None else stamp) + period
+        return views.camera_view(msg, self.jpeg_quality)
+
+
+class FoxgloveSink:
+    """The foxglove-sdk WebSocket server; one channel per viewing topic, made on first use.
+
+    Raises
+    ------
+    ServiceStartError
+        When foxglove-sdk is not installed or the port cannot be bound.
+    """
+
+    def __init__(self, host: str, port: int, name: str) -> None:
+        try:
+            import foxglove as fg  # the optional extra "viz"
+        except ImportError as exc:
+            raise ServiceStartError(
+                "the live view needs foxglove-sdk: pip install -e '.[viz]'") from exc
+        self._fg = fg
+        try:
+            self.server = fg.start_server(name=name, host=host, port=port)
+        except RuntimeError as exc:  # FoxgloveError: e.g. the port is in use
+            raise ServiceStartError(f"cannot serve Foxglove on {host}:{port}: {exc}") from exc
+        self.port = int(self.server.port)
+        self._channels: dict[str, Any] = {}
+
+    def __call__(self, topic: str, schema_name: str, data: bytes, log_time_ns: int) -> None:
+        channel = self._channels.get(topic)
+        if channel is None:
+            schema = self._fg.Schema(name=schema_name, encoding="jsonschema",
+                                     data=foxglove.schema_bytes(schema_name))
+            channel = self._fg.Channel(topic, schema=schema, message_encoding="json")
+            self._channels[topic] = channel
+        channel.log(data, log_time=log_time_ns)
+
+    def close(self) -> None:
+        self.server.stop()
+
+
+def serve(node: Node, settings: VizSettings, sink: Sink) -> LiveView:
+    """Subscribe, then hand every message's view to ``sink`` until the node stops."""
+    subs = {name: node.subscribe(name, depth=depth) for name, depth in SUBSCRIPTIONS.items()}
+    node.announce()  # subscribed: from now on what is published is shown
+    live = LiveView(node.vehicle, sink, camera_hz=settings.camera_hz,
+                    jpeg_quality=settings.jpeg_quality)
+    while node.ok():
+        if not node.wait(timeout_s=0.5):
+            continue
+        for name, sub in subs.items():
+            for msg in sub.drain():
+                try:
+                    live.show(name, msg)
+                except Exception:  # a bug met on one odd message must cost that message
+                    node.library_error(f"viewing {name}")
+    return live
+
+
+def run(node: Node, settings: VizSettings) -> None:
+    """The service logic: start the WebSocket server, serve until stopped, stop it."""
+    sink = FoxgloveSink(settings.host, settings.port, f"helipad {node.vehicle}")
+    log.info("Foxglove live view on ws://%s:%d (Open connection in Foxglove)",
+             settings.host, sink.port)
+    try:
+        live = serve(node, settings, sink)
+        log.info("live view sent %d viewing messages (%d could not be shown)",
+                 live.sent, live.errors)
+    finally:
+        sink.close()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_service(SERVICE, run, VizSettings, argv,
+                       description="Serve the viewing channels live to Foxglove (WebSocket).")

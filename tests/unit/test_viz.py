@@ -1,0 +1,100 @@
+"""The live view: the recorder's viewing messages, rate-limited camera, bad input counted."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import numpy as np
+import pytest
+
+from schemas import Altitude, CameraImage, Track
+from services.common.runner import ServiceStartError
+from services.common.testing import FakeNode
+from services.mcaptools import foxglove, views
+from services.viz.service import FoxgloveSink, LiveView, VizSettings, serve
+from tests.integration.conftest import sample_messages
+from tests.replay.test_mcap_writer import _validate
+
+pytest.importorskip("foxglove", reason="the viz extra (foxglove-sdk) is part of make test")
+
+
+class ListSink:
+    def __init__(self) -> None:
+        self.messages: list[tuple[str, str, dict, int]] = []
+
+    def __call__(self, topic: str, schema_name: str, data: bytes, log_time_ns: int) -> None:
+        self.messages.append((topic, schema_name, json.loads(data), log_time_ns))
+
+    def topics(self) -> set[str]:
+        return {m[0] for m in self.messages}
+
+
+def frame(stamp_ns: int, seq: int = 0) -> CameraImage:
+    image = np.full((480, 856), 40, dtype=np.uint8)
+    return CameraImage.from_array(image, stamp_ns, seq)
+
+
+def test_every_viewed_key_gives_the_recorder_s_topic_and_a_valid_foxglove_message():
+    sink = ListSink()
+    live = LiveView("bebop1", sink, clock_ns=lambda: 42)
+    samples = {type(m): m for m in sample_messages().values()}
+    from schemas import keys
+
+    for name in (views.CAMERA_KEY, views.SEARCH_KEY, views.DETECTION_KEY, views.TRACK_KEY,
+                 *views.PLOT_KEYS):
+        assert live.show(name, samples[keys.spec_for(name).msg_type]), name
+    assert sink.topics() == {
+        "view/bebop1/camera", "view/bebop1/search", "view/bebop1/detection",
+        "view/bebop1/track", "view/bebop1/plot/ibvs_status", "view/bebop1/plot/cmd_velocity",
+        "view/bebop1/plot/altitude",
+    }  # fmt: skip
+    for topic, schema_name, body, log_time in sink.messages:
+        _validate(body, json.loads(foxglove.schema_bytes(schema_name)), topic)
+        assert log_time == 42
+
+
+def test_the_camera_channel_is_rate_limited_by_message_time():
+    sink = ListSink()
+    live = LiveView("v", sink, camera_hz=10.0)
+    shown = [live.show(views.CAMERA_KEY, frame(k * 33_333_333, k)) for k in range(30)]  # 1 s
+    assert sum(shown) == 10 and shown[0]
+    assert all(m[0] == "view/v/camera" for m in sink.messages)
+
+
+def test_keys_without_a_view_and_messages_that_cannot_be_shown_send_nothing():
+    sink = ListSink()
+    live = LiveView("v", sink)
+    assert not live.show("state", sample_messages()[type(Altitude(0, 0, 1.0, "sim"))])
+    assert not live.show(views.TRACK_KEY, object())  # no fields: counted, not raised
+    assert live.errors == 1 and sink.messages == []
+
+
+def test_serve_shows_valid_messages_and_counts_garbage_without_stopping():
+    node = FakeNode("viz", "bebop1")
+    track = next(m for m in sample_messages().values() if isinstance(m, Track))
+    node.feed("track", b"\x93garbage").feed("altitude", Altitude(1, 0, 1.5, "sim"))
+    node.feed("track", track).advance(0.1)
+    sink = ListSink()
+    live = serve(node, VizSettings(), sink)
+    assert sink.topics() == {"view/bebop1/track", "view/bebop1/plot/altitude"}
+    assert live.sent == 2
+    assert node.counters()["track"].undecodable == 1
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("port", 70000), ("camera_hz", 0.0), ("jpeg_quality", 0), ("host", "")],
+)
+def test_bad_settings_are_rejected_by_name(field, value):
+    with pytest.raises(ValueError, match=field):
+        VizSettings(**{field: value})
+
+
+def test_a_port_in_use_is_a_clear_start_error():
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        with pytest.raises(ServiceStartError, match=f"cannot serve Foxglove on 127.0.0.1:{port}"):
+            FoxgloveSink("127.0.0.1", port, "test")
