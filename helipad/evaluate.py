@@ -16,13 +16,19 @@ import numpy as np
 
 from helipad.camera import BEBOP2
 from helipad.pad import PadSpec, get_profile
-from helipad.sim.closedloop import TrialResult, loop_params_for_law, oracle_factory, run_trial
+from helipad.sim.closedloop import (
+    LAW_DESCRIPTIONS,
+    TrialResult,
+    loop_params_for_law,
+    oracle_factory,
+    run_trial,
+)
 from helipad.sim.scenarios import get_scenario, sample_trial
 
 POS_TOL_M = 0.10
 YAW_TOL_DEG = 5.0
 PERCEPTIONS = ("vision", "oracle")
-LAWS = ("ours", "paper")
+LAWS = tuple(LAW_DESCRIPTIONS)
 
 
 def run_one(

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Protocol
 
 import numpy as np
@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.geometry import project_pad_points, wrap_angle
-from helipad.ibvs import IbvsParams
+from helipad.ibvs import Gain, IbvsParams
 from helipad.landing import LandingController, LandingParams
 from helipad.pad import PadSpec
 from helipad.pcmd import VelocityLoop, VelocityMapParams
@@ -111,13 +111,37 @@ class LoopParams:
     pcmd: VelocityMapParams = field(default_factory=VelocityMapParams)
 
 
+#: Servo laws ``helipad eval --law`` knows: ours, the paper's, and ours without one
+#: option each (an ablation: what each option is worth).
+LAW_DESCRIPTIONS = {
+    "ours": "adaptive gain, mean L, integral (yaw windowed) and damping terms",
+    "paper": "the paper's plain law: constant gain 1, current L, no integral, no damping",
+    "ours-constant-gain": "ours with the paper's constant gain 1",
+    "ours-current-l": "ours with L at the current features",
+    "ours-no-integral": "ours without the integral term",
+    "ours-no-damping": "ours without the damping (derivative) term",
+}
+
+
+def ibvs_params_for_law(law: str) -> IbvsParams:
+    """The ``IbvsParams`` of a law of ``LAW_DESCRIPTIONS``."""
+    ours = IbvsParams()
+    variants = {
+        "ours": ours,
+        "paper": IbvsParams.paper(),
+        "ours-constant-gain": replace(ours, gain=Gain.constant(1.0)),
+        "ours-current-l": replace(ours, interaction="current"),
+        "ours-no-integral": replace(ours, integral_gain=0.0),
+        "ours-no-damping": replace(ours, derivative_gain=0.0),
+    }
+    if law not in variants:
+        raise ValueError(f"law must be one of {', '.join(variants)}, got {law!r}")
+    return variants[law]
+
+
 def loop_params_for_law(law: str, **overrides: object) -> LoopParams:
-    """``ours`` (the defaults) or ``paper`` (``IbvsParams.paper()``)."""
-    if law == "ours":
-        return LoopParams(**overrides)  # type: ignore[arg-type]
-    if law == "paper":
-        return LoopParams(ibvs=IbvsParams.paper(), **overrides)  # type: ignore[arg-type]
-    raise ValueError(f"law must be 'ours' or 'paper', got {law!r}")
+    """The closed loop with the servo law ``law`` (see ``LAW_DESCRIPTIONS``)."""
+    return LoopParams(ibvs=ibvs_params_for_law(law), **overrides)  # type: ignore[arg-type]
 
 
 @dataclass

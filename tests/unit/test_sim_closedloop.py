@@ -68,3 +68,27 @@ def test_vision_chain_trial_lands_on_a_moving_pad():
     r = run_one("moving", 506, perception="vision")
     assert r.perception == "vision"
     assert r.success(POS_TOL_M, YAW_TOL_DEG), (r.pos_err_m, r.yaw_err_deg, r.events)
+
+
+def test_each_ablation_law_drops_exactly_its_option_from_ours():
+    from dataclasses import fields
+
+    from helipad.ibvs import Gain, IbvsParams
+    from helipad.sim.closedloop import LAW_DESCRIPTIONS, ibvs_params_for_law
+
+    ours = IbvsParams()
+    expected = {
+        "ours-constant-gain": ("gain", Gain.constant(1.0)),
+        "ours-current-l": ("interaction", "current"),
+        "ours-no-integral": ("integral_gain", 0.0),
+        "ours-no-damping": ("derivative_gain", 0.0),
+    }
+    assert set(LAW_DESCRIPTIONS) == {"ours", "paper", *expected}
+    for law, (name, value) in expected.items():
+        params = ibvs_params_for_law(law)
+        changed = [f.name for f in fields(IbvsParams)
+                   if getattr(params, f.name) != getattr(ours, f.name)]
+        assert changed == [name] and getattr(params, name) == value, law
+    assert ibvs_params_for_law("paper") == IbvsParams.paper()
+    with pytest.raises(ValueError, match="law must be one of"):
+        ibvs_params_for_law("fastest")

@@ -15,6 +15,7 @@ from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from helipad.evaluate import LAWS
     from helipad.sim.scenarios import SCENARIOS
 
     p = sub.add_parser("eval", help="fly simulated closed-loop landings and print statistics")
@@ -22,8 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="scenario (default static)")
     p.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
     p.add_argument("--seed", type=int, default=0, help="trial i uses seed SEED + i (default 0)")
-    p.add_argument("--law", default="ours", choices=("ours", "paper"),
-                   help="our servo law or the paper's plain one (default ours)")
+    p.add_argument("--law", default="ours", choices=LAWS,
+                   help="servo law: ours, the paper's plain one, or ours without one option "
+                        "(default ours)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--pad", default="paper", help="pad profile (default paper)")
     p.add_argument("--pad-speed", type=float, default=None,
