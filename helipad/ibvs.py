@@ -227,9 +227,10 @@ class IbvsParams:
     integral_window : float
         Integrate only while ``‖e‖·Z`` (the error scaled to unit depth, so it
         means the same at every altitude) is below this: no wind-up in the
-        first, large transient. A pad gliding at 0.3 m/s is followed with about
-        0.3 m of proportional lag while λ is still low, ``‖e‖·Z`` ≈ 1, inside
-        the default 2.0.
+        first, large transient. A pad gliding at 0.5 m/s is followed with about
+        0.6 m of proportional lag while λ is still low, ``‖e‖·Z`` ≈ 2.2, inside
+        the default 2.5 (at 2.0 the integral never starts and the pad, never
+        caught up, leaves the view).
     integral_yaw_window : float
         Integrate ωZ only while the yaw error ``|(L⁺e)_ωZ|`` (rad) is below this: a
         first view up to 90° off would otherwise fill the yaw integral to its bound
@@ -255,7 +256,7 @@ class IbvsParams:
     max_velocity: tuple[float, float, float, float] = (1.0, 1.0, 0.5, 0.8)
     integral_gain: float = 0.4
     integral_axes: tuple[bool, bool, bool, bool] = (True, True, False, True)
-    integral_window: float = 2.0
+    integral_window: float = 2.5
     integral_yaw_window: float = 0.05
     integral_limit: tuple[float, float, float, float] = (0.6, 0.6, 0.0, 0.1)
     derivative_gain: float = 0.2

@@ -4,7 +4,9 @@ Phases (``PHASES``):
 
 ``searching``
     No track. Hold still for ``search_hold_s``, then climb at
-    ``search_climb_mps`` (a wider view) up to ``search_max_altitude_m``.
+    ``search_climb_mps`` (a wider view) up to ``search_max_altitude_m``. A
+    track lost over a moving pad is searched for along the pad's estimated
+    velocity, for ``search_follow_s``, rather than where it was.
 ``servoing``
     Full 4-DOF IBVS towards ``s*`` at the reference altitude (paper section 5).
     When the error, low-passed over ``error_filter_s`` (gusts and noise make
@@ -111,6 +113,11 @@ class LandingParams:
         approach, which would otherwise be flown blind for a second.
     search_hold_s, search_climb_mps, search_max_altitude_m : float
         The search pattern: hold, then climb slowly, bounded.
+    search_follow_s : float
+        A track lost over a moving pad (integral term at least
+        ``blind_min_speed_mps``): for this long the search (and an abort's climb)
+        flies the pad's estimated velocity instead of holding still, so the pad,
+        which went on moving, comes back into the widening view.
     abort_climb_mps, abort_climb_s : float
         The abort manoeuvre.
     altitude_timeout_s : float
@@ -141,6 +148,7 @@ class LandingParams:
     land_offset_m: float = 0.02
     land_yaw_deg: float = 1.0
     search_hold_s: float = 1.0
+    search_follow_s: float = 2.0
     search_climb_mps: float = 0.2
     search_max_altitude_m: float = 6.0
     abort_climb_mps: float = 0.4
@@ -210,6 +218,8 @@ class _Memory:
     settle_since_ns: int | None = None
     settled: bool = False
     blind_since_ns: int | None = None
+    follow_v: NDArray[np.float64] | None = None  # a lost moving pad's velocity (body x, y)
+    follow_since_ns: int | None = None
     reference: Reference | None = None  # the symmetric variant chosen for this track
     altitude_m: float | None = None
     altitude_ns: int | None = None
@@ -283,6 +293,7 @@ class LandingController:
         m, p = self._m, self.params
         if m.phase in ("searching", "aborted") or m.reference is None:
             self.servo.reset()
+            m.follow_v = None
             m.reference = self.reference.nearest(pts)
             self._enter("servoing", stamp_ns)
         ref = m.reference
@@ -326,37 +337,58 @@ class LandingController:
     def _without_track(self, stamp_ns: int, z: float) -> Decision:
         m, p = self._m, self.params
         if m.phase == "servoing":
-            self.servo.reset()
-            m.reference = None
+            self._lose_track()
             self._enter("searching", stamp_ns)
         elif m.phase == "landing":
             if z <= p.blind_altitude_m:
                 if m.blind_since_ns is None:
                     m.blind_since_ns = stamp_ns
                 if (stamp_ns - m.blind_since_ns) * 1e-9 <= p.blind_timeout_s:
-                    ff = self.servo.params.mount.twist_to_body(self.servo.integral_twist)
-                    if float(np.hypot(ff[0], ff[1])) < p.blind_min_speed_mps:
+                    ff = self._pad_velocity_body()
+                    if self._pad_still():
                         self._enter("landed", stamp_ns)
                         return Decision("landed", _ZERO.copy(), land=True,
                                         reason="blind over a still pad: land issued")
                     v = np.array([ff[0], ff[1], -p.descent_speed_mps, ff[3]])
                     return self._maybe_land(stamp_ns, z, v, float("nan"), float("nan"),
                                             "blind final descent")
-            self.servo.reset()
-            m.reference = None
+            self._lose_track()
             self._enter("aborted", stamp_ns)
         since_ns = stamp_ns if m.since_ns is None else m.since_ns
         elapsed_s = (stamp_ns - since_ns) * 1e-9
+        follow = self._follow(stamp_ns)
         if m.phase == "aborted":
             if elapsed_s < p.abort_climb_s:
-                return Decision("aborted", np.array([0.0, 0.0, p.abort_climb_mps, 0.0]),
-                                reason="track lost in final approach: climbing back")
+                v = np.array([follow[0], follow[1], p.abort_climb_mps, 0.0])
+                return Decision("aborted", v, reason="track lost in final approach: climbing back")
             self._enter("searching", stamp_ns)
             elapsed_s = 0.0
+        how = " after the pad" if follow.any() else ""
         if elapsed_s < p.search_hold_s or z >= p.search_max_altitude_m:
-            return Decision("searching", _ZERO.copy(), reason="no track: holding")
-        return Decision("searching", np.array([0.0, 0.0, p.search_climb_mps, 0.0]),
-                        reason="no track: climbing to widen the view")
+            v = np.array([follow[0], follow[1], 0.0, 0.0])
+            return Decision("searching", v, reason=f"no track: holding{how}")
+        return Decision("searching", np.array([follow[0], follow[1], p.search_climb_mps, 0.0]),
+                        reason=f"no track: climbing to widen the view{how}")
+
+    def _lose_track(self) -> None:
+        """Forget the servo state; keep a moving pad's velocity to follow while searching."""
+        m = self._m
+        m.follow_v = None if self._pad_still() else self._pad_velocity_body()[:2].copy()
+        m.follow_since_ns = None
+        self.servo.reset()
+        m.reference = None
+
+    def _follow(self, stamp_ns: int) -> NDArray[np.float64]:
+        """The pad velocity to fly while searching (zero over a still pad or once stale)."""
+        m = self._m
+        if m.follow_v is None:
+            return np.zeros(2)
+        if m.follow_since_ns is None:
+            m.follow_since_ns = stamp_ns
+        if (stamp_ns - m.follow_since_ns) * 1e-9 > self.params.search_follow_s:
+            m.follow_v = None
+            return np.zeros(2)
+        return m.follow_v
 
     def _maybe_land(self, stamp_ns: int, z: float, v: NDArray[np.float64], err: float,
                     gain: float, reason: str) -> Decision:
@@ -398,8 +430,12 @@ class LandingController:
         return (float(np.hypot(*predicted)) < self.params.land_offset_m
                 and abs(float(pose[3])) < np.radians(self.params.land_yaw_deg))
 
+    def _pad_velocity_body(self) -> NDArray[np.float64]:
+        """The integral term in the body frame: the estimated pad velocity (vx, vy, vz, ωz)."""
+        return self.servo.params.mount.twist_to_body(self.servo.integral_twist)
+
     def _pad_still(self) -> bool:
-        ff = self.servo.params.mount.twist_to_body(self.servo.integral_twist)
+        ff = self._pad_velocity_body()
         return float(np.hypot(ff[0], ff[1])) < self.params.blind_min_speed_mps
 
     def _filter_error(self, stamp_ns: int, error: float) -> float:

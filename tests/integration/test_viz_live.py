@@ -45,7 +45,7 @@ async def _watch(port: int, deadline: float) -> dict[str, list[dict]]:
     channels: dict[int, dict] = {}
     subs: dict[int, int] = {}
     async with ws:
-        while time.monotonic() < deadline and not WANTED <= {t for t, m in got.items() if m}:
+        while time.monotonic() < deadline and not WANTED.issubset(t for t, m in got.items() if m):
             try:
                 frame = await asyncio.wait_for(ws.recv(), 0.5)
             except TimeoutError:

@@ -253,3 +253,22 @@ def test_bad_input_is_rejected_by_name():
         LandingParams(land_error=0.0)
     with pytest.raises(ValueError, match="land_offset_m"):
         LandingParams(land_offset_m=-0.01)
+
+
+def test_a_track_lost_over_a_moving_pad_is_searched_for_along_its_velocity():
+    p = LandingParams()
+    ctrl = controller()
+    t = follow_a_gliding_pad(ctrl, 0)  # servoing on a pad that keeps 5 cm ahead
+    assert ctrl.phase == "servoing"
+    lost = run(ctrl, t, p.search_follow_s - 0.1, None, 0.8)
+    assert all(d.phase == "searching" and d.v_body[0] > p.blind_min_speed_mps for d in lost)
+    assert "after the pad" in lost[-1].reason
+    later = run(ctrl, t + round(1000 * p.search_follow_s) + 100, 0.2, None, 0.8)
+    assert np.all(later[-1].v_body[:2] == 0)  # the estimate is stale: plain search
+
+
+def test_a_track_lost_over_a_still_pad_searches_in_place():
+    ctrl = controller()
+    run(ctrl, 0, 0.5, view(x=0.1), 1.0)  # servoing, too far off to start the approach
+    d = run(ctrl, 500, 0.5, None, 1.0)[-1]
+    assert d.phase == "searching" and np.all(d.v_body == 0)
