@@ -150,7 +150,8 @@ class TrialResult:
 
     ``pos_err_m``: horizontal distance camera centre -> pad centre at touchdown;
     ``yaw_err_deg``: camera yaw from the asked one, modulo 180° (the H's
-    symmetry), at touchdown. ``series`` holds per-frame time series.
+    symmetry), at touchdown. ``series`` holds per-frame time series, through the
+    drone's own land manoeuvre (phase ``landed``, error NaN) to touchdown.
     """
 
     scenario: str
@@ -223,20 +224,24 @@ def run_trial(
         sp = speedo.read(stamp, drone.velocity_body_xy())
         if sp is not None:
             speed_b = sp
-        if k % CAMERA_EVERY == 0 and land_issued_s is None:
+        if k % CAMERA_EVERY == 0:
             truth = world.truth()
-            corners_uv = perception.observe(k // CAMERA_EVERY, stamp, truth, altitude_m)
-            xy = None if corners_uv is None else camera.normalise(corners_uv)
-            decision = ctrl.step(stamp, xy)
-            pending.append((stamp + latency_ns, decision.v_body, decision.land))
+            if land_issued_s is None:
+                corners_uv = perception.observe(k // CAMERA_EVERY, stamp, truth, altitude_m)
+                xy = None if corners_uv is None else camera.normalise(corners_uv)
+                decision = ctrl.step(stamp, xy)
+                pending.append((stamp + latency_ns, decision.v_body, decision.land))
+                error, phase, v_body = decision.error_norm, decision.phase, decision.v_body
+            else:  # the drone's own land manoeuvre: nothing is commanded, truth still counts
+                error, phase, v_body = float("nan"), "landed", np.zeros(4)
             series["t_s"].append(world.t_s)
-            series["error_norm"].append(decision.error_norm)
+            series["error_norm"].append(error)
             series["z_m"].append(truth.camera.z_m)
-            series["phase"].append(phase_codes[decision.phase])
+            series["phase"].append(phase_codes[phase])
             series["pos_err_m"].append(float(np.hypot(truth.camera.x_m - truth.pad.x_m,
                                                       truth.camera.y_m - truth.pad.y_m)))
             series["yaw_err_deg"].append(yaw_error_deg(truth, setup.asked_yaw_rad))
-            for key, value in zip(("vx_mps", "vy_mps", "vz_mps", "wz_radps"), decision.v_body,
+            for key, value in zip(("vx_mps", "vy_mps", "vz_mps", "wz_radps"), v_body,
                                   strict=True):
                 series[key].append(float(value))
         while pending and pending[0][0] <= stamp:

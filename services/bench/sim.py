@@ -42,7 +42,10 @@ def run(args: argparse.Namespace) -> int:
             wall = time.perf_counter() - t0
             sim_s = r.series["t_s"][-1] if r.series["t_s"] else 0.0
             rates.append(sim_s / wall)
-            frame_ms.append(1e3 * wall / max(len(r.series["t_s"]), 1))
+            # frames that ran perception and control (not the drone's own land manoeuvre)
+            end_s = r.land_issued_s if r.land_issued_s is not None else float("inf")
+            frames = sum(1 for t in r.series["t_s"] if t <= end_s)
+            frame_ms.append(1e3 * wall / max(frames, 1))
         stats = {
             "sim_s_per_wall_s_median": float(np.median(rates)),
             "sim_s_per_wall_s_p95": float(np.percentile(rates, 95)),

@@ -138,6 +138,11 @@ def write_plot(result: Any, out_dir: Path, law: str) -> Path:
     axes[2].set_xlabel("time (s)")
     for ax in axes:
         ax.grid(True, alpha=0.3)
+        if result.land_issued_s is not None:  # after it: the drone's own land manoeuvre
+            ax.axvline(result.land_issued_s, color="0.4", ls="--", lw=0.8)
+    if result.land_issued_s is not None:
+        axes[1].annotate("land issued", (result.land_issued_s, axes[1].get_ylim()[1]),
+                         textcoords="offset points", xytext=(4, -12), fontsize=8, color="0.3")
     fig.tight_layout()
     path = out_dir / f"eval_{result.scenario}_{law}_{result.perception}_seed{result.seed}.png"
     fig.savefig(path, dpi=110)
