@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -11,10 +10,9 @@ import pytest
 
 from helipad.detect import detect
 from helipad.pad import get_profile
+from tests.datasets import HELIPORT_LANDING
 
-DATASET = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "heliport-landing"
-if not DATASET.exists():  # the checkout may sit elsewhere; the shared copy is canonical
-    DATASET = Path("/work/shared/datasets/heliport-landing")
+DATASET = HELIPORT_LANDING
 
 pytestmark = pytest.mark.skipif(not (DATASET / "labels.csv").exists(), reason="no dataset")
 

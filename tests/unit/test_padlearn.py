@@ -1,7 +1,6 @@
 """Learning a pad profile from a top-down photo: renders, a real frame, bad input."""
 
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -14,8 +13,9 @@ from helipad.padlearn import learn_pad
 from helipad.render import RenderConditions, make_background, render_view
 from services.cli import main
 from services.padfile import load_pad
+from tests.datasets import HELIPORT_LANDING
 
-DATASET = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "heliport-landing"
+DATASET = HELIPORT_LANDING
 FRAME = DATASET / "images" / "frame148.jpg"  # the largest whole-mat view
 
 #: A square-pixel camera: a top-down photo of a round ring is round.

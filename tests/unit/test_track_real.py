@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 from services.bench.track import track_real_frames
+from tests.datasets import HELIPORT_LANDING
 
-DATASET = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "heliport-landing"
+DATASET = HELIPORT_LANDING
 
 
 @pytest.mark.skipif(not (DATASET / "labels.csv").exists(), reason="dataset not present")
