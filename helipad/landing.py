@@ -323,7 +323,7 @@ class LandingController:
             above_m = z - p.settle_altitude_m
             vz_body *= float(np.clip(above_m / p.settle_slowdown_m, 0.25, 1.0))
         if z <= p.settle_altitude_m:
-            if self._settle(stamp_ns) == "land":
+            if self._settle(stamp_ns):
                 self._enter("landed", stamp_ns)
                 return Decision("landed", _ZERO.copy(), land=True,
                                 reason="settled over a still pad: land issued")
@@ -398,14 +398,14 @@ class LandingController:
                             reason="land altitude reached: land issued")
         return Decision("landing", v, error_norm=err, gain=gain, reason=reason)
 
-    def _settle(self, stamp_ns: int) -> str:
-        """At the settle height: ``"land"``, or update ``settled`` (True: go on down)."""
+    def _settle(self, stamp_ns: int) -> bool:
+        """At the settle height: whether to land now; else updates ``settled`` (go on down)."""
         m, p = self._m, self.params
         if m.settle_since_ns is None:
             m.settle_since_ns = stamp_ns
         on_target = self._on_target()
         if m.settled:  # timed out, or settled over a moving pad: descending
-            return "land" if on_target and self._pad_still() else ""
+            return on_target and self._pad_still()
         if not on_target:
             m.dwell_since_ns = None
         elif m.dwell_since_ns is None:
@@ -413,10 +413,10 @@ class LandingController:
         held = m.dwell_since_ns is not None and (
             (stamp_ns - m.dwell_since_ns) * 1e-9 >= p.settle_dwell_s)
         if held and self._pad_still():
-            return "land"
+            return True
         timed_out = (stamp_ns - m.settle_since_ns) * 1e-9 >= p.settle_timeout_s
         m.settled = held or timed_out
-        return ""
+        return False
 
     def _offset_m(self) -> float:
         """Lateral distance to the goal at the last servo step, metres."""
