@@ -26,6 +26,17 @@ TRACK_KEY = "track"
 PLOT_KEYS = {"ibvs/status": "ibvs_status", "cmd/velocity": "cmd_velocity", "altitude": "altitude"}
 
 
+#: Every view's topic suffix and Foxglove schema name (what ``light_view`` and
+#: ``camera_view`` can return), so a live server can advertise them all up front.
+VIEW_SCHEMAS = {
+    "camera": "foxglove.CompressedImage",
+    "search": "foxglove.CompressedImage",
+    "detection": "foxglove.ImageAnnotations",
+    "track": "foxglove.ImageAnnotations",
+    **{f"plot/{suffix}": "helipad.PlotSample" for suffix in PLOT_KEYS.values()},
+}
+
+
 class View(NamedTuple):
     """One viewing message: topic suffix, Foxglove schema name, JSON-ready body."""
 

@@ -152,14 +152,18 @@ class FoxgloveSink:
         self.port = int(self.server.port)
         self._channels: dict[str, Any] = {}
 
-    def __call__(self, topic: str, schema_name: str, data: bytes, log_time_ns: int) -> None:
+    def declare(self, topic: str, schema_name: str) -> Any:
+        """The channel of ``topic``, made (and advertised to every client) on first use."""
         channel = self._channels.get(topic)
         if channel is None:
             schema = self._fg.Schema(name=schema_name, encoding="jsonschema",
                                      data=foxglove.schema_bytes(schema_name))
             channel = self._fg.Channel(topic, schema=schema, message_encoding="json")
             self._channels[topic] = channel
-        channel.log(data, log_time=log_time_ns)
+        return channel
+
+    def __call__(self, topic: str, schema_name: str, data: bytes, log_time_ns: int) -> None:
+        self.declare(topic, schema_name).log(data, log_time=log_time_ns)
 
     def close(self) -> None:
         self.server.stop()
@@ -186,6 +190,10 @@ def serve(node: Node, settings: VizSettings, sink: Sink) -> LiveView:
 def run(node: Node, settings: VizSettings) -> None:
     """The service logic: start the WebSocket server, serve until stopped, stop it."""
     sink = FoxgloveSink(settings.host, settings.port, f"helipad {node.vehicle}")
+    # Every channel exists before the first client: Foxglove lists them all at once, and
+    # no subscription races a channel being made while a client connects.
+    for suffix, schema_name in views.VIEW_SCHEMAS.items():
+        sink.declare(views.view_topic(node.vehicle, suffix), schema_name)
     log.info("Foxglove live view on ws://%s:%d (Open connection in Foxglove)",
              settings.host, sink.port)
     try:

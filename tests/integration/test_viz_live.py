@@ -87,6 +87,8 @@ def test_a_landing_is_seen_live_in_foxglove_s_protocol(tmp_path: Path) -> None:
             proc.kill()
             proc.communicate()
     assert proc.returncode == 0, f"{out}\n{err[-3000:]}"
+    viz_log = (tmp_path / "logs" / "viz.log").read_text()
+    assert "unknown channel" not in viz_log, viz_log[-2000:]  # every channel was advertised
     missing = WANTED - set(got)
     assert not missing, f"never seen live: {missing}; seen {sorted(got)}"
     image = got["view/bebop1/camera"][0]

@@ -52,6 +52,32 @@ def test_every_viewed_key_gives_the_recorder_s_topic_and_a_valid_foxglove_messag
     for topic, schema_name, body, log_time in sink.messages:
         _validate(body, json.loads(foxglove.schema_bytes(schema_name)), topic)
         assert log_time == 42
+        # what a live server advertises up front is exactly what is sent
+        assert views.VIEW_SCHEMAS[topic.removeprefix("view/bebop1/")] == schema_name
+    assert {t.removeprefix("view/bebop1/") for t in sink.topics()} == set(views.VIEW_SCHEMAS)
+
+
+def test_the_server_advertises_every_channel_before_any_message():
+    import asyncio
+
+    websockets = pytest.importorskip("websockets")
+    sink = FoxgloveSink("127.0.0.1", 0, "test")
+    try:
+        for suffix, schema_name in views.VIEW_SCHEMAS.items():
+            sink.declare(views.view_topic("v", suffix), schema_name)
+
+        async def advertised() -> set[str]:
+            url = f"ws://127.0.0.1:{sink.port}"
+            async with websockets.connect(url, subprotocols=["foxglove.sdk.v1"]) as ws:
+                while True:
+                    msg = json.loads(await asyncio.wait_for(ws.recv(), 5))
+                    if msg["op"] == "advertise":
+                        return {ch["topic"] for ch in msg["channels"]}
+
+        topics = asyncio.run(advertised())
+    finally:
+        sink.close()
+    assert topics == {views.view_topic("v", suffix) for suffix in views.VIEW_SCHEMAS}
 
 
 def test_the_camera_channel_is_rate_limited_by_message_time():
