@@ -57,27 +57,29 @@ def light_view(name: str, msg: Any) -> View | None:
     """
     if name == SEARCH_KEY:
         fmt = getattr(msg, "format", "jpeg")
-        return View("search", "foxglove.CompressedImage",
-                    foxglove.compressed_image(msg.data, msg.stamp_ns, "camera", fmt))
+        return _view("search", foxglove.compressed_image(msg.data, msg.stamp_ns, "camera", fmt))
     if name == DETECTION_KEY:
         if not msg.found:
             return None
-        return View("detection", "foxglove.ImageAnnotations", foxglove.detection_annotations(
+        return _view("detection", foxglove.detection_annotations(
             msg.center_uv, msg.radius_px, msg.corners_uv, msg.stamp_ns))
     if name == TRACK_KEY:
-        return View("track", "foxglove.ImageAnnotations", foxglove.track_annotations(
+        return _view("track", foxglove.track_annotations(
             msg.bbox_uv, msg.corners_uv, msg.status, msg.stamp_ns))
     if name in PLOT_KEYS:
-        return View(f"plot/{PLOT_KEYS[name]}", "helipad.PlotSample",
-                    foxglove.plot_sample(message_fields(msg), msg.stamp_ns))
+        return _view(f"plot/{PLOT_KEYS[name]}",
+                     foxglove.plot_sample(message_fields(msg), msg.stamp_ns))
     return None
 
 
 def camera_view(msg: Any, jpeg_quality: int = 80) -> View:
     """A raw ``CameraImage`` as a JPEG ``foxglove.CompressedImage`` (costly: ~ms)."""
     jpeg = foxglove.encode_jpeg(msg.to_array(), jpeg_quality)
-    return View("camera", "foxglove.CompressedImage",
-                foxglove.compressed_image(jpeg, msg.stamp_ns, "camera"))
+    return _view("camera", foxglove.compressed_image(jpeg, msg.stamp_ns, "camera"))
+
+
+def _view(suffix: str, body: dict[str, Any]) -> View:
+    return View(suffix, VIEW_SCHEMAS[suffix], body)
 
 
 def message_fields(msg: Any) -> dict[str, Any]:

@@ -124,8 +124,8 @@ class LiveView:
         period, due, stamp = self.camera_period_ns, self._camera_due_ns, msg.stamp_ns
         if due is not None and due - 2 * period <= stamp < due - period // 10:
             return None  # over the camera rate: this frame is not encoded
-        on_schedule = due is not None and abs(stamp - due) < period
-        self._camera_due_ns = (due if on_schedule and due is not None else stamp) + period
+        base = due if due is not None and abs(stamp - due) < period else stamp
+        self._camera_due_ns = base + period
         return views.camera_view(msg, self.jpeg_quality)
 
 
