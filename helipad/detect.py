@@ -64,6 +64,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from helipad.corners import CornerParams, HCorners, convex_quad_areas, find_h_corners
+from helipad.fit import FitParams, PadFit, fit_pad
 from helipad.pad import PadSpec
 
 #: Rays cast from a candidate centre when looking for the ring (5 degree steps).
@@ -81,10 +82,17 @@ class DetectParams:
     ----------
     corner : CornerParams
         H extraction and Shi-Tomasi settings (``size_px`` = the paper's 228).
+    fit : FitParams
+        The model fit that takes over from the corner extraction on small
+        pads (``helipad.fit``).
+    fit_max_radius_px : float
+        Candidates whose ring (inner edge) is at most this large and fail the
+        paper's corner path are given to the model fit: the corner path
+        stops finding 12 corners under about 40 px of ring radius.
     min_radius_px : float
-        Smallest Hough radius searched without a hint, frame pixels. A ring of
-        16 px holds an H whose strokes are 2-4 px: below that 12 corners are
-        not resolvable.
+        Smallest Hough radius searched without a hint, frame pixels: the
+        inner edge of a ring of 14 px outer radius (issue 11's smallest pad)
+        is 11.7 px on the paper pad; 10 leaves a margin.
     max_radius_frac : float
         Largest Hough radius searched, as a fraction of the frame's longer side.
     octave_radius_px : float
@@ -127,7 +135,9 @@ class DetectParams:
     """
 
     corner: CornerParams = field(default_factory=CornerParams)
-    min_radius_px: float = 16.0
+    fit: FitParams = field(default_factory=FitParams)
+    fit_max_radius_px: float = 48.0
+    min_radius_px: float = 10.0
     max_radius_frac: float = 0.5
     octave_radius_px: float = 6.0
     canny_frac: float = 0.25
@@ -655,7 +665,7 @@ def _examine(
     patch, origin = _crop(gray, np.array([u, v]), params.crop_margin * r)
     ring = fit_ring(patch, np.array([u, v]) - origin, r, params)
     if ring is None:
-        return Candidate((u, v), r, reason="no ring"), None
+        return _fitted(gray, cand, None, pad, params, "no ring")
     ring_frame = Ring(ring.center_uv + origin, ring.inner_axes_px, ring.angle_deg,
                       ring.outer_radius_px)  # fmt: skip
     # Re-crop around the refined ring so the H sits at the centre of a 228 px crop.
@@ -666,15 +676,54 @@ def _examine(
     hc = find_h_corners(patch2, params.corner, origin_uv=origin2,
                         center_uv=ring_frame.center_uv, keep=keep)  # fmt: skip
     if not hc:
-        return Candidate((u, v), r, ring_frame, reason=hc.reason), None
+        return _fitted(gray, cand, ring_frame, pad, params, hc.reason)
     checks, passed = elimination_checks(hc, ring_frame.center_uv, ring.inner_radius_px,
                                         ring.inner_area_px, pad)  # fmt: skip
     cand_out = Candidate((u, v), r, ring_frame, checks, passed, "" if passed else "checks")
     if not passed:
-        return cand_out, None
+        return _fitted(gray, cand, ring_frame, pad, params, "checks")
     det = Detection(ring_frame.center_uv, ring.inner_radius_px, hc.corners_uv, checks,
                     hc.labelling.half_turn, hc.bbox_uv, ring_frame)  # fmt: skip
     return cand_out, det
+
+
+def _fitted(
+    gray: NDArray[np.uint8], cand: tuple[float, float, float], ring: Ring | None, pad: PadSpec,
+    params: DetectParams, reason: str,
+) -> tuple[Candidate, Detection | None]:
+    """The model fit (``helipad.fit``) on a small candidate the corner path failed on."""
+    u, v, r = cand
+    if ring is not None:
+        center, r_in = ring.center_uv, ring.inner_radius_px
+    else:  # no ring fitted: take the Hough circle for the ring's middle
+        center = np.array([u, v])
+        r_in = r * 2 * pad.ring_inner_radius_m / (pad.ring_inner_radius_m + pad.ring_outer_radius_m)
+    if r_in > params.fit_max_radius_px:
+        return Candidate((u, v), r, ring, reason=reason), None
+    fit = fit_pad(gray, center, r_in, pad, params.fit)
+    if not fit:
+        return Candidate((u, v), r, ring, reason=f"{reason}; fit: {fit.reason}"), None
+    passed = bool(fit.checks["diag_offset"] <= pad.center_tolerance
+                  and fit.checks["centroid_offset"] <= pad.center_tolerance
+                  and pad.area_ratio_min <= fit.checks["area_ratio"] <= pad.area_ratio_max)
+    fitted_ring = _ring_of_fit(fit, pad)
+    info = Candidate((u, v), r, fitted_ring, fit.checks, passed, "" if passed else "fit checks")
+    if not passed:
+        return info, None
+    lo, hi = fit.corners_uv.min(axis=0), fit.corners_uv.max(axis=0)
+    bbox = (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
+    det = Detection(fit.center_uv, fit.inner_radius_px, fit.corners_uv, fit.checks,
+                    fit.half_turn, bbox, fitted_ring)  # fmt: skip
+    return info, det
+
+
+def _ring_of_fit(fit: PadFit, pad: PadSpec) -> Ring:
+    """The ring's inner-edge ellipse implied by a fitted pad (pad metres -> pixels affine)."""
+    u, sv, _ = np.linalg.svd(fit.affine[:, :2])
+    angle = float(np.degrees(np.arctan2(u[1, 0], u[0, 0])))
+    axes = (float(sv[0] * pad.ring_inner_radius_m), float(sv[1] * pad.ring_inner_radius_m))
+    return Ring(fit.center_uv.copy(), axes, angle, float(np.sqrt(sv[0] * sv[1])
+                * pad.ring_outer_radius_m))  # fmt: skip
 
 
 def detect(

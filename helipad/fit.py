@@ -1,0 +1,352 @@
+"""The pad's planar model fitted to the image: the 12 corners of a small pad (issue 11).
+
+Departure from the paper (section 2.3-3), and why: the paper thresholds a
+crop, keeps the H component and finds its 12 corners with Shi-Tomasi. With
+the ring under about 40 px of radius the H's strokes are 2 to 6 px wide and
+blurred, and the thresholded H no longer has 12 separable corners, so the
+paper's path finds nothing. Here, once a ring candidate is known, the pad's
+known model (H and ring bright on a dark disc, from the ``PadSpec``
+geometry) is aligned to the grey crop by intensity (ECC, Evangelidis and
+Psarakis 2008: ``cv2.findTransformECCWithMask``, an affine warp: at these
+sizes and under 15 degrees of tilt the perspective part is under a tenth of
+a pixel) and the 12 corners are read off the fitted model, then labelled by
+the paper's rule (``helipad.corners.label_corners``). The H's axis comes
+from the crop's gradients (the H's edges all run along its two axes: the
+4-fold mean of the gradient direction), tried both ways round (the H is
+taller than wide, which the fit then tells apart).
+
+The paper's checks (section 2.4) stay the acceptance test, measured on the
+image rectified by the fitted model, where they still mean something:
+
+* ``area_ratio``: the bright area inside the ring's inner edge (threshold half
+  way between the fitted bright and dark levels) over the inner disc's area;
+* ``centroid_offset``: that bright area's centroid from the model centre;
+* ``diag_offset``: the fitted model's diagonals meet at its centre by
+  construction, so this is the distance between the ring centre found
+  independently (``helipad.detect.fit_ring``, or the Hough centre) and the
+  fitted pad centre, over the inner radius.
+
+Added, because a fitted model can make any bright blob look like a pad: the
+correlation of the fitted model with the image over the whole pad and over
+the H alone (inside the ring's inner edge) must both be high, and the fitted
+warp must be nearly a similarity (a nadir camera tilted under ~30 degrees).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from helipad.corners import label_corners
+from helipad.pad import PadSpec
+
+
+@dataclass(frozen=True)
+class FitParams:
+    """Settings of the model fit.
+
+    Attributes
+    ----------
+    work_radius_px : float
+        The crop is downscaled so the ring's outer radius is at most this
+        (larger pads cost more and gain nothing at this step).
+    domain_frac : float
+        The model covers the disc of this many ring outer radii (clipped to
+        the pad's dark square): the ring and a margin of dark disc around it.
+    gauss_size : int
+        ECC's pre-blur kernel (odd); widens its basin of convergence.
+    max_iterations : int
+        ECC iterations per orientation hypothesis.
+    min_correlation : float
+        Fitted model vs image correlation over the whole model, at least.
+    min_h_correlation : float
+        The same over the inside of the ring (the H alone), at least: a ring
+        with a letter or nothing in it fails here.
+    min_axis_ratio : float
+        Smaller over larger singular value of the fitted warp: 0.85 is a
+        tilt of about 30 degrees.
+    max_scale_change : float
+        The fitted scale may differ from the candidate's by at most this factor.
+    """
+
+    work_radius_px: float = 24.0
+    domain_frac: float = 1.25
+    gauss_size: int = 3
+    max_iterations: int = 40
+    min_correlation: float = 0.75
+    min_h_correlation: float = 0.7
+    min_axis_ratio: float = 0.85
+    max_scale_change: float = 1.35
+
+    def __post_init__(self) -> None:
+        if not self.work_radius_px >= 8:
+            raise ValueError(f"work_radius_px must be >= 8, got {self.work_radius_px}")
+        if not self.domain_frac > 1:
+            raise ValueError(f"domain_frac must be > 1, got {self.domain_frac}")
+        if self.gauss_size < 1 or self.gauss_size % 2 == 0:
+            raise ValueError(f"gauss_size must be odd and positive, got {self.gauss_size}")
+        if self.max_iterations < 1:
+            raise ValueError(f"max_iterations must be >= 1, got {self.max_iterations}")
+        if not 0 < self.min_axis_ratio <= 1:
+            raise ValueError(f"min_axis_ratio must be in (0, 1], got {self.min_axis_ratio}")
+        if not self.max_scale_change > 1:
+            raise ValueError(f"max_scale_change must be > 1, got {self.max_scale_change}")
+
+
+@dataclass(frozen=True)
+class PadFit:
+    """Result of ``fit_pad``; falsy when the model does not fit (``reason`` says why).
+
+    Attributes
+    ----------
+    corners_uv : ndarray, shape (12, 2)
+        The H's corners in label order, frame pixels.
+    center_uv : ndarray, shape (2,)
+        The fitted pad centre, frame pixels.
+    affine : ndarray, shape (2, 3)
+        Pad-plane metres to frame pixels.
+    inner_radius_px : float
+        Equivalent radius of the ring's inner edge, frame pixels.
+    correlation, h_correlation : float
+        Model vs image correlation over the whole model and inside the ring.
+    checks : dict
+        ``diag_offset``, ``centroid_offset``, ``area_ratio`` (module docstring).
+    half_turn : bool
+        As ``helipad.corners.Labelling.half_turn``.
+    """
+
+    corners_uv: NDArray[np.float64]
+    center_uv: NDArray[np.float64]
+    affine: NDArray[np.float64]
+    inner_radius_px: float
+    correlation: float = float("nan")
+    h_correlation: float = float("nan")
+    checks: dict[str, float] = field(default_factory=dict)
+    half_turn: bool = False
+    reason: str = ""
+
+    def __bool__(self) -> bool:
+        return not self.reason
+
+    @classmethod
+    def failed(cls, reason: str, **values: float) -> PadFit:
+        nan = np.full(2, np.nan)
+        return cls(np.full((12, 2), np.nan), nan, np.full((2, 3), np.nan), float("nan"),
+                   reason=reason, **values)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Model:
+    """The pad's model image at one scale (read-only arrays)."""
+
+    image: NDArray[np.float32]  # 1 on the H and the ring, 0 on the disc
+    mask: NDArray[np.uint8]  # where the model is known
+    h_region: NDArray[np.bool_]  # inside the ring's inner edge (a little in)
+    px_per_m: float
+    center_px: float  # model pixel of the pad centre (both axes)
+
+
+def _coverage(c: NDArray[np.float64], half: float, lo: float, hi: float) -> NDArray[np.float64]:
+    """Fraction of each texel ``[c - half, c + half]`` inside ``[lo, hi]``."""
+    return np.clip(np.minimum(c + half, hi) - np.maximum(c - half, lo), 0, 2 * half) / (2 * half)
+
+
+@functools.lru_cache(maxsize=32)
+def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
+    """The model with the ring's outer radius ``ring_px`` model pixels (texel coverage)."""
+    ppm = ring_px / pad.ring_outer_radius_m
+    half_m = min(domain_frac * pad.ring_outer_radius_m, pad.ground_size_m / 2 * math.sqrt(2))
+    n = 2 * math.ceil(half_m * ppm) + 1
+    center = (n - 1) / 2
+    c = (np.arange(n, dtype=np.float64) - center) / ppm  # texel centres, metres
+    ht = 0.5 / ppm
+    w, h = pad.h_width_m / 2, pad.h_height_m / 2
+    xi, cb = w - pad.h_stroke_m, pad.h_crossbar_m / 2
+    bars_x = _coverage(c, ht, -w, -xi) + _coverage(c, ht, xi, w)
+    h_cov = (_coverage(c, ht, -h, h)[:, None] * bars_x[None, :]
+             + _coverage(c, ht, -cb, cb)[:, None] * _coverage(c, ht, -xi, xi)[None, :])  # fmt: skip
+    r = np.hypot(c[None, :], c[:, None])
+    ring = (np.clip((pad.ring_outer_radius_m - r) * ppm + 0.5, 0, 1)
+            - np.clip((pad.ring_inner_radius_m - r) * ppm + 0.5, 0, 1))  # fmt: skip
+    image = (h_cov + ring).astype(np.float32)
+    g = pad.ground_size_m / 2
+    in_square = (np.abs(c) <= g)[:, None] & (np.abs(c) <= g)[None, :]
+    mask = (in_square & (r <= domain_frac * pad.ring_outer_radius_m)).astype(np.uint8) * 255
+    h_region = r <= pad.ring_inner_radius_m - 1.0 / ppm
+    for arr in (image, mask, h_region):
+        arr.setflags(write=False)
+    return _Model(image, mask, h_region, ppm, center)
+
+
+@functools.lru_cache(maxsize=32)
+def _corners_m(pad: PadSpec) -> NDArray[np.float64]:
+    corners = pad.corners_m()
+    corners.setflags(write=False)
+    return corners
+
+
+def _zncc(a: NDArray[np.float32], b: NDArray[np.float32], where: NDArray[np.bool_]) -> float:
+    """Zero-mean normalised correlation of ``a`` and ``b`` over ``where``."""
+    x = a[where].astype(np.float64)
+    y = b[where].astype(np.float64)
+    x -= x.mean()
+    y -= y.mean()
+    den = math.sqrt(float(x @ x) * float(y @ y))
+    return float(x @ y / den) if den > 0 else 0.0
+
+
+def h_axis_rad(crop: NDArray[np.float32], center: ArrayLike, radius_px: float) -> float:
+    """Direction of the H's x axis in a crop, modulo 90 degrees (u towards v, radians).
+
+    The H's edges all run along its two axes, so its gradients point along
+    them: the magnitude-weighted mean of 4 times the gradient direction,
+    inside ``radius_px`` of ``center``, over 4.
+    """
+    gx = cv2.Sobel(crop, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3)
+    h, w = crop.shape
+    c = np.asarray(center, np.float64)
+    yy, xx = np.mgrid[0:h, 0:w]
+    inside = np.hypot(xx - c[0], yy - c[1]) <= radius_px
+    mag2 = (gx * gx + gy * gy)[inside].astype(np.float64)
+    phi = np.arctan2(gy[inside], gx[inside]).astype(np.float64)
+    z = np.sum(mag2 * np.exp(4j * phi))
+    return float(np.angle(z) / 4)
+
+
+def fit_pad(
+    gray: NDArray[np.uint8],
+    center_uv: ArrayLike,
+    inner_radius_px: float,
+    pad: PadSpec,
+    params: FitParams = FitParams(),
+) -> PadFit:
+    """Fit the pad's model around a ring candidate and read its 12 corners off it.
+
+    Parameters
+    ----------
+    gray : ndarray, shape (H, W), uint8
+        The frame (bright H and ring on a dark disc).
+    center_uv : array_like, shape (2,)
+        The ring's centre, frame pixels.
+    inner_radius_px : float
+        The ring's inner-edge radius, frame pixels (a rough value will do:
+        the fit corrects it by up to ``params.max_scale_change``).
+    pad : PadSpec
+    params : FitParams
+
+    Returns
+    -------
+    PadFit
+        Falsy with a reason when the model does not fit or a check fails.
+    """
+    img = np.asarray(gray)
+    if img.ndim != 2 or img.dtype != np.uint8:
+        raise ValueError(f"gray must be a 2-D uint8 array, got {img.dtype} {img.shape}")
+    c0 = np.asarray(center_uv, np.float64).reshape(2)
+    if not (np.all(np.isfinite(c0)) and math.isfinite(inner_radius_px) and inner_radius_px > 0):
+        raise ValueError("center_uv and inner_radius_px must be finite, the radius positive")
+    r_out = inner_radius_px * pad.ring_outer_radius_m / pad.ring_inner_radius_m
+    s = min(1.0, params.work_radius_px / r_out)  # work pixels per frame pixel
+    half = params.domain_frac * r_out * 1.3 + 3  # frame px: the model plus the fit's room
+    crop, valid, origin = _work_crop(img, c0, half, s)
+    c_work = (c0 - origin + 0.5) * s - 0.5
+    model = _model(pad, round(r_out * s, 1), params.domain_frac)
+    m_c = model.center_px
+    theta0 = h_axis_rad(crop, c_work, 0.9 * inner_radius_px * s)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, params.max_iterations, 1e-4)
+    best: tuple[float, NDArray[np.float64]] | None = None
+    for theta in (theta0, theta0 + np.pi / 2):
+        ct, st = math.cos(theta), math.sin(theta)
+        warp = np.array([[ct, -st, c_work[0] - (ct * m_c - st * m_c)],
+                         [st, ct, c_work[1] - (st * m_c + ct * m_c)]], np.float32)  # fmt: skip
+        try:
+            rho, warp = cv2.findTransformECCWithMask(
+                model.image, crop, model.mask, valid, warp, cv2.MOTION_AFFINE, crit,
+                params.gauss_size,
+            )  # fmt: skip
+        except cv2.error:
+            continue  # did not converge (a flat or degenerate crop)
+        if best is None or rho > best[0]:
+            best = (float(rho), warp.astype(np.float64))
+    if best is None:
+        return PadFit.failed("model fit did not converge")
+    rho, warp = best
+    a = warp[:, :2]
+    sv = np.linalg.svd(a, compute_uv=False)
+    if not sv[1] / sv[0] >= params.min_axis_ratio:
+        return PadFit.failed(f"fitted warp too skewed ({sv[1] / sv[0]:.2f})", correlation=rho)
+    scale = math.sqrt(abs(float(np.linalg.det(a))))
+    if not 1 / params.max_scale_change <= scale <= params.max_scale_change:
+        return PadFit.failed(f"fitted scale {scale:.2f} of the candidate's", correlation=rho)
+    rectified = cv2.warpAffine(crop, warp.astype(np.float32), model.image.shape[::-1],
+                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)  # fmt: skip
+    known = model.mask > 0
+    h_rho = _zncc(rectified, model.image, model.h_region)
+    if rho < params.min_correlation or h_rho < params.min_h_correlation:
+        return PadFit.failed(f"model correlation {rho:.2f}, inside the ring {h_rho:.2f}",
+                             correlation=rho, h_correlation=h_rho)  # fmt: skip
+    # Work pixels -> frame pixels, and pad metres -> model pixels -> frame pixels.
+    off = 0.5 / s - 0.5  # work pixel w is frame pixel (w + 0.5) / s - 0.5 + origin
+    to_frame = np.array([[1 / s, 0, off + origin[0]], [0, 1 / s, off + origin[1]]])
+    ppm = model.px_per_m
+    m_to_model = np.array([[ppm, 0, m_c], [0, ppm, m_c], [0, 0, 1.0]])
+    w3 = np.vstack([warp, [0, 0, 1.0]])
+    aff = to_frame @ w3 @ m_to_model  # (2, 3): pad metres -> frame pixels
+    corners = _corners_m(pad) @ aff[:, :2].T + aff[:, 2]
+    center = aff[:, 2].copy()
+    labels = label_corners(corners, center)
+    if not labels:
+        return PadFit.failed(f"labelling: {labels.reason}", correlation=rho, h_correlation=h_rho)
+    r_in_px = pad.ring_inner_radius_m * math.sqrt(abs(float(np.linalg.det(aff[:, :2]))))
+    checks = _checks(rectified, model, known, pad, c0, center, r_in_px)
+    return PadFit(labels.corners, center, aff, r_in_px, rho, h_rho, checks, labels.half_turn)
+
+
+def _work_crop(
+    img: NDArray[np.uint8], center: NDArray[np.float64], half: float, s: float
+) -> tuple[NDArray[np.float32], NDArray[np.uint8], NDArray[np.float64]]:
+    """Crop of half side ``half`` around ``center`` scaled by ``s``; its valid mask; its origin."""
+    h, w = img.shape
+    x0, y0 = math.floor(center[0] - half), math.floor(center[1] - half)
+    x1, y1 = math.ceil(center[0] + half) + 1, math.ceil(center[1] + half) + 1
+    xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+    patch = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    valid = np.zeros_like(patch)
+    if xb > xa and yb > ya:
+        patch[ya - y0 : yb - y0, xa - x0 : xb - x0] = img[ya:yb, xa:xb]
+        valid[ya - y0 : yb - y0, xa - x0 : xb - x0] = 255
+    if s < 1:
+        size = (max(8, round(patch.shape[1] * s)), max(8, round(patch.shape[0] * s)))
+        patch = cv2.resize(patch, size, interpolation=cv2.INTER_AREA)
+        valid = cv2.resize(valid, size, interpolation=cv2.INTER_NEAREST)
+    return patch.astype(np.float32), valid, np.array([x0, y0], np.float64)
+
+
+def _checks(
+    rectified: NDArray[np.float32], model: _Model, known: NDArray[np.bool_], pad: PadSpec,
+    ring_center_uv: NDArray[np.float64], center_uv: NDArray[np.float64], r_in_px: float,
+) -> dict[str, float]:
+    """The paper's three checks on the rectified crop (module docstring)."""
+    bright = rectified[known & (model.image > 0.5)]
+    dark = rectified[known & (model.image < 0.5)]
+    level = 0.5 * (float(np.median(bright)) + float(np.median(dark)))
+    paint = (rectified > level) & model.h_region
+    area_m2 = float(paint.sum()) / model.px_per_m**2
+    ys, xs = np.nonzero(paint)
+    r_in_model = pad.ring_inner_radius_m * model.px_per_m
+    if len(xs):
+        off = math.hypot(xs.mean() - model.center_px, ys.mean() - model.center_px)
+        centroid_offset = off / r_in_model
+    else:
+        centroid_offset = float("inf")
+    return {
+        "diag_offset": float(np.linalg.norm(ring_center_uv - center_uv) / r_in_px),
+        "centroid_offset": float(centroid_offset),
+        "area_ratio": area_m2 / (math.pi * pad.ring_inner_radius_m**2),
+    }
