@@ -72,6 +72,11 @@ class FitParams:
         tilt of about 30 degrees.
     max_scale_change : float
         The fitted scale may differ from the candidate's by at most this factor.
+    min_start_correlation : float
+        Model vs image correlation at the starting warp (the candidate's
+        centre, radius and H axis) below which no fit is tried: true pads
+        measured 0.88-0.97 on rendered views from 5 to 12 m, Hough candidates
+        on pad-free clutter under 0.25 but one at 0.46.
     """
 
     work_radius_px: float = 24.0
@@ -82,6 +87,7 @@ class FitParams:
     min_h_correlation: float = 0.7
     min_axis_ratio: float = 0.85
     max_scale_change: float = 1.35
+    min_start_correlation: float = 0.5
 
     def __post_init__(self) -> None:
         if not self.work_radius_px >= 8:
@@ -114,6 +120,8 @@ class PadFit:
         Equivalent radius of the ring's inner edge, frame pixels.
     correlation, h_correlation : float
         Model vs image correlation over the whole model and inside the ring.
+    start_correlation : float
+        Over the whole model at the starting warp.
     checks : dict
         ``diag_offset``, ``centroid_offset``, ``area_ratio`` (module docstring).
     half_turn : bool
@@ -126,6 +134,7 @@ class PadFit:
     inner_radius_px: float
     correlation: float = float("nan")
     h_correlation: float = float("nan")
+    start_correlation: float = float("nan")
     checks: dict[str, float] = field(default_factory=dict)
     half_turn: bool = False
     reason: str = ""
@@ -260,11 +269,25 @@ def fit_pad(
     m_c = model.center_px
     theta0 = h_axis_rad(crop, c_work, 0.9 * inner_radius_px * s)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, params.max_iterations, 1e-4)
-    best: tuple[float, NDArray[np.float64]] | None = None
-    for theta in (theta0, theta0 + np.pi / 2):
+    known = model.mask > 0
+    shape = model.image.shape[::-1]
+    starts = []
+    for theta in (theta0, theta0 + np.pi / 2):  # the H's axis either way round
         ct, st = math.cos(theta), math.sin(theta)
         warp = np.array([[ct, -st, c_work[0] - (ct * m_c - st * m_c)],
                          [st, ct, c_work[1] - (st * m_c + ct * m_c)]], np.float32)  # fmt: skip
+        seen = cv2.warpAffine(crop, warp, shape, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        starts.append((_zncc(seen, model.image, known), warp))
+    starts.sort(key=lambda sw: -sw[0])
+    start_rho = starts[0][0]
+    if start_rho < params.min_start_correlation:
+        # The cheap gate: most Hough candidates on clutter end here, before any ECC.
+        return PadFit.failed(f"start correlation {start_rho:.2f}", start_correlation=start_rho)
+    best: tuple[float, NDArray[np.float64]] | None = None
+    for rho0, warp in starts:
+        if best is not None and (rho0 < params.min_start_correlation
+                                 or best[0] >= params.min_correlation):  # fmt: skip
+            break
         try:
             rho, warp = cv2.findTransformECCWithMask(
                 model.image, crop, model.mask, valid, warp, cv2.MOTION_AFFINE, crit,
@@ -275,22 +298,24 @@ def fit_pad(
         if best is None or rho > best[0]:
             best = (float(rho), warp.astype(np.float64))
     if best is None:
-        return PadFit.failed("model fit did not converge")
+        return PadFit.failed("model fit did not converge", start_correlation=start_rho)
     rho, warp = best
     a = warp[:, :2]
     sv = np.linalg.svd(a, compute_uv=False)
     if not sv[1] / sv[0] >= params.min_axis_ratio:
-        return PadFit.failed(f"fitted warp too skewed ({sv[1] / sv[0]:.2f})", correlation=rho)
+        return PadFit.failed(f"fitted warp too skewed ({sv[1] / sv[0]:.2f})", correlation=rho,
+                             start_correlation=start_rho)  # fmt: skip
     scale = math.sqrt(abs(float(np.linalg.det(a))))
     if not 1 / params.max_scale_change <= scale <= params.max_scale_change:
-        return PadFit.failed(f"fitted scale {scale:.2f} of the candidate's", correlation=rho)
-    rectified = cv2.warpAffine(crop, warp.astype(np.float32), model.image.shape[::-1],
+        return PadFit.failed(f"fitted scale {scale:.2f} of the candidate's", correlation=rho,
+                             start_correlation=start_rho)  # fmt: skip
+    rectified = cv2.warpAffine(crop, warp.astype(np.float32), shape,
                                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)  # fmt: skip
-    known = model.mask > 0
     h_rho = _zncc(rectified, model.image, model.h_region)
     if rho < params.min_correlation or h_rho < params.min_h_correlation:
         return PadFit.failed(f"model correlation {rho:.2f}, inside the ring {h_rho:.2f}",
-                             correlation=rho, h_correlation=h_rho)  # fmt: skip
+                             correlation=rho, h_correlation=h_rho,
+                             start_correlation=start_rho)  # fmt: skip
     # Work pixels -> frame pixels, and pad metres -> model pixels -> frame pixels.
     off = 0.5 / s - 0.5  # work pixel w is frame pixel (w + 0.5) / s - 0.5 + origin
     to_frame = np.array([[1 / s, 0, off + origin[0]], [0, 1 / s, off + origin[1]]])
@@ -302,10 +327,12 @@ def fit_pad(
     center = aff[:, 2].copy()
     labels = label_corners(corners, center)
     if not labels:
-        return PadFit.failed(f"labelling: {labels.reason}", correlation=rho, h_correlation=h_rho)
+        return PadFit.failed(f"labelling: {labels.reason}", correlation=rho, h_correlation=h_rho,
+                             start_correlation=start_rho)  # fmt: skip
     r_in_px = pad.ring_inner_radius_m * math.sqrt(abs(float(np.linalg.det(aff[:, :2]))))
     checks = _checks(rectified, model, known, pad, c0, center, r_in_px)
-    return PadFit(labels.corners, center, aff, r_in_px, rho, h_rho, checks, labels.half_turn)
+    return PadFit(labels.corners, center, aff, r_in_px, rho, h_rho, start_rho, checks,
+                  labels.half_turn)
 
 
 def _work_crop(

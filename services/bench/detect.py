@@ -23,8 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _frames(n: int) -> tuple[list[Any], list[Any]]:
-    """Rendered paper-pad views and the same views with an ArUco marker of the pad's size."""
+def _frames(n: int) -> tuple[list[Any], list[Any], list[float]]:
+    """Rendered paper-pad views, the same views with an ArUco marker of the pad's size, and
+    the altitude hint of each (the ring's expected outer radius, pixels)."""
     import cv2
     import numpy as np
 
@@ -37,7 +38,7 @@ def _frames(n: int) -> tuple[list[Any], list[Any]]:
     background = make_background(BEBOP2, rng, kind="paving", size_m=24.0, px_per_m=70.0)
     dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
     marker = cv2.aruco.generateImageMarker(dictionary, 7, 240, borderBits=1)
-    pads, arucos = [], []
+    pads, arucos, hints = [], [], []
     for _ in range(n):
         z = float(rng.uniform(1.0, 5.0))
         pose = CameraPose(float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)), z,
@@ -58,7 +59,8 @@ def _frames(n: int) -> tuple[list[Any], list[Any]]:
         mask = cv2.warpPerspective(np.full_like(marker, 255), H, (img.shape[1], img.shape[0]))
         img[mask > 127] = warped[mask > 127]
         arucos.append(img)
-    return pads, arucos
+        hints.append(PAPER.ring_outer_radius_m * BEBOP2.fx_px / z)
+    return pads, arucos, hints
 
 
 def _timed_ms(fn: Any, arg: Any) -> tuple[Any, float, float]:
@@ -81,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
         print("error: --frames must be >= 1")
         return 2
     cv2.setNumThreads(1)
-    pads, arucos = _frames(args.frames)
+    pads, arucos, hints = _frames(args.frames)
     detector = cv2.aruco.ArucoDetector(
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), cv2.aruco.DetectorParameters()
     )
@@ -89,31 +91,45 @@ def run(args: argparse.Namespace) -> int:
         detect(im, PAPER)
         detector.detectMarkers(am)
     load_before = os.getloadavg()
-    det_wall, det_cpu, aru_wall, aru_cpu = [], [], [], []
-    found = marker_found = 0
-    for im, am in zip(pads, arucos, strict=True):  # interleaved: load hits both alike
+    det_wall, det_cpu, aru_wall, aru_cpu, hint_wall, hint_cpu = [], [], [], [], [], []
+    found = marker_found = hint_found = 0
+    for im, am, hint in zip(pads, arucos, hints, strict=True):  # interleaved: load hits all alike
         det, wall, cpu = _timed_ms(lambda x: detect(x, PAPER), im)
         found += bool(det)
         det_wall.append(wall)
         det_cpu.append(cpu)
+        det, wall, cpu = _timed_ms(lambda x, h=hint: detect(x, PAPER, radius_hint_px=h), im)
+        hint_found += bool(det)
+        hint_wall.append(wall)
+        hint_cpu.append(cpu)
         res, wall, cpu = _timed_ms(detector.detectMarkers, am)
         marker_found += res[1] is not None
         aru_wall.append(wall)
         aru_cpu.append(cpu)
     load = os.getloadavg()
     stats = {name: percentiles(v) for name, v in (("detect_ms", det_wall), ("aruco_ms", aru_wall),
-             ("detect_cpu_ms", det_cpu), ("aruco_cpu_ms", aru_cpu))}  # fmt: skip
+             ("detect_cpu_ms", det_cpu), ("aruco_cpu_ms", aru_cpu),
+             ("hint_ms", hint_wall), ("hint_cpu_ms", hint_cpu))}  # fmt: skip
     print(machine_line())
     after = " ".join(f"{x:.2f}" for x in load)
     print(f"frames {args.frames} (856x480, single thread), "
           f"load average {load_before[0]:.2f} before, {after} after")  # fmt: skip
     for label, key, n_found in (("helipad detect", "detect", found),
+                                ("  with a hint ", "hint", hint_found),
                                 ("aruco 4x4_50  ", "aruco", marker_found)):  # fmt: skip
         w, c = stats[f"{key}_ms"], stats[f"{key}_cpu_ms"]
         print(f"{label}  wall median {w['p50']:6.2f} ms  p95 {w['p95']:6.2f} ms   "
               f"cpu median {c['p50']:6.2f} ms  p95 {c['p95']:6.2f} ms   "
               f"found {n_found}/{args.frames}")  # fmt: skip
+    # Ratios of medians to ArUco's on the same frames (CPU time: robust to other load).
+    ratio = stats["detect_cpu_ms"]["p50"] / stats["aruco_cpu_ms"]["p50"]
+    ratio_hint = stats["hint_cpu_ms"]["p50"] / stats["aruco_cpu_ms"]["p50"]
+    ratio_wall = stats["detect_ms"]["p50"] / stats["aruco_ms"]["p50"]
+    ratio_hint_wall = stats["hint_ms"]["p50"] / stats["aruco_ms"]["p50"]
+    print(f"ratio to aruco (cpu medians): no hint {ratio:.2f}x, altitude hint {ratio_hint:.2f}x; "
+          f"(wall medians: {ratio_wall:.2f}x, {ratio_hint_wall:.2f}x)")  # fmt: skip
     if args.json:
-        print(json.dumps({"frames": args.frames, **stats, "found": found,
+        print(json.dumps({"frames": args.frames, **stats, "found": found, "hint_found": hint_found,
+                          "ratio": round(ratio, 3), "ratio_hint": round(ratio_hint, 3),
                           "aruco_found": marker_found, "loadavg": [round(x, 2) for x in load]}))
     return 0

@@ -197,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
     for v in views:  # interleaved: a loaded machine slows both alike
         det, ms = _timed_ms(detect, v["image"], pad)
         det_ms.append(ms)
-        (corners, ids, _), ms = _timed_ms(aruco.detectMarkers, v["marker"])
+        (_, ids, _), ms = _timed_ms(aruco.detectMarkers, v["marker"])
         aru_ms.append(ms)
         row = rows[v["z_m"]]
         row["n"] += 1
