@@ -704,6 +704,9 @@ def detect(
     """
     if not isinstance(pad, PadSpec):
         raise ValueError(f"pad must be a PadSpec, got {type(pad).__name__}")
+    from helipad.appearance import pad_gray  # issue 11: any pad's H and ring become bright
+
+    image = pad_gray(image, pad)
     gray = to_gray(image)
     octaves = _octaves(gray, params, radius_hint_px)
     # Coarse octaves first: the finest one has the most pixels and texture edges (half

@@ -3,7 +3,15 @@
 Pad frame: origin at the pad centre, ``x`` to the right of the upright H,
 ``y`` towards the bottom of the upright H, ``z`` into the ground (so a nadir
 camera at yaw 0 over the pad has its X, Y, Z axes aligned with the pad's).
-All lengths are metres; grey levels are 0-255.
+All lengths are metres; grey levels and colours are 0-255.
+
+Appearance (DESIGN section 7): the H and ring are lighter or darker than the
+disc they are painted on (``marking``, from the grey levels), the disc is a
+square or a round sheet of its own colour against the surroundings, and an
+optional colour projection (``projection_bgr``) maps a BGR frame to the grey
+image the detector looks at, with H and ring bright and the disc dark
+(``helipad.appearance.pad_gray``). Every appearance field is optional: a
+profile without them is the bright-on-dark grey pad of the paper.
 
 The paper's area check (section 2.4) compares the H's area with "the area
 enclosed by the circle". Here "the circle" is the ring's INNER edge, radius
@@ -16,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import MISSING, asdict, dataclass, fields
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,6 +59,16 @@ class PadSpec:
         circle), where the circle is the ring's inner edge (module docstring):
         ``h_area_m2 / (pi * ring_inner_radius_m**2)``, see ``area_ratio``.
         The paper's pad: 0.2 to 0.4.
+    h_bgr, ring_bgr, ground_bgr : (int, int, int) or None
+        Nominal BGR colours of the H, the ring and the disc; ``None``: the
+        grey level in all three channels.
+    ground_shape : {"square", "round"}
+        The disc the H and ring are painted on: a square of side
+        ``ground_size_m`` or a round sheet of that diameter.
+    projection_bgr : (float, float, float) or None
+        Weights over B, G, R of the colour projection that best separates H
+        and ring (bright) from the disc (dark), see ``helipad.appearance``;
+        ``None``: the frame's grey levels, inverted when ``marking`` is "dark".
     """
 
     name: str
@@ -67,6 +85,11 @@ class PadSpec:
     center_tolerance: float = 0.0825
     area_ratio_min: float = 0.2
     area_ratio_max: float = 0.4
+    h_bgr: tuple[int, int, int] | None = None
+    ring_bgr: tuple[int, int, int] | None = None
+    ground_bgr: tuple[int, int, int] | None = None
+    ground_shape: Literal["square", "round"] = "square"
+    projection_bgr: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -98,8 +121,68 @@ class PadSpec:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 255:
                 raise ValueError(f"{name} must be an int grey level in 0..255, got {value!r}")
-        if min(self.h_gray, self.ring_gray) <= self.ground_gray:
-            raise ValueError("h_gray and ring_gray must be brighter than ground_gray")
+        lighter = self.h_gray > self.ground_gray and self.ring_gray > self.ground_gray
+        darker = self.h_gray < self.ground_gray and self.ring_gray < self.ground_gray
+        if not (lighter or darker):
+            raise ValueError(
+                "h_gray and ring_gray must both be brighter, or both darker, than ground_gray"
+            )
+        self._check_appearance()
+
+    def _check_appearance(self) -> None:
+        for name in ("h_bgr", "ring_bgr", "ground_bgr"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if (
+                not isinstance(value, list | tuple)
+                or len(value) != 3
+                or any(isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255
+                       for v in value)
+            ):  # fmt: skip
+                raise ValueError(f"{name} must be None or 3 ints in 0..255 (B, G, R), got {value!r}")
+            object.__setattr__(self, name, tuple(value))  # lists from YAML; hashable
+        if self.ground_shape not in GROUND_SHAPES:
+            raise ValueError(
+                f"ground_shape must be one of {', '.join(GROUND_SHAPES)}, got {self.ground_shape!r}"
+            )
+        w = self.projection_bgr
+        if w is None:
+            return
+        if (
+            not isinstance(w, list | tuple)
+            or len(w) != 3
+            or any(isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
+                   for v in w)
+            or not any(w)
+        ):  # fmt: skip
+            raise ValueError(f"projection_bgr must be None or 3 finite weights, not all 0, got {w!r}")
+        object.__setattr__(self, "projection_bgr", tuple(float(v) for v in w))
+        marks = [self.color_bgr(part) for part in ("h", "ring")]
+        disc = float(np.dot(w, self.color_bgr("ground")))
+        if any(float(np.dot(w, m)) <= disc for m in marks):
+            raise ValueError("projection_bgr must make the H and ring brighter than the disc")
+
+    @property
+    def marking(self) -> Literal["light", "dark"]:
+        """Whether the H and ring are lighter or darker than the disc (grey levels)."""
+        return "light" if self.h_gray > self.ground_gray else "dark"
+
+    @property
+    def stroke_weight(self) -> Literal["thin", "bold"]:
+        """"bold" when a bar of the H is at least a fifth of its width (the paper's
+        pad: a third), else "thin" (the real mat: 0.15)."""
+        return "bold" if self.h_stroke_m >= BOLD_STROKE_FRAC * self.h_width_m else "thin"
+
+    def color_bgr(self, part: Literal["h", "ring", "ground"]) -> tuple[int, int, int]:
+        """The BGR colour of ``part``: its ``*_bgr`` field, else its grey level thrice."""
+        if part not in ("h", "ring", "ground"):
+            raise ValueError(f"part must be 'h', 'ring' or 'ground', got {part!r}")
+        bgr = getattr(self, f"{part}_bgr")
+        if bgr is not None:
+            return tuple(bgr)  # type: ignore[return-value]
+        g = getattr(self, f"{part}_gray")
+        return (g, g, g)
 
     @property
     def h_area_m2(self) -> float:
@@ -144,8 +227,17 @@ class PadSpec:
         return labelled.corners
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-dict form (for YAML/JSON files written outside the library)."""
-        return asdict(self)
+        """Plain-dict form (for YAML/JSON files written outside the library).
+
+        Appearance fields left at their defaults are omitted, so a grey
+        profile's file is what it was before they existed; tuples become lists.
+        """
+        out: dict[str, Any] = {}
+        for key, value in asdict(self).items():
+            if key in _APPEARANCE_DEFAULTS and value == _APPEARANCE_DEFAULTS[key]:
+                continue
+            out[key] = list(value) if isinstance(value, tuple) else value
+        return out
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PadSpec:
@@ -164,6 +256,22 @@ class PadSpec:
             return cls(**data)
         except TypeError as exc:
             raise ValueError(f"bad pad profile: {exc}") from None
+
+
+#: The optional appearance fields and their defaults (``to_dict`` omits these).
+_APPEARANCE_DEFAULTS: dict[str, Any] = {
+    "h_bgr": None,
+    "ring_bgr": None,
+    "ground_bgr": None,
+    "ground_shape": "square",
+    "projection_bgr": None,
+}
+
+#: Shapes of the disc the H and ring are painted on.
+GROUND_SHAPES = ("square", "round")
+
+#: ``stroke_weight``: a bar at least this fraction of the H's width is "bold".
+BOLD_STROKE_FRAC = 0.2
 
 
 def h_area_m2(h_height_m: float, h_width_m: float, h_stroke_m: float, h_crossbar_m: float) -> float:
@@ -306,7 +414,80 @@ MAT = PadSpec(
     ).as_dict(),
 )
 
-PROFILES: dict[str, PadSpec] = {PAPER.name: PAPER, MAT.name: MAT}
+
+
+def _gray_of(bgr: tuple[int, int, int]) -> int:
+    """The grey level a BGR colour has in a grey frame (``cv2.COLOR_BGR2GRAY``)."""
+    from helipad.appearance import LUMINANCE_BGR
+
+    return round(float(np.dot(LUMINANCE_BGR, bgr)))
+
+
+def _designed(name: str, geometry: dict[str, float], **appearance: Any) -> PadSpec:
+    """A profile from a design: its geometry, colours and shape; grey levels,
+    projection and acceptance ranges follow from them."""
+    from helipad.appearance import projection_from_colors
+
+    h, ring, ground = appearance["h_bgr"], appearance["ring_bgr"], appearance["ground_bgr"]
+    colour = max(max(c) - min(c) for c in (h, ground)) > 25  # a chromatic pad
+    return PadSpec(
+        name=name,
+        **geometry,
+        h_gray=_gray_of(h),
+        ring_gray=_gray_of(ring),
+        ground_gray=_gray_of(ground),
+        projection_bgr=projection_from_colors(h, ground) if colour else None,
+        **appearance,
+        **acceptance_from_geometry(
+            geometry["ring_inner_radius_m"], geometry["h_height_m"], geometry["h_width_m"],
+            geometry["h_stroke_m"], geometry["h_crossbar_m"],
+        ).as_dict(),
+    )  # fmt: skip
+
+
+#: The common foldable landing pad: a white H and ring on a round orange
+#: disc of 0.8 m (the usual 75-80 cm size), the ring's outer edge 6 cm in from
+#: the disc's; bold strokes (a fifth of the ring's inner diameter is the H's
+#: width). Colours are those of safety-orange nylon in daylight. The
+#: projection is along white minus orange, mostly blue and green: orange is
+#: dark there (62 of 255), white bright (235), grey ground in between (~150).
+ORANGE = _designed(
+    "orange",
+    {
+        "ring_outer_radius_m": 0.34,
+        "ring_inner_radius_m": 0.30,
+        "h_height_m": 0.36,
+        "h_width_m": 0.26,
+        "h_stroke_m": 0.065,
+        "h_crossbar_m": 0.065,
+        "ground_size_m": 0.80,
+    },
+    h_bgr=(235, 235, 235),
+    ring_bgr=(235, 235, 235),
+    ground_bgr=(30, 105, 230),
+    ground_shape="round",
+)
+
+#: A pad printed black on a white 0.6 m sheet (an A1 print trimmed square):
+#: the marking is darker than its disc, so a grey frame is inverted for the
+#: detector (``helipad.appearance``); no colour is needed to separate them.
+PRINT = _designed(
+    "print",
+    {
+        "ring_outer_radius_m": 0.27,
+        "ring_inner_radius_m": 0.235,
+        "h_height_m": 0.30,
+        "h_width_m": 0.20,
+        "h_stroke_m": 0.05,
+        "h_crossbar_m": 0.05,
+        "ground_size_m": 0.60,
+    },
+    h_bgr=(25, 25, 25),
+    ring_bgr=(25, 25, 25),
+    ground_bgr=(232, 234, 235),
+)
+
+PROFILES: dict[str, PadSpec] = {p.name: p for p in (PAPER, MAT, ORANGE, PRINT)}
 
 
 def get_profile(name: str) -> PadSpec:

@@ -5,7 +5,8 @@ measures against, so its geometry is exact and its looks are varied:
 
 * The pad is a top-down texture computed analytically once per ``PadSpec``
   and resolution level (box-filtered coverage of the H rectangles, the ring
-  and the dark square), then mapped into the image with the one shared
+  and the square or round disc, in the profile's grey levels or, for a
+  colour frame, its BGR colours), then mapped into the image with the one shared
   pad-plane homography (``helipad.geometry.pad_to_image_homography``) and
   bilinear sampling. A mip level is picked per frame so texels are about as
   large as image pixels: edges land where the homography says to well under
@@ -433,31 +434,10 @@ def _interval_coverage(
     return np.clip(overlap, 0.0, 2 * half_texel_m) / (2 * half_texel_m)
 
 
-@functools.lru_cache(maxsize=64)
-def pad_texture(pad: PadSpec, px_per_m: float) -> tuple[NDArray[np.uint8], float]:
-    """Top-down texture of the pad: premultiplied grey and alpha.
-
-    Each texel holds the exact area fraction of the H rectangles, the ring
-    and the dark square inside it (box-filtered, hence antialiased with no
-    edge shift). Texel ``(row j, column i)`` is centred at pad-frame
-    ``x = (i + 0.5) / px_per_m - half_m``, ``y = (j + 0.5) / px_per_m - half_m``.
-
-    Parameters
-    ----------
-    pad : PadSpec
-    px_per_m : float
-        Texture resolution, texels per metre.
-
-    Returns
-    -------
-    texture : ndarray, (N, N, 2) uint8
-        Channel 0: reflectance times coverage of the dark square (grey
-        levels, premultiplied); channel 1: that coverage (0-255).
-    half_m : float
-        Half the side of the texture, metres (the square plus a texel margin).
-    """
-    if not (math.isfinite(px_per_m) and px_per_m > 0):
-        raise ValueError(f"px_per_m must be positive, got {px_per_m!r}")
+def _pad_coverage(
+    pad: PadSpec, px_per_m: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], float]:
+    """Area fractions of the H, the ring and the disc in each texel, and the half side."""
     n = math.ceil(pad.ground_size_m * px_per_m) + 4  # 2-texel margin for the AA edge
     half_m = n / (2 * px_per_m)
     c = (np.arange(n, dtype=np.float64) + 0.5) / px_per_m - half_m
@@ -479,14 +459,55 @@ def pad_texture(pad: PadSpec, px_per_m: float) -> tuple[NDArray[np.uint8], float
     ring_cov = outer - inner
 
     g = pad.ground_size_m / 2
-    sq = _interval_coverage(c, ht, -g, g)
-    alpha = sq[:, None] * sq[None, :]
-    value = (
-        pad.ground_gray * (1.0 - ring_cov - h_cov) + pad.ring_gray * ring_cov + pad.h_gray * h_cov
-    )
-    texture = np.empty((n, n, 2), dtype=np.uint8)
-    texture[..., 0] = np.clip(np.rint(value * alpha), 0, 255)
-    texture[..., 1] = np.clip(np.rint(255.0 * alpha), 0, 255)
+    if pad.ground_shape == "round":
+        alpha = np.clip((g - r) * px_per_m + 0.5, 0.0, 1.0)
+    else:
+        sq = _interval_coverage(c, ht, -g, g)
+        alpha = sq[:, None] * sq[None, :]
+    return h_cov, ring_cov, alpha, half_m
+
+
+@functools.lru_cache(maxsize=64)
+def pad_texture(
+    pad: PadSpec, px_per_m: float, *, color: bool = False
+) -> tuple[NDArray[np.uint8], float]:
+    """Top-down texture of the pad: premultiplied grey (or BGR) and alpha.
+
+    Each texel holds the exact area fraction of the H rectangles, the ring
+    and the disc (a square, or round: ``pad.ground_shape``) inside it
+    (box-filtered, hence antialiased with no edge shift). Texel
+    ``(row j, column i)`` is centred at pad-frame
+    ``x = (i + 0.5) / px_per_m - half_m``, ``y = (j + 0.5) / px_per_m - half_m``.
+
+    Parameters
+    ----------
+    pad : PadSpec
+    px_per_m : float
+        Texture resolution, texels per metre.
+    color : bool
+        BGR from ``pad.color_bgr`` instead of the grey levels.
+
+    Returns
+    -------
+    texture : ndarray, (N, N, 2) or (N, N, 4) uint8
+        Reflectance times coverage of the disc (grey levels or B, G, R,
+        premultiplied), then that coverage (0-255).
+    half_m : float
+        Half the side of the texture, metres (the disc plus a texel margin).
+    """
+    if not (math.isfinite(px_per_m) and px_per_m > 0):
+        raise ValueError(f"px_per_m must be positive, got {px_per_m!r}")
+    h_cov, ring_cov, alpha, half_m = _pad_coverage(pad, px_per_m)
+    if color:
+        levels = [pad.color_bgr(part) for part in ("h", "ring", "ground")]
+        channels = [tuple(c[k] for c in levels) for k in range(3)]
+    else:
+        channels = [(pad.h_gray, pad.ring_gray, pad.ground_gray)]
+    texture = np.empty((*alpha.shape, len(channels) + 1), dtype=np.uint8)
+    for k, (h_level, ring_level, ground_level) in enumerate(channels):
+        value = ground_level * (1.0 - ring_cov - h_cov) + ring_level * ring_cov + h_level * h_cov
+        texture[..., k] = np.clip(np.rint(value * alpha), 0, 255)
+    texture[..., -1] = np.clip(np.rint(255.0 * alpha), 0, 255)
     texture.setflags(write=False)
     return texture, half_m
 
@@ -539,7 +560,8 @@ def _composite_pad(
     n_levels = max(1, int(math.log2(_PAD_TEXTURE_MAX_PX / _PAD_TEXTURE_MIN_PX)) + 1)
     level = _level_for(base, _scale_px_per_m(H_pad, np.zeros(2)), n_levels)
     px_per_m = base / 2**level
-    texture, half_m = pad_texture(pad, px_per_m)
+    color = scene.ndim == 3
+    texture, half_m = pad_texture(pad, px_per_m, color=color)
 
     shift = np.array([[1.0, 0.0, -u0], [0.0, 1.0, -v0], [0.0, 0.0, 1.0]])
     tex_to_roi = shift @ H_pad @ _texel_to_plane(px_per_m, half_m)
@@ -551,15 +573,14 @@ def _composite_pad(
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=(0, 0, 0, 0),
     )
-    premult = warped[..., 0].astype(np.float32)
-    alpha = warped[..., 1].astype(np.float32) * np.float32(1 / 255)
+    alpha = warped[..., -1].astype(np.float32) * np.float32(1 / 255)
     roi = scene[v0:v1, u0:u1]
-    if roi.ndim == 3:
+    if color:
         roi *= (1.0 - alpha)[..., None]
-        roi += premult[..., None]
+        roi += warped[..., :3].astype(np.float32)
     else:
         roi *= 1.0 - alpha
-        roi += premult
+        roi += warped[..., 0].astype(np.float32)
 
 
 # --------------------------------------------------------------------------- the ground

@@ -93,7 +93,7 @@ def test_profile_corners_are_the_h_vertices_in_label_order(pad):
 
 def test_get_profile_names_the_choices():
     assert get_profile("mat") is MAT
-    with pytest.raises(ValueError, match="mat, paper"):
+    with pytest.raises(ValueError, match="mat, orange, paper, print"):
         get_profile("nope")
 
 
