@@ -186,3 +186,51 @@ def parse_alive_key(key: str) -> tuple[str, str]:
     if len(parts) != 4 or parts[0] != ROOT or parts[2] != "alive":
         raise ValueError(f"key must look like '{ROOT}/<vehicle>/alive/<service>', got {key!r}")
     return check_name(parts[1]), check_name(parts[3], "service")
+
+
+# -- who may do what across the link (DESIGN section 6) ------------------------------
+
+
+@dataclass(frozen=True)
+class LinkRole:
+    """What one role may do across the link; the role is its certificate's common name.
+
+    ``sends`` are the keys it may publish over the link, ``receives`` those it may
+    subscribe to over it. The routers' access control is generated from these rows
+    (``services/router/acl.py``) and every key in them must be ``crosses_link``.
+    """
+
+    name: str
+    sends: tuple[str, ...]
+    receives: tuple[str, ...]
+    description: str
+
+
+#: The status keys an operator watches.
+STATUS_KEYS = ("camera/info", "altitude", "state", "bridge/status", "ibvs/status")
+#: What an operator may command from the ground (take-off stays on board).
+OPERATOR_COMMANDS = ("cmd/hover", "cmd/land", "cmd/resume", "cmd/emergency")
+_LINK_KEYS = tuple(spec.name for spec in KEYS if spec.crosses_link)
+
+LINK_ROLES: tuple[LinkRole, ...] = (
+    LinkRole(
+        "air",
+        # Everything crossing the link except the ground's own detection (the commands too,
+        # so the ground's recorder has them).
+        tuple(k for k in _LINK_KEYS if k != "detection"),
+        ("detection", *OPERATOR_COMMANDS),
+        "the drone's router: its on-board services' traffic",
+    ),
+    LinkRole("ground", ("detection",), _LINK_KEYS, "detector, recorder, displays"),
+    LinkRole("operator", OPERATOR_COMMANDS, STATUS_KEYS, "hover, land, resume, emergency"),
+    LinkRole("viewer", (), _LINK_KEYS, "receive only"),
+)
+_ROLE_BY_NAME = {role.name: role for role in LINK_ROLES}
+
+
+def link_role(name: str) -> LinkRole:
+    """The :data:`LINK_ROLES` row of ``name`` (``"air"``, ``"ground"``, ...)."""
+    try:
+        return _ROLE_BY_NAME[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"role: unknown {name!r}; known: {sorted(_ROLE_BY_NAME)}") from None

@@ -18,6 +18,7 @@ import json
 import math
 import os
 import subprocess
+import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -34,10 +35,12 @@ from schemas import (
     VehicleState,
     to_json_dict,
 )
+from services.common.certs import files as cert_files
+from services.common.certs import make_run_certs
 from services.common.procs import LOOPBACK, client_args, free_tcp_port, start_module, stop_process
 from services.common.procs import start_router as _start_router
 from services.common.runner import ZenohNode, stop_on_signals
-from services.common.zenoh_config import build_config
+from services.common.zenoh_config import TlsFiles, build_config
 
 REPO = Path(__file__).resolve().parents[1]
 CONFIG_DIR = REPO / "config"
@@ -78,6 +81,13 @@ class RunOptions:
     router_port: int | None = None
     #: WebSocket port of the live view (``services.viz``); None: no live view.
     viz_port: int | None = None
+    #: Split only: the link in plain TCP, no authentication (``--insecure``).
+    insecure: bool = False
+    #: Split only: a directory with ``ca.pem`` and ``air``/``ground`` certificates and keys
+    #: (``helipad certs``); None: a throw-away CA for the run.
+    certs_dir: str | None = None
+    #: Split only: the ground router's link port; None: a free one.
+    link_port: int | None = None
 
 
 def service_specs(opts: RunOptions) -> list[ServiceSpec]:
@@ -145,6 +155,10 @@ class Stack:
         self.env = base
         self.routers: list[Launched] = []
         self.services: list[Launched] = []
+        #: Split: the link endpoint (the ground router's TLS, or --insecure TCP, listener).
+        self.link: str | None = None
+        #: Split over TLS: the directory of the run's certificates.
+        self.certs_dir: Path | None = None
         self._logs: list[IO[bytes]] = []
 
     def __enter__(self) -> Stack:
@@ -259,24 +273,52 @@ def one_machine(opts: RunOptions, log_dir: Path) -> Iterator[tuple[Stack, str]]:
 
 @contextlib.contextmanager
 def split(
-    opts: RunOptions, log_dir: Path, *, ground_port: int | None = None
+    opts: RunOptions, log_dir: Path, *, ground_port: int | None = None,
+    link_connect: str | None = None,
 ) -> Iterator[tuple[Stack, str, str]]:
     """Air and ground routers joined over loopback, each side's services on its router.
 
-    The ground router listens on ``ground_port`` (the link endpoint) with
-    ``config/ground-router.json5``; the air router connects to it with
-    ``config/air-router.json5``. Yields the stack, the air and the ground endpoints.
+    The ground router (``config/ground-router.json5``) listens on loopback in plain TCP
+    (``ground_port``) for the ground services and on the link endpoint (``stack.link``)
+    in mutual TLS; the air router (``config/air-router.json5``) connects to the link
+    with its ``air`` certificate. Certificates come from ``opts.certs_dir`` or a
+    throw-away CA made for the run (``stack.certs_dir``). With ``opts.insecure`` the link
+    is plain TCP and the air router names the ground router by its Zenoh id.
+    ``link_connect`` is where the air router connects instead of ``stack.link`` (a
+    relay in front of it, in the tests). Yields the stack, the air and the ground
+    (loopback) endpoints.
     """
-    with Stack(log_dir) as stack:
-        port = ground_port if ground_port is not None else free_tcp_port()
-        ground = stack.start_router("ground-router", port=port, config=GROUND_ROUTER_CONFIG)
+    with contextlib.ExitStack() as scope:
+        stack = scope.enter_context(Stack(log_dir))
+        link_port = opts.link_port if opts.link_port is not None else free_tcp_port()
+        if opts.insecure:
+            stack.link = f"tcp/{LOOPBACK}:{link_port}"
+            ground_extra, air_extra = ["--insecure-link", "ground"], ["--insecure-link", "air"]
+        else:
+            certs = Path(opts.certs_dir) if opts.certs_dir else make_run_certs(
+                scope.enter_context(tempfile.TemporaryDirectory(prefix="helipad-certs-")))
+            stack.link, stack.certs_dir = f"tls/{LOOPBACK}:{link_port}", certs
+            ground_extra = ["--log-refusals", *_tls_argv(certs, "ground")]
+            air_extra = ["--log-refusals", *_tls_argv(certs, "air")]
+        ground = stack.start_router("ground-router", port=ground_port, config=GROUND_ROUTER_CONFIG,
+                                    extra=["--listen", stack.link, *ground_extra])  # fmt: skip
         air = stack.start_router("air-router", port=opts.router_port, config=AIR_ROUTER_CONFIG,
-                                 connect=[ground])  # fmt: skip
+                                 connect=[link_connect or stack.link],
+                                 extra=air_extra)  # fmt: skip
         for spec in service_specs(opts):
             stack.start_service(spec, ground if is_ground(spec) else air)
             if spec.name == "recorder":
                 _wait_recorder(stack, air, opts.vehicle)
         yield stack, air, ground
+
+
+def _tls_argv(certs: Path, name: str) -> list[str]:
+    """``--cert/--key/--ca`` for certificate ``name`` of a ``helipad certs`` directory."""
+    own = cert_files(certs, name)
+    for path in (own.cert, own.key, cert_files(certs, "ca").cert):
+        if not path.is_file():
+            raise ValueError(f"certificates: no {path} (helipad certs issue {certs} {name} ...)")
+    return TlsFiles(str(own.cert), str(own.key), str(cert_files(certs, "ca").cert)).argv()
 
 
 def _wait_recorder(stack: Stack, endpoint: str, vehicle: str) -> None:

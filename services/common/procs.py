@@ -85,7 +85,9 @@ def start_router(
     port = free_tcp_port() if port is None else port
     endpoint = f"tcp/{LOOPBACK}:{port}"
     args = ["--listen", endpoint, "--no-multicast-scouting", *extra_args]
-    proc = start_module("services.router", args, stderr=stderr, env=env)
+    # Zenoh's own log (TLS refusals, access-control decisions) goes to stdout: keep it too.
+    stdout = subprocess.DEVNULL if stderr is None else stderr
+    proc = start_module("services.router", args, stderr=stderr, stdout=stdout, env=env)
     try:
         wait_for_tcp(port, proc, timeout_s)
     except RuntimeError:

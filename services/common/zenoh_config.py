@@ -2,7 +2,8 @@
 
 Every process of the system (services, router, benchmarks) takes the flags the
 zenoh-python examples take: ``--mode``, ``--connect``, ``--listen``,
-``--config FILE`` and ``--no-multicast-scouting``, and honours the environment
+``--config FILE`` and ``--no-multicast-scouting`` (plus ``--cert/--key/--ca`` for
+mutual TLS on ``tls/`` endpoints), and honours the environment
 variable ``ZENOH_CONFIG`` (a config file path, as ``zenohd`` does).
 
 Precedence, later wins: the file named by ``ZENOH_CONFIG``, replaced by the
@@ -17,6 +18,7 @@ import json
 import os
 import re
 from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import zenoh
@@ -75,6 +77,11 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="disable multicast scouting (use explicit --connect endpoints)",
     )
+    group.add_argument("--cert", default=None, metavar="PEM",
+                       help="TLS: this node's certificate (helipad certs issue); with --key, --ca")
+    group.add_argument("--key", default=None, metavar="PEM", help="TLS: its private key")
+    group.add_argument("--ca", default=None, metavar="PEM",
+                       help="TLS: the CA certificate the peer's certificate must be signed by")
 
 
 def validate_endpoint(endpoint: str, *, flag: str = "endpoint") -> str:
@@ -130,6 +137,52 @@ def load_config_file(path: str | os.PathLike[str], *, source: str = "--config") 
         raise ValueError(f"{source}: cannot parse Zenoh config file {str(file)!r}: {exc}") from exc
 
 
+@dataclass(frozen=True)
+class TlsFiles:
+    """A node's certificate, its key and the CA it trusts (PEM paths; mutual TLS)."""
+
+    cert: str
+    key: str
+    ca: str
+
+    @classmethod
+    def from_flags(cls, cert: str | None, key: str | None, ca: str | None) -> TlsFiles | None:
+        """``--cert/--key/--ca``: all three or none.
+
+        Raises
+        ------
+        ValueError
+            Naming the flag, when only some are given or a file is missing.
+        """
+        given = {"--cert": cert, "--key": key, "--ca": ca}
+        if not any(given.values()):
+            return None
+        for flag, value in given.items():
+            if not value:
+                raise ValueError(f"{flag}: missing (TLS needs --cert, --key and --ca together)")
+            if not Path(value).is_file():
+                raise ValueError(f"{flag}: no file {value!r}")
+        assert cert and key and ca
+        return cls(str(Path(cert).resolve()), str(Path(key).resolve()), str(Path(ca).resolve()))
+
+    def argv(self) -> list[str]:
+        """The flags that give a child process these files."""
+        return ["--cert", self.cert, "--key", self.key, "--ca", self.ca]
+
+
+def tls_settings(tls: TlsFiles) -> dict[str, object]:
+    """Zenoh's ``transport/link/tls`` block: the same certificate to listen and to connect."""
+    return {
+        "root_ca_certificate": tls.ca,
+        "listen_certificate": tls.cert,
+        "listen_private_key": tls.key,
+        "connect_certificate": tls.cert,
+        "connect_private_key": tls.key,
+        "enable_mtls": True,
+        "verify_name_on_connect": True,
+    }
+
+
 def build_config(
     *,
     mode: str | None = None,
@@ -138,6 +191,7 @@ def build_config(
     config_file: str | os.PathLike[str] | None = None,
     multicast_scouting: bool | None = None,
     env: Mapping[str, str] | None = None,
+    tls: TlsFiles | None = None,
 ) -> zenoh.Config:
     """Build a ``zenoh.Config``: base file, then explicit settings on top.
 
@@ -153,6 +207,9 @@ def build_config(
         Force multicast scouting on or off; None keeps the file's setting.
     env : mapping or None
         Environment to read ``ZENOH_CONFIG`` from (default ``os.environ``).
+    tls : TlsFiles or None
+        Certificate, key and CA for ``tls/`` endpoints (mutual TLS); they replace the
+        file's.
 
     Raises
     ------
@@ -179,6 +236,8 @@ def build_config(
         _insert(config, "listen/endpoints", listen_list, "--listen")
     if multicast_scouting is not None:
         _insert(config, "scouting/multicast/enabled", multicast_scouting, "--no-multicast-scouting")
+    if tls is not None:
+        _insert(config, "transport/link/tls", tls_settings(tls), "--cert/--key/--ca")
     return config
 
 
@@ -200,6 +259,8 @@ def config_from_args(
         config_file=args.config,
         multicast_scouting=False if args.no_multicast_scouting else None,
         env=env,
+        tls=TlsFiles.from_flags(getattr(args, "cert", None), getattr(args, "key", None),
+                                getattr(args, "ca", None)),
     )
 
 

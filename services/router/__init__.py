@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 import signal
 import sys
@@ -21,16 +22,35 @@ from types import FrameType
 import zenoh
 
 from services.common.runner import EXIT_FAILED, EXIT_OK, EXIT_USAGE, LOG_FORMAT
-from services.common.zenoh_config import ZENOH_CONFIG_ENV, add_zenoh_args, build_config
+from services.common.zenoh_config import (
+    ZENOH_CONFIG_ENV,
+    TlsFiles,
+    add_zenoh_args,
+    build_config,
+)
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 
 log = logging.getLogger("helipad.router")
 
 
+#: Zenoh's own log when RUST_LOG is not set: its warnings (a TLS handshake refused,
+#: a link lost) and, with ``--log-refusals``, each access-control decision (logged once
+#: per face and key, as Zenoh caches it: "... CertCommonName(viewer) ... is unauthorized
+#: to Put (ingress) on helipad/bebop1/cmd/emergency").
+RUST_LOG_DEFAULT = "warn"
+RUST_LOG_REFUSALS = "warn,zenoh::net::routing::interceptor::access_control=trace"
+
+
 def add_router_args(parser: argparse.ArgumentParser) -> None:
     """The router's flags: the standard Zenoh ones (``--mode`` is forced to router)."""
     add_zenoh_args(parser)
+    parser.add_argument("--log-refusals", action="store_true",
+                        help="log every access-control decision (Zenoh trace, on stderr)")
+    parser.add_argument("--insecure-link", choices=["air", "ground"], default=None,
+                        help="INSECURE: the link is plain TCP; replace the config's access "
+                             "control (air: the ground router named by its Zenoh id; "
+                             "ground: none)")
 
 
 def router_config(args: argparse.Namespace, env: dict[str, str] | None = None) -> zenoh.Config:
@@ -49,14 +69,21 @@ def router_config(args: argparse.Namespace, env: dict[str, str] | None = None) -
     environ = os.environ if env is None else env
     has_file = args.config is not None or bool(environ.get(ZENOH_CONFIG_ENV))
     listen = list(args.listen) or ([] if has_file else [DEFAULT_LISTEN])
-    return build_config(
+    config = build_config(
         mode="router",
         connect=args.connect,
         listen=listen,
         config_file=args.config,
         multicast_scouting=False if args.no_multicast_scouting else None,
         env=environ,
+        tls=TlsFiles.from_flags(args.cert, args.key, args.ca),
     )
+    if getattr(args, "insecure_link", None) is not None:
+        from services.router.acl import air_acl_insecure
+
+        acl = air_acl_insecure() if args.insecure_link == "air" else {"enabled": False}
+        config.insert_json5("access_control", json.dumps(acl))
+    return config
 
 
 def run(args: argparse.Namespace) -> int:
@@ -66,8 +93,11 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"helipad router: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    if args.insecure_link is not None:
+        log.warning("INSECURE link (%s side): plain TCP, no authentication, rules by a Zenoh "
+                    "id anyone can claim", args.insecure_link)
     with contextlib.suppress(Exception):  # Zenoh's Rust logger may already be set
-        zenoh.try_init_log_from_env()
+        zenoh.init_log_from_env_or(RUST_LOG_REFUSALS if args.log_refusals else RUST_LOG_DEFAULT)
     stop = threading.Event()
     # Handlers first: a SIGTERM that lands while the session opens still closes it.
     with _stop_on_signals(stop):

@@ -27,6 +27,12 @@ Bebop 2 on its own Wi-Fi by default, or ``helipad fake-bebop``). With ``--record
 the run waits for the recorder's liveliness too. With ``--viz`` the live view serves
 the recorder's Foxglove channels over WebSocket (``ws://localhost:8765``, or
 ``--viz-port``) for the length of the run.
+
+With ``--split`` the link between the air and the ground router is mutual TLS with
+default-deny access control by certificate role (config/*-router.json5): the run makes
+a throw-away CA and a certificate per role (air, ground, operator, viewer) in its
+temporary directory, printed on stderr, unless ``--certs DIR`` names ``helipad certs``
+ones. ``--insecure`` makes the link plain TCP (a warning says so).
 """
 
 from __future__ import annotations
@@ -56,6 +62,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=float, default=90.0, help="give up after S seconds")
     p.add_argument("--split", action="store_true",
                    help="air and ground routers joined over loopback (config/*-router.json5)")
+    p.add_argument("--insecure", action="store_true",
+                   help="--split only: the link in plain TCP, no authentication (warned)")
+    p.add_argument("--certs", default=None, metavar="DIR",
+                   help="--split: certificates from DIR (helipad certs; ca, air, ground), "
+                        "default a throw-away CA for the run")
     p.add_argument("--log-dir", default=None, help="keep every process's log here")
     p.add_argument("--json", action="store_true", help="last stdout line is the JSON summary")
     p.add_argument("--viz", action="store_true",
@@ -78,6 +89,19 @@ def run(args: argparse.Namespace) -> int:
         if port is not None and not 1 <= port <= 65535:
             print(f"helipad up: error: {flag} must be in [1, 65535], got {port}", file=sys.stderr)
             return 2
+    if (args.insecure or args.certs) and not args.split:
+        print("helipad up: error: --insecure and --certs go with --split", file=sys.stderr)
+        return 2
+    if args.insecure and args.certs:
+        print("helipad up: error: --insecure or --certs, not both", file=sys.stderr)
+        return 2
+    if args.certs and not Path(args.certs).is_dir():
+        print(f"helipad up: error: --certs: no directory {args.certs}", file=sys.stderr)
+        return 2
+    if args.insecure:
+        print("helipad up: WARNING: --insecure: the air/ground link is plain TCP, "
+              "unauthenticated and unencrypted; anyone on the network can command the drone",
+              file=sys.stderr, flush=True)  # fmt: skip
     router_port = args.port if args.port is not None else free_tcp_port()
     record = None
     if args.record:
@@ -88,15 +112,28 @@ def run(args: argparse.Namespace) -> int:
             return 2
     with tempfile.TemporaryDirectory(prefix="helipad-up-") as tmp:
         log_dir = Path(args.log_dir) if args.log_dir else Path(tmp)
+        certs = args.certs
+        if args.split and not args.insecure and certs is None:
+            from services.common.certs import make_run_certs
+
+            certs = str(make_run_certs(Path(tmp) / "certs"))  # thrown away with tmp
+        link_port = free_tcp_port()
         opts = RunOptions(vehicle=args.vehicle, backend=args.backend, scenario=args.scenario,
                           seed=args.seed, pad=args.pad, record=record,
                           stats_file=str(Path(tmp) / "bridge-stats.json"), ip=args.ip,
                           discovery_port=args.discovery_port, router_port=router_port,
-                          viz_port=args.viz_port if args.viz else None)  # fmt: skip
+                          viz_port=args.viz_port if args.viz else None,
+                          insecure=args.insecure, certs_dir=certs, link_port=link_port)  # fmt: skip
         endpoint = f"tcp/{LOOPBACK}:{router_port}"
         print(f"helipad up: router at {endpoint}; operator commands: helipad cmd "
               f"{{hover,resume,land,emergency,status}} --connect {endpoint} "
               f"--vehicle {args.vehicle}", file=sys.stderr, flush=True)  # fmt: skip
+        if args.split and certs is not None:
+            print(f"helipad up: link tls/{LOOPBACK}:{link_port} (mutual TLS, certificates in "
+                  f"{certs}); from the ground: helipad cmd ACTION --connect "
+                  f"tls/{LOOPBACK}:{link_port} --cert {certs}/operator.pem --key "
+                  f"{certs}/operator.key --ca {certs}/ca.pem", file=sys.stderr,
+                  flush=True)  # fmt: skip
         try:
             summary = fly(opts, log_dir, timeout_s=args.timeout, split_run=args.split)
         except (RuntimeError, ValueError) as exc:

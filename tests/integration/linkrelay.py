@@ -1,0 +1,145 @@
+"""A TCP relay for the air/ground link, in test code: it sees every byte, and can add faults.
+
+The air router connects to the relay, the relay to the ground router. Each direction is
+pumped by its own thread, which keeps what it saw (up to a cap, for scanning) and
+applies the faults set on the relay at the time: a fixed delay plus jitter per chunk,
+a bandwidth cap, a stall (nothing forwarded until it ends), and a reset (every
+connection closed with RST). The kernel here has no netem; this is the stand-in.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import random
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass, field
+
+CHUNK = 16384
+
+
+@dataclass
+class Faults:
+    """What the relay does to the bytes now (changed by the test while it runs)."""
+
+    delay_s: float = 0.0
+    jitter_s: float = 0.0
+    rate_bps: float = 0.0  # 0: no cap
+    stall_until: float = 0.0  # time.monotonic() until which nothing is forwarded
+
+
+@dataclass
+class Seen:
+    """Bytes seen by the relay in one direction (kept up to ``cap``)."""
+
+    cap: int = 64 * 1024 * 1024
+    total: int = 0
+    data: bytearray = field(default_factory=bytearray)
+
+    def add(self, chunk: bytes) -> None:
+        self.total += len(chunk)
+        if len(self.data) < self.cap:
+            self.data += chunk[: self.cap - len(self.data)]
+
+
+class LinkRelay:
+    """Listen on a free loopback port, forward each connection to ``target_port``."""
+
+    def __init__(self, target_port: int, *, seed: int = 0) -> None:
+        self.target_port = target_port
+        self.faults = Faults()
+        self.up = Seen()  # air -> ground (client -> server)
+        self.down = Seen()  # ground -> air
+        self.connections = 0
+        self._rng = random.Random(seed)
+        self._lock = threading.Lock()
+        self._socks: list[socket.socket] = []
+        self._stop = threading.Event()
+        self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._listener.bind(("127.0.0.1", 0))
+        self._listener.listen(8)
+        self._listener.settimeout(0.1)
+        self.port = int(self._listener.getsockname()[1])
+        self._threads = [threading.Thread(target=self._accept, daemon=True)]
+        self._threads[0].start()
+
+    def __enter__(self) -> LinkRelay:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def reset(self) -> None:
+        """Close every open connection with a TCP RST (the routers must reconnect)."""
+        with self._lock:
+            socks, self._socks = self._socks, []
+        for s in socks:
+            with contextlib.suppress(OSError):
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+                s.close()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.reset()
+        with contextlib.suppress(OSError):
+            self._listener.close()
+        for t in self._threads:
+            t.join(timeout=2)
+
+    def _accept(self) -> None:
+        while not self._stop.is_set():
+            try:
+                client, _ = self._listener.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            try:
+                server = socket.create_connection(("127.0.0.1", self.target_port), timeout=2)
+            except OSError:
+                client.close()
+                continue
+            for s in (client, server):
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                s.settimeout(None)
+            with self._lock:
+                self._socks += [client, server]
+                self.connections += 1
+            for src, dst, seen in ((client, server, self.up), (server, client, self.down)):
+                t = threading.Thread(target=self._pump, args=(src, dst, seen), daemon=True)
+                self._threads.append(t)
+                t.start()
+
+    def _pump(self, src: socket.socket, dst: socket.socket, seen: Seen) -> None:
+        try:
+            while not self._stop.is_set():
+                chunk = src.recv(CHUNK)
+                if not chunk:
+                    break
+                seen.add(chunk)
+                self._hold(len(chunk))
+                dst.sendall(chunk)
+        except OSError:
+            pass
+        finally:
+            for s in (src, dst):
+                with contextlib.suppress(OSError):
+                    s.shutdown(socket.SHUT_RDWR)
+
+    def _hold(self, n_bytes: int) -> None:
+        f = self.faults
+        wait = f.delay_s + (self._rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0)
+        if f.rate_bps > 0:
+            wait += 8.0 * n_bytes / f.rate_bps
+        while (stall := f.stall_until - time.monotonic()) > 0 and not self._stop.is_set():
+            time.sleep(min(stall, 0.05))
+        if wait > 0:
+            time.sleep(wait)
+
+
+def find_in_clear(data: bytes, needles: tuple[bytes, ...]) -> dict[bytes, int]:
+    """How often each needle occurs in ``data``."""
+    return {n: data.count(n) for n in needles}
