@@ -207,8 +207,11 @@ def load_cert(path: str | os.PathLike[str]) -> x509.Certificate:
         return x509.load_pem_x509_certificate(p.read_bytes())
     except FileNotFoundError:
         raise CertError(f"no certificate {str(p)!r}") from None
+    except IsADirectoryError:
+        raise CertError(f"{str(p)!r} is a directory, not a certificate") from None
     except (ValueError, OSError) as exc:
-        raise CertError(f"{str(p)!r} is not a readable PEM certificate: {exc}") from None
+        why = str(exc).split(". See ")[0].split("\n")[0]
+        raise CertError(f"{str(p)!r} is not a readable PEM certificate ({why})") from None
 
 
 def show(directory: str | os.PathLike[str]) -> list[CertInfo]:

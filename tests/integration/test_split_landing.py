@@ -29,11 +29,15 @@ from services.launch import (
 ONBOARD_ONLY = sorted(f"helipad/*/{k.name}" for k in KEYS if not k.crosses_link)
 
 
-def test_air_router_denies_exactly_the_onboard_only_keys_of_the_key_table() -> None:
+def test_air_router_allows_the_ground_station_no_onboard_only_key_of_the_key_table() -> None:
+    # Default deny: the on-board-only keys are in no rule of the ground station's policy
+    # (tests/unit/test_link_acl.py checks every key of every role).
     config = zenoh.Config.from_file(str(AIR_ROUTER_CONFIG))
-    rules = json.loads(config.get_json("access_control/rules"))
-    denied = sorted(k for r in rules if r["permission"] == "deny" for k in r["key_exprs"])
-    assert denied == ONBOARD_ONLY
+    acl = json.loads(config.get_json("access_control"))
+    assert acl["default_permission"] == "deny"
+    (policy,) = [p for p in acl["policies"] if p["subjects"] == ["ground-station"]]
+    listed = {k for r in acl["rules"] if r["id"] in policy["rules"] for k in r["key_exprs"]}
+    assert listed and not listed & set(ONBOARD_ONLY)
 
 
 @pytest.mark.timeout(150)
