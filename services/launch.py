@@ -51,6 +51,12 @@ GROUND_ROUTER_CONFIG = CONFIG_DIR / "ground-router.json5"
 AIR_SERVICES = ("bebop_bridge", "tracker", "ibvs")
 GROUND_SERVICES = ("detector",)
 SERVICES = (*AIR_SERVICES, *GROUND_SERVICES)
+#: What ``fly`` restarts when it crashes mid-flight. Not the bridge: it owns the vehicle,
+#: and its crash is the drone's own failsafe (docs/flying-a-bebop.md).
+RESTARTABLE = ("tracker", "ibvs", "detector")
+#: A crash loop: this many exits of one service within the window lands the drone in place.
+CRASH_LOOP_COUNT = 3
+CRASH_LOOP_WINDOW_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -209,6 +215,21 @@ class Stack:
         """Services that are no longer running."""
         return [p for p in self.services if p.popen.poll() is not None]
 
+    def restart(self, old: Launched) -> Launched:
+        """Start ``old`` again with the same command line; it replaces ``old`` in the stack."""
+        path, log = self._log_file(old.name)
+        module = old.popen.args[2] if isinstance(old.popen.args, list) else None
+        if not isinstance(module, str):
+            raise RuntimeError(f"cannot restart {old.name}: unknown command line")
+        proc = start_module(module, old.argv, stderr=log, env=self.env, cwd=str(REPO))
+        new = Launched(old.name, proc, path, old.argv)
+        self.services[self.services.index(old)] = new
+        return new
+
+    def forget(self, old: Launched) -> None:
+        """Stop counting a dead service as part of the stack (it is reported elsewhere)."""
+        self.services.remove(old)
+
     def stop(self, timeout_s: float = 5.0) -> list[str]:
         """SIGTERM every service, then every router; returns the names that had to be killed."""
         killed = []
@@ -343,6 +364,78 @@ def restart_router(stack: Stack, name: str) -> str:
     proc, endpoint = _start_router(old.port, extra_args=old.argv, stderr=log, env=stack.env)
     stack.routers.append(Launched(name, proc, path, old.argv, old.port))
     return endpoint
+
+
+# -- supervision: restart what crashed, land on a crash loop ----------------------------
+
+
+class CrashLoop:
+    """Counts one service's exits; a loop is ``count`` exits within ``window_s`` seconds."""
+
+    def __init__(self, count: int = CRASH_LOOP_COUNT, window_s: float = CRASH_LOOP_WINDOW_S):
+        if count < 1 or not window_s > 0:
+            raise ValueError(f"count >= 1 and window_s > 0, got {count}, {window_s}")
+        self.count, self.window_s = count, window_s
+        self._exits: dict[str, list[float]] = {}
+
+    def exited(self, service: str, now_s: float) -> bool:
+        """Record an exit at ``now_s``; True when it makes a crash loop."""
+        recent = [t for t in self._exits.get(service, []) if now_s - t < self.window_s]
+        recent.append(now_s)
+        self._exits[service] = recent
+        return len(recent) >= self.count
+
+
+@dataclass
+class Restart:
+    """One restart: which service, how it had ended, when (seconds on ``fly``'s clock)."""
+
+    service: str
+    exit_code: int
+    exited_at_s: float
+    restarted_at_s: float
+
+
+class Supervisor:
+    """Restarts a crashed tracker, ibvs or detector at once; lands in place on a crash loop.
+
+    ``tick`` is called by ``Observer.until_landed`` every 50 ms, so a crash is seen and
+    the service started again within one tick. Meanwhile the drone holds by itself:
+    the bridge hovers when its velocity commands stop (its watchdog), and the ibvs
+    holds without a track. A crash loop (``CRASH_LOOP_COUNT`` exits of one service in
+    ``CRASH_LOOP_WINDOW_S``) sends ``cmd/land`` with the reason, and ``crash_loop``
+    says it; the stack then forgets the dead service so the touchdown is awaited.
+    """
+
+    def __init__(
+        self, stack: Stack, restartable: Sequence[str] = RESTARTABLE,
+        loop: CrashLoop | None = None, clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.stack = stack
+        self.restartable = tuple(restartable)
+        self.loop = loop or CrashLoop()
+        self.clock = clock
+        self.restarts: list[Restart] = []
+        self.crash_loop: str | None = None
+
+    def tick(self, observer: Observer) -> None:
+        for dead in self.stack.exited():
+            if dead.name not in self.restartable:
+                continue  # the bridge, the recorder: until_landed reports them
+            now = self.clock()
+            code = dead.popen.returncode
+            if self.crash_loop is not None or self.loop.exited(dead.name, now):
+                self.stack.forget(dead)
+                if self.crash_loop is None:
+                    self.crash_loop = (f"crash loop: {dead.name} exited {self.loop.count} times "
+                                       f"within {self.loop.window_s:g} s (last exit {code})")
+                    observer.node.log.error("%s; landing in place", self.crash_loop)
+                    observer.node.publisher("cmd/land", LandCommand).put(
+                        LandCommand(time.time_ns(), self.crash_loop))  # fmt: skip
+                continue
+            observer.node.log.warning("%s exited (%s) mid-flight: restarting it", dead.name, code)
+            self.stack.restart(dead)
+            self.restarts.append(Restart(dead.name, code, now, self.clock()))
 
 
 # -- one landing, observed ------------------------------------------------------------
@@ -513,7 +606,8 @@ def fly(opts: RunOptions, log_dir: Path, *, timeout_s: float, split_run: bool = 
                 observer = Observer(node)
                 wait_alive(node, names, stack)
                 observer.take_off(stack)
-                landed = observer.until_landed(stack, timeout_s)
+                supervisor = Supervisor(stack)
+                landed = observer.until_landed(stack, timeout_s, on_tick=supervisor.tick)
                 interrupted = not node.ok()
                 if not landed:
                     observer.bring_down(opts.backend, land_wait_s)
@@ -524,6 +618,8 @@ def fly(opts: RunOptions, log_dir: Path, *, timeout_s: float, split_run: bool = 
     stats = _read_stats(opts.stats_file)
     if status is not None and status.safety_state == "emergency":
         landed = False  # put down by an emergency stop: not a landing
+    if supervisor.crash_loop is not None:
+        landed = False  # put down in place: not a landing on the pad
     pos_err, yaw_err = truth_errors(obs.truth)
     flight_s = None
     if obs.takeoff_at_s is not None and obs.landed_at_s is not None:
@@ -549,6 +645,10 @@ def fly(opts: RunOptions, log_dir: Path, *, timeout_s: float, split_run: bool = 
         "interrupted": interrupted,
         "bridge": stats,
         "bridge_status": None if status is None else to_json_dict(status),
+        "restarts": [{"service": r.service, "exit": r.exit_code,
+                      "restart_s": round(r.restarted_at_s - r.exited_at_s, 3)}
+                     for r in supervisor.restarts],
+        "crash_loop": supervisor.crash_loop,
     }
 
 
