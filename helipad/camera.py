@@ -93,3 +93,74 @@ BEBOP2 = CameraIntrinsics(
     cx_px=427.331854,
     cy_px=240.226888,
 )
+
+
+#: Distortion models of the ROS ``camera_info`` layout and their coefficient counts:
+#: ``plumb_bob`` (k1, k2, p1, p2, k3; OpenCV's pinhole model) and ``equidistant``
+#: (k1..k4; OpenCV's fisheye model).
+DISTORTION_MODELS = {"plumb_bob": 5, "equidistant": 4}
+
+
+@dataclass(frozen=True)
+class CameraModel:
+    """A calibrated camera: the raw image's intrinsics, its distortion, the rectified camera.
+
+    ``rectified`` is what the rectified stream's pixels obey (ROS's projection matrix P),
+    and what travels on ``camera/info``; with no distortion it is ``intrinsics``.
+
+    Attributes
+    ----------
+    intrinsics : CameraIntrinsics
+        Image size and the camera matrix K of the raw (distorted) image.
+    distortion_model : str
+        A key of ``DISTORTION_MODELS``.
+    distortion : tuple of float
+        Its coefficients (5 for ``plumb_bob``, 4 for ``equidistant``).
+    rectified : CameraIntrinsics or None
+        Intrinsics of the rectified image (None: the same as ``intrinsics``).
+    rectification : tuple of 9 float
+        Row-major rotation R from the raw to the rectified camera (identity for one camera).
+    """
+
+    intrinsics: CameraIntrinsics
+    distortion_model: str = "plumb_bob"
+    distortion: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    rectified: CameraIntrinsics | None = None
+    rectification: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        n = DISTORTION_MODELS.get(self.distortion_model)
+        if n is None:
+            raise ValueError(f"distortion_model must be one of {sorted(DISTORTION_MODELS)}, "
+                             f"got {self.distortion_model!r}")  # fmt: skip
+        d = tuple(float(x) for x in self.distortion)
+        if len(d) != n or not all(np.isfinite(d)):
+            raise ValueError(f"distortion must be {n} finite coefficients for "
+                             f"{self.distortion_model}, got {self.distortion!r}")  # fmt: skip
+        r = tuple(float(x) for x in self.rectification)
+        if len(r) != 9 or not all(np.isfinite(r)):
+            raise ValueError(f"rectification must be 9 finite numbers, got {self.rectification!r}")
+        object.__setattr__(self, "distortion", d)
+        object.__setattr__(self, "rectification", r)
+        if self.rectified is None:
+            object.__setattr__(self, "rectified", self.intrinsics)
+        if (self.stream.width_px, self.stream.height_px) != (
+            self.intrinsics.width_px, self.intrinsics.height_px
+        ):
+            raise ValueError("rectified image size must equal the raw image size")
+
+    @property
+    def distorted(self) -> bool:
+        """Whether raw frames must be rectified before pinhole geometry applies to them."""
+        identity = self.rectification == (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        return any(self.distortion) or not identity or self.rectified != self.intrinsics
+
+    @property
+    def stream(self) -> CameraIntrinsics:
+        """The intrinsics the published (rectified) frames obey: ``rectified``."""
+        return self.rectified if self.rectified is not None else self.intrinsics
+
+    @property
+    def fisheye(self) -> bool:
+        """True for the equidistant (OpenCV fisheye) model."""
+        return self.distortion_model == "equidistant"
