@@ -78,6 +78,8 @@ class RunOptions:
     router_port: int | None = None
     #: WebSocket port of the live view (``services.viz``); None: no live view.
     viz_port: int | None = None
+    #: Camera-info YAML the bridge publishes on ``camera/info`` (None: its built-in camera).
+    camera_info: str | None = None
 
 
 def service_specs(opts: RunOptions) -> list[ServiceSpec]:
@@ -89,6 +91,8 @@ def service_specs(opts: RunOptions) -> list[ServiceSpec]:
         bridge += ["--stats-file", opts.stats_file]
     if opts.backend == "bebop":
         bridge += ["--ip", opts.ip, "--discovery-port", str(opts.discovery_port)]
+    if opts.camera_info:
+        bridge += ["--camera-info", opts.camera_info]
     specs = []
     if opts.record:
         specs.append(ServiceSpec("recorder", "services.recorder",

@@ -35,6 +35,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from helipad.calibrate import Rectifier
+from helipad.camera import BEBOP2, CameraModel
 from helipad.pcmd import HOVER, VelocityLoop
 from schemas import (
     Altitude,
@@ -94,6 +96,10 @@ class BridgeSettings(ServiceSettings):
     ip, discovery_port : str, int
         Address of the Bebop and its ARSDK3 discovery TCP port (bebop backend;
         ``192.168.42.1`` and ``44444``, the drone's own, by default).
+    camera_info : str
+        Camera-info YAML (ROS ``camera_info`` layout, ``helipad calibrate`` writes one)
+        to publish on ``camera/info`` instead of the backend's built-in camera (empty:
+        the built-in one). See ``apply_camera_info``.
     """
 
     backend: str = "sim"
@@ -111,6 +117,7 @@ class BridgeSettings(ServiceSettings):
     stats_file: str = ""
     ip: str = BEBOP_IP
     discovery_port: int = BEBOP_DISCOVERY_PORT
+    camera_info: str = ""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -138,8 +145,8 @@ def latency_summary(samples_ms: list[float]) -> dict[str, float | int | None]:
             "p99": round(float(p99), 3), "n": len(samples_ms)}  # fmt: skip
 
 
-def make_backend(settings: BridgeSettings) -> Backend:
-    """The backend ``settings.backend`` names.
+def make_backend(settings: BridgeSettings, camera: CameraModel | None = None) -> Backend:
+    """The backend ``settings.backend`` names (the simulator renders through ``camera``).
 
     Raises
     ------
@@ -151,7 +158,8 @@ def make_backend(settings: BridgeSettings) -> Backend:
         from services.padfile import load_pad
 
         return SimBackend(load_pad(settings.pad), settings.scenario, settings.seed,
-                          fps=settings.fps, color=settings.color)  # fmt: skip
+                          fps=settings.fps, color=settings.color,
+                          camera=BEBOP2 if camera is None else camera.stream)  # fmt: skip
     try:
         adapter = importlib.import_module("services.bebop_bridge.bebop")
     except ImportError:
@@ -163,11 +171,36 @@ def make_backend(settings: BridgeSettings) -> Backend:
     return backend
 
 
-class Bridge:
-    """The bridge's loop over one node and one backend (tested with the in-memory node)."""
+def apply_camera_info(backend: Backend, camera: CameraModel, name: str) -> Rectifier | None:
+    """Make ``backend`` publish ``camera`` on ``camera/info``; the rectifier its frames need.
 
-    def __init__(self, node: Node, settings: BridgeSettings, backend: Backend) -> None:
+    ``camera/info`` carries the rectified (pinhole) camera, ``camera.stream``. The
+    simulator renders through it directly (its frames are rectified already); a real
+    camera's frames with distortion are rectified by the bridge before publishing.
+    """
+    backend.camera = camera.stream
+    backend.camera_id = name
+    if not camera.distorted or backend.name == "sim":
+        return None
+    return Rectifier(camera)
+
+
+class Bridge:
+    """The bridge's loop over one node and one backend (tested with the in-memory node).
+
+    With a ``camera`` (a camera-info file), frames of another size are dropped (a
+    calibration of another stream must not be used silently; logged once per size)
+    and frames are rectified when ``rectifier`` is given (``apply_camera_info``).
+    """
+
+    def __init__(
+        self, node: Node, settings: BridgeSettings, backend: Backend,
+        camera: CameraModel | None = None, rectifier: Rectifier | None = None,
+    ) -> None:
         self.node, self.settings, self.backend = node, settings, backend
+        self.camera, self.rectifier = camera, rectifier
+        self.frames_wrong_size = 0
+        self._wrong_sizes: set[tuple[int, int]] = set()
         self.gate = SafetyGate(settings.limits())
         self.loop = VelocityLoop()
         self.latency_ms: list[float] = []
@@ -325,10 +358,31 @@ class Bridge:
         for alt in tel.altitudes:
             self._pub_alt.put(Altitude(alt.stamp_ns, alt.seq, alt.z_m, alt.source))
         for frame in tel.frames:
-            self._pub_image.put(CameraImage.from_array(frame.image, frame.stamp_ns, frame.seq))
+            image = self._camera_frame(frame.image)
+            if image is None:
+                continue
+            self._pub_image.put(CameraImage.from_array(image, frame.stamp_ns, frame.seq))
             self.frames_published += 1
         for truth in tel.truth:
             self._pub_truth.put(truth)
+
+    def _camera_frame(self, image: NDArray[np.uint8]) -> NDArray[np.uint8] | None:
+        """The frame as published (rectified if need be); None if the camera info does not
+        fit it."""
+        if self.camera is None:
+            return image
+        h, w = image.shape[:2]
+        cam = self.camera.intrinsics
+        if (w, h) != (cam.width_px, cam.height_px):
+            self.frames_wrong_size += 1
+            if (w, h) not in self._wrong_sizes:
+                self._wrong_sizes.add((w, h))
+                self.node.log.error("frames are %dx%d, the camera info %s says %dx%d: "
+                                    "frames of this size are dropped", w, h,
+                                    self.settings.camera_info, cam.width_px,
+                                    cam.height_px)  # fmt: skip
+            return None
+        return image if self.rectifier is None else self.rectifier(image)
 
     def _state(self, tel: Telemetry) -> VehicleState:
         return VehicleState(self.backend.clock_ns(), tel.flying_state, tel.battery_pct,
@@ -371,6 +425,7 @@ class Bridge:
             "render_ms": {"p50": render[0], "p95": render[1]},
             "frames_published": self.frames_published,
             "frames_skipped": int(getattr(self.backend, "frames_skipped", 0)),
+            "frames_wrong_size": self.frames_wrong_size,
             "commands_accepted": c.accepted,
             "commands_clamped": c.clamped,
             "commands_rejected": c.rejected,
@@ -411,6 +466,22 @@ def _render_ms(backend: Backend) -> tuple[float, float]:
 
 def run(node: Node, settings: BridgeSettings) -> None:
     """The service logic: build the backend and run the bridge until stopped."""
-    Bridge(node, settings, make_backend(settings)).run()
+    if not settings.camera_info:
+        Bridge(node, settings, make_backend(settings)).run()
+        return
+    from services.camerainfo import CameraInfoError, load_camera_info
+    from services.common.runner import ServiceStartError
+
+    try:
+        camera, name = load_camera_info(settings.camera_info)
+    except CameraInfoError as exc:  # one line for the user, no traceback
+        raise ServiceStartError(str(exc)) from None
+    backend = make_backend(settings, camera)
+    rectifier = apply_camera_info(backend, camera, name)
+    node.log.info("camera info %s: %s %dx%d fx %.3f fy %.3f cx %.3f cy %.3f%s",
+                  settings.camera_info, name, camera.stream.width_px, camera.stream.height_px,
+                  camera.stream.fx_px, camera.stream.fy_px, camera.stream.cx_px,
+                  camera.stream.cy_px, ", frames rectified" if rectifier else "")  # fmt: skip
+    Bridge(node, settings, backend, camera, rectifier).run()
 
 

@@ -60,6 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="last stdout line is the JSON summary")
     p.add_argument("--viz", action="store_true",
                    help="serve the viewing channels live to Foxglove (extra 'viz')")
+    p.add_argument("--camera-info", default=None, metavar="FILE",
+                   help="camera-info YAML (helipad calibrate) the bridge publishes and, with "
+                        "the sim backend, renders through")
     p.add_argument("--viz-port", type=int, default=8765,
                    help="WebSocket port of --viz (default 8765; Foxglove: ws://localhost:PORT)")
     p.set_defaults(func=run)
@@ -86,13 +89,24 @@ def run(args: argparse.Namespace) -> int:
             print(f"helipad up: error: --record: no directory {Path(record).parent}",
                   file=sys.stderr)  # fmt: skip
             return 2
+    camera_info = None
+    if args.camera_info:
+        from services.camerainfo import CameraInfoError, load_camera_info
+
+        try:
+            load_camera_info(args.camera_info)
+        except CameraInfoError as exc:
+            print(f"helipad up: error: --camera-info: {exc}", file=sys.stderr)
+            return 2
+        camera_info = str(Path(args.camera_info).resolve())
     with tempfile.TemporaryDirectory(prefix="helipad-up-") as tmp:
         log_dir = Path(args.log_dir) if args.log_dir else Path(tmp)
         opts = RunOptions(vehicle=args.vehicle, backend=args.backend, scenario=args.scenario,
                           seed=args.seed, pad=args.pad, record=record,
                           stats_file=str(Path(tmp) / "bridge-stats.json"), ip=args.ip,
                           discovery_port=args.discovery_port, router_port=router_port,
-                          viz_port=args.viz_port if args.viz else None)  # fmt: skip
+                          viz_port=args.viz_port if args.viz else None,
+                          camera_info=camera_info)  # fmt: skip
         endpoint = f"tcp/{LOOPBACK}:{router_port}"
         print(f"helipad up: router at {endpoint}; operator commands: helipad cmd "
               f"{{hover,resume,land,emergency,status}} --connect {endpoint} "
