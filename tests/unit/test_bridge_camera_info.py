@@ -124,3 +124,24 @@ def test_without_camera_info_the_sim_keeps_the_bebop_camera() -> None:
     backend = make_backend(BridgeSettings())
     assert backend.camera == BEBOP2
     assert isinstance(backend, SimBackend) and backend.pad == get_profile("paper")
+
+
+def test_helipad_up_hands_the_camera_info_file_to_the_bridge_only() -> None:
+    from services.launch import RunOptions, service_specs
+
+    specs = {s.name: s.args for s in service_specs(RunOptions(camera_info="/x/cam.yaml"))}
+    bridge = specs["bebop_bridge"]
+    assert bridge[bridge.index("--camera-info") + 1] == "/x/cam.yaml"
+    others = [args for name, args in specs.items() if name != "bebop_bridge"]
+    assert others and all("--camera-info" not in args for args in others)
+    assert all("--camera-info" not in s.args for s in service_specs(RunOptions()))
+
+
+def test_helipad_up_refuses_a_bad_camera_info_file_before_starting_anything(tmp_path, capsys):
+    from services.cli import main
+
+    bad = tmp_path / "cam.yaml"
+    bad.write_text("image_width: 640\n")
+    assert main(["up", "--camera-info", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "--camera-info" in err and "image_height" in err
