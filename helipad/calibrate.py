@@ -166,6 +166,10 @@ def find_board(image: ArrayLike, board: Board) -> BoardView:
         n = 0 if ids is None else len(ids)
         return BoardView(reason=f"{n} ChArUco corners found, {MIN_CHARUCO_CORNERS} needed")
     ids = ids.ravel()
+    nx = board.pattern_size[0]
+    if len(np.unique(ids % nx)) < 2 or len(np.unique(ids // nx)) < 2:
+        # One row or column of corners: no homography, no view of the plane.
+        return BoardView(reason=f"{len(ids)} ChArUco corners, all on one line")
     return BoardView(board.corners_m()[ids], corners.reshape(-1, 2).astype(np.float64))
 
 

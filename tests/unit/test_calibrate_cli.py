@@ -73,6 +73,11 @@ def test_a_video_of_board_views_is_calibrated_too(folder, tmp_path, capsys) -> N
     assert summary["frames"] == 26 and summary["views_used"] == 12
     assert summary["not_found"] == ["frame 0", "frame 1"]  # empty.png sorts first
     assert load_camera_info(tmp_path / "v.yaml")[1] == "cam0"
+    code, stdout, err = _calibrate(capsys, video, tmp_path / "v2.yaml", "--json", "--every", "2")
+    assert code == 0, err
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert summary["frames"] == 13 and summary["views_used"] == 12
+    assert summary["not_found"] == ["frame 0"] and summary["views"][0] == "frame 2"
 
 
 def test_too_few_views_is_one_line_exit_2_and_no_file(folder, tmp_path, capsys) -> None:

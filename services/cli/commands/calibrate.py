@@ -83,8 +83,12 @@ def frames(source: str, every: int = 1) -> Iterator[tuple[str, Any]]:
             raise SourceError(f"cannot read {source} as a video")
         index = 0
         while ok:
-            if index % every == 0 and image is not None:
+            if image is not None:
                 yield f"frame {index}", cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+            for _ in range(every - 1):  # skipped frames are not decoded in full
+                index += 1
+                if not cap.grab():
+                    return
             ok, image = cap.read()
             index += 1
     finally:
