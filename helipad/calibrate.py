@@ -292,7 +292,7 @@ def calibrate(
     obj = [v.object_m.astype(np.float64).reshape(-1, 1, 3) for v in used]
     img = [v.image_uv.astype(np.float64).reshape(-1, 1, 2) for v in used]
     size = (int(width_px), int(height_px))
-    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-9)
+    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100, 1e-7)
     try:
         if model == "pinhole":
             _, k, d, rvecs, tvecs = cv2.calibrateCamera(

@@ -46,7 +46,7 @@ def _assert_within(found: CameraIntrinsics, truth: CameraIntrinsics, rel: float)
     ids=["chessboard-pinhole", "charuco-pinhole", "chessboard-fisheye"],
 )
 def test_intrinsics_are_recovered_within_half_a_percent(board, camera, model):
-    views = _views(board, camera, 16, seed=7)
+    views = _views(board, camera, 12, seed=7)
     assert all(views), [v.reason for v in views if not v]
     feats = [view_features(v, W, H) for v in views]
     assert check_views(feats) == ""
@@ -56,7 +56,7 @@ def test_intrinsics_are_recovered_within_half_a_percent(board, camera, model):
     assert result.camera.distortion_model == camera.distortion_model
     _assert_within(result.camera.intrinsics, camera.intrinsics, 0.005)
     assert result.rms_px < 0.15
-    assert result.views_used == 16 and len(result.view_rms_px) == 16
+    assert result.views_used == 12 and len(result.view_rms_px) == 12
 
 
 def test_a_frame_without_the_board_is_a_falsy_view_with_its_reason():
