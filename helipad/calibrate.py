@@ -159,8 +159,8 @@ def find_board(image: ArrayLike, board: Board) -> BoardView:
         ok, corners = cv2.findChessboardCorners(gray, board.pattern_size, flags=flags)
         if not ok or corners is None:
             return BoardView(reason="chessboard not found")
-        refined = _refine(gray, np.asarray(corners, np.float32), board.pattern_size)
-        return BoardView(board.corners_m(), refined)
+        uv = np.asarray(corners, np.float32).reshape(-1, 2)
+        return BoardView(board.corners_m(), _refine(gray, uv, _spacing_px(uv)))
     corners, ids, _, _ = _charuco_detector(board).detectBoard(gray)
     if ids is None or len(ids) < MIN_CHARUCO_CORNERS:
         n = 0 if ids is None else len(ids)
@@ -173,14 +173,18 @@ def find_board(image: ArrayLike, board: Board) -> BoardView:
     return BoardView(board.corners_m()[ids], corners.reshape(-1, 2).astype(np.float64))
 
 
-def _refine(gray: NDArray[np.uint8], uv: NDArray[np.float32], pattern: tuple[int, int]
+def _spacing_px(uv: NDArray[np.float32]) -> float:
+    """The smallest distance between two of the corners ``uv``, pixels."""
+    d = np.linalg.norm(uv[:, None, :].astype(np.float64) - uv[None, :, :], axis=2)
+    d[np.diag_indices(len(uv))] = np.inf
+    return float(d.min())
+
+
+def _refine(gray: NDArray[np.uint8], uv: NDArray[np.float32], spacing_px: float
             ) -> NDArray[np.float64]:
     """Sub-pixel corners, the search window under half the nearest-corner spacing (a
     wider window would reach the neighbouring corner and pull towards it)."""
-    grid = uv.reshape(pattern[1], pattern[0], 2).astype(np.float64)
-    spacing = min(np.linalg.norm(np.diff(grid, axis=0), axis=2).min(),
-                  np.linalg.norm(np.diff(grid, axis=1), axis=2).min())  # fmt: skip
-    half = int(np.clip(0.4 * spacing, 2, 11))
+    half = int(np.clip(0.4 * spacing_px, 2, 11))
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
     out = cv2.cornerSubPix(gray, uv.reshape(-1, 1, 2).astype(np.float32).copy(), (half, half),
                            (-1, -1), criteria)  # fmt: skip

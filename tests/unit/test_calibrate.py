@@ -24,8 +24,12 @@ PINHOLE = CameraModel(CameraIntrinsics(W, H, 410.0, 404.0, 243.7, 176.2), "plumb
                       (-0.15, 0.06, 0.0012, -0.0009, 0.0))  # fmt: skip
 FISHEYE = CameraModel(CameraIntrinsics(W, H, 230.0, 228.5, 238.4, 183.9), "equidistant",
                       (0.04, -0.015, 0.008, -0.002))  # fmt: skip
+#: ChArUco corners (OpenCV's refinement) need larger squares than a chessboard's: with
+#: about 30 px squares and 4 px between marker and corner, errors reach 1 %.
+PINHOLE_VGA = CameraModel(CameraIntrinsics(640, 480, 540.0, 535.0, 322.4, 236.9), "plumb_bob",
+                          (-0.15, 0.06, 0.0012, -0.0009, 0.0))  # fmt: skip
 CHESS = Board("chessboard", 8, 6, 0.03)
-CHARUCO = Board("charuco", 7, 5, 0.04, 0.03, "DICT_4X4_50")
+CHARUCO = Board("charuco", 9, 7, 0.03, 0.022, "DICT_4X4_50")
 
 
 def _views(board: Board, camera: CameraModel, n: int, seed: int) -> list[BoardView]:
@@ -42,15 +46,16 @@ def _assert_within(found: CameraIntrinsics, truth: CameraIntrinsics, rel: float)
 
 @pytest.mark.parametrize(
     ("board", "camera", "model"),
-    [(CHESS, PINHOLE, "pinhole"), (CHARUCO, PINHOLE, "pinhole"), (CHESS, FISHEYE, "fisheye")],
+    [(CHESS, PINHOLE, "pinhole"), (CHARUCO, PINHOLE_VGA, "pinhole"), (CHESS, FISHEYE, "fisheye")],
     ids=["chessboard-pinhole", "charuco-pinhole", "chessboard-fisheye"],
 )
 def test_intrinsics_are_recovered_within_half_a_percent(board, camera, model):
     views = _views(board, camera, 12, seed=7)
     assert all(views), [v.reason for v in views if not v]
-    feats = [view_features(v, W, H) for v in views]
+    w, h = camera.intrinsics.width_px, camera.intrinsics.height_px
+    feats = [view_features(v, w, h) for v in views]
     assert check_views(feats) == ""
-    result = calibrate(views, W, H, model)
+    result = calibrate(views, w, h, model)
     assert result, result.reason
     assert result.camera is not None
     assert result.camera.distortion_model == camera.distortion_model
