@@ -30,12 +30,11 @@ import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from helipad.calibrate import Rectifier
 from helipad.camera import BEBOP2, CameraModel
 from helipad.pcmd import HOVER, VelocityLoop
 from schemas import (
@@ -56,6 +55,9 @@ from services.bebop_bridge.backend import Backend, Telemetry
 from services.bebop_bridge.safety import SafetyGate, SafetyLimits
 from services.common.node import Node
 from services.common.settings import ServiceSettings
+
+if TYPE_CHECKING:
+    from helipad.calibrate import Rectifier
 
 SERVICE = "bebop_bridge"
 AIRBORNE = ("hovering", "flying")
@@ -182,6 +184,8 @@ def apply_camera_info(backend: Backend, camera: CameraModel, name: str) -> Recti
     backend.camera_id = name
     if not camera.distorted or backend.name == "sim":
         return None
+    from helipad.calibrate import Rectifier  # OpenCV, only when frames need it
+
     return Rectifier(camera)
 
 
