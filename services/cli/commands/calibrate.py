@@ -133,12 +133,16 @@ def run(args: argparse.Namespace) -> int:
                 skipped["wrong_size"].append(name)
                 continue
             view = cal.find_board(image, board)
-            if not view:
+            try:
+                feat = cal.view_features(view, w, h) if view else None
+            except ValueError:  # degenerate corners: no view of the board's plane
+                feat = None
+            if feat is None:
                 skipped["not_found"].append(name)
                 continue
             views.append(view)
             names.append(name)
-            feats.append(cal.view_features(view, w, h))
+            feats.append(feat)
     except SourceError as exc:
         return _fail(str(exc))
     if size is None:
