@@ -219,7 +219,7 @@ class SearchFrame(Message):
         return self.source_width_px / self.width_px, self.source_height_px / self.height_px
 
 
-ALTITUDE_SOURCES = ("sonar", "baro", "fused", "sim")
+ALTITUDE_SOURCES = ("sonar", "baro", "fused", "sim", "rangefinder", "local_position")
 
 
 @dataclass(frozen=True)
@@ -235,7 +235,7 @@ class Altitude(Message):
 
 
 FLYING_STATES = ("landed", "takingoff", "hovering", "flying", "landing", "emergency", "unknown")
-BACKENDS = ("sim", "bebop")
+BACKENDS = ("sim", "bebop", "mavlink")
 
 
 @dataclass(frozen=True)

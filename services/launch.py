@@ -74,6 +74,11 @@ class RunOptions:
     #: The Bebop's address and discovery port (``--backend bebop`` only).
     ip: str = "192.168.42.1"
     discovery_port: int = 44444
+    #: The MAVLink link, mode, camera and system id (``--backend mavlink`` only).
+    mavlink_connect: str = "udp:127.0.0.1:14540"
+    mavlink_mode: str = "velocity"
+    camera: str = "rtp://127.0.0.1:5600"
+    system_id: int = 0
     #: Loopback port of the router (of the air router when split); None: a free one.
     router_port: int | None = None
     #: WebSocket port of the live view (``services.viz``); None: no live view.
@@ -89,6 +94,9 @@ def service_specs(opts: RunOptions) -> list[ServiceSpec]:
         bridge += ["--stats-file", opts.stats_file]
     if opts.backend == "bebop":
         bridge += ["--ip", opts.ip, "--discovery-port", str(opts.discovery_port)]
+    if opts.backend == "mavlink":
+        bridge += ["--mavlink-connect", opts.mavlink_connect, "--mavlink-mode", opts.mavlink_mode,
+                   "--camera", opts.camera, "--system-id", str(opts.system_id)]
     specs = []
     if opts.record:
         specs.append(ServiceSpec("recorder", "services.recorder",

@@ -47,6 +47,7 @@ from schemas import (
     ResumeCommand,
     SimTruth,
     TakeoffCommand,
+    Track,
     VehicleState,
     VelocityCommand,
 )
@@ -67,6 +68,7 @@ STATUS_PERIOD_S = 1.0
 #: The Bebop 2's own address on its Wi-Fi, and its ARSDK3 discovery (handshake) port.
 BEBOP_IP = "192.168.42.1"
 BEBOP_DISCOVERY_PORT = 44444
+BACKEND_NAMES = ("sim", "bebop", "mavlink")
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,11 @@ class BridgeSettings(ServiceSettings):
     ip, discovery_port : str, int
         Address of the Bebop and its ARSDK3 discovery TCP port (bebop backend;
         ``192.168.42.1`` and ``44444``, the drone's own, by default).
+    mavlink_connect, mavlink_mode, camera, system_id : str, str, str, int
+        The mavlink backend (``services.bebop_bridge.mavlink``): the link (``udp:``,
+        ``udpin:``, ``tcp:`` or a serial device), ``velocity`` or ``target``, the camera
+        source (``rtp://HOST:PORT``, ``/dev/videoN``) and the vehicle's system id (0: the
+        first autopilot heard).
     """
 
     backend: str = "sim"
@@ -111,11 +118,17 @@ class BridgeSettings(ServiceSettings):
     stats_file: str = ""
     ip: str = BEBOP_IP
     discovery_port: int = BEBOP_DISCOVERY_PORT
+    mavlink_connect: str = "udp:127.0.0.1:14540"
+    mavlink_mode: str = "velocity"
+    camera: str = "rtp://127.0.0.1:5600"
+    system_id: int = 0
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.backend not in ("sim", "bebop"):
-            raise ValueError(f"backend: must be sim or bebop, got {self.backend!r}")
+        if self.backend not in BACKEND_NAMES:
+            raise ValueError(f"backend: must be sim, bebop or mavlink, got {self.backend!r}")
+        if self.backend == "mavlink":
+            self.mavlink_options()  # validates the link, mode and camera
         if not self.ip.strip() or any(c.isspace() for c in self.ip):
             raise ValueError(f"ip: must be a host name or address, got {self.ip!r}")
         if not 1 <= self.discovery_port <= 65535:
@@ -123,6 +136,12 @@ class BridgeSettings(ServiceSettings):
         if not 1 <= self.pcmd_hz <= 100:
             raise ValueError(f"pcmd_hz: must be in [1, 100], got {self.pcmd_hz}")
         self.limits()  # validates the safety values
+
+    def mavlink_options(self) -> Any:
+        from services.bebop_bridge.mavlink import MavlinkOptions
+
+        return MavlinkOptions(connect=self.mavlink_connect, mode=self.mavlink_mode,
+                              camera=self.camera, system_id=self.system_id, color=self.color)
 
     def limits(self) -> SafetyLimits:
         return SafetyLimits(self.max_speed_xy_mps, self.max_vz_mps, self.max_yaw_rate_radps,
@@ -152,6 +171,13 @@ def make_backend(settings: BridgeSettings) -> Backend:
 
         return SimBackend(load_pad(settings.pad), settings.scenario, settings.seed,
                           fps=settings.fps, color=settings.color)  # fmt: skip
+    if settings.backend == "mavlink":
+        from services.bebop_bridge.mavlink import MavlinkBackend
+        from services.padfile import load_pad
+
+        mavlink_backend: Backend = MavlinkBackend(settings.mavlink_options(),
+                                                  pad=load_pad(settings.pad))
+        return mavlink_backend
     try:
         adapter = importlib.import_module("services.bebop_bridge.bebop")
     except ImportError:
@@ -190,6 +216,11 @@ class Bridge:
         self._sub_resume = node.subscribe("cmd/resume", ResumeCommand, depth=8)
         self._sub_emergency = node.subscribe("cmd/emergency", EmergencyCommand, depth=8)
         self._ibvs = node.watch_alive("ibvs")
+        # Backends that fly a velocity themselves (mavlink) or feed the tracker's pad to
+        # the autopilot (mavlink target mode) say so with these methods.
+        self._send_velocity = getattr(backend, "send_velocity", None)
+        self._on_track = getattr(backend, "on_track", None)
+        self._sub_track = node.subscribe("track", Track, depth=4) if self._on_track else None
 
     def run(self) -> None:
         """Start the backend, loop until the node stops, stop the backend, write the stats."""
@@ -206,6 +237,9 @@ class Bridge:
                 now = self.node.now_s()
                 if self._commands(now):
                     next_status = now  # acknowledge operator commands at once
+                if self._sub_track is not None and self._on_track is not None:
+                    for track in self._sub_track.drain():
+                        self._on_track(track)
                 telemetry = self.backend.poll()
                 self._publish(telemetry)
                 if now >= next_pcmd - DUE_TOLERANCE_S:
@@ -309,6 +343,9 @@ class Bridge:
         if self.flying_state not in AIRBORNE:
             return
         v = self.gate.command(now_s)
+        if self._send_velocity is not None:  # the autopilot runs its own velocity loop
+            self._send_velocity(v)
+            return
         if v is None:
             self.loop.reset()
             self.backend.send_pcmd(HOVER)

@@ -41,7 +41,17 @@ from typing import Any
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("up", help="run a landing end to end (router + every service)")
-    p.add_argument("--backend", choices=["sim", "bebop"], default="sim")
+    p.add_argument("--backend", choices=["sim", "bebop", "mavlink"], default="sim")
+    p.add_argument("--connect", default="udp:127.0.0.1:14540",
+                   help="mavlink backend: the autopilot link (udp:/udpin:/tcp:HOST:PORT or a "
+                        "serial device; default udp:127.0.0.1:14540)")
+    p.add_argument("--mavlink-mode", choices=["velocity", "target"], default="velocity",
+                   help="mavlink backend: our IBVS flies velocity setpoints, or LANDING_TARGET "
+                        "feeds the autopilot's precision landing (default velocity)")
+    p.add_argument("--camera", default="rtp://127.0.0.1:5600",
+                   help="mavlink backend: camera source, rtp://HOST:PORT or /dev/videoN")
+    p.add_argument("--system-id", type=int, default=0,
+                   help="mavlink backend: the vehicle's system id (default 0: the first heard)")
     p.add_argument("--ip", default="192.168.42.1",
                    help="bebop backend: the drone's address (default 192.168.42.1)")
     p.add_argument("--discovery-port", type=int, default=44444,
@@ -92,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
                           seed=args.seed, pad=args.pad, record=record,
                           stats_file=str(Path(tmp) / "bridge-stats.json"), ip=args.ip,
                           discovery_port=args.discovery_port, router_port=router_port,
+                          mavlink_connect=args.connect, mavlink_mode=args.mavlink_mode,
+                          camera=args.camera, system_id=args.system_id,
                           viz_port=args.viz_port if args.viz else None)  # fmt: skip
         endpoint = f"tcp/{LOOPBACK}:{router_port}"
         print(f"helipad up: router at {endpoint}; operator commands: helipad cmd "

@@ -1,0 +1,102 @@
+"""``python -m services.fake_autopilot``: run a fake PX4 vehicle until SIGINT/SIGTERM."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from services.fake_autopilot.server import FakeAutopilotConfig
+
+log = logging.getLogger("services.fake_autopilot")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The fake's flags (shared by ``helipad fake-autopilot``)."""
+    p.add_argument("--connect", default="udpout:127.0.0.1:14540",
+                   help="its MAVLink endpoint (default udpout:127.0.0.1:14540, where PX4 SITL "
+                        "sends to a companion; udpin:/tcpin:HOST:PORT listen)")
+    p.add_argument("--video-to", default="127.0.0.1:5600",
+                   help="HOST:PORT the H.264/RTP camera stream is sent to ('' for none)")
+    p.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
+    p.add_argument("--takeoff-alt", type=float, default=2.0,
+                   help="take-off altitude, m (PX4's MIS_TAKEOFF_ALT; default 2.0)")
+    p.add_argument("--offboard-loss-action", choices=["hold", "land"], default="hold",
+                   help="failsafe when the OFFBOARD setpoints stop for 0.5 s (default hold)")
+    p.add_argument("--no-rangefinder", action="store_true", help="send no DISTANCE_SENSOR")
+    p.add_argument("--seed", type=int, default=0, help="seeds the ground texture and noise")
+    p.add_argument("--start", type=float, nargs=2, default=(0.3, -0.2), metavar=("X_M", "Y_M"),
+                   help="drone start on the ground, world metres")
+    p.add_argument("--start-yaw", type=float, default=0.2, help="drone start yaw, rad (CCW)")
+    p.add_argument("--pad", type=float, nargs=3, default=(0.0, 0.0, 0.0),
+                   metavar=("X_M", "Y_M", "YAW_RAD"), help="pad pose on the ground")
+    p.add_argument("--test-pattern", action="store_true",
+                   help="stream a cheap test pattern instead of rendering the scene")
+
+
+def config_from_args(args: argparse.Namespace) -> FakeAutopilotConfig:
+    from helipad.geometry import PadPose
+    from services.bebop_bridge.mavproto import parse_connect
+    from services.fake_autopilot.server import FakeAutopilotConfig
+    from services.fake_autopilot.vehicle import AutopilotParams
+    from services.fake_bebop.drone import Scene
+
+    scene = Scene(start_xy_m=(float(args.start[0]), float(args.start[1])),
+                  start_yaw_rad=float(args.start_yaw),
+                  pad=PadPose(float(args.pad[0]), float(args.pad[1]), float(args.pad[2])),
+                  seed=int(args.seed))  # fmt: skip
+    params = AutopilotParams(system_id=args.system_id, takeoff_alt_m=args.takeoff_alt,
+                             offboard_loss_action=args.offboard_loss_action,
+                             rangefinder=not args.no_rangefinder)  # fmt: skip
+    parse_connect(args.connect)
+    return FakeAutopilotConfig(connect=args.connect, video_to=args.video_to,
+                               render=not args.test_pattern, params=params, scene=scene)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serve until SIGINT/SIGTERM; prints one JSON line when ready."""
+    from services.fake_autopilot.server import FakeAutopilot
+
+    try:
+        config = config_from_args(args)
+    except ValueError as exc:
+        print(f"fake-autopilot: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        fake = FakeAutopilot(config)
+    except OSError as exc:
+        print(f"fake-autopilot: cannot open {args.connect}: {exc}", file=sys.stderr)
+        return 1
+    try:
+        print(json.dumps({"connect": args.connect, "video_to": args.video_to,
+                          "system_id": args.system_id}), flush=True)
+        log.info("fake PX4 autopilot on %s", args.connect)
+        while not stop.wait(0.5):
+            pass
+    finally:
+        fake.close()
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m services.fake_autopilot",
+                                     description="A fake PX4 autopilot (MAVLink 2) on loopback.")
+    parser.add_argument("--log-level", default="WARNING")
+    add_arguments(parser)
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
