@@ -85,8 +85,8 @@ class MavlinkOptions:
     system_id: int = 0  # 0: the first autopilot heard
     source_system: int = 1
     source_component: int = mav.MAV_COMP_ID_ONBOARD_COMPUTER
-    setpoint_hz: float = 25.0
-    target_hz: float = 25.0
+    setpoint_hz: float = 30.0
+    target_hz: float = 30.0
     setpoint_max_age_s: float = 0.25
     target_max_age_s: float = 0.25
     stream_warmup_s: float = 0.5
@@ -465,7 +465,12 @@ class MavlinkBackend:
                 self.counters["link_losses"] += 1
                 log.warning("mavlink: no heartbeat for %.1f s: link lost (the autopilot's own "
                             "failsafe flies)", opts.heartbeat_timeout_s)  # fmt: skip
-            sent = self._tick_velocity(now) if opts.mode == "velocity" else self._tick_target(now)
+            try:
+                tick = self._tick_velocity if opts.mode == "velocity" else self._tick_target
+                sent = tick(now)
+            except Exception:  # the stream pauses; the autopilot's failsafe holds meanwhile
+                log.exception("mavlink: stream tick failed")
+                sent = False
             if sent:
                 if last_sent is not None:
                     (self.setpoint_sent_s if opts.mode == "velocity"
@@ -550,8 +555,8 @@ class MavlinkBackend:
                         yaw: float) -> Any:
         corners_uv = track.corners_array()
         cam = self.camera
-        xy = np.column_stack([(corners_uv[:, 0] - cam.cx) / cam.fx,
-                              (corners_uv[:, 1] - cam.cy) / cam.fy])  # fmt: skip
+        xy = np.column_stack([(corners_uv[:, 0] - cam.cx_px) / cam.fx_px,
+                              (corners_uv[:, 1] - cam.cy_px) / cam.fy_px])  # fmt: skip
         fix = mp.target_fix(xy.mean(axis=0), depth_m,
                             camera_forward_m=self.options.camera_forward_m,
                             corners_xy=xy, model_corners_m=self._model_corners)
