@@ -192,6 +192,10 @@ class MavlinkBackend:
         self._mode_asked_s = -math.inf
         self._hold_asked_s = -math.inf
         self._precland_asked = False
+        #: custom_mode asked for by the last DO_SET_MODE (taken as the mode once acknowledged:
+        #: the vehicle's heartbeat, which says it too, comes only once a second).
+        self._mode_pending: int | None = None
+        self._offboard_asked = False
         self._hold_since_ns: int | None = None
         self._was_connected = False
         self._last_frame_ns: int | None = None
@@ -423,6 +427,10 @@ class MavlinkBackend:
                 v.range_m, v.range_s = msg.current_distance / 100.0, now
         elif kind == "COMMAND_ACK":
             self.acks.append((int(msg.command), int(msg.result)))
+            if msg.command == mav.MAV_CMD_DO_SET_MODE and self._mode_pending is not None:
+                if msg.result == mav.MAV_RESULT_ACCEPTED:
+                    v.custom_mode = self._mode_pending
+                self._mode_pending = None
             if msg.result != mav.MAV_RESULT_ACCEPTED:
                 log.warning("mavlink: command %d refused (result %d)", msg.command, msg.result)
 
@@ -511,7 +519,7 @@ class MavlinkBackend:
         if obey and stream_ok and not self._in_offboard() and retry:
             self._mode_asked_s = now
             self._ask_offboard()
-        elif not obey and self._in_offboard():
+        elif not obey and (self._in_offboard() or self._offboard_asked):
             self._ask_hold(now)
         return True
 
@@ -582,6 +590,7 @@ class MavlinkBackend:
 
     def _ask_offboard(self) -> None:
         self.counters["mode_requests"] += 1
+        self._offboard_asked = True
         if self._v.autopilot == PX4:
             self._set_mode(mp.PX4_OFFBOARD.main, mp.PX4_OFFBOARD.sub)
         else:
@@ -591,6 +600,7 @@ class MavlinkBackend:
         if not force and now - self._hold_asked_s < MODE_RETRY_S:
             return
         self._hold_asked_s = now
+        self._offboard_asked = False
         self.counters["holds"] += 1
         if self._v.autopilot == PX4:
             self._set_mode(mp.PX4_HOLD.main, mp.PX4_HOLD.sub)
@@ -598,6 +608,9 @@ class MavlinkBackend:
             self._set_mode(mp.COPTER_MODES["BRAKE"], 0)
 
     def _set_mode(self, main: int, sub: int) -> None:
+        with self._lock:
+            self._mode_pending = (mp.Px4Mode(main, sub).custom_mode if self._v.autopilot == PX4
+                                  else main)  # fmt: skip
         self._command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
     def _command(self, command: int, *params: float) -> None:

@@ -15,7 +15,8 @@ Threads (all stop on ``close()``):
 
 Fault hooks for tests: ``inject(raw)`` writes raw bytes on the link; ``reboot(silent_s)``
 restarts the autopilot's software (silent for ``silent_s``, boot time back to 0, streams
-and mode forgotten); ``mute(True)`` stops all output.
+and mode forgotten); ``mute(True)`` stops all output; ``deafen(True)`` drops all input
+(the companion's stream stops arriving, as when it dies or the cable is cut).
 """
 
 from __future__ import annotations
@@ -96,6 +97,7 @@ class FakeAutopilot:
         self._boot_s = clock()
         self._silent_until = 0.0
         self._muted = False
+        self._deaf = False
         self._video_to = _parse_host_port(cfg.video_to) if cfg.video_to else None
         self._video_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._threads = [threading.Thread(target=self._rx_loop, name="fap-rx", daemon=True),
@@ -143,6 +145,9 @@ class FakeAutopilot:
     def mute(self, muted: bool) -> None:
         self._muted = muted
 
+    def deafen(self, deaf: bool) -> None:
+        self._deaf = deaf
+
     # -- receiving --------------------------------------------------------------------
 
     def _rx_loop(self) -> None:
@@ -164,8 +169,9 @@ class FakeAutopilot:
                 continue
             self.counters["rx"] += 1
             now = self._clock()
-            if now < self._silent_until:
-                continue  # rebooting: nobody listens
+            if now < self._silent_until or self._deaf:
+                self.counters["dropped"] = self.counters.get("dropped", 0) + 1
+                continue  # rebooting (nobody listens) or input cut
             target = getattr(msg, "target_system", None)
             if target is not None and target not in (0, sysid):
                 self.counters["wrong_target"] += 1
