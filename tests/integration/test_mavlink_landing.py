@@ -1,0 +1,50 @@
+"""End to end: ``helipad up --backend mavlink`` lands ``helipad fake-autopilot``, both modes.
+
+Every part a process, as a user runs it: the fake PX4 vehicle sends MAVLink to the
+bridge's port (as PX4 SITL does) and its camera as H.264/RTP to another; ``helipad up``
+takes off, and either our IBVS flies it down through OFFBOARD velocity setpoints
+(``velocity``) or LANDING_TARGET feeds the fake's precision landing (``target``).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from services.common.procs import free_tcp_port
+from tests.integration.conftest import Processes
+
+pytestmark = pytest.mark.integration
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.timeout(180)
+@pytest.mark.parametrize("mode", ["velocity", "target"])
+def test_helipad_up_with_the_mavlink_backend_lands_the_fake_autopilot(
+    mode: str, tmp_path: Path, processes: Processes
+) -> None:
+    mport, vport = free_tcp_port(), free_tcp_port()
+    fake = processes.start("fake-autopilot", [
+        "-m", "services.fake_autopilot", "--connect", f"udpout:127.0.0.1:{mport}",
+        "--video-to", f"127.0.0.1:{vport}", "--log-level", "INFO"])  # fmt: skip
+    up = subprocess.run(
+        [sys.executable, "-m", "services.cli", "up", "--backend", "mavlink", "--mavlink-mode",
+         mode, "--connect", f"udp:127.0.0.1:{mport}", "--camera", f"rtp://127.0.0.1:{vport}",
+         "--json", "--timeout", "80", "--log-dir", str(tmp_path / "logs")],
+        cwd=REPO, capture_output=True, text=True, timeout=160,
+    )  # fmt: skip
+    assert fake.popen.poll() is None, f"the fake autopilot died:\n{fake.log()[-2000:]}"
+    assert up.returncode == 0, f"exit {up.returncode}\n{up.stdout}\n{up.stderr[-3000:]}"
+    summary = json.loads(up.stdout.strip().splitlines()[-1])
+    print(json.dumps({k: summary[k] for k in ("landed", "time_s", "frames", "latency_ms")}))
+    assert summary["landed"] is True
+    assert summary["bridge_status"]["backend"] == "mavlink"
+    assert summary["frames"] > 20  # the camera reached the bridge (its rate depends on the load)
+    bridge_log = (tmp_path / "logs" / "bebop_bridge.log").read_text(encoding="utf-8")
+    assert "vehicle 1 (px4) found" in bridge_log
+    if mode == "target":
+        assert "precision landing asked" in bridge_log

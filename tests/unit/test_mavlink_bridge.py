@@ -1,0 +1,116 @@
+"""The bridge with a velocity-flying backend (the ``mavlink`` one's interface), through
+``FakeNode``: the gate's output reaches ``send_velocity`` (None when it says hover), the
+tracker's tracks reach ``on_track``; and the mavlink settings reject bad input."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from helipad.camera import BEBOP2
+from helipad.pcmd import Pcmd
+from schemas import HoverCommand, ResumeCommand, Track, VelocityCommand
+from schemas.messages import corners_from_array
+from services.bebop_bridge.backend import Telemetry
+from services.bebop_bridge.mavlink import camera_source
+from services.bebop_bridge.service import Bridge, BridgeSettings
+from services.common.testing import FakeNode
+
+
+class RecordingBackend:
+    """Airborne from the start; records what the bridge hands it."""
+
+    name = "mavlink"
+    camera = BEBOP2
+    camera_id = "test"
+
+    def __init__(self, node: FakeNode) -> None:
+        self.node = node
+        self.velocities: list[tuple[float, Any]] = []
+        self.tracks: list[Track] = []
+        self.pcmds: list[Pcmd] = []
+
+    def start(self) -> None: ...
+    def stop(self) -> None: ...
+    def takeoff(self) -> None: ...
+    def land(self) -> None: ...
+    def emergency(self) -> None: ...
+
+    def clock_ns(self) -> int:
+        return round(self.node.now_s() * 1e9)
+
+    def poll(self) -> Telemetry:
+        return Telemetry(flying_state="hovering", connected=True)
+
+    def send_pcmd(self, pcmd: Pcmd) -> None:
+        self.pcmds.append(pcmd)
+
+    def send_velocity(self, v: Any) -> None:
+        self.velocities.append((self.node.now_s(), None if v is None else np.array(v)))
+
+    def on_track(self, track: Track) -> None:
+        self.tracks.append(track)
+
+
+def _track(seq: int) -> Track:
+    uv = np.tile([[400.0, 240.0]], (12, 1)) + np.arange(24, dtype=np.float64).reshape(12, 2)
+    return Track(seq * 33_000_000, seq, "tracking", "", (0.0, 0.0, 1.0, 1.0),
+                 corners_from_array(uv), 0)  # fmt: skip
+
+
+def test_the_gate_output_goes_to_send_velocity_and_a_hover_is_none() -> None:
+    node = FakeNode("bebop_bridge")
+    node.set_alive("ibvs", True)
+    t = 0.0
+    for i in range(30):  # 1 s of commands at 30 Hz, vx 3 m/s: clamped to 1
+        node.feed("cmd/velocity", VelocityCommand(round(t * 1e9), i, 3.0, 0.0, 0.1, 0.2))
+        node.feed("track", _track(i))
+        node.advance(1 / 30)
+        t += 1 / 30
+    node.feed("cmd/hover", HoverCommand(round(t * 1e9), "operator"))
+    hover_at = t
+    for i in range(30, 45):
+        node.feed("cmd/velocity", VelocityCommand(round(t * 1e9), i, 0.5, 0.0, 0.0, 0.0))
+        node.advance(1 / 30)
+        t += 1 / 30
+    node.feed("cmd/resume", ResumeCommand(round(t * 1e9), "operator"))
+    node.advance(0.2)
+    backend = RecordingBackend(node)
+    Bridge(node, BridgeSettings(backend="sim"), backend).run()
+
+    assert not backend.pcmds  # never a PCMD: the autopilot flies the velocity itself
+    flown = [v for s, v in backend.velocities if 0.1 < s < hover_at and v is not None]
+    assert len(flown) >= 15
+    assert all(v[0] == pytest.approx(1.0) and v[3] == pytest.approx(0.2) for v in flown)
+    after = [v for s, v in backend.velocities if s > hover_at + 0.06]
+    assert after and all(v is None for v in after)  # held, then no command since the resume
+    assert [tr.seq for tr in backend.tracks] == list(range(30))
+
+
+@pytest.mark.parametrize(("field", "value", "match"), [
+    ("mavlink_connect", "udp:nowhere", "connect"),
+    ("mavlink_connect", "http://x:1", "connect"),
+    ("mavlink_mode", "position", "mavlink_mode"),
+    ("camera", "ftp://x", "camera"),
+    ("system_id", 300, "system_id"),
+])  # fmt: skip
+def test_bad_mavlink_settings_are_one_line_errors(field: str, value: Any, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        BridgeSettings(backend="mavlink", **{field: value})
+
+
+def test_camera_sources_are_parsed() -> None:
+    assert camera_source("rtp://127.0.0.1:5600") == ("rtp", ("127.0.0.1", 5600))
+    assert camera_source("udp://@:5600") == ("rtp", ("0.0.0.0", 5600))
+    assert camera_source("/dev/video2") == ("v4l2", "/dev/video2")
+    assert camera_source("sim") == ("sim", None)
+
+
+def test_fake_autopilot_command_refuses_a_bad_link_in_one_line(capsys) -> None:
+    from services.fake_autopilot.__main__ import main
+
+    assert main(["--connect", "serial-ish"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "connect" in err[0]
