@@ -573,10 +573,13 @@ class MavlinkBackend:
         if self._v.autopilot == PX4:
             pos = ned + mp.body_to_ned(fix.body_frd_m, yaw)
             frame, xyz = mav.MAV_FRAME_LOCAL_NED, pos
+            distance = fix.distance_m
         else:
+            # ArduPilot divides x, y, z by distance for its line-of-sight unit vector.
             frame, xyz = mav.MAV_FRAME_BODY_FRD, fix.body_frd_m
+            distance = float(np.linalg.norm(xyz))
         return mav.MAVLink_landing_target_message(
-            t_us, 0, frame, fix.angle_x_rad, fix.angle_y_rad, fix.distance_m, 0.0, 0.0,
+            t_us, 0, frame, fix.angle_x_rad, fix.angle_y_rad, distance, 0.0, 0.0,
             float(xyz[0]), float(xyz[1]), float(xyz[2]), q, mav.LANDING_TARGET_TYPE_VISION_FIDUCIAL,
             1)
 
