@@ -39,7 +39,7 @@ SYS_STATUS (battery).
 
 Camera (``--camera``): ``rtp://HOST:PORT`` / ``udp://HOST:PORT`` (H.264 over RTP, received
 with ``services.bebop_bridge.video.VideoReceiver``), a V4L2 device (``/dev/video0``), or
-``sim`` (the simulator's renderer at the telemetry pose, the pad at the local origin).
+``sim`` (``SimCamera``: the simulator's renderer at the telemetry pose, the pad at home).
 """
 
 from __future__ import annotations
@@ -67,6 +67,8 @@ from services.bebop_bridge.mavproto import mav
 log = logging.getLogger(__name__)
 
 MODES = ("velocity", "target")
+#: Frame period of the ``sim`` camera (the Bebop 2's 30 fps).
+SIM_FRAME_PERIOD_S = 1.0 / 30.0
 PX4, ARDUPILOT = "px4", "ardupilot"
 #: Frames kept between two polls; older ones are dropped (``frames_skipped``).
 FRAME_QUEUE = 4
@@ -178,6 +180,8 @@ class MavlinkBackend:
         self._link: Any = None
         self._video: Any = None
         self._v4l2: Any = None
+        self._sim_camera: SimCamera | None = None
+        self._next_sim_frame_s = 0.0
         self._v = _Vehicle()
         self._frames: collections.deque[Frame] = collections.deque()
         self._frame_seq = 0
@@ -276,6 +280,9 @@ class MavlinkBackend:
                 out.speed_body_mps = np.array([b[0], -b[1]])
         if alt is not None:
             out.altitudes.append(alt)
+        if self._sim_camera is not None and now >= self._next_sim_frame_s:
+            self._next_sim_frame_s = max(self._next_sim_frame_s + SIM_FRAME_PERIOD_S, now)
+            frames += self._render_sim()
         for f in frames:
             if self._hold_since_ns is not None and f.stamp_ns > self._hold_since_ns:
                 log.info("mavlink: first frame since the link came back; setpoints pass again")
@@ -695,8 +702,19 @@ class MavlinkBackend:
                 raise OSError(f"cannot open V4L2 device {where}")
             self._v4l2 = cap
         else:
-            raise ValueError("camera 'sim' is not built into the mavlink backend yet; use the "
-                             "fake autopilot's RTP stream (rtp://127.0.0.1:5600)")
+            self._sim_camera = SimCamera(self.pad, self.camera, color=self.options.color)
+
+    def _render_sim(self) -> list[Frame]:
+        """The simulator's camera at the vehicle's telemetry pose (none before a pose)."""
+        with self._lock:
+            ned, yaw = self._v.ned, self._v.yaw_ned
+        if self._sim_camera is None or ned is None or yaw is None:
+            return []
+        height = max(0.0, -float(ned[2])) + self.options.camera_height_landed_m
+        image = self._sim_camera.render(float(ned[0]), float(ned[1]), height, yaw)
+        frame = Frame(self._frame_seq, self.clock_ns(), image)  # stamped once rendered
+        self._frame_seq += 1
+        return [frame]
 
     def _on_video(self, vf: Any) -> None:
         self._push_frame(vf.first_arrival_ns, vf.image)
@@ -725,3 +743,32 @@ class MavlinkBackend:
             if image.ndim == 3 and not self.options.color:
                 image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
             self._push_frame(stamp, image)
+
+
+class SimCamera:
+    """``--camera sim``: the simulator's renderer at a pose in the vehicle's local NED frame.
+
+    The pad lies at the local origin (home: where the vehicle armed); the renderer's
+    world is x north, y west, z up, so a NED pose (n, e, yaw) is (n, -e, -yaw) there.
+    """
+
+    def __init__(self, pad: PadSpec, camera: CameraIntrinsics, *, color: bool = False,
+                 seed: int = 0) -> None:  # fmt: skip
+        from helipad.render import RenderConditions, make_background
+
+        self.pad, self.camera, self.color = pad, camera, color
+        self._rng = np.random.default_rng(seed)
+        self._conditions = RenderConditions.clean()
+        self._background = make_background(
+            camera, np.random.default_rng(seed + 1),
+            keep_clear=((0.0, 0.0, 1.5 * pad.ring_outer_radius_m),))
+
+    def render(self, north_m: float, east_m: float, height_m: float,
+               yaw_ned_rad: float) -> NDArray[np.uint8]:  # fmt: skip
+        from helipad.geometry import CameraPose, PadPose
+        from helipad.render import render_view
+
+        pose = CameraPose(north_m, -east_m, max(height_m, 0.02), -yaw_ned_rad)
+        return render_view(self.pad, self.camera, pose, PadPose(0.0, 0.0, 0.0), self._rng,
+                           self._conditions, background=self._background,
+                           color=self.color).image  # fmt: skip

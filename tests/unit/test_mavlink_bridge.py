@@ -114,3 +114,52 @@ def test_fake_autopilot_command_refuses_a_bad_link_in_one_line(capsys) -> None:
     assert main(["--connect", "serial-ish"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "connect" in err[0]
+
+
+def _centred_track(dx_px: float, dy_px: float) -> Track:
+    from helipad.pad import PAPER
+
+    cam = BEBOP2
+    model = PAPER.corners_m()  # the pad's 12 corners, metres, seen from 2 m straight above
+    uv = np.column_stack([cam.cx_px + dx_px + model[:, 0] * cam.fx_px / 2.0,
+                          cam.cy_px + dy_px + model[:, 1] * cam.fy_px / 2.0])  # fmt: skip
+    return Track(0, 0, "tracking", "", (0.0, 0.0, 1.0, 1.0), corners_from_array(uv), 0)
+
+
+@pytest.mark.parametrize("autopilot", ["px4", "ardupilot"])
+def test_landing_target_puts_the_pad_where_each_autopilot_wants_it(autopilot: str) -> None:
+    from services.bebop_bridge.mavlink import MavlinkBackend, MavlinkOptions
+    from services.bebop_bridge.mavproto import mav
+
+    backend = MavlinkBackend(MavlinkOptions(mode="target"))
+    backend._v.autopilot = autopilot
+    # The pad 0.2 * fx px right of the image centre, seen from 2 m: 0.4 m to the right.
+    track = _centred_track(0.2 * BEBOP2.fx_px, 0.0)
+    ned = np.array([1.0, 2.0, -2.0])
+    msg = backend._landing_target(track, 2.0, ned, yaw=np.pi / 2)  # heading east
+    assert msg.position_valid == 1
+    assert msg.angle_x == pytest.approx(np.arctan(0.2), abs=1e-3)
+    if autopilot == "px4":
+        assert msg.frame == mav.MAV_FRAME_LOCAL_NED
+        # Right of an east-heading vehicle is south: 0.4 m less north.
+        assert (msg.x, msg.y, msg.z) == pytest.approx((0.6, 2.0, 0.0), abs=1e-3)
+    else:
+        assert msg.frame == mav.MAV_FRAME_BODY_FRD
+        assert (msg.x, msg.y, msg.z) == pytest.approx((0.0, 0.4, 2.0), abs=1e-3)
+        assert msg.distance == pytest.approx(np.hypot(0.4, 2.0), abs=1e-3)
+
+
+def test_the_sim_camera_renders_the_pad_below_the_vehicle() -> None:
+    from helipad.detect import detect
+    from helipad.pad import PAPER
+    from services.bebop_bridge.mavlink import SimCamera
+
+    cam = SimCamera(PAPER, BEBOP2)
+    above = cam.render(0.3, -0.2, 2.0, 0.4)  # 0.3 m north, 0.2 m west of the pad
+    assert above.shape == (480, 856) and above.dtype == np.uint8
+    det = detect(above, PAPER)
+    assert det, "the pad is not found in the sim camera's frame"
+    centre = np.asarray(det.corners_uv, dtype=np.float64).mean(axis=0)
+    # North of the pad the pad is behind the nose, i.e. down the image (camera top = nose).
+    assert centre[1] > BEBOP2.cy_px + 30
+    assert not detect(cam.render(8.0, 8.0, 2.0, 0.0), PAPER)
