@@ -36,6 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start-yaw", type=float, default=0.2, help="drone start yaw, rad (CCW)")
     p.add_argument("--pad", type=float, nargs=3, default=(0.0, 0.0, 0.0),
                    metavar=("X_M", "Y_M", "YAW_RAD"), help="pad pose on the ground")
+    p.add_argument("--stats-file", default="",
+                   help="at exit, write the counters and the intervals between the setpoints "
+                        "and LANDING_TARGETs received (median, p95) here as JSON")
     p.add_argument("--test-pattern", action="store_true",
                    help="stream a cheap test pattern instead of rendering the scene")
 
@@ -84,7 +87,33 @@ def run(args: argparse.Namespace) -> int:
             pass
     finally:
         fake.close()
+        if args.stats_file:
+            _write_stats(fake, args.stats_file)
     return 0
+
+
+def _write_stats(fake: object, path: str) -> None:
+    import numpy as np
+
+    def gaps(times: list[float]) -> dict[str, float | int | None]:
+        d = np.diff(np.asarray(times, dtype=np.float64)) * 1e3
+        d = d[d < 1000.0]  # a pause between two streams is not an interval of either
+        if d.size == 0:
+            return {"n": 0, "median_ms": None, "p95_ms": None, "covered_s": 0.0}
+        return {"n": int(d.size), "median_ms": round(float(np.median(d)), 2),
+                "p95_ms": round(float(np.percentile(d, 95)), 2),
+                "covered_s": round(float(d.sum()) / 1e3, 1)}
+
+    stats = {"counters": dict(fake.counters),  # type: ignore[attr-defined]
+             "setpoint_intervals": gaps(fake.setpoint_times),  # type: ignore[attr-defined]
+             "landing_target_intervals": gaps(fake.target_times),  # type: ignore[attr-defined]
+             "modes": [m for _, m in fake.vehicle.events.modes],  # type: ignore[attr-defined]
+             "failsafes": [r for _, r in fake.vehicle.events.failsafes]}  # type: ignore[attr-defined]
+    try:
+        with open(path, "w", encoding="utf-8") as f:
+            json.dump(stats, f)
+    except OSError as exc:
+        print(f"fake-autopilot: cannot write --stats-file {path}: {exc}", file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
