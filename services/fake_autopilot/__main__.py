@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
 def _write_stats(fake: object, path: str) -> None:
     import numpy as np
 
-    def gaps(times: list[float]) -> dict[str, float | int | None]:
+    def gaps(times: object) -> dict[str, float | int | None]:
         d = np.diff(np.asarray(times, dtype=np.float64)) * 1e3
         d = d[d < 1000.0]  # a pause between two streams is not an interval of either
         if d.size == 0:

@@ -21,6 +21,7 @@ and mode forgotten); ``mute(True)`` stops all output; ``deafen(True)`` drops all
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import math
@@ -92,8 +93,8 @@ class FakeAutopilot:
                                          "targets_ignored": 0, "video_frames": 0,
                                          "reboots": 0}  # fmt: skip
         self.acks: list[tuple[int, int]] = []  # (command, result), in order
-        self.setpoint_times: list[float] = []
-        self.target_times: list[float] = []
+        self.setpoint_times: collections.deque[float] = collections.deque(maxlen=200_000)
+        self.target_times: collections.deque[float] = collections.deque(maxlen=200_000)
         self._boot_s = clock()
         self._silent_until = 0.0
         self._muted = False
