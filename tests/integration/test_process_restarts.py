@@ -40,22 +40,26 @@ def test_a_killed_tracker_and_ibvs_are_restarted_and_the_landing_completes(tmp_p
         supervisor = Supervisor(stack)
         watches = {name: node.watch_alive(name) for name in ("tracker", "ibvs")}
         plan = ["tracker", "ibvs"]
-        state = {"tracking": 0, "killed": None, "killed_at": 0.0}
+        state = {"tracking": 0, "killed": None, "killed_at": 0.0, "gone": False}
         back_s: dict[str, float] = {}
         hover_seen: dict[str, bool] = {}
         observer.take_off(stack)
 
         def fault(obs: Observer) -> None:
-            supervisor.tick(obs)
+            inject(obs)
+            supervisor.tick(obs)  # after the kill, as a real crash is seen: by the next check
+
+        def inject(obs: Observer) -> None:
             killed = state["killed"]
             if killed is not None:
                 status = obs.last_status
                 if status is not None and status.safety_state.startswith("hover"):
                     hover_seen[killed] = True
-                if watches[killed].alive and stack.find(killed).popen.poll() is None \
-                        and killed in {r.service for r in supervisor.restarts}:  # fmt: skip
+                if not watches[killed].alive:
+                    state["gone"] = True  # its token is gone: the next one is the new process
+                elif state["gone"]:
                     back_s[killed] = time.monotonic() - state["killed_at"]
-                    state.update(killed=None, tracking=0)
+                    state.update(killed=None, tracking=0, gone=False)
                 return
             if obs.last_track is not None and obs.last_track.status == "tracking":
                 state["tracking"] += 1
@@ -91,13 +95,13 @@ def test_a_crash_loop_lands_the_drone_in_place_and_says_why(tmp_path: Path):
         kills = [0]
 
         def keep_killing_the_detector(obs: Observer) -> None:
-            supervisor.tick(obs)
             if supervisor.crash_loop is None and kills[0] < 3:
                 detector = stack.find("detector").popen
                 if detector.poll() is None:
                     detector.send_signal(signal.SIGKILL)
                     detector.wait(5)
                     kills[0] += 1
+            supervisor.tick(obs)
 
         touched_down = observer.until_landed(stack, 60, on_tick=keep_killing_the_detector)
         tracked = observer.last_track is not None and observer.last_track.status == "tracking"
