@@ -1,7 +1,10 @@
 """``helipad bench e2e``: frame -> command latency, tracker drops and CPU, across processes.
 
 Runs the whole system twice, each for ``--seconds`` of flight after take-off: on one
-router, then split across an air and a ground router on loopback. Latency is the
+router, then split across an air and a ground router on loopback; with ``--split``,
+split twice: over the mutual-TLS link, then over plain TCP (``--insecure``), each also
+timing round trips across the link itself before take-off (the frame -> command loop
+stays on board, so the link's cost shows mostly there). Latency is the
 bridge's own measurement (frame capture stamp -> velocity command received by the
 bridge, one clock); drops are frames the tracker never processed (gaps in its ``track``
 seqs); CPU is each service process's user+system time over the window, in percent of
@@ -22,11 +25,59 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("e2e", help="end-to-end latency, drops and CPU per service (sim)")
     p.add_argument("--seconds", type=float, default=15.0, help="flight time measured per run")
     p.add_argument("--seed", type=int, default=0, help="sim trial seed")
+    p.add_argument("--split", action="store_true",
+                   help="split only, over mutual TLS and over plain TCP (--insecure) in the "
+                        "same run, plus the link's own round trip (64 B and 20 kB)")
+    p.add_argument("--pings", type=int, default=200, help="--split: link round trips per size")
     p.add_argument("--json", action="store_true", help="also print a last line of JSON")
     p.set_defaults(func=run)
 
 
-def _measure(split_run: bool, seconds: float, seed: int, tmp: Path) -> dict[str, Any]:
+def _link_round_trips(air: str, ground: str, vehicle: str, size: int, count: int) -> list[float]:
+    """Round trips across the link: air puts ``altitude``, a ground node answers on
+    ``detection`` (the keys each side may send), timed in ms. Raw bytes of ``size``."""
+    import threading
+
+    import zenoh
+
+    from services.common.zenoh_config import build_config
+
+    def session(endpoint: str) -> zenoh.Session:
+        return zenoh.open(build_config(mode="client", connect=[endpoint],
+                                       multicast_scouting=False, env={}))  # fmt: skip
+
+    ask, answer = f"helipad/{vehicle}/altitude", f"helipad/{vehicle}/detection"
+    back = threading.Event()
+    air_s, ground_s = session(air), session(ground)
+    try:
+        reply = ground_s.declare_publisher(answer)
+        echo = ground_s.declare_subscriber(ask, lambda sample: reply.put(sample.payload))
+        got = air_s.declare_subscriber(answer, lambda sample: back.set())
+        pub = air_s.declare_publisher(ask)
+        payload = bytes(size)
+        deadline = time.monotonic() + 10.0
+        while not back.is_set() and time.monotonic() < deadline:  # routes known both ways
+            pub.put(payload)
+            back.wait(0.1)
+        if not back.is_set():
+            raise RuntimeError("no round trip across the link within 10 s")
+        out = []
+        for _ in range(count):
+            back.clear()
+            t0 = time.perf_counter()
+            pub.put(payload)
+            if back.wait(2.0):
+                out.append(1000.0 * (time.perf_counter() - t0))
+        for declared in (got, echo, pub, reply):
+            declared.undeclare()
+        return out
+    finally:
+        air_s.close()
+        ground_s.close()
+
+
+def _measure(split_run: bool, seconds: float, seed: int, tmp: Path, *,
+             insecure: bool = False, pings: int = 0) -> dict[str, Any]:  # fmt: skip
     import psutil
 
     from services.launch import (
@@ -39,15 +90,23 @@ def _measure(split_run: bool, seconds: float, seed: int, tmp: Path) -> dict[str,
         wait_alive,
     )
 
-    name = "split" if split_run else "one"
-    opts = RunOptions(seed=seed, stats_file=str(tmp / f"{name}-stats.json"), log_level="WARNING")
+    name = ("split-tcp" if insecure else "split") if split_run else "one"
+    opts = RunOptions(seed=seed, stats_file=str(tmp / f"{name}-stats.json"), log_level="WARNING",
+                      insecure=insecure)  # fmt: skip
     logs = tmp / f"{name}-logs"
     ctx = split(opts, logs) if split_run else one_machine(opts, logs)
     with ctx as started:
         stack, endpoint = started[0], started[1]
+        link_ms: dict[str, Any] = {}
         with client_node(endpoint, "bench", opts.vehicle) as node:
             observer = Observer(node)
             wait_alive(node, SERVICES, stack)
+            if split_run and pings > 0:  # on the ground, before take-off
+                from services.benchutil import percentiles
+
+                for size in (64, 20_000):
+                    trips = _link_round_trips(endpoint, started[2], "linkbench", size, pings)
+                    link_ms[str(size)] = {**percentiles(trips, (50, 95, 99)), "n": len(trips)}
             observer.take_off(stack)
             procs = {p.name: psutil.Process(p.popen.pid) for p in stack.services}
             cpu0 = {n: sum(p.cpu_times()[:2]) for n, p in procs.items()}
@@ -61,7 +120,7 @@ def _measure(split_run: bool, seconds: float, seed: int, tmp: Path) -> dict[str,
     lat = stats["latency_ms"]
     return {"latency_ms": {k: lat[k] for k in ("p50", "p95", "p99")}, "n": lat["n"],
             "dropped": dropped, "cpu_pct": cpu, "window_s": round(wall, 1),
-            "frames": stats["frames_published"]}  # fmt: skip
+            "frames": stats["frames_published"], "link_rtt_ms": link_ms}  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,6 +129,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.seconds > 0:
         print("helipad bench e2e: --seconds must be positive")
         return 2
+    if args.split:
+        return _run_split(args, machine_line())
     with tempfile.TemporaryDirectory(prefix="helipad-e2e-") as tmp:
         one = _measure(False, args.seconds, args.seed, Path(tmp))
         two = _measure(True, args.seconds, args.seed, Path(tmp))
@@ -85,4 +146,31 @@ def run(args: argparse.Namespace) -> int:
                           "split_latency_ms": two["latency_ms"], "dropped": one["dropped"],
                           "split_dropped": two["dropped"], "cpu_pct": one["cpu_pct"],
                           "split_cpu_pct": two["cpu_pct"]}))  # fmt: skip
+    return 0
+
+
+def _run_split(args: argparse.Namespace, machine: str) -> int:
+    """Split over mutual TLS, then over plain TCP, in the same run; the difference."""
+    if args.pings < 1:
+        print("helipad bench e2e: --pings must be >= 1")
+        return 2
+    with tempfile.TemporaryDirectory(prefix="helipad-e2e-") as tmp:
+        tls = _measure(True, args.seconds, args.seed, Path(tmp), pings=args.pings)
+        tcp = _measure(True, args.seconds, args.seed, Path(tmp), insecure=True, pings=args.pings)
+    print(f"machine: {machine}")
+    for label, r in (("split, mutual TLS link", tls), ("split, plain TCP link", tcp)):
+        lat = r["latency_ms"]
+        print(f"{label}: latency frame->command p50 {lat['p50']} ms  p95 {lat['p95']} ms  "
+              f"p99 {lat['p99']} ms  ({r['n']} commands, {r['window_s']} s, {r['frames']} frames, "
+              f"{r['dropped']} dropped)")
+        for size, rt in r["link_rtt_ms"].items():
+            print(f"  link round trip {size} B: p50 {rt['p50']:.3f} ms  p95 {rt['p95']:.3f} ms  "
+                  f"p99 {rt['p99']:.3f} ms  (n {rt['n']})")
+    d50 = round(tls["latency_ms"]["p50"] - tcp["latency_ms"]["p50"], 3)
+    rtt = {size: tls["link_rtt_ms"][size]["p50"] - tcp["link_rtt_ms"][size]["p50"]
+           for size in tls["link_rtt_ms"]}  # fmt: skip
+    print(f"TLS - TCP at p50: frame->command {d50} ms; link round trip "
+          + ", ".join(f"{size} B {d:.3f} ms" for size, d in rtt.items()))
+    if args.json:
+        print(json.dumps({"seconds": args.seconds, "tls": tls, "tcp": tcp}))
     return 0

@@ -11,6 +11,8 @@ runs through a relay in test code that scans every byte for keys and schema name
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -35,6 +37,8 @@ from services.launch import AIR_SERVICES, Observer, RunOptions, client_node, spl
 from tests.integration.linkrelay import LinkRelay, find_in_clear
 
 pytestmark = pytest.mark.integration
+
+REPO = Path(__file__).resolve().parents[2]
 
 MARK_SEQ = 777_000_777  # the attacker's velocity commands carry it
 REASON = "attack"
@@ -122,6 +126,13 @@ def test_link_attacks_are_refused_and_the_landing_completes(tmp_path: Path) -> N
             observer = Observer(node)
             wait_alive(node, (*AIR_SERVICES, "detector"), stack)
             observer.take_off(stack)
+            # helipad cmd over the link: an operator reads the status; a viewer's hover is
+            # dropped (never acknowledged), so the landing goes on.
+            cli = {who: subprocess.Popen(
+                [sys.executable, "-m", "services.cli", "cmd", action, "--timeout", "4",
+                 "--connect", link, *role_tls(run_certs, who).argv()],
+                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=REPO)
+                for who, action in (("operator", "status"), ("viewer", "hover"))}  # fmt: skip
             last = [0.0]
 
             def keep_attacking(obs: Observer) -> None:
@@ -136,6 +147,7 @@ def test_link_attacks_are_refused_and_the_landing_completes(tmp_path: Path) -> N
             stolen = {a.role: {k: s.counters.received for k, s in a.secret.items()}
                       for a in attackers}  # fmt: skip
             control = {a.role: len(a.control.drain()) for a in attackers}
+            cli_out = {who: (p.wait(30), p.communicate()[0].decode()) for who, p in cli.items()}
         ground_log = stack.find("ground-router").log()
         air_log = stack.find("air-router").log()
     assert refused == dict.fromkeys(refused, True), refused
@@ -145,6 +157,8 @@ def test_link_attacks_are_refused_and_the_landing_completes(tmp_path: Path) -> N
     assert stolen == {"viewer": dict.fromkeys(SECRET_KEYS, 0),
                       "ground": dict.fromkeys(SECRET_KEYS, 0)}, stolen  # fmt: skip
     assert all(n > 0 for n in control.values()), f"the attackers' sessions were dead: {control}"
+    assert cli_out["operator"][0] == 0 and '"safety_state"' in cli_out["operator"][1], cli_out
+    assert cli_out["viewer"][0] == 1 and '"acknowledged": false' in cli_out["viewer"][1], cli_out
     # Each refusal is in a router's log.
     assert "peer sent no certificates" in ground_log or "NoCertificatesPresented" in ground_log \
         or "CertificateRequired" in ground_log, "no-certificate refusal not logged"  # fmt: skip
