@@ -1,14 +1,16 @@
 """A TCP relay for the air/ground link, in test code: it sees every byte, and can add faults.
 
 The air router connects to the relay, the relay to the ground router. Each direction is
-pumped by its own thread, which keeps what it saw (up to a cap, for scanning) and
-applies the faults set on the relay at the time: a fixed delay plus jitter per chunk,
-a bandwidth cap, a stall (nothing forwarded until it ends), and a reset (every
+read by one thread, which keeps what it saw (up to a cap, for scanning) and puts each
+chunk on a delay line, and written by another, which applies the faults set on the
+relay at the time: a delay plus jitter per chunk (never reordering the stream), a
+bandwidth cap, a stall (nothing forwarded until it ends), and a reset (every
 connection closed with RST). The kernel here has no netem; this is the stand-in.
 """
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import random
 import socket
@@ -114,30 +116,60 @@ class LinkRelay:
                 t.start()
 
     def _pump(self, src: socket.socket, dst: socket.socket, seen: Seen) -> None:
+        """Read ``src`` into a delay line; a writer thread sends each chunk when it is due."""
+        line: collections.deque[tuple[float, bytes]] = collections.deque()
+        ready = threading.Condition()
+        done = threading.Event()
+        writer = threading.Thread(target=self._write, args=(dst, line, ready, done), daemon=True)
+        writer.start()
         try:
             while not self._stop.is_set():
                 chunk = src.recv(CHUNK)
                 if not chunk:
                     break
                 seen.add(chunk)
-                self._hold(len(chunk))
-                dst.sendall(chunk)
+                f = self.faults
+                due = time.monotonic() + f.delay_s + (
+                    self._rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0)
+                with ready:
+                    # Jitter never reorders a TCP stream: a chunk is due no earlier than the last.
+                    line.append((max(due, line[-1][0]) if line else due, chunk))
+                    ready.notify()
         except OSError:
             pass
         finally:
+            done.set()
+            with ready:
+                ready.notify()
+            writer.join(timeout=5)
             for s in (src, dst):
                 with contextlib.suppress(OSError):
                     s.shutdown(socket.SHUT_RDWR)
 
-    def _hold(self, n_bytes: int) -> None:
-        f = self.faults
-        wait = f.delay_s + (self._rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0)
-        if f.rate_bps > 0:
-            wait += 8.0 * n_bytes / f.rate_bps
-        while (stall := f.stall_until - time.monotonic()) > 0 and not self._stop.is_set():
-            time.sleep(min(stall, 0.05))
-        if wait > 0:
-            time.sleep(wait)
+    def _write(self, dst: socket.socket, line: collections.deque[tuple[float, bytes]],
+               ready: threading.Condition, done: threading.Event) -> None:  # fmt: skip
+        next_free = 0.0  # the bandwidth cap: when the last chunk has "left the wire"
+        try:
+            while not self._stop.is_set():
+                with ready:
+                    while not line and not done.is_set():
+                        ready.wait(0.05)
+                    if not line:
+                        return
+                    due, chunk = line[0]
+                f = self.faults
+                now = time.monotonic()
+                wait = max(due, f.stall_until, next_free) - now
+                if wait > 0:
+                    time.sleep(min(wait, 0.02))
+                    continue
+                with ready:
+                    line.popleft()
+                dst.sendall(chunk)
+                if f.rate_bps > 0:
+                    next_free = max(now, next_free) + 8.0 * len(chunk) / f.rate_bps
+        except OSError:
+            pass
 
 
 def find_in_clear(data: bytes, needles: tuple[bytes, ...]) -> dict[bytes, int]:
