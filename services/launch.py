@@ -7,8 +7,11 @@ router, SIGTERM-then-SIGKILL) is ``services.common.procs``.
 
 One machine: one router, every service its client on loopback (scouting off). Split:
 an air router (bridge, tracker, ibvs) and a ground router (detector, recorder) joined by
-one link endpoint; ``config/air-router.json5`` and ``config/ground-router.json5`` hold
-the access-control and downsampling rules that keep raw frames on board.
+one link endpoint in mutual TLS (a throw-away CA per run unless given certificates);
+``config/air-router.json5`` and ``config/ground-router.json5`` hold the default-deny
+access control by certificate role and the downsampling rules that keep raw frames on
+board. ``fly`` supervises the services: a crashed tracker, ibvs or detector is restarted
+at once, a crash loop lands the drone in place (``Supervisor``).
 """
 
 from __future__ import annotations

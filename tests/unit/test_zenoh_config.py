@@ -170,3 +170,26 @@ def test_a_config_file_keeps_its_own_queue_size(tmp_path):
     f.write_text('{ transport: { link: { tx: { queue: { size: { data: 4 } } } } } }\n')
     config = config_from_args(_parse([]), env={"ZENOH_CONFIG": str(f)})
     assert _get(config, "transport/link/tx/queue/size/data") == 4
+
+
+def test_cert_key_ca_flags_make_a_mutual_tls_config(tmp_path):
+    for name in ("c.pem", "k.pem", "ca.pem"):
+        (tmp_path / name).write_text("x")
+    args = _parse(["--cert", str(tmp_path / "c.pem"), "--key", str(tmp_path / "k.pem"),
+                   "--ca", str(tmp_path / "ca.pem"), "--connect", "tls/127.0.0.1:7448"])
+    tls = _get(config_from_args(args, env={}), "transport/link/tls")
+    assert tls["enable_mtls"] is True and tls["verify_name_on_connect"] is True
+    assert tls["connect_certificate"] == tls["listen_certificate"] == str(tmp_path / "c.pem")
+    assert tls["root_ca_certificate"] == str(tmp_path / "ca.pem")
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [(["--cert", "{d}/c.pem"], "--key: missing"),
+     (["--cert", "{d}/c.pem", "--key", "{d}/c.pem", "--ca", "{d}/nope.pem"], "--ca: no file")],
+)
+def test_partial_or_missing_tls_files_name_the_flag(tmp_path, argv, message):
+    (tmp_path / "c.pem").write_text("x")
+    args = _parse([a.format(d=tmp_path) for a in argv])
+    with pytest.raises(ValueError, match=message):
+        config_from_args(args, env={})

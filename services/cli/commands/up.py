@@ -16,7 +16,10 @@ simulator stamps a frame after rendering it, as the Bebop backend stamps one on
 arrival, so the render time is not in it); ``dropped`` counts frames the tracker
 never processed (gaps in the seqs of its ``track`` messages); ``pos_err_m`` and
 ``yaw_err_deg`` come from ``sim/truth`` at touchdown (null with the bebop backend).
-Exit code 0 only when the drone landed (an emergency stop is not a landing). Ctrl-C or
+A tracker, ibvs or detector that crashes mid-flight is restarted at once (the drone
+holds meanwhile); three crashes of one within 30 s land the drone in place (the summary's
+``crash_loop`` says why, ``restarts`` lists each). Exit code 0 only when the drone landed
+on the pad (an emergency stop or a crash-loop landing is not a landing). Ctrl-C or
 SIGTERM lands the drone (sim) or hovers it (bebop), then stops everything.
 
 The router listens on loopback, ``--port`` or a free port, printed on stderr, so an
@@ -61,7 +64,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--record", default=None, metavar="PATH", help="record the run to MCAP")
     p.add_argument("--timeout", type=float, default=90.0, help="give up after S seconds")
     p.add_argument("--split", action="store_true",
-                   help="air and ground routers joined over loopback (config/*-router.json5)")
+                   help="air and ground routers joined over loopback in mutual TLS "
+                        "(config/*-router.json5)")
     p.add_argument("--insecure", action="store_true",
                    help="--split only: the link in plain TCP, no authentication (warned)")
     p.add_argument("--certs", default=None, metavar="DIR",
