@@ -160,7 +160,9 @@ def test_a_take_off_after_an_emergency_is_refused_until_resume(tmp_path: Path) -
         finally:
             node.stop()
             thread.join(10)
-    assert bridge.gate.counters.takeoffs_refused == 1
+    # helipad cmd resends every 0.5 s until acknowledged: on a loaded machine the refused
+    # take-off can arrive twice before its acknowledgement does.
+    assert bridge.gate.counters.takeoffs_refused >= 1
 
 
 @pytest.mark.timeout(60)
