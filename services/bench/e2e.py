@@ -29,6 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="split only, over mutual TLS and over plain TCP (--insecure) in the "
                         "same run, plus the link's own round trip (64 B and 20 kB)")
     p.add_argument("--pings", type=int, default=200, help="--split: link round trips per size")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="--split: TLS/TCP pairs, the order swapped every pair (load drifts)")
     p.add_argument("--json", action="store_true", help="also print a last line of JSON")
     p.set_defaults(func=run)
 
@@ -150,27 +152,40 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_split(args: argparse.Namespace, machine: str) -> int:
-    """Split over mutual TLS, then over plain TCP, in the same run; the difference."""
-    if args.pings < 1:
-        print("helipad bench e2e: --pings must be >= 1")
+    """Split over mutual TLS and over plain TCP in the same run (pairs, order swapped)."""
+    if args.pings < 1 or args.repeat < 1:
+        print("helipad bench e2e: --pings and --repeat must be >= 1")
         return 2
+    runs: list[tuple[str, dict[str, Any]]] = []
     with tempfile.TemporaryDirectory(prefix="helipad-e2e-") as tmp:
-        tls = _measure(True, args.seconds, args.seed, Path(tmp), pings=args.pings)
-        tcp = _measure(True, args.seconds, args.seed, Path(tmp), insecure=True, pings=args.pings)
+        for i in range(args.repeat):
+            for insecure in ((False, True) if i % 2 == 0 else (True, False)):
+                r = _measure(True, args.seconds, args.seed, Path(tmp) / f"{i}", insecure=insecure,
+                             pings=args.pings)  # fmt: skip
+                runs.append(("tcp" if insecure else "tls", r))
     print(f"machine: {machine}")
-    for label, r in (("split, mutual TLS link", tls), ("split, plain TCP link", tcp)):
+    for label, r in runs:
         lat = r["latency_ms"]
-        print(f"{label}: latency frame->command p50 {lat['p50']} ms  p95 {lat['p95']} ms  "
+        name = "plain TCP link" if label == "tcp" else "mutual TLS link"
+        print(f"split, {name}: latency frame->command p50 {lat['p50']} ms  p95 {lat['p95']} ms  "
               f"p99 {lat['p99']} ms  ({r['n']} commands, {r['window_s']} s, {r['frames']} frames, "
               f"{r['dropped']} dropped)")
         for size, rt in r["link_rtt_ms"].items():
             print(f"  link round trip {size} B: p50 {rt['p50']:.3f} ms  p95 {rt['p95']:.3f} ms  "
                   f"p99 {rt['p99']:.3f} ms  (n {rt['n']})")
-    d50 = round(tls["latency_ms"]["p50"] - tcp["latency_ms"]["p50"], 3)
-    rtt = {size: tls["link_rtt_ms"][size]["p50"] - tcp["link_rtt_ms"][size]["p50"]
-           for size in tls["link_rtt_ms"]}  # fmt: skip
-    print(f"TLS - TCP at p50: frame->command {d50} ms; link round trip "
+    import statistics
+
+    def median_of(label: str, pick: Any) -> float:
+        return statistics.median(pick(r) for lab, r in runs if lab == label)
+
+    d50 = median_of("tls", lambda r: r["latency_ms"]["p50"]) - median_of(
+        "tcp", lambda r: r["latency_ms"]["p50"])
+    rtt = {size: median_of("tls", lambda r, s=size: r["link_rtt_ms"][s]["p50"])
+           - median_of("tcp", lambda r, s=size: r["link_rtt_ms"][s]["p50"])
+           for size in runs[0][1]["link_rtt_ms"]}  # fmt: skip
+    print(f"TLS - TCP at p50 (median over runs): frame->command {d50:.3f} ms; link round trip "
           + ", ".join(f"{size} B {d:.3f} ms" for size, d in rtt.items()))
     if args.json:
-        print(json.dumps({"seconds": args.seconds, "tls": tls, "tcp": tcp}))
+        out = [{"link": lab, **r} for lab, r in runs]
+        print(json.dumps({"seconds": args.seconds, "runs": out}))
     return 0
