@@ -16,6 +16,7 @@ from services.cli import main
         (["up", "--insecure"], "--insecure and --certs go with --split"),
         (["up", "--split", "--insecure", "--certs", "{d}"], "--insecure or --certs, not both"),
         (["up", "--split", "--certs", "{d}/nope"], "--certs: no directory"),
+        (["up", "--split", "--certs", "{d}"], "lacks ca.pem, air.pem"),
     ],
 )
 def test_broken_tls_input_is_one_line_and_exit_2(tmp_path, capsys, argv, message):

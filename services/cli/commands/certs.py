@@ -63,9 +63,13 @@ def _show(infos: list, as_json: bool) -> None:
     if as_json:
         print(json.dumps(rows, sort_keys=True))
         return
-    for r in rows:
+    import datetime as dt
+
+    now = dt.datetime.now(dt.UTC)
+    for r, info in zip(rows, infos, strict=True):
         role = "CA" if r["ca"] else (r["role"] or "NO ROLE (the routers refuse it)")
         signed = "" if r["signed_by_ca"] else "  NOT SIGNED BY THIS CA"
+        signed += "  EXPIRED" if info.not_after <= now else ""
         hosts = f"  hosts {','.join(r['hosts'])}" if r["hosts"] else ""
         print(f"{r['name']}: {role}  subject {r['subject']}  expires {r['not_after']}"
               f"{hosts}{signed}")

@@ -102,6 +102,14 @@ def run(args: argparse.Namespace) -> int:
     if args.certs and not Path(args.certs).is_dir():
         print(f"helipad up: error: --certs: no directory {args.certs}", file=sys.stderr)
         return 2
+    if args.certs:
+        missing = [n for n in ("ca.pem", "air.pem", "air.key", "ground.pem", "ground.key")
+                   if not (Path(args.certs) / n).is_file()]  # fmt: skip
+        if missing:
+            print(f"helipad up: error: --certs: {args.certs} lacks {', '.join(missing)} "
+                  "(helipad certs issue DIR air --role air; ... ground --role ground)",
+                  file=sys.stderr)  # fmt: skip
+            return 2
     if args.insecure:
         print("helipad up: WARNING: --insecure: the air/ground link is plain TCP, "
               "unauthenticated and unencrypted; anyone on the network can command the drone",
