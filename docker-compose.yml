@@ -5,6 +5,13 @@
 #   COMPOSE_PROFILES=ground docker compose up  # on the ground: ground router, detector, recorder,
 #                                              # live view (Foxglove: ws://localhost:8765)
 #
+# One image (docker/Dockerfile) runs everything, the routers included: a router is
+# `python -m services.router`, a zenoh-python session in router mode, so it runs the same
+# Zenoh (eclipse-zenoh, pinned in constraints.txt) as the services and applies the same
+# config files (config/*-router.json5: access control, downsampling) as `helipad up` and the
+# tests. Its base image is the build argument BASE_IMAGE (HELIPAD_BASE_IMAGE here; default
+# python:3.11-slim). Without Docker Hub: HELIPAD_BASE_IMAGE=$(docker/dev-engine.sh | tail -1).
+#
 # Everything uses the host network: the bridge must reach the Bebop's Wi-Fi (TCP 44444, UDP
 # for commands and RTP video) and the routers must reach each other across the link, so every
 # service connects to the router on its own machine at tcp/127.0.0.1:7447. The split's link is
@@ -12,15 +19,13 @@
 # (config/air-router.json5) at $HELIPAD_GROUND_LINK. What crosses it is decided by the air
 # router's access-control and downsampling rules, not by our code.
 # Settings for every service come from config/helipad.yaml (mounted at /config).
-# tests/integration/test_compose.py checks this file without a Docker engine.
+# tests/integration/test_compose.py checks this file without a Docker engine;
+# tests/integration/test_compose_up.py runs it (`docker compose up`, local and split).
 
 name: helipad
 
-x-helipad: &helipad
+x-common: &common
   image: helipad-landing:latest
-  build:
-    context: .
-    dockerfile: docker/Dockerfile
   network_mode: host
   restart: on-failure
   volumes:
@@ -29,40 +34,68 @@ x-helipad: &helipad
     HELIPAD_SETTINGS: /config/helipad.yaml
     HELIPAD_VEHICLE: ${HELIPAD_VEHICLE:-bebop1}
 
+# The routers build the image (one per profile: compose builds once per service that has
+# `build`), always on `up` (seconds once cached): what runs is the checkout's code.
 x-zenoh-router: &zenoh-router
-  image: eclipse/zenoh:1.10.2
-  network_mode: host
-  restart: on-failure
-  volumes:
-    - ./config:/config:ro
+  <<: *common
+  pull_policy: build
+  build:
+    context: .
+    dockerfile: docker/Dockerfile
+    args:
+      BASE_IMAGE: ${HELIPAD_BASE_IMAGE:-python:3.11-slim}
+  # Healthy once something listens on 127.0.0.1:7447 (hex 1D17, state 0A = LISTEN): read
+  # from the kernel's table, so the check never opens a connection to the router.
+  healthcheck:
+    test: ["CMD", "grep", "-q", ":1D17 00000000:0000 0A", "/proc/net/tcp"]
+    interval: 2s
+    timeout: 2s
+    retries: 30
+
+x-helipad: &helipad
+  <<: *common
+  pull_policy: never
+  # Start once the router of this machine listens (a client that finds none exits, and
+  # would only be restarted). Each profile has one of the three routers.
+  depends_on:
+    router: {condition: service_healthy, required: false}
+    air-router: {condition: service_healthy, required: false}
+    ground-router: {condition: service_healthy, required: false}
 
 services:
   # ---- routers: exactly one per machine -------------------------------------------------
   router:
     <<: *zenoh-router
     profiles: [local]
-    command: ["--listen", "tcp/127.0.0.1:7447", "--no-multicast-scouting"]
+    command:
+      [python, -m, services.router, --listen, "tcp/127.0.0.1:7447", --no-multicast-scouting]
 
   air-router:
     <<: *zenoh-router
     profiles: [air]
     command:
-      - "-c"
-      - "/config/air-router.json5"
-      - "--listen"
+      - python
+      - -m
+      - services.router
+      - --config
+      - /config/air-router.json5
+      - --listen
       - "tcp/127.0.0.1:7447"
-      - "--connect"
+      - --connect
       - "${HELIPAD_GROUND_LINK:-tcp/192.168.42.10:7448}"
 
   ground-router:
     <<: *zenoh-router
     profiles: [ground]
     command:
-      - "-c"
-      - "/config/ground-router.json5"
-      - "--listen"
+      - python
+      - -m
+      - services.router
+      - --config
+      - /config/ground-router.json5
+      - --listen
       - "tcp/127.0.0.1:7447"
-      - "--listen"
+      - --listen
       - "tcp/0.0.0.0:7448"
 
   # ---- on board (air) ---------------------------------------------------------------------
