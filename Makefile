@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test lint bench clean venv
+.PHONY: run test lint bench clean venv engine
 
 $(STAMP): pyproject.toml constraints.txt
 	@test -x $(PY) && $(PY) -c 'import sys' 2>/dev/null || $(PYTHON) -m venv --clear $(VENV)
@@ -22,6 +22,11 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check helipad schemas services tests
 	$(VENV)/bin/mypy
+
+# A Docker engine, compose v2 and the base image for docker-compose.yml (root; idempotent,
+# about a second once done): what tests/integration/test_compose_up.py runs on.
+engine:
+	bash docker/dev-engine.sh
 
 bench: $(STAMP)
 	$(VENV)/bin/helipad bench all

@@ -3,9 +3,8 @@
 The file parses; every profile has one router and the services DESIGN puts on its side;
 every config file it mounts exists and resolves for every service; and every command it
 names starts here with the same arguments (ports swapped for free ones, /config and /data
-mapped to folders here, the eclipse/zenoh router replaced by our Python router with the
-same flags and config file) and declares its liveliness token, then ends cleanly on
-SIGTERM.
+mapped to folders here) and declares its liveliness token, then ends cleanly on
+SIGTERM. tests/integration/test_compose_up.py runs the file itself with a Docker engine.
 """
 
 from __future__ import annotations
@@ -68,11 +67,22 @@ def test_compose_parses_with_a_router_and_restart_policy_everywhere():
         assert svc["restart"] == "on-failure", name
         assert svc["network_mode"] == "host", name
         assert svc.get("profiles"), f"{name} has no profile: it would start in every deployment"
+        # One image for everything, routers included (the same zenoh as the services).
+        assert svc["image"] == "helipad-landing:latest", name
+        assert svc["command"][:3] == ["python", "-m", f"services.{name.split('-')[-1]}"], name
     for name in OUR_SERVICES:
-        assert SERVICES[name]["build"]["dockerfile"] == "docker/Dockerfile"
+        assert "build" not in SERVICES[name], f"{name}: compose would build the image again"
+        assert SERVICES[name]["pull_policy"] == "never", name
         assert SERVICES[name]["environment"]["HELIPAD_SETTINGS"] == "/config/helipad.yaml"
+        # waits for whichever router its profile has
+        for router in ROUTERS.values():
+            assert SERVICES[name]["depends_on"][router] == {
+                "condition": "service_healthy", "required": False}  # fmt: skip
     for name in ROUTERS.values():
-        assert SERVICES[name]["image"].startswith("eclipse/zenoh:")
+        # exactly one router per profile builds it, with the base as a build argument
+        assert SERVICES[name]["build"]["dockerfile"] == "docker/Dockerfile", name
+        assert "BASE_IMAGE" in SERVICES[name]["build"]["args"], name
+        assert "healthcheck" in SERVICES[name], name
 
 
 def test_default_profile_is_the_whole_system_on_one_machine():
@@ -86,8 +96,8 @@ def test_split_profiles_match_the_tested_split_configuration():
     assert _profile("ground") == {"ground-router", *GROUND_SERVICES, "recorder", "viz"}
     air_cmd = SERVICES["air-router"]["command"]
     ground_cmd = SERVICES["ground-router"]["command"]
-    assert air_cmd[air_cmd.index("-c") + 1] == f"/config/{AIR_ROUTER_CONFIG.name}"
-    assert ground_cmd[ground_cmd.index("-c") + 1] == f"/config/{GROUND_ROUTER_CONFIG.name}"
+    assert air_cmd[air_cmd.index("--config") + 1] == f"/config/{AIR_ROUTER_CONFIG.name}"
+    assert ground_cmd[ground_cmd.index("--config") + 1] == f"/config/{GROUND_ROUTER_CONFIG.name}"
     # the air router reaches the ground router's link port, which the ground config listens on
     link = _interpolate(air_cmd[air_cmd.index("--connect") + 1], _dotenv())
     assert link.endswith(":7448")
@@ -147,12 +157,19 @@ def _local_argv(
     return out
 
 
-def _router_argv(command: list[str]) -> list[str]:
-    """eclipse/zenoh's zenohd flags as our router's: same flags, ``-c`` is ``--config``."""
-    return [sys.executable, "-m", "services.router",
-            *["--config" if w == "-c" else w for w in command]]  # fmt: skip
+def _engine_runs_compose() -> bool:
+    """Whether test_compose_up.py can run (an engine and compose v2 answer)."""
+    try:
+        check = subprocess.run(["bash", str(REPO / "docker" / "dev-engine.sh"), "check"],
+                               capture_output=True, timeout=60)  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return check.returncode == 0
 
 
+@pytest.mark.skipif(_engine_runs_compose(),
+                    reason="a Docker engine runs here: test_compose_up.py runs these commands "
+                    "in their containers (liveliness, exit 0 on SIGTERM, no restart)")  # fmt: skip
 @pytest.mark.parametrize("profile", ["local", "air", "ground"])
 def test_every_command_of_a_profile_starts_here_and_declares_liveliness(profile, tmp_path):
     ports = {"7447": str(free_tcp_port()), "7448": str(free_tcp_port()),
@@ -167,9 +184,10 @@ def test_every_command_of_a_profile_starts_here_and_declares_liveliness(profile,
             router_cmd = [
                 _interpolate(str(w), env_file) for w in SERVICES[ROUTERS[profile]]["command"]
             ]
-            argv = _router_argv(_local_argv(router_cmd, ports, REPO / "config", tmp_path))
+            argv = _local_argv(router_cmd, ports, REPO / "config", tmp_path)
+            assert argv[:3] == ["python", "-m", "services.router"], argv
             router_log = files.enter_context(open(logs / "router.log", "wb"))
-            router = subprocess.Popen(argv, stderr=router_log)
+            router = subprocess.Popen([sys.executable, *argv[1:]], stderr=router_log)
             procs.append(router)
             wait_for_tcp(int(ports["7447"]), router, 10.0)
             for name in names:
