@@ -64,6 +64,11 @@ x-helipad: &helipad
 
 services:
   # ---- routers: exactly one per machine -------------------------------------------------
+  # Mutual TLS on the link (DESIGN section 6) needs, on air-router and ground-router only:
+  # the certificates mounted read-only beside /config (e.g. `./certs:/certs:ro`), the key
+  # files readable by the image's user (uid 1000), the link endpoints tls/... (ground:
+  # --listen tls/0.0.0.0:7448; air: HELIPAD_GROUND_LINK=tls/<ground>:7448), and the ground
+  # certificate naming the host the air router dials. Services stay plain TCP on loopback.
   router:
     <<: *zenoh-router
     profiles: [local]
