@@ -10,7 +10,8 @@
 # 2. Compose v2 (`docker compose`): an installed plugin, else the package of this Debian
 #    release when it is v2, else Debian trixie's docker-compose (2.x) through a trixie
 #    source pinned so that nothing else is ever taken from it (bookworm's own
-#    docker-compose is 1.29, which rejects the compose file's top-level `name:`).
+#    docker-compose is 1.29, which rejects the compose file's top-level `name:`); the trixie
+#    source is removed again once the package is in.
 # 3. dockerd, started in the background (log /var/log/helipad-dockerd.log) when no engine
 #    answers; waits for its socket.
 # 4. The base image: $HELIPAD_BASE_IMAGE (default python:3.11-slim) when present or
@@ -68,7 +69,16 @@ link_compose_plugin() {  # a docker-compose 2.x binary found, but not as a CLI p
   mkdir -p "$dir" && ln -sf "$bin" "$dir/docker-compose"
 }
 
+drop_trixie_source() {  # with its index: nothing else may ever come from it
+  if [ -e "$TRIXIE_SOURCES" ] || [ -e "$TRIXIE_PIN" ]; then
+    need_root "removing $TRIXIE_SOURCES"
+    rm -f "$TRIXIE_SOURCES" "$TRIXIE_PIN"
+    apt-get update -qq
+  fi
+}
+
 install_compose() {
+  drop_trixie_source  # left by an interrupted run
   if compose_is_v2; then return; fi
   if link_compose_plugin && compose_is_v2; then return; fi
   need_root "installing compose v2"
@@ -100,7 +110,8 @@ EOF
       'Package: docker-compose' 'Pin: release n=trixie' 'Pin-Priority: 500' >"$TRIXIE_PIN"
     apt-get update -qq
     DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
-      docker-compose/trixie >/dev/null
+      docker-compose/trixie >/dev/null || true
+    drop_trixie_source
   fi
   link_compose_plugin || true
   compose_is_v2 || die "docker compose is still not v2 ($(docker compose version 2>&1 | head -1))"
