@@ -46,7 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> FakeAutopilotConfig:
     from helipad.geometry import PadPose
     from services.bebop_bridge.mavproto import parse_connect
-    from services.fake_autopilot.server import FakeAutopilotConfig
+    from services.fake_autopilot.server import FakeAutopilotConfig, parse_host_port
     from services.fake_autopilot.vehicle import AutopilotParams
     from services.fake_bebop.drone import Scene
 
@@ -58,6 +58,8 @@ def config_from_args(args: argparse.Namespace) -> FakeAutopilotConfig:
                              offboard_loss_action=args.offboard_loss_action,
                              rangefinder=not args.no_rangefinder)  # fmt: skip
     parse_connect(args.connect)
+    if args.video_to:
+        parse_host_port(args.video_to)
     return FakeAutopilotConfig(connect=args.connect, video_to=args.video_to,
                                render=not args.test_pattern, params=params, scene=scene)
 

@@ -85,6 +85,7 @@ class FakeAutopilot:
         self._lock = threading.RLock()
         self._send_lock = threading.Lock()
         self._stop = threading.Event()
+        self._video_to = parse_host_port(cfg.video_to) if cfg.video_to else None
         self.vehicle = Px4Vehicle(cfg.scene, cfg.params, render=cfg.render)
         sysid = cfg.params.system_id
         self.link = mp.open_link(cfg.connect, sysid, mav.MAV_COMP_ID_AUTOPILOT1)
@@ -99,7 +100,6 @@ class FakeAutopilot:
         self._silent_until = 0.0
         self._muted = False
         self._deaf = False
-        self._video_to = _parse_host_port(cfg.video_to) if cfg.video_to else None
         self._video_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._threads = [threading.Thread(target=self._rx_loop, name="fap-rx", daemon=True),
                          threading.Thread(target=self._flight_loop, name="fap-flight",
@@ -305,7 +305,7 @@ class FakeAutopilot:
             self._stop.wait(max(0.0, next_t - now))
 
 
-def _parse_host_port(text: str) -> tuple[str, int]:
+def parse_host_port(text: str) -> tuple[str, int]:
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ValueError(f"video_to: {text!r} is not HOST:PORT")

@@ -108,12 +108,18 @@ def test_camera_sources_are_parsed() -> None:
     assert camera_source("sim") == ("sim", None)
 
 
-def test_fake_autopilot_command_refuses_a_bad_link_in_one_line(capsys) -> None:
+@pytest.mark.parametrize(("argv", "word"), [
+    (["--connect", "serial-ish"], "connect"),
+    (["--video-to", "nohost"], "video_to"),
+    (["--takeoff-alt", "99"], "takeoff_alt"),
+    (["--system-id", "0"], "system_id"),
+])  # fmt: skip
+def test_fake_autopilot_command_refuses_bad_flags_in_one_line(capsys, argv, word) -> None:
     from services.fake_autopilot.__main__ import main
 
-    assert main(["--connect", "serial-ish"]) == 2
+    assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "connect" in err[0]
+    assert len(err) == 1 and word in err[0]
 
 
 def _centred_track(dx_px: float, dy_px: float) -> Track:
