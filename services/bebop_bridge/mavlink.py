@@ -473,8 +473,6 @@ class MavlinkBackend:
                     mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0,
                     mav.MAV_STATE_ACTIVE, 3))
                 next_hb = now + HEARTBEAT_PERIOD_S
-            if self.connected and self._was_connected is False:
-                pass
             if not self.connected and self._was_connected and self._v.sysid:
                 self._was_connected = False
                 self.counters["link_losses"] += 1
