@@ -29,8 +29,10 @@ mode 2, required; ArduPilot: LAND, which uses PLND when enabled). The gate sayin
 before that -> hold.
 
 After ``land()`` nothing re-enters offboard or precision landing until the next take-off
-(land wins, as in the bridge). After a reboot or a link loss: hold until a camera frame
-that arrived after it has been delivered, then the offboard mode is asked for afresh.
+(land wins, as in the bridge). The vehicle leaving offboard / precision landing for a mode
+we did not ask for (a pilot's switch, the autopilot's failsafe), an autopilot reboot or a
+link loss in the air: ``overridden``, no mode request of ours at all (the pilot keeps the
+vehicle) until the operator's ``cmd/resume`` (``resume()``) or the next take-off.
 
 Altitude: DISTANCE_SENSOR (downward, current distance within its range) when one reports
 (source ``rangefinder``), else -LOCAL_POSITION_NED.z + ``camera_height_landed_m``
@@ -75,6 +77,8 @@ FRAME_QUEUE = 4
 #: Period of our own HEARTBEAT and of re-sent mode requests, seconds.
 HEARTBEAT_PERIOD_S = 1.0
 MODE_RETRY_S = 0.5
+#: A hold that comes within this long of our own request for one is ours.
+OWN_HOLD_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -200,6 +204,10 @@ class MavlinkBackend:
         #: the vehicle's heartbeat, which says it too, comes only once a second).
         self._mode_pending: int | None = None
         self._offboard_asked = False
+        #: The vehicle left the offboard mode (or precision landing) for a mode we did not
+        #: ask for: a pilot's switch or the autopilot's failsafe. Final until the next
+        #: take-off: the companion never takes control back by itself.
+        self.overridden = False
         self._hold_since_ns: int | None = None
         self._was_connected = False
         self._last_frame_ns: int | None = None
@@ -322,12 +330,20 @@ class MavlinkBackend:
         with self._lock:
             self._landing = False
             self._precland_asked = False
+            self.overridden = False
             self._velocity = None
         if v.autopilot == ARDUPILOT:
             self._set_mode(mp.COPTER_MODES["GUIDED"], 0)
         self._command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         alt = math.nan if v.autopilot == PX4 else self.options.takeoff_alt_m  # PX4: MIS_TAKEOFF_ALT
         self._command(mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt)
+
+    def resume(self) -> None:
+        """The operator's ``cmd/resume``: offboard / precision landing may be asked again."""
+        with self._lock:
+            if self.overridden:
+                log.info("mavlink: resume: the offboard mode may be asked for again")
+            self.overridden = False
 
     def land(self) -> None:
         with self._lock:
@@ -415,7 +431,7 @@ class MavlinkBackend:
             self._was_connected = True
             v.heartbeat_s = now
             v.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
-            v.custom_mode = int(msg.custom_mode)
+            self._on_mode(int(msg.custom_mode))
         elif kind == "EXTENDED_SYS_STATE":
             v.landed_state = int(msg.landed_state)
         elif kind == "SYS_STATUS":
@@ -436,7 +452,7 @@ class MavlinkBackend:
             self.acks.append((int(msg.command), int(msg.result)))
             if msg.command == mav.MAV_CMD_DO_SET_MODE and self._mode_pending is not None:
                 if msg.result == mav.MAV_RESULT_ACCEPTED:
-                    v.custom_mode = self._mode_pending
+                    self._on_mode(self._mode_pending)
                 self._mode_pending = None
             if msg.result != mav.MAV_RESULT_ACCEPTED:
                 log.warning("mavlink: command %d refused (result %d)", msg.command, msg.result)
@@ -450,6 +466,34 @@ class MavlinkBackend:
             self._on_link_back(now, "reboot")
         v.boot_ms = boot_ms
 
+    def _on_mode(self, custom_mode: int) -> None:
+        v = self._v
+        was_ours = self._in_offboard() or self._in_precland()
+        v.custom_mode = custom_mode
+        if not was_ours or self._in_offboard() or self._in_precland() or self.overridden:
+            return
+        asked_hold = time.monotonic() - self._hold_asked_s < OWN_HOLD_S
+        if custom_mode == self._mode_pending or (custom_mode == self._hold_mode() and asked_hold):
+            return  # the mode we asked for
+        if self._landing:
+            return  # our land command: the autopilot's landing mode
+        self.overridden = True
+        log.warning("mavlink: the vehicle left %s for %s, not asked by us (a pilot or a "
+                    "failsafe): no offboard or precision landing until the next take-off",
+                    "the offboard mode" if not self._precland_asked else "precision landing",
+                    self.vehicle_mode)  # fmt: skip
+
+    def _in_precland(self) -> bool:
+        v = self._v
+        if v.autopilot == PX4:
+            return mp.Px4Mode.from_custom_mode(v.custom_mode) == mp.PX4_PRECLAND
+        return self._precland_asked and v.custom_mode == mp.COPTER_MODES["LAND"]
+
+    def _hold_mode(self) -> int:
+        if self._v.autopilot == PX4:
+            return mp.PX4_HOLD.custom_mode
+        return mp.COPTER_MODES["BRAKE"]
+
     def _on_link_back(self, now: float, why: str) -> None:
         # Hold until a frame newer than this; offboard must be asked for again.
         if self._v.heartbeat_s > -math.inf:
@@ -457,7 +501,11 @@ class MavlinkBackend:
             self._stream_since = None
             self._mode_asked_s = -math.inf
             self._precland_asked = False
-            log.warning("mavlink: %s: holding until a new camera frame", why)
+            self._offboard_asked = False
+            self._v.custom_mode = self._hold_mode()
+            if self._airborne() and not self._landing:
+                self.overridden = True
+            log.warning("mavlink: %s: holding (until cmd/resume or the next take-off)", why)
 
     # -- tx ---------------------------------------------------------------------------
 
@@ -508,7 +556,8 @@ class MavlinkBackend:
                 return False
             vel = self._velocity
             fresh = vel is not None and now - vel[1] <= opts.setpoint_max_age_s
-            obey = fresh and not self._hover_asked and self._hold_since_ns is None
+            obey = (fresh and not self._hover_asked and self._hold_since_ns is None
+                    and not self.overridden)  # fmt: skip
             v_flu = vel[0] if (obey and vel is not None) else np.zeros(4)
             if self._stream_since is None:
                 self._stream_since = now
@@ -524,7 +573,7 @@ class MavlinkBackend:
         if obey and stream_ok and not self._in_offboard() and retry:
             self._mode_asked_s = now
             self._ask_offboard()
-        elif not obey and (self._in_offboard() or self._offboard_asked):
+        elif not obey and not self.overridden and (self._in_offboard() or self._offboard_asked):
             self._ask_hold(now)
         return True
 
@@ -548,7 +597,8 @@ class MavlinkBackend:
             since = self._stream_since
             stream_ok = since is not None and now - since >= opts.stream_warmup_s
             obey = (self._velocity is not None and not self._hover_asked
-                    and now - self._velocity[1] <= opts.setpoint_max_age_s)  # fmt: skip
+                    and now - self._velocity[1] <= opts.setpoint_max_age_s
+                    and not self.overridden)  # fmt: skip
             airborne, landing = self._airborne(), self._landing
         if msg is not None:
             self._send(msg)
@@ -559,7 +609,7 @@ class MavlinkBackend:
                 self._command(mav.MAV_CMD_NAV_LAND, 0, 2, 0, math.nan, math.nan, math.nan,
                               math.nan)  # fmt: skip
                 log.info("mavlink: LANDING_TARGET streaming; precision landing asked")
-            elif not obey and self._precland_asked:
+            elif not obey and self._precland_asked and not self.overridden:
                 self._precland_asked = False
                 self._ask_hold(now, force=True)
         return msg is not None

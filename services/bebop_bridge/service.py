@@ -318,6 +318,9 @@ class Bridge:
     def _resume(self, msg: ResumeCommand) -> bool:
         self.gate.on_resume()
         self.loop.reset()
+        resume = getattr(self.backend, "resume", None)  # mavlink: end its override latch
+        if callable(resume):
+            resume()
         return True
 
     def _land(self, msg: LandCommand) -> bool:

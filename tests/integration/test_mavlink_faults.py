@@ -109,6 +109,10 @@ def test_the_stream_stopping_leaves_the_vehicle_holding_after_half_a_second() ->
         assert 0.45 <= held <= 0.8
         assert driver.backend.counters["holds"] == 0  # the vehicle's own failsafe, not ours
         assert "offboard setpoints lost -> hold" in fake.vehicle.events.failsafes[-1][1]
+        fake.deafen(False)  # the link is back: the vehicle stays in its hold
+        _wait(lambda: driver.backend.overridden, 3.0, "the failsafe seen as an override")
+        time.sleep(1.5)
+        assert fake.vehicle.mode == mp.PX4_HOLD
 
 
 @pytest.mark.timeout(60)
@@ -136,12 +140,25 @@ def test_an_autopilot_reboot_ends_in_a_hold_and_the_old_setpoint_is_never_flown(
         time.sleep(0.8)
         assert fake.vehicle.mode == mp.PX4_HOLD and fake.vehicle.setpoint is None
         _wait(lambda: driver.backend.counters["reboots"] >= 1, 3.0, "the reboot detected")
-        _report("autopilot rebooted", "hold (comes back in AUTO.LOITER)",
-                _mode_time(fake, "AUTO.LOITER", t0) - t0)
-        # Afterwards OFFBOARD is asked for afresh, with a fresh stream.
+        _report("autopilot rebooted", "hold (comes back in AUTO.LOITER; no OFFBOARD until "
+                "cmd/resume)", _mode_time(fake, "AUTO.LOITER", t0) - t0)
+        time.sleep(2.0)  # commands keep coming; the backend does not take the vehicle back
+        assert driver.backend.overridden and fake.vehicle.mode == mp.PX4_HOLD
+        driver.backend.resume()  # the operator's cmd/resume
         _wait(lambda: fake.vehicle.mode == mp.PX4_OFFBOARD, 5.0, "OFFBOARD again")
-        back = _mode_time(fake, "OFFBOARD", t0)
-        assert back - t0 >= 1.0 + driver.backend.options.stream_warmup_s - 0.05
+
+
+@pytest.mark.timeout(60)
+def test_a_pilot_switching_out_of_offboard_keeps_the_vehicle() -> None:
+    with flight() as (fake, driver):
+        _offboard(fake, driver)
+        with fake._lock:  # the RC mode switch to Hold, inside the autopilot
+            fake.vehicle._enter(mp.PX4_HOLD, time.monotonic())
+        _wait(lambda: driver.backend.overridden, 3.0, "the override seen")
+        time.sleep(2.0)
+        assert fake.vehicle.mode == mp.PX4_HOLD
+        assert "OFFBOARD" not in [m for _, m in fake.vehicle.events.modes[-1:]]
+    _report("pilot switches to Hold", "hold kept (no mode request of ours)", None)
 
 
 @pytest.mark.timeout(60)

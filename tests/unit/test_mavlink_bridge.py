@@ -31,6 +31,7 @@ class RecordingBackend:
         self.velocities: list[tuple[float, Any]] = []
         self.tracks: list[Track] = []
         self.pcmds: list[Pcmd] = []
+        self.resumes = 0
 
     def start(self) -> None: ...
     def stop(self) -> None: ...
@@ -52,6 +53,9 @@ class RecordingBackend:
 
     def on_track(self, track: Track) -> None:
         self.tracks.append(track)
+
+    def resume(self) -> None:
+        self.resumes += 1
 
 
 def _track(seq: int) -> Track:
@@ -87,6 +91,7 @@ def test_the_gate_output_goes_to_send_velocity_and_a_hover_is_none() -> None:
     after = [v for s, v in backend.velocities if s > hover_at + 0.06]
     assert after and all(v is None for v in after)  # held, then no command since the resume
     assert [tr.seq for tr in backend.tracks] == list(range(30))
+    assert backend.resumes == 1  # cmd/resume reaches the backend (its override latch)
 
 
 @pytest.mark.parametrize(("field", "value", "match"), [
