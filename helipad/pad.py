@@ -140,7 +140,9 @@ class PadSpec:
                 or any(isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255
                        for v in value)
             ):  # fmt: skip
-                raise ValueError(f"{name} must be None or 3 ints in 0..255 (B, G, R), got {value!r}")
+                raise ValueError(
+                    f"{name} must be None or 3 ints in 0..255 (B, G, R), got {value!r}"
+                )
             object.__setattr__(self, name, tuple(value))  # lists from YAML; hashable
         if self.ground_shape not in GROUND_SHAPES:
             raise ValueError(
@@ -156,7 +158,9 @@ class PadSpec:
                    for v in w)
             or not any(w)
         ):  # fmt: skip
-            raise ValueError(f"projection_bgr must be None or 3 finite weights, not all 0, got {w!r}")
+            raise ValueError(
+                f"projection_bgr must be None or 3 finite weights, not all 0, got {w!r}"
+            )
         object.__setattr__(self, "projection_bgr", tuple(float(v) for v in w))
         marks = [self.color_bgr(part) for part in ("h", "ring")]
         disc = float(np.dot(w, self.color_bgr("ground")))

@@ -2,19 +2,32 @@
 
 The photo is looked at the way the paper's detector looks at a pad (section
 2.1: a bright circle around a bright H on a dark ground), but with no
-acceptance ranges to pass, since those are what is being learnt:
+acceptance ranges to pass, since those are what is being learnt, and with no
+assumption about the pad's colours:
 
-1. Otsu threshold; the ring is the largest bright component that is a
-   circle with a concentric circular hole.
+0. Views: the photo is turned into a few grey images in which the H and ring
+   may be the bright part: its grey levels, their inverse (a dark marking on
+   a light disc), and, for a colour photo, the projections along the
+   difference of each ordered pair of its main colours (k-means in BGR). Each
+   view is thresholded at Otsu's level and at the two levels of a
+   three-class Otsu (marking, disc, surroundings: an orange disc on grey
+   concrete). Steps 1-4 run on each in turn until one gives a pad.
+1. The ring is the largest bright component that is a circle with a
+   concentric circular hole.
 2. The H is the largest bright component inside that hole, near its centre.
 3. The H is turned upright (``minAreaRect``) and measured from its fill
    profiles: the two bars are the columns filled over most of the height,
    the crossbar the rows filled across the gap. Its stroke comes from its
    pixel area (a sum over thousands of pixels, less sensitive to the edge
    than a run length).
-4. The dark square is the dark region holding the ring (when the photo
-   shows its edges; otherwise it is taken as the ring's outer diameter).
-5. Pixels become metres from one known length, and the acceptance ranges
+4. The disc is the dark region holding the ring: a square or a round sheet
+   (when the photo shows its edges; otherwise it is taken as the ring's
+   outer diameter).
+5. Appearance: the grey levels and BGR colours of H, ring and disc (medians
+   away from their edges); for a coloured pad, the colour projection that
+   best separates H and ring from the disc, fitted on those pixels
+   (``helipad.appearance.fit_projection``).
+6. Pixels become metres from one known length, and the acceptance ranges
    come from ``helipad.pad.acceptance_from_geometry``, so a learnt pad and
    the built-in profiles are checked the same way.
 
@@ -25,6 +38,7 @@ ellipticity over ``max_ellipticity`` is refused rather than mis-measured.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,12 +46,18 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from helipad.appearance import fit_projection, project, projection_from_colors
 from helipad.pad import AREA_RATIO_MARGIN, PadSpec, acceptance_from_geometry
 
-#: What ``size_m`` measures in ``learn_pad``.
-SIZE_OF = ("ring", "square")
+#: What ``size_m`` measures in ``learn_pad`` ("square" and "disc" are the same
+#: length: the side of a square disc or the diameter of a round one).
+SIZE_OF = ("ring", "square", "disc")
 
 _WORK_MAX_SIDE_PX = 1600  # larger photos are reduced first: precision is plenty there
+#: A colour whose channels spread over more than this (0-255) is chromatic:
+#: such a pad gets a colour projection; a grey one keeps the grey levels.
+_CHROMA_MIN = 25
+_N_COLOURS = 4  # k-means clusters: marking, disc, and up to two of the surroundings
 
 
 @dataclass(frozen=True)
@@ -52,16 +72,33 @@ class LearnedPad:
         Why learning failed ("" on success).
     measured_px : dict
         What was measured, in pixels of the (possibly reduced) working image:
-        ring radii and centre, H height, width, stroke, crossbar, square side,
-        the H's area ratio and its centre offset.
+        ring radii and centre, H height, width, stroke, crossbar, disc side,
+        the H's area ratio and its centre offset; and the view the pad was
+        found in (``view``) with the projection's separation ``d'``.
     """
 
     pad: PadSpec | None
     reason: str = ""
-    measured_px: dict[str, float] = field(default_factory=dict)
+    measured_px: dict[str, Any] = field(default_factory=dict)
 
     def __bool__(self) -> bool:
         return self.pad is not None
+
+
+@dataclass(frozen=True)
+class _Found:
+    """Steps 1-4 on one view: the masks and pixel measurements."""
+
+    view: NDArray[np.uint8]
+    white: NDArray[np.uint8]
+    labels: NDArray[np.int32]
+    ring_label: int
+    h_label: int
+    h_mask: NDArray[np.uint8]
+    center: NDArray[np.float64]
+    r_out: float
+    r_in: float
+    h: tuple[float, float, float, float, NDArray[np.float64]]
 
 
 def learn_pad(
@@ -73,16 +110,16 @@ def learn_pad(
     margin: float = AREA_RATIO_MARGIN,
     max_ellipticity: float = 0.06,
 ) -> LearnedPad:
-    """Measure a pad's geometry, grey levels and acceptance ranges from a photo.
+    """Measure a pad's geometry, appearance and acceptance ranges from a photo.
 
     Parameters
     ----------
     image : ndarray, (H, W) uint8 or (H, W, 3) uint8 BGR
-        A top-down photo with the whole ring in view.
+        A top-down photo with the whole ring in view, on any ground.
     size_m : float
         One known length, metres: the ring's outer diameter (``size_of="ring"``)
-        or the side of the dark square (``size_of="square"``).
-    size_of : {"ring", "square"}
+        or the disc's side or diameter (``size_of="square"`` or ``"disc"``).
+    size_of : {"ring", "square", "disc"}
         Which length ``size_m`` is.
     name : str
         Name of the new profile.
@@ -95,9 +132,10 @@ def learn_pad(
     Returns
     -------
     LearnedPad
-        Truthy with ``.pad`` on success, falsy with ``.reason`` otherwise.
+        Truthy with ``.pad`` on success, falsy with ``.reason`` otherwise
+        (the reason of the view that got furthest).
     """
-    gray = _check_image(image)
+    gray, bgr = _check_image(image)
     if not (isinstance(size_m, int | float) and math.isfinite(size_m) and size_m > 0):
         raise ValueError(f"size_m must be a positive length in metres, got {size_m!r}")
     if size_of not in SIZE_OF:
@@ -108,61 +146,87 @@ def learn_pad(
     scale = _WORK_MAX_SIDE_PX / max(gray.shape)
     if scale < 1:
         gray = np.asarray(cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA))
-    if float(gray.std()) < 8:
+        if bgr is not None:
+            bgr = np.asarray(cv2.resize(bgr, None, fx=scale, fy=scale,
+                                        interpolation=cv2.INTER_AREA))  # fmt: skip
+    chroma = 0.0 if bgr is None else float(np.std(bgr.astype(np.float32), axis=(0, 1)).max())
+    if float(gray.std()) < 8 and chroma < 8:
         return LearnedPad(None, "the image has no contrast")
 
-    thresh, white_ = cv2.threshold(gray, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    white: NDArray[np.uint8] = np.asarray(white_, dtype=np.uint8)
-    n, labels_, stats_, _ = cv2.connectedComponentsWithStats(white, connectivity=8)
-    labels, stats = np.asarray(labels_, dtype=np.int32), np.asarray(stats_, dtype=np.int32)
-    ring = _find_ring(labels, stats, n, gray.shape, max_ellipticity)
-    if isinstance(ring, str):
-        return LearnedPad(None, ring)
-    ring_label, center, r_out, r_in = ring
+    best_reason, best_stage = "", -1
+    for view_name, view in _views(gray, bgr):
+        for thresh in _thresholds(view):
+            result = _find_pad(view, thresh, max_ellipticity)
+            if isinstance(result, _Found):
+                return _profile(result, gray, bgr, view_name, scale, size_m, size_of, name,
+                                margin)  # fmt: skip
+            stage, reason = result
+            if stage > best_stage:
+                best_stage, best_reason = stage, reason
+    return LearnedPad(None, best_reason)
 
-    h_label = _find_h(labels, stats, n, ring_label, center, r_in)
-    if h_label is None:
-        return LearnedPad(None, "no bright H inside the ring")
-    h_mask = (labels == h_label).astype(np.uint8)
-    h_area = float(h_mask.sum())
-    h = _measure_h(h_mask, h_area)
-    if isinstance(h, str):
-        return LearnedPad(None, h)
-    height, width, stroke, crossbar, h_center = h
-    offset = float(np.hypot(*(h_center - center))) / r_in
 
-    side = _square_side(gray, thresh, labels, ring_label, h_label, r_out)
-    ring_mask = labels == ring_label
-    grays = {
-        "h_gray": _robust_level(gray, h_mask.astype(bool)),
-        "ring_gray": _robust_level(gray, ring_mask),
-        "ground_gray": _robust_level(gray, _dark_annulus(gray.shape, center, r_in, white)),
+def _profile(
+    f: _Found,
+    gray: NDArray[np.uint8],
+    bgr: NDArray[np.uint8] | None,
+    view_name: str,
+    scale: float,
+    size_m: float,
+    size_of: str,
+    name: str,
+    margin: float,
+) -> LearnedPad:
+    """Steps 5 and 6: appearance, metres and acceptance ranges of a found pad."""
+    height, width, stroke, crossbar, h_center = f.h
+    h_area = float(f.h_mask.sum())
+    offset = float(np.hypot(*(h_center - f.center))) / f.r_in
+    h_region = f.h_mask.astype(bool)
+    ring_region = f.labels == f.ring_label
+    disc_region = _dark_annulus(gray.shape, f.center, f.r_in, f.white)
+    disc_px, round_disc = _disc_size(_disc_like(gray, bgr, disc_region), f.labels, f.ring_label,
+                                     f.h_label, f.r_out)  # fmt: skip
+    appearance: dict[str, Any] = {
+        "h_gray": _robust_level(gray, h_region),
+        "ring_gray": _robust_level(gray, ring_region),
+        "ground_gray": _robust_level(gray, disc_region),
+        "ground_shape": "round" if round_disc else "square",
     }
-    m_per_px = size_m / (2 * r_out) if size_of == "ring" else size_m / side
-    measured = {
-        "ring_center_u": float(center[0]),
-        "ring_center_v": float(center[1]),
-        "ring_outer_radius": r_out,
-        "ring_inner_radius": r_in,
+    measured: dict[str, Any] = {
+        "ring_center_u": float(f.center[0]),
+        "ring_center_v": float(f.center[1]),
+        "ring_outer_radius": f.r_out,
+        "ring_inner_radius": f.r_in,
         "h_height": height,
         "h_width": width,
         "h_stroke": stroke,
         "h_crossbar": crossbar,
-        "square_side": side,
-        "area_ratio": h_area / (math.pi * r_in**2),
+        "square_side": disc_px,
+        "area_ratio": h_area / (math.pi * f.r_in**2),
         "h_center_offset": offset,
         "work_scale": min(scale, 1.0),
+        "view": view_name,
     }
+    if bgr is not None:
+        colours = {part: _robust_colour(bgr, region) for part, region in
+                   (("h_bgr", h_region), ("ring_bgr", ring_region), ("ground_bgr", disc_region))}
+        appearance |= colours
+        if max(max(c) - min(c) for c in colours.values()) > _CHROMA_MIN:
+            marks = _interior(h_region | ring_region)
+            weights, d_prime = fit_projection(bgr[marks], bgr[_interior(disc_region)])
+            appearance["projection_bgr"] = tuple(round(w, 4) for w in weights)
+            measured["projection_d_prime"] = round(d_prime, 2)
+    m_per_px = size_m / (2 * f.r_out) if size_of == "ring" else size_m / disc_px
     geometry = {
-        "ring_outer_radius_m": r_out * m_per_px,
-        "ring_inner_radius_m": r_in * m_per_px,
+        "ring_outer_radius_m": f.r_out * m_per_px,
+        "ring_inner_radius_m": f.r_in * m_per_px,
         "h_height_m": height * m_per_px,
         "h_width_m": width * m_per_px,
         "h_stroke_m": stroke * m_per_px,
         "h_crossbar_m": crossbar * m_per_px,
     }
     geometry = {k: round(v, 4) for k, v in geometry.items()}
-    ground_size_m = round(max(side * m_per_px, 2 * geometry["ring_outer_radius_m"]), 4)
+    ground_size_m = round(max(disc_px * m_per_px, 2 * geometry["ring_outer_radius_m"]), 4)
     try:
         acceptance = acceptance_from_geometry(
             geometry["ring_inner_radius_m"],
@@ -173,26 +237,104 @@ def learn_pad(
             margin=margin,
         )
         pad = PadSpec.from_dict(
-            {"name": name, **geometry, "ground_size_m": ground_size_m, **grays}
+            {"name": name, **geometry, "ground_size_m": ground_size_m, **appearance}
             | acceptance.as_dict()
         )
     except ValueError as exc:
-        return LearnedPad(None, f"measured geometry is not a valid pad: {exc}", measured)
+        return LearnedPad(None, f"measured pad is not a valid pad: {exc}", measured)
     return LearnedPad(pad, "", measured)
 
 
-def _check_image(image: Any) -> NDArray[np.uint8]:
+def _check_image(image: Any) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]:
+    """The photo as grey, and as BGR when it has colour."""
     if not isinstance(image, np.ndarray):
         raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
     if image.dtype != np.uint8:
         raise ValueError(f"image must be uint8, got {image.dtype}")
+    bgr = None
     if image.ndim == 3 and image.shape[2] == 3:
+        bgr = np.ascontiguousarray(image)
         image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     elif image.ndim != 2:
         raise ValueError(f"image must be (H, W) or (H, W, 3), got shape {image.shape}")
     if min(image.shape) < 32:
         raise ValueError(f"image must be at least 32x32 pixels, got {image.shape}")
-    return np.ascontiguousarray(image)
+    return np.ascontiguousarray(image), bgr
+
+
+def _views(
+    gray: NDArray[np.uint8], bgr: NDArray[np.uint8] | None
+) -> Iterator[tuple[str, NDArray[np.uint8]]]:
+    """Step 0: grey images in which the marking may be the bright part, likeliest first."""
+    yield "gray", gray
+    yield "inverted gray", np.asarray(cv2.bitwise_not(gray))
+    if bgr is None:
+        return
+    sample = bgr.reshape(-1, 3)[:: max(1, bgr.shape[0] * bgr.shape[1] // 20000)]
+    criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1.0)
+    cv2.setRNGSeed(0)  # k-means++ seeding: the same photo always gives the same views
+    _, labels, centers = cv2.kmeans(sample.astype(np.float32), _N_COLOURS, None, criteria, 3,
+                                    cv2.KMEANS_PP_CENTERS)  # fmt: skip
+    counts = np.bincount(labels.ravel(), minlength=_N_COLOURS)
+    order = np.argsort(-counts)
+    for i in order:
+        for j in order:
+            if i == j or np.abs(centers[i] - centers[j]).max() < 20:
+                continue
+            w = projection_from_colors(centers[i], centers[j])
+            yield f"colour {np.round(centers[i]).astype(int).tolist()} over " \
+                  f"{np.round(centers[j]).astype(int).tolist()}", project(bgr, w)
+
+
+def _thresholds(view: NDArray[np.uint8]) -> list[float]:
+    """Otsu's level, then both levels of a three-class Otsu (step 0)."""
+    otsu, _ = cv2.threshold(view, 0, 1, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    out = [float(otsu)]
+    for t in _otsu3(view):
+        if all(abs(t - o) > 8 for o in out):
+            out.append(t)
+    return out
+
+
+def _otsu3(view: NDArray[np.uint8]) -> tuple[float, float]:
+    """The two thresholds that maximise the between-class variance of three classes."""
+    hist = np.bincount(view.ravel(), minlength=256).astype(np.float64)
+    p = hist / hist.sum()
+    levels = np.arange(256, dtype=np.float64)
+    w = np.cumsum(p)
+    m = np.cumsum(p * levels)
+    total = m[-1]
+    t1, t2 = np.meshgrid(np.arange(256), np.arange(256), indexing="ij")
+    valid = t1 < t2
+    w0, m0 = w[t1], m[t1]
+    w1, m1 = w[t2] - w[t1], m[t2] - m[t1]
+    w2, m2 = 1 - w[t2], total - m[t2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        score = m0**2 / w0 + m1**2 / w1 + m2**2 / w2
+    score = np.where(valid & (w0 > 0) & (w1 > 0) & (w2 > 0), score, -np.inf)
+    a, b = np.unravel_index(int(np.argmax(score)), score.shape)
+    return float(a), float(b)
+
+
+def _find_pad(
+    view: NDArray[np.uint8], thresh: float, max_ellipticity: float
+) -> _Found | tuple[int, str]:
+    """Steps 1-4 on one thresholded view, or how far it got and why it stopped."""
+    white = (view > thresh).astype(np.uint8)
+    n, labels_, stats_, _ = cv2.connectedComponentsWithStats(white, connectivity=8)
+    labels, stats = np.asarray(labels_, dtype=np.int32), np.asarray(stats_, dtype=np.int32)
+    ring = _find_ring(labels, stats, n, view.shape, max_ellipticity)
+    if isinstance(ring, str):
+        return (0 if "edge" in ring else 1), ring
+    ring_label, center, r_out, r_in = ring
+    h_label = _find_h(labels, stats, n, ring_label, center, r_in)
+    if h_label is None:
+        return 2, "no bright H inside the ring"
+    h_mask = (labels == h_label).astype(np.uint8)
+    h = _measure_h(h_mask, float(h_mask.sum()))
+    if isinstance(h, str):
+        return 3, h
+    return _Found(view, white, labels, ring_label, h_label, h_mask, center, r_out, r_in, h)
 
 
 def _find_ring(
@@ -356,38 +498,62 @@ def _profiles(
     return height, width, stroke, crossbar
 
 
-def _square_side(
-    gray: NDArray[np.uint8],
-    thresh: float,
+def _disc_size(
+    disc_like: NDArray[np.bool_],
     labels: NDArray[np.int32],
     ring_label: int,
     h_label: int,
     r_out: float,
-) -> float:
-    """Side of the dark square under the ring, pixels (the ring's diameter if unseen)."""
-    pad_mask = ((gray <= thresh) | (labels == ring_label) | (labels == h_label)).astype(np.uint8)
+) -> tuple[float, bool]:
+    """Side (or diameter) of the disc under the ring, pixels, and whether it is round.
+
+    The disc is the region of the disc's own colour holding the ring (the
+    ring and H filled in). The ring's diameter and "square" when its edge is
+    not in view or not measurable.
+    """
+    shape = disc_like.shape
+    painted = ((labels == ring_label) | (labels == h_label)).astype(np.uint8)
+    # grown by 2 px over the blended edge pixels, which are neither paint nor disc
+    painted = cv2.dilate(painted, np.ones((5, 5), np.uint8))
+    pad_mask = (disc_like | painted.astype(bool)).astype(np.uint8)
     pad_mask = cv2.morphologyEx(pad_mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
     _, lab = cv2.connectedComponents(pad_mask, connectivity=4)
     ys, xs = np.nonzero(labels == ring_label)
     region = lab == np.bincount(lab[ys, xs]).argmax()
     rx, ry = np.nonzero(region.any(axis=0))[0], np.nonzero(region.any(axis=1))[0]
-    touches_edge = (
-        rx[0] == 0 or ry[0] == 0 or rx[-1] == gray.shape[1] - 1 or ry[-1] == (gray.shape[0] - 1)
-    )
+    touches_edge = rx[0] == 0 or ry[0] == 0 or rx[-1] == shape[1] - 1 or ry[-1] == shape[0] - 1
     diameter = 2 * r_out
     if touches_edge:
-        return diameter
+        return diameter, False
     contours, _ = cv2.findContours(
         region.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE
     )
     contour = max(contours, key=cv2.contourArea)
+    area = cv2.contourArea(contour)
+    if _is_round(contour, 0.06) and 4 * math.pi * area / cv2.arcLength(contour, True) ** 2 > 0.85:
+        # +1: the contour runs through pixel centres
+        return max(2 * math.sqrt(area / math.pi) + 1.0, diameter), True
     (_, _), (w, h), _ = cv2.minAreaRect(contour)
-    area_side = math.sqrt(cv2.contourArea(contour))
+    area_side = math.sqrt(area)
     # a square: its area and its box agree; anything else (dark ground all
     # around, shadows) is not a square we can measure
     if abs(w - h) > 0.1 * max(w, h) or abs(area_side - (w + h) / 2) > 0.1 * area_side:
-        return diameter
-    return max(area_side + 1.0, diameter)  # +1: the contour runs through pixel centres
+        return diameter, False
+    return max(area_side + 1.0, diameter), False
+
+
+def _disc_like(
+    gray: NDArray[np.uint8], bgr: NDArray[np.uint8] | None, annulus: NDArray[np.bool_]
+) -> NDArray[np.bool_]:
+    """Pixels of the disc's colour: within 3 spreads (at least 20 levels) of its median."""
+    values = gray.astype(np.float32)[..., None] if bgr is None else bgr.astype(np.float32)
+    samples = values[_interior(annulus)]
+    if len(samples) < 8:
+        return np.zeros(gray.shape, bool)
+    centre = np.median(samples, axis=0)
+    dist = np.linalg.norm(samples - centre, axis=1)
+    limit = max(3.0 * float(np.percentile(dist, 90)), 20.0)
+    return np.asarray(np.linalg.norm(values - centre, axis=-1) < limit)
 
 
 def _dark_annulus(
@@ -400,8 +566,22 @@ def _dark_annulus(
     return np.asarray(mask)
 
 
+def _interior(mask: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """A region without its edge pixels (the whole region when nothing is left)."""
+    eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    return eroded if eroded.any() else mask
+
+
 def _robust_level(gray: NDArray[np.uint8], mask: NDArray[np.bool_]) -> int:
     """Median grey level of a region away from its edges."""
-    eroded = cv2.erode(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    values = gray[eroded] if eroded.any() else gray[mask]
+    values = gray[_interior(mask)]
     return int(np.median(values)) if values.size else 0
+
+
+def _robust_colour(bgr: NDArray[np.uint8], mask: NDArray[np.bool_]) -> tuple[int, int, int]:
+    """Median BGR colour of a region away from its edges."""
+    values = bgr[_interior(mask)]
+    if not values.size:
+        return (0, 0, 0)
+    b, g, r = (int(v) for v in np.median(values, axis=0))
+    return (b, g, r)
