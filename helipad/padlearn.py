@@ -545,14 +545,14 @@ def _disc_size(
 def _disc_like(
     gray: NDArray[np.uint8], bgr: NDArray[np.uint8] | None, annulus: NDArray[np.bool_]
 ) -> NDArray[np.bool_]:
-    """Pixels of the disc's colour: within 3 spreads (at least 20 levels) of its median."""
+    """Pixels of the disc's colour: within 3 spreads (at least 40 levels) of its median."""
     values = gray.astype(np.float32)[..., None] if bgr is None else bgr.astype(np.float32)
     samples = values[_interior(annulus)]
     if len(samples) < 8:
         return np.zeros(gray.shape, bool)
     centre = np.median(samples, axis=0)
     dist = np.linalg.norm(samples - centre, axis=1)
-    limit = max(3.0 * float(np.percentile(dist, 90)), 20.0)
+    limit = max(3.0 * float(np.percentile(dist, 90)), 40.0)
     return np.asarray(np.linalg.norm(values - centre, axis=-1) < limit)
 
 

@@ -133,3 +133,86 @@ def test_cli_learn_reports_unreadable_images_and_no_pad(tmp_path, capsys):
     assert main(["pad", "learn", str(blank), "-o", str(tmp_path / "o.yaml"), "--size-m", "1"]) == 1
     assert "no pad learnt" in capsys.readouterr().err
     assert not (tmp_path / "o.yaml").exists()
+
+
+# --------------------------------------------------------------------------- any pad, in colour
+
+#: A smaller square-pixel camera for colour photos: keeps each learning well under a second.
+SMALL_PHOTO = CameraIntrinsics(480, 480, 600.0, 600.0, 239.5, 239.5)
+
+
+def _colour_photo(pad, kind, seed):
+    rng = np.random.default_rng(seed)
+    clear = ((0.0, 0.0, 0.75 * pad.ground_size_m),)
+    bg = make_background(SMALL_PHOTO, rng, kind=kind, size_m=4, px_per_m=100, keep_clear=clear)
+    cond = RenderConditions(noise_sigma=2.0, jpeg_quality=85, vignetting=0.2, gradient=0.2)
+    pose = CameraPose(0.01, -0.02, 1.95 * pad.ground_size_m, 0.4)  # the disc 60 % across
+    return render_view(pad, SMALL_PHOTO, pose, PadPose(), rng, cond, background=bg,
+                       color=True).image  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("label", "kind"),
+    [("white on orange", "concrete"), ("white on blue", "grass"), ("black on white", "paving"),
+     ("mat", "concrete")],
+)  # fmt: skip
+def test_learns_each_design_from_one_colour_photo_and_then_finds_it(label, kind):
+    from helipad.camera import BEBOP2
+    from helipad.detect import detect
+    from services.bench.pads import designs, is_hit, view
+
+    pad = designs()[label]
+    learned = learn_pad(_colour_photo(pad, kind, 7), size_m=2 * pad.ring_outer_radius_m)
+    assert learned and learned.pad is not None, learned.reason
+    got = learned.pad
+    for name in GEOMETRY:
+        assert getattr(got, name) == pytest.approx(getattr(pad, name), rel=0.04), name
+    assert (got.marking, got.ground_shape) == (pad.marking, pad.ground_shape)
+    assert (got.projection_bgr is None) == (pad.projection_bgr is None)
+    assert max(abs(a - b) for a, b in zip(got.color_bgr("ground"), pad.color_bgr("ground"),
+                                          strict=True)) <= 12  # fmt: skip
+    rng = np.random.default_rng(3)
+    bg = make_background(BEBOP2, rng, kind="paving", size_m=8, px_per_m=60)
+    for z in (2.0, 3.0):
+        r = view(pad, z, rng, bg)
+        assert is_hit(detect(r.image, got), r), z
+
+
+def test_learns_an_orange_pad_on_grass_the_grey_only_learner_refused():
+    # This photo: the grey-only learner said "no whole ring in view (a bright
+    # region touches the image edge)": at Otsu's level the orange disc and the
+    # grass fell on the same side.
+    from services.bench.pads import designs
+
+    pad = designs()["white on orange"]
+    rng = np.random.default_rng(0)
+    bg = make_background(PHOTO_CAMERA, rng, kind="grass", size_m=4, px_per_m=150,
+                         keep_clear=((0, 0, 0.5),))  # fmt: skip
+    cond = RenderConditions(noise_sigma=2.0, jpeg_quality=85, vignetting=0.2, gradient=0.2)
+    image = render_view(pad, PHOTO_CAMERA, CameraPose(0.0, 0.0, 1.6, 0.3), PadPose(), rng, cond,
+                        background=bg, color=True).image  # fmt: skip
+    learned = learn_pad(image, size_m=0.68)
+    assert learned and learned.pad is not None, learned.reason
+    assert learned.pad.h_stroke_m == pytest.approx(pad.h_stroke_m, rel=0.04)
+    assert learned.pad.ground_size_m == pytest.approx(pad.ground_size_m, rel=0.03)
+
+
+def test_size_of_disc_scales_by_the_round_disc_diameter():
+    from services.bench.pads import designs
+
+    pad = designs()["white on orange"]
+    learned = learn_pad(_colour_photo(pad, "concrete", 8), size_m=0.8, size_of="disc")
+    assert learned and learned.pad is not None, learned.reason
+    assert learned.pad.ring_outer_radius_m == pytest.approx(pad.ring_outer_radius_m, rel=0.02)
+
+
+def test_cli_learn_of_a_colour_photo_writes_a_profile_with_its_appearance(tmp_path, capsys):
+    from services.bench.pads import designs
+
+    photo = tmp_path / "orange.png"
+    cv2.imwrite(str(photo), _colour_photo(designs()["white on orange"], "concrete", 9))
+    out = tmp_path / "orange.yaml"
+    assert main(["pad", "learn", str(photo), "-o", str(out), "--size-m", "0.68"]) == 0
+    pad = load_pad(str(out))
+    assert pad.projection_bgr is not None and pad.ground_shape == "round"
+    assert [p.name for p in tmp_path.iterdir()] != [] and not list(tmp_path.glob(".*.tmp"))

@@ -17,7 +17,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     show.set_defaults(func=run_show)
 
     learn = psub.add_parser("learn", help="derive a pad file from one top-down photo")
-    learn.add_argument("image", metavar="IMAGE", help="top-down photo with the whole ring in view")
+    learn.add_argument(
+        "image", metavar="IMAGE", help="top-down photo (colour or grey), the whole ring in view"
+    )
     learn.add_argument("-o", "--output", required=True, help="YAML pad file to write")
     learn.add_argument(
         "--size-m",
@@ -27,9 +29,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     learn.add_argument(
         "--size-of",
-        choices=("ring", "square"),
+        choices=("ring", "square", "disc"),
         default="ring",
-        help="what --size-m measures: the ring's outer diameter or the dark square's side",
+        help="what --size-m measures: the ring's outer diameter, or the side (square) or "
+        "diameter (round) of the disc the H and ring are painted on",
     )
     learn.add_argument("--name", default=None, help="profile name (default: the output's stem)")
     learn.add_argument("--json", action="store_true", help="print the result as JSON")
@@ -43,6 +46,8 @@ def _describe(pad: object) -> dict:
     return {
         **pad.to_dict(),
         "area_ratio": round(pad.area_ratio, 4),
+        "marking": pad.marking,
+        "stroke_weight": pad.stroke_weight,
         "corners_m": [[round(float(v), 5) for v in c] for c in pad.corners_m()],
     }
 
