@@ -13,7 +13,9 @@ disc dark, whatever the pad's colours, and the detector runs unchanged:
 * BGR frame with ``projection_bgr = w``: ``gray = offset + w . bgr`` with
   ``w`` scaled to ``sum |w| = 1`` and ``offset = 255 * sum of |negative w|``,
   which maps the whole BGR cube onto 0-255 without clipping, so no exposure
-  saturates the projection that the frame itself did not.
+  saturates the projection that the frame itself did not;
+* a mapped (projected or inverted) frame is then shifted down so its darkest
+  half percent is black (``_floor_to_black``), as the disc of a grey pad is.
 
 The projection is linear on purpose: Otsu's threshold (per crop) and the
 detector's Canny levels (relative to each octave's spread) are unchanged by
@@ -34,6 +36,9 @@ if TYPE_CHECKING:
 
 #: The grey conversion the detector used on BGR frames (OpenCV's BGR2GRAY, ITU-R 601).
 LUMINANCE_BGR = (0.114, 0.587, 0.299)
+
+#: ``_floor_to_black``: this fraction of a mapped frame's pixels ends up black.
+_FLOOR_FRACTION = 0.005
 
 #: Regularisation of ``fit_projection``: the within-class scatter is shrunk
 #: this far towards its mean variance, and this much variance (grey levels
@@ -90,13 +95,29 @@ def pad_gray(image: NDArray[np.uint8], pad: PadSpec) -> NDArray[np.uint8]:
         arr = arr[:, :, 0]
     if arr.ndim == 3 and arr.shape[2] == 3:
         if pad.projection_bgr is not None:
-            return project(arr, pad.projection_bgr)
+            return _floor_to_black(project(arr, pad.projection_bgr))
         arr = cv2.cvtColor(arr, cv2.COLOR_BGR2GRAY)
     elif arr.ndim != 2:
         raise ValueError(f"image must be (H, W) or (H, W, 3), got shape {np.shape(image)}")
     if pad.marking == "dark":
-        return np.asarray(cv2.bitwise_not(arr))
+        return _floor_to_black(np.asarray(cv2.bitwise_not(arr)))
     return arr
+
+
+def _floor_to_black(gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """Shift a mapped frame down so its darkest ``_FLOOR_FRACTION`` is black.
+
+    The detector pads a crop cut by the frame edge with black and thresholds
+    it at Otsu's level: when the disc maps well above black (an inverted
+    white sheet in dim light, an orange disc through its projection), Otsu
+    splits the padding from everything else and the ring is lost. An offset
+    changes nothing else (the Canny levels follow the frame's spread).
+    """
+    hist = np.cumsum(cv2.calcHist([gray], [0], None, [256], [0, 256]).ravel())
+    floor = int(np.searchsorted(hist, _FLOOR_FRACTION * hist[-1]))
+    if floor == 0:
+        return gray
+    return np.asarray(cv2.subtract(gray, floor))
 
 
 def projection_from_colors(marking_bgr: ArrayLike, disc_bgr: ArrayLike) -> tuple[float, ...]:

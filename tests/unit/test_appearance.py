@@ -38,11 +38,29 @@ def test_grey_profiles_see_exactly_the_frame_they_saw_before(frame):
         assert np.array_equal(pad_gray(gray[..., None], pad), gray)
 
 
-def test_a_dark_marking_is_inverted_in_grey_and_colour(frame):
-    gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+def test_a_dark_marking_is_inverted_in_grey_and_colour_with_its_darkest_pixels_black(frame):
+    gray = (40 + cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) // 2).astype(np.uint8)  # 40..167
+    colour = np.repeat(gray[..., None], 3, axis=2)
     assert PRINT.marking == "dark" and PRINT.projection_bgr is None
-    assert np.array_equal(pad_gray(gray, PRINT), 255 - gray)
-    assert np.array_equal(pad_gray(frame, PRINT), 255 - gray)
+    inverted = 255 - gray.astype(int)
+    for image in (gray, colour):
+        out = pad_gray(image, PRINT).astype(int)
+        floor = int(inverted.max() - out.max())
+        assert floor >= 88  # the inverted frame's darkest pixels were 88
+        assert np.array_equal(out, np.maximum(inverted - floor, 0))  # inverted, then offset
+        assert np.mean(out == 0) >= 0.005
+
+
+def test_a_projected_frame_is_offset_so_the_dark_end_is_black():
+    rng = np.random.default_rng(2)
+    orange = np.array(ORANGE.color_bgr("ground"), float)
+    frame = np.clip(orange + rng.normal(0, 3, (40, 40, 3)), 0, 255).astype(np.uint8)
+    frame[:10] = ORANGE.color_bgr("h")
+    out = pad_gray(frame, ORANGE)
+    raw = project(frame, ORANGE.projection_bgr)
+    assert raw[20:].min() > 40 and out[20:].min() == 0
+    floor = int(raw[0, 0]) - int(out[0, 0])
+    assert np.array_equal(out, np.maximum(raw.astype(int) - floor, 0))
 
 
 def test_projection_maps_the_colour_cube_onto_0_255_without_clipping():
