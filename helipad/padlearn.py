@@ -329,7 +329,7 @@ def _find_pad(
     ring_label, center, r_out, r_in = ring
     h_label = _find_h(labels, stats, n, ring_label, center, r_in)
     if h_label is None:
-        return 2, "no bright H inside the ring"
+        return 2, "a ring but no H inside it"
     h_mask = (labels == h_label).astype(np.uint8)
     h = _measure_h(h_mask, float(h_mask.sum()))
     if isinstance(h, str):
