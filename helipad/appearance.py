@@ -14,8 +14,11 @@ disc dark, whatever the pad's colours, and the detector runs unchanged:
   ``w`` scaled to ``sum |w| = 1`` and ``offset = 255 * sum of |negative w|``,
   which maps the whole BGR cube onto 0-255 without clipping, so no exposure
   saturates the projection that the frame itself did not;
-* a mapped (projected or inverted) frame is then shifted down so its darkest
-  half percent is black (``_floor_to_black``), as the disc of a grey pad is.
+* a map with an offset (an inverted frame, a projection with a negative
+  weight) is then shifted down so the frame's darkest half percent is black
+  (``_floor_to_black``), as the disc of a grey pad is: in dim light the offset
+  alone would hold the disc well above black. A projection with no negative
+  weight takes a dim disc towards black by itself and is left as it is.
 
 The projection is linear on purpose: Otsu's threshold (per crop) and the
 detector's Canny levels (relative to each octave's spread) are unchanged by
@@ -95,7 +98,10 @@ def pad_gray(image: NDArray[np.uint8], pad: PadSpec) -> NDArray[np.uint8]:
         arr = arr[:, :, 0]
     if arr.ndim == 3 and arr.shape[2] == 3:
         if pad.projection_bgr is not None:
-            return _floor_to_black(project(arr, pad.projection_bgr))
+            projected = project(arr, pad.projection_bgr)
+            # only a map with an offset lifts a dim frame off black (module docstring)
+            offset = float(projection_matrix(pad.projection_bgr)[0, 3])
+            return _floor_to_black(projected) if offset > 0 else projected
         arr = cv2.cvtColor(arr, cv2.COLOR_BGR2GRAY)
     elif arr.ndim != 2:
         raise ValueError(f"image must be (H, W) or (H, W, 3), got shape {np.shape(image)}")

@@ -51,13 +51,14 @@ def test_a_dark_marking_is_inverted_in_grey_and_colour_with_its_darkest_pixels_b
         assert np.mean(out == 0) >= 0.005
 
 
-def test_a_projected_frame_is_offset_so_the_dark_end_is_black():
+def test_only_a_projection_with_an_offset_is_shifted_to_black():
     rng = np.random.default_rng(2)
     orange = np.array(ORANGE.color_bgr("ground"), float)
     frame = np.clip(orange + rng.normal(0, 3, (40, 40, 3)), 0, 255).astype(np.uint8)
     frame[:10] = ORANGE.color_bgr("h")
-    out = pad_gray(frame, ORANGE)
-    raw = project(frame, ORANGE.projection_bgr)
+    assert np.array_equal(pad_gray(frame, ORANGE), project(frame, ORANGE.projection_bgr))
+    signed = PadSpec.from_dict(ORANGE.to_dict() | {"projection_bgr": [0.6, 0.5, -0.1]})
+    out, raw = pad_gray(frame, signed), project(frame, signed.projection_bgr)
     assert raw[20:].min() > 40 and out[20:].min() == 0
     floor = int(raw[0, 0]) - int(out[0, 0])
     assert np.array_equal(out, np.maximum(raw.astype(int) - floor, 0))
