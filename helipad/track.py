@@ -58,6 +58,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from helipad.appearance import pad_gray
 from helipad.corners import CornerParams, HCorners, find_h_corners, relabel_consistent
 from helipad.detect import area_check
 from helipad.medianflow import FlowFrame, MedianFlowParams, build_frame, median_flow
@@ -412,7 +413,7 @@ class Tracker:
         -------
         TrackResult
         """
-        gray = _as_gray(image)
+        gray = _as_gray(image, self.pad)
         seq, stamp_ns = int(seq), int(stamp_ns)
         if self._buffer and (seq <= self._buffer[-1].seq
                              or gray.shape != self._buffer[-1].frame.shape):  # fmt: skip
@@ -552,12 +553,11 @@ class Tracker:
         )
 
 
-def _as_gray(image: ArrayLike) -> NDArray[np.uint8]:
+def _as_gray(image: ArrayLike, pad: PadSpec) -> NDArray[np.uint8]:
+    """The frame as the pad's grey image (H and ring bright, ``helipad.appearance``)."""
     img = np.asarray(image)
     if img.dtype != np.uint8 or not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
         raise ValueError(
             f"image must be (H, W) uint8 grey or (H, W, 3) uint8 BGR, got {img.shape} {img.dtype}"
         )
-    if img.ndim == 2:
-        return img
-    return np.asarray(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), dtype=np.uint8)
+    return pad_gray(img, pad)

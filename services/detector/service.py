@@ -53,9 +53,11 @@ class DetectorSettings(ServiceSettings):
 
 
 def decode_search_frame(msg: SearchFrame) -> NDArray[np.uint8] | None:
-    """The grey image in a search frame, or None when the JPEG does not decode to its size."""
-    image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_GRAYSCALE)
-    if image is None or image.shape != (msg.height_px, msg.width_px):
+    """The image (grey or BGR, as sent) in a search frame, or None when the JPEG does not
+    decode to its size. Colour is kept: a coloured pad's profile separates by it."""
+    image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_UNCHANGED)
+    size = (msg.height_px, msg.width_px)
+    if image is None or image.ndim not in (2, 3) or image.shape[:2] != size:
         return None
     return np.asarray(image, dtype=np.uint8)
 

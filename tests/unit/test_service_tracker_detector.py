@@ -84,3 +84,18 @@ def test_tracker_counts_garbage_frames_and_keeps_going(frames) -> None:
 def test_bad_tracker_settings_are_a_clear_error() -> None:
     with pytest.raises(ValueError, match="search_scale"):
         TrackerSettings(search_scale=0.0)
+
+
+def test_detector_finds_a_dark_marked_pad_in_a_colour_search_frame() -> None:
+    # The search JPEG keeps its colour, so a profile's appearance reaches the detector.
+    pad = get_profile("print")
+    rng = np.random.default_rng(3)
+    r = render_view(pad, BEBOP2, POSE, PadPose(), rng, RenderConditions(noise_sigma=1.0),
+                    color=True)  # fmt: skip
+    msg = search_frame(r.image, 9, 456, scale=0.5, quality=90)
+    assert msg is not None
+    node = FakeNode("detector").feed("camera/search", msg)
+    run_detector(node, DetectorSettings(pad="print"))
+    (det,) = node.published("detection")
+    assert det.found
+    assert np.abs(det.corners_array() - r.corners_uv).max() < 4.0
