@@ -14,10 +14,14 @@
 #
 # Everything uses the host network: the bridge must reach the Bebop's Wi-Fi (TCP 44444, UDP
 # for commands and RTP video) and the routers must reach each other across the link, so every
-# service connects to the router on its own machine at tcp/127.0.0.1:7447. The split's link is
-# the ground router's port 7448 (config/ground-router.json5), reached by the air router
-# (config/air-router.json5) at $HELIPAD_GROUND_LINK. What crosses it is decided by the air
-# router's access-control and downsampling rules, not by our code.
+# service connects to the router on its own machine at tcp/127.0.0.1:7447 (plain TCP: each
+# machine is one trust zone). The split's link is the ground router's port 7448 in mutual
+# TLS (config/ground-router.json5), reached by the air router (config/air-router.json5) at
+# $HELIPAD_GROUND_LINK; both routers mount $HELIPAD_CERTS (default ./certs) read-only at
+# /etc/helipad/certs: ca.pem plus air.pem/air.key on the drone, ground.pem/ground.key on the
+# ground station (README "Certificates for a drone and a ground station"). What crosses the
+# link is decided by the routers' default-deny access control by certificate role and the
+# air router's downsampling, not by our code. The `local` profile needs no certificates.
 # Settings for every service come from config/helipad.yaml (mounted at /config).
 # tests/integration/test_compose.py checks this file without a Docker engine;
 # tests/integration/test_compose_up.py runs it (`docker compose up`, local and split).
@@ -64,20 +68,23 @@ x-helipad: &helipad
 
 services:
   # ---- routers: exactly one per machine -------------------------------------------------
-  # Mutual TLS on the link (DESIGN section 6) needs, on air-router and ground-router only:
-  # the certificates mounted read-only beside /config (e.g. `./certs:/certs:ro`), the key
-  # files readable by the image's user (uid 1000), the link endpoints tls/... (ground:
-  # --listen tls/0.0.0.0:7448; air: HELIPAD_GROUND_LINK=tls/<ground>:7448), and the ground
-  # certificate naming the host the air router dials. Services stay plain TCP on loopback.
   router:
     <<: *zenoh-router
     profiles: [local]
     command:
       [python, -m, services.router, --listen, "tcp/127.0.0.1:7447", --no-multicast-scouting]
 
+  # The split's routers, as `helipad up --split` starts them (services/launch.py): the link
+  # in mutual TLS with this machine's certificate. The keys must be readable by the image's
+  # user (uid 1000). A missing certificate is a one-line error ("--cert: no file ...").
+  # Not --log-refusals: Zenoh then traces every access-control decision, several lines per
+  # frame; add it to a command to see who was refused what (`docker compose logs`).
   air-router:
     <<: *zenoh-router
     profiles: [air]
+    volumes: &router-certs
+      - ./config:/config:ro
+      - ${HELIPAD_CERTS:-./certs}:/etc/helipad/certs:ro
     command:
       - python
       - -m
@@ -86,22 +93,38 @@ services:
       - /config/air-router.json5
       - --listen
       - "tcp/127.0.0.1:7447"
+      # The ground station's certificate must name this host (`certs issue ... --host`).
       - --connect
-      - "${HELIPAD_GROUND_LINK:-tcp/192.168.42.10:7448}"
+      - "${HELIPAD_GROUND_LINK:-tls/192.168.42.10:7448}"
+      - --cert
+      - /etc/helipad/certs/air.pem
+      - --key
+      - /etc/helipad/certs/air.key
+      - --ca
+      - /etc/helipad/certs/ca.pem
 
   ground-router:
     <<: *zenoh-router
     profiles: [ground]
+    volumes: *router-certs
     command:
       - python
       - -m
       - services.router
       - --config
       - /config/ground-router.json5
+      # The ground station's own services (detector, recorder, viz): the `ground` role.
       - --listen
       - "tcp/127.0.0.1:7447"
+      # The link: drones (`air`), operators' `helipad cmd` (`operator`), viewers.
       - --listen
-      - "tcp/0.0.0.0:7448"
+      - "tls/0.0.0.0:7448"
+      - --cert
+      - /etc/helipad/certs/ground.pem
+      - --key
+      - /etc/helipad/certs/ground.key
+      - --ca
+      - /etc/helipad/certs/ca.pem
 
   # ---- on board (air) ---------------------------------------------------------------------
   bebop_bridge:

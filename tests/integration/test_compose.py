@@ -1,10 +1,11 @@
 """docker-compose.yml, checked without a Docker engine.
 
 The file parses; every profile has one router and the services DESIGN puts on its side;
-every config file it mounts exists and resolves for every service; and every command it
-names starts here with the same arguments (ports swapped for free ones, /config and /data
-mapped to folders here) and declares its liveliness token, then ends cleanly on
-SIGTERM. tests/integration/test_compose_up.py runs the file itself with a Docker engine.
+every config file it mounts exists and resolves for every service; the split's routers
+hold the link in mutual TLS with the certificates they mount; and every command it names
+starts here with the same arguments (ports swapped for free ones, /config, /data and the
+certificates mapped to folders here) and declares its liveliness token, then ends cleanly
+on SIGTERM. tests/integration/test_compose_up.py runs the file itself with a Docker engine.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from services.common.certs import make_run_certs
 from services.common.procs import free_tcp_port, stop_process, wait_for_tcp
 from services.launch import (
     AIR_ROUTER_CONFIG,
@@ -37,6 +39,8 @@ COMPOSE = yaml.safe_load((REPO / "docker-compose.yml").read_text())
 SERVICES = COMPOSE["services"]
 ROUTERS = {"local": "router", "air": "air-router", "ground": "ground-router"}
 OUR_SERVICES = {"bebop_bridge", "tracker", "ibvs", "detector", "recorder", "viz"}
+#: Where the split's routers find their certificates (the configs name the same place).
+CERTS_IN = "/etc/helipad/certs"
 
 
 def _profile(profile: str) -> set[str]:
@@ -50,6 +54,12 @@ def _dotenv() -> dict[str, str]:
             key, _, value = line.partition("=")
             env[key.strip()] = value.strip()
     return env
+
+
+def _volume(short: str, env: dict[str, str]) -> tuple[str, str, str]:
+    """A short-syntax volume, interpolated: (host path, container path, mode)."""
+    host, target, *mode = _interpolate(short, env).split(":")
+    return host, target, mode[0] if mode else "rw"
 
 
 def _interpolate(value: str, env: dict[str, str]) -> str:
@@ -98,11 +108,40 @@ def test_split_profiles_match_the_tested_split_configuration():
     ground_cmd = SERVICES["ground-router"]["command"]
     assert air_cmd[air_cmd.index("--config") + 1] == f"/config/{AIR_ROUTER_CONFIG.name}"
     assert ground_cmd[ground_cmd.index("--config") + 1] == f"/config/{GROUND_ROUTER_CONFIG.name}"
-    # the air router reaches the ground router's link port, which the ground config listens on
-    link = _interpolate(air_cmd[air_cmd.index("--connect") + 1], _dotenv())
-    assert link.endswith(":7448")
-    assert "tcp/0.0.0.0:7448" in ground_cmd
-    assert "7448" in GROUND_ROUTER_CONFIG.read_text()
+    # the air router reaches the ground router's link port, which the ground config listens on,
+    # in TLS (the default and .env alike); the services stay on loopback in plain TCP
+    for env in (_dotenv(), {}):
+        link = _interpolate(air_cmd[air_cmd.index("--connect") + 1], env)
+        assert link.startswith("tls/") and link.endswith(":7448"), link
+    assert "tls/0.0.0.0:7448" in ground_cmd
+    assert "tls/0.0.0.0:7448" in GROUND_ROUTER_CONFIG.read_text()
+    for name in OUR_SERVICES:
+        assert "--cert" not in SERVICES[name]["command"], name
+        assert "tcp/127.0.0.1:7447" in SERVICES[name]["command"], name
+
+
+@pytest.mark.parametrize(("router", "role"), [("air-router", "air"), ("ground-router", "ground")])
+def test_split_routers_mount_the_certificates_and_show_their_role(router, role):
+    svc, cmd = SERVICES[router], SERVICES[router]["command"]
+    for env in ({}, _dotenv(), {"HELIPAD_CERTS": "/srv/certs"}):
+        mounts = {target: (host, mode) for host, target, mode in map(
+            lambda v: _volume(v, env), svc["volumes"])}  # fmt: skip
+        assert mounts[CERTS_IN] == (env.get("HELIPAD_CERTS", "./certs"), "ro"), mounts
+        assert "/config" in mounts
+    flags = {f: cmd[cmd.index(f) + 1] for f in ("--cert", "--key", "--ca")}
+    assert flags == {"--cert": f"{CERTS_IN}/{role}.pem", "--key": f"{CERTS_IN}/{role}.key",
+                     "--ca": f"{CERTS_IN}/ca.pem"}  # fmt: skip
+    # the same files as the router config names (what `helipad router --config` alone uses)
+    config = (AIR_ROUTER_CONFIG if role == "air" else GROUND_ROUTER_CONFIG).read_text()
+    assert all(path in config for path in flags.values()), flags
+    # not every access-control decision traced in production (several lines per frame)
+    assert "--log-refusals" not in cmd
+
+
+def test_local_router_needs_no_certificates():
+    router = SERVICES["router"]
+    assert not any(CERTS_IN in v for v in router["volumes"])
+    assert not any(str(w).startswith("tls/") or w == "--cert" for w in router["command"])
 
 
 def test_every_mounted_file_exists_and_settings_resolve_for_every_service():
@@ -116,8 +155,9 @@ def test_every_mounted_file_exists_and_settings_resolve_for_every_service():
 
     for name, svc in SERVICES.items():
         for volume in svc.get("volumes", []):
-            host = volume.split(":")[0]
-            assert (REPO / host).exists() or host == "./data", f"{name}: {host} missing"
+            host = _volume(volume, {})[0]
+            # ./data is made by the recorder; ./certs by the user (helipad certs, README)
+            assert (REPO / host).exists() or host in ("./data", "./certs"), f"{name}: {host}"
         for word in svc.get("command", []):
             if str(word).startswith("/config/"):
                 assert (REPO / "config" / word.removeprefix("/config/")).is_file(), word
@@ -144,15 +184,18 @@ def test_dockerfile_copies_what_exists_and_installs_from_constraints():
 
 
 def _local_argv(
-    command: list[str], ports: dict[str, str], config_dir: Path, data: Path
+    command: list[str], ports: dict[str, str], config_dir: Path, data: Path,
+    env: dict[str, str] | None = None, certs: Path | None = None,
 ) -> list[str]:
     out = []
     for word in command:
-        word = _interpolate(str(word), {})
+        word = _interpolate(str(word), env or {})
         word = ports.get(word, word)  # a bare port number (--port 8765)
         for old, new in ports.items():
             word = word.replace(f":{old}", f":{new}")
         word = word.replace("/config/", f"{config_dir}/").replace("/data/", f"{data}/")
+        if certs is not None:
+            word = word.replace(f"{CERTS_IN}/", f"{certs}/")
         out.append(word)
     return out
 
@@ -174,17 +217,16 @@ def _engine_runs_compose() -> bool:
 def test_every_command_of_a_profile_starts_here_and_declares_liveliness(profile, tmp_path):
     ports = {"7447": str(free_tcp_port()), "7448": str(free_tcp_port()),
              "8765": str(free_tcp_port())}
-    env_file = _dotenv() | {"HELIPAD_GROUND_LINK": "tcp/127.0.0.1:7448"}
+    env_file = _dotenv() | {"HELIPAD_GROUND_LINK": "tls/127.0.0.1:7448"}
+    certs = make_run_certs(tmp_path / "certs")  # what the split's routers mount
     names = sorted(_profile(profile) - {ROUTERS[profile]})
     procs: list[subprocess.Popen[bytes]] = []
     logs = tmp_path / "logs"
     logs.mkdir()
     with contextlib.ExitStack() as files:
         try:
-            router_cmd = [
-                _interpolate(str(w), env_file) for w in SERVICES[ROUTERS[profile]]["command"]
-            ]
-            argv = _local_argv(router_cmd, ports, REPO / "config", tmp_path)
+            router_cmd = SERVICES[ROUTERS[profile]]["command"]
+            argv = _local_argv(router_cmd, ports, REPO / "config", tmp_path, env_file, certs)
             assert argv[:3] == ["python", "-m", "services.router"], argv
             router_log = files.enter_context(open(logs / "router.log", "wb"))
             router = subprocess.Popen([sys.executable, *argv[1:]], stderr=router_log)

@@ -12,9 +12,11 @@ What runs is docker-compose.yml as it is, with one override written per test:
   service:<router>``), so the services still reach their router at tcp/127.0.0.1:7447
   as in production, nothing binds a port of the CI machine, and the split's two sides
   are really apart: the air and ground routers share only a Docker network (``link``,
-  internal) over which the air router reaches the ground router's port 7448, as it would
-  over Wi-Fi (``HELIPAD_GROUND_LINK=tcp/ground-router:7448``).
-* the recorder's /data is a folder of the test.
+  internal) over which the air router reaches the ground router's port 7448 in mutual
+  TLS, as it would over Wi-Fi (``HELIPAD_GROUND_LINK=tls/ground-router:7448``).
+* the recorder's /data is a folder of the test; the split's certificates are made for the
+  test by ``helipad certs`` (the ground's naming ``ground-router``, the host the air router
+  dials), one folder per side holding only that side's key.
 
 Commands, image, config files and router rules are the production ones. Everything a
 test looks at is seen from inside a router's namespace: ``helipad cmd takeoff --connect
@@ -32,6 +34,7 @@ import os
 import selectors
 import shutil
 import subprocess
+import sys
 import time
 import uuid
 from collections.abc import Iterator
@@ -132,21 +135,14 @@ class Compose:
         assert line == "READY", f"{mode} probe on {router}: {line!r}\n{self.logs()}"
         return proc
 
-    def helipad_cmd(self, router: str, action: str) -> dict[str, object]:
-        out = self.run(
-            "exec",
-            "-T",
-            router,
-            "helipad",
-            "cmd",
-            action,
-            "--connect",
-            "tcp/127.0.0.1:7447",
-            "--timeout",
-            "20",
-            timeout=60,
-        )
-        return json.loads(out.strip().splitlines()[-1])
+    def helipad_cmd(self, router: str, action: str, *zenoh: str, timeout_s: float = 20.0,
+                    check: bool = True) -> dict[str, object]:  # fmt: skip
+        """``helipad cmd ACTION`` in ``router``'s namespace (default: its loopback port)."""
+        zenoh = zenoh or ("--connect", "tcp/127.0.0.1:7447")
+        out = self.run("exec", "-T", router, "helipad", "cmd", action, *zenoh, "--timeout",
+                       str(timeout_s), timeout=60 + timeout_s, check=check)  # fmt: skip
+        lines = out.strip().splitlines()
+        return json.loads(lines[-1]) if lines else {"ok": None, "stdout": out}
 
     def containers(self) -> dict[str, tuple[int, int]]:
         """Service name -> (restart count, exit code) of every container of the project."""
@@ -228,6 +224,43 @@ def _read_back(path: Path) -> dict[str, int]:
     return {c.topic.split("/", 2)[2]: c.count for c in ins.channels if c.kind == "raw"}
 
 
+def _helipad(*args: str) -> None:
+    """The project's own ``helipad`` command (this checkout's), failing the test on an error."""
+    proc = subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True,
+                          text=True, timeout=60, cwd=REPO)  # fmt: skip
+    assert proc.returncode == 0, f"helipad {' '.join(args)}: {proc.stderr[-2000:]}"
+
+
+#: Where the certificates are in the routers' containers (docker-compose.yml).
+CERTS_IN = "/etc/helipad/certs"
+
+
+def _split_certs(tmp_path: Path) -> tuple[Path, Path]:
+    """A CA and the split's certificates by ``helipad certs``; (air folder, ground folder).
+
+    Each side's folder holds ``ca.pem`` and its own certificates only, as the README says
+    to place them: the drone ``air``, the ground station ``ground`` (naming
+    ``ground-router``, the host the air router dials) and an ``operator`` console.
+    """
+    ca = tmp_path / "ca"
+    _helipad("certs", "init", str(ca))
+    _helipad("certs", "issue", str(ca), "air", "--role", "air")
+    _helipad("certs", "issue", str(ca), "ground", "--role", "ground", "--host", "ground-router")
+    _helipad("certs", "issue", str(ca), "operator", "--role", "operator")
+    sides = {"air": ("air",), "ground": ("ground", "operator")}
+    out = []
+    for side, names in sides.items():
+        d = tmp_path / f"certs-{side}"
+        d.mkdir(mode=0o700)
+        for name in ("ca.pem", *(f"{n}.{ext}" for n in names for ext in ("pem", "key"))):
+            shutil.copy2(ca / name, d / name)  # keys stay 0600
+        if os.geteuid() == 0:  # the routers run as the image's user
+            for path in (d, *d.iterdir()):
+                os.chown(path, 1000, 1000)
+        out.append(d)
+    return out[0], out[1]
+
+
 def _landing_figures(summary: dict) -> dict[str, object]:
     status = summary["bridge_status"] or {}
     return {"pos_err_m": summary["pos_err_m"], "yaw_err_deg": summary["yaw_err_deg"],
@@ -270,24 +303,36 @@ def test_compose_up_local_lands_and_down_leaves_a_whole_recording(tmp_path, base
 @pytest.mark.timeout(900)
 def test_compose_split_air_and_ground_apart_land_with_the_ground_detector(tmp_path, base_image):
     data = _data_dir(tmp_path)
+    air_certs, ground_certs = _split_certs(tmp_path)
+    # Not root: the routers run as this user, who owns the keys (root gives them to uid 1000).
+    user = "" if os.geteuid() == 0 else f'    user: "{os.getuid()}:{os.getgid()}"\n'
     override = (
         "services:\n"
-        "  air-router:\n    network_mode: !reset null\n    networks: [link]\n"
-        "  ground-router:\n    network_mode: !reset null\n    networks: [link]\n"
+        "  air-router:\n    network_mode: !reset null\n    networks: [link]\n" + user
+        + f"    volumes:\n      - {air_certs}:{CERTS_IN}:ro\n"
+        "  ground-router:\n    network_mode: !reset null\n    networks: [link]\n" + user
         + _in_namespace_of("air-router", AIR_SERVICES, data)
         + _in_namespace_of("ground-router", GROUND_SERVICES, data)
         + "networks:\n  link:\n    internal: true\n"
     )
     t0 = time.monotonic()
-    link = {"HELIPAD_GROUND_LINK": "tcp/ground-router:7448"}
-    with compose(tmp_path, ["air", "ground"], override, base_image, env=link) as stack:
+    env = {"HELIPAD_GROUND_LINK": "tls/ground-router:7448", "HELIPAD_CERTS": str(ground_certs)}
+    operator = ("--connect", "tls/127.0.0.1:7448", "--cert", f"{CERTS_IN}/operator.pem",
+                "--key", f"{CERTS_IN}/operator.key", "--ca", f"{CERTS_IN}/ca.pem")  # fmt: skip
+    with compose(tmp_path, ["air", "ground"], override, base_image, env=env) as stack:
         stack.run("up", "--detach", timeout=900)
         up_s = time.monotonic() - t0
         observer = stack.probe("air-router", "observe", AIR_SERVICES)
-        # The ground sees the drone's tokens: the link is up before the take-off.
+        # The ground sees the drone's tokens: the TLS link is up before the take-off.
         spy = stack.probe("ground-router", "spy", [*GROUND_SERVICES, "bebop_bridge"])
-        # The operator is on the ground: the take-off and its acknowledgement cross the link.
-        ack = stack.helipad_cmd("ground-router", "takeoff")
+        # Take-off is never taken from the ground: a ground client's cmd/takeoff is dropped
+        # (by its role), so the bridge never acknowledges it.
+        refused = stack.helipad_cmd("ground-router", "takeoff", timeout_s=3.0, check=False)
+        assert refused["ok"] is False and not refused.get("acknowledged"), refused
+        # An operator console on the ground station: TLS to the link port, its own role.
+        status = stack.helipad_cmd("ground-router", "status", *operator)
+        assert status.get("flying_state") and status.get("safety_state"), status
+        ack = stack.helipad_cmd("air-router", "takeoff")  # on board: the drone's own zone
         assert ack["ok"] is True and ack["accepted"] is True, ack
         line = _read_line(observer, LANDING_TIMEOUT_S + 30)
         summary = json.loads(line) if line.startswith("{") else pytest.fail(line)
@@ -300,7 +345,7 @@ def test_compose_split_air_and_ground_apart_land_with_the_ground_detector(tmp_pa
     figures = _landing_figures(summary)
     received = ground["received"]
     print(
-        f"\ncompose split: up {up_s:.1f} s, total {time.monotonic() - t0:.1f} s; "
+        f"\ncompose split (mutual TLS): up {up_s:.1f} s, total {time.monotonic() - t0:.1f} s; "
         f"landing {figures}; on the ground {received}"
     )
     assert ground["landed"] is True, ground
@@ -309,7 +354,7 @@ def test_compose_split_air_and_ground_apart_land_with_the_ground_detector(tmp_pa
     assert received["camera/search"] > 0 and received["detection"] > 0, received
     assert summary["tracks"] > 0
     assert received["bridge/status"] > 0 and received["state"] > 0, received
-    # The air router's rules: nothing on-board-only reached the ground, nor its recording.
+    # The routers' rules: nothing on-board-only reached the ground, nor its recording.
     assert {k: received[k] for k in ONBOARD_ONLY} == dict.fromkeys(ONBOARD_ONLY, 0), received
     assert not set(counts) & set(ONBOARD_ONLY), counts
     assert counts.get("detection", 0) > 0 and counts.get("cmd/land", 0) >= 1, counts
