@@ -138,6 +138,20 @@ def test_split_routers_mount_the_certificates_and_show_their_role(router, role):
     assert "--log-refusals" not in cmd
 
 
+@pytest.mark.parametrize(("router", "role"), [("air-router", "air"), ("ground-router", "ground")])
+def test_split_router_without_its_certificate_says_which_file_is_missing(router, role, tmp_path):
+    empty = tmp_path / "certs"
+    empty.mkdir()
+    argv = _local_argv(SERVICES[router]["command"], {}, REPO / "config", tmp_path,
+                       _dotenv(), empty)  # fmt: skip
+    proc = subprocess.run([sys.executable, *argv[1:]], capture_output=True, text=True,
+                          timeout=30)  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert f"--cert: no file '{empty}/{role}.pem'" in lines[0], lines
+
+
 def test_local_router_needs_no_certificates():
     router = SERVICES["router"]
     assert not any(CERTS_IN in v for v in router["volumes"])
