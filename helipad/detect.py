@@ -87,12 +87,16 @@ class DetectParams:
         pads (``helipad.fit``).
     fit_max_radius_px : float
         Candidates whose ring (inner edge) is at most this large and fail the
-        paper's corner path are given to the model fit: the corner path
-        stops finding 12 corners under about 40 px of ring radius.
+        paper's corner path are given to the model fit (``helipad.fit``):
+        on rendered views the corner path found every pad with a ring of
+        40 px outer radius (33 px inner) and missed more and more below.
     min_radius_px : float
         Smallest Hough radius searched without a hint, frame pixels: the
         inner edge of a ring of 14 px outer radius (issue 11's smallest pad)
         is 11.7 px on the paper pad; 10 leaves a margin.
+    split_radius_px : float
+        Without a hint, radii from ``min_radius_px`` to this are a band of
+        their own, searched last (step 2).
     max_radius_frac : float
         Largest Hough radius searched, as a fraction of the frame's longer side.
     octave_radius_px : float
@@ -136,8 +140,9 @@ class DetectParams:
 
     corner: CornerParams = field(default_factory=CornerParams)
     fit: FitParams = field(default_factory=FitParams)
-    fit_max_radius_px: float = 48.0
+    fit_max_radius_px: float = 36.0
     min_radius_px: float = 10.0
+    split_radius_px: float = 16.0
     max_radius_frac: float = 0.5
     octave_radius_px: float = 6.0
     canny_frac: float = 0.25
@@ -477,32 +482,71 @@ class _Octave:
     sy: float
 
 
-def _octaves(
-    gray: NDArray[np.uint8], params: DetectParams, radius_hint_px: float | None
-) -> list[_Octave]:
-    """The octave pyramid, finest first (module docstring, step 2)."""
-    lo_px = params.octave_radius_px
+def _stages(
+    shape: tuple[int, int], params: DetectParams, radius_hint_px: float | None
+) -> list[list[tuple[float, float]]]:
+    """Radius bands ``(r_lo, r_hi)`` (frame pixels) in the order they are searched.
+
+    Without a hint (module docstring, step 2): the bands double from
+    ``split_radius_px``; the ones from twice that up are searched first, then
+    the band from ``split_radius_px``, then the small-pad band from
+    ``min_radius_px`` (the most pixels and texture edges: searched only when
+    the others hold no clear pass). With a hint: one band, the hint's
+    tolerance either side of it.
+    """
     if radius_hint_px is not None:
         if not (np.isfinite(radius_hint_px) and radius_hint_px > 0):
             raise ValueError(f"radius_hint_px must be positive, got {radius_hint_px!r}")
-        r_min = radius_hint_px * (1 - params.hint_tolerance)
-        r_max = radius_hint_px * (1 + params.hint_tolerance)
+        # One band around the hint: one Hough, where two octaves cost more.
+        r_min = max(radius_hint_px * (1 - params.hint_tolerance), 2.0)
+        return [[(r_min, radius_hint_px * (1 + params.hint_tolerance))]]
     else:
         r_min = params.min_radius_px
-        r_max = params.max_radius_frac * max(gray.shape)
+        r_max = params.max_radius_frac * max(shape)
+        edges = [r_min] if r_min < params.split_radius_px else []
+        r = max(params.split_radius_px, r_min)
+        while r < r_max:
+            edges.append(r)
+            r *= 2
+    bands = [(lo, min(hi, r_max)) for lo, hi in zip(edges, [*edges[1:], r_max], strict=True)
+             if lo < r_max]  # fmt: skip
+    if r_min >= params.split_radius_px:
+        return [bands[1:], bands[:1]] if len(bands) > 1 else [bands]
+    stages = [bands[2:], bands[1:2], bands[:1]]
+    return [st for st in stages if st]
+
+
+def _pyramid(
+    gray: NDArray[np.uint8], bands: list[tuple[float, float]], params: DetectParams,
+    cache: dict[float, NDArray[np.uint8]],
+) -> list[_Octave]:
+    """Octave images for some bands: each resized so its band starts at ``octave_radius_px``.
+
+    Each image is made from the smallest already made (``cache``, by scale) that is
+    still finer than it: halving is cheap, and a coarse stage never pays for a fine one.
+    """
     out = []
-    r0 = max(r_min, 2.0)
-    small: NDArray[Any] = gray
-    sx, sy = 1.0, 1.0
-    while r0 < r_max:
-        target = min(1.0, lo_px / r0)
-        if target < sx:  # each octave from the previous one: halving is cheap
-            small = cv2.resize(small, None, fx=target / sx, fy=target / sx,
-                               interpolation=cv2.INTER_AREA)  # fmt: skip
-            sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
-        out.append(_Octave(small, r0 * sx, min(2 * r0, r_max) * sx, sx, sy))
-        r0 *= 2
+    for r_lo, r_hi in bands:
+        target = min(1.0, params.octave_radius_px / r_lo)
+        if target not in cache:
+            finer = [k for k in cache if k > target]
+            src_scale = min(finer) if finer else 1.0
+            src = cache[src_scale] if finer else gray
+            cache[target] = (gray if target == 1.0 else cv2.resize(
+                src, None, fx=target / src_scale, fy=target / src_scale,
+                interpolation=cv2.INTER_AREA))  # fmt: skip
+        small = cache[target]
+        sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
+        out.append(_Octave(small, r_lo * sx, r_hi * sx, sx, sy))
     return out
+
+
+def _octaves(
+    gray: NDArray[np.uint8], params: DetectParams, radius_hint_px: float | None
+) -> list[_Octave]:
+    """Every octave of the search, finest first (module docstring, step 2)."""
+    bands = sorted(b for st in _stages(gray.shape, params, radius_hint_px) for b in st)
+    return _pyramid(gray, bands, params, {})
 
 
 _Circle = tuple[float, float, float, float]
@@ -754,23 +798,18 @@ def detect(
     if not isinstance(pad, PadSpec):
         raise ValueError(f"pad must be a PadSpec, got {type(pad).__name__}")
     gray = to_gray(image)
-    octaves = _octaves(gray, params, radius_hint_px)
-    # Coarse octaves first: the finest one has the most pixels and texture edges (half
-    # the Hough cost), so it is only searched when the coarser ones hold no clear pass.
-    stages = [octaves[1:], octaves[:1]] if len(octaves) > 1 else [octaves]
-    circles: list[_Circle] = []
-    examined: set[_Circle] = set()
+    stages = _stages(gray.shape, params, radius_hint_px)
+    cache: dict[float, NDArray[np.uint8]] = {}
     tried: list[Candidate] = []
     found: list[Detection] = []
-    clear_pass = False
-    for stage in stages:
-        if clear_pass:
-            break
-        circles = sorted(circles + _circles(stage, params), key=lambda c: -c[3])
-        for circle in circles[: params.max_candidates]:
-            if circle in examined:
-                continue
-            examined.add(circle)
+    for bands in stages:
+        # Each stage examines its own strongest circles (a small pad's ring votes
+        # less than a large clutter disc's, so one ranking over all stages would
+        # never reach it).
+        circles = sorted(_circles(_pyramid(gray, bands, params, cache), params),
+                         key=lambda c: -c[3])[: params.max_candidates]  # fmt: skip
+        clear_pass = False
+        for circle in circles:
             cand = (circle[0], circle[1], circle[2])
             if any(np.hypot(cand[0] - d.center_uv[0], cand[1] - d.center_uv[1])
                    < 0.3 * d.radius_px for d in found):  # fmt: skip
@@ -783,6 +822,8 @@ def detect(
             clear_pass = _score(det.checks, pad) <= params.early_exit_score
             if clear_pass:
                 break  # weaker candidates cannot matter (step 7)
+        if clear_pass:
+            break
     if not found:
         return Detection.none(tried)
     best = min(found, key=lambda d: (_score(d.checks, pad), -d.radius_px))

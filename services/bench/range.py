@@ -8,10 +8,12 @@ clean scene: once with the pad, once with an ArUco DICT_4X4_50 marker as wide
 as the ring's outer diameter (on a white quiet zone of one cell) in the pad's
 place, both then spoilt by the same camera artefacts with the same noise.
 Both detectors run single-threaded, interleaved view by view, full frame and
-no hint. A pad counts as found when its centre is within a fifth of the ring
-radius of the truth; its corner error is measured against the truth labelled
-by the same canonical rule, and a labelling that matches better after a
-quarter or half turn of the labels is counted as a label-order error.
+no hint; times are the calling thread's CPU time (robust to other processes
+on the machine), wall time beside. A pad counts as found when its centre is
+within a fifth of the ring radius of the truth; its corner error is measured
+against the truth labelled by the same canonical rule, and a labelling that
+matches better after a quarter or half turn of the labels is counted as a
+label-order error.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import time
 from typing import Any
 
@@ -159,10 +162,12 @@ def corner_errors(found_uv: Any, truth_uv: Any) -> tuple[Any, int]:
     return errs[0], best
 
 
-def _timed_ms(fn: Any, *args: Any) -> tuple[Any, float]:
-    t0 = time.perf_counter_ns()
+def _timed_ms(fn: Any, *args: Any) -> tuple[Any, float, float]:
+    """``fn(*args)`` with its calling-thread CPU time and its wall time, milliseconds."""
+    w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
     out = fn(*args)
-    return out, (time.perf_counter_ns() - t0) / 1e6
+    c1, w1 = time.thread_time_ns(), time.perf_counter_ns()
+    return out, (c1 - c0) / 1e6, (w1 - w0) / 1e6
 
 
 def run(args: argparse.Namespace) -> int:
@@ -191,14 +196,16 @@ def run(args: argparse.Namespace) -> int:
     for v in views[:3]:  # warm-up
         detect(v["image"], pad)
         aruco.detectMarkers(v["marker"])
-    det_ms, aru_ms = [], []
+    det_ms, aru_ms, det_wall, aru_wall = [], [], [], []
     rows: dict[float, dict[str, Any]] = {z: {"n": 0, "found": 0, "aruco": 0, "errors": [],
                                              "label_errors": 0} for z in HEIGHTS_M}  # fmt: skip
     for v in views:  # interleaved: a loaded machine slows both alike
-        det, ms = _timed_ms(detect, v["image"], pad)
+        det, ms, wall = _timed_ms(detect, v["image"], pad)
         det_ms.append(ms)
-        (_, ids, _), ms = _timed_ms(aruco.detectMarkers, v["marker"])
+        det_wall.append(wall)
+        (_, ids, _), ms, wall = _timed_ms(aruco.detectMarkers, v["marker"])
         aru_ms.append(ms)
+        aru_wall.append(wall)
         row = rows[v["z_m"]]
         row["n"] += 1
         row["aruco"] += ids is not None and 7 in ids.ravel()
@@ -226,9 +233,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"{z:6.1f} m {ring_px:7.1f} {100 * rec:6.1f} % {100 * arec:5.1f} %   "
               f"{e['p50']:8.2f} / {e['p95']:5.2f}          {row['label_errors']}")  # fmt: skip
     d, a = percentiles(det_ms), percentiles(aru_ms)
-    print(f"time per frame: ours median {d['p50']:.2f} ms p95 {d['p95']:.2f} ms; "
+    dw, aw = percentiles(det_wall), percentiles(aru_wall)
+    print(f"cpu time per frame: ours median {d['p50']:.2f} ms p95 {d['p95']:.2f} ms; "
           f"aruco median {a['p50']:.2f} ms p95 {a['p95']:.2f} ms; "
           f"ratio of medians {d['p50'] / a['p50']:.2f}")  # fmt: skip
+    print(f"wall time per frame: ours median {dw['p50']:.2f} ms; aruco median {aw['p50']:.2f} ms; "
+          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")  # fmt: skip
     if args.json:
         print(json.dumps({"heights_m": list(HEIGHTS_M), "recall": recall,
                           "aruco_recall": aruco_recall, "detect_ms": d, "aruco_ms": a,
