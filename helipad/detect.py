@@ -532,13 +532,23 @@ def _pyramid(
             finer = [k for k in cache if k > target]
             src_scale = min(finer) if finer else 1.0
             src = cache[src_scale] if finer else gray
-            cache[target] = (gray if target == 1.0 else cv2.resize(
-                src, None, fx=target / src_scale, fy=target / src_scale,
-                interpolation=cv2.INTER_AREA))  # fmt: skip
+            cache[target] = _downscale(src, target / src_scale)
         small = cache[target]
         sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
         out.append(_Octave(small, r_lo * sx, r_hi * sx, sx, sy))
     return out
+
+
+def _downscale(image: NDArray[np.uint8], factor: float) -> NDArray[np.uint8]:
+    """Area-average ``image`` down by ``factor`` <= 1: exact halvings first (cv2's fast
+    path, some 20x cheaper than a fractional INTER_AREA at 856x480), then the rest."""
+    out = image
+    while factor <= 0.5 + 1e-9:
+        out = cv2.resize(out, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        factor *= 2
+    if factor < 1 - 1e-9:
+        out = cv2.resize(out, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA)
+    return np.asarray(out, np.uint8)
 
 
 def _octaves(
