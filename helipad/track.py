@@ -58,8 +58,15 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from helipad.corners import CornerParams, HCorners, find_h_corners, relabel_consistent
+from helipad.corners import (
+    CornerParams,
+    HCorners,
+    Labelling,
+    find_h_corners,
+    relabel_consistent,
+)
 from helipad.detect import area_check
+from helipad.fit import fit_pad
 from helipad.medianflow import FlowFrame, MedianFlowParams, build_frame, median_flow
 from helipad.pad import PadSpec
 from helipad.reference import rotation_between
@@ -100,6 +107,10 @@ class TrackParams:
     max_corner_residual_px : float
         Largest distance allowed between a measured corner and where the flow
         moved it from the previous frame.
+    fit_max_radius_px : float
+        When the box's ring (inner edge) is at most this and the corners
+        cannot be extracted, they are read off the fitted pad model instead
+        (``helipad.fit``, as the detector does on small pads).
     """
 
     flow: MedianFlowParams = field(default_factory=MedianFlowParams)
@@ -107,6 +118,7 @@ class TrackParams:
     buffer_frames: int = 30
     keep_radius_frac: float | None = None
     max_corner_residual_px: float = 6.0
+    fit_max_radius_px: float = 36.0
 
     def __post_init__(self) -> None:
         if self.buffer_frames < 1:
@@ -250,9 +262,22 @@ def corners_in_box(
     keep = np.zeros(patch.shape, np.uint8)
     radius = _keep_frac(pad, params) * 0.25 * (w + h)
     cv2.circle(keep, (round(cu - x0), round(cv - y0)), max(1, round(radius)), 255, -1)
-    return find_h_corners(
+    found = find_h_corners(
         patch, params.corners, origin_uv=(x0, y0), center_uv=(cu, cv), keep=keep
     )
+    r_in = 0.25 * (w + h) * pad.ring_inner_radius_m / pad.ring_outer_radius_m
+    if found or r_in > params.fit_max_radius_px:
+        return found
+    # A small pad (issue 11): the H's corners are read off the fitted pad model.
+    fit = fit_pad(gray, (cu, cv), r_in, pad)
+    if not fit:
+        return HCorners.failed(f"{found.reason}; fit: {fit.reason}", found.area_px)
+    area_px = fit.checks["area_ratio"] * math.pi * fit.inner_radius_px**2  # the paint measured
+    lo, hi = fit.corners_uv.min(axis=0), fit.corners_uv.max(axis=0)
+    bbox = (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
+    stroke_px = pad.h_stroke_m * fit.inner_radius_px / pad.ring_inner_radius_m
+    return HCorners(fit.corners_uv, Labelling(fit.corners_uv, fit.half_turn), area_px,
+                    fit.center_uv, bbox, stroke_px)  # fmt: skip
 
 
 def _predict(
