@@ -10,11 +10,13 @@ Pipeline, per frame:
    bounded (DESIGN section 5), the vote threshold means the same at every
    scale, the downscaling averages paving and grass texture away before Canny
    (so the votes come from the high-contrast paint edges, not salt-and-
-   pepper), and the cost is a few milliseconds. With ``radius_hint_px`` only
-   the octaves around the hint are searched. The coarse octaves are searched
-   and their candidates examined first; the finest octave (radii
-   ``min_radius_px`` to twice that: the most pixels and texture edges, about
-   half the Hough cost) only when they hold no clear pass (step 7). Votes are
+   pepper), and the cost is a few milliseconds. With ``radius_hint_px`` one
+   band around the hint is searched. Without, in three stages, each
+   examining its own strongest circles, until one holds a clear pass (step
+   7): radii from twice ``split_radius_px`` up, then ``split_radius_px`` to
+   twice that, then ``min_radius_px`` to ``split_radius_px`` (a small pad
+   from high up: the most pixels and texture edges, and a small ring has
+   fewer votes than large clutter, so it gets a ranking of its own). Votes are
    counted per radius into a bordered accumulator (no bounds test, integer
    counts), which made the vote several times cheaper than weighted votes.
    Deviation, measured in one trial (``cv2.HoughCircles`` on the same
@@ -36,6 +38,10 @@ Pipeline, per frame:
    ellipse, shrunk by ``keep_shrink``: on a thin-stroke mat the largest bright
    component is the ring, so it is masked off before "the largest component"
    is taken; this also separates an H that touches its ring.
+   On a ring of under ``fit_max_radius_px`` (inner edge) where this finds
+   no H with 12 corners, the pad's planar model is fitted to the image
+   instead and the 12 corners are read off it (``helipad.fit``: why, and
+   how the paper's checks are then measured).
 6. The three elimination checks (paper section 2.4), tolerances from the
    ``PadSpec``: diagonal intersection of the 4 outer corners, H centroid (both
    offsets from the refined centre over ``r_in``, at most
