@@ -96,6 +96,10 @@ class DetectParams:
         paper's corner path are given to the model fit (``helipad.fit``):
         on rendered views the corner path found every pad with a ring of
         40 px outer radius (33 px inner) and missed more and more below.
+    corner_min_radius_px : float
+        Rings (inner edge) smaller than this go straight to the model fit:
+        the corner path found none of the rendered pads of 13.4 px outer
+        radius (11.2 px inner).
     min_radius_px : float
         Smallest Hough radius searched without a hint, frame pixels: the
         inner edge of a ring of 14 px outer radius (issue 11's smallest pad)
@@ -133,6 +137,9 @@ class DetectParams:
     ring_min_coverage : float
         Fraction of directions (out of 36) the ring must cover; less than 1 so
         a ring cut by the frame edge or partly occluded is still a ring.
+    ring_size_px : int
+        Side the candidate crop is resized to for the ring fit (step 4), at
+        most; a crop of side S is resized to ``max(96, 4 S)`` when that is less.
     keep_shrink : float
         The H is searched inside the ring's inner ellipse scaled by this, to
         stay clear of the ring's blurred edge.
@@ -147,6 +154,7 @@ class DetectParams:
     corner: CornerParams = field(default_factory=CornerParams)
     fit: FitParams = field(default_factory=FitParams)
     fit_max_radius_px: float = 36.0
+    corner_min_radius_px: float = 11.0
     min_radius_px: float = 10.0
     split_radius_px: float = 16.0
     max_radius_frac: float = 0.5
@@ -160,6 +168,7 @@ class DetectParams:
     ring_max_spread: float = 0.2
     ring_min_coverage: float = 0.4
     keep_shrink: float = 0.92
+    ring_size_px: int = 160
     early_exit_score: float = 1.0
 
     def __post_init__(self) -> None:
@@ -622,7 +631,7 @@ def fit_ring(
 ) -> Ring | None:
     """Fit the ring's edges around a candidate in a square crop; None when there is no ring.
 
-    Works at the normalised size: Otsu threshold, connected components, then
+    Works at a normalised size (``ring_size_px``): Otsu threshold, components, then
     rays from the candidate centre. The ring is the bright component whose
     nearest pixel in each direction lies at a near-constant distance over
     enough directions; those nearest pixels are its inner edge, fitted with
@@ -646,7 +655,9 @@ def fit_ring(
     Ring or None
         In crop pixels.
     """
-    size = params.corner.size_px
+    # The ring needs fewer pixels than the H's corners: a 160 px crop (the paper's 228
+    # is for the H, step 5), and no more than 4x a small crop's own pixels.
+    size = int(min(params.ring_size_px, max(96, 4 * patch.shape[0])))
     s = size / patch.shape[0]
     interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
     small = cv2.resize(patch, (size, size), interpolation=interp)
@@ -728,6 +739,8 @@ def _examine(
         return _fitted(gray, cand, None, pad, params, "no ring")
     ring_frame = Ring(ring.center_uv + origin, ring.inner_axes_px, ring.angle_deg,
                       ring.outer_radius_px)  # fmt: skip
+    if ring.inner_radius_px < params.corner_min_radius_px:
+        return _fitted(gray, cand, ring_frame, pad, params, "ring too small for corners")
     # Re-crop around the refined ring so the H sits at the centre of a 228 px crop.
     half = _H_CROP * max(ring.inner_axes_px)
     patch2, origin2 = _crop(gray, ring_frame.center_uv, half)

@@ -165,7 +165,7 @@ def _coverage(c: NDArray[np.float64], half: float, lo: float, hi: float) -> NDAr
     return np.clip(np.minimum(c + half, hi) - np.maximum(c - half, lo), 0, 2 * half) / (2 * half)
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=128)
 def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     """The model with the ring's outer radius ``ring_px`` model pixels (texel coverage)."""
     ppm = ring_px / pad.ring_outer_radius_m
@@ -220,11 +220,13 @@ def h_axis_rad(crop: NDArray[np.float32], center: ArrayLike, radius_px: float) -
     gy = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3)
     h, w = crop.shape
     c = np.asarray(center, np.float64)
-    yy, xx = np.mgrid[0:h, 0:w]
-    inside = np.hypot(xx - c[0], yy - c[1]) <= radius_px
-    mag2 = (gx * gx + gy * gy)[inside].astype(np.float64)
-    phi = np.arctan2(gy[inside], gx[inside]).astype(np.float64)
-    z = np.sum(mag2 * np.exp(4j * phi))
+    x0, y0 = max(int(c[0] - radius_px), 0), max(int(c[1] - radius_px), 0)
+    x1, y1 = min(int(c[0] + radius_px) + 2, w), min(int(c[1] + radius_px) + 2, h)
+    yy, xx = np.ogrid[y0:y1, x0:x1]
+    inside = (xx - c[0]) ** 2 + (yy - c[1]) ** 2 <= radius_px**2
+    g = (gx[y0:y1, x0:x1] + 1j * gy[y0:y1, x0:x1])[inside].astype(np.complex128)
+    # |g|^2 exp(4 i phi) = g^4 / |g|^2: no angles computed.
+    z = np.sum(g**4 / np.maximum(np.abs(g) ** 2, 1e-12))
     return float(np.angle(z) / 4)
 
 
@@ -265,15 +267,17 @@ def fit_pad(
     half = params.domain_frac * r_out * 1.3 + 3  # frame px: the model plus the fit's room
     crop, valid, origin = _work_crop(img, c0, half, s)
     c_work = (c0 - origin + 0.5) * s - 0.5
-    model = _model(pad, round(r_out * s, 1), params.domain_frac)
+    # Model scales in half-pixel steps (so they are cached); the start warp makes up the rest.
+    model = _model(pad, max(round(2 * r_out * s) / 2, 4.0), params.domain_frac)
     m_c = model.center_px
+    k = r_out * s / (pad.ring_outer_radius_m * model.px_per_m)
     theta0 = h_axis_rad(crop, c_work, 0.9 * inner_radius_px * s)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, params.max_iterations, 1e-4)
     known = model.mask > 0
     shape = model.image.shape[::-1]
     starts = []
     for theta in (theta0, theta0 + np.pi / 2):  # the H's axis either way round
-        ct, st = math.cos(theta), math.sin(theta)
+        ct, st = k * math.cos(theta), k * math.sin(theta)
         warp = np.array([[ct, -st, c_work[0] - (ct * m_c - st * m_c)],
                          [st, ct, c_work[1] - (st * m_c + ct * m_c)]], np.float32)  # fmt: skip
         seen = cv2.warpAffine(crop, warp, shape, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
@@ -305,7 +309,7 @@ def fit_pad(
     if not sv[1] / sv[0] >= params.min_axis_ratio:
         return PadFit.failed(f"fitted warp too skewed ({sv[1] / sv[0]:.2f})", correlation=rho,
                              start_correlation=start_rho)  # fmt: skip
-    scale = math.sqrt(abs(float(np.linalg.det(a))))
+    scale = math.sqrt(abs(float(np.linalg.det(a)))) / k
     if not 1 / params.max_scale_change <= scale <= params.max_scale_change:
         return PadFit.failed(f"fitted scale {scale:.2f} of the candidate's", correlation=rho,
                              start_correlation=start_rho)  # fmt: skip
