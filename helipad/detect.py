@@ -535,14 +535,17 @@ def _pyramid(
     gray: NDArray[np.uint8], bands: list[tuple[float, float]], params: DetectParams,
     cache: dict[float, NDArray[np.uint8]],
 ) -> list[_Octave]:
-    """Octave images for some bands: each resized so its band starts at ``octave_radius_px``.
+    """Octave images for some bands: each resized so its band lies within
+    ``octave_radius_px`` to twice that.
 
     Each image is made from the smallest already made (``cache``, by scale) that is
     still finer than it: halving is cheap, and a coarse stage never pays for a fine one.
     """
     out = []
     for r_lo, r_hi in bands:
-        target = min(1.0, params.octave_radius_px / r_lo)
+        # The band spans at most octave_radius_px to twice that, whatever its width
+        # (a hint's band is 2.3 times wide: it starts lower, at 5.1 px).
+        target = min(1.0, params.octave_radius_px / r_lo, 2 * params.octave_radius_px / r_hi)
         if target not in cache:
             finer = [k for k in cache if k > target]
             src_scale = min(finer) if finer else 1.0
