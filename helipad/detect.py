@@ -94,8 +94,9 @@ class DetectParams:
     fit_max_radius_px : float
         Candidates whose ring (inner edge) is at most this large and fail the
         paper's corner path are given to the model fit (``helipad.fit``):
-        on rendered views the corner path found every pad with a ring of
-        40 px outer radius (33 px inner) and missed more and more below.
+        on rendered views the corner path found every bold pad with a ring
+        of 40 px outer radius (33 px inner) and missed more and more below;
+        a thin-stroke pad (the mat) at 40 px (36 px inner) it missed 1 in 10.
     corner_min_radius_px : float
         Rings (inner edge) smaller than this go straight to the model fit:
         the corner path found none of the rendered pads of 13.4 px outer
@@ -153,7 +154,7 @@ class DetectParams:
 
     corner: CornerParams = field(default_factory=CornerParams)
     fit: FitParams = field(default_factory=FitParams)
-    fit_max_radius_px: float = 36.0
+    fit_max_radius_px: float = 44.0
     corner_min_radius_px: float = 11.0
     min_radius_px: float = 10.0
     split_radius_px: float = 16.0

@@ -18,9 +18,9 @@ taller than wide, which the fit then tells apart).
 The paper's checks (section 2.4) stay the acceptance test, measured on the
 image rectified by the fitted model, where they still mean something:
 
-* ``area_ratio``: the bright area inside the ring's inner edge (threshold half
-  way between the fitted bright and dark levels) over the inner disc's area;
-* ``centroid_offset``: that bright area's centroid from the model centre;
+* ``area_ratio``: the H's area (its paint over the disc's grey level, summed,
+  over the ring's, times the ring's known area) over the inner disc's area;
+* ``centroid_offset``: that paint's centroid from the model centre;
 * ``diag_offset``: the fitted model's diagonals meet at its centre by
   construction, so this is the distance between the ring centre found
   independently (``helipad.detect.fit_ring``, or the Hough centre) and the
@@ -156,6 +156,9 @@ class _Model:
     image: NDArray[np.float32]  # 1 on the H and the ring, 0 on the disc
     mask: NDArray[np.uint8]  # where the model is known
     h_region: NDArray[np.bool_]  # inside the ring's inner edge (a little in)
+    h_area: NDArray[np.bool_]  # within half way from the H's corners to the ring
+    ring_area: NDArray[np.bool_]  # from there to a pixel beyond the ring
+    ring_px2: float  # the ring's area in model pixels
     px_per_m: float
     center_px: float  # model pixel of the pad centre (both axes)
 
@@ -187,9 +190,13 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     in_square = (np.abs(c) <= g)[:, None] & (np.abs(c) <= g)[None, :]
     mask = (in_square & (r <= domain_frac * pad.ring_outer_radius_m)).astype(np.uint8) * 255
     h_region = r <= pad.ring_inner_radius_m - 1.0 / ppm
-    for arr in (image, mask, h_region):
+    half_way = 0.5 * (0.5 * math.hypot(pad.h_width_m, pad.h_height_m) + pad.ring_inner_radius_m)
+    h_area = r <= half_way
+    ring_area = (r > half_way) & (r <= pad.ring_outer_radius_m + 1.0 / ppm) & (mask > 0)
+    ring_px2 = math.pi * (pad.ring_outer_radius_m**2 - pad.ring_inner_radius_m**2) * ppm**2
+    for arr in (image, mask, h_region, h_area, ring_area):
         arr.setflags(write=False)
-    return _Model(image, mask, h_region, ppm, center)
+    return _Model(image, mask, h_region, h_area, ring_area, ring_px2, ppm, center)
 
 
 @functools.lru_cache(maxsize=32)
@@ -334,7 +341,7 @@ def fit_pad(
         return PadFit.failed(f"labelling: {labels.reason}", correlation=rho, h_correlation=h_rho,
                              start_correlation=start_rho)  # fmt: skip
     r_in_px = pad.ring_inner_radius_m * math.sqrt(abs(float(np.linalg.det(aff[:, :2]))))
-    checks = _checks(rectified, model, known, pad, c0, center, r_in_px)
+    checks = _checks(rectified, model, pad, c0, center, r_in_px)
     return PadFit(labels.corners, center, aff, r_in_px, rho, h_rho, start_rho, checks,
                   labels.half_turn)
 
@@ -360,19 +367,28 @@ def _work_crop(
 
 
 def _checks(
-    rectified: NDArray[np.float32], model: _Model, known: NDArray[np.bool_], pad: PadSpec,
+    rectified: NDArray[np.float32], model: _Model, pad: PadSpec,
     ring_center_uv: NDArray[np.float64], center_uv: NDArray[np.float64], r_in_px: float,
 ) -> dict[str, float]:
     """The paper's three checks on the rectified crop (module docstring)."""
-    bright = rectified[known & (model.image > 0.5)]
-    dark = rectified[known & (model.image < 0.5)]
-    level = 0.5 * (float(np.median(bright)) + float(np.median(dark)))
-    paint = (rectified > level) & model.h_region
-    area_m2 = float(paint.sum()) / model.px_per_m**2
-    ys, xs = np.nonzero(paint)
+    # The H's area from its paint "mass" (grey levels above the disc's, summed) over
+    # the ring's, times the ring's known area: blur and the camera's gain move paint
+    # around but keep its mass, where a threshold made a 1.3 px stroke (a thin-stroke
+    # pad at range) look twice as wide or half as wide. H and ring are taken to be
+    # the same paint (as on every profile).
+    dark = float(np.median(rectified[(model.mask > 0) & (model.image < 0.02)]))
+    excess = rectified - np.float32(dark)
+    ring_mass = float(excess[model.ring_area].sum())
+    weights = np.where(model.h_area, excess, 0)
+    h_mass = float(weights.sum())
+    area_m2 = h_mass / ring_mass * model.ring_px2 / model.px_per_m**2 if ring_mass > 0 else np.inf
+    w = np.clip(weights, 0, None)
+    total = float(w.sum())
     r_in_model = pad.ring_inner_radius_m * model.px_per_m
-    if len(xs):
-        off = math.hypot(xs.mean() - model.center_px, ys.mean() - model.center_px)
+    if total > 0:
+        n = w.shape[0]
+        idx = np.arange(n) - model.center_px
+        off = math.hypot(float(w.sum(axis=0) @ idx) / total, float(w.sum(axis=1) @ idx) / total)
         centroid_offset = off / r_in_model
     else:
         centroid_offset = float("inf")
