@@ -13,7 +13,7 @@ from helipad.corners import label_corners
 from helipad.detect import detect
 from helipad.fit import FitParams, fit_pad, h_axis_rad
 from helipad.geometry import BODY_TO_CAMERA, CameraPose, PadPose
-from helipad.pad import PAPER
+from helipad.pad import MAT, PAPER
 from helipad.render import RenderConditions, make_background, render_clutter_only, render_view
 from services.bench import range as bench_range
 from services.bench.range import corner_errors, scaled_pad
@@ -27,9 +27,9 @@ def ground():
                            px_per_m=40.0)  # fmt: skip
 
 
-def small_view(rng, ring_px, ground, conditions=None, tilt_deg=5.0):
-    """A view of PAD with its ring's outer radius about ``ring_px``, anywhere, any yaw."""
-    z = PAD.ring_outer_radius_m * BEBOP2.fx_px / ring_px
+def small_view(rng, ring_px, ground, conditions=None, tilt_deg=5.0, pad=PAD):
+    """A view of ``pad`` with its ring's outer radius about ``ring_px``, anywhere, any yaw."""
+    z = pad.ring_outer_radius_m * BEBOP2.fx_px / ring_px
     tilt, az = np.deg2rad(rng.uniform(0, tilt_deg)), rng.uniform(-np.pi, np.pi)
     pose = CameraPose(0.0, 0.0, z, rng.uniform(-np.pi, np.pi), tilt * np.cos(az), tilt * np.sin(az))
     m = 1.5 * ring_px
@@ -38,30 +38,33 @@ def small_view(rng, ring_px, ground, conditions=None, tilt_deg=5.0):
         [(u - BEBOP2.cx_px) / BEBOP2.fx_px, (v - BEBOP2.cy_px) / BEBOP2.fy_px, 1.0])
     p = pose.position - z / ray_w[2] * ray_w
     pad_pose = PadPose(p[0], p[1], rng.uniform(-np.pi, np.pi))
-    return render_view(PAD, BEBOP2, pose, pad_pose, rng, conditions, background=ground)
+    return render_view(pad, BEBOP2, pose, pad_pose, rng, conditions, background=ground)
 
 
 def truth(r):
     return label_corners(r.corners_uv, r.center_uv).corners
 
 
-def test_fit_reads_the_12_corners_of_a_14_to_20_px_pad_in_label_order(ground):
+@pytest.mark.parametrize("pad", [PAD, scaled_pad(MAT)], ids=["bold", "thin-stroke"])
+def test_fit_reads_the_12_corners_of_a_14_to_20_px_pad_in_label_order(ground, pad):
     rng = np.random.default_rng(3)
-    for ring_px in np.linspace(14, 20, 6):
-        r = small_view(rng, ring_px, ground, RenderConditions(noise_sigma=2.0, blur_px=1.5))
-        r_in = ring_px * PAD.ring_inner_radius_m / PAD.ring_outer_radius_m
+    for ring_px in np.linspace(14, 20, 4):
+        r = small_view(rng, ring_px, ground, RenderConditions(noise_sigma=2.0, blur_px=1.5),
+                       pad=pad)  # fmt: skip
+        r_in = ring_px * pad.ring_inner_radius_m / pad.ring_outer_radius_m
         # A rough start, as a Hough circle gives: a pixel off, the radius 10 % off.
         start = r.center_uv + rng.uniform(-1, 1, 2)
-        fit = fit_pad(r.image, start, r_in * rng.uniform(0.9, 1.1), PAD)
+        fit = fit_pad(r.image, start, r_in * rng.uniform(0.9, 1.1), pad)
         assert fit, fit.reason
         err, shift = corner_errors(fit.corners_uv, truth(r))
         assert shift == 0, "labels not in the paper's order"
         assert err.max() < 0.6, err
         assert np.linalg.norm(fit.center_uv - r.center_uv) < 0.3
         assert fit.inner_radius_px == pytest.approx(r_in, rel=0.05)
-        assert fit.checks["diag_offset"] <= PAD.center_tolerance + 0.1
-        assert fit.checks["centroid_offset"] <= PAD.center_tolerance
-        assert PAD.area_ratio_min <= fit.checks["area_ratio"] <= PAD.area_ratio_max
+        # The paper's checks, as measured on the fitted pad (area from the paint's mass).
+        assert fit.checks["diag_offset"] <= 1.5 / r_in  # the start was up to sqrt(2) px off
+        assert fit.checks["centroid_offset"] <= pad.center_tolerance
+        assert pad.area_ratio_min <= fit.checks["area_ratio"] <= pad.area_ratio_max
 
 
 def test_fit_refuses_a_ring_with_no_h_or_a_letter_in_it():
