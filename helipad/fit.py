@@ -66,7 +66,8 @@ class FitParams:
         Fitted model vs image correlation over the whole model, at least.
     min_h_correlation : float
         The same over the inside of the ring (the H alone), at least: a ring
-        with a letter or nothing in it fails here.
+        with a letter or nothing in it fails here. Rendered pads from 8 to
+        12 m measured 0.95-0.99 over the whole model, 0.94-0.98 inside.
     min_axis_ratio : float
         Smaller over larger singular value of the fitted warp: 0.85 is a
         tilt of about 30 degrees.
