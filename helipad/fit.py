@@ -343,8 +343,9 @@ def fit_pad(
                              start_correlation=start_rho)  # fmt: skip
     r_in_px = pad.ring_inner_radius_m * math.sqrt(abs(float(np.linalg.det(aff[:, :2]))))
     checks = _checks(rectified, model, pad, c0, center, r_in_px)
-    return PadFit(labels.corners, center, aff, r_in_px, rho, h_rho, start_rho, checks,
-                  labels.half_turn)
+    return PadFit(
+        labels.corners, center, aff, r_in_px, rho, h_rho, start_rho, checks, labels.half_turn
+    )
 
 
 def _work_crop(
@@ -368,8 +369,12 @@ def _work_crop(
 
 
 def _checks(
-    rectified: NDArray[np.float32], model: _Model, pad: PadSpec,
-    ring_center_uv: NDArray[np.float64], center_uv: NDArray[np.float64], r_in_px: float,
+    rectified: NDArray[np.float32],
+    model: _Model,
+    pad: PadSpec,
+    ring_center_uv: NDArray[np.float64],
+    center_uv: NDArray[np.float64],
+    r_in_px: float,
 ) -> dict[str, float]:
     """The paper's three checks on the rectified crop (module docstring)."""
     # The H's area from its paint "mass" (grey levels above the disc's, summed) over

@@ -34,8 +34,11 @@ def small_view(rng, ring_px, ground, conditions=None, tilt_deg=5.0, pad=PAD):
     pose = CameraPose(0.0, 0.0, z, rng.uniform(-np.pi, np.pi), tilt * np.cos(az), tilt * np.sin(az))
     m = 1.5 * ring_px
     u, v = rng.uniform(m, BEBOP2.width_px - m), rng.uniform(m, BEBOP2.height_px - m)
-    ray_w = pose.rotation @ BODY_TO_CAMERA @ np.array(
-        [(u - BEBOP2.cx_px) / BEBOP2.fx_px, (v - BEBOP2.cy_px) / BEBOP2.fy_px, 1.0])
+    ray_w = (
+        pose.rotation
+        @ BODY_TO_CAMERA
+        @ np.array([(u - BEBOP2.cx_px) / BEBOP2.fx_px, (v - BEBOP2.cy_px) / BEBOP2.fy_px, 1.0])
+    )
     p = pose.position - z / ray_w[2] * ray_w
     pad_pose = PadPose(p[0], p[1], rng.uniform(-np.pi, np.pi))
     return render_view(pad, BEBOP2, pose, pad_pose, rng, conditions, background=ground)
