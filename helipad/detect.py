@@ -96,7 +96,8 @@ class DetectParams:
         paper's corner path are given to the model fit (``helipad.fit``):
         on rendered views the corner path found every bold pad with a ring
         of 40 px outer radius (33 px inner) and missed more and more below;
-        a thin-stroke pad (the mat) at 40 px (36 px inner) it missed 1 in 10.
+        a thin-stroke pad (the mat) it missed 3 in 30 at 54 px (48 px inner),
+        which the fit then found.
     corner_min_radius_px : float
         Rings (inner edge) smaller than this go straight to the model fit:
         the corner path found none of the rendered pads of 13.4 px outer
@@ -154,7 +155,7 @@ class DetectParams:
 
     corner: CornerParams = field(default_factory=CornerParams)
     fit: FitParams = field(default_factory=FitParams)
-    fit_max_radius_px: float = 44.0
+    fit_max_radius_px: float = 64.0
     corner_min_radius_px: float = 11.0
     min_radius_px: float = 10.0
     split_radius_px: float = 16.0
