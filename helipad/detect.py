@@ -102,6 +102,10 @@ class DetectParams:
         Rings (inner edge) smaller than this go straight to the model fit:
         the corner path found none of the rendered pads of 13.4 px outer
         radius (11.2 px inner).
+    confirm_radius_px : float
+        A ring (inner edge) under this that passes the paper's checks must
+        also pass the model fit: bright ground around a small dark square
+        with an H on it passed them as a ring.
     min_radius_px : float
         Smallest Hough radius searched without a hint, frame pixels: the
         inner edge of a ring of 14 px outer radius (issue 11's smallest pad)
@@ -157,6 +161,7 @@ class DetectParams:
     fit: FitParams = field(default_factory=FitParams)
     fit_max_radius_px: float = 64.0
     corner_min_radius_px: float = 11.0
+    confirm_radius_px: float = 24.0
     min_radius_px: float = 10.0
     split_radius_px: float = 16.0
     max_radius_frac: float = 0.5
@@ -760,6 +765,12 @@ def _examine(
     cand_out = Candidate((u, v), r, ring_frame, checks, passed, "" if passed else "checks")
     if not passed:
         return _fitted(gray, cand, ring_frame, pad, params, "checks")
+    if ring.inner_radius_px < params.confirm_radius_px:
+        # A small "ring" can be bright ground around a dark square with an H on it
+        # (clutter): the pad's model must fit too (it needs the ring all round).
+        fit = fit_pad(gray, ring_frame.center_uv, ring.inner_radius_px, pad, params.fit)
+        if not fit:
+            return Candidate((u, v), r, ring_frame, checks, False, f"model: {fit.reason}"), None
     det = Detection(ring_frame.center_uv, ring.inner_radius_px, hc.corners_uv, checks,
                     hc.labelling.half_turn, hc.bbox_uv, ring_frame)  # fmt: skip
     return cand_out, det

@@ -73,6 +73,9 @@ class FitParams:
         tilt of about 30 degrees.
     max_scale_change : float
         The fitted scale may differ from the candidate's by at most this factor.
+    min_ring_evenness : float
+        The ring's contrast over the disc inside it in its dimmest eighth of
+        a turn, as a fraction of its median over the eighths, at least.
     min_start_correlation : float
         Model vs image correlation at the starting warp (the candidate's
         centre, radius and H axis) below which no fit is tried: true pads
@@ -89,6 +92,7 @@ class FitParams:
     min_axis_ratio: float = 0.85
     max_scale_change: float = 1.35
     min_start_correlation: float = 0.5
+    min_ring_evenness: float = 0.5
 
     def __post_init__(self) -> None:
         if not self.work_radius_px >= 8:
@@ -160,6 +164,8 @@ class _Model:
     h_area: NDArray[np.bool_]  # within half way from the H's corners to the ring
     ring_area: NDArray[np.bool_]  # from there to a pixel beyond the ring
     ring_px2: float  # the ring's area in model pixels
+    ring_sectors: tuple[NDArray[np.bool_], ...]  # fully on the ring, by eighths of a turn
+    inside_dark: NDArray[np.bool_]  # fully on the disc, inside the ring
     px_per_m: float
     center_px: float  # model pixel of the pad centre (both axes)
 
@@ -195,9 +201,14 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     h_area = r <= half_way
     ring_area = (r > half_way) & (r <= pad.ring_outer_radius_m + 1.0 / ppm) & (mask > 0)
     ring_px2 = math.pi * (pad.ring_outer_radius_m**2 - pad.ring_inner_radius_m**2) * ppm**2
-    for arr in (image, mask, h_region, h_area, ring_area):
+    core = ring > 0.9
+    sector = ((np.arctan2(c[:, None], c[None, :]) + np.pi) / (np.pi / 4)).astype(int) % 8
+    ring_sectors = tuple(core & (sector == k) for k in range(8))
+    inside_dark = (mask > 0) & (image < 0.01) & (r < pad.ring_inner_radius_m)
+    for arr in (image, mask, h_region, h_area, ring_area, inside_dark, *ring_sectors):
         arr.setflags(write=False)
-    return _Model(image, mask, h_region, h_area, ring_area, ring_px2, ppm, center)
+    return _Model(image, mask, h_region, h_area, ring_area, ring_px2, ring_sectors, inside_dark,
+                  ppm, center)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=32)
@@ -328,6 +339,15 @@ def fit_pad(
         return PadFit.failed(f"model correlation {rho:.2f}, inside the ring {h_rho:.2f}",
                              correlation=rho, h_correlation=h_rho,
                              start_correlation=start_rho)  # fmt: skip
+    # The ring must be bright all the way round (paper property 1, "a bold circle
+    # surrounding the H"): a dark square with an H on it and bright ground around
+    # correlates with the ring otherwise, the ring lying on the square's corners.
+    inside = float(np.median(rectified[model.inside_dark]))
+    sectors = [float(np.median(rectified[sec])) - inside for sec in model.ring_sectors]
+    if min(sectors) < params.min_ring_evenness * float(np.median(sectors)):
+        return PadFit.failed(f"ring not bright all round ({min(sectors):.0f} of "
+                             f"{float(np.median(sectors)):.0f} grey levels)", correlation=rho,
+                             h_correlation=h_rho, start_correlation=start_rho)  # fmt: skip
     # Work pixels -> frame pixels, and pad metres -> model pixels -> frame pixels.
     off = 0.5 / s - 0.5  # work pixel w is frame pixel (w + 0.5) / s - 0.5 + origin
     to_frame = np.array([[1 / s, 0, off + origin[0]], [0, 1 / s, off + origin[1]]])
