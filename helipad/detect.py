@@ -161,7 +161,7 @@ class DetectParams:
     fit: FitParams = field(default_factory=FitParams)
     fit_max_radius_px: float = 64.0
     corner_min_radius_px: float = 11.0
-    confirm_radius_px: float = 24.0
+    confirm_radius_px: float = 18.0
     min_radius_px: float = 10.0
     split_radius_px: float = 16.0
     max_radius_frac: float = 0.5
