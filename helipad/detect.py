@@ -10,11 +10,13 @@ Pipeline, per frame:
    bounded (DESIGN section 5), the vote threshold means the same at every
    scale, the downscaling averages paving and grass texture away before Canny
    (so the votes come from the high-contrast paint edges, not salt-and-
-   pepper), and the cost is a few milliseconds. With ``radius_hint_px`` only
-   the octaves around the hint are searched. The coarse octaves are searched
-   and their candidates examined first; the finest octave (radii
-   ``min_radius_px`` to twice that: the most pixels and texture edges, about
-   half the Hough cost) only when they hold no clear pass (step 7). Votes are
+   pepper), and the cost is a few milliseconds. With ``radius_hint_px`` one
+   band around the hint is searched. Without, in three stages, each
+   examining its own strongest circles, until one holds a clear pass (step
+   7): radii from twice ``split_radius_px`` up, then ``split_radius_px`` to
+   twice that, then ``min_radius_px`` to ``split_radius_px`` (a small pad
+   from high up: the most pixels and texture edges, and a small ring has
+   fewer votes than large clutter, so it gets a ranking of its own). Votes are
    counted per radius into a bordered accumulator (no bounds test, integer
    counts), which made the vote several times cheaper than weighted votes.
    Deviation, measured in one trial (``cv2.HoughCircles`` on the same
@@ -36,6 +38,10 @@ Pipeline, per frame:
    ellipse, shrunk by ``keep_shrink``: on a thin-stroke mat the largest bright
    component is the ring, so it is masked off before "the largest component"
    is taken; this also separates an H that touches its ring.
+   On a ring of under ``fit_max_radius_px`` (inner edge) where this finds
+   no H with 12 corners, the pad's planar model is fitted to the image
+   instead and the 12 corners are read off it (``helipad.fit``: why, and
+   how the paper's checks are then measured).
 6. The three elimination checks (paper section 2.4), tolerances from the
    ``PadSpec``: diagonal intersection of the 4 outer corners, H centroid (both
    offsets from the refined centre over ``r_in``, at most
@@ -87,12 +93,26 @@ class DetectParams:
         pads (``helipad.fit``).
     fit_max_radius_px : float
         Candidates whose ring (inner edge) is at most this large and fail the
-        paper's corner path are given to the model fit: the corner path
-        stops finding 12 corners under about 40 px of ring radius.
+        paper's corner path are given to the model fit (``helipad.fit``):
+        on rendered views the corner path found every bold pad with a ring
+        of 40 px outer radius (33 px inner) and missed more and more below;
+        a thin-stroke pad (the mat) it missed 3 in 30 at 54 px (48 px inner),
+        which the fit then found.
+    corner_min_radius_px : float
+        Rings (inner edge) smaller than this go straight to the model fit:
+        the corner path found none of the rendered pads of 13.4 px outer
+        radius (11.2 px inner).
+    confirm_radius_px : float
+        A ring (inner edge) under this that passes the paper's checks must
+        also pass the model fit: bright ground around a small dark square
+        with an H on it passed them as a ring.
     min_radius_px : float
         Smallest Hough radius searched without a hint, frame pixels: the
         inner edge of a ring of 14 px outer radius (issue 11's smallest pad)
         is 11.7 px on the paper pad; 10 leaves a margin.
+    split_radius_px : float
+        Without a hint, radii from ``min_radius_px`` to this are a band of
+        their own, searched last (step 2).
     max_radius_frac : float
         Largest Hough radius searched, as a fraction of the frame's longer side.
     octave_radius_px : float
@@ -123,6 +143,9 @@ class DetectParams:
     ring_min_coverage : float
         Fraction of directions (out of 36) the ring must cover; less than 1 so
         a ring cut by the frame edge or partly occluded is still a ring.
+    ring_size_px : int
+        Side the candidate crop is resized to for the ring fit (step 4), at
+        most; a crop of side S is resized to ``max(96, 4 S)`` when that is less.
     keep_shrink : float
         The H is searched inside the ring's inner ellipse scaled by this, to
         stay clear of the ring's blurred edge.
@@ -136,8 +159,11 @@ class DetectParams:
 
     corner: CornerParams = field(default_factory=CornerParams)
     fit: FitParams = field(default_factory=FitParams)
-    fit_max_radius_px: float = 48.0
+    fit_max_radius_px: float = 64.0
+    corner_min_radius_px: float = 11.0
+    confirm_radius_px: float = 18.0
     min_radius_px: float = 10.0
+    split_radius_px: float = 16.0
     max_radius_frac: float = 0.5
     octave_radius_px: float = 6.0
     canny_frac: float = 0.25
@@ -149,6 +175,7 @@ class DetectParams:
     ring_max_spread: float = 0.2
     ring_min_coverage: float = 0.4
     keep_shrink: float = 0.92
+    ring_size_px: int = 160
     early_exit_score: float = 1.0
 
     def __post_init__(self) -> None:
@@ -477,32 +504,84 @@ class _Octave:
     sy: float
 
 
-def _octaves(
-    gray: NDArray[np.uint8], params: DetectParams, radius_hint_px: float | None
-) -> list[_Octave]:
-    """The octave pyramid, finest first (module docstring, step 2)."""
-    lo_px = params.octave_radius_px
+def _stages(
+    shape: tuple[int, int], params: DetectParams, radius_hint_px: float | None
+) -> list[list[tuple[float, float]]]:
+    """Radius bands ``(r_lo, r_hi)`` (frame pixels) in the order they are searched.
+
+    Without a hint (module docstring, step 2): the bands double from
+    ``split_radius_px``; the ones from twice that up are searched first, then
+    the band from ``split_radius_px``, then the small-pad band from
+    ``min_radius_px`` (the most pixels and texture edges: searched only when
+    the others hold no clear pass). With a hint: one band, the hint's
+    tolerance either side of it.
+    """
     if radius_hint_px is not None:
         if not (np.isfinite(radius_hint_px) and radius_hint_px > 0):
             raise ValueError(f"radius_hint_px must be positive, got {radius_hint_px!r}")
-        r_min = radius_hint_px * (1 - params.hint_tolerance)
-        r_max = radius_hint_px * (1 + params.hint_tolerance)
+        # One band around the hint: one Hough, where two octaves cost more.
+        r_min = max(radius_hint_px * (1 - params.hint_tolerance), 2.0)
+        return [[(r_min, radius_hint_px * (1 + params.hint_tolerance))]]
     else:
         r_min = params.min_radius_px
-        r_max = params.max_radius_frac * max(gray.shape)
+        r_max = params.max_radius_frac * max(shape)
+        edges = [r_min] if r_min < params.split_radius_px else []
+        r = max(params.split_radius_px, r_min)
+        while r < r_max:
+            edges.append(r)
+            r *= 2
+    bands = [(lo, min(hi, r_max)) for lo, hi in zip(edges, [*edges[1:], r_max], strict=True)
+             if lo < r_max]  # fmt: skip
+    if r_min >= params.split_radius_px:
+        return [bands[1:], bands[:1]] if len(bands) > 1 else [bands]
+    stages = [bands[2:], bands[1:2], bands[:1]]
+    return [st for st in stages if st]
+
+
+def _pyramid(
+    gray: NDArray[np.uint8], bands: list[tuple[float, float]], params: DetectParams,
+    cache: dict[float, NDArray[np.uint8]],
+) -> list[_Octave]:
+    """Octave images for some bands: each resized so its band lies within
+    ``octave_radius_px`` to twice that.
+
+    Each image is made from the smallest already made (``cache``, by scale) that is
+    still finer than it: halving is cheap, and a coarse stage never pays for a fine one.
+    """
     out = []
-    r0 = max(r_min, 2.0)
-    small: NDArray[Any] = gray
-    sx, sy = 1.0, 1.0
-    while r0 < r_max:
-        target = min(1.0, lo_px / r0)
-        if target < sx:  # each octave from the previous one: halving is cheap
-            small = cv2.resize(small, None, fx=target / sx, fy=target / sx,
-                               interpolation=cv2.INTER_AREA)  # fmt: skip
-            sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
-        out.append(_Octave(small, r0 * sx, min(2 * r0, r_max) * sx, sx, sy))
-        r0 *= 2
+    for r_lo, r_hi in bands:
+        # The band spans at most octave_radius_px to twice that, whatever its width
+        # (a hint's band is 2.3 times wide: it starts lower, at 5.1 px).
+        target = min(1.0, params.octave_radius_px / r_lo, 2 * params.octave_radius_px / r_hi)
+        if target not in cache:
+            finer = [k for k in cache if k > target]
+            src_scale = min(finer) if finer else 1.0
+            src = cache[src_scale] if finer else gray
+            cache[target] = _downscale(src, target / src_scale)
+        small = cache[target]
+        sx, sy = small.shape[1] / gray.shape[1], small.shape[0] / gray.shape[0]
+        out.append(_Octave(small, r_lo * sx, r_hi * sx, sx, sy))
     return out
+
+
+def _downscale(image: NDArray[np.uint8], factor: float) -> NDArray[np.uint8]:
+    """Area-average ``image`` down by ``factor`` <= 1: exact halvings first (cv2's fast
+    path, some 20x cheaper than a fractional INTER_AREA at 856x480), then the rest."""
+    out = image
+    while factor <= 0.5 + 1e-9:
+        out = cv2.resize(out, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        factor *= 2
+    if factor < 1 - 1e-9:
+        out = cv2.resize(out, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA)
+    return np.asarray(out, np.uint8)
+
+
+def _octaves(
+    gray: NDArray[np.uint8], params: DetectParams, radius_hint_px: float | None
+) -> list[_Octave]:
+    """Every octave of the search, finest first (module docstring, step 2)."""
+    bands = sorted(b for st in _stages(gray.shape, params, radius_hint_px) for b in st)
+    return _pyramid(gray, bands, params, {})
 
 
 _Circle = tuple[float, float, float, float]
@@ -562,7 +641,7 @@ def fit_ring(
 ) -> Ring | None:
     """Fit the ring's edges around a candidate in a square crop; None when there is no ring.
 
-    Works at the normalised size: Otsu threshold, connected components, then
+    Works at a normalised size (``ring_size_px``): Otsu threshold, components, then
     rays from the candidate centre. The ring is the bright component whose
     nearest pixel in each direction lies at a near-constant distance over
     enough directions; those nearest pixels are its inner edge, fitted with
@@ -586,7 +665,9 @@ def fit_ring(
     Ring or None
         In crop pixels.
     """
-    size = params.corner.size_px
+    # The ring needs fewer pixels than the H's corners: a 160 px crop (the paper's 228
+    # is for the H, step 5), and no more than 4x a small crop's own pixels.
+    size = int(min(params.ring_size_px, max(96, 4 * patch.shape[0])))
     s = size / patch.shape[0]
     interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
     small = cv2.resize(patch, (size, size), interpolation=interp)
@@ -668,6 +749,8 @@ def _examine(
         return _fitted(gray, cand, None, pad, params, "no ring")
     ring_frame = Ring(ring.center_uv + origin, ring.inner_axes_px, ring.angle_deg,
                       ring.outer_radius_px)  # fmt: skip
+    if ring.inner_radius_px < params.corner_min_radius_px:
+        return _fitted(gray, cand, ring_frame, pad, params, "ring too small for corners")
     # Re-crop around the refined ring so the H sits at the centre of a 228 px crop.
     half = _H_CROP * max(ring.inner_axes_px)
     patch2, origin2 = _crop(gray, ring_frame.center_uv, half)
@@ -682,6 +765,12 @@ def _examine(
     cand_out = Candidate((u, v), r, ring_frame, checks, passed, "" if passed else "checks")
     if not passed:
         return _fitted(gray, cand, ring_frame, pad, params, "checks")
+    if ring.inner_radius_px < params.confirm_radius_px:
+        # A small "ring" can be bright ground around a dark square with an H on it
+        # (clutter): the pad's model must fit too (it needs the ring all round).
+        fit = fit_pad(gray, ring_frame.center_uv, ring.inner_radius_px, pad, params.fit)
+        if not fit:
+            return Candidate((u, v), r, ring_frame, checks, False, f"model: {fit.reason}"), None
     det = Detection(ring_frame.center_uv, ring.inner_radius_px, hc.corners_uv, checks,
                     hc.labelling.half_turn, hc.bbox_uv, ring_frame)  # fmt: skip
     return cand_out, det
@@ -757,23 +846,18 @@ def detect(
 
     image = pad_gray(image, pad)
     gray = to_gray(image)
-    octaves = _octaves(gray, params, radius_hint_px)
-    # Coarse octaves first: the finest one has the most pixels and texture edges (half
-    # the Hough cost), so it is only searched when the coarser ones hold no clear pass.
-    stages = [octaves[1:], octaves[:1]] if len(octaves) > 1 else [octaves]
-    circles: list[_Circle] = []
-    examined: set[_Circle] = set()
+    stages = _stages(gray.shape, params, radius_hint_px)
+    cache: dict[float, NDArray[np.uint8]] = {}
     tried: list[Candidate] = []
     found: list[Detection] = []
-    clear_pass = False
-    for stage in stages:
-        if clear_pass:
-            break
-        circles = sorted(circles + _circles(stage, params), key=lambda c: -c[3])
-        for circle in circles[: params.max_candidates]:
-            if circle in examined:
-                continue
-            examined.add(circle)
+    for bands in stages:
+        # Each stage examines its own strongest circles (a small pad's ring votes
+        # less than a large clutter disc's, so one ranking over all stages would
+        # never reach it).
+        circles = sorted(_circles(_pyramid(gray, bands, params, cache), params),
+                         key=lambda c: -c[3])[: params.max_candidates]  # fmt: skip
+        clear_pass = False
+        for circle in circles:
             cand = (circle[0], circle[1], circle[2])
             if any(np.hypot(cand[0] - d.center_uv[0], cand[1] - d.center_uv[1])
                    < 0.3 * d.radius_px for d in found):  # fmt: skip
@@ -786,6 +870,8 @@ def detect(
             clear_pass = _score(det.checks, pad) <= params.early_exit_score
             if clear_pass:
                 break  # weaker candidates cannot matter (step 7)
+        if clear_pass:
+            break
     if not found:
         return Detection.none(tried)
     best = min(found, key=lambda d: (_score(d.checks, pad), -d.radius_px))

@@ -18,9 +18,9 @@ taller than wide, which the fit then tells apart).
 The paper's checks (section 2.4) stay the acceptance test, measured on the
 image rectified by the fitted model, where they still mean something:
 
-* ``area_ratio``: the bright area inside the ring's inner edge (threshold half
-  way between the fitted bright and dark levels) over the inner disc's area;
-* ``centroid_offset``: that bright area's centroid from the model centre;
+* ``area_ratio``: the H's area (its paint over the disc's grey level, summed,
+  over the ring's, times the ring's known area) over the inner disc's area;
+* ``centroid_offset``: that paint's centroid from the model centre;
 * ``diag_offset``: the fitted model's diagonals meet at its centre by
   construction, so this is the distance between the ring centre found
   independently (``helipad.detect.fit_ring``, or the Hough centre) and the
@@ -66,12 +66,16 @@ class FitParams:
         Fitted model vs image correlation over the whole model, at least.
     min_h_correlation : float
         The same over the inside of the ring (the H alone), at least: a ring
-        with a letter or nothing in it fails here.
+        with a letter or nothing in it fails here. Rendered pads from 8 to
+        12 m measured 0.95-0.99 over the whole model, 0.94-0.98 inside.
     min_axis_ratio : float
         Smaller over larger singular value of the fitted warp: 0.85 is a
         tilt of about 30 degrees.
     max_scale_change : float
         The fitted scale may differ from the candidate's by at most this factor.
+    min_ring_evenness : float
+        The ring's contrast over the disc inside it in its dimmest eighth of
+        a turn, as a fraction of its median over the eighths, at least.
     min_start_correlation : float
         Model vs image correlation at the starting warp (the candidate's
         centre, radius and H axis) below which no fit is tried: true pads
@@ -88,6 +92,7 @@ class FitParams:
     min_axis_ratio: float = 0.85
     max_scale_change: float = 1.35
     min_start_correlation: float = 0.5
+    min_ring_evenness: float = 0.5
 
     def __post_init__(self) -> None:
         if not self.work_radius_px >= 8:
@@ -156,6 +161,11 @@ class _Model:
     image: NDArray[np.float32]  # 1 on the H and the ring, 0 on the disc
     mask: NDArray[np.uint8]  # where the model is known
     h_region: NDArray[np.bool_]  # inside the ring's inner edge (a little in)
+    h_area: NDArray[np.bool_]  # within half way from the H's corners to the ring
+    ring_area: NDArray[np.bool_]  # from there to a pixel beyond the ring
+    ring_px2: float  # the ring's area in model pixels
+    ring_sectors: tuple[NDArray[np.bool_], ...]  # fully on the ring, by eighths of a turn
+    inside_dark: NDArray[np.bool_]  # fully on the disc, inside the ring
     px_per_m: float
     center_px: float  # model pixel of the pad centre (both axes)
 
@@ -165,7 +175,7 @@ def _coverage(c: NDArray[np.float64], half: float, lo: float, hi: float) -> NDAr
     return np.clip(np.minimum(c + half, hi) - np.maximum(c - half, lo), 0, 2 * half) / (2 * half)
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=128)
 def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     """The model with the ring's outer radius ``ring_px`` model pixels (texel coverage)."""
     ppm = ring_px / pad.ring_outer_radius_m
@@ -187,9 +197,18 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     in_square = (np.abs(c) <= g)[:, None] & (np.abs(c) <= g)[None, :]
     mask = (in_square & (r <= domain_frac * pad.ring_outer_radius_m)).astype(np.uint8) * 255
     h_region = r <= pad.ring_inner_radius_m - 1.0 / ppm
-    for arr in (image, mask, h_region):
+    half_way = 0.5 * (0.5 * math.hypot(pad.h_width_m, pad.h_height_m) + pad.ring_inner_radius_m)
+    h_area = r <= half_way
+    ring_area = (r > half_way) & (r <= pad.ring_outer_radius_m + 1.0 / ppm) & (mask > 0)
+    ring_px2 = math.pi * (pad.ring_outer_radius_m**2 - pad.ring_inner_radius_m**2) * ppm**2
+    core = ring > 0.9
+    sector = ((np.arctan2(c[:, None], c[None, :]) + np.pi) / (np.pi / 4)).astype(int) % 8
+    ring_sectors = tuple(core & (sector == k) for k in range(8))
+    inside_dark = (mask > 0) & (image < 0.01) & (r < pad.ring_inner_radius_m)
+    for arr in (image, mask, h_region, h_area, ring_area, inside_dark, *ring_sectors):
         arr.setflags(write=False)
-    return _Model(image, mask, h_region, ppm, center)
+    return _Model(image, mask, h_region, h_area, ring_area, ring_px2, ring_sectors, inside_dark,
+                  ppm, center)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=32)
@@ -220,11 +239,13 @@ def h_axis_rad(crop: NDArray[np.float32], center: ArrayLike, radius_px: float) -
     gy = cv2.Sobel(crop, cv2.CV_32F, 0, 1, ksize=3)
     h, w = crop.shape
     c = np.asarray(center, np.float64)
-    yy, xx = np.mgrid[0:h, 0:w]
-    inside = np.hypot(xx - c[0], yy - c[1]) <= radius_px
-    mag2 = (gx * gx + gy * gy)[inside].astype(np.float64)
-    phi = np.arctan2(gy[inside], gx[inside]).astype(np.float64)
-    z = np.sum(mag2 * np.exp(4j * phi))
+    x0, y0 = max(int(c[0] - radius_px), 0), max(int(c[1] - radius_px), 0)
+    x1, y1 = min(int(c[0] + radius_px) + 2, w), min(int(c[1] + radius_px) + 2, h)
+    yy, xx = np.ogrid[y0:y1, x0:x1]
+    inside = (xx - c[0]) ** 2 + (yy - c[1]) ** 2 <= radius_px**2
+    g = (gx[y0:y1, x0:x1] + 1j * gy[y0:y1, x0:x1])[inside].astype(np.complex128)
+    # |g|^2 exp(4 i phi) = g^4 / |g|^2: no angles computed.
+    z = np.sum(g**4 / np.maximum(np.abs(g) ** 2, 1e-12))
     return float(np.angle(z) / 4)
 
 
@@ -265,15 +286,17 @@ def fit_pad(
     half = params.domain_frac * r_out * 1.3 + 3  # frame px: the model plus the fit's room
     crop, valid, origin = _work_crop(img, c0, half, s)
     c_work = (c0 - origin + 0.5) * s - 0.5
-    model = _model(pad, round(r_out * s, 1), params.domain_frac)
+    # Model scales in half-pixel steps (so they are cached); the start warp makes up the rest.
+    model = _model(pad, max(round(2 * r_out * s) / 2, 4.0), params.domain_frac)
     m_c = model.center_px
+    k = r_out * s / (pad.ring_outer_radius_m * model.px_per_m)
     theta0 = h_axis_rad(crop, c_work, 0.9 * inner_radius_px * s)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, params.max_iterations, 1e-4)
     known = model.mask > 0
     shape = model.image.shape[::-1]
     starts = []
     for theta in (theta0, theta0 + np.pi / 2):  # the H's axis either way round
-        ct, st = math.cos(theta), math.sin(theta)
+        ct, st = k * math.cos(theta), k * math.sin(theta)
         warp = np.array([[ct, -st, c_work[0] - (ct * m_c - st * m_c)],
                          [st, ct, c_work[1] - (st * m_c + ct * m_c)]], np.float32)  # fmt: skip
         seen = cv2.warpAffine(crop, warp, shape, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
@@ -305,7 +328,7 @@ def fit_pad(
     if not sv[1] / sv[0] >= params.min_axis_ratio:
         return PadFit.failed(f"fitted warp too skewed ({sv[1] / sv[0]:.2f})", correlation=rho,
                              start_correlation=start_rho)  # fmt: skip
-    scale = math.sqrt(abs(float(np.linalg.det(a))))
+    scale = math.sqrt(abs(float(np.linalg.det(a)))) / k
     if not 1 / params.max_scale_change <= scale <= params.max_scale_change:
         return PadFit.failed(f"fitted scale {scale:.2f} of the candidate's", correlation=rho,
                              start_correlation=start_rho)  # fmt: skip
@@ -316,6 +339,15 @@ def fit_pad(
         return PadFit.failed(f"model correlation {rho:.2f}, inside the ring {h_rho:.2f}",
                              correlation=rho, h_correlation=h_rho,
                              start_correlation=start_rho)  # fmt: skip
+    # The ring must be bright all the way round (paper property 1, "a bold circle
+    # surrounding the H"): a dark square with an H on it and bright ground around
+    # correlates with the ring otherwise, the ring lying on the square's corners.
+    inside = float(np.median(rectified[model.inside_dark]))
+    sectors = [float(np.median(rectified[sec])) - inside for sec in model.ring_sectors]
+    if min(sectors) < params.min_ring_evenness * float(np.median(sectors)):
+        return PadFit.failed(f"ring not bright all round ({min(sectors):.0f} of "
+                             f"{float(np.median(sectors)):.0f} grey levels)", correlation=rho,
+                             h_correlation=h_rho, start_correlation=start_rho)  # fmt: skip
     # Work pixels -> frame pixels, and pad metres -> model pixels -> frame pixels.
     off = 0.5 / s - 0.5  # work pixel w is frame pixel (w + 0.5) / s - 0.5 + origin
     to_frame = np.array([[1 / s, 0, off + origin[0]], [0, 1 / s, off + origin[1]]])
@@ -330,9 +362,10 @@ def fit_pad(
         return PadFit.failed(f"labelling: {labels.reason}", correlation=rho, h_correlation=h_rho,
                              start_correlation=start_rho)  # fmt: skip
     r_in_px = pad.ring_inner_radius_m * math.sqrt(abs(float(np.linalg.det(aff[:, :2]))))
-    checks = _checks(rectified, model, known, pad, c0, center, r_in_px)
-    return PadFit(labels.corners, center, aff, r_in_px, rho, h_rho, start_rho, checks,
-                  labels.half_turn)
+    checks = _checks(rectified, model, pad, c0, center, r_in_px)
+    return PadFit(
+        labels.corners, center, aff, r_in_px, rho, h_rho, start_rho, checks, labels.half_turn
+    )
 
 
 def _work_crop(
@@ -356,19 +389,32 @@ def _work_crop(
 
 
 def _checks(
-    rectified: NDArray[np.float32], model: _Model, known: NDArray[np.bool_], pad: PadSpec,
-    ring_center_uv: NDArray[np.float64], center_uv: NDArray[np.float64], r_in_px: float,
+    rectified: NDArray[np.float32],
+    model: _Model,
+    pad: PadSpec,
+    ring_center_uv: NDArray[np.float64],
+    center_uv: NDArray[np.float64],
+    r_in_px: float,
 ) -> dict[str, float]:
     """The paper's three checks on the rectified crop (module docstring)."""
-    bright = rectified[known & (model.image > 0.5)]
-    dark = rectified[known & (model.image < 0.5)]
-    level = 0.5 * (float(np.median(bright)) + float(np.median(dark)))
-    paint = (rectified > level) & model.h_region
-    area_m2 = float(paint.sum()) / model.px_per_m**2
-    ys, xs = np.nonzero(paint)
+    # The H's area from its paint "mass" (grey levels above the disc's, summed) over
+    # the ring's, times the ring's known area: blur and the camera's gain move paint
+    # around but keep its mass, where a threshold made a 1.3 px stroke (a thin-stroke
+    # pad at range) look twice as wide or half as wide. H and ring are taken to be
+    # the same paint (as on every profile).
+    dark = float(np.median(rectified[(model.mask > 0) & (model.image < 0.02)]))
+    excess = rectified - np.float32(dark)
+    ring_mass = float(excess[model.ring_area].sum())
+    weights = np.where(model.h_area, excess, 0)
+    h_mass = float(weights.sum())
+    area_m2 = h_mass / ring_mass * model.ring_px2 / model.px_per_m**2 if ring_mass > 0 else np.inf
+    w = np.clip(weights, 0, None)
+    total = float(w.sum())
     r_in_model = pad.ring_inner_radius_m * model.px_per_m
-    if len(xs):
-        off = math.hypot(xs.mean() - model.center_px, ys.mean() - model.center_px)
+    if total > 0:
+        n = w.shape[0]
+        idx = np.arange(n) - model.center_px
+        off = math.hypot(float(w.sum(axis=0) @ idx) / total, float(w.sum(axis=1) @ idx) / total)
         centroid_offset = off / r_in_model
     else:
         centroid_offset = float("inf")
