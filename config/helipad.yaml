@@ -25,5 +25,8 @@ detector:
 
 ibvs:
   pad: paper
-  reference_altitude_m: 1.0
-  landing_yaw_deg: 0.0
+  # The servo and landing settings (helipad.servo_settings.ServoSettings, which
+  # `helipad eval` reads from this section too), e.g. law: paper, max_speed_xy_mps: 0.5,
+  # reference_altitude_m, landing_yaw_deg, mount_offset_m: [0.10, 0.0, 0.0] (the
+  # Bebop 2's nose camera, the default), land_error, settle_altitude_m ...
+  # `helipad config show --service ibvs` lists them all, with where each value came from.

@@ -1,8 +1,9 @@
 """In-process closed-loop landing trials and their statistics (``helipad eval``).
 
 Trial ``i`` of a run with seed ``S`` is ``sample_trial(scenario, S + i)``, so
-any single trial can be rerun alone. A trial succeeds when the drone lands
-within ``POS_TOL_M`` and ``YAW_TOL_DEG`` (yaw modulo 180°, the H's symmetry).
+any single trial can be rerun alone. A trial succeeds when the drone's centre
+(not its camera) lands within ``POS_TOL_M`` of the pad centre and its heading
+within ``YAW_TOL_DEG`` (modulo 180°, the H's symmetry).
 Position and yaw statistics are over the trials that landed; the success
 rate is over all trials.
 """
@@ -16,13 +17,8 @@ import numpy as np
 
 from helipad.camera import BEBOP2
 from helipad.pad import PadSpec, get_profile
-from helipad.sim.closedloop import (
-    LAW_DESCRIPTIONS,
-    TrialResult,
-    loop_params_for_law,
-    oracle_factory,
-    run_trial,
-)
+from helipad.servo_settings import LAW_DESCRIPTIONS, ServoSettings
+from helipad.sim.closedloop import TrialResult, loop_params_from, oracle_factory, run_trial
 from helipad.sim.scenarios import get_scenario, sample_trial
 
 POS_TOL_M = 0.10
@@ -39,23 +35,27 @@ def run_one(
     perception: str = "vision",
     pad: str | PadSpec = "paper",
     pad_speed_mps: float | None = None,
+    servo: ServoSettings | None = None,
 ) -> TrialResult:
-    """Fly trial ``seed`` of ``scenario`` with the ``ours`` or ``paper`` law.
+    """Fly trial ``seed`` of ``scenario`` with the servo and landing settings ``servo``.
 
+    ``servo`` defaults to ``ServoSettings(law=law)``; when given, ``law`` is not used.
     ``perception="vision"`` runs renderer -> detector -> tracker;
     ``"oracle"`` uses projected true corners (fast, for control-law tests only).
     """
     if perception not in PERCEPTIONS:
         raise ValueError(f"perception must be one of {PERCEPTIONS}, got {perception!r}")
+    servo = ServoSettings(law=law) if servo is None else servo
     spec = get_profile(pad) if isinstance(pad, str) else pad
-    setup = sample_trial(get_scenario(scenario, pad_speed_mps=pad_speed_mps), seed, spec, BEBOP2)
+    setup = sample_trial(get_scenario(scenario, pad_speed_mps=pad_speed_mps), seed, spec, BEBOP2,
+                         asked_yaw_rad=float(np.radians(servo.landing_yaw_deg)))
     if perception == "vision":
         from helipad.sim.vision import vision_factory  # the renderer/detector stack
 
         factory: Any = vision_factory
     else:
         factory = oracle_factory
-    return run_trial(setup, spec, factory, loop_params_for_law(law), BEBOP2)
+    return run_trial(setup, spec, factory, loop_params_from(servo), BEBOP2)
 
 
 def _percentiles(values: list[float], qs: Iterable[float]) -> list[float | None]:
@@ -94,6 +94,7 @@ def run_trials(
     perception: str = "vision",
     pad: str = "paper",
     pad_speed_mps: float | None = None,
+    servo: ServoSettings | None = None,
     progress: Callable[[int, TrialResult], None] | None = None,
 ) -> list[TrialResult]:
     """Trials ``seed .. seed + trials - 1`` in this process, in order."""
@@ -102,7 +103,7 @@ def run_trials(
     out = []
     for i in range(trials):
         r = run_one(scenario, seed + i, law=law, perception=perception, pad=pad,
-                    pad_speed_mps=pad_speed_mps)
+                    pad_speed_mps=pad_speed_mps, servo=servo)
         out.append(r)
         if progress is not None:
             progress(i, r)

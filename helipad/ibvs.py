@@ -150,8 +150,8 @@ class CameraMount:
     Attributes
     ----------
     offset_m : tuple of 3 floats
-        Camera centre in body FLU coordinates (the Bebop's camera sits in the
-        nose, about 0.09 m forward).
+        Camera centre in body FLU coordinates, metres (``BEBOP2_MOUNT`` for
+        the Bebop 2's nose camera).
     yaw_rad : float
         Rotation of the camera about the body z axis (CCW positive); 0 means
         the image top points to the nose (DESIGN section 2).
@@ -159,6 +159,13 @@ class CameraMount:
 
     offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     yaw_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        offset = tuple(float(v) for v in self.offset_m)
+        if len(offset) != 3 or not all(np.isfinite(offset)) or not np.isfinite(self.yaw_rad):
+            raise ValueError(f"offset_m must be 3 finite metres and yaw_rad finite, "
+                             f"got {self.offset_m!r}, {self.yaw_rad!r}")
+        object.__setattr__(self, "offset_m", offset)
 
     @property
     def camera_to_body(self) -> NDArray[np.float64]:
@@ -193,6 +200,13 @@ class CameraMount:
         lin_c = R_cb @ lin_cam_b
         w_c = R_cb @ w_b
         return np.array([lin_c[0], lin_c[1], lin_c[2], w_c[2]])
+
+
+#: The Bebop 2's camera: in the nose, 0.10 m ahead of the body centre, on its axis and at
+#: its height, looking down with the image top to the nose. The figure is the
+#: ``camera_offset_len`` (0.1 m, vertical 0) of the ``bebop_description`` URDF of
+#: bebop_autonomy, the ROS driver for the Bebop (AutonomyLab, ``bebop_base.urdf.xacro``).
+BEBOP2_MOUNT = CameraMount(offset_m=(0.10, 0.0, 0.0), yaw_rad=0.0)
 
 
 @dataclass(frozen=True)
@@ -248,7 +262,7 @@ class IbvsParams:
     derivative_filter_s : float
         Time constant of the first-order filter on that rate.
     mount : CameraMount
-        The camera extrinsic in the body frame.
+        The camera extrinsic in the body frame (default the Bebop 2's, ``BEBOP2_MOUNT``).
     """
 
     gain: Gain = field(default_factory=lambda: Gain.adaptive(1.5, 0.8, 5.0))
@@ -261,7 +275,7 @@ class IbvsParams:
     integral_limit: tuple[float, float, float, float] = (0.6, 0.6, 0.0, 0.1)
     derivative_gain: float = 0.2
     derivative_filter_s: float = 0.1
-    mount: CameraMount = field(default_factory=CameraMount)
+    mount: CameraMount = BEBOP2_MOUNT
 
     def __post_init__(self) -> None:
         if self.interaction not in ("current", "desired", "mean"):

@@ -33,7 +33,8 @@ Phases (``PHASES``):
     (and still lands over a still pad as soon as it is on target). Below
     ``blind_altitude_m`` the H may no longer fit in the image, so a lost track
     there is not an abort: over a still pad the land command is issued at
-    once; over a moving one the drone continues on the integral term alone
+    once if the last look was on target or the settle is over (else it is an
+    abort and a retry); over a moving one the drone continues on the integral term alone
     (the estimated pad velocity) for at most ``blind_timeout_s``. At
     ``land_altitude_m`` the land command is issued in any case.
 ``landed``
@@ -86,13 +87,20 @@ class LandingParams:
     land_altitude_m : float
         Measured altitude at which the land command is issued.
     blind_altitude_m : float
-        Below this a lost track continues blind (or lands, over a still pad)
-        instead of aborting.
+        Below this a lost track continues blind (or lands, over a still pad
+        once on target or settled) instead of aborting. 0.8: with the Bebop 2's
+        camera 0.10 m ahead of the centre (``helipad.ibvs.BEBOP2_MOUNT``), a
+        centred drone loses the H off the image's bottom edge from about
+        0.62 m (0.4 m with the camera at the centre), and a noisy altitude
+        must not turn that expected loss into an abort.
     blind_timeout_s : float
         Longest blind descent before aborting.
     settle_altitude_m : float
         On the way down, the height (H still in full view) at which the
         descent pauses until the drone is on target (see ``landing`` above).
+        0.8: with the Bebop 2's nose camera a centred drone sees the H's near
+        end about 55 px from the image's bottom edge there (30 px at 0.7 m,
+        where a gust's few centimetres push it out).
     settle_slowdown_m : float
         Over this last stretch above the settle height the descent slows down
         linearly, to a quarter of ``descent_speed_mps`` at the least, so the
@@ -137,10 +145,10 @@ class LandingParams:
     descent_speed_mps: float = 0.35
     descent_offset_m: float = 0.06
     land_altitude_m: float = 0.2
-    blind_altitude_m: float = 0.6
+    blind_altitude_m: float = 0.8
     blind_timeout_s: float = 2.0
     blind_min_speed_mps: float = 0.05
-    settle_altitude_m: float = 0.7
+    settle_altitude_m: float = 0.8
     settle_slowdown_m: float = 0.2
     settle_timeout_s: float = 5.0
     settle_dwell_s: float = 0.2
@@ -340,12 +348,15 @@ class LandingController:
             self._lose_track()
             self._enter("searching", stamp_ns)
         elif m.phase == "landing":
-            if z <= p.blind_altitude_m:
+            # Over a still pad, landing blind needs the last look to have been on target (or
+            # the settle to be over): a track lost on the way to it is retried, not landed.
+            still = self._pad_still()
+            if z <= p.blind_altitude_m and not (still and not (m.settled or self._on_target())):
                 if m.blind_since_ns is None:
                     m.blind_since_ns = stamp_ns
                 if (stamp_ns - m.blind_since_ns) * 1e-9 <= p.blind_timeout_s:
                     ff = self._pad_velocity_body()
-                    if self._pad_still():
+                    if still:
                         self._enter("landed", stamp_ns)
                         return Decision("landed", _ZERO.copy(), land=True,
                                         reason="blind over a still pad: land issued")

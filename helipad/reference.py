@@ -17,14 +17,17 @@ the one the current view is less rotated from.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from helipad.camera import CameraIntrinsics
-from helipad.geometry import CameraPose, PadPose, project_pad_points
+from helipad.geometry import CameraPose, PadPose, project_pad_points, rot_z
 from helipad.pad import PadSpec
+
+if TYPE_CHECKING:
+    from helipad.ibvs import CameraMount
 
 
 def half_turn_permutation(corners_m: ArrayLike) -> NDArray[np.int64]:
@@ -150,9 +153,14 @@ class Reference:
 
 
 def reference_from_pose(
-    pad: PadSpec, camera: CameraIntrinsics, z_m: float, yaw_rad: float = 0.0
+    pad: PadSpec, camera: CameraIntrinsics, z_m: float, yaw_rad: float = 0.0,
+    *, mount: CameraMount | None = None,
 ) -> Reference:
-    """``s*`` for the camera ``z_m`` above the pad centre, yawed ``yaw_rad`` from the pad.
+    """``s*`` for the drone ``z_m`` above the pad centre, yawed ``yaw_rad`` from the pad.
+
+    Without ``mount`` the camera is taken to be at the drone's centre. With one, ``s*`` is
+    what the camera sees from where the mount puts it when the drone's *centre* is over
+    the pad: servoing to it lands the centre, not the camera, on the pad.
 
     Parameters
     ----------
@@ -165,13 +173,22 @@ def reference_from_pose(
         Camera height above the pad, metres.
     yaw_rad : float
         Drone yaw minus pad yaw (CCW positive); 0 shows the H upright.
+    mount : CameraMount, optional
+        The camera's place on the drone (``helipad.ibvs.CameraMount``).
     """
     if not (np.isfinite(z_m) and z_m > 0):
         raise ValueError(f"z_m must be a positive height, got {z_m!r}")
     corners = pad.corners_m()
-    uv = project_pad_points(camera, CameraPose(0.0, 0.0, float(z_m), float(yaw_rad)), PadPose(),
-                            corners)
-    return Reference(camera.normalise(uv), float(z_m), half_turn_permutation(corners), "pose")
+    cam = np.array([0.0, 0.0, float(z_m)])
+    cam_yaw = float(yaw_rad)
+    if mount is not None:
+        cam = cam + rot_z(float(yaw_rad)) @ np.asarray(mount.offset_m, dtype=np.float64)
+        cam_yaw += mount.yaw_rad
+        if not cam[2] > 0:
+            raise ValueError(f"the camera must be above the pad, got height {cam[2]!r}")
+    pose = CameraPose(float(cam[0]), float(cam[1]), float(cam[2]), cam_yaw)
+    uv = project_pad_points(camera, pose, PadPose(), corners)
+    return Reference(camera.normalise(uv), float(cam[2]), half_turn_permutation(corners), "pose")
 
 
 def estimate_depth(points_xy: ArrayLike, pad: PadSpec) -> float:

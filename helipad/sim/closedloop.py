@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -27,15 +27,19 @@ from numpy.typing import NDArray
 
 from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.geometry import project_pad_points, wrap_angle
-from helipad.ibvs import Gain, IbvsParams
+from helipad.ibvs import IbvsParams
 from helipad.landing import LandingController, LandingParams
 from helipad.pad import PadSpec
 from helipad.pcmd import VelocityLoop, VelocityMapParams
 from helipad.reference import Reference, reference_from_pose
+from helipad.servo_settings import LAW_DESCRIPTIONS, ServoSettings, ibvs_params_for_law
 from helipad.sim.dynamics import DroneParams, DroneState
 from helipad.sim.scenarios import TrialSetup
 from helipad.sim.sensors import AltitudeSensor, SpeedSensor
-from helipad.sim.world import Truth, World
+from helipad.sim.world import Truth, World, drone_pose_for_camera
+
+__all__ = ["LAW_DESCRIPTIONS", "LoopParams", "TrialResult", "ibvs_params_for_law",
+           "loop_params_for_law", "loop_params_from", "oracle_factory", "run_trial"]
 
 TICK_HZ = 60
 CAMERA_EVERY = 2
@@ -95,8 +99,9 @@ class LoopParams:
     latency_s : float
         Link + processing delay of a velocity command before the bridge sees it.
     reference_altitude_m : float
-        Height of the taught/desired view ``s*`` above the pad.
+        Height of the drone's centre above the pad in the desired view ``s*``.
     ibvs : IbvsParams
+        The servo law, and the camera mount the simulated drone carries.
     landing : LandingParams
     drone : DroneParams
     pcmd : VelocityMapParams
@@ -111,47 +116,26 @@ class LoopParams:
     pcmd: VelocityMapParams = field(default_factory=VelocityMapParams)
 
 
-#: Servo laws ``helipad eval --law`` knows: ours, the paper's, and ours without one
-#: option each (an ablation: what each option is worth).
-LAW_DESCRIPTIONS = {
-    "ours": "adaptive gain, mean L, integral (yaw windowed) and damping terms",
-    "paper": "the paper's plain law: constant gain 1, current L, no integral, no damping",
-    "ours-constant-gain": "ours with the paper's constant gain 1",
-    "ours-current-l": "ours with L at the current features",
-    "ours-no-integral": "ours without the integral term",
-    "ours-no-damping": "ours without the damping (derivative) term",
-}
-
-
-def ibvs_params_for_law(law: str) -> IbvsParams:
-    """The ``IbvsParams`` of a law of ``LAW_DESCRIPTIONS``."""
-    ours = IbvsParams()
-    variants = {
-        "ours": ours,
-        "paper": IbvsParams.paper(),
-        "ours-constant-gain": replace(ours, gain=Gain.constant(1.0)),
-        "ours-current-l": replace(ours, interaction="current"),
-        "ours-no-integral": replace(ours, integral_gain=0.0),
-        "ours-no-damping": replace(ours, derivative_gain=0.0),
-    }
-    if law not in variants:
-        raise ValueError(f"law must be one of {', '.join(variants)}, got {law!r}")
-    return variants[law]
-
-
 def loop_params_for_law(law: str, **overrides: object) -> LoopParams:
     """The closed loop with the servo law ``law`` (see ``LAW_DESCRIPTIONS``)."""
     return LoopParams(ibvs=ibvs_params_for_law(law), **overrides)  # type: ignore[arg-type]
+
+
+def loop_params_from(servo: ServoSettings, **overrides: object) -> LoopParams:
+    """The closed loop flying ``servo`` (what the live ``ibvs`` service would fly)."""
+    return LoopParams(ibvs=servo.ibvs_params(), landing=servo.landing_params(),
+                      reference_altitude_m=servo.reference_altitude_m,
+                      **overrides)  # type: ignore[arg-type]
 
 
 @dataclass
 class TrialResult:
     """Outcome of one closed-loop landing, with ground truth.
 
-    ``pos_err_m``: horizontal distance camera centre -> pad centre at touchdown;
-    ``yaw_err_deg``: camera yaw from the asked one, modulo 180° (the H's
-    symmetry), at touchdown. ``series`` holds per-frame time series, through the
-    drone's own land manoeuvre (phase ``landed``, error NaN) to touchdown.
+    ``pos_err_m``: horizontal distance from the drone's centre (not its camera) to the
+    pad centre at touchdown; ``yaw_err_deg``: the drone's heading from the asked one,
+    modulo 180° (the H's symmetry), at touchdown. ``series`` holds per-frame time series,
+    through the drone's own land manoeuvre (phase ``landed``, error NaN) to touchdown.
     """
 
     scenario: str
@@ -169,9 +153,14 @@ class TrialResult:
         return bool(self.landed and self.pos_err_m <= pos_tol_m and self.yaw_err_deg <= yaw_tol_deg)
 
 
+def position_error_m(truth: Truth) -> float:
+    """Horizontal distance from the drone's centre to the pad centre, metres."""
+    return float(np.hypot(truth.drone.x_m - truth.pad.x_m, truth.drone.y_m - truth.pad.y_m))
+
+
 def yaw_error_deg(truth: Truth, asked_yaw_rad: float) -> float:
-    """|camera yaw - pad yaw - asked| modulo 180°, in degrees."""
-    d = wrap_angle(truth.camera.yaw_rad - truth.pad.yaw_rad - asked_yaw_rad)
+    """|drone heading - pad yaw - asked| modulo 180°, in degrees."""
+    d = wrap_angle(truth.drone.yaw_rad - truth.pad.yaw_rad - asked_yaw_rad)
     d = (d + np.pi / 2) % np.pi - np.pi / 2
     return float(abs(np.degrees(d)))
 
@@ -188,13 +177,17 @@ def run_trial(
     """Fly one trial to touchdown (or ``max_time_s``)."""
     lp = loop or LoopParams()
     rng = np.random.default_rng([setup.seed, 0x51])
+    mount = lp.ibvs.mount
+    # s* is the camera's view with the drone's centre over the pad (the mount shifts it), so
+    # the servo lands the centre, not the camera, on the pad.
     ref = reference or reference_from_pose(pad, camera, lp.reference_altitude_m,
-                                           setup.asked_yaw_rad)
+                                           setup.asked_yaw_rad, mount=mount)
     ctrl = LandingController(ref, lp.ibvs, lp.landing)
-    st = setup.start
+    # The trial's start is a camera pose (its first view): the drone is placed to give it.
+    st = drone_pose_for_camera(setup.start, mount)
     world = World(DroneState(np.array([st.x_m, st.y_m, st.z_m]), yaw_rad=st.yaw_rad),
                   setup.pad, setup.wind, np.random.default_rng([setup.seed, 0x3D]),
-                  drone_params=lp.drone, mount=lp.ibvs.mount)
+                  drone_params=lp.drone, mount=mount)
     perception = perception_factory(setup, pad, camera)
     altimeter = AltitudeSensor(np.random.default_rng([setup.seed, 0xA1]), setup.altitude)
     speedo = SpeedSensor(rng)
@@ -236,10 +229,9 @@ def run_trial(
                 error, phase, v_body = float("nan"), "landed", np.zeros(4)
             series["t_s"].append(world.t_s)
             series["error_norm"].append(error)
-            series["z_m"].append(truth.camera.z_m)
+            series["z_m"].append(truth.drone.z_m)
             series["phase"].append(phase_codes[phase])
-            series["pos_err_m"].append(float(np.hypot(truth.camera.x_m - truth.pad.x_m,
-                                                      truth.camera.y_m - truth.pad.y_m)))
+            series["pos_err_m"].append(position_error_m(truth))
             series["yaw_err_deg"].append(yaw_error_deg(truth, setup.asked_yaw_rad))
             for key, value in zip(("vx_mps", "vy_mps", "vz_mps", "wz_radps"), v_body,
                                   strict=True):
@@ -264,8 +256,7 @@ def run_trial(
         perception=perception.name,
         landed=landed,
         touchdown_s=world.drone.state.touchdown_s,
-        pos_err_m=float(np.hypot(truth.camera.x_m - truth.pad.x_m,
-                                 truth.camera.y_m - truth.pad.y_m)),
+        pos_err_m=position_error_m(truth),
         yaw_err_deg=yaw_error_deg(truth, setup.asked_yaw_rad),
         events=ctrl.events,
         series=series,

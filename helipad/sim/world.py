@@ -1,8 +1,10 @@
 """The simulated world: a drone, wind gusts, a pad that can move, and ground truth.
 
 The camera is a stabilised nadir camera (the Bebop 2 stabilises its stream
-digitally): its pose has the drone's position and yaw (plus the mount) and no
-roll or pitch. Time is the simulation's, advanced by ``advance(dt_s)``.
+digitally): its pose is the drone's position and yaw moved by the mount (by
+default the Bebop 2's, ``helipad.ibvs.BEBOP2_MOUNT``: in the nose) and has no
+roll or pitch. Ground truth gives both the camera's pose and the drone's
+centre, which is what lands. Time is the simulation's, advanced by ``advance(dt_s)``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from helipad.geometry import CameraPose, PadPose, rot_z, wrap_angle
-from helipad.ibvs import CameraMount
+from helipad.ibvs import BEBOP2_MOUNT, CameraMount
 from helipad.sim.dynamics import Drone, DroneParams, DroneState
 
 
@@ -98,7 +100,11 @@ class Wind:
 
 @dataclass(frozen=True)
 class Truth:
-    """Ground truth at one instant (world frame)."""
+    """Ground truth at one instant (world frame).
+
+    ``camera`` is the camera's pose (what is rendered), ``drone`` the drone's centre and
+    heading (what lands: touchdown errors are measured there).
+    """
 
     t_s: float
     camera: CameraPose
@@ -106,6 +112,14 @@ class Truth:
     drone_velocity_mps: NDArray[np.float64]
     wind_mps: NDArray[np.float64]
     flying_state: str
+    drone: CameraPose
+
+
+def drone_pose_for_camera(camera: CameraPose, mount: CameraMount) -> CameraPose:
+    """The drone's centre and heading that put its camera (on ``mount``) at ``camera``."""
+    yaw = wrap_angle(camera.yaw_rad - mount.yaw_rad)
+    p = camera.position - rot_z(yaw) @ np.asarray(mount.offset_m, dtype=np.float64)
+    return CameraPose(float(p[0]), float(p[1]), float(p[2]), yaw)
 
 
 class World:
@@ -124,7 +138,7 @@ class World:
         self.drone = Drone(drone_state, drone_params)
         self.pad_motion = pad_motion
         self.wind = Wind(wind, rng)
-        self.mount = mount or CameraMount()
+        self.mount = BEBOP2_MOUNT if mount is None else mount
         self.t_s = 0.0
 
     def advance(self, dt_s: float) -> None:
@@ -142,7 +156,13 @@ class World:
         return CameraPose(float(p[0]), float(p[1]), float(p[2]),
                           wrap_angle(st.yaw_rad + self.mount.yaw_rad))
 
+    def drone_pose(self) -> CameraPose:
+        """The drone's centre and heading (no roll or pitch: only position and yaw count)."""
+        st = self.drone.state
+        p = st.position_m
+        return CameraPose(float(p[0]), float(p[1]), float(p[2]), wrap_angle(st.yaw_rad))
+
     def truth(self) -> Truth:
         st = self.drone.state
         return Truth(self.t_s, self.camera_pose(), self.pad_pose(), st.velocity_mps.copy(),
-                     self.wind.current(), st.flying_state)
+                     self.wind.current(), st.flying_state, self.drone_pose())

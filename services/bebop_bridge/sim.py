@@ -264,9 +264,9 @@ class SimBackend:
         v = truth.drone_velocity_mps
         return SimTruth(
             stamp_ns=frame.stamp_ns, seq=frame.seq,
-            drone_x_m=truth.camera.x_m, drone_y_m=truth.camera.y_m, drone_z_m=truth.camera.z_m,
+            drone_x_m=truth.drone.x_m, drone_y_m=truth.drone.y_m, drone_z_m=truth.drone.z_m,
             drone_roll_rad=st.roll_rad, drone_pitch_rad=st.pitch_rad,
-            drone_yaw_rad=truth.camera.yaw_rad,
+            drone_yaw_rad=truth.drone.yaw_rad,  # the centre, not the nose camera, lands
             drone_vx_mps=float(v[0]), drone_vy_mps=float(v[1]), drone_vz_mps=float(v[2]),
             pad_x_m=truth.pad.x_m, pad_y_m=truth.pad.y_m, pad_yaw_rad=truth.pad.yaw_rad,
         )

@@ -151,29 +151,54 @@ def resolve_settings(
     ValueError
         Naming the source (file path, variable or flag) and the field.
     """
+    return explain_settings(settings_cls, service=service, file=file, env=env, flags=flags)[0]
+
+
+def explain_settings(
+    settings_cls: type[S],
+    *,
+    service: str,
+    file: str | os.PathLike[str] | None = None,
+    env: Mapping[str, str] | None = None,
+    flags: Mapping[str, Any] | None = None,
+) -> tuple[S, dict[str, str]]:
+    """:func:`resolve_settings`, and where each field's value came from.
+
+    Returns
+    -------
+    (settings, sources)
+        ``sources[field]`` is ``"default"``, ``"file PATH"``, ``"env $NAME"`` or
+        ``"flag --name"`` (the layer that set it last).
+    """
     if not dataclasses.is_dataclass(settings_cls):
         raise ValueError(f"settings_cls: {settings_cls!r} is not a dataclass")
     environ = os.environ if env is None else env
     types_ = _field_types(settings_cls)
     values: dict[str, Any] = {}
+    sources = dict.fromkeys(types_, "default")
 
     path = file if file is not None else environ.get(SETTINGS_FILE_ENV) or None
     if path is not None:
-        values.update(_from_file(Path(path), service, types_))
+        from_file = _from_file(Path(path), service, types_)
+        values.update(from_file)
+        sources.update(dict.fromkeys(from_file, f"file {path}"))
 
     service_prefix = f"{ENV_PREFIX}{service.upper().replace('-', '_')}_"
     for field, type_ in types_.items():
         for name in (ENV_PREFIX + field.upper(), service_prefix + field.upper()):
             if name in environ:
                 values[field] = _coerce(environ[name], type_, f"${name}")
+                sources[field] = f"env ${name}"
 
     for field, value in (flags or {}).items():
+        flag = "--" + field.replace("_", "-")
         if field not in types_:
-            raise ValueError(f"--{field.replace('_', '-')}: unknown setting")
-        values[field] = _coerce(value, types_[field], "--" + field.replace("_", "-"))
+            raise ValueError(f"{flag}: unknown setting")
+        values[field] = _coerce(value, types_[field], flag)
+        sources[field] = f"flag {flag}"
 
     try:
-        return settings_cls(**values)
+        return settings_cls(**values), sources
     except ValueError:
         raise
     except TypeError as exc:

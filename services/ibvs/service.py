@@ -23,6 +23,7 @@ import numpy as np
 from helipad.camera import CameraIntrinsics
 from helipad.landing import Decision, LandingController
 from helipad.reference import reference_from_pose
+from helipad.servo_settings import ServoSettings
 from schemas import (
     Altitude,
     CameraInfo,
@@ -40,31 +41,23 @@ AIRBORNE = ("hovering", "flying")
 
 
 @dataclass(frozen=True)
-class IbvsSettings(ServiceSettings):
-    """Settings of the IBVS service.
+class IbvsSettings(ServoSettings, ServiceSettings):
+    """Settings of the IBVS service: the servo and landing ones (``ServoSettings``, shared
+    with ``helipad eval``) and these.
 
     Attributes
     ----------
     pad : str
         Pad profile name or YAML file (``services.padfile.load_pad``).
-    reference_altitude_m : float
-        Height of the desired view ``s*`` above the pad (``helipad.sim.closedloop``'s 1 m).
-    landing_yaw_deg : float
-        Landing yaw relative to the pad (0: the H upright in the image).
     altitude_history : int
         Altitude readings kept to match tracks to (5 Hz: 50 is 10 s).
     """
 
     pad: str = "paper"
-    reference_altitude_m: float = 1.0
-    landing_yaw_deg: float = 0.0
     altitude_history: int = 50
 
     def __post_init__(self) -> None:
-        super().__post_init__()
-        if not 0.3 < self.reference_altitude_m <= 20:
-            raise ValueError(f"reference_altitude_m: must be in (0.3, 20], "
-                             f"got {self.reference_altitude_m}")  # fmt: skip
+        super().__post_init__()  # ServoSettings', then ServiceSettings' checks
         if self.altitude_history < 1:
             raise ValueError(f"altitude_history: must be >= 1, got {self.altitude_history}")
 
@@ -99,6 +92,7 @@ class IbvsService:
 
         self.node, self.settings = node, settings
         self.pad = load_pad(settings.pad)
+        self._ibvs, self._landing = settings.ibvs_params(), settings.landing_params()
         self.altitudes = AltitudeHistory(settings.altitude_history)
         self.camera: CameraIntrinsics | None = None
         self.controller: LandingController | None = None
@@ -150,9 +144,11 @@ class IbvsService:
 
     def _controller(self, camera: CameraIntrinsics) -> LandingController:
         if self.controller is None:
-            ref = reference_from_pose(self.pad, camera, self.settings.reference_altitude_m,
-                                      float(np.radians(self.settings.landing_yaw_deg)))  # fmt: skip
-            self.controller = LandingController(ref, camera=camera)
+            st = self.settings
+            # s* is the view with the drone's centre over the pad: the mount shifts it.
+            ref = reference_from_pose(self.pad, camera, st.reference_altitude_m,
+                                      float(np.radians(st.landing_yaw_deg)), mount=st.mount())
+            self.controller = LandingController(ref, self._ibvs, self._landing, camera=camera)
         return self.controller
 
 

@@ -96,3 +96,45 @@ def test_bad_arguments_are_rejected():
         reference_from_features(np.zeros((11, 2)), PAPER)
     with pytest.raises(ValueError, match="half turn"):
         half_turn_permutation(np.array([[0.0, 0.0], [1.0, 0.0]]))
+
+
+def _servo_drone(ref, mount, yaw0=0.4, seconds=12.0, dt=1 / 30):
+    """A perfect velocity-following drone whose camera sits on ``mount``; its final pose."""
+    from helipad.ibvs import IbvsController, IbvsParams
+
+    ctrl = IbvsController(IbvsParams(mount=mount))
+    x, y, z, yaw = 0.25, -0.15, ref.z_m, yaw0
+    for k in range(round(seconds / dt)):
+        cam = np.array([x, y]) + np.array([[np.cos(yaw), -np.sin(yaw)],
+                                           [np.sin(yaw), np.cos(yaw)]]) @ mount.offset_m[:2]
+        cur = view_xy(CameraPose(cam[0], cam[1], z, yaw + mount.yaw_rad))
+        v = ctrl.step(cur, z, ref.xy, ref.z_m, round(k * dt * 1e9)).v_body  # at the centre
+        c, s = np.cos(yaw), np.sin(yaw)
+        x, y = x + (c * v[0] - s * v[1]) * dt, y + (s * v[0] + c * v[1]) * dt
+        yaw += v[3] * dt
+    return x, y, yaw
+
+
+@pytest.mark.parametrize("asked_yaw", [0.0, 0.5])
+def test_a_mount_shifted_reference_puts_the_drones_centre_on_the_pad(asked_yaw):
+    from helipad.ibvs import BEBOP2_MOUNT
+
+    ref = reference_from_pose(PAPER, BEBOP2, 1.0, asked_yaw, mount=BEBOP2_MOUNT)
+    x, y, yaw = _servo_drone(ref, BEBOP2_MOUNT, yaw0=asked_yaw + 0.4)
+    assert np.hypot(x, y) < 0.003 and abs(yaw - asked_yaw) < 0.003
+    # Servoed to the camera-centred view instead, the centre ends a nose-length away.
+    x, y, _ = _servo_drone(reference_from_pose(PAPER, BEBOP2, 1.0, asked_yaw), BEBOP2_MOUNT,
+                           yaw0=asked_yaw + 0.4)
+    assert np.hypot(x, y) == pytest.approx(0.10, abs=0.003)
+
+
+def test_a_mount_shifted_reference_rescales_exactly_and_keeps_the_half_turn():
+    from helipad.ibvs import BEBOP2_MOUNT
+
+    ref = reference_from_pose(PAPER, BEBOP2, 1.0, 0.0, mount=BEBOP2_MOUNT)
+    # The camera is 0.10 m ahead of the centre: the pad sits 0.10 m behind it (image down).
+    assert ref.xy.mean(axis=0) == pytest.approx([0.0, 0.10], abs=1e-9)
+    lower = reference_from_pose(PAPER, BEBOP2, 0.5, 0.0, mount=BEBOP2_MOUNT)
+    assert np.allclose(ref.at_depth(0.5), lower.xy)
+    turned = reference_from_pose(PAPER, BEBOP2, 1.0, np.pi, mount=BEBOP2_MOUNT)
+    assert np.allclose(ref.flipped().xy, turned.xy)  # the other symmetric s*: centred too

@@ -92,3 +92,17 @@ def test_each_ablation_law_drops_exactly_its_option_from_ours():
     assert ibvs_params_for_law("paper") == IbvsParams.paper()
     with pytest.raises(ValueError, match="law must be one of"):
         ibvs_params_for_law("fastest")
+
+
+def test_touchdown_is_measured_at_the_drones_centre_which_lands_on_the_pad():
+    from helipad.camera import BEBOP2
+    from helipad.reference import reference_from_pose
+    from helipad.sim.closedloop import LoopParams
+
+    setup = sample_trial(get_scenario("static"), 507, PAPER)
+    r = run_trial(setup, PAPER, oracle_factory)
+    assert r.success() and r.pos_err_m < 0.04
+    # Servoed to the camera-centred view, the drone's centre lands a nose-length (0.10 m) off.
+    camera_centred = reference_from_pose(PAPER, BEBOP2, LoopParams().reference_altitude_m)
+    off = run_trial(setup, PAPER, oracle_factory, reference=camera_centred)
+    assert off.landed and 0.07 < off.pos_err_m < 0.13

@@ -68,3 +68,18 @@ def test_scenarios_say_what_they_randomise():
         get_scenario("storm")
     with pytest.raises(ValueError, match="pad_speed_mps"):
         get_scenario("moving", pad_speed_mps=0.9)
+
+
+def test_the_simulated_drone_carries_the_bebops_nose_camera_and_truth_gives_both_poses():
+    from helipad.geometry import CameraPose
+    from helipad.ibvs import BEBOP2_MOUNT
+    from helipad.sim.world import drone_pose_for_camera
+
+    world = World(DroneState(np.array([1.0, 2.0, 3.0]), yaw_rad=np.pi / 2), PadMotion(),
+                  WindParams(), np.random.default_rng(0))
+    assert world.mount == BEBOP2_MOUNT
+    truth = world.truth()
+    assert (truth.drone.x_m, truth.drone.y_m) == pytest.approx((1.0, 2.0))
+    assert (truth.camera.x_m, truth.camera.y_m) == pytest.approx((1.0, 2.1))  # nose to +y
+    back = drone_pose_for_camera(CameraPose(1.0, 2.1, 3.0, np.pi / 2), BEBOP2_MOUNT)
+    assert (back.x_m, back.y_m, back.yaw_rad) == pytest.approx((1.0, 2.0, np.pi / 2))

@@ -3,6 +3,11 @@
 The default perception is the real vision chain (renderer -> detector ->
 tracker); ``--oracle`` swaps in projected true corners for a fast check of
 the control law, and says so in the output.
+
+The servo and landing settings are the live ``ibvs`` service's
+(``helipad.servo_settings.ServoSettings``), resolved the same way: defaults, the
+settings file (``--settings`` or ``$HELIPAD_SETTINGS``, its ``ibvs:`` section),
+``HELIPAD_*`` environment, then flags (``--law``, ``--max-speed-xy-mps``, ...).
 """
 
 from __future__ import annotations
@@ -16,16 +21,17 @@ from typing import Any
 
 def register(sub: argparse._SubParsersAction) -> None:
     from helipad.evaluate import LAWS
+    from helipad.servo_settings import ServoSettings
     from helipad.sim.scenarios import SCENARIOS
+    from services.common.settings import add_settings_args
 
-    p = sub.add_parser("eval", help="fly simulated closed-loop landings and print statistics")
+    p = sub.add_parser("eval", help="fly simulated closed-loop landings and print statistics",
+                       description="Fly simulated closed-loop landings and print statistics. "
+                                   f"Servo laws (--law): {', '.join(LAWS)}.")
     p.add_argument("--scenario", default="static", choices=sorted(SCENARIOS),
                    help="scenario (default static)")
     p.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
     p.add_argument("--seed", type=int, default=0, help="trial i uses seed SEED + i (default 0)")
-    p.add_argument("--law", default="ours", choices=LAWS,
-                   help="servo law: ours, the paper's plain one, or ours without one option "
-                        "(default ours)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--pad", default="paper", help="pad profile (default paper)")
     p.add_argument("--pad-speed", type=float, default=None,
@@ -35,6 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", metavar="DIR", type=Path, default=None,
                    help="write a PNG of error norm against time for the first trial")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON line")
+    add_settings_args(p, ServoSettings)  # the ibvs service's servo and landing settings
     p.set_defaults(func=run)
 
 
@@ -47,11 +54,24 @@ def _progress(done: int, total: int, ok: int) -> None:
     sys.stderr.flush()
 
 
-def _one(job: tuple[str, int, str, str, str, float | None]) -> Any:
+def _one(job: tuple[str, int, Any, str, str, float | None]) -> Any:
     from helipad.evaluate import run_one
 
-    scenario, seed, law, perception, pad, speed = job
-    return run_one(scenario, seed, law=law, perception=perception, pad=pad, pad_speed_mps=speed)
+    scenario, seed, servo, perception, pad, speed = job
+    return run_one(scenario, seed, servo=servo, perception=perception, pad=pad,
+                   pad_speed_mps=speed)
+
+
+def servo_settings_from_args(args: argparse.Namespace) -> Any:
+    """The ``ServoSettings`` the live ibvs service would fly with these flags and files."""
+    from helipad.servo_settings import ServoSettings
+    from services.common.settings import settings_from_args
+    from services.ibvs.service import SERVICE, IbvsSettings
+
+    # Resolved as the service's whole settings, so its file section and env apply as is.
+    flags = argparse.Namespace(**{k: v for k, v in vars(args).items()
+                                  if k == "settings" or k in ServoSettings.__dataclass_fields__})
+    return settings_from_args(IbvsSettings, flags, service=SERVICE).servo_part()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -65,11 +85,12 @@ def run(args: argparse.Namespace) -> int:
         get_profile(args.pad)
         if args.pad_speed is not None and not 0 <= args.pad_speed <= 0.5:
             raise ValueError("--pad-speed must be in [0, 0.5] m/s")
+        servo = servo_settings_from_args(args)
     except ValueError as exc:
         print(f"helipad eval: {exc}", file=sys.stderr)
         return 2
     perception = "oracle" if args.oracle else "vision"
-    jobs = [(args.scenario, args.seed + i, args.law, perception, args.pad, args.pad_speed)
+    jobs = [(args.scenario, args.seed + i, servo, perception, args.pad, args.pad_speed)
             for i in range(args.trials)]
     results: list[Any] = []
     ok = 0
@@ -87,15 +108,24 @@ def run(args: argparse.Namespace) -> int:
                 ok += r.success(POS_TOL_M, YAW_TOL_DEG)
                 _progress(len(results), len(jobs), ok)
     summary = summarise(results, args.scenario)
-    summary.update({"law": args.law, "perception": perception, "seed": args.seed})
+    summary.update({"law": servo.law, "perception": perception, "seed": args.seed,
+                    "servo_settings": _changed(servo)})
     if args.plot is not None:
-        path = write_plot(results[0], args.plot, args.law)
+        path = write_plot(results[0], args.plot, servo.law)
         summary["plot"] = str(path)
     if args.json:
         print(json.dumps(summary))
     else:
         _print_table(summary)
     return 0
+
+
+def _changed(servo: Any) -> dict[str, Any]:
+    """The servo settings that differ from their defaults (the law aside)."""
+    from dataclasses import fields
+
+    return {f.name: getattr(servo, f.name) for f in fields(servo)
+            if f.name != "law" and getattr(servo, f.name) != f.default}
 
 
 def _fmt(value: float | None, scale: float = 1.0, unit: str = "") -> str:
@@ -105,6 +135,8 @@ def _fmt(value: float | None, scale: float = 1.0, unit: str = "") -> str:
 def _print_table(s: dict[str, Any]) -> None:
     print(f"scenario {s['scenario']}  law {s['law']}  perception {s['perception']}  "
           f"trials {s['trials']}  landed {s['landed']}  success {100 * s['success_rate']:.1f} %")
+    if s.get("servo_settings"):
+        print("settings " + "  ".join(f"{k} {v}" for k, v in s["servo_settings"].items()))
     pe, ye, tl = s["pos_err_m"], s["yaw_err_deg"], s["time_to_land_s"]
     print(f"pos_err  p50 {_fmt(pe['p50'], 100, ' cm')}  p95 {_fmt(pe['p95'], 100, ' cm')}  "
           f"max {_fmt(pe['max'], 100, ' cm')}")
