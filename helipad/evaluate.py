@@ -20,6 +20,7 @@ from helipad.pad import PadSpec, get_profile
 from helipad.servo_settings import LAW_DESCRIPTIONS, ServoSettings
 from helipad.sim.closedloop import TrialResult, loop_params_from, oracle_factory, run_trial
 from helipad.sim.scenarios import get_scenario, sample_trial
+from helipad.sim.video import VideoLinkParams
 
 POS_TOL_M = 0.10
 YAW_TOL_DEG = 5.0
@@ -36,10 +37,13 @@ def run_one(
     pad: str | PadSpec = "paper",
     pad_speed_mps: float | None = None,
     servo: ServoSettings | None = None,
+    video_latency_ms: float | None = None,
 ) -> TrialResult:
     """Fly trial ``seed`` of ``scenario`` with the servo and landing settings ``servo``.
 
     ``servo`` defaults to ``ServoSettings(law=law)``; when given, ``law`` is not used.
+    ``video_latency_ms`` delays every frame by that much from capture to the servo
+    (``helipad.sim.video``; stamps stay capture times).
     ``perception="vision"`` runs renderer -> detector -> tracker;
     ``"oracle"`` uses projected true corners (fast, for control-law tests only).
     """
@@ -55,7 +59,8 @@ def run_one(
         factory: Any = vision_factory
     else:
         factory = oracle_factory
-    return run_trial(setup, spec, factory, loop_params_from(servo), BEBOP2)
+    video = VideoLinkParams() if not video_latency_ms else VideoLinkParams(video_latency_ms / 1e3)
+    return run_trial(setup, spec, factory, loop_params_from(servo, video=video), BEBOP2)
 
 
 def _percentiles(values: list[float], qs: Iterable[float]) -> list[float | None]:
@@ -95,6 +100,7 @@ def run_trials(
     pad: str = "paper",
     pad_speed_mps: float | None = None,
     servo: ServoSettings | None = None,
+    video_latency_ms: float | None = None,
     progress: Callable[[int, TrialResult], None] | None = None,
 ) -> list[TrialResult]:
     """Trials ``seed .. seed + trials - 1`` in this process, in order."""
@@ -103,7 +109,7 @@ def run_trials(
     out = []
     for i in range(trials):
         r = run_one(scenario, seed + i, law=law, perception=perception, pad=pad,
-                    pad_speed_mps=pad_speed_mps, servo=servo)
+                    pad_speed_mps=pad_speed_mps, servo=servo, video_latency_ms=video_latency_ms)
         out.append(r)
         if progress is not None:
             progress(i, r)

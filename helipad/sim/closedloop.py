@@ -1,7 +1,9 @@
 """The closed loop in one process: world -> camera -> perception -> landing -> PCMD -> drone.
 
 Schedule (message time; one tick is 1/60 s, the least common multiple of
-the rates): the camera renders every 2 ticks (30 fps), the bridge sends a
+the rates): the camera renders every 2 ticks (30 fps), its frames reach the
+servo through the video link (``helipad.sim.video``: latency, jitter, burst
+losses; ideal by default) still stamped with their capture time, the bridge sends a
 PCMD every 3 ticks (20 Hz) from the newest velocity command that has
 cleared the link latency, the altitude and speed sensors report at their own
 rates (5 Hz by default). The dynamics integrate at 240 Hz.
@@ -36,6 +38,7 @@ from helipad.servo_settings import LAW_DESCRIPTIONS, ServoSettings, ibvs_params_
 from helipad.sim.dynamics import DroneParams, DroneState
 from helipad.sim.scenarios import TrialSetup
 from helipad.sim.sensors import AltitudeSensor, SpeedSensor
+from helipad.sim.video import VideoLink, VideoLinkParams
 from helipad.sim.world import Truth, World, drone_pose_for_camera
 
 __all__ = ["LAW_DESCRIPTIONS", "LoopParams", "TrialResult", "ibvs_params_for_law",
@@ -98,6 +101,9 @@ class LoopParams:
         A trial that has not landed by then fails.
     latency_s : float
         Link + processing delay of a velocity command before the bridge sees it.
+    video : VideoLinkParams
+        Capture-to-availability latency, jitter and burst losses of the video
+        (``helipad.sim.video``); default ideal, every frame available at capture.
     reference_altitude_m : float
         Height of the drone's centre above the pad in the desired view ``s*``.
     ibvs : IbvsParams
@@ -109,6 +115,7 @@ class LoopParams:
 
     max_time_s: float = 40.0
     latency_s: float = 0.05
+    video: VideoLinkParams = field(default_factory=VideoLinkParams)
     reference_altitude_m: float = 1.0
     ibvs: IbvsParams = field(default_factory=IbvsParams)
     landing: LandingParams = field(default_factory=LandingParams)
@@ -198,6 +205,10 @@ def run_trial(
     land_issued_s: float | None = None
     altitude_m: float | None = None
     latency_ns = int(lp.latency_s * 1e9)
+    video = VideoLink(lp.video, np.random.default_rng([setup.seed, 0x71]))
+    arriving: deque[tuple[int, int, NDArray[np.float64] | None]] = deque()  # (avail, capture, xy)
+    readings: deque[tuple[int, float]] = deque(maxlen=64)  # altitude (stamp, z), ~13 s at 5 Hz
+    error, phase, v_body = float("nan"), ctrl.phase, np.zeros(4)
     series: dict[str, list[float]] = {"t_s": [], "error_norm": [], "z_m": [], "phase": [],
                                       "pos_err_m": [], "yaw_err_deg": [], "vx_mps": [],
                                       "vy_mps": [], "vz_mps": [], "wz_radps": []}
@@ -212,20 +223,31 @@ def run_trial(
         # The sensors keep their own rates (5 Hz each); asking every tick is harmless.
         z = altimeter.read(stamp, float(drone.state.position_m[2]))
         if z is not None:
-            ctrl.on_altitude(stamp, z)
+            readings.append((stamp, z))
             altitude_m = z
         sp = speedo.read(stamp, drone.velocity_body_xy())
         if sp is not None:
             speed_b = sp
+        if k % CAMERA_EVERY == 0 and land_issued_s is None:
+            # Perception runs on the frame as captured; its result reaches the servo when
+            # the video link delivers the frame, still stamped with its capture time.
+            avail_ns = video.deliver(stamp)
+            if avail_ns is not None:
+                corners_uv = perception.observe(k // CAMERA_EVERY, stamp, world.truth(),
+                                                altitude_m)
+                xy = None if corners_uv is None else camera.normalise(corners_uv)
+                arriving.append((avail_ns, stamp, xy))
+        while arriving and arriving[0][0] <= stamp and land_issued_s is None:
+            _, capture_ns, xy = arriving.popleft()
+            reading = _reading_at(readings, capture_ns)  # the depth of the frame's instant
+            if reading is not None:
+                ctrl.on_altitude(*reading)
+            decision = ctrl.step(capture_ns, xy)
+            pending.append((stamp + latency_ns, decision.v_body, decision.land))
+            error, phase, v_body = decision.error_norm, decision.phase, decision.v_body
         if k % CAMERA_EVERY == 0:
             truth = world.truth()
-            if land_issued_s is None:
-                corners_uv = perception.observe(k // CAMERA_EVERY, stamp, truth, altitude_m)
-                xy = None if corners_uv is None else camera.normalise(corners_uv)
-                decision = ctrl.step(stamp, xy)
-                pending.append((stamp + latency_ns, decision.v_body, decision.land))
-                error, phase, v_body = decision.error_norm, decision.phase, decision.v_body
-            else:  # the drone's own land manoeuvre: nothing is commanded, truth still counts
+            if land_issued_s is not None:  # the drone's own land manoeuvre: truth still counts
                 error, phase, v_body = float("nan"), "landed", np.zeros(4)
             series["t_s"].append(world.t_s)
             series["error_norm"].append(error)
@@ -262,6 +284,14 @@ def run_trial(
         series=series,
         land_issued_s=land_issued_s,
     )
+
+
+def _reading_at(readings: deque[tuple[int, float]], stamp_ns: int) -> tuple[int, float] | None:
+    """The newest altitude reading stamped at or before ``stamp_ns``."""
+    for reading in reversed(readings):
+        if reading[0] <= stamp_ns:
+            return reading
+    return None
 
 
 def oracle_factory(setup: TrialSetup, pad: PadSpec, camera: CameraIntrinsics) -> Perception:

@@ -36,6 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pad", default="paper", help="pad profile (default paper)")
     p.add_argument("--pad-speed", type=float, default=None,
                    help="fix the pad speed in m/s, 0-0.5 (default: the scenario's)")
+    p.add_argument("--video-latency-ms", type=float, default=None, metavar="N",
+                   help="delay every frame N ms from capture to the servo, 0-2000 "
+                        "(default: none, frames available at capture)")
     p.add_argument("--oracle", action="store_true",
                    help="ORACLE features (projected true corners) instead of the vision chain")
     p.add_argument("--plot", metavar="DIR", type=Path, default=None,
@@ -54,12 +57,12 @@ def _progress(done: int, total: int, ok: int) -> None:
     sys.stderr.flush()
 
 
-def _one(job: tuple[str, int, Any, str, str, float | None]) -> Any:
+def _one(job: tuple[str, int, Any, str, str, float | None, float | None]) -> Any:
     from helipad.evaluate import run_one
 
-    scenario, seed, servo, perception, pad, speed = job
+    scenario, seed, servo, perception, pad, speed, video_latency_ms = job
     return run_one(scenario, seed, servo=servo, perception=perception, pad=pad,
-                   pad_speed_mps=speed)
+                   pad_speed_mps=speed, video_latency_ms=video_latency_ms)
 
 
 def servo_settings_from_args(args: argparse.Namespace) -> Any:
@@ -85,13 +88,15 @@ def run(args: argparse.Namespace) -> int:
         get_profile(args.pad)
         if args.pad_speed is not None and not 0 <= args.pad_speed <= 0.5:
             raise ValueError("--pad-speed must be in [0, 0.5] m/s")
+        if args.video_latency_ms is not None and not 0 <= args.video_latency_ms <= 2000:
+            raise ValueError("--video-latency-ms must be in [0, 2000]")
         servo = servo_settings_from_args(args)
     except ValueError as exc:
         print(f"helipad eval: {exc}", file=sys.stderr)
         return 2
     perception = "oracle" if args.oracle else "vision"
-    jobs = [(args.scenario, args.seed + i, servo, perception, args.pad, args.pad_speed)
-            for i in range(args.trials)]
+    jobs = [(args.scenario, args.seed + i, servo, perception, args.pad, args.pad_speed,
+             args.video_latency_ms) for i in range(args.trials)]
     results: list[Any] = []
     ok = 0
     if args.jobs == 1:
@@ -109,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
                 _progress(len(results), len(jobs), ok)
     summary = summarise(results, args.scenario)
     summary.update({"law": servo.law, "perception": perception, "seed": args.seed,
-                    "servo_settings": _changed(servo)})
+                    "servo_settings": _changed(servo),
+                    "video_latency_ms": args.video_latency_ms or 0.0})
     if args.plot is not None:
         path = write_plot(results[0], args.plot, servo.law)
         summary["plot"] = str(path)
@@ -135,6 +141,8 @@ def _fmt(value: float | None, scale: float = 1.0, unit: str = "") -> str:
 def _print_table(s: dict[str, Any]) -> None:
     print(f"scenario {s['scenario']}  law {s['law']}  perception {s['perception']}  "
           f"trials {s['trials']}  landed {s['landed']}  success {100 * s['success_rate']:.1f} %")
+    if s.get("video_latency_ms"):
+        print(f"video latency {s['video_latency_ms']:g} ms (capture to servo)")
     if s.get("servo_settings"):
         print("settings " + "  ".join(f"{k} {v}" for k, v in s["servo_settings"].items()))
     pe, ye, tl = s["pos_err_m"], s["yaw_err_deg"], s["time_to_land_s"]
