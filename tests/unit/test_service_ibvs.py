@@ -6,6 +6,7 @@ import numpy as np
 
 from helipad.camera import BEBOP2
 from helipad.geometry import CameraPose, PadPose, project_pad_points
+from helipad.ibvs import BEBOP2_MOUNT
 from helipad.landing import LandingParams
 from helipad.pad import get_profile
 from schemas import Altitude, CameraInfo, Track, VehicleState
@@ -76,15 +77,17 @@ def test_garbage_on_track_is_counted_and_the_next_track_is_served() -> None:
 def test_land_is_issued_once_after_dwelling_on_target_and_descending() -> None:
     node = _node()
     seq = 0
+    nose_m = BEBOP2_MOUNT.offset_m[0]  # the drone's centre over the pad: its camera is ahead
     for k in range(40):  # 1.3 s at the reference view, 1 m up: dwell passes
         stamp = k * NS // 30
-        node.feed("altitude", Altitude(stamp, seq, 1.0, "sim")).feed("track", _track(k, stamp, 1.0))
+        node.feed("altitude", Altitude(stamp, seq, 1.0, "sim"))
+        node.feed("track", _track(k, stamp, 1.0, x_m=nose_m))
         seq += 1
     low_m = 0.8 * LandingParams().land_altitude_m
     for k in range(40, 50):  # lower than the land altitude
         stamp = k * NS // 30
         node.feed("altitude", Altitude(stamp, seq, low_m, "sim"))
-        node.feed("track", _track(k, stamp, low_m))
+        node.feed("track", _track(k, stamp, low_m, x_m=nose_m))
         seq += 1
     run(node, IbvsSettings())
     lands = node.published("cmd/land")
