@@ -1,7 +1,9 @@
 """The closed loop in one process: world -> camera -> perception -> landing -> PCMD -> drone.
 
 Schedule (message time; one tick is 1/60 s, the least common multiple of
-the rates): the camera renders every 2 ticks (30 fps), the bridge sends a
+the rates): the camera renders every 2 ticks (30 fps), its frames reach the
+servo through the video link (``helipad.sim.video``: latency, jitter, burst
+losses; ideal by default) still stamped with their capture time, the bridge sends a
 PCMD every 3 ticks (20 Hz) from the newest velocity command that has
 cleared the link latency, the altitude and speed sensors report at their own
 rates (5 Hz by default). The dynamics integrate at 240 Hz.
@@ -19,7 +21,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -27,15 +29,20 @@ from numpy.typing import NDArray
 
 from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.geometry import project_pad_points, wrap_angle
-from helipad.ibvs import Gain, IbvsParams
+from helipad.ibvs import IbvsParams
 from helipad.landing import LandingController, LandingParams
 from helipad.pad import PadSpec
 from helipad.pcmd import VelocityLoop, VelocityMapParams
 from helipad.reference import Reference, reference_from_pose
+from helipad.servo_settings import LAW_DESCRIPTIONS, ServoSettings, ibvs_params_for_law
 from helipad.sim.dynamics import DroneParams, DroneState
 from helipad.sim.scenarios import TrialSetup
 from helipad.sim.sensors import AltitudeSensor, SpeedSensor
-from helipad.sim.world import Truth, World
+from helipad.sim.video import VideoLink, VideoLinkParams
+from helipad.sim.world import Truth, World, drone_pose_for_camera
+
+__all__ = ["LAW_DESCRIPTIONS", "LoopParams", "TrialResult", "ibvs_params_for_law",
+           "loop_params_for_law", "loop_params_from", "oracle_factory", "run_trial"]
 
 TICK_HZ = 60
 CAMERA_EVERY = 2
@@ -94,9 +101,13 @@ class LoopParams:
         A trial that has not landed by then fails.
     latency_s : float
         Link + processing delay of a velocity command before the bridge sees it.
+    video : VideoLinkParams
+        Capture-to-availability latency, jitter and burst losses of the video
+        (``helipad.sim.video``); default ideal, every frame available at capture.
     reference_altitude_m : float
-        Height of the taught/desired view ``s*`` above the pad.
+        Height of the drone's centre above the pad in the desired view ``s*``.
     ibvs : IbvsParams
+        The servo law, and the camera mount the simulated drone carries.
     landing : LandingParams
     drone : DroneParams
     pcmd : VelocityMapParams
@@ -104,6 +115,7 @@ class LoopParams:
 
     max_time_s: float = 40.0
     latency_s: float = 0.05
+    video: VideoLinkParams = field(default_factory=VideoLinkParams)
     reference_altitude_m: float = 1.0
     ibvs: IbvsParams = field(default_factory=IbvsParams)
     landing: LandingParams = field(default_factory=LandingParams)
@@ -111,47 +123,26 @@ class LoopParams:
     pcmd: VelocityMapParams = field(default_factory=VelocityMapParams)
 
 
-#: Servo laws ``helipad eval --law`` knows: ours, the paper's, and ours without one
-#: option each (an ablation: what each option is worth).
-LAW_DESCRIPTIONS = {
-    "ours": "adaptive gain, mean L, integral (yaw windowed) and damping terms",
-    "paper": "the paper's plain law: constant gain 1, current L, no integral, no damping",
-    "ours-constant-gain": "ours with the paper's constant gain 1",
-    "ours-current-l": "ours with L at the current features",
-    "ours-no-integral": "ours without the integral term",
-    "ours-no-damping": "ours without the damping (derivative) term",
-}
-
-
-def ibvs_params_for_law(law: str) -> IbvsParams:
-    """The ``IbvsParams`` of a law of ``LAW_DESCRIPTIONS``."""
-    ours = IbvsParams()
-    variants = {
-        "ours": ours,
-        "paper": IbvsParams.paper(),
-        "ours-constant-gain": replace(ours, gain=Gain.constant(1.0)),
-        "ours-current-l": replace(ours, interaction="current"),
-        "ours-no-integral": replace(ours, integral_gain=0.0),
-        "ours-no-damping": replace(ours, derivative_gain=0.0),
-    }
-    if law not in variants:
-        raise ValueError(f"law must be one of {', '.join(variants)}, got {law!r}")
-    return variants[law]
-
-
 def loop_params_for_law(law: str, **overrides: object) -> LoopParams:
     """The closed loop with the servo law ``law`` (see ``LAW_DESCRIPTIONS``)."""
     return LoopParams(ibvs=ibvs_params_for_law(law), **overrides)  # type: ignore[arg-type]
+
+
+def loop_params_from(servo: ServoSettings, **overrides: object) -> LoopParams:
+    """The closed loop flying ``servo`` (what the live ``ibvs`` service would fly)."""
+    return LoopParams(ibvs=servo.ibvs_params(), landing=servo.landing_params(),
+                      reference_altitude_m=servo.reference_altitude_m,
+                      **overrides)  # type: ignore[arg-type]
 
 
 @dataclass
 class TrialResult:
     """Outcome of one closed-loop landing, with ground truth.
 
-    ``pos_err_m``: horizontal distance camera centre -> pad centre at touchdown;
-    ``yaw_err_deg``: camera yaw from the asked one, modulo 180° (the H's
-    symmetry), at touchdown. ``series`` holds per-frame time series, through the
-    drone's own land manoeuvre (phase ``landed``, error NaN) to touchdown.
+    ``pos_err_m``: horizontal distance from the drone's centre (not its camera) to the
+    pad centre at touchdown; ``yaw_err_deg``: the drone's heading from the asked one,
+    modulo 180° (the H's symmetry), at touchdown. ``series`` holds per-frame time series,
+    through the drone's own land manoeuvre (phase ``landed``, error NaN) to touchdown.
     """
 
     scenario: str
@@ -169,9 +160,14 @@ class TrialResult:
         return bool(self.landed and self.pos_err_m <= pos_tol_m and self.yaw_err_deg <= yaw_tol_deg)
 
 
+def position_error_m(truth: Truth) -> float:
+    """Horizontal distance from the drone's centre to the pad centre, metres."""
+    return float(np.hypot(truth.drone.x_m - truth.pad.x_m, truth.drone.y_m - truth.pad.y_m))
+
+
 def yaw_error_deg(truth: Truth, asked_yaw_rad: float) -> float:
-    """|camera yaw - pad yaw - asked| modulo 180°, in degrees."""
-    d = wrap_angle(truth.camera.yaw_rad - truth.pad.yaw_rad - asked_yaw_rad)
+    """|drone heading - pad yaw - asked| modulo 180°, in degrees."""
+    d = wrap_angle(truth.drone.yaw_rad - truth.pad.yaw_rad - asked_yaw_rad)
     d = (d + np.pi / 2) % np.pi - np.pi / 2
     return float(abs(np.degrees(d)))
 
@@ -188,13 +184,17 @@ def run_trial(
     """Fly one trial to touchdown (or ``max_time_s``)."""
     lp = loop or LoopParams()
     rng = np.random.default_rng([setup.seed, 0x51])
+    mount = lp.ibvs.mount
+    # s* is the camera's view with the drone's centre over the pad (the mount shifts it), so
+    # the servo lands the centre, not the camera, on the pad.
     ref = reference or reference_from_pose(pad, camera, lp.reference_altitude_m,
-                                           setup.asked_yaw_rad)
+                                           setup.asked_yaw_rad, mount=mount)
     ctrl = LandingController(ref, lp.ibvs, lp.landing)
-    st = setup.start
+    # The trial's start is a camera pose (its first view): the drone is placed to give it.
+    st = drone_pose_for_camera(setup.start, mount)
     world = World(DroneState(np.array([st.x_m, st.y_m, st.z_m]), yaw_rad=st.yaw_rad),
                   setup.pad, setup.wind, np.random.default_rng([setup.seed, 0x3D]),
-                  drone_params=lp.drone, mount=lp.ibvs.mount)
+                  drone_params=lp.drone, mount=mount)
     perception = perception_factory(setup, pad, camera)
     altimeter = AltitudeSensor(np.random.default_rng([setup.seed, 0xA1]), setup.altitude)
     speedo = SpeedSensor(rng)
@@ -205,6 +205,10 @@ def run_trial(
     land_issued_s: float | None = None
     altitude_m: float | None = None
     latency_ns = int(lp.latency_s * 1e9)
+    video = VideoLink(lp.video, np.random.default_rng([setup.seed, 0x71]))
+    arriving: deque[tuple[int, int, NDArray[np.float64] | None]] = deque()  # (avail, capture, xy)
+    readings: deque[tuple[int, float]] = deque(maxlen=64)  # altitude (stamp, z), ~13 s at 5 Hz
+    error, phase, v_body = float("nan"), ctrl.phase, np.zeros(4)
     series: dict[str, list[float]] = {"t_s": [], "error_norm": [], "z_m": [], "phase": [],
                                       "pos_err_m": [], "yaw_err_deg": [], "vx_mps": [],
                                       "vy_mps": [], "vz_mps": [], "wz_radps": []}
@@ -219,27 +223,37 @@ def run_trial(
         # The sensors keep their own rates (5 Hz each); asking every tick is harmless.
         z = altimeter.read(stamp, float(drone.state.position_m[2]))
         if z is not None:
-            ctrl.on_altitude(stamp, z)
+            readings.append((stamp, z))
             altitude_m = z
         sp = speedo.read(stamp, drone.velocity_body_xy())
         if sp is not None:
             speed_b = sp
+        if k % CAMERA_EVERY == 0 and land_issued_s is None:
+            # Perception runs on the frame as captured; its result reaches the servo when
+            # the video link delivers the frame, still stamped with its capture time.
+            avail_ns = video.deliver(stamp)
+            if avail_ns is not None:
+                corners_uv = perception.observe(k // CAMERA_EVERY, stamp, world.truth(),
+                                                altitude_m)
+                xy = None if corners_uv is None else camera.normalise(corners_uv)
+                arriving.append((avail_ns, stamp, xy))
+        while arriving and arriving[0][0] <= stamp and land_issued_s is None:
+            _, capture_ns, xy = arriving.popleft()
+            reading = _reading_at(readings, capture_ns)  # the depth of the frame's instant
+            if reading is not None:
+                ctrl.on_altitude(*reading)
+            decision = ctrl.step(capture_ns, xy)
+            pending.append((stamp + latency_ns, decision.v_body, decision.land))
+            error, phase, v_body = decision.error_norm, decision.phase, decision.v_body
         if k % CAMERA_EVERY == 0:
             truth = world.truth()
-            if land_issued_s is None:
-                corners_uv = perception.observe(k // CAMERA_EVERY, stamp, truth, altitude_m)
-                xy = None if corners_uv is None else camera.normalise(corners_uv)
-                decision = ctrl.step(stamp, xy)
-                pending.append((stamp + latency_ns, decision.v_body, decision.land))
-                error, phase, v_body = decision.error_norm, decision.phase, decision.v_body
-            else:  # the drone's own land manoeuvre: nothing is commanded, truth still counts
+            if land_issued_s is not None:  # the drone's own land manoeuvre: truth still counts
                 error, phase, v_body = float("nan"), "landed", np.zeros(4)
             series["t_s"].append(world.t_s)
             series["error_norm"].append(error)
-            series["z_m"].append(truth.camera.z_m)
+            series["z_m"].append(truth.drone.z_m)
             series["phase"].append(phase_codes[phase])
-            series["pos_err_m"].append(float(np.hypot(truth.camera.x_m - truth.pad.x_m,
-                                                      truth.camera.y_m - truth.pad.y_m)))
+            series["pos_err_m"].append(position_error_m(truth))
             series["yaw_err_deg"].append(yaw_error_deg(truth, setup.asked_yaw_rad))
             for key, value in zip(("vx_mps", "vy_mps", "vz_mps", "wz_radps"), v_body,
                                   strict=True):
@@ -264,13 +278,20 @@ def run_trial(
         perception=perception.name,
         landed=landed,
         touchdown_s=world.drone.state.touchdown_s,
-        pos_err_m=float(np.hypot(truth.camera.x_m - truth.pad.x_m,
-                                 truth.camera.y_m - truth.pad.y_m)),
+        pos_err_m=position_error_m(truth),
         yaw_err_deg=yaw_error_deg(truth, setup.asked_yaw_rad),
         events=ctrl.events,
         series=series,
         land_issued_s=land_issued_s,
     )
+
+
+def _reading_at(readings: deque[tuple[int, float]], stamp_ns: int) -> tuple[int, float] | None:
+    """The newest altitude reading stamped at or before ``stamp_ns``."""
+    for reading in reversed(readings):
+        if reading[0] <= stamp_ns:
+            return reading
+    return None
 
 
 def oracle_factory(setup: TrialSetup, pad: PadSpec, camera: CameraIntrinsics) -> Perception:
