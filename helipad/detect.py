@@ -108,7 +108,7 @@ class DetectParams:
         with an H on it passed them as a ring.
     min_radius_px : float
         Smallest Hough radius searched without a hint, frame pixels: the
-        inner edge of a ring of 14 px outer radius (issue 11's smallest pad)
+        inner edge of a ring of 14 px outer radius (the smallest pad the detector must find)
         is 11.7 px on the paper pad; 10 leaves a margin.
     split_radius_px : float
         Without a hint, radii from ``min_radius_px`` to this are a band of
@@ -842,7 +842,7 @@ def detect(
     """
     if not isinstance(pad, PadSpec):
         raise ValueError(f"pad must be a PadSpec, got {type(pad).__name__}")
-    from helipad.appearance import pad_gray  # issue 11: any pad's H and ring become bright
+    from helipad.appearance import pad_gray  # any pad: its H and ring become bright
 
     image = pad_gray(image, pad)
     gray = to_gray(image)

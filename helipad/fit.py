@@ -1,4 +1,4 @@
-"""The pad's planar model fitted to the image: the 12 corners of a small pad (issue 11).
+"""The pad's planar model fitted to the image: the 12 corners of a small pad.
 
 Departure from the paper (section 2.3-3), and why: the paper thresholds a
 crop, keeps the H component and finds its 12 corners with Shi-Tomasi. With

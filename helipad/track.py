@@ -269,7 +269,7 @@ def corners_in_box(
     r_in = 0.25 * (w + h) * pad.ring_inner_radius_m / pad.ring_outer_radius_m
     if found or r_in > params.fit_max_radius_px:
         return found
-    # A small pad (issue 11): the H's corners are read off the fitted pad model.
+    # A small pad: the H's corners are read off the fitted pad model.
     fit = fit_pad(gray, (cu, cv), r_in, pad)
     if not fit:
         return HCorners.failed(f"{found.reason}; fit: {fit.reason}", found.area_px)
