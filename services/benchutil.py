@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 
 def time_calls_ms(fn: Callable[[], object], iterations: int, warmup: int = 10) -> list[float]:
@@ -19,6 +20,18 @@ def time_calls_ms(fn: Callable[[], object], iterations: int, warmup: int = 10) -
         fn()
         out.append((clock() - t0) / 1e6)
     return out
+
+
+def timed_ms(fn: Callable[..., Any], *args: Any) -> tuple[Any, float, float]:
+    """``fn(*args)``, its wall time and its calling thread's CPU time, in milliseconds.
+
+    CPU time stays steady when other processes share the cores; wall time is what a
+    caller waits.
+    """
+    w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
+    out = fn(*args)
+    c1, w1 = time.thread_time_ns(), time.perf_counter_ns()
+    return out, (w1 - w0) / 1e6, (c1 - c0) / 1e6
 
 
 def percentiles(samples: Sequence[float], qs: Sequence[int] = (50, 95)) -> dict[str, float]:

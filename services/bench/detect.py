@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
 from typing import Any
 
 
@@ -63,20 +62,13 @@ def _frames(n: int) -> tuple[list[Any], list[Any], list[float]]:
     return pads, arucos, hints
 
 
-def _timed_ms(fn: Any, arg: Any) -> tuple[Any, float, float]:
-    """``fn(arg)`` with its wall and calling-thread CPU time, milliseconds."""
-    w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
-    out = fn(arg)
-    c1, w1 = time.thread_time_ns(), time.perf_counter_ns()
-    return out, (w1 - w0) / 1e6, (c1 - c0) / 1e6
-
 
 def run(args: argparse.Namespace) -> int:
     import cv2
 
     from helipad.detect import detect
     from helipad.pad import PAPER
-    from services.benchutil import percentiles
+    from services.benchutil import percentiles, timed_ms
     from services.cli.commands.bench import machine_line
 
     if args.frames < 1:
@@ -94,15 +86,15 @@ def run(args: argparse.Namespace) -> int:
     det_wall, det_cpu, aru_wall, aru_cpu, hint_wall, hint_cpu = [], [], [], [], [], []
     found = marker_found = hint_found = 0
     for im, am, hint in zip(pads, arucos, hints, strict=True):  # interleaved: load hits all alike
-        det, wall, cpu = _timed_ms(lambda x: detect(x, PAPER), im)
+        det, wall, cpu = timed_ms(lambda x: detect(x, PAPER), im)
         found += bool(det)
         det_wall.append(wall)
         det_cpu.append(cpu)
-        det, wall, cpu = _timed_ms(lambda x, h=hint: detect(x, PAPER, radius_hint_px=h), im)
+        det, wall, cpu = timed_ms(lambda x, h=hint: detect(x, PAPER, radius_hint_px=h), im)
         hint_found += bool(det)
         hint_wall.append(wall)
         hint_cpu.append(cpu)
-        res, wall, cpu = _timed_ms(detector.detectMarkers, am)
+        res, wall, cpu = timed_ms(detector.detectMarkers, am)
         marker_found += res[1] is not None
         aru_wall.append(wall)
         aru_cpu.append(cpu)

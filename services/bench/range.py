@@ -22,7 +22,6 @@ import argparse
 import dataclasses
 import json
 import os
-import time
 from typing import Any
 
 HEIGHTS_M = (1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0, 12.0)
@@ -162,13 +161,6 @@ def corner_errors(found_uv: Any, truth_uv: Any) -> tuple[Any, int]:
     return errs[0], best
 
 
-def _timed_ms(fn: Any, *args: Any) -> tuple[Any, float, float]:
-    """``fn(*args)`` with its calling-thread CPU time and its wall time, milliseconds."""
-    w0, c0 = time.perf_counter_ns(), time.thread_time_ns()
-    out = fn(*args)
-    c1, w1 = time.thread_time_ns(), time.perf_counter_ns()
-    return out, (c1 - c0) / 1e6, (w1 - w0) / 1e6
-
 
 def run(args: argparse.Namespace) -> int:
     import cv2
@@ -176,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
 
     from helipad.camera import BEBOP2
     from helipad.detect import detect
-    from services.benchutil import percentiles
+    from services.benchutil import percentiles, timed_ms
     from services.cli.commands.bench import machine_line
     from services.padfile import load_pad
 
@@ -200,10 +192,10 @@ def run(args: argparse.Namespace) -> int:
     rows: dict[float, dict[str, Any]] = {z: {"n": 0, "found": 0, "aruco": 0, "errors": [],
                                              "label_errors": 0} for z in HEIGHTS_M}  # fmt: skip
     for v in views:  # interleaved: a loaded machine slows both alike
-        det, ms, wall = _timed_ms(detect, v["image"], pad)
+        det, wall, ms = timed_ms(detect, v["image"], pad)
         det_ms.append(ms)
         det_wall.append(wall)
-        (_, ids, _), ms, wall = _timed_ms(aruco.detectMarkers, v["marker"])
+        (_, ids, _), wall, ms = timed_ms(aruco.detectMarkers, v["marker"])
         aru_ms.append(ms)
         aru_wall.append(wall)
         row = rows[v["z_m"]]
