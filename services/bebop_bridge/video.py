@@ -343,6 +343,49 @@ class H264Encoder:
         return b"".join(bytes(p) for p in self._ctx.encode(frame))
 
 
+def stream_video(
+    grab: Callable[[int], tuple[NDArray[np.uint8], float] | None],
+    send: Callable[[bytes], object],
+    *,
+    size_px: tuple[int, int],
+    fps: int,
+    ssrc: int,
+    stop: threading.Event,
+    clock: Callable[[], float],
+    counters: dict[str, int],
+) -> None:
+    """Encode and send frames as RTP at ``fps`` until ``stop`` is set (a fake drone's camera).
+
+    ``grab(index)`` gives frame ``index`` and its capture time in seconds, or None while
+    the stream is off (the index then stays). Packets go through ``send``; a send that
+    fails is dropped, as UDP would. ``counters["video_frames"]`` (and
+    ``counters["video_packets"]``, when present) count what went out. A late schedule is
+    restarted from now rather than caught up, so a stall never turns into a burst.
+    """
+    encoder = H264Encoder(size_px[0], size_px[1], fps)
+    packetizer = H264Packetizer(ssrc)
+    period = 1.0 / fps
+    next_t, index = clock(), 0
+    while not stop.is_set():
+        grabbed = grab(index)
+        if grabbed is not None:
+            image, t_s = grabbed
+            unit = encoder.encode(image)
+            if unit:
+                for packet in packetizer.packetize(unit, int(t_s * RTP_CLOCK_HZ)):
+                    with contextlib.suppress(OSError):
+                        send(packet)
+                    if "video_packets" in counters:
+                        counters["video_packets"] += 1
+                counters["video_frames"] += 1
+            index += 1
+        next_t += period
+        now = clock()
+        if next_t < now:
+            next_t = now + period
+        stop.wait(max(0.0, next_t - now))
+
+
 class H264Decoder:
     """PyAV's h264 decoder set up for latency: no frame threads, low-delay flag."""
 

@@ -32,9 +32,12 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+import numpy as np
+from numpy.typing import NDArray
+
 from services.bebop_bridge import mavproto as mp
 from services.bebop_bridge.mavproto import mav
-from services.bebop_bridge.video import RTP_CLOCK_HZ, H264Encoder, H264Packetizer
+from services.bebop_bridge.video import stream_video
 from services.fake_autopilot.vehicle import AutopilotParams, Px4Vehicle
 from services.fake_bebop.drone import Scene
 
@@ -279,30 +282,18 @@ class FakeAutopilot:
         return out
 
     def _video_loop(self) -> None:
-        cfg = self.config
         cam = self.vehicle.sim.camera
-        encoder = H264Encoder(cam.width_px, cam.height_px, cfg.fps)
-        packetizer = H264Packetizer(random.Random(cfg.scene.seed).getrandbits(32))
-        period = 1.0 / cfg.fps
-        next_t, index = self._clock(), 0
         target = self._video_to
         assert target is not None
-        while not self._stop.is_set():
+
+        def grab(index: int) -> tuple[NDArray[np.uint8], float]:
             with self._lock:
-                image = self.vehicle.sim.camera_image(index)
-                t_s = self._clock()
-            unit = encoder.encode(image)
-            if unit:
-                for packet in packetizer.packetize(unit, int(t_s * RTP_CLOCK_HZ)):
-                    with contextlib.suppress(OSError):
-                        self._video_sock.sendto(packet, target)
-                self.counters["video_frames"] += 1
-            index += 1
-            next_t += period
-            now = self._clock()
-            if next_t < now:
-                next_t = now + period
-            self._stop.wait(max(0.0, next_t - now))
+                return self.vehicle.sim.camera_image(index), self._clock()
+
+        stream_video(grab, lambda packet: self._video_sock.sendto(packet, target),
+                     size_px=(cam.width_px, cam.height_px), fps=self.config.fps,
+                     ssrc=random.Random(self.config.scene.seed).getrandbits(32),
+                     stop=self._stop, clock=self._clock, counters=self.counters)  # fmt: skip
 
 
 def parse_host_port(text: str) -> tuple[str, int]:

@@ -31,10 +31,13 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from services.bebop_bridge.arsdk import commands as cmds
 from services.bebop_bridge.arsdk import frames as fr
 from services.bebop_bridge.arsdk.discovery import DiscoveryServer
-from services.bebop_bridge.video import RTP_CLOCK_HZ, H264Encoder, H264Packetizer
+from services.bebop_bridge.video import stream_video
 from services.fake_bebop.drone import Scene, SimulatedBebop
 
 log = logging.getLogger(__name__)
@@ -407,28 +410,19 @@ class FakeBebop:
     # --- video ----------------------------------------------------------------------------
 
     def _video_loop(self) -> None:
-        cfg = self.config
         cam = self.vehicle.camera
-        encoder = H264Encoder(cam.width_px, cam.height_px, cfg.fps)
-        packetizer = H264Packetizer(random.Random(cfg.scene.seed).getrandbits(32))
-        period = 1.0 / cfg.fps
-        next_t, index = self._clock(), 0
-        while not self._stop.is_set():
+
+        def grab(index: int) -> tuple[NDArray[np.uint8], float] | None:
+            if not self._video_on or self._stream_to is None:
+                return None
+            with self._lock:
+                return self.vehicle.camera_image(index), self._clock()
+
+        def send(packet: bytes) -> None:
             target = self._stream_to
-            if self._video_on and target is not None:
-                with self._lock:
-                    image = self.vehicle.camera_image(index)
-                    t_s = self._clock()
-                unit = encoder.encode(image)
-                if unit:
-                    for packet in packetizer.packetize(unit, int(t_s * RTP_CLOCK_HZ)):
-                        with contextlib.suppress(OSError):
-                            self._udp.sendto(packet, target)
-                        self.counters["video_packets"] += 1
-                    self.counters["video_frames"] += 1
-                index += 1
-            next_t += period
-            now = self._clock()
-            if next_t < now:
-                next_t = now + period
-            self._stop.wait(max(0.0, next_t - now))
+            if target is not None:
+                self._udp.sendto(packet, target)
+
+        stream_video(grab, send, size_px=(cam.width_px, cam.height_px), fps=self.config.fps,
+                     ssrc=random.Random(self.config.scene.seed).getrandbits(32),
+                     stop=self._stop, clock=self._clock, counters=self.counters)  # fmt: skip
