@@ -15,7 +15,10 @@ import importlib
 import json
 import sys
 from dataclasses import asdict
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 #: Each service and its settings class, ``module:Class`` (imported only when shown).
 SERVICE_SETTINGS = {
@@ -47,9 +50,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def settings_class(service: str) -> type:
+def settings_class(service: str) -> type[DataclassInstance]:
     module, name = SERVICE_SETTINGS[service].split(":")
-    cls: type = getattr(importlib.import_module(module), name)
+    cls: type[DataclassInstance] = getattr(importlib.import_module(module), name)
     return cls
 
 
@@ -71,7 +74,7 @@ def explain(service: str, file: str | None, argv: list[str]) -> dict[str, dict[s
     settings, sources = explain_settings(cls, service=service,
                                          file=file if ns.settings is None else ns.settings,
                                          flags=flags)
-    values = asdict(settings)  # type: ignore[call-overload]
+    values = asdict(settings)
     return {k: {"value": values[k], "source": sources[k]} for k in sources}
 
 
