@@ -28,7 +28,7 @@ on grey frames.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import cv2
 import numpy as np
@@ -123,10 +123,13 @@ def _floor_to_black(gray: NDArray[np.uint8]) -> NDArray[np.uint8]:
     floor = int(np.searchsorted(hist, _FLOOR_FRACTION * hist[-1]))
     if floor == 0:
         return gray
-    return np.asarray(cv2.subtract(gray, floor))
+    # cv2's stub lists arrays only for src2; OpenCV takes a scalar there too.
+    return np.asarray(cv2.subtract(gray, floor))  # type: ignore[call-overload]
 
 
-def projection_from_colors(marking_bgr: ArrayLike, disc_bgr: ArrayLike) -> tuple[float, ...]:
+def projection_from_colors(
+    marking_bgr: ArrayLike, disc_bgr: ArrayLike
+) -> tuple[float, float, float]:
     """The projection along the difference of two nominal colours, ``sum |w| = 1``.
 
     For a profile drawn from its design colours (no photo to learn from).
@@ -134,7 +137,10 @@ def projection_from_colors(marking_bgr: ArrayLike, disc_bgr: ArrayLike) -> tuple
     d = np.asarray(marking_bgr, dtype=np.float64) - np.asarray(disc_bgr, dtype=np.float64)
     if d.shape != (3,) or not np.any(d):
         raise ValueError("marking_bgr and disc_bgr must be two different BGR colours")
-    return tuple(round(float(v), 4) for v in d / np.abs(d).sum())
+    # Three weights: d.shape is (3,) (checked above).
+    return cast(
+        "tuple[float, float, float]", tuple(round(float(v), 4) for v in d / np.abs(d).sum())
+    )
 
 
 def fit_projection(
