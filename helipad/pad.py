@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import MISSING, asdict, dataclass, fields
-from typing import Any, Literal
+from typing import Any, Literal, TypedDict, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -184,7 +184,7 @@ class PadSpec:
             raise ValueError(f"part must be 'h', 'ring' or 'ground', got {part!r}")
         bgr = getattr(self, f"{part}_bgr")
         if bgr is not None:
-            return tuple(bgr)  # type: ignore[return-value]
+            return tuple(bgr)
         g = getattr(self, f"{part}_gray")
         return (g, g, g)
 
@@ -297,6 +297,14 @@ AREA_RATIO_MARGIN = 0.4
 PAPER_CENTER_TOLERANCE = 0.0825
 
 
+class AcceptanceDict(TypedDict):
+    """``Acceptance.as_dict``: the ``PadSpec`` fields of the same names."""
+
+    area_ratio_min: float
+    area_ratio_max: float
+    center_tolerance: float
+
+
 @dataclass(frozen=True)
 class Acceptance:
     """Detector acceptance ranges for one pad (paper section 2.4)."""
@@ -305,8 +313,8 @@ class Acceptance:
     area_ratio_max: float
     center_tolerance: float
 
-    def as_dict(self) -> dict[str, float]:
-        return asdict(self)
+    def as_dict(self) -> AcceptanceDict:
+        return cast(AcceptanceDict, asdict(self))
 
 
 def acceptance_from_geometry(
@@ -377,6 +385,24 @@ PAPER = PadSpec(
     ground_size_m=0.80,
 )
 
+
+class _Geometry(TypedDict):
+    """The ``PadSpec`` geometry fields of the ring and the H, metres."""
+
+    ring_outer_radius_m: float
+    ring_inner_radius_m: float
+    h_height_m: float
+    h_width_m: float
+    h_stroke_m: float
+    h_crossbar_m: float
+
+
+class _DesignGeometry(_Geometry):
+    """``_Geometry`` and the ground's size, metres."""
+
+    ground_size_m: float
+
+
 # The thin-stroke commercial foldable mat of datasets/heliport-landing/,
 # measured by hand on its 25 frames where the whole mat is in view and over
 # 60 px (r_in 66-253 px): Otsu threshold of the mat's crop, the ring as the
@@ -394,7 +420,7 @@ PAPER = PadSpec(
 # Grey levels (auto-exposed JPEG): H and ring 245-249, black 45-52.
 # Absolute scale is assumed: a 1.0 m square mat (the common 1 m size), so
 # r_in = 1.0 / 2.24 = 0.446 m. Lengths below are rounded to the millimetre.
-_MAT_GEOMETRY = {
+_MAT_GEOMETRY: _Geometry = {
     "ring_outer_radius_m": 0.495,
     "ring_inner_radius_m": 0.446,
     "h_height_m": 0.442,
@@ -427,7 +453,7 @@ def _gray_of(bgr: tuple[int, int, int]) -> int:
     return round(float(np.dot(LUMINANCE_BGR, bgr)))
 
 
-def _designed(name: str, geometry: dict[str, float], **appearance: Any) -> PadSpec:
+def _designed(name: str, geometry: _DesignGeometry, **appearance: Any) -> PadSpec:
     """A profile from a design: its geometry, colours and shape; grey levels,
     projection and acceptance ranges follow from them."""
     from helipad.appearance import projection_from_colors
