@@ -37,6 +37,7 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass, field
+from typing import Any, TypedDict, Unpack
 
 import cv2
 import numpy as np
@@ -109,6 +110,14 @@ class FitParams:
             raise ValueError(f"max_scale_change must be > 1, got {self.max_scale_change}")
 
 
+class _Scores(TypedDict, total=False):
+    """The correlations ``PadFit.failed`` may report."""
+
+    correlation: float
+    h_correlation: float
+    start_correlation: float
+
+
 @dataclass(frozen=True)
 class PadFit:
     """Result of ``fit_pad``; falsy when the model does not fit (``reason`` says why).
@@ -148,7 +157,7 @@ class PadFit:
         return not self.reason
 
     @classmethod
-    def failed(cls, reason: str, **values: float) -> PadFit:
+    def failed(cls, reason: str, **values: Unpack[_Scores]) -> PadFit:
         nan = np.full(2, np.nan)
         return cls(np.full((12, 2), np.nan), nan, np.full((2, 3), np.nan), float("nan"),
                    reason=reason, **values)  # fmt: skip
@@ -295,12 +304,13 @@ def fit_pad(
     known = model.mask > 0
     shape = model.image.shape[::-1]
     starts = []
+    warp: NDArray[Any]  # float32 for the ECC, float64 once fitted
     for theta in (theta0, theta0 + np.pi / 2):  # the H's axis either way round
         ct, st = k * math.cos(theta), k * math.sin(theta)
         warp = np.array([[ct, -st, c_work[0] - (ct * m_c - st * m_c)],
                          [st, ct, c_work[1] - (st * m_c + ct * m_c)]], np.float32)  # fmt: skip
         seen = cv2.warpAffine(crop, warp, shape, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        starts.append((_zncc(seen, model.image, known), warp))
+        starts.append((_zncc(np.asarray(seen, np.float32), model.image, known), warp))
     starts.sort(key=lambda sw: -sw[0])
     start_rho = starts[0][0]
     if start_rho < params.min_start_correlation:
@@ -332,8 +342,9 @@ def fit_pad(
     if not 1 / params.max_scale_change <= scale <= params.max_scale_change:
         return PadFit.failed(f"fitted scale {scale:.2f} of the candidate's", correlation=rho,
                              start_correlation=start_rho)  # fmt: skip
-    rectified = cv2.warpAffine(crop, warp.astype(np.float32), shape,
-                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)  # fmt: skip
+    rectified = np.asarray(cv2.warpAffine(crop, warp.astype(np.float32), shape,
+                                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP),
+                           np.float32)  # fmt: skip
     h_rho = _zncc(rectified, model.image, model.h_region)
     if rho < params.min_correlation or h_rho < params.min_h_correlation:
         return PadFit.failed(f"model correlation {rho:.2f}, inside the ring {h_rho:.2f}",
