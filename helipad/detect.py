@@ -567,7 +567,7 @@ def _pyramid(
 def _downscale(image: NDArray[np.uint8], factor: float) -> NDArray[np.uint8]:
     """Area-average ``image`` down by ``factor`` <= 1: exact halvings first (cv2's fast
     path, some 20x cheaper than a fractional INTER_AREA at 856x480), then the rest."""
-    out = image
+    out: NDArray[Any] = image  # uint8 throughout (INTER_AREA keeps the dtype)
     while factor <= 0.5 + 1e-9:
         out = cv2.resize(out, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
         factor *= 2
