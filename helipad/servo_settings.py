@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields, replace
-from typing import Any
+from typing import Any, cast
 
-from helipad.ibvs import BEBOP2_MOUNT, CameraMount, Gain, IbvsParams
+from helipad.ibvs import BEBOP2_MOUNT, CameraMount, Gain, IbvsParams, InteractionChoice
 from helipad.landing import LandingParams
 
 #: Servo laws: ours, the paper's, and ours without one option each (an ablation).
@@ -213,7 +213,8 @@ class ServoSettings:
         return replace(
             law,
             gain=self.gain(),
-            interaction=law.interaction if self.interaction is None else self.interaction,
+            interaction=(law.interaction if self.interaction is None  # checked in __post_init__
+                         else cast(InteractionChoice, self.interaction)),
             integral_gain=law.integral_gain if self.integral_gain is None else self.integral_gain,
             derivative_gain=(law.derivative_gain if self.derivative_gain is None
                              else self.derivative_gain),
