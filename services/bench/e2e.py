@@ -18,7 +18,7 @@ import json
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -86,6 +86,7 @@ def _measure(split_run: bool, seconds: float, seed: int, tmp: Path, *,
         SERVICES,
         Observer,
         RunOptions,
+        Stack,
         client_node,
         one_machine,
         split,
@@ -106,8 +107,9 @@ def _measure(split_run: bool, seconds: float, seed: int, tmp: Path, *,
             if split_run and pings > 0:  # on the ground, before take-off
                 from services.benchutil import percentiles
 
+                ground = cast("tuple[Stack, str, str]", started)[2]  # split's ground endpoint
                 for size in (64, 20_000):
-                    trips = _link_round_trips(endpoint, started[2], "linkbench", size, pings)
+                    trips = _link_round_trips(endpoint, ground, "linkbench", size, pings)
                     link_ms[str(size)] = {**percentiles(trips, (50, 95, 99)), "n": len(trips)}
             observer.take_off(stack)
             procs = {p.name: psutil.Process(p.popen.pid) for p in stack.services}
