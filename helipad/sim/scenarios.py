@@ -2,7 +2,8 @@
 
 Every trial starts airborne 2-5 m above the ground, at a random offset that
 keeps the whole pad (its ring) in view, with a yaw up to ±90° away from the
-asked landing orientation (issue 5).
+asked landing orientation (issue 5); scenario ``high`` starts 8-12 m up with
+any yaw (issue 11).
 """
 
 from __future__ import annotations
@@ -76,6 +77,8 @@ SCENARIOS: dict[str, Scenario] = {
             altitude_noise_m=(0.02, 0.08),
             altitude_bias_m=0.08,
         ),
+        # Back over the pad by GPS (issue 11): 8-12 m up, pad anywhere in view, any yaw.
+        Scenario("high", start_altitude_m=(8.0, 12.0), yaw_offset_rad=float(np.pi)),
     )
 }
 
@@ -158,7 +161,7 @@ def sample_trial(scenario: Scenario, seed: int, pad: PadSpec,
         start = CameraPose(r * np.cos(a), r * np.sin(a), z, yaw)
         if pad_fully_in_view(camera, start, pad_pose, pad):
             break
-    else:  # pragma: no cover - the centre is always in view at 2-5 m
+    else:  # pragma: no cover - the centre is always in view at 2-12 m
         start = CameraPose(0.0, 0.0, z, yaw)
     speed = float(rng.uniform(*scenario.pad_speed_mps))
     heading = float(rng.uniform(-np.pi, np.pi))

@@ -8,6 +8,13 @@ pad profile (paper sections 2-3) and publishes ``detection`` stamped with the fr
 
 A JPEG that does not decode is counted and logged, and nothing is published for it
 (it is not a frame the detector saw).
+
+With ``altitude_hint`` (default on), the newest ``altitude`` and ``camera/info`` give the
+ring's expected radius, ``fx * ring_outer_radius / z``, and the search looks in one band
+around it (``radius_hint_px``, as the simulator's vision chain does): several times
+cheaper than the full search. It assumes the pad lies at take-off height (the altitude is
+height above take-off); turn it off for a pad on a raised deck. An altitude older than
+``altitude_max_age_s`` at the frame's stamp, or under 0.3 m, gives no hint.
 """
 
 from __future__ import annotations
@@ -22,7 +29,7 @@ from numpy.typing import NDArray
 from helipad.detect import Detection as PadDetection
 from helipad.detect import DetectParams, detect
 from helipad.pad import PadSpec
-from schemas import CameraImage, Detection, SearchFrame
+from schemas import Altitude, CameraImage, CameraInfo, Detection, SearchFrame
 from schemas.messages import corners_from_array
 from services.common.node import Node
 from services.common.settings import ServiceSettings
@@ -41,15 +48,43 @@ class DetectorSettings(ServiceSettings):
         Pad profile name or YAML file (``services.padfile.load_pad``).
     source : str
         ``search`` (``camera/search`` JPEGs, default) or ``image`` (raw ``camera/image``).
+    altitude_hint : bool
+        Bound the search by the ring radius the newest altitude predicts (module docstring).
+    altitude_max_age_s : float
+        An altitude older than this at the frame's stamp gives no hint.
     """
 
     pad: str = "paper"
     source: str = "search"
+    altitude_hint: bool = True
+    altitude_max_age_s: float = 1.0
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.source not in SOURCES:
             raise ValueError(f"source: must be one of {SOURCES}, got {self.source!r}")
+        if not self.altitude_max_age_s > 0:
+            raise ValueError(f"altitude_max_age_s: must be > 0, got {self.altitude_max_age_s}")
+
+
+MIN_HINT_ALTITUDE_M = 0.3  # below it the ring can overflow the frame: search it all
+
+
+def radius_hint(
+    altitude: Altitude | None, info: CameraInfo | None, pad: PadSpec, stamp_ns: int,
+    frame_width_px: int, max_age_s: float,
+) -> float | None:
+    """The ring's expected outer radius in this frame's pixels, or None (no usable data).
+
+    ``fx`` is the stream's (``camera/info``), rescaled to this frame's width (a search
+    frame is a downscaled copy of the stream).
+    """
+    if altitude is None or info is None or altitude.z_m < MIN_HINT_ALTITUDE_M:
+        return None
+    if abs(stamp_ns - altitude.stamp_ns) > max_age_s * 1e9:
+        return None
+    fx = info.fx_px * frame_width_px / info.width_px
+    return float(fx * pad.ring_outer_radius_m / altitude.z_m)
 
 
 def decode_search_frame(msg: SearchFrame) -> NDArray[np.uint8] | None:
@@ -87,11 +122,11 @@ def detection_message(
 
 def detect_frame(
     image: NDArray[np.uint8], pad: PadSpec, params: DetectParams, stamp_ns: int, seq: int,
-    scale_uv: tuple[float, float] = (1.0, 1.0),
+    scale_uv: tuple[float, float] = (1.0, 1.0), radius_hint_px: float | None = None,
 ) -> Detection:
     """Run the detector on one frame and build its message (compute time included)."""
     t0 = time.perf_counter()  # the compute time is a measurement, not a decision
-    found = detect(image, pad, params)
+    found = detect(image, pad, params, radius_hint_px=radius_hint_px)
     detect_ms = (time.perf_counter() - t0) * 1e3
     return detection_message(found, stamp_ns, seq, scale_uv, detect_ms)
 
@@ -107,6 +142,11 @@ def run(node: Node, settings: DetectorSettings) -> None:
         search = node.subscribe("camera/search", SearchFrame)
     else:
         raw = node.subscribe("camera/image", CameraImage)
+    if settings.altitude_hint:
+        altitude_sub = node.subscribe("altitude", Altitude)
+        info_sub = node.subscribe("camera/info", CameraInfo)
+    altitude: Altitude | None = None
+    info: CameraInfo | None = None
     bad_jpeg = 0
     while node.ok():
         if settings.source == "search":
@@ -125,8 +165,14 @@ def run(node: Node, settings: DetectorSettings) -> None:
             if frame is None:
                 continue
             image, stamp_ns, seq, scale = frame.to_array(), frame.stamp_ns, frame.seq, (1.0, 1.0)
+        hint = None
+        if settings.altitude_hint:
+            altitude = altitude_sub.try_recv() or altitude  # depth 1: the newest
+            info = info_sub.try_recv() or info
+            hint = radius_hint(altitude, info, pad, stamp_ns, image.shape[1],
+                               settings.altitude_max_age_s)
         try:
-            out = detect_frame(image, pad, params, stamp_ns, seq, scale)
+            out = detect_frame(image, pad, params, stamp_ns, seq, scale, radius_hint_px=hint)
         except ValueError as exc:
             node.log.warning("frame %d not examined: %s", seq, exc)
             continue

@@ -10,9 +10,9 @@ from helipad.detect import DetectParams
 from helipad.geometry import CameraPose, PadPose
 from helipad.pad import get_profile
 from helipad.render import RenderConditions, render_view
-from schemas import CameraImage, SearchFrame
+from schemas import Altitude, CameraImage, CameraInfo, SearchFrame
 from services.common.testing import FakeNode
-from services.detector.service import DetectorSettings, detect_frame
+from services.detector.service import DetectorSettings, detect_frame, radius_hint
 from services.detector.service import run as run_detector
 from services.tracker.service import TrackerSettings, search_frame
 from services.tracker.service import run as run_tracker
@@ -99,3 +99,38 @@ def test_detector_finds_a_dark_marked_pad_in_a_colour_search_frame() -> None:
     (det,) = node.published("detection")
     assert det.found
     assert np.abs(det.corners_array() - r.corners_uv).max() < 4.0
+
+
+def test_detector_bounds_its_search_by_the_newest_altitude(frames) -> None:
+    # The hint is fx * ring radius / z in the search frame's pixels: a true altitude keeps the
+    # pad found; one 4x too high hides it (the band searched misses the ring), so it is used;
+    # a stale one, a garbage one or none gives the full search.
+    image, corners = frames[0]
+    info = CameraInfo.from_intrinsics(BEBOP2, 0, "sim")
+
+    def run_with(*altitudes: Altitude | bytes) -> list:
+        msg = search_frame(image, 5, 2 * NS, scale=0.5, quality=90)
+        node = FakeNode("detector").feed("camera/info", info)
+        for alt in altitudes:
+            node.feed("altitude", alt)
+        run_detector(node.feed("camera/search", msg), DetectorSettings())
+        return node.published("detection")
+
+    (det,) = run_with(Altitude(2 * NS - NS // 10, 1, POSE.z_m, "sim"))
+    assert det.found and np.abs(det.corners_array() - corners).max() < 4.0
+    assert not run_with(Altitude(2 * NS, 1, 4 * POSE.z_m, "sim"))[0].found
+    assert run_with(Altitude(0, 1, 4 * POSE.z_m, "sim"))[0].found  # 2 s old: ignored
+    assert run_with(b"garbage")[0].found
+
+
+def test_detector_radius_hint_needs_altitude_and_intrinsics_and_follows_the_frame_width():
+    info = CameraInfo.from_intrinsics(BEBOP2, 0, "sim")
+    alt = Altitude(NS, 1, 10.0, "sim")
+    full = radius_hint(alt, info, PAD, NS, 856, 1.0)
+    assert full == pytest.approx(BEBOP2.fx_px * PAD.ring_outer_radius_m / 10.0)
+    assert radius_hint(alt, info, PAD, NS, 428, 1.0) == pytest.approx(full / 2)
+    assert radius_hint(None, info, PAD, NS, 856, 1.0) is None
+    assert radius_hint(alt, None, PAD, NS, 856, 1.0) is None
+    assert radius_hint(Altitude(NS, 1, 0.2, "sim"), info, PAD, NS, 856, 1.0) is None
+    with pytest.raises(ValueError, match="altitude_max_age_s"):
+        DetectorSettings(altitude_max_age_s=0.0)
