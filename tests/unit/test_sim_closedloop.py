@@ -25,6 +25,12 @@ def test_oracle_trials_land_precisely(scenario):
         assert r.events[0] == "searching->servoing" and r.events[-1] == "landing->landed"
 
 
+def test_oracle_high_scenario_trial_lands_from_8_to_12_m():
+    r = run_one("high", 500, perception="oracle")
+    assert r.series["z_m"][0] >= 7.9, r.series["z_m"][0]  # the drone's centre, camera at 8-12 m
+    assert r.success(POS_TOL_M, YAW_TOL_DEG), (r.pos_err_m, r.yaw_err_deg, r.events)
+
+
 def test_oracle_full_scenario_trial_lands():
     r = run_one("full", 502, perception="oracle")
     assert r.success(POS_TOL_M, YAW_TOL_DEG), (r.pos_err_m, r.yaw_err_deg, r.events)

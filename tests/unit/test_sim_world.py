@@ -39,16 +39,33 @@ def test_world_camera_follows_the_drone_and_its_mount():
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
-def test_every_trial_starts_2_to_5_m_up_with_the_pad_in_view_and_yaw_within_90(name):
+def test_every_trial_starts_in_its_scenarios_height_with_the_pad_in_view_and_yaw_range(name):
     sc = get_scenario(name)
+    lo, hi = (8.0, 12.0) if name == "high" else (2.0, 5.0)
+    assert sc.start_altitude_m == (lo, hi)
     for seed in range(15):
         s = sample_trial(sc, seed, PAPER)
-        assert 2.0 <= s.start.z_m <= 5.0
+        assert lo <= s.start.z_m <= hi
         assert pad_fully_in_view(BEBOP2, s.start, s.pad.start, PAPER)
         rel = wrap_angle(s.start.yaw_rad - s.pad.start.yaw_rad - s.asked_yaw_rad)
-        assert abs(rel) <= np.pi / 2 + 1e-9
+        assert abs(rel) <= sc.yaw_offset_rad + 1e-9
         speed = float(np.hypot(*s.pad.velocity_mps))
         assert sc.pad_speed_mps[0] - 1e-9 <= speed <= sc.pad_speed_mps[1] + 1e-9
+
+
+def test_high_starts_8_to_12_m_up_anywhere_in_view_at_any_yaw_over_a_still_pad():
+    sc = get_scenario("high")
+    draws = [sample_trial(sc, seed, PAPER) for seed in range(60)]
+    z = np.array([s.start.z_m for s in draws])
+    assert z.min() >= 8.0 and z.max() <= 12.0 and z.max() - z.min() > 3.0  # the whole range
+    rel = np.array([wrap_angle(s.start.yaw_rad - s.pad.start.yaw_rad) for s in draws])
+    assert np.abs(rel).max() > 0.9 * np.pi and np.any(rel > 0) and np.any(rel < 0)  # any yaw
+    off = np.array([np.hypot(s.start.x_m, s.start.y_m) for s in draws])
+    assert off.max() > 3.0  # the pad far off the image centre, not only below
+    for s in draws:
+        assert pad_fully_in_view(BEBOP2, s.start, s.pad.start, PAPER)
+        assert s.pad.velocity_mps == (0.0, 0.0) and s.wind.mean_mps == (0.0, 0.0)
+    assert sample_trial(sc, 3, PAPER) == draws[3]  # seeded
 
 
 def test_trials_are_deterministic_for_a_seed_and_differ_between_seeds():
