@@ -6,7 +6,7 @@
 * ``world``: drone + wind gusts + moving pad + stabilised nadir camera pose,
   and the ground truth.
 * ``scenarios``: ``static``, ``moving``, ``wind``, ``lowlight``,
-  ``sonar-noise``, ``full``; a trial's start state drawn from its seed.
+  ``sonar-noise``, ``full``, ``high`` (8-12 m up); a trial's start state drawn from its seed.
 * ``closedloop``: world -> perception -> landing logic -> PCMD -> drone, in
   message time; ``vision``: the real renderer -> detector -> tracker chain.
 """
