@@ -55,6 +55,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from helipad.camera import BEBOP2, CameraIntrinsics
+from helipad.delay import CommandHistory, predict_features
 from helipad.ibvs import ERROR_METRIC, IbvsController, IbvsParams
 from helipad.reference import Reference
 
@@ -130,6 +131,19 @@ class LandingParams:
         The abort manoeuvre.
     altitude_timeout_s : float
         An altitude older than this is stale: the controller holds still.
+    compensate_delay : bool
+        Bring each feature set forward from its capture to the time of the step
+        (``helipad.delay``: the interaction matrix integrated over the commands sent
+        since, less the pad's estimated velocity), and hold (the pad's estimated
+        velocity, no descent) when the newest features are older than
+        ``max_feature_age_s``. Needs the step's time (``step(..., now_ns=)``); with
+        no ``now_ns`` nothing is predicted. False: the servo acts on the features
+        as captured and flies its last command until the next frame.
+    max_feature_age_s : float
+        Features older than this are not predicted forward (too far) but held on.
+    command_delay_s : float
+        How long after it is issued a velocity command is flown (the command path:
+        the simulator's 50 ms), for the prediction.
     view_margin : (float, float)
         Visibility guard of the servoing phase, in normalised image units:
         the IBVS descent (vz < 0) is scaled down linearly from 1 when the
@@ -162,6 +176,9 @@ class LandingParams:
     abort_climb_mps: float = 0.4
     abort_climb_s: float = 2.0
     altitude_timeout_s: float = 1.0
+    compensate_delay: bool = True
+    max_feature_age_s: float = 0.5
+    command_delay_s: float = 0.05
     view_margin: tuple[float, float] = (0.05, 0.15)
 
     def __post_init__(self) -> None:
@@ -178,6 +195,8 @@ class LandingParams:
                     self.altitude_timeout_s)  # fmt: skip
         if min(positive) <= 0 or self.search_hold_s < 0 or self.abort_climb_s < 0:
             raise ValueError("durations and speeds must be positive")
+        if not (self.max_feature_age_s > 0 and self.command_delay_s >= 0):
+            raise ValueError("need max_feature_age_s > 0 and command_delay_s >= 0")
         if not 0 <= self.view_margin[0] < self.view_margin[1]:
             raise ValueError("view_margin must satisfy 0 <= low < high")
 
@@ -231,6 +250,7 @@ class _Memory:
     reference: Reference | None = None  # the symmetric variant chosen for this track
     altitude_m: float | None = None
     altitude_ns: int | None = None
+    features_ns: int | None = None  # capture stamp of the newest features stepped on
     events: list[str] = field(default_factory=list)
 
 
@@ -255,6 +275,7 @@ class LandingController:
         self.params = params or LandingParams()
         self.servo = IbvsController(ibvs)
         self._m = _Memory()
+        self._commands = CommandHistory()
 
     @property
     def phase(self) -> str:
@@ -266,10 +287,17 @@ class LandingController:
             raise ValueError(f"z_m must be a finite height >= 0, got {z_m!r}")
         self._m.altitude_m, self._m.altitude_ns = float(z_m), int(stamp_ns)
 
-    def step(self, stamp_ns: int, points_xy: ArrayLike | None) -> Decision:
-        """One track message: the 12 normalised features (label order) or ``None``."""
+    def step(self, stamp_ns: int, points_xy: ArrayLike | None, *,
+             now_ns: int | None = None) -> Decision:
+        """One track message: the 12 normalised features (label order) or ``None``.
+
+        ``stamp_ns`` is the frame's capture time; ``now_ns`` (message time, at or after
+        it) the time of this step, when its command goes out. Given, and with
+        ``compensate_delay``, the features are predicted forward over ``now - stamp``.
+        """
         m = self._m
         stamp_ns = int(stamp_ns)
+        now = stamp_ns if now_ns is None else max(int(now_ns), stamp_ns)
         if m.since_ns is None:
             m.since_ns = stamp_ns
         if m.phase == "landed":
@@ -281,10 +309,56 @@ class LandingController:
             )
         z = self._altitude(stamp_ns)
         if z is None:
-            return Decision(m.phase, _ZERO.copy(), reason="no fresh altitude: holding")
-        if pts is not None:
-            return self._with_track(stamp_ns, pts, z)
-        return self._without_track(stamp_ns, z)
+            return self._sent(now, Decision(m.phase, _ZERO.copy(),
+                                            reason="no fresh altitude: holding"))
+        if pts is None:
+            m.features_ns = None
+            return self._sent(now, self._without_track(stamp_ns, z))
+        m.features_ns = stamp_ns
+        if not self.params.compensate_delay or now_ns is None:
+            return self._sent(now, self._with_track(stamp_ns, pts, z))
+        age_s = (now - stamp_ns) * 1e-9
+        if age_s > self.params.max_feature_age_s and m.phase in ("servoing", "landing"):
+            return self._sent(now, self._hold(age_s))
+        if m.phase in ("servoing", "landing"):  # a first view has no command to predict with
+            pts, z = self._predict(pts, z, stamp_ns, now)
+        return self._sent(now, self._with_track(now, pts, z))
+
+    def idle(self, now_ns: int) -> Decision | None:
+        """No new frame by ``now_ns``: a hold once the newest features are too old, else None.
+
+        With ``compensate_delay`` off, always None (the last command goes on being flown).
+        """
+        m, p = self._m, self.params
+        if (not p.compensate_delay or m.features_ns is None
+                or m.phase not in ("servoing", "landing")):
+            return None
+        age_s = (int(now_ns) - m.features_ns) * 1e-9
+        if age_s <= p.max_feature_age_s:
+            return None
+        return self._sent(int(now_ns), self._hold(age_s))
+
+    def _hold(self, age_s: float) -> Decision:
+        """Stop relative to the pad: fly its estimated velocity, no descent."""
+        ff = self._pad_velocity_body()
+        v = np.array([ff[0], ff[1], 0.0, ff[3]])
+        return Decision(self._m.phase, v, reason=f"features {age_s:.2f} s old: holding")
+
+    def _predict(self, pts: NDArray[np.float64], z: float, stamp_ns: int,
+                 now_ns: int) -> tuple[NDArray[np.float64], float]:
+        # The drone flew the commands sent since the capture; the pad its estimated velocity.
+        mount = self.servo.params.mount
+        pad_cam = self.servo.integral_twist
+        delay_ns = int(self.params.command_delay_s * 1e9)
+        segments = [(dt, mount.twist_to_camera(v) - pad_cam)
+                    for dt, v in self._commands.segments(stamp_ns, now_ns, delay_ns)]
+        xy, z_pred = predict_features(pts, max(z, 1e-3), segments)
+        return xy, z_pred
+
+    def _sent(self, now_ns: int, decision: Decision) -> Decision:
+        """Record the command this decision sends (for the prediction), then return it."""
+        self._commands.add(now_ns, decision.v_body)
+        return decision
 
     # -- phases --------------------------------------------------------------------------
     def _enter(self, phase: str, stamp_ns: int) -> None:

@@ -158,6 +158,9 @@ class ServoSettings:
     abort_climb_mps: float = _LAND.abort_climb_mps
     abort_climb_s: float = _LAND.abort_climb_s
     altitude_timeout_s: float = _LAND.altitude_timeout_s
+    compensate_delay: bool = _LAND.compensate_delay
+    max_feature_age_s: float = _LAND.max_feature_age_s
+    command_delay_s: float = _LAND.command_delay_s
     view_margin: tuple[float, ...] = _LAND.view_margin
 
     def __post_init__(self) -> None:

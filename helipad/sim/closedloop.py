@@ -237,14 +237,22 @@ def run_trial(
                                                 altitude_m)
                 xy = None if corners_uv is None else camera.normalise(corners_uv)
                 arriving.append((avail_ns, stamp, xy))
+        stepped = False
         while arriving and arriving[0][0] <= stamp and land_issued_s is None:
             _, capture_ns, xy = arriving.popleft()
             reading = _reading_at(readings, capture_ns)  # the depth of the frame's instant
             if reading is not None:
                 ctrl.on_altitude(*reading)
-            decision = ctrl.step(capture_ns, xy)
+            # The step knows its own time: the frame's age is stamp - capture_ns.
+            decision = ctrl.step(capture_ns, xy, now_ns=stamp)
             pending.append((stamp + latency_ns, decision.v_body, decision.land))
             error, phase, v_body = decision.error_norm, decision.phase, decision.v_body
+            stepped = True
+        if not stepped and k % CAMERA_EVERY == 0 and land_issued_s is None:
+            held = ctrl.idle(stamp)  # frames stopped: hold once the newest are too old
+            if held is not None:
+                pending.append((stamp + latency_ns, held.v_body, False))
+                phase, v_body = held.phase, held.v_body
         if k % CAMERA_EVERY == 0:
             truth = world.truth()
             if land_issued_s is not None:  # the drone's own land manoeuvre: truth still counts

@@ -7,6 +7,14 @@ own instant), the 12 corners are normalised with ``camera/info``, and
 phases) decides. The service publishes ``cmd/velocity`` and ``ibvs/status`` stamped with
 the track's frame, and ``cmd/land`` once when the landing logic says so.
 
+A track's frame is older than the moment it is served (video link, tracking). The
+service's "now" is the newest stamp it has seen on any input (track, altitude, state),
+passed to the controller as the step's time: with ``compensate_delay`` the features are
+predicted forward over that age along the commands already sent, and an altitude reading
+that finds the newest features older than ``max_feature_age_s`` sends a hold
+(``LandingController.idle``). The altitude comes at 5 Hz, so that "now" can lag the true
+one by up to 0.2 s and the age is under-estimated by as much (a lower bound).
+
 Only message stamps are used, never the wall clock, so a replay behaves like the live
 run. The controller runs only while ``state`` says the vehicle is airborne; a new
 take-off starts a fresh controller.
@@ -98,6 +106,8 @@ class IbvsService:
         self.controller: LandingController | None = None
         self.flying_state = "unknown"
         self.land_sent = False
+        self.now_ns: int | None = None  # the newest stamp seen on any input
+        self._last_seq = 0
         self._pub_vel = node.publisher("cmd/velocity", VelocityCommand)
         self._pub_status = node.publisher("ibvs/status", IbvsStatus)
         self._pub_land = node.publisher("cmd/land", LandCommand)
@@ -113,9 +123,23 @@ class IbvsService:
         if state.flying_state == "takingoff" and self.flying_state != "takingoff":
             self.controller, self.land_sent = None, False  # a new flight, a fresh controller
         self.flying_state = state.flying_state
+        self._saw(state.stamp_ns)
 
-    def on_altitude(self, alt: Altitude) -> None:
+    def on_altitude(self, alt: Altitude) -> Decision | None:
+        """Keep the reading; if the newest features are now too old, send a hold (else None)."""
         self.altitudes.add(alt.stamp_ns, alt.z_m)
+        self._saw(alt.stamp_ns)
+        if (self.controller is None or self.flying_state not in AIRBORNE or self.land_sent
+                or self.now_ns is None):
+            return None
+        held = self.controller.idle(self.now_ns)
+        if held is not None:
+            vx, vy, vz, wz = (float(x) for x in np.asarray(held.v_body, dtype=np.float64))
+            self._pub_vel.put(VelocityCommand(self.now_ns, self._last_seq, vx, vy, vz, wz))
+        return held
+
+    def _saw(self, stamp_ns: int) -> None:
+        self.now_ns = stamp_ns if self.now_ns is None else max(self.now_ns, int(stamp_ns))
 
     def on_track(self, track: Track) -> Decision | None:
         """Step the controller on one track; publish its outputs. None when not stepped."""
@@ -128,7 +152,9 @@ class IbvsService:
         xy = None
         if track.status == "tracking":
             xy = self.camera.normalise(track.corners_array())
-        decision = ctrl.step(track.stamp_ns, xy)
+        self._saw(track.stamp_ns)
+        self._last_seq = track.seq
+        decision = ctrl.step(track.stamp_ns, xy, now_ns=self.now_ns)
         vx, vy, vz, wz = (float(x) for x in np.asarray(decision.v_body, dtype=np.float64))
         self._pub_vel.put(VelocityCommand(track.stamp_ns, track.seq, vx, vy, vz, wz))
         self._pub_status.put(IbvsStatus(
