@@ -12,7 +12,7 @@ from helipad.pad import get_profile
 from schemas import Altitude, CameraInfo, Track, VehicleState
 from schemas.messages import corners_from_array
 from services.common.testing import FakeNode
-from services.ibvs.service import AltitudeHistory, IbvsSettings, run
+from services.ibvs.service import AltitudeHistory, IbvsService, IbvsSettings, run
 
 PAD = get_profile("paper")
 NS = 1_000_000_000
@@ -95,3 +95,35 @@ def test_land_is_issued_once_after_dwelling_on_target_and_descending() -> None:
     phases = [s.phase for s in node.published("ibvs/status")]
     assert "landing" in phases and phases[-1] == "landed"
     assert np.isfinite([s.error_norm for s in node.published("ibvs/status")]).all()
+
+
+def _service(**settings) -> tuple[FakeNode, IbvsService]:
+    node = FakeNode("ibvs")
+    service = IbvsService(node, IbvsSettings(**settings))
+    service.on_camera_info(CameraInfo.from_intrinsics(BEBOP2, 0, "sim"))
+    service.on_state(VehicleState(0, "hovering", 90.0, "sim", True))
+    for k in range(10):  # servoing, 0.3 s right of the pad, fresh frames
+        stamp = k * NS // 30
+        service.on_altitude(Altitude(stamp, k, 2.0, "sim"))
+        service.on_track(_track(k, stamp, 2.0, x_m=0.3))
+    return node, service
+
+
+def test_a_track_older_than_the_bound_by_the_newest_input_stamp_is_held_not_servoed() -> None:
+    node, service = _service()
+    service.on_altitude(Altitude(NS, 10, 2.0, "sim"))  # message time is now 1 s
+    d = service.on_track(_track(10, 10 * NS // 30, 2.0, x_m=0.3))  # a frame 0.67 s old
+    assert d is not None and "old: holding" in d.reason
+    assert node.published("cmd/velocity")[-1].vz_mps == 0.0
+
+
+def test_altitude_after_frames_stopped_sends_a_hold_unless_compensation_is_off() -> None:
+    for compensate, holds in ((True, 1), (False, 0)):
+        node, service = _service(compensate_delay=compensate)
+        sent = len(node.published("cmd/velocity"))
+        service.on_altitude(Altitude(9 * NS // 30 + NS // 5, 10, 2.0, "sim"))  # 0.2 s: fine
+        service.on_altitude(Altitude(9 * NS // 30 + 6 * NS // 10, 11, 2.0, "sim"))  # 0.6 s
+        cmds = node.published("cmd/velocity")[sent:]
+        assert len(cmds) == holds
+        if holds:
+            assert cmds[0].vz_mps == 0.0 and np.hypot(cmds[0].vx_mps, cmds[0].vy_mps) < 0.1
