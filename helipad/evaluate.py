@@ -11,6 +11,7 @@ rate is over all trials.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -20,7 +21,6 @@ from helipad.pad import PadSpec, get_profile
 from helipad.servo_settings import LAW_DESCRIPTIONS, ServoSettings
 from helipad.sim.closedloop import TrialResult, loop_params_from, oracle_factory, run_trial
 from helipad.sim.scenarios import get_scenario, sample_trial
-from helipad.sim.video import VideoLinkParams
 
 POS_TOL_M = 0.10
 YAW_TOL_DEG = 5.0
@@ -43,7 +43,8 @@ def run_one(
 
     ``servo`` defaults to ``ServoSettings(law=law)``; when given, ``law`` is not used.
     ``video_latency_ms`` delays every frame by that much from capture to the servo
-    (``helipad.sim.video``; stamps stay capture times).
+    (``helipad.sim.video``; stamps stay capture times) in place of the scenario's mean
+    latency (``bebop`` draws one per flight, the others have none).
     ``perception="vision"`` runs renderer -> detector -> tracker;
     ``"oracle"`` uses projected true corners (fast, for control-law tests only).
     """
@@ -59,7 +60,9 @@ def run_one(
         factory: Any = vision_factory
     else:
         factory = oracle_factory
-    video = VideoLinkParams() if not video_latency_ms else VideoLinkParams(video_latency_ms / 1e3)
+    video = setup.video  # the scenario's (ideal but for ``bebop``)
+    if video_latency_ms is not None:  # a fixed latency, the scenario's jitter and losses kept
+        video = replace(video, latency_s=video_latency_ms / 1e3)
     return run_trial(setup, spec, factory, loop_params_from(servo, video=video), BEBOP2)
 
 

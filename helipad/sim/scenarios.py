@@ -16,6 +16,7 @@ from helipad.geometry import CameraPose, PadPose, project_pad_points, wrap_angle
 from helipad.pad import PadSpec
 from helipad.render import RenderConditions
 from helipad.sim.sensors import ALTITUDE_DEFAULT, SensorParams
+from helipad.sim.video import VideoLinkParams
 from helipad.sim.world import PadMotion, WindParams
 
 
@@ -41,9 +42,17 @@ class Scenario:
         Range of the altitude noise sigma.
     altitude_bias_m : float
         The altitude bias is uniform in ±this.
+    altitude_drift_mps : float
+        The altitude bias drifts (random walk) by this standard deviation per second.
     start_altitude_m : (float, float)
     yaw_offset_rad : float
         Start yaw is uniform in ±this around the asked orientation.
+    video_latency_ms : (float, float)
+        Range of the video's mean capture-to-availability latency, drawn per flight.
+    video_jitter_ms : float
+        Its standard deviation frame to frame.
+    video_burst_start_p, video_burst_mean_frames : float
+        Burst losses of the video (``helipad.sim.video.VideoLinkParams``).
     """
 
     name: str
@@ -54,8 +63,13 @@ class Scenario:
     conditions: str = "mild"
     altitude_noise_m: tuple[float, float] = (0.02, 0.02)
     altitude_bias_m: float = 0.0
+    altitude_drift_mps: float = 0.0
     start_altitude_m: tuple[float, float] = (2.0, 5.0)
     yaw_offset_rad: float = float(np.pi / 2)
+    video_latency_ms: tuple[float, float] = (0.0, 0.0)
+    video_jitter_ms: float = 0.0
+    video_burst_start_p: float = 0.0
+    video_burst_mean_frames: float = 1.0
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -75,6 +89,21 @@ SCENARIOS: dict[str, Scenario] = {
             conditions="random",
             altitude_noise_m=(0.02, 0.08),
             altitude_bias_m=0.08,
+        ),
+        # A Bebop 2 as it is (still pad, calm air): the video 120-250 ms late per flight,
+        # 20 ms of jitter, a burst of ~3 lost frames about every 3 s (Wi-Fi); the altitude
+        # at 5 Hz with 2-5 cm of noise and a bias of up to ±5 cm drifting ~1 cm per 10 s.
+        # The nose camera is every scenario's (``BEBOP2_MOUNT``). Not modelled: H.264
+        # artefacts in the loop, the Wi-Fi command path (commands keep their 50 ms).
+        Scenario(
+            "bebop",
+            altitude_noise_m=(0.02, 0.05),
+            altitude_bias_m=0.05,
+            altitude_drift_mps=0.003,
+            video_latency_ms=(120.0, 250.0),
+            video_jitter_ms=20.0,
+            video_burst_start_p=0.01,
+            video_burst_mean_frames=3.0,
         ),
     )
 }
@@ -112,6 +141,7 @@ class TrialSetup:
     background_seed: int = 0
     frame_seed: int = 0
     extra: dict[str, float] = field(default_factory=dict)
+    video: VideoLinkParams = field(default_factory=VideoLinkParams)
 
 
 def _conditions(kind: str, rng: np.random.Generator) -> RenderConditions:
@@ -174,7 +204,13 @@ def sample_trial(scenario: Scenario, seed: int, pad: PadSpec,
         ALTITUDE_DEFAULT,
         noise_sigma=float(rng.uniform(*scenario.altitude_noise_m)),
         bias=float(rng.uniform(-scenario.altitude_bias_m, scenario.altitude_bias_m)),
+        bias_drift_sigma=scenario.altitude_drift_mps,
     )
+    # The video link from its own stream, so the other scenarios' draws are unchanged.
+    latency_ms = float(np.random.default_rng([int(seed), 0x7E]).uniform(
+        *scenario.video_latency_ms))
+    video = VideoLinkParams(latency_ms / 1e3, scenario.video_jitter_ms / 1e3,
+                            scenario.video_burst_start_p, scenario.video_burst_mean_frames)
     return TrialSetup(
         scenario=scenario.name,
         seed=int(seed),
@@ -186,5 +222,7 @@ def sample_trial(scenario: Scenario, seed: int, pad: PadSpec,
         asked_yaw_rad=asked_yaw_rad,
         background_seed=int(rng.integers(0, 2**31)),
         frame_seed=int(rng.integers(0, 2**31)),
-        extra={"pad_speed_mps": speed, "wind_mean_mps": wind_speed},
+        extra={"pad_speed_mps": speed, "wind_mean_mps": wind_speed,
+               "video_latency_ms": latency_ms},
+        video=video,
     )

@@ -26,16 +26,20 @@ class SensorParams:
     noise_sigma : float
         Standard deviation of the white noise, in the reading's unit.
     bias : float
-        Constant offset added to every reading.
+        Offset added to every reading (its start value when it drifts).
+    bias_drift_sigma : float
+        The bias drifts as a random walk: standard deviation of its change over one
+        second, in the reading's unit (a baro's slow drift); 0, a constant bias.
     """
 
     rate_hz: float = 5.0
     noise_sigma: float = 0.0
     bias: float = 0.0
+    bias_drift_sigma: float = 0.0
 
     def __post_init__(self) -> None:
-        if not self.rate_hz > 0 or self.noise_sigma < 0:
-            raise ValueError("rate_hz must be positive and noise_sigma >= 0")
+        if not self.rate_hz > 0 or self.noise_sigma < 0 or self.bias_drift_sigma < 0:
+            raise ValueError("rate_hz must be positive, noise_sigma and bias_drift_sigma >= 0")
 
     @property
     def period_ns(self) -> int:
@@ -49,6 +53,7 @@ class SampledSensor:
         self.params = params
         self._rng = rng
         self._next_ns: int | None = None
+        self._bias = params.bias
 
     def sample(self, stamp_ns: int, truth: ArrayLike) -> NDArray[np.float64] | None:
         """The reading at ``stamp_ns`` if one is due, else ``None``."""
@@ -58,7 +63,10 @@ class SampledSensor:
         self._next_ns = base_ns + self.params.period_ns
         t = np.asarray(truth, dtype=np.float64)
         noise = self._rng.normal(0.0, self.params.noise_sigma, size=t.shape)
-        return t + self.params.bias + noise
+        if self.params.bias_drift_sigma > 0:  # drawn only then: other streams stay as they were
+            step = self.params.bias_drift_sigma * np.sqrt(self.params.period_ns * 1e-9)
+            self._bias += float(self._rng.normal(0.0, step))
+        return t + self._bias + noise
 
 
 #: Bebop-like altitude: 5 Hz, 2 cm noise, no bias.
