@@ -28,5 +28,6 @@ ibvs:
   # The servo and landing settings (helipad.servo_settings.ServoSettings, which
   # `helipad eval` reads from this section too), e.g. law: paper, max_speed_xy_mps: 0.5,
   # reference_altitude_m, landing_yaw_deg, mount_offset_m: [0.10, 0.0, 0.0] (the
-  # Bebop 2's nose camera, the default), land_error, settle_altitude_m ...
+  # Bebop 2's nose camera, the default), land_error, settle_altitude_m, compensate_delay
+  # (false: the servo acts on late frames as captured) ...
   # `helipad config show --service ibvs` lists them all, with where each value came from.
