@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="fix the pad speed in m/s, 0-0.5 (default: the scenario's)")
     p.add_argument("--video-latency-ms", type=float, default=None, metavar="N",
                    help="delay every frame N ms from capture to the servo, 0-2000 "
-                        "(default: none, frames available at capture)")
+                        "(default: the scenario's; none but for bebop, 120-250 ms a flight)")
     p.add_argument("--oracle", action="store_true",
                    help="ORACLE features (projected true corners) instead of the vision chain")
     p.add_argument("--plot", metavar="DIR", type=Path, default=None,
@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     summary = summarise(results, args.scenario)
     summary.update({"law": servo.law, "perception": perception, "seed": args.seed,
                     "servo_settings": _changed(servo),
-                    "video_latency_ms": args.video_latency_ms or 0.0})
+                    "video_latency_ms": args.video_latency_ms})  # None: the scenario's
     if args.plot is not None:
         path = write_plot(results[0], args.plot, servo.law)
         summary["plot"] = str(path)
