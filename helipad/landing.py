@@ -138,7 +138,9 @@ class LandingParams:
         velocity, no descent) when the newest features are older than
         ``max_feature_age_s``. Needs the step's time (``step(..., now_ns=)``); with
         no ``now_ns`` nothing is predicted. False: the servo acts on the features
-        as captured and flies its last command until the next frame.
+        as captured and flies its last command until the next frame (the default
+        for now: the live service's step time is the newest stamp of any input, which
+        depends on arrival order, so a replay would not reproduce the commands).
     max_feature_age_s : float
         Features older than this are not predicted forward (too far) but held on.
     command_delay_s : float
@@ -176,7 +178,7 @@ class LandingParams:
     abort_climb_mps: float = 0.4
     abort_climb_s: float = 2.0
     altitude_timeout_s: float = 1.0
-    compensate_delay: bool = True
+    compensate_delay: bool = False
     max_feature_age_s: float = 0.5
     command_delay_s: float = 0.05
     view_margin: tuple[float, float] = (0.05, 0.15)

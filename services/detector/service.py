@@ -9,12 +9,15 @@ pad profile (paper sections 2-3) and publishes ``detection`` stamped with the fr
 A JPEG that does not decode is counted and logged, and nothing is published for it
 (it is not a frame the detector saw).
 
-With ``altitude_hint`` (default on), the newest ``altitude`` and ``camera/info`` give the
+With ``altitude_hint`` (off by default), the newest ``altitude`` and ``camera/info`` give the
 ring's expected radius, ``fx * ring_outer_radius / z``, and the search looks in one band
 around it (``radius_hint_px``, as the simulator's vision chain does): several times
 cheaper than the full search. It assumes the pad lies at take-off height (the altitude is
-height above take-off); turn it off for a pad on a raised deck. An altitude older than
-``altitude_max_age_s`` at the frame's stamp, or under 0.3 m, gives no hint.
+height above take-off); it would miss a pad on a raised deck. An altitude older than
+``altitude_max_age_s`` at the frame's stamp, or under 0.3 m, gives no hint. Off by
+default because replay does not yet reproduce it: which altitude the live detector held
+when a search frame came is not recorded, and the replay plan feeds the detector only
+``camera/search``.
 """
 
 from __future__ import annotations
@@ -56,7 +59,7 @@ class DetectorSettings(ServiceSettings):
 
     pad: str = "paper"
     source: str = "search"
-    altitude_hint: bool = True
+    altitude_hint: bool = False
     altitude_max_age_s: float = 1.0
 
     def __post_init__(self) -> None:

@@ -101,7 +101,7 @@ def _servoing(params: LandingParams) -> LandingController:
 
 
 def test_features_older_than_the_bound_hold_instead_of_servoing():
-    ctrl = _servoing(LandingParams())
+    ctrl = _servoing(LandingParams(compensate_delay=True))
     d = ctrl.step(330 * MS, REF.xy + 0.05, now_ns=330 * MS + 600 * MS)
     assert "old: holding" in d.reason and d.phase == "servoing"
     assert d.v_body[2] == 0.0
@@ -109,7 +109,7 @@ def test_features_older_than_the_bound_hold_instead_of_servoing():
 
 
 def test_when_frames_stop_it_holds_once_the_newest_features_are_too_old():
-    ctrl = _servoing(LandingParams(max_feature_age_s=0.5))
+    ctrl = _servoing(LandingParams(compensate_delay=True, max_feature_age_s=0.5))
     last = 9 * 33 * MS
     assert ctrl.idle(last + 400 * MS) is None
     held = ctrl.idle(last + 600 * MS)

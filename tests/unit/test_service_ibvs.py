@@ -110,7 +110,7 @@ def _service(**settings) -> tuple[FakeNode, IbvsService]:
 
 
 def test_a_track_older_than_the_bound_by_the_newest_input_stamp_is_held_not_servoed() -> None:
-    node, service = _service()
+    node, service = _service(compensate_delay=True)
     service.on_altitude(Altitude(NS, 10, 2.0, "sim"))  # message time is now 1 s
     d = service.on_track(_track(10, 10 * NS // 30, 2.0, x_m=0.3))  # a frame 0.67 s old
     assert d is not None and "old: holding" in d.reason

@@ -108,12 +108,12 @@ def test_detector_bounds_its_search_by_the_newest_altitude(frames) -> None:
     image, corners = frames[0]
     info = CameraInfo.from_intrinsics(BEBOP2, 0, "sim")
 
-    def run_with(*altitudes: Altitude | bytes) -> list:
+    def run_with(*altitudes: Altitude | bytes, hint: bool = True) -> list:
         msg = search_frame(image, 5, 2 * NS, scale=0.5, quality=90)
         node = FakeNode("detector").feed("camera/info", info)
         for alt in altitudes:
             node.feed("altitude", alt)
-        run_detector(node.feed("camera/search", msg), DetectorSettings())
+        run_detector(node.feed("camera/search", msg), DetectorSettings(altitude_hint=hint))
         return node.published("detection")
 
     (det,) = run_with(Altitude(2 * NS - NS // 10, 1, POSE.z_m, "sim"))
@@ -121,6 +121,7 @@ def test_detector_bounds_its_search_by_the_newest_altitude(frames) -> None:
     assert not run_with(Altitude(2 * NS, 1, 4 * POSE.z_m, "sim"))[0].found
     assert run_with(Altitude(0, 1, 4 * POSE.z_m, "sim"))[0].found  # 2 s old: ignored
     assert run_with(b"garbage")[0].found
+    assert run_with(Altitude(2 * NS, 1, 4 * POSE.z_m, "sim"), hint=False)[0].found  # off
 
 
 def test_detector_radius_hint_needs_altitude_and_intrinsics_and_follows_the_frame_width():
