@@ -33,6 +33,8 @@ import av
 import numpy as np
 from numpy.typing import NDArray
 
+from services.bebop_bridge.pacing import FixedRate
+
 log = logging.getLogger(__name__)
 
 RTP_VERSION = 2
@@ -364,8 +366,7 @@ def stream_video(
     """
     encoder = H264Encoder(size_px[0], size_px[1], fps)
     packetizer = H264Packetizer(ssrc)
-    period = 1.0 / fps
-    next_t, index = clock(), 0
+    schedule, index = FixedRate(1.0 / fps, clock()), 0
     while not stop.is_set():
         grabbed = grab(index)
         if grabbed is not None:
@@ -379,11 +380,9 @@ def stream_video(
                         counters["video_packets"] += 1
                 counters["video_frames"] += 1
             index += 1
-        next_t += period
         now = clock()
-        if next_t < now:
-            next_t = now + period
-        stop.wait(max(0.0, next_t - now))
+        schedule.advance(now)
+        stop.wait(max(0.0, schedule.next_s - now))
 
 
 class H264Decoder:

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from services.bebop_bridge.arsdk import commands as cmds
 from services.bebop_bridge.arsdk import frames as fr
 from services.bebop_bridge.arsdk.discovery import DiscoveryServer
+from services.bebop_bridge.pacing import FixedRate
 from services.bebop_bridge.video import stream_video
 from services.fake_bebop.drone import Scene, SimulatedBebop
 
@@ -371,7 +372,7 @@ class FakeBebop:
         ping_every = max(1, round(cfg.physics_hz))
         last_state: cmds.FlyingState | None = None
         last_battery: int | None = None
-        next_t, step = self._clock(), 0
+        schedule, step = FixedRate(dt, self._clock()), 0
         while not self._stop.is_set():
             now = self._clock()
             with self._lock:
@@ -394,10 +395,8 @@ class FakeBebop:
                     self._ping(now)
                 self._acked.poll(now)
             step += 1
-            next_t += dt
-            if next_t < now:
-                next_t = now + dt
-            self._stop.wait(max(0.0, next_t - self._clock()))
+            schedule.advance(now)
+            self._stop.wait(max(0.0, schedule.next_s - self._clock()))
 
     def _ping(self, now_s: float) -> None:
         # libARNetwork pings carry a timespec (tv_sec, tv_nsec) the peer echoes back.

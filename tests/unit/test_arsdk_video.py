@@ -1,4 +1,4 @@
-"""RTP H.264 (RFC 6184) depacketisation and the libx264 -> h264 round trip."""
+"""RTP H.264 (RFC 6184) depacketisation, the libx264 -> h264 round trip, the stream's pacing."""
 
 import numpy as np
 import pytest
@@ -11,7 +11,9 @@ from services.bebop_bridge.video import (
     build_rtp,
     parse_rtp,
     split_annexb,
+    stream_video,
 )
+from tests.timing import SteppedClock, SteppedStop
 
 SPS = bytes([0x67, 0x42, 0x00, 0x1F, 0xAA])
 PPS = bytes([0x68, 0xCE, 0x3C, 0x80])
@@ -150,3 +152,58 @@ def test_one_late_stray_packet_is_still_ignored():
     dep.push(rtp(IDR, 50, ts=0, marker=True), 0)
     assert dep.push(rtp(P_SLICE, 49, ts=3000, marker=True), 1) == []
     assert len(dep.push(rtp(P_SLICE, 51, ts=6000, marker=True), 2)) == 1
+
+
+def _stream(
+    seconds: float,
+    fps: int = 30,
+    render_s: dict[int, float] | None = None,
+    off: frozenset[float] = frozenset(),
+) -> tuple[list[float], list[bytes], dict]:
+    """Run ``stream_video`` on stepped time; return the instants frames were grabbed at.
+
+    ``render_s[index]`` makes grabbing that frame take that long; while the stepped time
+    is in ``off`` (rounded to ms) the stream is off. The stop falls a microsecond before
+    ``seconds``, so float sums never decide whether the last instant counts.
+    """
+    clock = SteppedClock()
+    grabbed: list[float] = []
+    packets: list[bytes] = []
+    counters = {"video_frames": 0, "video_packets": 0}
+    image = np.full((48, 64), 90, np.uint8)
+
+    def grab(index: int) -> tuple[np.ndarray, float] | None:
+        if round(clock.t_s, 3) in off:
+            return None
+        grabbed.append(clock.t_s)
+        clock.advance((render_s or {}).get(index, 0.0))
+        return image, clock.t_s
+
+    stop = SteppedStop(clock, seconds - 1e-6)
+    stream_video(
+        grab, packets.append, size_px=(64, 48), fps=fps, ssrc=1, stop=stop, clock=clock,
+        counters=counters,
+    )
+    return grabbed, packets, counters
+
+
+def test_the_stream_grabs_a_frame_at_every_instant_of_its_frame_rate():
+    grabbed, packets, counters = _stream(1.0)
+    assert grabbed == pytest.approx([k / 30 for k in range(30)], abs=1e-9)
+    assert counters["video_frames"] == 30  # one access unit per frame (zerolatency)
+    assert counters["video_packets"] == len(packets) >= 30
+
+
+def test_a_slow_frame_delays_the_next_one_without_a_burst_to_catch_up():
+    grabbed, _, _ = _stream(0.5, render_s={3: 0.2})  # frame 3 took 200 ms: 6 instants missed
+    late_s = 3 / 30 + 0.2
+    assert grabbed[:4] == pytest.approx([0, 1 / 30, 2 / 30, 3 / 30], abs=1e-9)
+    after = [late_s + k / 30 for k in range(1, len(grabbed) - 3)]
+    assert grabbed[4:] == pytest.approx(after, abs=1e-9)
+
+
+def test_while_the_stream_is_off_no_frame_is_sent_and_the_schedule_goes_on():
+    off = frozenset(round(k / 30, 3) for k in range(5, 10))
+    grabbed, _, counters = _stream(0.5, off=off)
+    assert grabbed == pytest.approx([k / 30 for k in range(15) if not 5 <= k < 10], abs=1e-9)
+    assert counters["video_frames"] == 10

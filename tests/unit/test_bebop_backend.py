@@ -1,16 +1,17 @@
 """The bebop backend against a real BebopClient talking to an in-process fake Bebop 2.
 
 Everything on loopback with free ports; the fake flies the simulator and streams a
-cheap test pattern (no scene rendering), so each test takes a second or two.
+cheap test pattern (no scene rendering), so each test takes a second or two. Tests wait
+for what the drone reports (a state, a number of reports), never for a span of wall
+time, and assert no rates: the schedules are tested on stepped time
+(``test_pcmd_schedule``, ``test_arsdk_video``), the wall-clock rates in
+``tests/integration/test_fake_bebop.py``.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import itertools
 import math
 import threading
-import time
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -19,7 +20,7 @@ import pytest
 from helipad.pcmd import HOVER, Pcmd, PcmdLimits
 from schemas.messages import ALTITUDE_SOURCES, FLYING_STATES
 from services.bebop_bridge.arsdk import commands as cmds
-from services.bebop_bridge.backend import Telemetry
+from services.bebop_bridge.backend import AltitudeReading, Telemetry
 from services.bebop_bridge.bebop import (
     FLYING_STATES as BEBOP_STATES,
 )
@@ -32,6 +33,7 @@ from services.bebop_bridge.service import BridgeSettings
 from services.common.procs import free_tcp_port
 from services.fake_bebop import FakeBebop, FakeConfig
 from services.fake_bebop.drone import Scene
+from tests.timing import wait_for
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -52,29 +54,20 @@ def backend(fake: FakeBebop) -> Iterator[BebopBackend]:
         b.stop()
 
 
-def collect(backend: BebopBackend, seconds: float,
-            each: Callable[[Telemetry], None] | None = None) -> list[Telemetry]:  # fmt: skip
-    """Poll like the bridge does (every 10 ms) for ``seconds``."""
-    out = []
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        tel = backend.poll()
-        out.append(tel)
-        if each is not None:
-            each(tel)
-        time.sleep(0.01)
-    return out
+def poll_until(
+    backend: BebopBackend, predicate: Callable[[Telemetry], bool], what: str,
+    timeout_s: float = 10.0,
+) -> Telemetry:
+    """Poll like the bridge does (every 10 ms) until ``predicate(telemetry)``.
 
+    Fails naming ``what`` after a generous ``timeout_s``.
+    """
 
-def poll_until(backend: BebopBackend, predicate: Callable[[Telemetry], bool],
-               timeout_s: float = 5.0) -> Telemetry | None:  # fmt: skip
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    def once() -> Telemetry | None:
         tel = backend.poll()
-        if predicate(tel):
-            return tel
-        time.sleep(0.01)
-    return None
+        return tel if predicate(tel) else None
+
+    return wait_for(once, what, timeout_s)
 
 
 def test_start_sets_the_limits_the_pcmd_mapping_assumes_camera_down_and_video(
@@ -86,8 +79,8 @@ def test_start_sets_the_limits_the_pcmd_mapping_assumes_camera_down_and_video(
     assert lim.max_yaw_rate_radps == pytest.approx(asked.max_yaw_rate_radps)
     assert cmds.CAMERA_ORIENTATION_V2.name in fake.commands
     assert fake.video_enabled
-    tel = poll_until(backend, lambda t: t.flying_state != "unknown")
-    assert tel is not None and tel.connected and tel.flying_state == "landed"
+    tel = poll_until(backend, lambda t: t.flying_state != "unknown", "a flying state")
+    assert tel.connected and tel.flying_state == "landed"
     assert backend.camera_tilt_deg == pytest.approx(-90.0)  # reported back by the drone
     # The drone's own reports of its settings came back and were recorded.
     assert backend.drone_settings["max_tilt_deg"] == pytest.approx(15.0)
@@ -111,43 +104,45 @@ def test_altitude_is_the_camera_height_like_the_sim_backend(
     fake: FakeBebop, backend: BebopBackend
 ) -> None:
     gear_m = fake.vehicle.world.drone.params.gear_height_m
-    on_ground = poll_until(backend, lambda t: bool(t.altitudes))
-    assert on_ground is not None
+    on_ground = poll_until(backend, lambda t: bool(t.altitudes), "an altitude report")
     # Standing: AltitudeChanged says 0; the backend says the camera height, as sim does.
     assert on_ground.altitudes[-1].z_m == pytest.approx(gear_m)
     backend.takeoff()
-    readings = []
-    for tel in collect(backend, 3.5):
+    readings: list[tuple[AltitudeReading, float, str]] = []
+
+    def climbed_and_hovering(tel: Telemetry) -> bool:
         for alt in tel.altitudes:
-            readings.append((alt, float(fake.vehicle.world.drone.state.position_m[2])))
-    assert len(readings) >= 15  # ~5 Hz
-    for alt, true_z in readings[-3:]:
-        # Hovering by now: the simulator's camera height, read a few ms after the report.
+            true_z = float(fake.vehicle.world.drone.state.position_m[2])
+            readings.append((alt, true_z, tel.flying_state))
+        # 15 reports: 3 s of the fake's flight (one report every 10 physics steps).
+        return len(readings) >= 15 and all(st == "hovering" for *_, st in readings[-3:])
+
+    poll_until(backend, climbed_and_hovering, "15 altitude reports, the last 3 hovering")
+    for alt, true_z, _ in readings[-3:]:
+        # Hovering: the simulator's camera height, read a few ms after the report.
         assert alt.z_m == pytest.approx(true_z, abs=0.02)
         assert alt.source == "fused" and alt.source in ALTITUDE_SOURCES
     assert readings[-1][0].z_m > 0.5
-    seqs = [a.seq for a, _ in readings]
-    stamps = [a.stamp_ns for a, _ in readings]
+    seqs = [a.seq for a, *_ in readings]
+    stamps = [a.stamp_ns for a, *_ in readings]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     assert stamps == sorted(stamps) and stamps[-1] <= backend.clock_ns()
-    gaps_ms = [(b - a) / 1e6 for a, b in itertools.pairwise(stamps)]
-    assert 150 < float(np.median(gaps_ms)) < 250
 
 
 def test_speed_is_reported_in_body_axes_whatever_the_heading(
     fake: FakeBebop, backend: BebopBackend
 ) -> None:
     backend.takeoff()
-    assert poll_until(backend, lambda t: t.flying_state == "hovering", 5.0) is not None
+    poll_until(backend, lambda t: t.flying_state == "hovering", "hovering after take-off")
     speeds: list[tuple[np.ndarray, np.ndarray]] = []
 
-    def fly_forward(tel: Telemetry) -> None:
+    def flown_forward(tel: Telemetry) -> bool:
         backend.send_pcmd(Pcmd(1, 0, 40, 0, 0))  # nose down: forward
         if tel.speed_body_mps is not None:
             speeds.append((tel.speed_body_mps, fake.vehicle.world.drone.velocity_body_xy()))
+        return len(speeds) >= 10  # 2 s of the fake's flight: near its top speed
 
-    collect(backend, 2.0, fly_forward)
-    assert len(speeds) >= 6
+    poll_until(backend, flown_forward, "10 speed reports while flying forward")
     measured, truth = speeds[-1]
     # Heading 1 rad: in the world the drone moves north-west, in the body straight ahead.
     world_v = fake.vehicle.world.drone.state.velocity_mps
@@ -156,42 +151,55 @@ def test_speed_is_reported_in_body_axes_whatever_the_heading(
     assert np.allclose(measured, truth, atol=0.1)
 
 
-def test_pcmd_passes_through_unchanged_and_leaves_at_20_hz(
+def test_pcmd_passes_through_unchanged_and_hover_follows(
     fake: FakeBebop, backend: BebopBackend
 ) -> None:
     backend.takeoff()
-    assert poll_until(backend, lambda t: t.flying_state == "hovering", 5.0) is not None
-    sent = Pcmd(1, -7, 23, 11, -5)
-    t0 = time.monotonic()
-    next_s = t0
-    while time.monotonic() < t0 + 3.0:  # the bridge's 20 Hz loop
+    poll_until(backend, lambda t: t.flying_state == "hovering", "hovering after take-off")
+    sent = (1, -7, 23, 11, -5)
+    start = len(fake.pcmds)
+
+    def on_the_wire() -> list[tuple[int, ...]]:
+        return [(p.flag, p.roll, p.pitch, p.yaw, p.gaz) for p in list(fake.pcmds)[start:]]
+
+    def twenty_received() -> bool:
         backend.poll()
-        backend.send_pcmd(sent)
-        next_s += 0.05
-        time.sleep(max(0.0, next_s - time.monotonic()))
-    received = [p for p in fake.pcmds if p.t_s >= t0 + 0.2]
-    assert received
-    assert all((p.flag, p.roll, p.pitch, p.yaw, p.gaz) == (1, -7, 23, 11, -5) for p in received)
-    span_s = received[-1].t_s - received[0].t_s
-    rate_hz = (len(received) - 1) / span_s
-    assert 18.0 <= rate_hz <= 22.0
+        backend.send_pcmd(Pcmd(*sent))  # the bridge refreshes its value every turn
+        return on_the_wire().count(sent) >= 20
+
+    wait_for(twenty_received, "20 PCMDs received by the fake")
+    received = on_the_wire()
+    # From the first one on, every PCMD carries the value as sent (none went stale).
+    assert set(received[received.index(sent):]) == {sent}
     backend.send_pcmd(HOVER)
-    time.sleep(0.15)
-    p = fake.pcmds[-1]
-    assert (p.flag, p.roll, p.pitch, p.yaw, p.gaz) == (0, 0, 0, 0, 0)
+    wait_for(lambda: on_the_wire()[-1] == (0, 0, 0, 0, 0), "a hover PCMD at the fake")
 
 
 def test_frames_are_decoded_stamped_at_arrival_and_numbered(backend: BebopBackend) -> None:
     t0 = backend.clock_ns()
-    frames = [f for tel in collect(backend, 1.5) for f in tel.frames]
-    assert len(frames) >= 30  # 30 fps
+    frames: list = []
+
+    def thirty_frames() -> bool:
+        frames.extend(backend.poll().frames)
+        return len(frames) >= 30
+
+    wait_for(thirty_frames, "30 decoded frames")
     assert all(f.image.shape == (480, 856) and f.image.dtype == np.uint8 for f in frames)
     assert [f.seq for f in frames] == list(range(frames[0].seq, frames[0].seq + len(frames)))
     stamps = [f.stamp_ns for f in frames]
+    # On the backend's clock, taken at arrival: after t0, before now, in order.
     assert stamps == sorted(stamps) and t0 < stamps[0] and stamps[-1] <= backend.clock_ns()
-    assert 25 < float(np.median(np.diff(stamps))) / 1e6 < 42
-    # On the wall clock (epoch ns), like the sim backend's stamps.
-    assert abs(stamps[-1] - time.time_ns()) < 5e9
+
+
+def test_the_clock_is_the_epoch_at_construction_advanced_by_the_monotonic_clock() -> None:
+    mono_ns = [5_000_000_000]
+    epoch_ns = 1_700_000_000_000_000_000
+    b = BebopBackend(
+        BebopOptions(ip="127.0.0.1"), monotonic_ns=lambda: mono_ns[0], epoch_ns=lambda: epoch_ns
+    )
+    assert b.clock_ns() == epoch_ns
+    mono_ns[0] += 1_234_567
+    assert b.clock_ns() == epoch_ns + 1_234_567
 
 
 def test_take_off_land_and_emergency_reach_the_drone(
@@ -204,13 +212,13 @@ def test_take_off_land_and_emergency_reach_the_drone(
         states.add(tel.flying_state)
         return tel.flying_state == "hovering"
 
-    assert poll_until(backend, hovering, 6.0) is not None
+    poll_until(backend, hovering, "hovering after take-off")
     assert "takingoff" in states
     backend.land()
-    assert poll_until(backend, lambda t: t.flying_state == "landing", 3.0) is not None
+    poll_until(backend, lambda t: t.flying_state == "landing", "landing")
     backend.emergency()
-    tel = poll_until(backend, lambda t: t.flying_state == "emergency", 3.0)
-    assert tel is not None and tel.battery_pct <= 100.0
+    tel = poll_until(backend, lambda t: t.flying_state == "emergency", "the emergency state")
+    assert tel.battery_pct <= 100.0
     assert cmds.EMERGENCY.name in fake.commands
 
 
@@ -227,7 +235,7 @@ def test_no_drone_fails_clearly_and_leaves_nothing_running() -> None:
     with pytest.raises(ConnectionError, match=f"127.0.0.1:{port}"):
         b.start()
     assert b.client is None
-    time.sleep(0.3)
+    # start() joined what it had started before raising: nothing is left to wait for.
     extra = {t.name for t in threading.enumerate() if t.is_alive()} - before
     assert not extra & {"arsdk-rx", "arsdk-link", "video-rx"}
     b.stop()  # idempotent
@@ -255,10 +263,6 @@ def test_bad_options_are_rejected_naming_the_field(kw: dict, field: str) -> None
 
 
 def test_options_come_from_the_bridge_settings() -> None:
-    fields = {f.name for f in dataclasses.fields(BridgeSettings)}
-    if not {"ip", "discovery_port"} <= fields:
-        pytest.skip("BridgeSettings has no ip/discovery_port fields yet (services area)")
-    settings = BridgeSettings(backend="bebop", color=True, ip="127.0.0.2",  # type: ignore[call-arg]
-                              discovery_port=45555)  # fmt: skip
+    settings = BridgeSettings(backend="bebop", color=True, ip="127.0.0.2", discovery_port=45555)
     opts = options_from_settings(settings)
     assert (opts.ip, opts.discovery_port, opts.color) == ("127.0.0.2", 45555, True)

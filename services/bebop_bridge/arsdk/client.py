@@ -39,6 +39,7 @@ from services.bebop_bridge.arsdk.discovery import (
     discover,
 )
 from services.bebop_bridge.arsdk.frames import Delivery
+from services.bebop_bridge.pacing import FixedRate
 
 log = logging.getLogger(__name__)
 
@@ -159,6 +160,59 @@ class DroneState:
     speed: cmds.SpeedEvent | None = None
 
 
+class PcmdSender:
+    """The PCMD stream: the latest fresh value, else hover, at every instant of a fixed rate.
+
+    The caller passes its time in (``set``, ``poll``) and ``send`` gets each encoded
+    PCMD payload, so the schedule, the freshness rule and the payload's timestamp and
+    sequence byte are tested on stepped time. Not thread-safe: the client holds its lock.
+
+    Parameters
+    ----------
+    send : callable
+        Takes one PCMD payload (the client frames and sends it on the non-ack buffer).
+    period_s : float
+        Time between two PCMDs (libARController: 50 ms).
+    max_age_s : float
+        A value set longer ago than this is replaced by hover.
+    start_s : float
+        The first PCMD is due at this instant.
+    """
+
+    def __init__(
+        self, send: Callable[[bytes], None], period_s: float, max_age_s: float, start_s: float
+    ) -> None:
+        self._send = send
+        self._schedule = FixedRate(period_s, start_s)
+        self.max_age_s = max_age_s
+        self._values: tuple[int, int, int, int, int] | None = None
+        self._set_s = 0.0
+        self._count = 0
+
+    def set(self, values: tuple[int, int, int, int, int], now_s: float) -> None:
+        """Send ``values`` (flag, roll, pitch, yaw, gaz) until they are ``max_age_s`` old."""
+        self._values, self._set_s = values, now_s
+
+    def hover(self) -> None:
+        """Forget the value: hover (flag 0, all zeros) from the next PCMD on."""
+        self._values = None
+
+    def restart(self, now_s: float) -> None:
+        """A PCMD is due at once, then every period (a new link, after a reconnection)."""
+        self._schedule.restart(now_s)
+
+    def poll(self, now_s: float) -> float:
+        """Send the PCMD of this instant if it is due; return when the next one is due."""
+        if self._schedule.due(now_s):
+            fresh = self._values is not None and now_s - self._set_s <= self.max_age_s
+            values = self._values if fresh and self._values is not None else (0, 0, 0, 0, 0)
+            self._count = (self._count + 1) & 0xFF
+            stamp = cmds.pcmd_timestamp_and_seq(int(now_s * 1000), self._count)
+            self._send(cmds.pcmd(*values, stamp))
+            self._schedule.advance(now_s)
+        return self._schedule.next_s
+
+
 def _is_loopback(host: str) -> bool:
     try:
         return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
@@ -201,9 +255,9 @@ class BebopClient:
         self._seq_out = fr.SequenceCounters()  # non-ack buffers (PCMD, pong)
         self._seq_in = fr.SequenceFilter()
         self._acked = fr.AckQueue(self._sendto, self.config.ack_timeout_s, clock)
-        self._pcmd: tuple[int, int, int, int, int] | None = None
-        self._pcmd_set_s = 0.0
-        self._pcmd_count = 0
+        self._pcmd = PcmdSender(
+            self._send_pcmd, self.config.pcmd_period_s, self.config.pcmd_max_age_s, clock()
+        )
         self._c2d: tuple[str, int] | None = None
         self._reply: DiscoveryReply | None = None
         self._last_rx_s = 0.0
@@ -275,7 +329,7 @@ class BebopClient:
             self._seq_out.reset()
             self._seq_in.reset()
             self._acked.reset()
-            self._pcmd = None
+            self._pcmd.hover()
             self._c2d = (self._drone_ip, reply.c2d_port)
             self._reply = reply
             self._last_rx_s = self._clock()
@@ -355,14 +409,13 @@ class BebopClient:
         with self._lock:
             if not self._state.connected:
                 return False
-            self._pcmd = (int(flag), int(roll), int(pitch), int(yaw), int(gaz))
-            self._pcmd_set_s = self._clock()
+            self._pcmd.set((int(flag), int(roll), int(pitch), int(yaw), int(gaz)), self._clock())
         return True
 
     def hover(self) -> None:
         """Send hover (flag 0, all zeros) from now on."""
         with self._lock:
-            self._pcmd = None
+            self._pcmd.hover()
 
     def takeoff(self) -> Delivery:
         return self.send(cmds.TAKE_OFF)
@@ -438,37 +491,28 @@ class BebopClient:
             log.debug("send failed: %s", exc)
 
     def _link_loop(self) -> None:
-        period = self.config.pcmd_period_s
-        next_pcmd = self._clock()
+        with self._lock:
+            self._pcmd.restart(self._clock())
         while not self._stop.is_set():
             now = self._clock()
             if not self._state.connected:
                 if self.config.reconnect and now >= self._next_attempt_s:
                     self._try_reconnect()
-                    next_pcmd = self._clock()
+                    with self._lock:
+                        self._pcmd.restart(self._clock())
                 self._stop.wait(0.05)
                 continue
             if now - self._last_rx_s > self.config.loss_timeout_s:
                 self._lose(now - self._last_rx_s)
                 continue
-            if now >= next_pcmd:
-                self._send_pcmd(now)
-                # Fixed-rate schedule; after a stall, resume from now rather than burst.
-                next_pcmd += period
-                if next_pcmd < now:
-                    next_pcmd = now + period
+            with self._lock:
+                next_pcmd = self._pcmd.poll(now)
             next_retx = self._acked.poll(now)
             wake = min(next_pcmd, next_retx, self._last_rx_s + self.config.loss_timeout_s)
             self._stop.wait(max(0.0, wake - self._clock()))
 
-    def _send_pcmd(self, now_s: float) -> None:
+    def _send_pcmd(self, payload: bytes) -> None:
         with self._lock:
-            age_s = now_s - self._pcmd_set_s
-            fresh = self._pcmd is not None and age_s <= self.config.pcmd_max_age_s
-            values = self._pcmd if fresh and self._pcmd is not None else (0, 0, 0, 0, 0)
-            self._pcmd_count = (self._pcmd_count + 1) & 0xFF
-            stamp = cmds.pcmd_timestamp_and_seq(int(now_s * 1000), self._pcmd_count)
-            payload = cmds.pcmd(*values, stamp)
             seq = self._seq_out.next(fr.C2D_NONACK)
             self._sendto(fr.Frame(fr.FrameType.DATA, fr.C2D_NONACK, seq, payload).encode())
             self._bump(pcmd_sent=1)
@@ -478,7 +522,7 @@ class BebopClient:
             if not self._state.connected:
                 return
             self._state = replace(self._state, connected=False)
-            self._pcmd = None
+            self._pcmd.hover()
             self._c2d = None
             self._bump(losses=1)
             self._next_attempt_s = self._clock() + self.config.reconnect_interval_s
