@@ -8,19 +8,12 @@ import pytest
 
 from services.bebop_bridge.arsdk import frames as fr
 from services.bebop_bridge.arsdk.discovery import DiscoveryError, DiscoveryServer, discover
-
-
-class ManualClock:
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def __call__(self) -> float:
-        return self.t
+from tests.timing import SteppedClock
 
 
 def make_queue(ack_timeout_s: float = 0.1):
     sent: list[fr.Frame] = []
-    clock = ManualClock()
+    clock = SteppedClock()
 
     def send(datagram: bytes) -> None:
         sent.extend(fr.decode_datagram(datagram).frames)
@@ -36,13 +29,13 @@ def test_ack_queue_resends_with_the_same_seq_until_acked():
     q, sent, clock = make_queue()
     d = q.submit(11, b"\x01\x00\x01\x00", max_retries=5, name="TakeOff")
     assert len(sent) == 1 and sent[0].type is fr.FrameType.DATA_WITH_ACK
-    clock.t = 0.05
-    q.poll(clock.t)
+    clock.t_s = 0.05
+    q.poll(clock.t_s)
     assert len(sent) == 1  # not yet overdue
-    clock.t = 0.11
-    q.poll(clock.t)
-    clock.t = 0.22
-    q.poll(clock.t)
+    clock.t_s = 0.11
+    q.poll(clock.t_s)
+    clock.t_s = 0.22
+    q.poll(clock.t_s)
     assert len(sent) == 3 and {f.seq for f in sent} == {0}
     assert q.retransmits == 2
     assert q.on_ack(ack_of(sent[0]))
@@ -53,8 +46,8 @@ def test_ack_queue_gives_up_after_max_retries():
     q, sent, clock = make_queue()
     d = q.submit(11, b"x", max_retries=2)
     for k in range(1, 6):
-        clock.t = 0.11 * k
-        q.poll(clock.t)
+        clock.t_s = 0.11 * k
+        q.poll(clock.t_s)
     assert d.done and not d.acked
     assert q.retransmits == 2 and q.failed == 1 and len(sent) == 3
 
@@ -77,8 +70,8 @@ def test_unbounded_retries_continue_until_reset():
     q, sent, clock = make_queue()
     d = q.submit(12, b"emergency", max_retries=None)
     for k in range(1, 30):
-        clock.t = 0.11 * k
-        q.poll(clock.t)
+        clock.t_s = 0.11 * k
+        q.poll(clock.t_s)
     assert not d.done and len(sent) == 30
     q.reset()
     assert d.done and not d.acked

@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import time
 from pathlib import Path
 
 import pytest
@@ -23,6 +22,7 @@ from schemas import (
 from services.bebop_bridge.service import Bridge, BridgeSettings, latency_summary
 from services.bebop_bridge.sim import SimBackend
 from services.common.testing import FakeNode
+from tests.timing import SteppedClock
 
 
 def _bridge(node: FakeNode, **kw: object) -> Bridge:
@@ -206,23 +206,27 @@ def test_bridge_status_comes_once_a_second_and_at_once_after_a_command() -> None
 
 
 def test_sim_frames_are_stamped_when_rendered_so_latency_excludes_the_render() -> None:
-    backend = SimBackend(get_profile("paper"), "static", 0)
+    # Every read of the clock moves it on by 4 ms: the render, between two reads, takes time.
+    clock = SteppedClock(per_read_s=0.004)
+    backend = SimBackend(
+        get_profile("paper"), "static", 0, monotonic_ns=clock.ns, epoch_ns=lambda: 0
+    )
     backend.start()
+    mono0_s = clock.t_s  # start() read the clock once: time 0 of the stamps
     try:
         frames = []
-        for _ in range(5):
-            time.sleep(backend.frame_period_s)
-            before_ns = backend.clock_ns()
+        for k in range(5):
+            clock.t_s = mono0_s + k * backend.frame_period_s  # frame k is due now
             tel = backend.poll()
-            frames += [(before_ns, f) for f in tel.frames]
+            frames += [(k, f) for f in tel.frames]
             assert [t.stamp_ns for t in tel.truth] == [f.stamp_ns for f in tel.frames]
     finally:
         backend.stop()
-    assert len(frames) == 5 and len(backend.render_ms) == 5
-    for (before_ns, frame), render_ms in zip(frames, backend.render_ms, strict=True):
+    assert [k for k, _ in frames] == [0, 1, 2, 3, 4] and len(backend.render_ms) == 5
+    for (k, frame), render_ms in zip(frames, backend.render_ms, strict=True):
+        due_ns = round(k * backend.frame_period_s * 1e9)
         # Stamped after the render, not at the instant the picture shows.
-        assert frame.stamp_ns - before_ns >= render_ms * 1e6 - 5e5
-    assert min(backend.render_ms) > 0.5  # a real 856x480 render, measured
+        assert render_ms > 0 and frame.stamp_ns - due_ns >= render_ms * 1e6
 
 
 def test_bridge_settings_carry_the_bebop_address_and_reject_bad_ones() -> None:

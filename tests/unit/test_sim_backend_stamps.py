@@ -11,34 +11,19 @@ import numpy as np
 from helipad.pad import get_profile
 from helipad.pcmd import Pcmd
 from services.bebop_bridge.sim import SimBackend
-
-
-class SteppedClock:
-    """A monotonic clock that jumps by scripted amounts (a late, loaded bridge).
-
-    Every read also moves it on by ``per_read_ns``: work between two reads (rendering)
-    takes time, as it does on the real clock.
-    """
-
-    def __init__(self, per_read_ns: int = 9_000_000) -> None:
-        self.t_ns = 0
-        self.per_read_ns = per_read_ns
-
-    def __call__(self) -> int:
-        self.t_ns += self.per_read_ns
-        return self.t_ns
+from tests.timing import SteppedClock
 
 
 def test_no_altitude_published_after_a_frame_predates_it_even_when_the_bridge_runs_late():
-    clock = SteppedClock()
-    backend = SimBackend(get_profile("paper"), "static", 3, monotonic_ns=clock,
+    clock = SteppedClock(per_read_s=0.009)  # a render takes time
+    backend = SimBackend(get_profile("paper"), "static", 3, monotonic_ns=clock.ns,
                          epoch_ns=lambda: 1_000_000_000_000)  # fmt: skip
     backend.start()
     try:
         published: list[tuple[str, int]] = []  # (kind, stamp) in publication order
         rng = np.random.default_rng(0)
         for _ in range(120):
-            clock.t_ns += int(rng.choice([20e6, 33e6, 70e6, 140e6]))  # on time .. very late
+            clock.advance(float(rng.choice([0.020, 0.033, 0.070, 0.140])))  # on time .. very late
             tel = backend.poll()
             published += [("altitude", a.stamp_ns) for a in tel.altitudes]
             published += [("frame", f.stamp_ns) for f in tel.frames]
@@ -57,25 +42,25 @@ def test_no_altitude_published_after_a_frame_predates_it_even_when_the_bridge_ru
 
 
 def _flying_backend(clock: SteppedClock) -> SimBackend:
-    backend = SimBackend(get_profile("paper"), "static", 5, monotonic_ns=clock,
+    backend = SimBackend(get_profile("paper"), "static", 5, monotonic_ns=clock.ns,
                          epoch_ns=lambda: 1_000_000_000_000)  # fmt: skip
     backend.start()
     backend.takeoff()
     for _ in range(400):
-        clock.t_ns += 33_000_000
+        clock.advance(0.033)
         if backend.poll().flying_state == "hovering":
             return backend
     raise AssertionError("the simulated drone never finished its take-off")
 
 
 def test_a_stalled_bridge_does_not_fly_its_last_command_into_the_ground():
-    clock = SteppedClock(per_read_ns=0)
+    clock = SteppedClock()
     backend = _flying_backend(clock)
     try:
         world = backend._require_world()
         z0 = float(world.drone.state.position_m[2])
         backend.send_pcmd(Pcmd(1, 0, 0, 0, -100))  # full descent, then the bridge stalls
-        clock.t_ns += 2_000_000_000
+        clock.advance(2.0)
         backend.poll()
         dropped_m = z0 - float(world.drone.state.position_m[2])
         # at most ~0.5 s of a 1 m/s descent (plus the lag to stop), not 2 s of it
@@ -87,12 +72,12 @@ def test_a_stalled_bridge_does_not_fly_its_last_command_into_the_ground():
 
 
 def test_commands_sent_at_the_pcmd_rate_are_never_taken_for_stale():
-    clock = SteppedClock(per_read_ns=0)
+    clock = SteppedClock()
     backend = _flying_backend(clock)
     try:
         for _ in range(60):  # 3 s of 20 Hz forward commands
             backend.send_pcmd(Pcmd(1, 0, 20, 0, 0))
-            clock.t_ns += 50_000_000
+            clock.advance(0.050)
             backend.poll()
         assert backend.stale_pcmd_hovers == 0
         assert backend._require_world().drone.state.flying_state == "flying"
