@@ -49,11 +49,14 @@ def test_handshake_all_states_and_typed_events():
         # ~5 Hz telemetry arrives as typed messages.
         assert {cmds.AltitudeEvent, cmds.AttitudeEvent, cmds.SpeedEvent} <= kinds
         assert client.state.flying_state in (cmds.FlyingState.TAKINGOFF, cmds.FlyingState.HOVERING)
-        time.sleep(0.5)
+        time.sleep(1.5)
         stamped = client.drain_events()
         stamps = [e.stamp_ns for e in stamped]
         assert stamps == sorted(stamps) and stamps[-1] <= time.monotonic_ns()
-        assert any(isinstance(e.event, cmds.AltitudeEvent) for e in stamped)
+        altitude_ns = [e.stamp_ns for e in stamped if isinstance(e.event, cmds.AltitudeEvent)]
+        # 5 Hz on the wall clock: a wide margin, the fake's loop shares a loaded machine.
+        gap_ms = float(np.median(np.diff(altitude_ns))) / 1e6
+        assert len(altitude_ns) >= 4 and 100 < gap_ms < 500, (len(altitude_ns), gap_ms)
 
         assert client.set_max_tilt(20.0).wait(2.0)
         assert client.set_max_vertical_speed(1.5).wait(2.0)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -84,10 +82,7 @@ def test_catch_up_from_a_detection_nine_frames_late(sweep):
         assert tracker.on_frame(f.seq, f.stamp_ns, f.image).status == SEARCHING
     det = detect(sweep[10].image, PAPER)
     assert det
-    t0 = time.perf_counter()
-    res = tracker.on_detection(det, sweep[10].seq)
-    elapsed_ms = (time.perf_counter() - t0) * 1e3
-    print(f"catch-up over {late} frames: {elapsed_ms:.1f} ms")
+    res = tracker.on_detection(det, sweep[10].seq)  # its cost is measured by bench track
     newest = sweep[10 + late]
     assert res is not None and res.status == TRACKING, res
     assert res.seq == newest.seq and res.stamp_ns == newest.stamp_ns
