@@ -47,11 +47,12 @@ def test_bridge_streams_frames_altitude_and_state_at_their_rates_and_takes_off(t
     bridge = _bridge(node, stats_file=str(stats))
     bridge.run()
     frames = node.published("camera/image")
-    assert 27 <= len(frames) <= 32  # 30 fps over 1 s of scripted time
+    assert len(frames) == 31  # 30 fps over 1 s of scripted time, both ends
     assert [f.seq for f in frames] == list(range(len(frames)))
     stamps = [f.stamp_ns for f in frames]
     assert all(round((b - a) / 1e6) == 33 for a, b in itertools.pairwise(stamps))
-    assert 4 <= len(node.published("altitude")) <= 6  # 5 Hz
+    altitude_ms = [round(a.stamp_ns / 1e6) for a in node.published("altitude")]
+    assert altitude_ms == [0, 200, 400, 600, 800, 1000]  # 5 Hz
     assert len(node.published("sim/truth")) == len(frames)
     states = [s.flying_state for s in node.published("state")]
     assert states[0] == "landed" and "takingoff" in states
