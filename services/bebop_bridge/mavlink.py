@@ -65,6 +65,7 @@ from schemas import Track
 from services.bebop_bridge import mavproto as mp
 from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry
 from services.bebop_bridge.mavproto import mav
+from services.bebop_bridge.pacing import FixedRate
 
 log = logging.getLogger(__name__)
 
@@ -512,7 +513,8 @@ class MavlinkBackend:
     def _tx_loop(self) -> None:
         opts = self.options
         period = 1.0 / (opts.setpoint_hz if opts.mode == "velocity" else opts.target_hz)
-        next_t = next_hb = time.monotonic()
+        next_hb = time.monotonic()
+        schedule = FixedRate(period, next_hb)
         last_sent: float | None = None
         while not self._stop.is_set():
             now = time.monotonic()
@@ -539,10 +541,8 @@ class MavlinkBackend:
                 last_sent = now
             else:
                 last_sent = None
-            next_t += period
-            if next_t < time.monotonic():
-                next_t = time.monotonic() + period
-            self._stop.wait(max(0.0, next_t - time.monotonic()))
+            schedule.advance(time.monotonic())
+            self._stop.wait(max(0.0, schedule.next_s - time.monotonic()))
 
     def _airborne(self) -> bool:
         return self._flying_state() in ("hovering", "flying")

@@ -1,8 +1,8 @@
 """A fixed-rate schedule on the caller's clock, for the loops that pace the link.
 
-The PCMD sender, the fake drone's flight loop and its video stream each do one piece
-of work every period. ``FixedRate`` keeps the instants: it reads no clock, so the loop
-passes its own time in and a test steps that time exactly.
+The PCMD sender, the MAVLink setpoint stream, the fake drone's flight loop and its
+video stream each do one piece of work every period. ``FixedRate`` keeps the instants:
+it reads no clock, so the loop passes its own time in and a test steps that time exactly.
 """
 
 from __future__ import annotations
