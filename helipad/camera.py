@@ -1,6 +1,6 @@
 """Pinhole camera intrinsics and the pixel <-> normalised coordinate maps.
 
-Conventions (DESIGN section 2): pixels ``uv`` have u right, v down, origin at
+Conventions (docs/architecture.md §3.1): pixels ``uv`` have u right, v down, origin at
 the top-left; normalised coordinates are ``x = (u - cx) / fx``,
 ``y = (v - cy) / fy``. The camera optical frame is X right, Y down, Z along
 the optical axis.

@@ -376,7 +376,7 @@ class CornerParams:
         Shi-Tomasi quality level relative to the strongest corner.
     min_distance_frac : float
         Minimum corner spacing as a fraction of the H's stroke width measured
-        on the mask (DESIGN section 5: no fixed spacing at native resolution).
+        on the mask (docs/architecture.md §7.2: no fixed spacing at native resolution).
     block_size : int
         Shi-Tomasi structure-tensor window, normalised px.
     subpix : bool
@@ -481,7 +481,7 @@ def extract_h_mask(
     binary : ndarray, shape (H, W), uint8
         0/255 image, bright = paint.
     keep : ndarray, shape (H, W), uint8, optional
-        Region the H must lie in (the inside of the ring: DESIGN section 5, on a
+        Region the H must lie in (the inside of the ring: docs/architecture.md §7.2: on a
         thin-stroke mat the ring is the largest component, so it is masked off
         first). Components touching the outside of ``keep`` are cut at its edge.
 

@@ -1,4 +1,4 @@
-"""Full-frame helipad detection (paper section 2) with the fixes DESIGN section 5 asks for.
+"""Full-frame helipad detection (paper section 2) with the departures of docs/architecture.md §7.2.
 
 Pipeline, per frame:
 
@@ -7,7 +7,7 @@ Pipeline, per frame:
    its gradient; circles with votes above ``hough_votes``) on an *octave
    pyramid*: the frame is resized so that each octave's radius band [r, 2r)
    appears as ``octave_radius_px`` to twice that, so the radius is always
-   bounded (DESIGN section 5), the vote threshold means the same at every
+   bounded, the vote threshold means the same at every
    scale, the downscaling averages paving and grass texture away before Canny
    (so the votes come from the high-contrast paint edges, not salt-and-
    pepper), and the cost is a few milliseconds. With ``radius_hint_px`` one
@@ -28,7 +28,7 @@ Pipeline, per frame:
    around it, with the TRUE offset (a circle cut by the frame edge is padded
    with black, never shifted); resize to 228 px (paper section 2.3); threshold
    at Otsu's level.
-4. Ring refinement (DESIGN section 5): the ring is the bright component that
+4. Ring refinement: the ring is the bright component that
    surrounds the candidate centre at a near-constant distance; ellipses are
    fitted to its inner and outer edges (the frame border excluded). The
    inner-edge ellipse gives the refined centre and the radius ``r_in`` every

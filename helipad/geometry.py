@@ -1,6 +1,6 @@
 """Frames and the one pad-plane -> image mapping every part shares.
 
-Frames (DESIGN section 2):
+Frames (docs/architecture.md §3):
 
 * World ``W``: x forward ("north"), y left, z up; the pad plane is z = 0.
 * Body ``B`` (REP-103 FLU): x forward, y left, z up. Attitude is

@@ -13,7 +13,7 @@ ViSP-style separation:
 Frames: the servo law works in the camera optical frame (X right, Y down, Z
 along the optical axis) on the twist ``(vX, vY, vZ, ωZ)``; the output is also
 given in the body FLU frame through ``helipad.geometry.BODY_TO_CAMERA`` and
-the camera extrinsic ``CameraMount`` (DESIGN section 2).
+the camera extrinsic ``CameraMount`` (docs/architecture.md §3.4).
 
 Time comes in as ``stamp_ns`` arguments; nothing here reads a clock.
 """
@@ -154,7 +154,7 @@ class CameraMount:
         the Bebop 2's nose camera).
     yaw_rad : float
         Rotation of the camera about the body z axis (CCW positive); 0 means
-        the image top points to the nose (DESIGN section 2).
+        the image top points to the nose (docs/architecture.md §3.2).
     """
 
     offset_m: tuple[float, float, float] = (0.0, 0.0, 0.0)

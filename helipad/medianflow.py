@@ -32,8 +32,8 @@ paint; see ``MedianFlowParams``).
 
 Each frame's image pyramid is built once by ``build_frame`` and used for both
 directions and again as the "previous" frame of the next step. OpenCV's Python
-binding cannot take a prebuilt pyramid in ``calcOpticalFlowPyrLK`` (opencv
-issues 4777, 7236: the levels must be ROI views of one padded buffer, which
+binding cannot take a prebuilt pyramid in ``calcOpticalFlowPyrLK`` (opencv/opencv#4777
+and opencv/opencv#7236: the levels must be ROI views of one padded buffer, which
 numpy arrays are not), so the coarse-to-fine loop is run here, one
 ``maxLevel=0`` LK call per level on crops around the points, with the flow of
 each level as the initial guess of the next finer one -- the same scheme OpenCV

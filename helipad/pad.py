@@ -5,7 +5,7 @@ Pad frame: origin at the pad centre, ``x`` to the right of the upright H,
 camera at yaw 0 over the pad has its X, Y, Z axes aligned with the pad's).
 All lengths are metres; grey levels and colours are 0-255.
 
-Appearance (DESIGN section 7): the H and ring are lighter or darker than the
+Appearance (docs/architecture.md §7.1): the H and ring are lighter or darker than the
 disc they are painted on (``marking``, from the grey levels), the disc is a
 square or a round sheet of its own colour against the surroundings, and an
 optional colour projection (``projection_bgr``) maps a BGR frame to the grey

@@ -1,4 +1,4 @@
-"""Body-frame velocity command -> Bebop PCMD (DESIGN section 2).
+"""Body-frame velocity command -> Bebop PCMD (docs/architecture.md §5.1).
 
 PCMD: ``roll, pitch, yaw, gaz`` integer percentages in [-100, 100] of the
 drone's max tilt, max yaw rate and max vertical speed settings; ``flag`` 1

@@ -31,7 +31,7 @@ Decisions the paper leaves open (each tested in ``tests/unit/test_track*.py``):
   corners seen from 1 m. A measured corner set more than
   ``TrackParams.max_corner_residual_px`` from the prediction ends the track:
   it is some other H (clutter) or a corner locked onto an occluder.
-* Catch-up (DESIGN section 1): a detection names the frame it was computed
+* Catch-up (docs/architecture.md §1.2): a detection names the frame it was computed
   on; the tracker keeps the last ``buffer_frames`` frames with their
   pyramids, initialises on the named one and re-tracks forward to the newest.
   On the frames in between only Median Flow runs, moving the corners by its

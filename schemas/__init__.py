@@ -1,6 +1,6 @@
 """The wire contract: every message the services exchange, and where.
 
-* One frozen dataclass per key of DESIGN section 3 (:mod:`schemas.messages`),
+* One frozen dataclass per key of the key table (:mod:`schemas.messages`),
   each with a wire name ``SCHEMA`` (``"helipad.CameraImage"``), a ``VERSION``
   and unit-bearing fields; a message is checked when it is built, so an
   instance is always valid.

@@ -1,6 +1,6 @@
 """The key-expression table: the single source of truth for what travels where.
 
-Every key lives under ``helipad/<vehicle>/`` (DESIGN section 3). Services and
+Every key lives under ``helipad/<vehicle>/`` (docs/architecture.md §2.1). Services and
 the recorder take their keys from :data:`KEYS` through :func:`key_expr`,
 never from string literals, so renaming a key is a one-line change here.
 
@@ -188,7 +188,7 @@ def parse_alive_key(key: str) -> tuple[str, str]:
     return check_name(parts[1]), check_name(parts[3], "service")
 
 
-# -- who may do what across the link (DESIGN section 6) ------------------------------
+# -- who may do what across the link (docs/architecture.md §6.2) --------------
 
 
 @dataclass(frozen=True)

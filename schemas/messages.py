@@ -1,4 +1,4 @@
-"""The wire messages, one frozen dataclass per key of DESIGN section 3.
+"""The wire messages, one frozen dataclass per key of the key table.
 
 Every message is checked when it is built (``__post_init__``): fields are
 turned into their canonical Python types (``int``, ``float``, ``bool``,
@@ -9,7 +9,7 @@ valid message, whichever side made it.
 
 Conventions: ``stamp_ns`` is the capture time of the camera frame or sensor
 reading the message derives from; derived messages copy ``stamp_ns`` and
-``seq`` of their source frame (DESIGN section 2). Units are in the names.
+``seq`` of their source frame (docs/architecture.md §4.1). Units are in the names.
 Image pixels ``uv`` are u right, v down, origin top-left; velocities are in
 the body FLU frame; poses in the world frame of :mod:`helipad.geometry`.
 """
@@ -552,7 +552,7 @@ class SimTruth(Message):
         return PadPose(self.pad_x_m, self.pad_y_m, self.pad_yaw_rad)
 
 
-#: Every message type, in the order of DESIGN section 3.
+#: Every message type, in the order of the key table (``schemas.keys.KEYS``).
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     CameraImage,
     CameraInfo,

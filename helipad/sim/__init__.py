@@ -1,6 +1,6 @@
 """The simulator: a Bebop-like drone flown by PCMD over a pad that can move.
 
-* ``dynamics``: PCMD semantics (DESIGN section 2), tilt -> acceleration with
+* ``dynamics``: PCMD semantics (docs/architecture.md §5.1), tilt -> acceleration with
   drag, first-order lags, take-off / land manoeuvres.
 * ``sensors``: altitude and ground speed at their own rates, noise and bias.
 * ``world``: drone + wind gusts + moving pad + stabilised nadir camera pose,

@@ -1,4 +1,4 @@
-"""A Bebop-like quad-rotor flown by PCMD (DESIGN section 2).
+"""A Bebop-like quad-rotor flown by PCMD (docs/architecture.md §5.1).
 
 Model (per axis, world frame, z up):
 

@@ -2,8 +2,8 @@
 
 Every trial starts airborne 2-5 m above the ground, at a random offset that
 keeps the whole pad (its ring) in view, with a yaw up to ±90° away from the
-asked landing orientation (issue 5); scenario ``high`` starts 8-12 m up with
-any yaw (issue 11).
+asked landing orientation; scenario ``high`` starts 8-12 m up with any yaw
+(docs/architecture.md §7.3).
 """
 
 from __future__ import annotations

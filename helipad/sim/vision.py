@@ -3,7 +3,7 @@
 Each camera instant is rendered by ``helipad.render`` (856x480 for the Bebop
 2) on the trial's textured, cluttered ground. While the tracker has no track,
 every ``detect_every``-th frame goes to ``helipad.detect.detect`` (the rate
-limit of DESIGN's ``camera/search``) and its answer reaches the tracker
+limit of ``camera/search``) and its answer reaches the tracker
 ``detect_latency_frames`` later, as over the link, so the tracker's catch-up
 runs as in the system. The 12 corners of a tracking result are what the IBVS
 sees; nothing here looks at the ground truth except the renderer.

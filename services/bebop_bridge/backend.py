@@ -1,7 +1,7 @@
 """The interface between the bridge and a vehicle: what every backend provides.
 
 The bridge owns the vehicle through one ``Backend``; the rest of the system cannot tell
-backends apart (DESIGN section 1). A backend is driven from the bridge's single thread:
+backends apart (docs/architecture.md §1.2). A backend is driven from the bridge's single thread:
 
 * ``start()`` connects (or builds the simulated world); ``stop()`` releases everything
   and is idempotent.

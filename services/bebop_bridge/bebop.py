@@ -3,7 +3,7 @@
 ``BebopBackend`` adapts ``services.bebop_bridge.arsdk.client.BebopClient`` (commands,
 telemetry, the 20 Hz PCMD link) and ``services.bebop_bridge.video.VideoReceiver`` (the
 H.264/RTP stream) to the bridge's ``Backend`` interface, with the same semantics as the
-``sim`` backend, so the rest of the system cannot tell them apart (DESIGN section 1):
+``sim`` backend, so the rest of the system cannot tell them apart (docs/architecture.md §1.2):
 
 * ``start()``: open the video port, handshake (telling the drone that port), camera
   straight down, video on, the piloting limits that 100 % of a PCMD means (the SAME
@@ -91,7 +91,7 @@ FLYING_STATES: dict[cmds.FlyingState, str] = {
     cmds.FlyingState.EMERGENCY_LANDING: "landing",
 }
 ALTITUDE_SOURCE = "fused"
-#: Frame rate of the Bebop 2's stream (DESIGN section 2).
+#: Frame rate of the Bebop 2's stream (docs/architecture.md §3.2).
 STREAM_FPS = 30
 #: Frames kept between two polls; an older one is dropped (counted in ``frames_skipped``).
 FRAME_QUEUE = 4
@@ -442,7 +442,7 @@ class BebopBackend:
                         ev.name, ev.current, asked)  # fmt: skip
 
     def _on_camera_tilt(self, tilt_deg: float) -> None:
-        # The IBVS assumes a nadir camera (DESIGN section 2): say so if the drone clamped it.
+        # The IBVS assumes a nadir camera (docs/architecture.md §3.2): warn if the drone clamps it
         if self.camera_tilt_deg != tilt_deg and abs(tilt_deg - CAMERA_DOWN_DEG) > 1.0:
             log.warning("bebop camera tilt is %.1f deg, not %.0f: the camera is not looking "
                         "straight down", tilt_deg, CAMERA_DOWN_DEG)  # fmt: skip

@@ -4,7 +4,7 @@ Shared by the bridge's ``mavlink`` backend and ``helipad fake-autopilot`` so the
 disagree on a mode number or a frame convention. Messages are pymavlink's (dialect
 ``ardupilotmega``, which includes ``common``), sent as MAVLink 2.
 
-Frames: our body frame is FLU (DESIGN section 2); MAVLink's body frames are FRD
+Frames: our body frame is FLU (docs/architecture.md §3.3); MAVLink's body frames are FRD
 (``MAV_FRAME_BODY_NED`` / ``BODY_OFFSET_NED``: x forward, y right, z down, heading-aligned),
 so y, z and the yaw rate change sign. The local frame is NED with its origin at home.
 """
@@ -178,7 +178,7 @@ def target_fix(center_xy: ArrayLike, depth_m: float, *, camera_forward_m: float 
                model_corners_m: ArrayLike | None = None) -> TargetFix:
     """The pad as a landing target from its centre in normalised image coordinates.
 
-    A nadir camera, image top towards the nose (DESIGN section 2): image x is body right,
+    A nadir camera, image top towards the nose (docs/architecture.md §3.2): image x is body right,
     image y is body backwards. ``depth_m`` is the camera's height above the pad (the
     altitude the IBVS uses as Z), ``camera_forward_m`` the camera's offset ahead of the
     vehicle's centre.

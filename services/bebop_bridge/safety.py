@@ -1,6 +1,6 @@
 """The bridge's safety gate: what velocity the vehicle may fly right now, whatever the backend.
 
-Rules (issue 6), applied in this order every time the bridge is about to send a PCMD:
+Rules (docs/architecture.md §5.2), applied in this order every time the bridge is about to send a PCMD:
 
 * an EMERGENCY (``cmd/emergency``) is latched: the motors were cut, nothing is flown,
   and no take-off is obeyed, until an explicit ``cmd/resume``;
@@ -26,8 +26,8 @@ and still needs a resume), and ``cmd/emergency`` is carried out in any state.
 leaves in ``state``; ``hover_reason`` says it in words ("" while obeying). Both travel
 on ``bridge/status``.
 
-Wall time is the one clock the safety gate uses (DESIGN section 2: "only the bridge's
-safety watchdog uses wall time"); it is passed in as ``now_s`` so tests drive it.
+Wall time is the one clock the safety gate uses (docs/architecture.md §4.2); it is
+passed in as ``now_s`` so tests drive it.
 """
 
 from __future__ import annotations

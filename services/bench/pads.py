@@ -1,7 +1,7 @@
 """``helipad bench pads``: every built-in profile in colour, and pads learnt from photos.
 
 Three measurements on rendered colour (BGR) frames of the Bebop camera
-(856x480, DESIGN intrinsics), each through ``helipad.detect.detect`` with its
+(856x480, ``helipad.camera.BEBOP2``), each through ``helipad.detect.detect`` with its
 appearance front-end:
 
 * recall per built-in profile and height: nadir views with tilt up to 5

@@ -1,6 +1,6 @@
 """The link's certificates: a project CA and the certificates it issues, one per role.
 
-The routers' access control names roles by certificate common name (DESIGN section 6),
+The routers' access control names roles by certificate common name (docs/architecture.md §6.2),
 so a certificate's common name IS its role (``air``, ``ground``, ``operator``,
 ``viewer``); the name given at issue is the file name and the organisational unit, so
 ``show`` tells two ground stations apart. Keys are ECDSA P-256 (what rustls, under

@@ -49,7 +49,7 @@ class ServiceSettings:
     Attributes
     ----------
     vehicle : str
-        The ``<vehicle>`` of ``helipad/<vehicle>/...`` keys (DESIGN section 3).
+        The ``<vehicle>`` of ``helipad/<vehicle>/...`` keys (docs/architecture.md §2.1).
     log_level : str
         Python logging level name for the service's stderr log.
     status_period_s : float

@@ -8,7 +8,7 @@ touchdown error. A plot whose data is absent is listed as missing in the
 page; an unfinished file is reported as such and plotted as far as it reads.
 
 Time axes are seconds of message stamp (``stamp_ns``, the capture time of the
-source frame, DESIGN section 2) from the first stamp of the run, so a replay
+source frame, docs/architecture.md §4.1) from the first stamp of the run, so a replay
 plots exactly like the run it replays. Latency uses the recorder's receive
 times (one clock): command receive minus receive of the frame it names.
 """

@@ -13,7 +13,7 @@ shorter timeout, since a changed system may legitimately not step).
 
 Compare mode (``--compare``) reproduces what each service *consumed* live, so
 that unchanged services compute the same outputs (they decide from message
-stamps; DESIGN section 2). The recording's own outputs say what that was:
+stamps; docs/architecture.md §4.2). The recording's own outputs say what that was:
 
 * Frames the tracker skipped live (its ``camera/image`` subscription keeps the
   newest frame only, so a recorded frame with no recorded ``track`` was never

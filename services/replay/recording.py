@@ -24,7 +24,7 @@ from schemas import keys
 from services.mcaptools.recover import NotMcapError, ScanState, scan
 
 #: Keys republished by default: what the bridge gives the on-board services
-#: (DESIGN section 1). ``sim/truth`` is evaluation only, no service reads it.
+#: (docs/architecture.md §1.2). ``sim/truth`` is evaluation only, no service reads it.
 INPUT_KEYS = ("camera/image", "camera/info", "altitude", "state")
 
 

@@ -1,11 +1,12 @@
 """docker-compose.yml, checked without a Docker engine.
 
-The file parses; every profile has one router and the services DESIGN puts on its side;
-every config file it mounts exists and resolves for every service; the split's routers
-hold the link in mutual TLS with the certificates they mount; and every command it names
-starts here with the same arguments (ports swapped for free ones, /config, /data and the
-certificates mapped to folders here) and declares its liveliness token, then ends cleanly
-on SIGTERM. tests/integration/test_compose_up.py runs the file itself with a Docker engine.
+The file parses; every profile has one router and the services of its side
+(docs/architecture.md §1.3); every config file it mounts exists and resolves for every
+service; the split's routers hold the link in mutual TLS with the certificates they mount;
+and every command it names starts here with the same arguments (ports swapped for free ones,
+/config, /data and the certificates mapped to folders here) and declares its liveliness
+token, then ends cleanly on SIGTERM. tests/integration/test_compose_up.py runs the file
+itself with a Docker engine.
 """
 
 from __future__ import annotations

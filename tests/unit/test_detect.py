@@ -1,4 +1,4 @@
-"""Detector steps (paper section 2, DESIGN section 5) on hand-made and rendered images."""
+"""Detector steps (paper section 2, docs/architecture.md §7.2) on hand-made and rendered images."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""Statistical detector accuracy on rendered views (issue 3's synthetic bar)."""
+"""Statistical detector accuracy on rendered views (recall, corner error and labels on
+random views; no false positive on clutter)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""The pad model fit at range (helipad.fit) and the detector on small pads (issue 11)."""
+"""The pad model fit at range (helipad.fit) and the detector on small pads
+(docs/architecture.md §7.3)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from helipad.render import RenderConditions, make_background, render_clutter_onl
 from services.bench import range as bench_range
 from services.bench.range import corner_errors, scaled_pad
 
-PAD = scaled_pad(PAPER)  # a 0.60 m ring, as issue 11's range figures
+PAD = scaled_pad(PAPER)  # a 0.60 m ring, as in docs/architecture.md §7.3
 
 
 @pytest.fixture(scope="module")

@@ -10,7 +10,7 @@ from helipad.geometry import (
 )
 
 
-def test_body_to_camera_matches_design_section_2():
+def test_body_to_camera_matches_the_documented_frames():
     v_b = np.array([1.0, 2.0, 3.0])
     v_c = BODY_TO_CAMERA @ v_b
     # vx_b = -vY_c, vy_b = -vX_c, vz_b = -vZ_c

@@ -166,9 +166,9 @@ def test_adaptive_gain_follows_its_three_parameters():
     assert Gain.constant(0.7)(10.0) == 0.7
 
 
-def test_camera_mount_twist_conversion_round_trips_and_matches_design_axes():
+def test_camera_mount_twist_conversion_round_trips_and_matches_documented_axes():
     m = CameraMount()
-    # DESIGN section 2: vx_b = -vY_c, vy_b = -vX_c, vz_b = -vZ_c, wz_b = -wZ_c
+    # docs/architecture.md §3.4: vx_b = -vY_c, vy_b = -vX_c, vz_b = -vZ_c, wz_b = -wZ_c
     assert np.allclose(m.twist_to_body([1.0, 2.0, 3.0, 4.0]), [-2.0, -1.0, -3.0, -4.0])
     offset = CameraMount(offset_m=(0.09, 0.0, 0.0), yaw_rad=0.3)
     tw = np.array([0.1, -0.2, 0.05, 0.4])

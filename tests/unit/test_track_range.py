@@ -1,4 +1,5 @@
-"""The tracker follows a small pad (issue 11): from 14 px of ring radius, with catch-up."""
+"""The tracker follows a small pad from 14 px of ring radius, with catch-up
+(docs/architecture.md §7.3)."""
 
 from __future__ import annotations
 

@@ -12,7 +12,7 @@ link:
   the connection lost when nothing has arrived for ``loss_timeout_s``, and then
   reconnects with a fresh handshake.
 
-Safety rules (issue 7): after a loss the PCMD state is reset to hover and
+Safety rules: after a loss the PCMD state is reset to hover and
 ``set_pcmd`` is refused until the new connection is up, so a command given
 before the loss is never sent after reconnecting. The drone's own behaviour
 when PCMD stops is to hover.
