@@ -17,8 +17,9 @@ backends apart (docs/architecture.md §1.2). A backend is driven from the bridge
   mapping, or ``HOVER`` when the safety gate says so.
 * ``takeoff()``, ``land()``, ``emergency()``: the vehicle's own manoeuvres.
 
-``services.bebop_bridge.sim.SimBackend`` is the simulator; the Bebop protocol engineer's
-ARSDK3 backend implements the same interface on top of ``services.bebop_bridge.arsdk``.
+``services.bebop_bridge.sim.SimBackend`` is the simulator;
+``services.bebop_bridge.bebop.BebopBackend`` (ARSDK3, on ``services.bebop_bridge.arsdk``)
+and ``services.bebop_bridge.mavlink.MavlinkBackend`` implement the same interface.
 """
 
 from __future__ import annotations

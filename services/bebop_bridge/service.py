@@ -172,7 +172,7 @@ def make_backend(settings: BridgeSettings, camera: CameraModel | None = None) ->
     Raises
     ------
     ValueError
-        For ``bebop`` until the ARSDK3 adapter exists, or a bad scenario/pad.
+        For a bad scenario or pad.
     """
     if settings.backend == "sim":
         from services.bebop_bridge.sim import SimBackend
@@ -190,10 +190,9 @@ def make_backend(settings: BridgeSettings, camera: CameraModel | None = None) ->
         return mavlink_backend
     try:
         adapter = importlib.import_module("services.bebop_bridge.bebop")
-    except ImportError:
+    except ImportError as exc:
         raise ValueError(
-            "backend: the bebop backend adapter (services/bebop_bridge/bebop.py) is not built "
-            "yet; use --backend sim"
+            f"backend: the bebop backend cannot be loaded ({exc}); use --backend sim"
         ) from None
     backend: Backend = adapter.BebopBackend(settings)
     return backend

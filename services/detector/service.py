@@ -15,7 +15,7 @@ around it (``radius_hint_px``, as the simulator's vision chain does): several ti
 cheaper than the full search. It assumes the pad lies at take-off height (the altitude is
 height above take-off); it would miss a pad on a raised deck. An altitude older than
 ``altitude_max_age_s`` at the frame's stamp, or under 0.3 m, gives no hint. Off by
-default because replay does not yet reproduce it: which altitude the live detector held
+default because replay does not reproduce it: which altitude the live detector held
 when a search frame came is not recorded, and the replay plan feeds the detector only
 ``camera/search``.
 """
