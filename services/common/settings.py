@@ -1,6 +1,6 @@
 """Service settings: a frozen dataclass per service, filled from four layers.
 
-Precedence, later wins (STYLE.md): the dataclass defaults, then a settings file
+Precedence, later wins: the dataclass defaults, then a settings file
 (YAML or JSON, ``--settings FILE`` or ``$HELIPAD_SETTINGS``), then ``HELIPAD_*``
 environment variables, then command-line flags.
 
