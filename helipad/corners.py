@@ -494,8 +494,8 @@ def extract_h_mask(
     """
     src = binary if keep is None else cv2.bitwise_and(binary, keep)
     # BBDT (Grana 2010) rather than the default (Spaghetti): both scan 2x2 blocks
-    # and number components in the same order, but BBDT with statistics measured
-    # about 2x faster on the tracker's 228 px patches with this OpenCV build.
+    # and number components in the same order, but BBDT with statistics is the
+    # faster on the tracker's 228 px patches (docs/tracking.md).
     n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
         src, 8, cv2.CV_32S, cv2.CCL_BBDT
     )

@@ -138,9 +138,10 @@ class LandingParams:
         velocity, no descent) when the newest features are older than
         ``max_feature_age_s``. Needs the step's time (``step(..., now_ns=)``); with
         no ``now_ns`` nothing is predicted. False: the servo acts on the features
-        as captured and flies its last command until the next frame (the default
-        for now: the live service's step time is the newest stamp of any input, which
-        depends on arrival order, so a replay would not reproduce the commands).
+        as captured and flies its last command until the next frame (the default:
+        the live service's step time is the newest stamp of any input, which depends
+        on arrival order, so a replay would not reproduce the commands:
+        docs/architecture.md §4.4).
     max_feature_age_s : float
         Features older than this are not predicted forward (too far) but held on.
     command_delay_s : float

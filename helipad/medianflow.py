@@ -69,9 +69,9 @@ class MedianFlowParams:
     max_level : int
         Highest pyramid level (0 = no pyramid). Rendered flights need three
         (1 m/s sideways at 1 m is about 18 px per frame at 30 fps), but the
-        real mat frames jump 20 to 650 px from one to the next; with five
-        levels (x32) and a 120 px margin the tracker carries 33 of them
-        instead of 20, for about 0.3 ms more per step.
+        real mat frames jump 20 to 650 px from one to the next; five levels
+        (x32) with the 120 px margin carry many more of them at little cost
+        (docs/tracking.md).
     lk_iterations : int
         LK iteration limit per level.
     lk_epsilon_px : float

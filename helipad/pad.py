@@ -284,13 +284,10 @@ def h_area_m2(h_height_m: float, h_width_m: float, h_stroke_m: float, h_crossbar
 
 
 #: Default relative margin of ``acceptance_from_geometry`` around the nominal
-#: area ratio. Chosen to cover (a) the H area a thresholded, blurred, JPEG'd
-#: view measures: on the 25 real mat frames with the mat over 60 px the
-#: measured ratio spread 0.080-0.090 around the geometric 0.086 (+-7 %), and
-#: thin strokes a few pixels wide at altitude gain or lose up to ~25 % of
-#: their area to the threshold; (b) a circle fitted between the ring's inner
-#: edge and its middle. 40 % each way keeps a bare ring (ratio ~0) and a
-#: filled disc (~1) far outside.
+#: area ratio: wide enough for the H area a thresholded, blurred, JPEG'd view
+#: measures and for a circle fitted anywhere between the ring's inner edge and
+#: its middle, narrow enough to keep a bare ring (ratio ~0) and a filled disc
+#: (~1) far outside. The measurements behind it: docs/pads.md.
 AREA_RATIO_MARGIN = 0.4
 
 #: Paper section 2.4's centre tolerance, a fraction of the circle radius.
@@ -403,23 +400,9 @@ class _DesignGeometry(_Geometry):
     ground_size_m: float
 
 
-# The thin-stroke commercial foldable mat of datasets/heliport-landing/,
-# measured by hand on its 25 frames where the whole mat is in view and over
-# 60 px (r_in 66-253 px): Otsu threshold of the mat's crop, the ring as the
-# largest bright component (equivalent-area radii of its outer contour and
-# hole, +-0.5 px boundary correction; ellipse axis ratio 1.00-1.04, so the
-# views are near nadir), the H as the bright component at its centre,
-# rotated upright by minAreaRect and measured by row/column fill profiles.
-# Medians (IQR) relative to the ring's inner radius r_in:
-#   r_out 1.111 (1.107-1.113), H height 0.992 (0.984-0.996),
-#   H width 0.741 (0.735-0.743), bar stroke 0.109 (0.107-0.110),
-#   crossbar 0.106 (0.101-0.107), mat side ~2.24 (from the labelled mat
-#   boxes, 2.19-2.29: the ring nearly touches the mat's edges).
-# Measured area ratio 0.0876 (0.080-0.090); this geometry gives 0.086.
-# H centroid offset from the ring centre: median 0.3 %, max 1.2 % of r_in.
-# Grey levels (auto-exposed JPEG): H and ring 245-249, black 45-52.
-# Absolute scale is assumed: a 1.0 m square mat (the common 1 m size), so
-# r_in = 1.0 / 2.24 = 0.446 m. Lengths below are rounded to the millimetre.
+# The thin-stroke commercial foldable mat of the real-frame data set, its
+# proportions measured on its frames (how, and the figures: docs/pads.md). The
+# absolute scale is assumed: a 1.0 m square mat, so r_in = 1.0 / 2.24 m.
 _MAT_GEOMETRY: _Geometry = {
     "ring_outer_radius_m": 0.495,
     "ring_inner_radius_m": 0.446,

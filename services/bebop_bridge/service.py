@@ -82,7 +82,7 @@ class BridgeSettings(ServiceSettings):
     Attributes
     ----------
     backend : str
-        ``sim`` (default) or ``bebop``.
+        ``sim`` (default), ``bebop`` or ``mavlink`` (``BACKEND_NAMES``).
     scenario, seed : str, int
         The simulated trial (sim backend).
     pad : str

@@ -1,4 +1,4 @@
-"""Detector on the real landing-mat frames (datasets/heliport-landing), mat profile."""
+"""Detector on the real landing-mat frames (the heliport-landing data set), mat profile."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Detector + tracker over the real mat frames of datasets/heliport-landing, in order."""
+"""Detector + tracker over the real mat frames of the heliport-landing data set, in order."""
 
 from __future__ import annotations
 
