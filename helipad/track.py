@@ -169,15 +169,22 @@ class TrackResult:
         return self.status == TRACKING
 
 
+#: What ended a track: Median Flow failed, no 12 corners where the flow put the pad
+#: (or too far from its prediction), or the area check failed.
+LOSS_KINDS = ("flow", "corners", "check")
+
+
 @dataclass(frozen=True)
 class StepResult:
-    """Outcome of ``track_step``; falsy on failure (``reason`` says why)."""
+    """Outcome of ``track_step``; falsy on failure (``reason`` says why, ``kind``
+    which of ``LOSS_KINDS`` it was)."""
 
     ok: bool
     reason: str
     bbox_uv: NDArray[np.float64]
     corners_uv: NDArray[np.float64] | None = None
     area_ratio: float = float("nan")
+    kind: str = ""
 
     def __bool__(self) -> bool:
         return self.ok
@@ -326,16 +333,16 @@ def track_step(
     -------
     StepResult
         Falsy with a reason (``median flow: ...``, ``corners: ...``,
-        ``area check: ...``) when the track is lost on ``nxt``.
+        ``area check: ...``) and its ``kind`` when the track is lost on ``nxt``.
     """
     prev_c = _as_corners(prev_corners_uv, "prev_corners_uv")
     flow = median_flow(prev, nxt, box_xywh, params.flow)
     if not flow:
-        return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh)
+        return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh, kind="flow")
     box = flow.box_xywh
     found = corners_in_box(nxt.gray, box, pad, params)
     if not found:
-        return StepResult(False, f"corners: {found.reason}", box)
+        return StepResult(False, f"corners: {found.reason}", box, kind="corners")
     # The circle is the tracked box's: a box that drifted off the pad or
     # changed scale wrongly fails here (the paper's reason for the check).
     inner_radius_px = 0.25 * (box[2] + box[3]) * pad.ring_inner_radius_m / pad.ring_outer_radius_m
@@ -344,6 +351,7 @@ def track_step(
         return StepResult(
             False, f"area check: ratio {check.ratio:.3f} outside "
             f"{pad.area_ratio_min}-{pad.area_ratio_max}", box, area_ratio=check.ratio,
+            kind="check",
         )  # fmt: skip
     motion = flow if rotation_rad is None else replace(flow, rotation_rad=float(rotation_rad))
     predicted = _predict(prev_c, motion.similarity())
@@ -352,7 +360,7 @@ def track_step(
     if check_residual and residual > params.max_corner_residual_px:
         return StepResult(
             False, f"corners: {residual:.1f} px from the flow prediction", box,
-            area_ratio=check.ratio,
+            area_ratio=check.ratio, kind="corners",
         )  # fmt: skip
     return StepResult(True, "", box_from_corners(corners, pad), corners, check.ratio)
 
@@ -534,10 +542,7 @@ class Tracker:
             check_residual=not catching_up,
         )  # fmt: skip
         if not step:
-            kind = {"median flow": "flow", "area check": "check"}.get(
-                step.reason.split(":", 1)[0], "corners"
-            )
-            self._lose(step.reason, kind)
+            self._lose(step.reason, step.kind)
             return
         assert step.corners_uv is not None
         if not catching_up:
@@ -551,8 +556,10 @@ class Tracker:
             self.stats.lost_by_flow += 1
         elif kind == "check":
             self.stats.lost_by_check += 1
-        else:
+        elif kind == "corners":
             self.stats.lost_by_corners += 1
+        else:
+            raise ValueError(f"kind: must be one of {LOSS_KINDS}, got {kind!r}")
         self._status, self._reason = LOST, reason
         self._corners, self._area_ratio = None, float("nan")  # the box stays: where it was lost
 

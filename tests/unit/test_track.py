@@ -187,17 +187,21 @@ def test_track_step_reports_each_failure_kind(sweep):
     f0, f1 = build_frame(sweep[0].image), build_frame(sweep[1].image)
     box = box_from_corners(sweep[0].corners_uv, PAPER)
     ok = track_step(f0, f1, box, sweep[0].corners_uv, PAPER, params)
-    assert ok and ok.corners_uv is not None
+    assert ok and ok.corners_uv is not None and ok.kind == ""
+    # Nothing to follow: Median Flow fails.
+    blank = build_frame(np.full_like(sweep[1].image, 90))
+    lost = track_step(f0, blank, box, sweep[0].corners_uv, PAPER, params)
+    assert not lost and lost.kind == "flow" and lost.reason.startswith("median flow")
     # Labels far from the flow prediction (a different H): refused.
     shifted = sweep[0].corners_uv + np.array([8.0, 0.0])
     bad = track_step(f0, f1, box, shifted, PAPER, params)
-    assert not bad and bad.reason.startswith("corners")
+    assert not bad and bad.kind == "corners" and bad.reason.startswith("corners")
     # The area check, with a pad profile whose range the paper pad is outside.
     from dataclasses import replace
 
     strict = replace(PAPER, area_ratio_min=0.5, area_ratio_max=0.6)
     res = track_step(f0, f1, box, sweep[0].corners_uv, strict, params)
-    assert not res and res.reason.startswith("area check")
+    assert not res and res.kind == "check" and res.reason.startswith("area check")
     assert res.area_ratio == pytest.approx(ok.area_ratio)
 
 
