@@ -24,7 +24,6 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 ARCHITECTURE = "docs/architecture.md"
-TEXT_SUFFIXES = {".py", ".md", ".yml", ".yaml", ".json5", ".toml", ".cfg", ".ini", ".sh"}
 SELF = Path(__file__).resolve()
 #: Files allowed to name a path outside the repository, and why.
 OUTSIDE_ALLOWED = {
@@ -63,7 +62,7 @@ _CODE_PATH = re.compile(
 
 
 def tracked_text_files() -> list[Path]:
-    """Tracked files with a text suffix (the working tree when git is not available)."""
+    """Tracked text files, binaries skipped (the working tree when git is not available)."""
     try:
         out = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
                              check=True, timeout=30).stdout.decode()  # fmt: skip
@@ -71,8 +70,19 @@ def tracked_text_files() -> list[Path]:
     except (OSError, subprocess.SubprocessError):
         names = [str(p.relative_to(REPO)) for p in REPO.rglob("*")
                  if not any(s.startswith(".") for s in p.relative_to(REPO).parts)]  # fmt: skip
-    files = [REPO / n for n in names if Path(n).suffix in TEXT_SUFFIXES]
-    return [f for f in files if f.is_file() and f.resolve() != SELF]
+    files = [REPO / n for n in names]
+    return [f for f in files if f.is_file() and f.resolve() != SELF and _is_text(f)]
+
+
+def _is_text(path: Path) -> bool:
+    data = path.read_bytes()
+    if b"\0" in data:
+        return False
+    try:
+        data.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return True
 
 
 def slug(title: str) -> str:
