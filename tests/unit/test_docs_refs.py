@@ -270,6 +270,22 @@ def test_every_reference_in_the_repository_resolves():
     assert not found, "\n".join(found)
 
 
+def test_architecture_names_every_key_role_and_process_that_exists():
+    from schemas.keys import KEYS, LINK_ROLES
+
+    text = (REPO / ARCHITECTURE).read_text(encoding="utf-8")
+    names = {spec.name for spec in KEYS}
+    missing = [n for n in sorted(names) if f"`{n}`" not in text]
+    missing += [r.name for r in LINK_ROLES if f"`{r.name}`" not in text]
+    assert not missing, f"docs/architecture.md does not name {missing}"
+    cited = set(re.findall(r"`((?:camera|cmd|ibvs|bridge|sim)/[a-z_]+)`", text))
+    assert cited <= names, f"not in the key table: {sorted(cited - names)}"
+    processes = re.findall(r"^\| `(\w+)` \| (?:air|ground)", text, re.MULTILINE)
+    assert len(processes) >= 6, processes
+    absent = [p for p in processes if not (REPO / "services" / p / "__main__.py").is_file()]
+    assert not absent, f"processes without a services/<name>/__main__.py: {absent}"
+
+
 def test_anchor_links_into_architecture_exist():
     anchors = {slug(t) for t in headings((REPO / ARCHITECTURE).read_text(encoding="utf-8"))}
     found = []
