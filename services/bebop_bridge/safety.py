@@ -1,6 +1,7 @@
 """The bridge's safety gate: what velocity the vehicle may fly right now, whatever the backend.
 
-Rules (docs/architecture.md §5.2), applied in this order every time the bridge is about to send a PCMD:
+Rules (docs/architecture.md §5.2), applied in this order every time the bridge is about to
+send a PCMD:
 
 * an EMERGENCY (``cmd/emergency``) is latched: the motors were cut, nothing is flown,
   and no take-off is obeyed, until an explicit ``cmd/resume``;
