@@ -376,7 +376,7 @@ class CornerParams:
         Shi-Tomasi quality level relative to the strongest corner.
     min_distance_frac : float
         Minimum corner spacing as a fraction of the H's stroke width measured
-        on the mask (DESIGN section 5: no fixed spacing at native resolution).
+        on the mask (docs/architecture.md §7.2: no fixed spacing at native resolution).
     block_size : int
         Shi-Tomasi structure-tensor window, normalised px.
     subpix : bool
@@ -481,7 +481,7 @@ def extract_h_mask(
     binary : ndarray, shape (H, W), uint8
         0/255 image, bright = paint.
     keep : ndarray, shape (H, W), uint8, optional
-        Region the H must lie in (the inside of the ring: DESIGN section 5, on a
+        Region the H must lie in (the inside of the ring: docs/architecture.md §7.2: on a
         thin-stroke mat the ring is the largest component, so it is masked off
         first). Components touching the outside of ``keep`` are cut at its edge.
 
@@ -494,8 +494,8 @@ def extract_h_mask(
     """
     src = binary if keep is None else cv2.bitwise_and(binary, keep)
     # BBDT (Grana 2010) rather than the default (Spaghetti): both scan 2x2 blocks
-    # and number components in the same order, but BBDT with statistics measured
-    # about 2x faster on the tracker's 228 px patches with this OpenCV build.
+    # and number components in the same order, but BBDT with statistics is the
+    # faster on the tracker's 228 px patches (docs/tracking.md).
     n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
         src, 8, cv2.CV_32S, cv2.CCL_BBDT
     )

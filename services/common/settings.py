@@ -1,6 +1,6 @@
 """Service settings: a frozen dataclass per service, filled from four layers.
 
-Precedence, later wins (STYLE.md): the dataclass defaults, then a settings file
+Precedence, later wins: the dataclass defaults, then a settings file
 (YAML or JSON, ``--settings FILE`` or ``$HELIPAD_SETTINGS``), then ``HELIPAD_*``
 environment variables, then command-line flags.
 
@@ -49,7 +49,7 @@ class ServiceSettings:
     Attributes
     ----------
     vehicle : str
-        The ``<vehicle>`` of ``helipad/<vehicle>/...`` keys (DESIGN section 3).
+        The ``<vehicle>`` of ``helipad/<vehicle>/...`` keys (docs/architecture.md §2.1).
     log_level : str
         Python logging level name for the service's stderr log.
     status_period_s : float
