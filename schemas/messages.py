@@ -235,6 +235,8 @@ class Altitude(Message):
 
 
 FLYING_STATES = ("landed", "takingoff", "hovering", "flying", "landing", "emergency", "unknown")
+#: The flying states in which the vehicle is in the air and obeys velocity commands.
+AIRBORNE = ("hovering", "flying")
 BACKENDS = ("sim", "bebop", "mavlink")
 
 

@@ -52,6 +52,7 @@ from schemas import (
     VehicleState,
     VelocityCommand,
 )
+from schemas.messages import AIRBORNE
 from services.bebop_bridge.backend import Backend, Telemetry
 from services.bebop_bridge.safety import SafetyGate, SafetyLimits
 from services.common.node import Node
@@ -61,7 +62,6 @@ if TYPE_CHECKING:
     from helipad.calibrate import Rectifier
 
 SERVICE = "bebop_bridge"
-AIRBORNE = ("hovering", "flying")
 #: Most latency samples kept (about an hour of commands at 30 Hz).
 MAX_LATENCY_SAMPLES = 120_000
 #: Something due within this much of now is due now (float sums of periods never land
@@ -263,6 +263,7 @@ class Bridge:
         """Start the backend, loop until the node stops, stop the backend, write the stats."""
         period_s = 1.0 / self.settings.pcmd_hz
         self.backend.start()
+        self.node.announce()  # started and subscribed: commands sent from now on are heard
         try:
             now = self.node.now_s()
             next_pcmd = now

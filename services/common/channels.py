@@ -83,14 +83,14 @@ class Channel(Generic[T]):
     inbox : Inbox
         The node's shared inbox (lock, wake-ups, stop flag).
     depth : int
-        Capacity, >= 1.
+        Capacity, >= 1; 0 for unbounded (never drops: the recorder's input).
     counters : KeyCounters
         Where ``received`` and ``dropped`` are counted.
     """
 
     def __init__(self, inbox: Inbox, depth: int, counters: KeyCounters) -> None:
-        if not isinstance(depth, int) or isinstance(depth, bool) or depth < 1:
-            raise ValueError(f"depth: must be an int >= 1, got {depth!r}")
+        if not isinstance(depth, int) or isinstance(depth, bool) or depth < 0:
+            raise ValueError(f"depth: must be an int >= 0 (0: unbounded), got {depth!r}")
         self.depth = depth
         self.counters = counters
         self._inbox = inbox
@@ -103,7 +103,7 @@ class Channel(Generic[T]):
             if self.closed:
                 return
             self.counters.received += 1
-            if len(self._items) >= self.depth:
+            if self.depth and len(self._items) >= self.depth:
                 self._items.popleft()
                 self.counters.dropped += 1
             self._items.append(item)

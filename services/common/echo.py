@@ -72,6 +72,7 @@ def run(node: Node, settings: EchoSettings) -> None:
         else:
             routes.append((node.subscribe(spec.name, depth=settings.depth), pub))
     node.log.info("echoing %d keys from %s to %s", len(routes), node.vehicle, settings.reply_to)
+    node.announce()  # subscribed: what is published from now on is echoed
     while node.ok():
         if not node.wait(timeout_s=0.5):
             continue

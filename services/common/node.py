@@ -44,10 +44,12 @@ LATEST = 1
 
 @dataclass(frozen=True)
 class RawSample:
-    """One received payload, undecoded: the full key it arrived on and its bytes."""
+    """One received payload, undecoded: the full key it arrived on, its bytes, and when it
+    arrived (``Node.time_ns`` at receipt: the recorder's log time)."""
 
     key_expr: str
     payload: bytes
+    received_ns: int = 0
 
 
 class RateLimitedLog:
@@ -116,7 +118,6 @@ class _Receiver(Generic[T]):
 
         Undecodable payloads met on the way are counted, logged and skipped.
         """
-        self._node.announce()
         while True:
             sample = self._channel.pop()
             if sample is None:
@@ -148,6 +149,10 @@ class _Receiver(Generic[T]):
         while (msg := self.try_recv()) is not None:
             out.append(msg)
         return out
+
+    def close(self) -> None:
+        """Accept nothing more; what is pending can still be received."""
+        self._channel.close()
 
 
 class Subscription(_Receiver[M]):
@@ -338,6 +343,7 @@ class Node:
         depth : int
             1 (default): keep the newest message only, older unread ones are
             dropped and counted. N > 1: bounded FIFO, the oldest is dropped when full.
+            0: unbounded, never drops (``schemas.io.UNBOUNDED``).
         vehicle : str or None
             Another vehicle than the node's.
         """
@@ -379,9 +385,9 @@ class Node:
     def announce(self) -> None:
         """Declare this service's liveliness token, once (later calls do nothing).
 
-        Called by the first receive, ``wait`` or ``sleep``: by then the logic has
-        declared its subscriptions, so a peer that sees the token knows messages it
-        sends now will be heard. Call it directly in logic that never waits.
+        Call it when the service is ready: built and subscribed, so a peer that sees
+        the token knows that messages it sends from now on are heard (the shared
+        runner's ``serve`` does, after the constructor and the subscriptions).
         """
         if not self.announced:
             self.announced = True
@@ -411,7 +417,6 @@ class Node:
         Returns False on timeout or stop. Pending samples count even if they arrived
         before the call, so ``drain everything; wait`` never misses one.
         """
-        self.announce()
         start = self.inbox.version
         return self.inbox.wait_for(
             lambda: self.inbox.version != start or any(r.pending for r in self._receivers),
@@ -420,13 +425,16 @@ class Node:
 
     def sleep(self, duration_s: float) -> bool:
         """Sleep ``duration_s`` unless stopped first; returns ``ok()``."""
-        self.announce()
         self.inbox.wait_for(lambda: False, duration_s)
         return self.ok()
 
     def now_s(self) -> float:
         """Monotonic seconds, for rate limits and watchdogs (not for message stamps)."""
         return time.monotonic()
+
+    def time_ns(self) -> int:
+        """Wall-clock nanoseconds: the receive time stamped on raw samples."""
+        return time.time_ns()
 
     # -- counters and status ------------------------------------------------------
 

@@ -1,19 +1,22 @@
 """The service runner: settings, logging, signals, one Zenoh session, guaranteed close.
 
-A service module is::
+A service is a class built as ``Cls(node, settings)`` with one ``on_<input>`` method
+per input of its row in the service table (:mod:`schemas.io`); its module is::
 
-    def run(node: Node, settings: TrackerSettings) -> None: ...   # the logic
+    def run(node: Node, settings: TrackerSettings) -> None:
+        serve(node, TrackerService(node, settings), TrackerService.IO)
 
     def main(argv=None) -> int:
         return run_service("tracker", run, TrackerSettings, argv)
 
 ``run_service`` parses the standard Zenoh flags and the settings flags, sets up
 logging, opens one session (:class:`ZenohNode`), turns SIGINT/SIGTERM into
-``node.stop()``, declares the liveliness token ``helipad/<vehicle>/alive/<service>``
-as soon as the logic first waits for input (its subscriptions are declared by then),
-logs a status line with the counters every ``status_period_s``, runs the logic,
-and always closes the session (a session left open keeps a non-daemon Zenoh
-thread alive and hangs the interpreter at exit).
+``node.stop()``, logs a status line with the counters every ``status_period_s``,
+runs the logic, and always closes the session (a session left open keeps a
+non-daemon Zenoh thread alive and hangs the interpreter at exit). :func:`serve`
+subscribes per the table, declares the liveliness token
+``helipad/<vehicle>/alive/<service>`` once the service is ready, and hands
+messages to the handlers in table order.
 
 Zenoh callbacks here only push bytes into a bounded channel; decoding and
 everything else happen on the service's own thread.
@@ -27,15 +30,17 @@ import logging
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from types import FrameType
 from typing import Any, TypeVar
 
 import zenoh
 
-from schemas.keys import spec_for_key_expr
+from schemas.io import ALL_KEYS, UNBOUNDED, Input, ServiceIO
+from schemas.keys import spec_for_key_expr, vehicle_wildcard
 from services.common.channels import Channel
-from services.common.node import AliveWatch, Node, RawSample
+from services.common.node import AliveWatch, Node, RawSample, _Receiver
 from services.common.settings import ServiceSettings, add_settings_args, settings_from_args
 from services.common.zenoh_config import add_zenoh_args, config_from_args
 
@@ -85,8 +90,8 @@ class ZenohNode(Node):
     ) -> Iterator[ZenohNode]:
         """Open a session, yield the node, close it whatever happens.
 
-        The liveliness token is declared by the node's first receive/wait/sleep
-        (:meth:`Node.announce`), once the logic has declared its subscriptions.
+        The liveliness token is declared when the logic is ready (:meth:`Node.announce`,
+        called by :func:`serve` once the service is built and subscribed).
 
         Raises
         ------
@@ -142,7 +147,9 @@ class ZenohNode(Node):
         def on_sample(sample: zenoh.Sample) -> None:
             # Only a copy into the bounded channel here: never block or call Zenoh.
             if sample.kind == put_kind:
-                channel.push(RawSample(str(sample.key_expr), sample.payload.to_bytes()))
+                channel.push(
+                    RawSample(str(sample.key_expr), sample.payload.to_bytes(), time.time_ns())
+                )
 
         self._channels.append(channel)
         self._declared.append(self.session.declare_subscriber(key, on_sample))
@@ -310,3 +317,97 @@ def run_service(
             log.exception("%s failed", service)
             return EXIT_FAILED
     return EXIT_OK
+
+
+# -- the service loop -------------------------------------------------------------------
+
+#: Longest wait of a service without a clock of its own, seconds (a stop is noticed sooner).
+IDLE_WAIT_S = 0.5
+
+
+class Inputs:
+    """A service's subscriptions, made from its row of the service table.
+
+    Subscribes, in table order, to every input the service wants (all of them, or the
+    names its ``inputs()`` method returns: inputs that a setting turns on) and hands
+    pending messages to its ``on_<input>`` methods in that order.
+    """
+
+    def __init__(self, node: Node, service: Any, io: ServiceIO) -> None:
+        self.node, self.service, self.io = node, service, io
+        wanted_fn = getattr(service, "inputs", None)
+        wanted = {i.name for i in io.inputs} if wanted_fn is None else set(wanted_fn())
+        unknown = wanted - {i.name for i in io.inputs}
+        if unknown:
+            raise ValueError(f"{io.name}: inputs {sorted(unknown)} are not in its table row")
+        self.entries: list[tuple[Input, _Receiver[Any], Callable[[Any], Any]]] = []
+        for row in io.inputs:
+            if row.name not in wanted:
+                continue
+            handler = getattr(service, row.handler, None)
+            if not callable(handler):
+                raise TypeError(f"{type(service).__name__} has no {row.handler}() for {row.name}")
+            self.entries.append((row, self._subscribe(row), handler))
+
+    def _subscribe(self, row: Input) -> _Receiver[Any]:
+        if row.name == ALL_KEYS:
+            key = getattr(self.service, "key_pattern", None) or vehicle_wildcard(self.node.vehicle)
+            return self.node.subscribe_raw(key, depth=row.depth, label="all")
+        return self.node.subscribe(row.name, depth=row.depth)
+
+    def handle_pending(self) -> int:
+        """Hand every message pending now to its handler, input by input in table order.
+
+        Only what is pending when an input's turn comes is handled: a message arriving
+        meanwhile waits for the next round, after the inputs before it. Returns the count.
+        """
+        handled = 0
+        for row, receiver, handler in self.entries:
+            for _ in range(receiver.pending):
+                msg = receiver.try_recv()
+                if msg is None:  # undecodable ones are counted and skipped
+                    break
+                handled += 1
+                self._call(row, handler, msg)
+        return handled
+
+    def _call(self, row: Input, handler: Callable[[Any], Any], msg: Any) -> None:
+        try:
+            handler(msg)
+        except ValueError as exc:  # bad content in a valid message: this one is ignored
+            self.node.log.warning("%s %s ignored: %s", row.name, getattr(msg, "seq", ""), exc)
+        except Exception:  # a library bug costs this message, never the service
+            self.node.library_error(f"{row.handler} on {row.name} {getattr(msg, 'seq', '')}")
+
+    def close(self) -> None:
+        """Stop receiving; what is pending stays and can still be handled."""
+        for _, receiver, _ in self.entries:
+            receiver.close()
+
+
+def serve(node: Node, service: Any, io: ServiceIO) -> None:
+    """Run a service object over ``node`` until the node stops.
+
+    ``service`` was built as ``Cls(node, settings)`` (its publishers declared); this
+    subscribes per ``io``, declares the liveliness token (from now on what peers
+    publish is heard), then loops: hand pending messages to the ``on_<input>`` methods
+    in table order, call ``tick(now_s)`` if the service has one (it returns the
+    seconds until it wants the next call), wait for input. At the end an input that
+    must not drop (:data:`schemas.io.UNBOUNDED`) is closed and handled to its last
+    message, and the service's ``close()`` is called if it has one.
+    """
+    inputs = Inputs(node, service, io)
+    node.announce()
+    tick: Callable[[float], float] | None = getattr(service, "tick", None)
+    try:
+        while node.ok():
+            inputs.handle_pending()
+            wait_s = IDLE_WAIT_S if tick is None else min(IDLE_WAIT_S, max(0.0, tick(node.now_s())))
+            node.wait(wait_s)
+        if any(row.depth == UNBOUNDED for row, _, _ in inputs.entries):
+            inputs.close()
+            inputs.handle_pending()
+    finally:
+        close = getattr(service, "close", None)
+        if callable(close):
+            close()

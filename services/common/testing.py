@@ -145,6 +145,10 @@ class FakeNode(Node):
     def now_s(self) -> float:
         return self._now_s
 
+    def time_ns(self) -> int:
+        """The scripted clock in nanoseconds (receive time of raw samples)."""
+        return round(self._now_s * 1e9)
+
     # -- transport ------------------------------------------------------------------
 
     def _declare_publisher(self, key: str) -> Callable[[bytes], None]:
@@ -170,7 +174,7 @@ class FakeNode(Node):
     def _deliver(self, key: str, payload: bytes) -> None:
         for pattern, channel in self._subscribers:
             if key_matches(pattern, key):
-                channel.push(RawSample(key, payload))
+                channel.push(RawSample(key, payload, self.time_ns()))
 
     def _play_one(self, deadline_s: float | None) -> bool:
         """Play the next script item; False when the script is exhausted."""

@@ -33,8 +33,10 @@ from helipad.detect import Detection as PadDetection
 from helipad.detect import DetectParams, detect
 from helipad.pad import PadSpec
 from schemas import Altitude, CameraImage, CameraInfo, Detection, SearchFrame
+from schemas.io import service_io
 from schemas.messages import corners_from_array
 from services.common.node import Node
+from services.common.runner import serve
 from services.common.settings import ServiceSettings
 
 SERVICE = "detector"
@@ -134,54 +136,69 @@ def detect_frame(
     return detection_message(found, stamp_ns, seq, scale_uv, detect_ms)
 
 
-def run(node: Node, settings: DetectorSettings) -> None:
-    """The detector's loop (see the module docstring)."""
-    from services.padfile import load_pad
+class DetectorService:
+    """The detector on decoded messages: one ``detection`` per search frame (or raw frame
+    with ``source=image``); ``on_altitude`` and ``on_camera_info`` keep the newest of each
+    for the altitude hint."""
 
-    pad = load_pad(settings.pad)
-    params = DetectParams()
-    pub = node.publisher("detection", Detection)
-    if settings.source == "search":
-        search = node.subscribe("camera/search", SearchFrame)
-    else:
-        raw = node.subscribe("camera/image", CameraImage)
-    if settings.altitude_hint:
-        altitude_sub = node.subscribe("altitude", Altitude)
-        info_sub = node.subscribe("camera/info", CameraInfo)
-    altitude: Altitude | None = None
-    info: CameraInfo | None = None
-    bad_jpeg = 0
-    while node.ok():
-        if settings.source == "search":
-            msg = search.recv(timeout_s=0.5)
-            if msg is None:
-                continue
-            image = decode_search_frame(msg)
-            if image is None:
-                bad_jpeg += 1
-                node.log.warning("search frame %d: JPEG does not decode to %dx%d [%d so far]",
-                                 msg.seq, msg.width_px, msg.height_px, bad_jpeg)  # fmt: skip
-                continue
-            stamp_ns, seq, scale = msg.stamp_ns, msg.seq, msg.scale_to_source
-        else:
-            frame = raw.recv(timeout_s=0.5)
-            if frame is None:
-                continue
-            image, stamp_ns, seq, scale = frame.to_array(), frame.stamp_ns, frame.seq, (1.0, 1.0)
+    IO = service_io(SERVICE)
+
+    def __init__(self, node: Node, settings: DetectorSettings) -> None:
+        from services.padfile import load_pad
+
+        self.node, self.settings = node, settings
+        self.pad = load_pad(settings.pad)
+        self.params = DetectParams()
+        self.altitude: Altitude | None = None
+        self.info: CameraInfo | None = None
+        self.bad_jpeg = 0
+        self._pub = node.publisher("detection", Detection)
+
+    def inputs(self) -> tuple[str, ...]:
+        """The inputs these settings use: the frame source, and the hint's two."""
+        source = "camera/search" if self.settings.source == "search" else "camera/image"
+        return (source, "altitude", "camera/info") if self.settings.altitude_hint else (source,)
+
+    def on_altitude(self, altitude: Altitude) -> None:
+        self.altitude = altitude
+
+    def on_camera_info(self, info: CameraInfo) -> None:
+        self.info = info
+
+    def on_camera_search(self, msg: SearchFrame) -> None:
+        """Decode the JPEG and detect; a JPEG that does not decode is counted, not answered."""
+        image = decode_search_frame(msg)
+        if image is None:
+            self.bad_jpeg += 1
+            self.node.log.warning("search frame %d: JPEG does not decode to %dx%d [%d so far]",
+                                  msg.seq, msg.width_px, msg.height_px,
+                                  self.bad_jpeg)  # fmt: skip
+            return
+        self._detect(image, msg.stamp_ns, msg.seq, msg.scale_to_source)
+
+    def on_camera_image(self, frame: CameraImage) -> None:
+        self._detect(frame.to_array(), frame.stamp_ns, frame.seq, (1.0, 1.0))
+
+    def _detect(self, image: NDArray[np.uint8], stamp_ns: int, seq: int,
+                scale: tuple[float, float]) -> None:  # fmt: skip
         hint = None
-        if settings.altitude_hint:
-            altitude = altitude_sub.try_recv() or altitude  # depth 1: the newest
-            info = info_sub.try_recv() or info
-            hint = radius_hint(altitude, info, pad, stamp_ns, image.shape[1],
-                               settings.altitude_max_age_s)
+        if self.settings.altitude_hint:
+            hint = radius_hint(self.altitude, self.info, self.pad, stamp_ns, image.shape[1],
+                               self.settings.altitude_max_age_s)  # fmt: skip
         try:
-            out = detect_frame(image, pad, params, stamp_ns, seq, scale, radius_hint_px=hint)
+            out = detect_frame(image, self.pad, self.params, stamp_ns, seq, scale,
+                               radius_hint_px=hint)  # fmt: skip
         except ValueError as exc:
-            node.log.warning("frame %d not examined: %s", seq, exc)
-            continue
+            self.node.log.warning("frame %d not examined: %s", seq, exc)
+            return
         except Exception:  # a detector bug costs this frame, not the service
-            node.library_error(f"detect on frame {seq}")
-            continue
-        pub.put(out)
+            self.node.library_error(f"detect on frame {seq}")
+            return
+        self._pub.put(out)
         if out.found:
-            node.log.info("pad found on frame %d in %.1f ms", seq, out.detect_ms)
+            self.node.log.info("pad found on frame %d in %.1f ms", seq, out.detect_ms)
+
+
+def run(node: Node, settings: DetectorSettings) -> None:
+    """The detector process's logic: the service class under the shared runner."""
+    serve(node, DetectorService(node, settings), DetectorService.IO)

@@ -41,11 +41,13 @@ from schemas import (
     VehicleState,
     VelocityCommand,
 )
+from schemas.io import service_io
+from schemas.messages import AIRBORNE
 from services.common.node import Node
+from services.common.runner import serve
 from services.common.settings import ServiceSettings
 
 SERVICE = "ibvs"
-AIRBORNE = ("hovering", "flying")
 
 
 @dataclass(frozen=True)
@@ -93,7 +95,9 @@ class AltitudeHistory:
 
 
 class IbvsService:
-    """The service's logic on decoded messages (the loop in ``run`` feeds it)."""
+    """The service's logic on decoded messages (the shared runner feeds it)."""
+
+    IO = service_io(SERVICE)
 
     def __init__(self, node: Node, settings: IbvsSettings) -> None:
         from services.padfile import load_pad
@@ -184,25 +188,6 @@ def _finite(x: float) -> float:
 
 
 def run(node: Node, settings: IbvsSettings) -> None:
-    """The IBVS loop: drain the small inputs first, then every pending track in order."""
-    service = IbvsService(node, settings)
-    infos = node.subscribe("camera/info", CameraInfo)
-    states = node.subscribe("state", VehicleState, depth=16)
-    altitudes = node.subscribe("altitude", Altitude, depth=32)
-    tracks = node.subscribe("track", Track, depth=4)
-    while node.ok():
-        if not node.wait(timeout_s=0.5):
-            continue
-        for info in infos.drain():
-            service.on_camera_info(info)
-        for state in states.drain():
-            service.on_state(state)
-        for alt in altitudes.drain():
-            service.on_altitude(alt)
-        for track in tracks.drain():
-            try:
-                service.on_track(track)
-            except ValueError as exc:
-                node.log.warning("track %d ignored: %s", track.seq, exc)
-            except Exception:  # no command for this track: the bridge's watchdog hovers
-                node.library_error(f"ibvs step on track {track.seq}")
+    """The IBVS process's logic: the service class under the shared runner (its table row
+    hands over camera info, states and altitudes before the tracks)."""
+    serve(node, IbvsService(node, settings), IbvsService.IO)

@@ -1,9 +1,10 @@
 """The tracker service: latest frame in, one ``track`` per frame out, search frames while lost.
 
-Receives ``camera/image`` latest-value only (a slow tracker skips frames, never queues
-them: the skipped count is the subscription's ``dropped`` counter) and ``detection``
-(bounded FIFO). Each frame goes through ``helipad.track.Tracker.on_frame`` (paper
-section 4) and a ``track`` is published for it. A found detection starts a track
+Receives ``detection`` (bounded FIFO, handled first) and ``camera/image`` latest-value
+only (a slow tracker skips frames, never queues them: the skipped count is the
+subscription's ``dropped`` counter), as its row of ``schemas.io`` says. Each frame
+goes through ``helipad.track.Tracker.on_frame`` (paper section 4) and a ``track`` is
+published for it. A found detection starts a track
 through ``Tracker.on_detection``, which initialises on the frame the detection names
 and re-tracks forward to the newest one (catch-up); the result is published at once.
 
@@ -22,8 +23,10 @@ from numpy.typing import NDArray
 
 from helipad.track import TRACKING, Tracker, TrackParams, TrackResult
 from schemas import CameraImage, Detection, SearchFrame, Track
+from schemas.io import service_io
 from schemas.messages import corners_from_array
 from services.common.node import Node
+from services.common.runner import serve
 from services.common.settings import ServiceSettings
 
 SERVICE = "tracker"
@@ -105,56 +108,65 @@ def search_frame(
     return SearchFrame(stamp_ns, seq, sw, sh, w, h, "jpeg", buf.tobytes())
 
 
-def run(node: Node, settings: TrackerSettings) -> None:
-    """The tracker's loop (see the module docstring)."""
-    from services.padfile import load_pad
+class TrackerService:
+    """The tracker on decoded messages: ``on_detection`` and ``on_camera_image``."""
 
-    tracker = Tracker(load_pad(settings.pad), TrackParams(buffer_frames=settings.buffer_frames))
-    frames = node.subscribe("camera/image", CameraImage)  # latest value only
-    detections = node.subscribe("detection", Detection, depth=8)
-    pub_track = node.publisher("track", Track)
-    pub_search = node.publisher("camera/search", SearchFrame)
-    period_ns = int(1e9 / settings.search_hz) if settings.search_hz > 0 else None
-    last_search_ns: int | None = None
-    while node.ok():
-        if not node.wait(timeout_s=0.5):
-            continue
-        for det in detections.drain():
-            if not det.found:
-                continue
-            try:
-                result = tracker.on_detection(DetectedCorners(det.corners_array()), det.seq)
-            except ValueError as exc:
-                node.log.warning("detection on frame %d ignored: %s", det.seq, exc)
-                continue
-            except Exception:  # a library bug costs this detection, not the service
-                node.library_error(f"catch-up from detection on frame {det.seq}")
-                tracker.reset()
-                continue
-            if result is not None:
-                node.log.info("track started from detection on frame %d (newest %d): %s",
-                              det.seq, result.seq, result.status)  # fmt: skip
-                pub_track.put(track_message(result))
-        frame = frames.try_recv()
-        if frame is None:
-            continue
+    IO = service_io(SERVICE)
+
+    def __init__(self, node: Node, settings: TrackerSettings) -> None:
+        from services.padfile import load_pad
+
+        self.node, self.settings = node, settings
+        self.tracker = Tracker(load_pad(settings.pad),
+                               TrackParams(buffer_frames=settings.buffer_frames))  # fmt: skip
+        self._pub_track = node.publisher("track", Track)
+        self._pub_search = node.publisher("camera/search", SearchFrame)
+        self._search_period_ns = int(1e9 / settings.search_hz) if settings.search_hz > 0 else None
+        self._last_search_ns: int | None = None
+
+    def on_detection(self, det: Detection) -> None:
+        """Start a track from a found detection (catch-up to the newest frame), publish it."""
+        if not det.found:
+            return
+        try:
+            result = self.tracker.on_detection(DetectedCorners(det.corners_array()), det.seq)
+        except ValueError as exc:
+            self.node.log.warning("detection on frame %d ignored: %s", det.seq, exc)
+            return
+        except Exception:  # a library bug costs this detection, not the service
+            self.node.library_error(f"catch-up from detection on frame {det.seq}")
+            self.tracker.reset()
+            return
+        if result is not None:
+            self.node.log.info("track started from detection on frame %d (newest %d): %s",
+                               det.seq, result.seq, result.status)  # fmt: skip
+            self._pub_track.put(track_message(result))
+
+    def on_camera_image(self, frame: CameraImage) -> None:
+        """Track one frame and publish its ``track``; while searching, maybe a search frame."""
         image = frame.to_array()
         try:
-            result = tracker.on_frame(frame.seq, frame.stamp_ns, image)
+            result = self.tracker.on_frame(frame.seq, frame.stamp_ns, image)
         except ValueError as exc:
-            node.log.warning("frame %d ignored: %s", frame.seq, exc)
-            continue
+            self.node.log.warning("frame %d ignored: %s", frame.seq, exc)
+            return
         except Exception:  # a library bug: drop the track (ibvs holds) rather than the service
-            node.library_error(f"tracking frame {frame.seq}")
-            tracker.reset()
-            continue
-        pub_track.put(track_message(result))
+            self.node.library_error(f"tracking frame {frame.seq}")
+            self.tracker.reset()
+            return
+        self._pub_track.put(track_message(result))
+        period_ns, last_ns = self._search_period_ns, self._last_search_ns
         if result.status == TRACKING or period_ns is None:
-            continue
-        if last_search_ns is not None and 0 <= frame.stamp_ns - last_search_ns < period_ns:
-            continue
-        msg = search_frame(image, frame.seq, frame.stamp_ns, settings.search_scale,
-                           settings.jpeg_quality)  # fmt: skip
+            return
+        if last_ns is not None and 0 <= frame.stamp_ns - last_ns < period_ns:
+            return
+        msg = search_frame(image, frame.seq, frame.stamp_ns, self.settings.search_scale,
+                           self.settings.jpeg_quality)  # fmt: skip
         if msg is not None:
-            pub_search.put(msg)
-            last_search_ns = frame.stamp_ns
+            self._pub_search.put(msg)
+            self._last_search_ns = frame.stamp_ns
+
+
+def run(node: Node, settings: TrackerSettings) -> None:
+    """The tracker process's logic: the service class under the shared runner."""
+    serve(node, TrackerService(node, settings), TrackerService.IO)

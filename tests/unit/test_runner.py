@@ -287,9 +287,15 @@ def test_channel_never_grows_past_its_depth_under_concurrent_pushes():
     assert counters.received == 2000 and counters.dropped == 1996
 
 
-def test_channel_depth_must_be_positive():
-    with pytest.raises(ValueError, match="depth"):
-        Channel(Inbox(), 0, KeyCounters())
+def test_channel_depth_must_be_a_count_and_zero_never_drops():
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="depth"):
+            Channel(Inbox(), bad, KeyCounters())  # type: ignore[arg-type]
+    counters = KeyCounters()
+    unbounded: Channel[int] = Channel(Inbox(), 0, counters)
+    for i in range(1000):
+        unbounded.push(i)
+    assert len(unbounded) == 1000 and counters.dropped == 0
 
 
 def test_rate_limited_log_reports_suppressed_lines(caplog):
@@ -385,10 +391,12 @@ def test_run_service_reports_failure_when_the_logic_raises(monkeypatch, caplog):
     assert holder["session"].is_closed()  # closed even though the logic crashed
 
 
-def test_liveliness_is_announced_when_the_logic_first_waits_not_before():
+def test_liveliness_is_declared_by_announce_only_never_by_receiving():
     node = FakeNode("demo")
     sub = node.subscribe("cmd/velocity", VelocityCommand)
-    assert not node.announced  # subscriptions being declared: not serving yet
     node.advance(0.1)
     sub.recv(timeout_s=0.05)
+    node.wait(0.01)
+    assert not node.announced  # receiving and waiting say nothing about readiness
+    node.announce()
     assert node.announced
