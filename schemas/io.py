@@ -9,7 +9,9 @@ what to compare, and the link rules are checked against it. Nothing else lists t
 
 An input with ``steps`` may publish when it is handled; the others only update what
 the service knows. An input with a ``setting`` is subscribed only when that setting
-of the service asks for it. :data:`ALL_KEYS` stands for every key of the vehicle,
+(not a default) asks for it; a service whose settings change its inputs says which
+it takes with an ``inputs()`` method (the detector reading raw frames instead of
+search frames). :data:`ALL_KEYS` stands for every key of the vehicle,
 received undecoded with its receive time (the recorder).
 """
 
@@ -43,7 +45,8 @@ class Input:
     steps : bool
         Handling it may publish (the service's step); False: it only updates state.
     setting : str
-        The service setting that turns this input on ("" when always subscribed).
+        The setting, not a default one, that turns this input on ("" when the default
+        settings subscribe it).
     """
 
     name: str
@@ -126,7 +129,7 @@ SERVICES: tuple[ServiceIO, ...] = (
         "bebop_bridge", "services.bebop_bridge",
         # Velocity first: a turn's velocity commands are judged before its other commands.
         (Input("cmd/velocity", 8), *(Input(c, 8) for c in _COMMANDS),
-         Input("track", 4, setting="backend=mavlink target mode")),
+         Input("track", 4, setting="mavlink_mode=target")),
         ("camera/image", "camera/info", "altitude", "state", "bridge/status", "sim/truth"),
         AIR, periodic=True,
         description="owns the vehicle: sensors out, commands through the safety gate",
@@ -142,7 +145,7 @@ SERVICES: tuple[ServiceIO, ...] = (
         "detector", "services.detector",
         (Input("camera/info", LATEST, setting="altitude_hint"),
          Input("altitude", LATEST, setting="altitude_hint"),
-         Input("camera/search", LATEST, steps=True, setting="source=search"),
+         Input("camera/search", LATEST, steps=True),
          Input("camera/image", LATEST, steps=True, setting="source=image")),
         ("detection",),
         GROUND,

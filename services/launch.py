@@ -38,6 +38,8 @@ from schemas import (
     VehicleState,
     to_json_dict,
 )
+from schemas.io import AIR, GROUND, service_io
+from schemas.io import SERVICES as SERVICE_TABLE
 from services.common.certs import files as cert_files
 from services.common.certs import make_run_certs
 from services.common.procs import LOOPBACK, client_args, free_tcp_port, start_module, stop_process
@@ -50,10 +52,13 @@ CONFIG_DIR = REPO / "config"
 AIR_ROUTER_CONFIG = CONFIG_DIR / "air-router.json5"
 GROUND_ROUTER_CONFIG = CONFIG_DIR / "ground-router.json5"
 
-#: Services of the landing, in start order; the detector is the ground side's.
-AIR_SERVICES = ("bebop_bridge", "tracker", "ibvs")
-GROUND_SERVICES = ("detector",)
+#: Services of the landing (those that publish; the recorder and the live view only
+#: watch and are optional), by side of a split deployment, as the service table says.
+AIR_SERVICES = tuple(r.name for r in SERVICE_TABLE if r.outputs and r.side == AIR)
+GROUND_SERVICES = tuple(r.name for r in SERVICE_TABLE if r.outputs and r.side == GROUND)
 SERVICES = (*AIR_SERVICES, *GROUND_SERVICES)
+#: The landing services in the table's order: their start order.
+START_ORDER = tuple(r.name for r in SERVICE_TABLE if r.name in SERVICES)
 #: What ``fly`` restarts when it crashes mid-flight. Not the bridge: it owns the vehicle,
 #: and its crash is the drone's own failsafe (docs/flying-a-bebop.md).
 RESTARTABLE = ("tracker", "ibvs", "detector")
@@ -120,24 +125,22 @@ def service_specs(opts: RunOptions) -> list[ServiceSpec]:
     if opts.backend == "mavlink":
         bridge += ["--mavlink-connect", opts.mavlink_connect, "--mavlink-mode", opts.mavlink_mode,
                    "--camera", opts.camera, "--system-id", str(opts.system_id)]
-    specs = []
+    args: dict[str, tuple[str, ...]] = {name: (*common, "--pad", opts.pad) for name in SERVICES}
+    args["bebop_bridge"] = tuple(bridge)
+    # The recorder first (it hears everything the others say), the live view last.
+    names = list(START_ORDER)
     if opts.record:
-        specs.append(ServiceSpec("recorder", "services.recorder",
-                                 (*common, "--output", opts.record)))  # fmt: skip
-    specs += [
-        ServiceSpec("bebop_bridge", "services.bebop_bridge", tuple(bridge)),
-        ServiceSpec("tracker", "services.tracker", (*common, "--pad", opts.pad)),
-        ServiceSpec("detector", "services.detector", (*common, "--pad", opts.pad)),
-        ServiceSpec("ibvs", "services.ibvs", (*common, "--pad", opts.pad)),
-    ]
+        names.insert(0, "recorder")
+        args["recorder"] = (*common, "--output", opts.record)
     if opts.viz_port is not None:
-        specs.append(ServiceSpec("viz", "services.viz", (*common, "--port", str(opts.viz_port))))
-    return specs
+        names.append("viz")
+        args["viz"] = (*common, "--port", str(opts.viz_port))
+    return [ServiceSpec(name, service_io(name).module, args[name]) for name in names]
 
 
 def is_ground(spec: ServiceSpec) -> bool:
     """Whether a service runs on the ground side of a split deployment."""
-    return spec.name in (*GROUND_SERVICES, "recorder", "viz")
+    return service_io(spec.name).side == GROUND
 
 
 @dataclass

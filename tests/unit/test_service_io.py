@@ -9,8 +9,17 @@ import pytest
 
 from helipad.camera import BEBOP2
 from schemas import Altitude, CameraInfo, Track, VehicleState
-from schemas.io import ALL_KEYS, SERVICES, Input, ServiceIO, consumers_of, published_by, service_io
-from schemas.keys import KEYS
+from schemas.io import (
+    ALL_KEYS,
+    GROUND,
+    SERVICES,
+    Input,
+    ServiceIO,
+    consumers_of,
+    published_by,
+    service_io,
+)
+from schemas.keys import KEYS, link_role
 from schemas.messages import corners_from_array
 from services.common.runner import Inputs, serve
 from services.common.testing import FakeNode
@@ -172,3 +181,45 @@ def test_tick_runs_every_round_and_sets_the_wait() -> None:
     serve(node, service, service_io("ibvs"))
     # The wait ends every 0.1 s of scripted time: ticks at 0, 0.1, 0.2, 0.3 (then 0.35, stop).
     assert [round(t, 3) for t in service.ticks[:4]] == [0.0, 0.1, 0.2, 0.3]
+
+
+def _split_flows(*, defaults_only: bool) -> dict[tuple[str, str], set[str]]:
+    """Keys a landing service on one side publishes that a service on the other reads."""
+    flows: dict[tuple[str, str], set[str]] = {("air", "ground"): set(), ("ground", "air"): set()}
+    for producer in SERVICES:
+        for consumer in SERVICES:
+            if producer.side == consumer.side or not consumer.outputs:
+                continue  # the recorder and the live view take whatever crosses
+            wanted = {i.name for i in consumer.inputs if not (defaults_only and i.setting)}
+            flows[(producer.side, consumer.side)] |= wanted & set(producer.outputs)
+    return flows
+
+
+def test_the_link_rules_let_through_what_the_split_services_exchange() -> None:
+    flows = _split_flows(defaults_only=True)
+    assert flows == {("ground", "air"): {"detection"}, ("air", "ground"): {"camera/search"}}
+    every = _split_flows(defaults_only=False)
+    # Raw frames stay on board: a detector reading them (source=image) runs unsplit.
+    assert every[("air", "ground")] - flows[("air", "ground")] == {
+        "camera/image", "camera/info", "altitude"}  # fmt: skip
+    assert service_io("detector").input("camera/image").setting
+    for key in every[("ground", "air")]:
+        assert key in link_role("ground").sends and key in link_role("air").receives, key
+    for key in every[("air", "ground")] - {"camera/image"}:
+        assert key in link_role("air").sends and key in link_role("ground").receives, key
+    # And the ground side may send nothing that no ground service publishes.
+    ground_outputs = {k for r in SERVICES if r.side == GROUND for k in r.outputs}
+    assert set(link_role("ground").sends) <= ground_outputs
+
+
+def test_the_launcher_takes_modules_and_sides_from_the_table() -> None:
+    from services.launch import AIR_SERVICES, GROUND_SERVICES, RunOptions, is_ground, service_specs
+
+    specs = service_specs(RunOptions(record="run.mcap", viz_port=0))
+    assert [s.name for s in specs] == ["recorder", "bebop_bridge", "tracker", "detector",
+                                       "ibvs", "viz"]  # fmt: skip
+    for spec in specs:
+        assert spec.module == service_io(spec.name).module
+        assert is_ground(spec) == (service_io(spec.name).side == GROUND)
+    assert AIR_SERVICES == ("bebop_bridge", "tracker", "ibvs")
+    assert GROUND_SERVICES == ("detector",)
