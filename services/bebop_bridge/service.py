@@ -52,10 +52,12 @@ from schemas import (
     VehicleState,
     VelocityCommand,
 )
+from schemas.io import service_io
 from schemas.messages import AIRBORNE
 from services.bebop_bridge.backend import Backend, Telemetry
 from services.bebop_bridge.safety import SafetyGate, SafetyLimits
 from services.common.node import Node
+from services.common.runner import serve
 from services.common.settings import ServiceSettings
 
 if TYPE_CHECKING:
@@ -216,12 +218,15 @@ def apply_camera_info(backend: Backend, camera: CameraModel, name: str) -> Recti
 
 
 class Bridge:
-    """The bridge's loop over one node and one backend (tested with the in-memory node).
+    """The bridge over one node and one backend (tested with the in-memory node): the
+    commands' ``on_*`` handlers and a periodic ``tick`` under the shared runner.
 
     With a ``camera`` (a camera-info file), frames of another size are dropped (a
     calibration of another stream must not be used silently; logged once per size)
     and frames are rectified when ``rectifier`` is given (``apply_camera_info``).
     """
+
+    IO = service_io(SERVICE)
 
     def __init__(
         self, node: Node, settings: BridgeSettings, backend: Backend,
@@ -246,76 +251,103 @@ class Bridge:
         self._pub_state = node.publisher("state", VehicleState)
         self._pub_truth = node.publisher("sim/truth", SimTruth)
         self._pub_status = node.publisher("bridge/status", BridgeStatus)
-        self._sub_vel = node.subscribe("cmd/velocity", VelocityCommand, depth=8)
-        self._sub_land = node.subscribe("cmd/land", LandCommand, depth=8)
-        self._sub_takeoff = node.subscribe("cmd/takeoff", TakeoffCommand, depth=8)
-        self._sub_hover = node.subscribe("cmd/hover", HoverCommand, depth=8)
-        self._sub_resume = node.subscribe("cmd/resume", ResumeCommand, depth=8)
-        self._sub_emergency = node.subscribe("cmd/emergency", EmergencyCommand, depth=8)
         self._ibvs = node.watch_alive("ibvs")
         # Backends that fly a velocity themselves (mavlink) or feed the tracker's pad to
         # the autopilot (mavlink target mode) say so with these methods.
         self._send_velocity = getattr(backend, "send_velocity", None)
         self._on_track = getattr(backend, "on_track", None)
-        self._sub_track = node.subscribe("track", Track, depth=4) if self._on_track else None
+        self._received: list[Any] = []  # this turn's operator commands, carried out by tick
+        self._tracks: list[Track] = []
+        self._next_pcmd = self._next_state = self._next_info = self._next_status = 0.0
+        self._last_state = ""
 
     def run(self) -> None:
-        """Start the backend, loop until the node stops, stop the backend, write the stats."""
-        period_s = 1.0 / self.settings.pcmd_hz
+        """Start the backend, serve until the node stops, stop the backend, write the stats."""
+        serve(self.node, self, self.IO)
+
+    def inputs(self) -> tuple[str, ...]:
+        """The commands, and the tracker's pad when the backend feeds it to the autopilot."""
+        names = tuple(i.name for i in self.IO.inputs if i.name != "track")
+        return (*names, "track") if self._on_track is not None else names
+
+    def start(self) -> None:
+        """Start the backend; everything is due at once."""
         self.backend.start()
-        self.node.announce()  # started and subscribed: commands sent from now on are heard
+        now = self.node.now_s()
+        self._next_pcmd = self._next_state = self._next_info = self._next_status = now
+
+    def close(self) -> None:
+        """Stop the backend and write the final figures."""
         try:
-            now = self.node.now_s()
-            next_pcmd = now
-            next_state = now
-            next_info = now
-            next_status = now
-            last_state = ""
-            while self.node.ok():
-                now = self.node.now_s()
-                if self._commands(now):
-                    next_status = now  # acknowledge operator commands at once
-                if self._sub_track is not None and self._on_track is not None:
-                    for track in self._sub_track.drain():
-                        self._on_track(track)
-                telemetry = self.backend.poll()
-                self._publish(telemetry)
-                if now >= next_pcmd - DUE_TOLERANCE_S:
-                    self._send_pcmd(now, period_s)
-                    next_pcmd = max(next_pcmd + period_s, now)
-                if telemetry.flying_state != last_state or now >= next_state:
-                    self._pub_state.put(self._state(telemetry))
-                    if telemetry.flying_state != last_state:
-                        next_status = now
-                    last_state = telemetry.flying_state
-                    next_state = now + 0.5
-                if now >= next_status - DUE_TOLERANCE_S:
-                    self._pub_status.put(self.status(now))
-                    next_status = now + STATUS_PERIOD_S
-                if now >= next_info:
-                    stamp = self.backend.clock_ns()
-                    self._pub_info.put(CameraInfo.from_intrinsics(
-                        self.backend.camera, stamp, self.backend.camera_id))  # fmt: skip
-                    next_info = now + 1.0
-                wait_s = min(next_pcmd - now, self._next_frame_in_s(), 0.05)
-                self.node.wait(max(0.0, wait_s))
-        finally:
             self.backend.stop()
+        finally:
             self._finish()
+
+    def tick(self, now: float) -> float:
+        """One turn after this turn's input: operator commands, telemetry out, a PCMD when
+        due, state, status and camera info when due. Returns the seconds to wait."""
+        if self._commands():
+            self._next_status = now  # acknowledge operator commands at once
+        if self._on_track is not None:
+            for track in self._tracks:
+                self._on_track(track)
+        self._tracks.clear()
+        period_s = 1.0 / self.settings.pcmd_hz
+        telemetry = self.backend.poll()
+        self._publish(telemetry)
+        if now >= self._next_pcmd - DUE_TOLERANCE_S:
+            self._send_pcmd(now, period_s)
+            self._next_pcmd = max(self._next_pcmd + period_s, now)
+        if telemetry.flying_state != self._last_state or now >= self._next_state:
+            self._pub_state.put(self._state(telemetry))
+            if telemetry.flying_state != self._last_state:
+                self._next_status = now
+            self._last_state = telemetry.flying_state
+            self._next_state = now + 0.5
+        if now >= self._next_status - DUE_TOLERANCE_S:
+            self._pub_status.put(self.status(now))
+            self._next_status = now + STATUS_PERIOD_S
+        if now >= self._next_info:
+            stamp = self.backend.clock_ns()
+            self._pub_info.put(CameraInfo.from_intrinsics(
+                self.backend.camera, stamp, self.backend.camera_id))  # fmt: skip
+            self._next_info = now + 1.0
+        return min(self._next_pcmd - now, self._next_frame_in_s(), 0.05)
 
     # -- inputs ------------------------------------------------------------------------
 
-    def _commands(self, now_s: float) -> bool:
-        """Judge this turn's velocity commands, then carry out the others; True if any."""
+    def on_cmd_velocity(self, cmd: VelocityCommand) -> None:
+        """Judge a velocity command at once (before this turn's other commands)."""
         self.gate.on_ibvs_alive(self._ibvs.alive)
-        for cmd in self._sub_vel.drain():
-            if self.gate.on_velocity(cmd, now_s) is None:
-                if not self.gate.holding:
-                    self.node.log.warning("velocity command dropped (seq %d): %s", cmd.seq,
-                                          self._last_reject())  # fmt: skip
-                continue
-            if len(self.latency_ms) < MAX_LATENCY_SAMPLES:
-                self.latency_ms.append((self.backend.clock_ns() - cmd.stamp_ns) * 1e-6)
+        if self.gate.on_velocity(cmd, self.node.now_s()) is None:
+            if not self.gate.holding:
+                self.node.log.warning("velocity command dropped (seq %d): %s", cmd.seq,
+                                      self._last_reject())  # fmt: skip
+            return
+        if len(self.latency_ms) < MAX_LATENCY_SAMPLES:
+            self.latency_ms.append((self.backend.clock_ns() - cmd.stamp_ns) * 1e-6)
+
+    def on_cmd_takeoff(self, msg: TakeoffCommand) -> None:
+        self._received.append(msg)
+
+    def on_cmd_hover(self, msg: HoverCommand) -> None:
+        self._received.append(msg)
+
+    def on_cmd_resume(self, msg: ResumeCommand) -> None:
+        self._received.append(msg)
+
+    def on_cmd_land(self, msg: LandCommand) -> None:
+        self._received.append(msg)
+
+    def on_cmd_emergency(self, msg: EmergencyCommand) -> None:
+        self._received.append(msg)
+
+    def on_track(self, track: Track) -> None:
+        self._tracks.append(track)
+
+    def _commands(self) -> bool:
+        """Carry out this turn's operator commands in the order they were sent; True if any."""
+        self.gate.on_ibvs_alive(self._ibvs.alive)
         handlers: dict[type, tuple[str, Callable[[Any], bool]]] = {
             TakeoffCommand: ("takeoff", self._takeoff),
             HoverCommand: ("hover", self._hover),
@@ -323,9 +355,7 @@ class Bridge:
             LandCommand: ("land", self._land),
             EmergencyCommand: ("emergency", self._emergency),
         }
-        received: list[Any] = [*self._sub_takeoff.drain(), *self._sub_hover.drain(),
-                               *self._sub_resume.drain(), *self._sub_land.drain(),
-                               *self._sub_emergency.drain()]  # fmt: skip
+        received, self._received = self._received, []
         # Stable sort: in the order the senders issued them (ties keep the order above).
         for msg in sorted(received, key=lambda m: m.stamp_ns):
             name, handle = handlers[type(msg)]

@@ -388,15 +388,19 @@ class Inputs:
 def serve(node: Node, service: Any, io: ServiceIO) -> None:
     """Run a service object over ``node`` until the node stops.
 
-    ``service`` was built as ``Cls(node, settings)`` (its publishers declared); this
-    subscribes per ``io``, declares the liveliness token (from now on what peers
-    publish is heard), then loops: hand pending messages to the ``on_<input>`` methods
-    in table order, call ``tick(now_s)`` if the service has one (it returns the
-    seconds until it wants the next call), wait for input. At the end an input that
-    must not drop (:data:`schemas.io.UNBOUNDED`) is closed and handled to its last
-    message, and the service's ``close()`` is called if it has one.
+    ``service`` was built as ``Cls(node, settings)`` (its publishers declared). This
+    subscribes per ``io``, calls ``start()`` if the service has one (a backend to
+    open), declares the liveliness token (from now on what peers publish is heard),
+    then loops: hand pending messages to the ``on_<input>`` methods in table order,
+    call ``tick(now_s)`` if the service has one (it returns the seconds until it wants
+    the next call), wait for input. At the end an input that must not drop
+    (:data:`schemas.io.UNBOUNDED`) is closed and handled to its last message, and
+    ``close()`` is called if the service has one (also when the loop fails).
     """
     inputs = Inputs(node, service, io)
+    start: Callable[[], None] | None = getattr(service, "start", None)
+    if start is not None:
+        start()
     node.announce()
     tick: Callable[[float], float] | None = getattr(service, "tick", None)
     try:
