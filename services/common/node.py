@@ -423,6 +423,10 @@ class Node:
             timeout_s,
         )
 
+    def pending(self) -> int:
+        """Samples received and not yet taken, over every subscription (a backlog)."""
+        return sum(r.pending for r in self._receivers)
+
     def sleep(self, duration_s: float) -> bool:
         """Sleep ``duration_s`` unless stopped first; returns ``ok()``."""
         self.inbox.wait_for(lambda: False, duration_s)

@@ -268,13 +268,18 @@ def run_service(
     *,
     description: str | None = None,
     prog: str | None = None,
+    add_args: Callable[[argparse.ArgumentParser], None] | None = None,
 ) -> int:
     """Parse flags, open the session, run ``logic(node, settings)``, close. Returns the exit code.
 
-    Exit codes: 0 after a clean stop (signal or the logic returning), 1 when the
-    session cannot be opened or the logic raised, 2 for bad flags or settings.
+    ``add_args`` adds flags of the service's own to the parser (a short alias of a
+    setting's flag, with the setting's name as ``dest``). Exit codes: 0 after a clean
+    stop (signal or the logic returning), 1 when the session cannot be opened or the
+    logic raised, 2 for bad flags or settings.
     """
     parser = build_service_parser(service, settings_cls, description, prog)
+    if add_args is not None:
+        add_args(parser)
     args = parser.parse_args(argv)
     try:
         settings = settings_from_args(settings_cls, args, service=service)
@@ -330,7 +335,10 @@ class Inputs:
 
     Subscribes, in table order, to every input the service wants (all of them, or the
     names its ``inputs()`` method returns: inputs that a setting turns on) and hands
-    pending messages to its ``on_<input>`` methods in that order.
+    pending messages to its ``on_<input>`` methods in that order. The
+    :data:`schemas.io.ALL_KEYS` input is a raw subscription (``RawSample``: key, bytes,
+    receive time) to the service's ``key_pattern`` attribute, or to every key of the
+    node's vehicle.
     """
 
     def __init__(self, node: Node, service: Any, io: ServiceIO) -> None:
@@ -350,8 +358,10 @@ class Inputs:
             self.entries.append((row, self._subscribe(row), handler))
 
     def _subscribe(self, row: Input) -> _Receiver[Any]:
-        if row.name == ALL_KEYS:
-            key = getattr(self.service, "key_pattern", None) or vehicle_wildcard(self.node.vehicle)
+        if row.name == ALL_KEYS:  # raw samples with their receive time (the recorder's)
+            key = getattr(self.service, "key_pattern", None)
+            if not isinstance(key, str):
+                key = vehicle_wildcard(self.node.vehicle)
             return self.node.subscribe_raw(key, depth=row.depth, label="all")
         return self.node.subscribe(row.name, depth=row.depth)
 

@@ -1,0 +1,142 @@
+"""The recorder service: every key of the vehicle, undecoded, into one MCAP file.
+
+Its one input is the service table's :data:`schemas.io.ALL_KEYS`: a raw subscription
+to ``helipad/<vehicle>/**`` (``helipad/**`` with ``all_vehicles``) that never drops
+and stamps each sample with its receive time, the MCAP log time. ``on_sample`` hands
+the exact bytes to :class:`services.mcaptools.writer.RunWriter`; ``tick`` flushes the
+open chunk when the bus is quiet, so a SIGKILL loses at most about a chunk, and logs
+the writer's counts. On stop the runner hands over what is still queued, then
+``close`` finishes the file.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+
+from schemas import keys
+from schemas.io import service_io
+from services.common.node import Node, RawSample
+from services.common.runner import ServiceStartError, serve
+from services.common.settings import ServiceSettings
+from services.mcaptools.writer import RunWriter, WriterParams
+
+SERVICE = "recorder"
+
+log = logging.getLogger("services.recorder")
+
+#: How often the open chunk is checked for flushing when no sample arrives, seconds.
+FLUSH_POLL_S = 0.1
+
+
+@dataclass(frozen=True)
+class RecorderSettings(ServiceSettings):
+    """Recorder settings (defaults < settings file < HELIPAD_* env < flags).
+
+    Attributes
+    ----------
+    output : str
+        The MCAP file to write (``-o``; required to record).
+    all_vehicles : bool
+        Record ``helipad/**`` (every vehicle) instead of ``helipad/<vehicle>/**``.
+    compression : str
+        Chunk compression: zstd, lz4 or none.
+    chunk_duration_s : float
+        Log time one chunk spans before it is flushed (what a SIGKILL can lose).
+    jpeg_quality : int
+        Quality of the Foxglove camera channel.
+    view : bool
+        Write the Foxglove viewing channels.
+    """
+
+    output: str = ""
+    all_vehicles: bool = False
+    compression: str = "zstd"
+    chunk_duration_s: float = 1.0
+    jpeg_quality: int = 80
+    view: bool = True
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.writer_params()  # validates compression, chunk duration and quality
+        if self.output:
+            out_dir = os.path.dirname(os.path.abspath(self.output))
+            if not os.path.isdir(out_dir):
+                raise ValueError(f"output: directory {out_dir!r} does not exist")
+
+    def writer_params(self) -> WriterParams:
+        return WriterParams(
+            compression=self.compression,
+            chunk_duration_s=self.chunk_duration_s,
+            jpeg_quality=self.jpeg_quality,
+            view=self.view,
+        )
+
+    def key_pattern(self) -> str:
+        return f"{keys.ROOT}/**" if self.all_vehicles else keys.vehicle_wildcard(self.vehicle)
+
+
+class RecorderService:
+    """Writes every sample it is handed, exactly as received, at its receive time.
+
+    Raises
+    ------
+    ServiceStartError
+        When no output file is named.
+    """
+
+    IO = service_io(SERVICE)
+
+    def __init__(self, node: Node, settings: RecorderSettings) -> None:
+        if not settings.output:
+            raise ServiceStartError("--output: required (the MCAP file to write)")
+        self.node, self.settings = node, settings
+        #: The raw subscription's key expression (read by the runner).
+        self.key_pattern = settings.key_pattern()
+        self.written = 0
+        self.writer = RunWriter(settings.output, settings.writer_params(), metadata={
+            "key_pattern": self.key_pattern, "vehicle": settings.vehicle,
+            "started_unix_ns": str(node.time_ns()),
+        })  # fmt: skip
+        self._status_period_ns = int(settings.status_period_s * 1e9)
+        self._next_status_ns = node.time_ns() + self._status_period_ns
+        log.info("recording %s to %s", self.key_pattern, settings.output)
+
+    def on_sample(self, sample: RawSample) -> None:
+        self.writer.write(sample.key_expr, sample.payload, sample.received_ns)
+        self.written += 1
+
+    def tick(self, now_s: float) -> float:
+        """Flush the open chunk once it is due; log the counts every status period."""
+        now_ns = self.node.time_ns()
+        self.writer.flush_if_due(now_ns)
+        if self._status_period_ns > 0 and now_ns >= self._next_status_ns:
+            self._log_status()
+            self._next_status_ns = now_ns + self._status_period_ns
+        return FLUSH_POLL_S
+
+    def _log_status(self) -> None:
+        s = self.writer.stats
+        # A growing backlog means the disk or compression cannot keep up (nothing is dropped).
+        log.info(
+            "recorded %d messages (%.1f MB) on %d channels, %d waiting; decode errors %d, "
+            "unknown keys %d, view frames dropped %d",
+            sum(s.raw_messages.values()), s.raw_bytes / 1e6, len(s.raw_messages),
+            self.node.pending(), s.decode_errors, s.unknown_key_messages, s.view_dropped,
+        )  # fmt: skip
+
+    def close(self) -> None:
+        """Finish the file (summary, index, footer)."""
+        stats = self.writer.close()
+        log.info(
+            "finished %s: %d messages, %d decode errors, %d unknown-key messages, "
+            "%d view frames dropped",
+            self.settings.output, sum(stats.raw_messages.values()), stats.decode_errors,
+            stats.unknown_key_messages, stats.view_dropped,
+        )  # fmt: skip
+
+
+def run(node: Node, settings: RecorderSettings) -> None:
+    """The recorder process's logic: the service class under the shared runner."""
+    serve(node, RecorderService(node, settings), RecorderService.IO)

@@ -1,0 +1,71 @@
+"""The recorder service through the in-memory node: every sample, exactly, at its receive time."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from schemas import Altitude, VehicleState, encode
+from schemas.keys import key_expr
+from services.common.runner import ServiceStartError
+from services.common.testing import FakeNode
+from services.recorder.__main__ import main
+from services.recorder.service import RecorderService, RecorderSettings, run
+
+
+def _raw_messages(path: Path) -> list[tuple[str, bytes, int]]:
+    with open(path, "rb") as f:
+        return [(c.topic, m.data, m.log_time)
+                for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+                if c.topic.startswith("helipad/")]  # fmt: skip
+
+
+def test_every_sample_is_written_as_received_at_its_receive_time(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    node = FakeNode("recorder", "rec", start_s=10.0)
+    altitude = encode(Altitude(5, 1, 1.5, "sim"))
+    node.feed("altitude", altitude).advance(0.25)
+    node.feed("state", VehicleState(6, "flying", 80.0, "sim", True))
+    node.feed_key("helipad/rec/not/a/key", b"\x00garbage")  # unknown keys are kept too
+    node.feed_key(key_expr("altitude", "other"), altitude)  # another vehicle: not heard
+    run(node, RecorderSettings(vehicle="rec", output=str(out), view=False))
+    assert node.announced
+    got = _raw_messages(out)
+    assert [(topic, log_ns) for topic, _, log_ns in got] == [
+        ("helipad/rec/altitude", 10_000_000_000), ("helipad/rec/state", 10_250_000_000),
+        ("helipad/rec/not/a/key", 10_250_000_000)]  # fmt: skip
+    assert got[0][1] == altitude and got[2][1] == b"\x00garbage"
+
+
+def test_a_long_backlog_is_never_dropped(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    node = FakeNode("recorder", "rec")
+    for seq in range(500):  # all delivered before the recorder gets a turn
+        node.feed("altitude", Altitude(seq, seq, 1.0, "sim"))
+    run(node, RecorderSettings(vehicle="rec", output=str(out), view=False))
+    assert len(_raw_messages(out)) == 500
+    assert node.counters()["all"].dropped == 0
+
+
+def test_the_open_chunk_is_flushed_when_the_bus_is_quiet(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    node = FakeNode("recorder", "rec")
+    node.feed("altitude", Altitude(1, 1, 1.0, "sim")).advance(1.5)
+    service = RecorderService(node, RecorderSettings(vehicle="rec", output=str(out),
+                                                     chunk_duration_s=1.0, view=False))  # fmt: skip
+    from services.common.runner import serve
+
+    serve(node, service, RecorderService.IO)
+    assert service.writer.stats.chunks_flushed >= 1
+    assert service.written == 1
+
+
+def test_no_output_or_a_missing_directory_is_a_clear_error(tmp_path: Path, capsys) -> None:
+    with pytest.raises(ServiceStartError, match="--output: required"):
+        RecorderService(FakeNode("recorder"), RecorderSettings())
+    with pytest.raises(ValueError, match="does not exist"):
+        RecorderSettings(output=str(tmp_path / "nowhere" / "run.mcap"))
+    assert main(["-o", str(tmp_path / "nowhere" / "run.mcap")]) == 2
+    assert "does not exist" in capsys.readouterr().err
