@@ -8,9 +8,10 @@ writes (``services.mcaptools.views``: ``view/<vehicle>/camera``, ``.../track``,
 foxglove-sdk WebSocket server, or any callable in tests.
 
 A live view may drop (a slow viewer must never slow the landing): every
-subscription but the plots keeps only the newest few messages, and drops are
-counted in the status line like any service's. Undecodable payloads are counted
-and skipped by the node; a message that cannot be shown costs that message.
+subscription but the plots keeps only the newest few messages (depths in its row of
+``schemas.io``), and drops are counted in the status line like any service's.
+Undecodable payloads are counted and skipped by the node; a message that cannot be
+shown costs that message.
 """
 
 from __future__ import annotations
@@ -21,23 +22,24 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from services.common.node import LATEST, Node
-from services.common.runner import ServiceStartError, run_service
+from schemas import (
+    Altitude,
+    CameraImage,
+    Detection,
+    IbvsStatus,
+    SearchFrame,
+    Track,
+    VelocityCommand,
+)
+from schemas.io import service_io
+from services.common.node import Node
+from services.common.runner import ServiceStartError, run_service, serve
 from services.common.settings import ServiceSettings
 from services.mcaptools import foxglove, views
 
 SERVICE = "viz"
 
 log = logging.getLogger("helipad.viz")
-
-#: What the view subscribes to, with its FIFO depth (plots keep every sample).
-SUBSCRIPTIONS = {
-    views.CAMERA_KEY: LATEST,
-    views.SEARCH_KEY: 2,
-    views.DETECTION_KEY: 4,
-    views.TRACK_KEY: 4,
-    **{name: 64 for name in views.PLOT_KEYS},
-}
 
 #: A sink: ``(topic, schema name, JSON bytes, log time ns)``.
 Sink = Callable[[str, str, bytes, int], None]
@@ -169,39 +171,67 @@ class FoxgloveSink:
         self.server.stop()
 
 
-def serve(node: Node, settings: VizSettings, sink: Sink) -> LiveView:
-    """Subscribe, then hand every message's view to ``sink`` until the node stops."""
-    subs = {name: node.subscribe(name, depth=depth) for name, depth in SUBSCRIPTIONS.items()}
-    node.announce()  # subscribed: from now on what is published is shown
-    live = LiveView(node.vehicle, sink, camera_hz=settings.camera_hz,
-                    jpeg_quality=settings.jpeg_quality)
-    while node.ok():
-        if not node.wait(timeout_s=0.5):
-            continue
-        for name, sub in subs.items():
-            for msg in sub.drain():
-                try:
-                    live.show(name, msg)
-                except Exception:  # a bug met on one odd message must cost that message
-                    node.library_error(f"viewing {name}")
-    return live
+class VizService:
+    """The live view on decoded messages: each ``on_<input>`` shows its message.
+
+    ``sink`` is where the viewing messages go; by default the Foxglove WebSocket server
+    of ``settings`` (started here, every channel declared before the first client, so
+    Foxglove lists them all at once and no subscription races a channel being made).
+    """
+
+    IO = service_io(SERVICE)
+
+    def __init__(self, node: Node, settings: VizSettings, sink: Sink | None = None) -> None:
+        self.node = node
+        self._server: FoxgloveSink | None = None
+        if sink is None:
+            self._server = FoxgloveSink(settings.host, settings.port, f"helipad {node.vehicle}")
+            for suffix, schema_name in views.VIEW_SCHEMAS.items():
+                self._server.declare(views.view_topic(node.vehicle, suffix), schema_name)
+            log.info("Foxglove live view on ws://%s:%d (Open connection in Foxglove)",
+                     settings.host, self._server.port)  # fmt: skip
+            sink = self._server
+        self.live = LiveView(node.vehicle, sink, camera_hz=settings.camera_hz,
+                             jpeg_quality=settings.jpeg_quality)  # fmt: skip
+
+    def _show(self, name: str, msg: Any) -> None:
+        try:
+            self.live.show(name, msg)
+        except Exception:  # a bug met on one odd message must cost that message
+            self.node.library_error(f"viewing {name}")
+
+    def on_camera_image(self, msg: CameraImage) -> None:
+        self._show("camera/image", msg)
+
+    def on_camera_search(self, msg: SearchFrame) -> None:
+        self._show("camera/search", msg)
+
+    def on_detection(self, msg: Detection) -> None:
+        self._show("detection", msg)
+
+    def on_track(self, msg: Track) -> None:
+        self._show("track", msg)
+
+    def on_ibvs_status(self, msg: IbvsStatus) -> None:
+        self._show("ibvs/status", msg)
+
+    def on_cmd_velocity(self, msg: VelocityCommand) -> None:
+        self._show("cmd/velocity", msg)
+
+    def on_altitude(self, msg: Altitude) -> None:
+        self._show("altitude", msg)
+
+    def close(self) -> None:
+        """Stop the server (if this service started it) and log what was shown."""
+        log.info("live view sent %d viewing messages (%d could not be shown)",
+                 self.live.sent, self.live.errors)  # fmt: skip
+        if self._server is not None:
+            self._server.close()
 
 
 def run(node: Node, settings: VizSettings) -> None:
-    """The service logic: start the WebSocket server, serve until stopped, stop it."""
-    sink = FoxgloveSink(settings.host, settings.port, f"helipad {node.vehicle}")
-    # Every channel exists before the first client: Foxglove lists them all at once, and
-    # no subscription races a channel being made while a client connects.
-    for suffix, schema_name in views.VIEW_SCHEMAS.items():
-        sink.declare(views.view_topic(node.vehicle, suffix), schema_name)
-    log.info("Foxglove live view on ws://%s:%d (Open connection in Foxglove)",
-             settings.host, sink.port)
-    try:
-        live = serve(node, settings, sink)
-        log.info("live view sent %d viewing messages (%d could not be shown)",
-                 live.sent, live.errors)
-    finally:
-        sink.close()
+    """The service logic: the live view under the shared runner, serving until stopped."""
+    serve(node, VizService(node, settings), VizService.IO)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from schemas import Altitude, CameraImage, Track
-from services.common.runner import ServiceStartError
+from schemas.io import service_io
+from services.common.runner import ServiceStartError, serve
 from services.common.testing import FakeNode
 from services.mcaptools import foxglove, views
-from services.viz.service import FoxgloveSink, LiveView, VizSettings, serve
+from services.viz.service import FoxgloveSink, LiveView, VizService, VizSettings
 from tests.integration.conftest import sample_messages
 from tests.replay.test_mcap_writer import _validate
 
@@ -102,10 +103,18 @@ def test_serve_shows_valid_messages_and_counts_garbage_without_stopping():
     node.feed("track", b"\x93garbage").feed("altitude", Altitude(1, 0, 1.5, "sim"))
     node.feed("track", track).advance(0.1)
     sink = ListSink()
-    live = serve(node, VizSettings(), sink)
+    service = VizService(node, VizSettings(), sink)
+    serve(node, service, VizService.IO)
+    assert node.announced
     assert sink.topics() == {"view/bebop1/track", "view/bebop1/plot/altitude"}
-    assert live.sent == 2
+    assert service.live.sent == 2
     assert node.counters()["track"].undecodable == 1
+
+
+def test_the_view_subscribes_to_every_key_it_has_a_view_for():
+    viewed = {views.CAMERA_KEY, views.SEARCH_KEY, views.DETECTION_KEY, views.TRACK_KEY,
+              *views.PLOT_KEYS}  # fmt: skip
+    assert {i.name for i in service_io("viz").inputs} == viewed
 
 
 @pytest.mark.parametrize(
