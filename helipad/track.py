@@ -76,6 +76,10 @@ SEARCHING = "searching"
 TRACKING = "tracking"
 LOST = "lost"
 STATUSES = (SEARCHING, TRACKING, LOST)
+#: What a track was lost by: Median Flow, the corner search (or its residual test),
+#: the area check.
+LOST_BY_FLOW, LOST_BY_CORNERS, LOST_BY_CHECK = "flow", "corners", "check"
+LOSS_KINDS = (LOST_BY_FLOW, LOST_BY_CORNERS, LOST_BY_CHECK)
 
 _NEXT_OF_4 = np.array([1, 2, 3, 0])
 
@@ -154,6 +158,8 @@ class TrackResult:
         Frame seq of the detection that started the current track.
     area_ratio : float
         The area check's H / circle area ratio (NaN when not measured).
+    lost_by : str
+        With ``lost``, what lost the track (one of :data:`LOSS_KINDS`); else "".
     """
 
     status: str
@@ -164,6 +170,7 @@ class TrackResult:
     stamp_ns: int
     detection_seq: int | None = None
     area_ratio: float = float("nan")
+    lost_by: str = ""
 
     def __bool__(self) -> bool:
         return self.status == TRACKING
@@ -171,13 +178,15 @@ class TrackResult:
 
 @dataclass(frozen=True)
 class StepResult:
-    """Outcome of ``track_step``; falsy on failure (``reason`` says why)."""
+    """Outcome of ``track_step``; falsy on failure (``reason`` says why, ``lost_by`` which
+    of :data:`LOSS_KINDS` failed)."""
 
     ok: bool
     reason: str
     bbox_uv: NDArray[np.float64]
     corners_uv: NDArray[np.float64] | None = None
     area_ratio: float = float("nan")
+    lost_by: str = ""
 
     def __bool__(self) -> bool:
         return self.ok
@@ -331,11 +340,12 @@ def track_step(
     prev_c = _as_corners(prev_corners_uv, "prev_corners_uv")
     flow = median_flow(prev, nxt, box_xywh, params.flow)
     if not flow:
-        return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh)
+        return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh,
+                          lost_by=LOST_BY_FLOW)  # fmt: skip
     box = flow.box_xywh
     found = corners_in_box(nxt.gray, box, pad, params)
     if not found:
-        return StepResult(False, f"corners: {found.reason}", box)
+        return StepResult(False, f"corners: {found.reason}", box, lost_by=LOST_BY_CORNERS)
     # The circle is the tracked box's: a box that drifted off the pad or
     # changed scale wrongly fails here (the paper's reason for the check).
     inner_radius_px = 0.25 * (box[2] + box[3]) * pad.ring_inner_radius_m / pad.ring_outer_radius_m
@@ -344,6 +354,7 @@ def track_step(
         return StepResult(
             False, f"area check: ratio {check.ratio:.3f} outside "
             f"{pad.area_ratio_min}-{pad.area_ratio_max}", box, area_ratio=check.ratio,
+            lost_by=LOST_BY_CHECK,
         )  # fmt: skip
     motion = flow if rotation_rad is None else replace(flow, rotation_rad=float(rotation_rad))
     predicted = _predict(prev_c, motion.similarity())
@@ -352,7 +363,7 @@ def track_step(
     if check_residual and residual > params.max_corner_residual_px:
         return StepResult(
             False, f"corners: {residual:.1f} px from the flow prediction", box,
-            area_ratio=check.ratio,
+            area_ratio=check.ratio, lost_by=LOST_BY_CORNERS,
         )  # fmt: skip
     return StepResult(True, "", box_from_corners(corners, pad), corners, check.ratio)
 
@@ -401,6 +412,7 @@ class Tracker:
         self._buffer: deque[_Buffered] = deque(maxlen=params.buffer_frames)
         self._status = SEARCHING
         self._reason = "waiting for a detection"
+        self._lost_by = ""
         self._box: NDArray[np.float64] | None = None
         self._corners: NDArray[np.float64] | None = None
         self._detection_seq: int | None = None
@@ -494,7 +506,7 @@ class Tracker:
         self.stats.detections_used += 1
         self.stats.tracks_started += 1
         start = seqs.index(frame_seq)
-        self._status, self._reason = TRACKING, ""
+        self._status, self._reason, self._lost_by = TRACKING, "", ""
         self._detection_seq = frame_seq
         self._corners = corners
         self._box = box_from_corners(corners, self.pad)
@@ -514,7 +526,7 @@ class Tracker:
             flow = median_flow(prev.frame, nxt.frame, self._box, self.params.flow)
             self.stats.catchup_frames += 1
             if not flow:
-                self._lose(f"median flow: {flow.reason}", "flow")
+                self._lose(f"median flow: {flow.reason}", LOST_BY_FLOW)
                 return
             self._box = flow.box_xywh
             self._corners = _predict(self._corners, flow.similarity())
@@ -534,10 +546,7 @@ class Tracker:
             check_residual=not catching_up,
         )  # fmt: skip
         if not step:
-            kind = {"median flow": "flow", "area check": "check"}.get(
-                step.reason.split(":", 1)[0], "corners"
-            )
-            self._lose(step.reason, kind)
+            self._lose(step.reason, step.lost_by)
             return
         assert step.corners_uv is not None
         if not catching_up:
@@ -545,19 +554,21 @@ class Tracker:
         self._box, self._corners = step.bbox_uv, step.corners_uv
         self._area_ratio = step.area_ratio
 
-    def _lose(self, reason: str, kind: str) -> None:
+    def _lose(self, reason: str, lost_by: str) -> None:
+        if lost_by not in LOSS_KINDS:
+            raise ValueError(f"lost_by: must be one of {LOSS_KINDS}, got {lost_by!r}")
         self.stats.tracks_lost += 1
-        if kind == "flow":
+        if lost_by == LOST_BY_FLOW:
             self.stats.lost_by_flow += 1
-        elif kind == "check":
+        elif lost_by == LOST_BY_CHECK:
             self.stats.lost_by_check += 1
         else:
             self.stats.lost_by_corners += 1
-        self._status, self._reason = LOST, reason
+        self._status, self._reason, self._lost_by = LOST, reason, lost_by
         self._corners, self._area_ratio = None, float("nan")  # the box stays: where it was lost
 
     def _drop_track(self, reason: str, status: str) -> None:
-        self._status, self._reason = status, reason
+        self._status, self._reason, self._lost_by = status, reason, ""
         self._box, self._corners, self._detection_seq = None, None, None
         self._rate_rad = 0.0
         self._area_ratio = float("nan")
@@ -575,6 +586,7 @@ class Tracker:
             stamp_ns,
             self._detection_seq,
             self._area_ratio,
+            self._lost_by if self._status == LOST else "",
         )
 
 

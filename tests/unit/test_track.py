@@ -12,7 +12,11 @@ from helipad.detect import detect
 from helipad.medianflow import build_frame
 from helipad.pad import PAPER
 from helipad.track import (
+    LOSS_KINDS,
     LOST,
+    LOST_BY_CHECK,
+    LOST_BY_CORNERS,
+    LOST_BY_FLOW,
     SEARCHING,
     TRACKING,
     Tracker,
@@ -134,10 +138,10 @@ def test_lost_for_one_frame_then_searching_with_the_reason(sweep):
     blank = np.full_like(sweep[1].image, 90)
     res = tracker.on_frame(sweep[1].seq, sweep[1].stamp_ns, blank)
     assert res.status == LOST and not res
-    assert res.reason.startswith("median flow")
+    assert res.reason.startswith("median flow") and res.lost_by == LOST_BY_FLOW
     assert res.corners_uv is None and res.bbox_uv is not None
     res = tracker.on_frame(sweep[2].seq, sweep[2].stamp_ns, sweep[2].image)
-    assert res.status == SEARCHING and "after loss" in res.reason
+    assert res.status == SEARCHING and "after loss" in res.reason and res.lost_by == ""
     assert res.bbox_uv is None
     assert tracker.stats.tracks_lost == 1 and tracker.stats.lost_by_flow == 1
 
@@ -151,7 +155,10 @@ def test_a_wrong_initial_box_is_handed_back_by_the_checks(sweep):
     assert res is not None
     res = tracker.on_frame(sweep[1].seq, sweep[1].stamp_ns, sweep[1].image)
     assert res.status == LOST
-    assert res.reason.split(":")[0] in ("corners", "area check", "median flow")
+    assert res.lost_by in LOSS_KINDS
+    counts = (tracker.stats.lost_by_flow, tracker.stats.lost_by_corners,
+              tracker.stats.lost_by_check)  # fmt: skip
+    assert counts[LOSS_KINDS.index(res.lost_by)] == 1 and sum(counts) == 1
 
 
 def test_labels_follow_the_reference_at_a_fresh_detection(sweep):
@@ -187,17 +194,17 @@ def test_track_step_reports_each_failure_kind(sweep):
     f0, f1 = build_frame(sweep[0].image), build_frame(sweep[1].image)
     box = box_from_corners(sweep[0].corners_uv, PAPER)
     ok = track_step(f0, f1, box, sweep[0].corners_uv, PAPER, params)
-    assert ok and ok.corners_uv is not None
+    assert ok and ok.corners_uv is not None and ok.lost_by == ""
     # Labels far from the flow prediction (a different H): refused.
     shifted = sweep[0].corners_uv + np.array([8.0, 0.0])
     bad = track_step(f0, f1, box, shifted, PAPER, params)
-    assert not bad and bad.reason.startswith("corners")
+    assert not bad and bad.reason.startswith("corners") and bad.lost_by == LOST_BY_CORNERS
     # The area check, with a pad profile whose range the paper pad is outside.
     from dataclasses import replace
 
     strict = replace(PAPER, area_ratio_min=0.5, area_ratio_max=0.6)
     res = track_step(f0, f1, box, sweep[0].corners_uv, strict, params)
-    assert not res and res.reason.startswith("area check")
+    assert not res and res.reason.startswith("area check") and res.lost_by == LOST_BY_CHECK
     assert res.area_ratio == pytest.approx(ok.area_ratio)
 
 
