@@ -1,18 +1,23 @@
 """The node API a service's logic is written against, independent of the transport.
 
-A service's logic is a function ``run(node, settings)`` (or a class doing the
-same) that declares what it needs from ``node`` and loops while ``node.ok()``::
+A service is a class built as ``Cls(node, settings)``: its constructor declares its
+publishers, its ``on_<input>`` methods take decoded messages, and the shared runner
+(:func:`services.common.runner.serve`) subscribes it per its row of :mod:`schemas.io`
+and hands it what arrives::
 
-    def run(node: Node, settings: TrackerSettings) -> None:
-        frames = node.subscribe("camera/image", CameraImage)         # latest value only
-        detections = node.subscribe("detection", Detection, depth=8)  # bounded FIFO
-        track_pub = node.publisher("track", Track)
-        while node.ok():
-            frame = frames.recv(timeout_s=0.5)
-            if frame is None:
-                continue
+    class TrackerService:
+        IO = service_io("tracker")
+
+        def __init__(self, node: Node, settings: TrackerSettings) -> None:
+            self._pub_track = node.publisher("track", Track)
+
+        def on_camera_image(self, frame: CameraImage) -> None:
             ...
-            track_pub.put(track)
+            self._pub_track.put(track)
+
+Tools (the command line, benchmarks) use the same node directly: ``subscribe``,
+``recv``/``drain``, ``publisher``. Liveliness is declared only by :meth:`Node.announce`,
+when the service is ready.
 
 Two transports implement it: :class:`services.common.runner.ZenohNode` (real
 Zenoh) and :class:`services.common.testing.FakeNode` (in memory, scripted). Keys

@@ -25,9 +25,12 @@ from services.common.runner import Inputs, serve
 from services.common.testing import FakeNode
 
 _SERVICE_CLASSES = {
+    "bebop_bridge": "services.bebop_bridge.service:Bridge",
     "tracker": "services.tracker.service:TrackerService",
     "detector": "services.detector.service:DetectorService",
     "ibvs": "services.ibvs.service:IbvsService",
+    "recorder": "services.recorder.service:RecorderService",
+    "viz": "services.viz.service:VizService",
 }
 
 
@@ -53,6 +56,7 @@ def test_handler_names_follow_the_key_names() -> None:
 @pytest.mark.parametrize("service", sorted(_SERVICE_CLASSES))
 def test_each_service_class_has_a_handler_for_every_input_of_its_row(service: str) -> None:
     cls = _cls(_SERVICE_CLASSES[service])
+    assert cls.IO is service_io(service)
     for row in service_io(service).inputs:
         assert callable(getattr(cls, row.handler, None)), f"{cls.__name__}.{row.handler}"
 
@@ -223,3 +227,26 @@ def test_the_launcher_takes_modules_and_sides_from_the_table() -> None:
         assert is_ground(spec) == (service_io(spec.name).side == GROUND)
     assert AIR_SERVICES == ("bebop_bridge", "tracker", "ibvs")
     assert GROUND_SERVICES == ("detector",)
+
+
+def test_serve_starts_before_announcing_and_closes_even_when_a_tick_fails() -> None:
+    class Lifecycle(_Recorder):
+        def __init__(self, node: FakeNode) -> None:
+            super().__init__()
+            self.node, self.events = node, []
+
+        def start(self) -> None:
+            self.events.append(("start", self.node.announced))
+
+        def tick(self, now_s: float) -> float:
+            self.events.append(("tick", self.node.announced))
+            raise RuntimeError("the backend went away")
+
+        def close(self) -> None:
+            self.events.append(("close", self.node.announced))
+
+    node = FakeNode("ibvs")
+    service = Lifecycle(node)
+    with pytest.raises(RuntimeError, match="went away"):
+        serve(node, service, service_io("ibvs"))
+    assert service.events == [("start", False), ("tick", True), ("close", True)]

@@ -11,10 +11,11 @@ from helipad.geometry import CameraPose, PadPose
 from helipad.pad import get_profile
 from helipad.render import RenderConditions, render_view
 from schemas import Altitude, CameraImage, CameraInfo, SearchFrame
+from services.common.runner import serve
 from services.common.testing import FakeNode
-from services.detector.service import DetectorSettings, detect_frame, radius_hint
+from services.detector.service import DetectorService, DetectorSettings, detect_frame, radius_hint
 from services.detector.service import run as run_detector
-from services.tracker.service import TrackerSettings, search_frame
+from services.tracker.service import TrackerService, TrackerSettings, search_frame
 from services.tracker.service import run as run_tracker
 
 PAD = get_profile("paper")
@@ -135,3 +136,31 @@ def test_detector_radius_hint_needs_altitude_and_intrinsics_and_follows_the_fram
     assert radius_hint(Altitude(NS, 1, 0.2, "sim"), info, PAD, NS, 856, 1.0) is None
     with pytest.raises(ValueError, match="altitude_max_age_s"):
         DetectorSettings(altitude_max_age_s=0.0)
+
+
+def test_the_tracker_class_answers_each_handler_with_its_messages(frames) -> None:
+    node = FakeNode("tracker")
+    tracker = TrackerService(node, TrackerSettings(search_hz=0.0))
+    for k in range(3):
+        tracker.on_camera_image(CameraImage.from_array(frames[k][0], k * NS // 10, k))
+    assert [t.status for t in node.published("track")] == ["searching"] * 3
+    assert node.published("camera/search") == []  # search_hz 0: no search frames
+    tracker.on_detection(detect_frame(frames[1][0], PAD, DetectParams(), NS // 10, 1))
+    started = node.published("track")[-1]  # at once, caught up to the newest frame
+    assert (started.status, started.seq, started.detection_seq) == ("tracking", 2, 1)
+    not_found = detect_frame(np.full_like(frames[0][0], 90), PAD, DetectParams(), 0, 0)
+    tracker.on_detection(not_found)
+    assert len(node.published("track")) == 4  # a miss changes nothing
+
+
+@pytest.mark.parametrize(("settings", "wanted"), [
+    (DetectorSettings(), ("camera/search",)),
+    (DetectorSettings(source="image"), ("camera/image",)),
+    (DetectorSettings(altitude_hint=True), ("camera/search", "altitude", "camera/info")),
+])  # fmt: skip
+def test_the_detector_subscribes_only_what_its_settings_use(settings, wanted) -> None:
+    node = FakeNode("detector")
+    service = DetectorService(node, settings)
+    assert service.inputs() == wanted
+    serve(node, service, DetectorService.IO)
+    assert set(node.counters()) == {*wanted, "detection"}
