@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+from typing import Any
 
 import numpy as np
 import pytest
@@ -34,7 +35,7 @@ _SERVICE_CLASSES = {
 }
 
 
-def _cls(path: str) -> type:
+def _cls(path: str) -> Any:
     module, name = path.split(":")
     return getattr(importlib.import_module(module), name)
 
@@ -233,7 +234,8 @@ def test_serve_starts_before_announcing_and_closes_even_when_a_tick_fails() -> N
     class Lifecycle(_Recorder):
         def __init__(self, node: FakeNode) -> None:
             super().__init__()
-            self.node, self.events = node, []
+            self.node = node
+            self.events: list[tuple[str, bool]] = []
 
         def start(self) -> None:
             self.events.append(("start", self.node.announced))
