@@ -327,20 +327,12 @@ class Bridge:
         if len(self.latency_ms) < MAX_LATENCY_SAMPLES:
             self.latency_ms.append((self.backend.clock_ns() - cmd.stamp_ns) * 1e-6)
 
-    def on_cmd_takeoff(self, msg: TakeoffCommand) -> None:
+    def _queue_command(self, msg: Any) -> None:
+        """An operator command: carried out by this turn's ``tick``, in sending order."""
         self._received.append(msg)
 
-    def on_cmd_hover(self, msg: HoverCommand) -> None:
-        self._received.append(msg)
-
-    def on_cmd_resume(self, msg: ResumeCommand) -> None:
-        self._received.append(msg)
-
-    def on_cmd_land(self, msg: LandCommand) -> None:
-        self._received.append(msg)
-
-    def on_cmd_emergency(self, msg: EmergencyCommand) -> None:
-        self._received.append(msg)
+    on_cmd_takeoff = on_cmd_hover = on_cmd_resume = on_cmd_land = _queue_command
+    on_cmd_emergency = _queue_command
 
     def on_track(self, track: Track) -> None:
         self._tracks.append(track)

@@ -22,15 +22,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from schemas import (
-    Altitude,
-    CameraImage,
-    Detection,
-    IbvsStatus,
-    SearchFrame,
-    Track,
-    VelocityCommand,
-)
 from schemas.io import service_io
 from services.common.node import Node
 from services.common.runner import ServiceStartError, run_service, serve
@@ -171,6 +162,16 @@ class FoxgloveSink:
         self.server.stop()
 
 
+def _shows(name: str) -> Callable[[VizService, Any], None]:
+    """The handler of key ``name``: show the message."""
+
+    def handler(self: VizService, msg: Any) -> None:
+        self._show(name, msg)
+
+    handler.__name__ = "on_" + name.replace("/", "_")
+    return handler
+
+
 class VizService:
     """The live view on decoded messages: each ``on_<input>`` shows its message.
 
@@ -200,26 +201,13 @@ class VizService:
         except Exception:  # a bug met on one odd message must cost that message
             self.node.library_error(f"viewing {name}")
 
-    def on_camera_image(self, msg: CameraImage) -> None:
-        self._show("camera/image", msg)
-
-    def on_camera_search(self, msg: SearchFrame) -> None:
-        self._show("camera/search", msg)
-
-    def on_detection(self, msg: Detection) -> None:
-        self._show("detection", msg)
-
-    def on_track(self, msg: Track) -> None:
-        self._show("track", msg)
-
-    def on_ibvs_status(self, msg: IbvsStatus) -> None:
-        self._show("ibvs/status", msg)
-
-    def on_cmd_velocity(self, msg: VelocityCommand) -> None:
-        self._show("cmd/velocity", msg)
-
-    def on_altitude(self, msg: Altitude) -> None:
-        self._show("altitude", msg)
+    on_camera_image = _shows(views.CAMERA_KEY)
+    on_camera_search = _shows(views.SEARCH_KEY)
+    on_detection = _shows(views.DETECTION_KEY)
+    on_track = _shows(views.TRACK_KEY)
+    on_ibvs_status = _shows("ibvs/status")
+    on_cmd_velocity = _shows("cmd/velocity")
+    on_altitude = _shows("altitude")
 
     def close(self) -> None:
         """Stop the server (if this service started it) and log what was shown."""
