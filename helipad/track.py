@@ -341,7 +341,7 @@ def track_step(
     flow = median_flow(prev, nxt, box_xywh, params.flow)
     if not flow:
         return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh,
-                          lost_by=LOST_BY_FLOW)  # fmt: skip
+                          lost_by=LOST_BY_FLOW)
     box = flow.box_xywh
     found = corners_in_box(nxt.gray, box, pad, params)
     if not found:

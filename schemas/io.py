@@ -106,7 +106,7 @@ class ServiceIO:
             raise ValueError(f"{self.name}: an input is listed twice: {names}")
         if self.side not in (AIR, GROUND):
             raise ValueError(f"{self.name}: side must be {AIR!r} or {GROUND!r}, "
-                             f"got {self.side!r}")  # fmt: skip
+                             f"got {self.side!r}")
 
     @property
     def triggers(self) -> tuple[str, ...]:
@@ -119,7 +119,7 @@ class ServiceIO:
             if i.name == name:
                 return i
         raise ValueError(f"{self.name}: {name!r} is not among its inputs "
-                         f"{[i.name for i in self.inputs]}")  # fmt: skip
+                         f"{[i.name for i in self.inputs]}")
 
 
 _COMMANDS = ("cmd/takeoff", "cmd/hover", "cmd/resume", "cmd/land", "cmd/emergency")
@@ -201,4 +201,4 @@ def consumers_of(key: str) -> tuple[str, ...]:
     """The services that subscribe to key ``key`` (the recorder's wildcard included)."""
     spec_for(key)
     return tuple(row.name for row in SERVICES
-                 if any(i.name in (key, ALL_KEYS) for i in row.inputs))  # fmt: skip
+                 if any(i.name in (key, ALL_KEYS) for i in row.inputs))

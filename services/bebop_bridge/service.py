@@ -310,7 +310,7 @@ class Bridge:
         if now >= self._next_info:
             stamp = self.backend.clock_ns()
             self._pub_info.put(CameraInfo.from_intrinsics(
-                self.backend.camera, stamp, self.backend.camera_id))  # fmt: skip
+                self.backend.camera, stamp, self.backend.camera_id))
             self._next_info = now + 1.0
         return min(self._next_pcmd - now, self._next_frame_in_s(), 0.05)
 
@@ -322,7 +322,7 @@ class Bridge:
         if self.gate.on_velocity(cmd, self.node.now_s()) is None:
             if not self.gate.holding:
                 self.node.log.warning("velocity command dropped (seq %d): %s", cmd.seq,
-                                      self._last_reject())  # fmt: skip
+                                      self._last_reject())
             return
         if len(self.latency_ms) < MAX_LATENCY_SAMPLES:
             self.latency_ms.append((self.backend.clock_ns() - cmd.stamp_ns) * 1e-6)

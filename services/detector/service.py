@@ -172,7 +172,7 @@ class DetectorService:
             self.bad_jpeg += 1
             self.node.log.warning("search frame %d: JPEG does not decode to %dx%d [%d so far]",
                                   msg.seq, msg.width_px, msg.height_px,
-                                  self.bad_jpeg)  # fmt: skip
+                                  self.bad_jpeg)
             return
         self._detect(image, msg.stamp_ns, msg.seq, msg.scale_to_source)
 
@@ -180,14 +180,14 @@ class DetectorService:
         self._detect(frame.to_array(), frame.stamp_ns, frame.seq, (1.0, 1.0))
 
     def _detect(self, image: NDArray[np.uint8], stamp_ns: int, seq: int,
-                scale: tuple[float, float]) -> None:  # fmt: skip
+                scale: tuple[float, float]) -> None:
         hint = None
         if self.settings.altitude_hint:
             hint = radius_hint(self.altitude, self.info, self.pad, stamp_ns, image.shape[1],
-                               self.settings.altitude_max_age_s)  # fmt: skip
+                               self.settings.altitude_max_age_s)
         try:
             out = detect_frame(image, self.pad, self.params, stamp_ns, seq, scale,
-                               radius_hint_px=hint)  # fmt: skip
+                               radius_hint_px=hint)
         except ValueError as exc:
             self.node.log.warning("frame %d not examined: %s", seq, exc)
             return

@@ -98,7 +98,7 @@ class RecorderService:
         self.writer = RunWriter(settings.output, settings.writer_params(), metadata={
             "key_pattern": self.key_pattern, "vehicle": settings.vehicle,
             "started_unix_ns": str(node.time_ns()),
-        })  # fmt: skip
+        })
         self._status_period_ns = int(settings.status_period_s * 1e9)
         self._next_status_ns = node.time_ns() + self._status_period_ns
         log.info("recording %s to %s", self.key_pattern, settings.output)
@@ -124,7 +124,7 @@ class RecorderService:
             "unknown keys %d, view frames dropped %d",
             sum(s.raw_messages.values()), s.raw_bytes / 1e6, len(s.raw_messages),
             self.node.pending(), s.decode_errors, s.unknown_key_messages, s.view_dropped,
-        )  # fmt: skip
+        )
 
     def close(self) -> None:
         """Finish the file (summary, index, footer)."""
@@ -134,7 +134,7 @@ class RecorderService:
             "%d view frames dropped",
             self.settings.output, sum(stats.raw_messages.values()), stats.decode_errors,
             stats.unknown_key_messages, stats.view_dropped,
-        )  # fmt: skip
+        )
 
 
 def run(node: Node, settings: RecorderSettings) -> None:

@@ -190,10 +190,10 @@ class VizService:
             for suffix, schema_name in views.VIEW_SCHEMAS.items():
                 self._server.declare(views.view_topic(node.vehicle, suffix), schema_name)
             log.info("Foxglove live view on ws://%s:%d (Open connection in Foxglove)",
-                     settings.host, self._server.port)  # fmt: skip
+                     settings.host, self._server.port)
             sink = self._server
         self.live = LiveView(node.vehicle, sink, camera_hz=settings.camera_hz,
-                             jpeg_quality=settings.jpeg_quality)  # fmt: skip
+                             jpeg_quality=settings.jpeg_quality)
 
     def _show(self, name: str, msg: Any) -> None:
         try:
@@ -212,7 +212,7 @@ class VizService:
     def close(self) -> None:
         """Stop the server (if this service started it) and log what was shown."""
         log.info("live view sent %d viewing messages (%d could not be shown)",
-                 self.live.sent, self.live.errors)  # fmt: skip
+                 self.live.sent, self.live.errors)
         if self._server is not None:
             self._server.close()
 

@@ -117,7 +117,7 @@ class _Recorder:
 
 def _track(seq: int, stamp_ns: int) -> Track:
     return Track(stamp_ns, seq, "lost", "", (0.0, 0.0, 0.0, 0.0),
-                 corners_from_array(np.zeros((12, 2))), -1)  # fmt: skip
+                 corners_from_array(np.zeros((12, 2))), -1)
 
 
 def test_the_runner_hands_what_is_pending_over_in_table_order() -> None:
@@ -128,7 +128,7 @@ def test_the_runner_hands_what_is_pending_over_in_table_order() -> None:
     # (The in-memory node delivers what it publishes to its own subscribers, as Zenoh does.)
     for key, msg in [("track", _track(1, 4)), ("altitude", Altitude(3, 1, 2.0, "sim")),
                      ("state", VehicleState(2, "flying", 90.0, "sim", True)),
-                     ("camera/info", CameraInfo.from_intrinsics(BEBOP2, 1, "sim"))]:  # fmt: skip
+                     ("camera/info", CameraInfo.from_intrinsics(BEBOP2, 1, "sim"))]:
         node.publisher(key).put(msg)
     assert inputs.handle_pending() == 4
     assert service.calls == [("camera/info", 1), ("state", 2), ("altitude", 3), ("track", 4)]
@@ -142,7 +142,7 @@ def test_serve_announces_once_subscribed_and_contains_handler_errors() -> None:
     serve(node, service, service_io("ibvs"))
     assert node.announced
     assert [c for c in service.calls if c[0] == "track"] == [("track", 1), ("track", 2),
-                                                             ("track", 3)]  # fmt: skip
+                                                             ("track", 3)]
     assert node.library_errors == 1  # the ValueError is a warning, the bug is counted
 
 
@@ -206,7 +206,7 @@ def test_the_link_rules_let_through_what_the_split_services_exchange() -> None:
     every = _split_flows(defaults_only=False)
     # Raw frames stay on board: a detector reading them (source=image) runs unsplit.
     assert every[("air", "ground")] - flows[("air", "ground")] == {
-        "camera/image", "camera/info", "altitude"}  # fmt: skip
+        "camera/image", "camera/info", "altitude"}
     assert service_io("detector").input("camera/image").setting
     for key in every[("ground", "air")]:
         assert key in link_role("ground").sends and key in link_role("air").receives, key
@@ -222,7 +222,7 @@ def test_the_launcher_takes_modules_and_sides_from_the_table() -> None:
 
     specs = service_specs(RunOptions(record="run.mcap", viz_port=0))
     assert [s.name for s in specs] == ["recorder", "bebop_bridge", "tracker", "detector",
-                                       "ibvs", "viz"]  # fmt: skip
+                                       "ibvs", "viz"]
     for spec in specs:
         assert spec.module == service_io(spec.name).module
         assert is_ground(spec) == (service_io(spec.name).side == GROUND)

@@ -157,7 +157,7 @@ def test_the_tracker_class_answers_each_handler_with_its_messages(frames) -> Non
     (DetectorSettings(), ("camera/search",)),
     (DetectorSettings(source="image"), ("camera/image",)),
     (DetectorSettings(altitude_hint=True), ("camera/search", "altitude", "camera/info")),
-])  # fmt: skip
+])
 def test_the_detector_subscribes_only_what_its_settings_use(settings, wanted) -> None:
     node = FakeNode("detector")
     service = DetectorService(node, settings)

@@ -157,7 +157,7 @@ def test_a_wrong_initial_box_is_handed_back_by_the_checks(sweep):
     assert res.status == LOST
     assert res.lost_by in LOSS_KINDS
     counts = (tracker.stats.lost_by_flow, tracker.stats.lost_by_corners,
-              tracker.stats.lost_by_check)  # fmt: skip
+              tracker.stats.lost_by_check)
     assert counts[LOSS_KINDS.index(res.lost_by)] == 1 and sum(counts) == 1
 
 

@@ -113,7 +113,7 @@ def test_serve_shows_valid_messages_and_counts_garbage_without_stopping():
 
 def test_the_view_subscribes_to_every_key_it_has_a_view_for():
     viewed = {views.CAMERA_KEY, views.SEARCH_KEY, views.DETECTION_KEY, views.TRACK_KEY,
-              *views.PLOT_KEYS}  # fmt: skip
+              *views.PLOT_KEYS}
     assert {i.name for i in service_io("viz").inputs} == viewed
 
 
