@@ -202,3 +202,25 @@ def consumers_of(key: str) -> tuple[str, ...]:
     spec_for(key)
     return tuple(row.name for row in SERVICES
                  if any(i.name in (key, ALL_KEYS) for i in row.inputs))
+
+
+def _input_text(i: Input) -> str:
+    depth = {UNBOUNDED: "unbounded", LATEST: "latest"}.get(i.depth, str(i.depth))
+    flags = ("*" if i.steps else "") + (f" [{i.setting}]" if i.setting else "")
+    return f"{i.name}({depth}){flags}"
+
+
+def table_text() -> str:
+    """The table as plain text, one service a line: side, inputs in handling order
+    (depth; ``*`` steps; ``[setting]`` when a non-default setting turns it on), outputs."""
+    lines = []
+    for row in SERVICES:
+        ins = ", ".join(_input_text(i) for i in row.inputs)
+        outs = ", ".join(row.outputs) or "-"
+        tick = " +tick" if row.periodic else ""
+        lines.append(f"{row.name:<12} {row.side:<6} in: {ins}{tick}\n{'':<19} out: {outs}")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(table_text())

@@ -252,3 +252,13 @@ def test_serve_starts_before_announcing_and_closes_even_when_a_tick_fails() -> N
     with pytest.raises(RuntimeError, match="went away"):
         serve(node, service, service_io("ibvs"))
     assert service.events == [("start", False), ("tick", True), ("close", True)]
+
+
+def test_the_table_prints_one_service_with_its_inputs_in_order_and_outputs() -> None:
+    from schemas.io import table_text
+
+    text = table_text()
+    assert text.count(" in: ") == len(SERVICES) and text.count(" out: ") == len(SERVICES)
+    ibvs = "ibvs         air    in: camera/info(latest), state(16), altitude(32)*, track(4)*"
+    assert ibvs in text
+    assert "recorder     ground in: **(unbounded) +tick" in text
