@@ -10,17 +10,18 @@ rate is over all trials.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from helipad.camera import BEBOP2
-from helipad.pad import PadSpec, get_profile
+from helipad.pad import DEFAULT_PAD, PadSpec, get_profile
 from helipad.servo_settings import LAW_DESCRIPTIONS, ServoSettings
 from helipad.sim.closedloop import TrialResult, loop_params_from, oracle_factory, run_trial
 from helipad.sim.scenarios import get_scenario, sample_trial
+from helipad.stats import percentiles
 
 POS_TOL_M = 0.10
 YAW_TOL_DEG = 5.0
@@ -34,7 +35,7 @@ def run_one(
     *,
     law: str = "ours",
     perception: str = "vision",
-    pad: str | PadSpec = "paper",
+    pad: str | PadSpec = DEFAULT_PAD,
     pad_speed_mps: float | None = None,
     servo: ServoSettings | None = None,
     video_latency_ms: float | None = None,
@@ -66,12 +67,6 @@ def run_one(
     return run_trial(setup, spec, factory, loop_params_from(servo, video=video), BEBOP2)
 
 
-def _percentiles(values: list[float], qs: Iterable[float]) -> list[float | None]:
-    if not values:
-        return [None for _ in qs]
-    return [float(np.percentile(values, q)) for q in qs]
-
-
 def summarise(results: list[TrialResult], scenario: str) -> dict[str, Any]:
     """The ``helipad eval --json`` figures for a list of trials."""
     landed = [r for r in results if r.landed]
@@ -79,17 +74,14 @@ def summarise(results: list[TrialResult], scenario: str) -> dict[str, Any]:
     yaw = [r.yaw_err_deg for r in landed]
     t_land = [r.touchdown_s for r in landed if r.touchdown_s is not None]
     ok = sum(r.success(POS_TOL_M, YAW_TOL_DEG) for r in results)
-    p50, p95 = _percentiles(pos, (50, 95))
-    y50, y95 = _percentiles(yaw, (50, 95))
-    t50, t95 = _percentiles(t_land, (50, 95))
     return {
         "scenario": scenario,
         "trials": len(results),
         "landed": len(landed),
         "success_rate": ok / len(results) if results else 0.0,
-        "pos_err_m": {"p50": p50, "p95": p95, "max": max(pos) if pos else None},
-        "yaw_err_deg": {"p50": y50, "p95": y95, "max": max(yaw) if yaw else None},
-        "time_to_land_s": {"p50": t50, "p95": t95},
+        "pos_err_m": {**percentiles(pos), "max": max(pos) if pos else None},
+        "yaw_err_deg": {**percentiles(yaw), "max": max(yaw) if yaw else None},
+        "time_to_land_s": percentiles(t_land),
     }
 
 
@@ -100,7 +92,7 @@ def run_trials(
     *,
     law: str = "ours",
     perception: str = "vision",
-    pad: str = "paper",
+    pad: str = DEFAULT_PAD,
     pad_speed_mps: float | None = None,
     servo: ServoSettings | None = None,
     video_latency_ms: float | None = None,

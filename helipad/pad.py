@@ -384,6 +384,8 @@ PAPER = PadSpec(
     h_crossbar_m=0.09,
     ground_size_m=0.80,
 )
+#: The profile every service and command uses when none is named.
+DEFAULT_PAD = PAPER.name
 
 
 class _Geometry(TypedDict):

@@ -6,6 +6,10 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from numpy.typing import ArrayLike
+
+from helipad import stats
+
 
 def time_calls_ms(fn: Callable[[], object], iterations: int, warmup: int = 10) -> list[float]:
     """Wall time of ``iterations`` calls of ``fn`` in milliseconds, after ``warmup`` calls."""
@@ -34,11 +38,6 @@ def timed_ms(fn: Callable[..., Any], *args: Any) -> tuple[Any, float, float]:
     return out, (w1 - w0) / 1e6, (c1 - c0) / 1e6
 
 
-def percentiles(samples: Sequence[float], qs: Sequence[int] = (50, 95)) -> dict[str, float]:
-    """``{"p50": ..., "p95": ...}`` of ``samples`` (NaN for an empty sequence)."""
-    import numpy as np
-
-    if len(samples) == 0:
-        return {f"p{q}": float("nan") for q in qs}
-    arr = np.asarray(samples, dtype=np.float64)
-    return {f"p{q}": float(np.percentile(arr, q)) for q in qs}
+def percentiles(samples: ArrayLike, qs: Sequence[int] = (50, 95)) -> dict[str, float]:
+    """``{"p50": ..., "p95": ...}`` of ``samples`` for a printed table: NaN when there are none."""
+    return stats.percentiles(samples, qs, empty=float("nan"))

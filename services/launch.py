@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from helipad.pad import DEFAULT_PAD
 from schemas import (
     BridgeStatus,
     HoverCommand,
@@ -38,6 +39,7 @@ from schemas import (
     VehicleState,
     to_json_dict,
 )
+from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISCOVERY_PORT
 from services.common.certs import files as cert_files
 from services.common.certs import make_run_certs
 from services.common.procs import LOOPBACK, client_args, free_tcp_port, start_module, stop_process
@@ -79,13 +81,13 @@ class RunOptions:
     backend: str = "sim"
     scenario: str = "static"
     seed: int = 0
-    pad: str = "paper"
+    pad: str = DEFAULT_PAD
     record: str | None = None
     stats_file: str | None = None
     log_level: str = "INFO"
     #: The Bebop's address and discovery port (``--backend bebop`` only).
-    ip: str = "192.168.42.1"
-    discovery_port: int = 44444
+    ip: str = BEBOP_DEFAULT_IP
+    discovery_port: int = DEFAULT_DISCOVERY_PORT
     #: The MAVLink link, mode, camera and system id (``--backend mavlink`` only).
     mavlink_connect: str = "udp:127.0.0.1:14540"
     mavlink_mode: str = "velocity"

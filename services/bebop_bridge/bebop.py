@@ -62,14 +62,17 @@ from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.pcmd import HOVER, Pcmd, PcmdLimits
 from services.bebop_bridge.arsdk import commands as cmds
 from services.bebop_bridge.arsdk.client import (
-    BEBOP_DEFAULT_IP,
     BebopClient,
     ClientConfig,
     Connected,
     ConnectionLost,
     StampedEvent,
 )
-from services.bebop_bridge.arsdk.discovery import DEFAULT_DISCOVERY_PORT, DiscoveryError
+from services.bebop_bridge.arsdk.discovery import (
+    BEBOP_DEFAULT_IP,
+    DEFAULT_DISCOVERY_PORT,
+    DiscoveryError,
+)
 from services.bebop_bridge.arsdk.frames import Delivery
 from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry
 from services.bebop_bridge.video import VideoFrame, VideoReceiver

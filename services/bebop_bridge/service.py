@@ -36,7 +36,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from helipad.camera import BEBOP2, CameraModel
+from helipad.pad import DEFAULT_PAD
 from helipad.pcmd import HOVER, VelocityLoop
+from helipad.stats import percentiles
 from schemas import (
     Altitude,
     BridgeStatus,
@@ -52,6 +54,7 @@ from schemas import (
     VehicleState,
     VelocityCommand,
 )
+from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISCOVERY_PORT
 from services.bebop_bridge.backend import Backend, Telemetry
 from services.bebop_bridge.safety import SafetyGate, SafetyLimits
 from services.common.node import Node
@@ -69,10 +72,9 @@ MAX_LATENCY_SAMPLES = 120_000
 DUE_TOLERANCE_S = 1e-6
 #: Period of ``bridge/status``, seconds.
 STATUS_PERIOD_S = 1.0
-#: The Bebop 2's own address on its Wi-Fi, and its ARSDK3 discovery (handshake) port.
-BEBOP_IP = "192.168.42.1"
-BEBOP_DISCOVERY_PORT = 44444
 BACKEND_NAMES = ("sim", "bebop", "mavlink")
+#: The safety gate's own defaults, which the bridge's settings start from.
+_LIMITS = SafetyLimits()
 
 
 @dataclass(frozen=True)
@@ -114,18 +116,18 @@ class BridgeSettings(ServiceSettings):
     backend: str = "sim"
     scenario: str = "static"
     seed: int = 0
-    pad: str = "paper"
+    pad: str = DEFAULT_PAD
     fps: float = 30.0
     color: bool = False
     pcmd_hz: float = 20.0
-    watchdog_s: float = 0.3
-    max_speed_xy_mps: float = 1.0
-    max_vz_mps: float = 0.5
-    max_yaw_rate_radps: float = 0.8
-    require_ibvs: bool = True
+    watchdog_s: float = _LIMITS.watchdog_s
+    max_speed_xy_mps: float = _LIMITS.max_speed_xy_mps
+    max_vz_mps: float = _LIMITS.max_vz_mps
+    max_yaw_rate_radps: float = _LIMITS.max_yaw_rate_radps
+    require_ibvs: bool = _LIMITS.require_ibvs
     stats_file: str = ""
-    ip: str = BEBOP_IP
-    discovery_port: int = BEBOP_DISCOVERY_PORT
+    ip: str = BEBOP_DEFAULT_IP
+    discovery_port: int = DEFAULT_DISCOVERY_PORT
     camera_info: str = ""
     mavlink_connect: str = "udp:127.0.0.1:14540"
     mavlink_mode: str = "velocity"
@@ -159,11 +161,7 @@ class BridgeSettings(ServiceSettings):
 
 def latency_summary(samples_ms: list[float]) -> dict[str, float | int | None]:
     """p50/p95/p99 (milliseconds) and the count of ``samples_ms``; None when empty."""
-    if not samples_ms:
-        return {"p50": None, "p95": None, "p99": None, "n": 0}
-    p50, p95, p99 = np.percentile(np.asarray(samples_ms), [50, 95, 99])
-    return {"p50": round(float(p50), 3), "p95": round(float(p95), 3),
-            "p99": round(float(p99), 3), "n": len(samples_ms)}  # fmt: skip
+    return {**percentiles(samples_ms, (50, 95, 99), ndigits=3), "n": len(samples_ms)}
 
 
 def make_backend(settings: BridgeSettings, camera: CameraModel | None = None) -> Backend:
@@ -501,11 +499,8 @@ class Bridge:
 
 def _render_ms(backend: Backend) -> tuple[float, float]:
     """p50 and p95 of the backend's recent render times, ms (0, 0 if it renders nothing)."""
-    samples = list(getattr(backend, "render_ms", ()) or ())
-    if not samples:
-        return 0.0, 0.0
-    p50, p95 = np.percentile(np.asarray(samples, dtype=np.float64), [50, 95])
-    return round(max(0.0, float(p50)), 3), round(max(0.0, float(p95)), 3)
+    p50, p95 = percentiles(list(getattr(backend, "render_ms", ()) or ()), ndigits=3).values()
+    return p50 or 0.0, p95 or 0.0
 
 
 def run(node: Node, settings: BridgeSettings) -> None:

@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from schemas import Message
 
+from services.benchutil import percentiles
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("codec", help="msgpack encode+decode time of a 856x480 frame and a command")
@@ -45,10 +47,8 @@ def _round_trip(msg: Message) -> Message:
 
 
 def _summary(samples_us: list[float]) -> dict[str, float]:
-    import numpy as np
-
-    arr = np.asarray(samples_us)
-    return {"median_us": float(np.median(arr)), "p95_us": float(np.percentile(arr, 95))}
+    p50, p95 = percentiles(samples_us).values()
+    return {"median_us": p50, "p95_us": p95}
 
 
 def run(args: argparse.Namespace) -> int:

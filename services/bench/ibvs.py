@@ -14,6 +14,8 @@ import json
 import time
 from typing import Any
 
+from services.benchutil import percentiles
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("ibvs", help="time of one IBVS step (24x4 law) and one landing step")
@@ -60,8 +62,8 @@ def run(args: argparse.Namespace) -> int:
             t0 = clock()
             fn(i, stamp)
             samples.append((clock() - t0) / 1e3)
-        arr = np.asarray(samples)
-        stats = {"median_us": float(np.median(arr)), "p95_us": float(np.percentile(arr, 95))}
+        p50, p95 = percentiles(samples).values()
+        stats = {"median_us": p50, "p95_us": p95}
         results[name] = stats
         print(f"{name:<14} median {stats['median_us']:8.1f} us   p95 {stats['p95_us']:8.1f} us")
     if args.json:

@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from helipad.stats import percentiles
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("mavlink", help="landings against the fake PX4 autopilot (both modes)")
@@ -92,6 +94,11 @@ def _trial(mode: str, seed: int, endpoint: str, stack: Any, timeout_s: float,
                     "modes": [m for _, m in fake.vehicle.events.modes]}
 
 
+def _median_p95(samples: Any) -> dict[str, float | None]:
+    p50, p95 = percentiles(samples, ndigits=2).values()
+    return {"median": p50, "p95": p95}
+
+
 def _summary(mode: str, trials: list[dict[str, Any]]) -> dict[str, Any]:
     from helipad.evaluate import POS_TOL_M
 
@@ -103,17 +110,14 @@ def _summary(mode: str, trials: list[dict[str, Any]]) -> dict[str, Any]:
     return {
         "mode": mode, "trials": len(trials), "landed": sum(t["landed"] for t in trials),
         "success": ok, "success_rate": round(ok / max(1, len(trials)), 3),
-        "pos_err_m": {"p50": round(float(np.median(errs)), 4) if errs.size else None,
-                      "p95": round(float(np.percentile(errs, 95)), 4) if errs.size else None},
+        "pos_err_m": percentiles(errs, ndigits=4),
         "time_s_median": round(float(np.median([t["time_s"] for t in trials])), 2),
         "stream_interval_ms": {
             "n": int(gaps.size), "covered_s": round(float(gaps.sum()) / 1e3, 1),
-            "median": round(float(np.median(gaps)), 2) if gaps.size else None,
-            "p95": round(float(np.percentile(gaps, 95)), 2) if gaps.size else None},
+            **_median_p95(gaps)},
         "sent_interval_ms": {
             "n": int(sent.size),
-            "median": round(float(np.median(sent)), 2) if sent.size else None,
-            "p95": round(float(np.percentile(sent, 95)), 2) if sent.size else None},
+            **_median_p95(sent)},
         "failures": [{k: t[k] for k in ("seed", "landed", "pos_err_m", "failsafes")}
                      for t in trials if not (t["landed"] and t["pos_err_m"] <= POS_TOL_M)],
     }  # fmt: skip

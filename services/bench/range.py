@@ -30,8 +30,9 @@ MAX_TILT_DEG = 5.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from helipad.pad import DEFAULT_PAD
     p = sub.add_parser("range", help="recall per height 1-12 m, ours vs ArUco DICT_4X4_50")
-    p.add_argument("--pad", default="paper", help="built-in profile name or pad YAML file")
+    p.add_argument("--pad", default=DEFAULT_PAD, help="built-in profile name or pad YAML file")
     p.add_argument("--views", type=int, default=30, help="views per height (default 30)")
     p.add_argument("--seed", type=int, default=0, help="random seed of the views")
     p.add_argument("--json", action="store_true", help="also print a last line of JSON")

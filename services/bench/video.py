@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from services.benchutil import percentiles
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("video", help="fake Bebop H.264/RTP -> decoded frame latency")
@@ -32,8 +34,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _stats_ms(values_ns: list[int]) -> dict[str, float]:
-    arr = np.asarray(values_ns, dtype=np.float64) / 1e6
-    return {"median_ms": float(np.median(arr)), "p95_ms": float(np.percentile(arr, 95))}
+    p50, p95 = percentiles(np.asarray(values_ns, dtype=np.float64) / 1e6).values()
+    return {"median_ms": p50, "p95_ms": p95}
 
 
 def capture_ns(rtp_timestamp: int, arrival_ns: int) -> int:

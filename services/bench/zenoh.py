@@ -18,6 +18,8 @@ import subprocess
 import time
 from typing import Any
 
+from services.benchutil import percentiles
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -29,14 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _summary(samples_ms: list[float]) -> dict[str, float]:
-    import numpy as np
-
-    arr = np.asarray(samples_ms)
-    return {
-        "median_ms": float(np.median(arr)),
-        "p95_ms": float(np.percentile(arr, 95)),
-        "n": int(arr.size),
-    }
+    p50, p95 = percentiles(samples_ms).values()
+    return {"median_ms": p50, "p95_ms": p95, "n": len(samples_ms)}
 
 
 def _round_trips(node: Any, msg: Any, echo_vehicle: str, typed: bool, count: int) -> list[float]:

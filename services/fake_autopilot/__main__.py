@@ -97,13 +97,13 @@ def run(args: argparse.Namespace) -> int:
 def _write_stats(fake: object, path: str) -> None:
     import numpy as np
 
+    from helipad.stats import percentiles
+
     def gaps(times: object) -> dict[str, float | int | None]:
         d = np.diff(np.asarray(times, dtype=np.float64)) * 1e3
         d = d[d < 1000.0]  # a pause between two streams is not an interval of either
-        if d.size == 0:
-            return {"n": 0, "median_ms": None, "p95_ms": None, "covered_s": 0.0}
-        return {"n": int(d.size), "median_ms": round(float(np.median(d)), 2),
-                "p95_ms": round(float(np.percentile(d, 95)), 2),
+        p50, p95 = percentiles(d, ndigits=2).values()
+        return {"n": int(d.size), "median_ms": p50, "p95_ms": p95,
                 "covered_s": round(float(d.sum()) / 1e3, 1)}
 
     stats = {"counters": dict(fake.counters),  # type: ignore[attr-defined]

@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 from services.bebop_bridge.arsdk import commands as cmds
 from services.bebop_bridge.arsdk import frames as fr
 from services.bebop_bridge.arsdk.discovery import (
+    BEBOP_DEFAULT_IP,
     DEFAULT_DISCOVERY_PORT,
     DiscoveryError,
     DiscoveryReply,
@@ -41,8 +42,6 @@ from services.bebop_bridge.arsdk.discovery import (
 from services.bebop_bridge.arsdk.frames import Delivery
 
 log = logging.getLogger(__name__)
-
-BEBOP_DEFAULT_IP = "192.168.42.1"
 
 
 @dataclass(frozen=True)

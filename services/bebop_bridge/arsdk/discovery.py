@@ -30,6 +30,8 @@ from typing import Any
 
 log = logging.getLogger(__name__)
 
+#: A real Bebop 2's address on its own Wi-Fi, and its discovery (handshake) TCP port.
+BEBOP_DEFAULT_IP = "192.168.42.1"
 DEFAULT_DISCOVERY_PORT = 44444
 MAX_MESSAGE_BYTES = 4096
 

@@ -11,8 +11,7 @@ import argparse
 import json
 import sys
 
-from services.bebop_bridge.arsdk.client import BEBOP_DEFAULT_IP
-from services.bebop_bridge.arsdk.discovery import DEFAULT_DISCOVERY_PORT
+from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISCOVERY_PORT
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -16,9 +16,10 @@ from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from helipad.pad import DEFAULT_PAD
     p = sub.add_parser("detect", help="find the helipad in image files (paper section 2)")
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files")
-    p.add_argument("--pad", default="paper", help="built-in profile name or pad YAML file")
+    p.add_argument("--pad", default=DEFAULT_PAD, help="built-in profile name or pad YAML file")
     p.add_argument("--annotate", metavar="DIR", help="write annotated copies into DIR")
     p.add_argument("--json", action="store_true", help="print one JSON object per image")
     p.set_defaults(func=run)

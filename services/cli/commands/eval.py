@@ -21,6 +21,7 @@ from typing import Any
 
 def register(sub: argparse._SubParsersAction) -> None:
     from helipad.evaluate import LAWS
+    from helipad.pad import DEFAULT_PAD
     from helipad.servo_settings import ServoSettings
     from helipad.sim.scenarios import SCENARIOS
     from services.common.settings import add_settings_args
@@ -33,7 +34,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
     p.add_argument("--seed", type=int, default=0, help="trial i uses seed SEED + i (default 0)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--pad", default="paper", help="pad profile (default paper)")
+    p.add_argument("--pad", default=DEFAULT_PAD, help=f"pad profile (default {DEFAULT_PAD})")
     p.add_argument("--pad-speed", type=float, default=None,
                    help="fix the pad speed in m/s, 0-0.5 (default: the scenario's)")
     p.add_argument("--video-latency-ms", type=float, default=None, metavar="N",

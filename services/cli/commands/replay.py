@@ -23,6 +23,7 @@ from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from helipad.pad import DEFAULT_PAD
     from services.common.zenoh_config import add_zenoh_args
 
     p = sub.add_parser("replay", help="replay a recorded run through the services")
@@ -40,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--compare", action="store_true",
                    help="compare the fresh outputs with the recorded ones")
     p.add_argument("--vehicle", default=None, help="vehicle to replay if the file holds several")
-    p.add_argument("--pad", default="paper", help="pad profile of the started services")
+    p.add_argument("--pad", default=DEFAULT_PAD, help="pad profile of the started services")
     p.add_argument("--timeout", type=float, default=5.0, metavar="S",
                    help="longest wait for a frame's track in --fast mode (default 5)")
     p.add_argument("--log-dir", default=None, help="keep the started services' logs here")

@@ -13,9 +13,10 @@ from pathlib import Path
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from helipad.pad import DEFAULT_PAD
     p = sub.add_parser("teach", help="save the pad features of an image as the IBVS reference")
     p.add_argument("image", type=Path, help="a frame taken at the final pose")
-    p.add_argument("--pad", default="paper", help="pad profile (default paper)")
+    p.add_argument("--pad", default=DEFAULT_PAD, help=f"pad profile (default {DEFAULT_PAD})")
     p.add_argument("-o", "--output", type=Path, required=True, help="reference YAML to write")
     p.add_argument("--altitude", type=float, default=None,
                    help="altitude at the final pose in metres (default: from the pad's size)")

@@ -47,8 +47,11 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISCOVERY_PORT
+
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from helipad.pad import DEFAULT_PAD
     p = sub.add_parser("up", help="run a landing end to end (router + every service)")
     p.add_argument("--backend", choices=["sim", "bebop", "mavlink"], default="sim")
     p.add_argument("--connect", default="udp:127.0.0.1:14540",
@@ -61,15 +64,16 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="mavlink backend: camera source, rtp://HOST:PORT or /dev/videoN")
     p.add_argument("--system-id", type=int, default=0,
                    help="mavlink backend: the vehicle's system id (default 0: the first heard)")
-    p.add_argument("--ip", default="192.168.42.1",
-                   help="bebop backend: the drone's address (default 192.168.42.1)")
-    p.add_argument("--discovery-port", type=int, default=44444,
-                   help="bebop backend: ARSDK3 discovery TCP port (default 44444)")
+    p.add_argument("--ip", default=BEBOP_DEFAULT_IP,
+                   help=f"bebop backend: the drone's address (default {BEBOP_DEFAULT_IP})")
+    p.add_argument("--discovery-port", type=int, default=DEFAULT_DISCOVERY_PORT,
+                   help="bebop backend: ARSDK3 discovery TCP port "
+                        f"(default {DEFAULT_DISCOVERY_PORT})")
     p.add_argument("--port", type=int, default=None,
                    help="loopback port of the router (default: a free one, printed on stderr)")
     p.add_argument("--scenario", default="static", help="sim scenario (default static)")
     p.add_argument("--seed", type=int, default=0, help="sim trial seed (default 0)")
-    p.add_argument("--pad", default="paper", help="pad profile name or YAML file")
+    p.add_argument("--pad", default=DEFAULT_PAD, help="pad profile name or YAML file")
     p.add_argument("--vehicle", default="bebop1", help="vehicle name: helipad/<vehicle>/...")
     p.add_argument("--record", default=None, metavar="PATH", help="record the run to MCAP")
     p.add_argument("--timeout", type=float, default=90.0, help="give up after S seconds")
