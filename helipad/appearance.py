@@ -28,11 +28,13 @@ on grey frames.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, cast
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from helipad.image import check_frame, to_gray
 
 if TYPE_CHECKING:
     from helipad.pad import PadSpec
@@ -91,20 +93,13 @@ def pad_gray(image: NDArray[np.uint8], pad: PadSpec) -> NDArray[np.uint8]:
         the detector used before appearance existed (the same array when the
         input is grey).
     """
-    arr: NDArray[Any] = np.asarray(image)
-    if arr.dtype != np.uint8:
-        raise ValueError(f"image must be uint8, got {arr.dtype}")
-    if arr.ndim == 3 and arr.shape[2] == 1:
-        arr = arr[:, :, 0]
-    if arr.ndim == 3 and arr.shape[2] == 3:
-        if pad.projection_bgr is not None:
-            projected = project(arr, pad.projection_bgr)
-            # only a map with an offset lifts a dim frame off black (module docstring)
-            offset = float(projection_matrix(pad.projection_bgr)[0, 3])
-            return _floor_to_black(projected) if offset > 0 else projected
-        arr = cv2.cvtColor(arr, cv2.COLOR_BGR2GRAY)
-    elif arr.ndim != 2:
-        raise ValueError(f"image must be (H, W) or (H, W, 3), got shape {np.shape(image)}")
+    arr = check_frame(image)
+    if arr.ndim == 3 and pad.projection_bgr is not None:
+        projected = project(arr, pad.projection_bgr)
+        # only a map with an offset lifts a dim frame off black (module docstring)
+        offset = float(projection_matrix(pad.projection_bgr)[0, 3])
+        return _floor_to_black(projected) if offset > 0 else projected
+    arr = to_gray(arr)
     if pad.marking == "dark":
         return _floor_to_black(np.asarray(cv2.bitwise_not(arr)))
     return arr

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from helipad.camera import CameraIntrinsics, CameraModel
+from helipad.image import to_gray
 
 BOARD_KINDS = ("chessboard", "charuco")
 #: Camera model -> its ROS ``distortion_model`` name.
@@ -149,10 +150,7 @@ def find_board(image: ArrayLike, board: Board) -> BoardView:
     ``cv2.cornerSubPix``); a ChArUco board may be partly hidden, at least
     ``MIN_CHARUCO_CORNERS`` of its corners seen.
     """
-    img = np.asarray(image)
-    if img.dtype != np.uint8 or img.ndim not in (2, 3) or (img.ndim == 3 and img.shape[2] != 3):
-        raise ValueError(f"image must be (H, W) or (H, W, 3) uint8, got {img.dtype} {img.shape}")
-    gray = np.asarray(img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), np.uint8)
+    gray = to_gray(image)
     if board.kind == "chessboard":
         flags = (cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
                  | cv2.CALIB_CB_FAST_CHECK)

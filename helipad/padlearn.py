@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from helipad.appearance import fit_projection, project, projection_from_colors
+from helipad.image import check_frame, to_gray
 from helipad.pad import AREA_RATIO_MARGIN, PadSpec, acceptance_from_geometry
 
 #: What ``size_m`` measures in ``learn_pad`` ("square" and "disc" are the same
@@ -247,19 +248,9 @@ def _profile(
 
 def _check_image(image: Any) -> tuple[NDArray[np.uint8], NDArray[np.uint8] | None]:
     """The photo as grey, and as BGR when it has colour."""
-    if not isinstance(image, np.ndarray):
-        raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
-    if image.dtype != np.uint8:
-        raise ValueError(f"image must be uint8, got {image.dtype}")
-    bgr = None
-    if image.ndim == 3 and image.shape[2] == 3:
-        bgr = np.ascontiguousarray(image)
-        image = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
-    elif image.ndim != 2:
-        raise ValueError(f"image must be (H, W) or (H, W, 3), got shape {image.shape}")
-    if min(image.shape) < 32:
-        raise ValueError(f"image must be at least 32x32 pixels, got {image.shape}")
-    return np.ascontiguousarray(image), bgr
+    frame = check_frame(image, min_side_px=32)
+    bgr = np.ascontiguousarray(frame) if frame.ndim == 3 else None
+    return to_gray(frame), bgr
 
 
 def _views(

@@ -422,7 +422,7 @@ class Tracker:
         self._buffer.clear()
         self._drop_track(reason, SEARCHING)
 
-    def on_frame(self, seq: int, stamp_ns: int, image: ArrayLike) -> TrackResult:
+    def on_frame(self, seq: int, stamp_ns: int, image: NDArray[np.uint8]) -> TrackResult:
         """Track into a new camera frame.
 
         Parameters
@@ -432,13 +432,13 @@ class Tracker:
             restarted: the buffer and track are dropped).
         stamp_ns : int
             Capture time of the frame.
-        image : array_like, (H, W) uint8 grey or (H, W, 3) uint8 BGR
+        image : ndarray, (H, W) uint8 grey or (H, W, 3) uint8 BGR
 
         Returns
         -------
         TrackResult
         """
-        gray = _as_gray(image, self.pad)
+        gray = pad_gray(image, self.pad)  # checked there, H and ring bright
         seq, stamp_ns = int(seq), int(stamp_ns)
         if self._buffer and (seq <= self._buffer[-1].seq
                              or gray.shape != self._buffer[-1].frame.shape):  # fmt: skip
@@ -577,12 +577,3 @@ class Tracker:
             self._area_ratio,
         )
 
-
-def _as_gray(image: ArrayLike, pad: PadSpec) -> NDArray[np.uint8]:
-    """The frame as the pad's grey image (H and ring bright, ``helipad.appearance``)."""
-    img = np.asarray(image)
-    if img.dtype != np.uint8 or not (img.ndim == 2 or (img.ndim == 3 and img.shape[2] == 3)):
-        raise ValueError(
-            f"image must be (H, W) uint8 grey or (H, W, 3) uint8 BGR, got {img.shape} {img.dtype}"
-        )
-    return pad_gray(img, pad)
