@@ -27,12 +27,14 @@ def test_show_names_default_file_env_and_flag_sources(tmp_path, capsys, monkeypa
     assert shown["mount_offset_m"] == {"value": [0.1, 0.0, 0.0], "source": "default"}
 
 
-def test_show_lists_every_service_in_a_table(capsys):
-    assert main(["config", "show", "--settings", "config/helipad.yaml"]) == 0
+def test_show_lists_every_service_in_a_table(tmp_path, capsys):
+    f = tmp_path / "helipad.yaml"
+    f.write_text("status_period_s: 2.0\n")
+    assert main(["config", "show", "--settings", str(f)]) == 0
     out = capsys.readouterr().out
     for service in SERVICE_SETTINGS:
         assert f"[{service}]" in out
-    assert "file config/helipad.yaml" in out and "default" in out
+    assert f"file {f}" in out and "default" in out
 
 
 def test_bad_settings_and_flags_get_one_line_errors(tmp_path, capsys):
