@@ -5,11 +5,17 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
-import threading
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
+
+from services.common.fakes import (
+    add_scene_arguments,
+    scene_from_args,
+    stop_event,
+    tool_main,
+    wait_for,
+)
 
 if TYPE_CHECKING:
     from services.fake_autopilot.server import FakeAutopilotConfig
@@ -30,12 +36,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--offboard-loss-action", choices=["hold", "land"], default="hold",
                    help="failsafe when the OFFBOARD setpoints stop for 0.5 s (default hold)")
     p.add_argument("--no-rangefinder", action="store_true", help="send no DISTANCE_SENSOR")
-    p.add_argument("--seed", type=int, default=0, help="seeds the ground texture and noise")
-    p.add_argument("--start", type=float, nargs=2, default=(0.3, -0.2), metavar=("X_M", "Y_M"),
-                   help="drone start on the ground, world metres")
-    p.add_argument("--start-yaw", type=float, default=0.2, help="drone start yaw, rad (CCW)")
-    p.add_argument("--pad", type=float, nargs=3, default=(0.0, 0.0, 0.0),
-                   metavar=("X_M", "Y_M", "YAW_RAD"), help="pad pose on the ground")
+    add_scene_arguments(p)
     p.add_argument("--stats-file", default="",
                    help="at exit, write the counters and the intervals between the setpoints "
                         "and LANDING_TARGETs received (median, p95) here as JSON")
@@ -44,16 +45,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> FakeAutopilotConfig:
-    from helipad.geometry import PadPose
     from services.bebop_bridge.mavproto import parse_connect
     from services.fake_autopilot.server import FakeAutopilotConfig, parse_host_port
     from services.fake_autopilot.vehicle import AutopilotParams
-    from services.fake_bebop.drone import Scene
 
-    scene = Scene(start_xy_m=(float(args.start[0]), float(args.start[1])),
-                  start_yaw_rad=float(args.start_yaw),
-                  pad=PadPose(float(args.pad[0]), float(args.pad[1]), float(args.pad[2])),
-                  seed=int(args.seed))  # fmt: skip
     params = AutopilotParams(system_id=args.system_id, takeoff_alt_m=args.takeoff_alt,
                              offboard_loss_action=args.offboard_loss_action,
                              rangefinder=not args.no_rangefinder)  # fmt: skip
@@ -61,7 +56,8 @@ def config_from_args(args: argparse.Namespace) -> FakeAutopilotConfig:
     if args.video_to:
         parse_host_port(args.video_to)
     return FakeAutopilotConfig(connect=args.connect, video_to=args.video_to,
-                               render=not args.test_pattern, params=params, scene=scene)
+                               render=not args.test_pattern, params=params,
+                               scene=scene_from_args(args))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -73,9 +69,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"fake-autopilot: {exc}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_event()
     try:
         fake = FakeAutopilot(config)
     except OSError as exc:
@@ -85,8 +79,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"connect": args.connect, "video_to": args.video_to,
                           "system_id": args.system_id}), flush=True)
         log.info("fake PX4 autopilot on %s", args.connect)
-        while not stop.wait(0.5):
-            pass
+        wait_for(stop)
     finally:
         fake.close()
         if args.stats_file:
@@ -119,14 +112,9 @@ def _write_stats(fake: object, path: str) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m services.fake_autopilot",
-                                     description="A fake PX4 autopilot (MAVLink 2) on loopback.")
-    parser.add_argument("--log-level", default="WARNING")
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    return run(args)
+    return tool_main(argv, prog="python -m services.fake_autopilot",
+                     description="A fake PX4 autopilot (MAVLink 2) on loopback.",
+                     add_arguments=add_arguments, run=run)
 
 
 if __name__ == "__main__":

@@ -5,13 +5,18 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
-import threading
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from services.bebop_bridge.arsdk.discovery import DEFAULT_DISCOVERY_PORT
+from services.common.fakes import (
+    add_scene_arguments,
+    scene_from_args,
+    stop_event,
+    tool_main,
+    wait_for,
+)
 
 if TYPE_CHECKING:
     from services.fake_bebop.server import FakeConfig
@@ -28,12 +33,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=DEFAULT_DISCOVERY_PORT,
         help=f"TCP handshake port (default {DEFAULT_DISCOVERY_PORT}, 0 = any free port)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seeds the ground texture and noise")
-    p.add_argument("--start", type=float, nargs=2, default=(0.3, -0.2), metavar=("X_M", "Y_M"),
-                   help="drone start on the ground, world metres")
-    p.add_argument("--start-yaw", type=float, default=0.2, help="drone start yaw, rad (CCW)")
-    p.add_argument("--pad", type=float, nargs=3, default=(0.0, 0.0, 0.0),
-                   metavar=("X_M", "Y_M", "YAW_RAD"), help="pad pose on the ground")
+    add_scene_arguments(p)
     p.add_argument("--background", default=None,
                    help="ground: paving, grass, concrete, flat (default: drawn from the seed)")
     p.add_argument("--no-clutter", action="store_true", help="no distractors on the ground")
@@ -43,18 +43,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def config_from_args(args: argparse.Namespace) -> FakeConfig:
-    from helipad.geometry import PadPose
-    from services.fake_bebop.drone import Scene
     from services.fake_bebop.server import FakeConfig
 
-    scene = Scene(
-        start_xy_m=(float(args.start[0]), float(args.start[1])),
-        start_yaw_rad=float(args.start_yaw),
-        pad=PadPose(float(args.pad[0]), float(args.pad[1]), float(args.pad[2])),
-        background=args.background,
-        clutter=not args.no_clutter,
-        seed=int(args.seed),
-    )
+    scene = scene_from_args(args, background=args.background, clutter=not args.no_clutter)
     return FakeConfig(
         host=args.host,
         discovery_port=args.discovery_port,
@@ -72,9 +63,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"--discovery-port must be in [0, 65535], got {args.discovery_port}",
               file=sys.stderr)
         return 2
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = stop_event()
     try:
         fake = FakeBebop(config_from_args(args))
     except OSError as exc:
@@ -86,22 +75,16 @@ def run(args: argparse.Namespace) -> int:
                  "host": args.host}
         print(json.dumps(ready), flush=True)
         log.info("fake Bebop listening on %s:%d", args.host, fake.discovery_port)
-        while not stop.wait(0.5):
-            pass
+        wait_for(stop)
     finally:
         fake.close()
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m services.fake_bebop",
-                                     description="A fake Parrot Bebop 2 on loopback.")
-    parser.add_argument("--log-level", default="WARNING")
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    return run(args)
+    return tool_main(argv, prog="python -m services.fake_bebop",
+                     description="A fake Parrot Bebop 2 on loopback.",
+                     add_arguments=add_arguments, run=run)
 
 
 if __name__ == "__main__":
