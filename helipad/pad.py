@@ -399,10 +399,12 @@ class _Geometry(TypedDict):
     h_crossbar_m: float
 
 
-class _DesignGeometry(_Geometry):
-    """``_Geometry`` and the ground's size, metres."""
-
-    ground_size_m: float
+def _acceptance(geometry: _Geometry) -> AcceptanceDict:
+    """``acceptance_from_geometry`` of a profile's ring and H."""
+    return acceptance_from_geometry(
+        geometry["ring_inner_radius_m"], geometry["h_height_m"], geometry["h_width_m"],
+        geometry["h_stroke_m"], geometry["h_crossbar_m"],
+    ).as_dict()
 
 
 # The thin-stroke commercial foldable mat of datasets/heliport-landing/,
@@ -437,13 +439,7 @@ MAT = PadSpec(
     h_gray=245,
     ring_gray=245,
     ground_gray=45,
-    **acceptance_from_geometry(
-        _MAT_GEOMETRY["ring_inner_radius_m"],
-        _MAT_GEOMETRY["h_height_m"],
-        _MAT_GEOMETRY["h_width_m"],
-        _MAT_GEOMETRY["h_stroke_m"],
-        _MAT_GEOMETRY["h_crossbar_m"],
-    ).as_dict(),
+    **_acceptance(_MAT_GEOMETRY),
 )
 
 
@@ -455,26 +451,42 @@ def _gray_of(bgr: tuple[int, int, int]) -> int:
     return round(float(np.dot(LUMINANCE_BGR, bgr)))
 
 
-def _designed(name: str, geometry: _DesignGeometry, **appearance: Any) -> PadSpec:
-    """A profile from a design: its geometry, colours and shape; grey levels,
-    projection and acceptance ranges follow from them."""
+def _designed(
+    name: str,
+    *,
+    ring_m: tuple[float, float],
+    h_m: tuple[float, float, float, float],
+    ground_size_m: float,
+    marking_bgr: tuple[int, int, int],
+    ground_bgr: tuple[int, int, int],
+    **appearance: Any,
+) -> PadSpec:
+    """A profile from a design whose H and ring share one colour (``marking_bgr``).
+
+    ``ring_m`` is the ring's (outer, inner) radius, ``h_m`` the H's (height, width,
+    stroke, crossbar), metres; grey levels, projection and acceptance ranges follow.
+    """
     from helipad.appearance import projection_from_colors
 
-    h, ring, ground = appearance["h_bgr"], appearance["ring_bgr"], appearance["ground_bgr"]
-    colour = max(max(c) - min(c) for c in (h, ground)) > 25  # a chromatic pad
+    geometry: _Geometry = {
+        "ring_outer_radius_m": ring_m[0], "ring_inner_radius_m": ring_m[1],
+        "h_height_m": h_m[0], "h_width_m": h_m[1], "h_stroke_m": h_m[2], "h_crossbar_m": h_m[3],
+    }
+    colour = max(max(c) - min(c) for c in (marking_bgr, ground_bgr)) > 25  # a chromatic pad
     return PadSpec(
         name=name,
         **geometry,
-        h_gray=_gray_of(h),
-        ring_gray=_gray_of(ring),
-        ground_gray=_gray_of(ground),
-        projection_bgr=projection_from_colors(h, ground) if colour else None,
+        ground_size_m=ground_size_m,
+        h_gray=_gray_of(marking_bgr),
+        ring_gray=_gray_of(marking_bgr),
+        ground_gray=_gray_of(ground_bgr),
+        projection_bgr=projection_from_colors(marking_bgr, ground_bgr) if colour else None,
+        h_bgr=marking_bgr,
+        ring_bgr=marking_bgr,
+        ground_bgr=ground_bgr,
         **appearance,
-        **acceptance_from_geometry(
-            geometry["ring_inner_radius_m"], geometry["h_height_m"], geometry["h_width_m"],
-            geometry["h_stroke_m"], geometry["h_crossbar_m"],
-        ).as_dict(),
-    )  # fmt: skip
+        **_acceptance(geometry),
+    )
 
 
 #: The common foldable landing pad: a white H and ring on a round orange
@@ -484,39 +496,16 @@ def _designed(name: str, geometry: _DesignGeometry, **appearance: Any) -> PadSpe
 #: projection is along white minus orange, mostly blue and green: orange is
 #: dark there (62 of 255), white bright (235), grey ground in between (~150).
 ORANGE = _designed(
-    "orange",
-    {
-        "ring_outer_radius_m": 0.34,
-        "ring_inner_radius_m": 0.30,
-        "h_height_m": 0.36,
-        "h_width_m": 0.26,
-        "h_stroke_m": 0.065,
-        "h_crossbar_m": 0.065,
-        "ground_size_m": 0.80,
-    },
-    h_bgr=(235, 235, 235),
-    ring_bgr=(235, 235, 235),
-    ground_bgr=(30, 105, 230),
-    ground_shape="round",
+    "orange", ring_m=(0.34, 0.30), h_m=(0.36, 0.26, 0.065, 0.065), ground_size_m=0.80,
+    marking_bgr=(235, 235, 235), ground_bgr=(30, 105, 230), ground_shape="round",
 )
 
 #: A pad printed black on a white 0.6 m sheet (an A1 print trimmed square):
 #: the marking is darker than its disc, so a grey frame is inverted for the
 #: detector (``helipad.appearance``); no colour is needed to separate them.
 PRINT = _designed(
-    "print",
-    {
-        "ring_outer_radius_m": 0.27,
-        "ring_inner_radius_m": 0.235,
-        "h_height_m": 0.30,
-        "h_width_m": 0.20,
-        "h_stroke_m": 0.05,
-        "h_crossbar_m": 0.05,
-        "ground_size_m": 0.60,
-    },
-    h_bgr=(25, 25, 25),
-    ring_bgr=(25, 25, 25),
-    ground_bgr=(232, 234, 235),
+    "print", ring_m=(0.27, 0.235), h_m=(0.30, 0.20, 0.05, 0.05), ground_size_m=0.60,
+    marking_bgr=(25, 25, 25), ground_bgr=(232, 234, 235),
 )
 
 PROFILES: dict[str, PadSpec] = {p.name: p for p in (PAPER, MAT, ORANGE, PRINT)}
