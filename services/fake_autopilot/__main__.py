@@ -9,13 +9,7 @@ import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from services.common.fakes import (
-    add_scene_arguments,
-    scene_from_args,
-    stop_event,
-    tool_main,
-    wait_for,
-)
+from services.common import fakes
 
 if TYPE_CHECKING:
     from services.fake_autopilot.server import FakeAutopilotConfig
@@ -36,7 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--offboard-loss-action", choices=["hold", "land"], default="hold",
                    help="failsafe when the OFFBOARD setpoints stop for 0.5 s (default hold)")
     p.add_argument("--no-rangefinder", action="store_true", help="send no DISTANCE_SENSOR")
-    add_scene_arguments(p)
+    fakes.add_scene_arguments(p)
     p.add_argument("--stats-file", default="",
                    help="at exit, write the counters and the intervals between the setpoints "
                         "and LANDING_TARGETs received (median, p95) here as JSON")
@@ -57,7 +51,7 @@ def config_from_args(args: argparse.Namespace) -> FakeAutopilotConfig:
         parse_host_port(args.video_to)
     return FakeAutopilotConfig(connect=args.connect, video_to=args.video_to,
                                render=not args.test_pattern, params=params,
-                               scene=scene_from_args(args))
+                               scene=fakes.scene_from_args(args))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -69,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"fake-autopilot: {exc}", file=sys.stderr)
         return 2
-    stop = stop_event()
+    stop = fakes.stop_event()
     try:
         fake = FakeAutopilot(config)
     except OSError as exc:
@@ -79,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"connect": args.connect, "video_to": args.video_to,
                           "system_id": args.system_id}), flush=True)
         log.info("fake PX4 autopilot on %s", args.connect)
-        wait_for(stop)
+        fakes.wait_for(stop)
     finally:
         fake.close()
         if args.stats_file:
@@ -112,9 +106,9 @@ def _write_stats(fake: object, path: str) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return tool_main(argv, prog="python -m services.fake_autopilot",
-                     description="A fake PX4 autopilot (MAVLink 2) on loopback.",
-                     add_arguments=add_arguments, run=run)
+    return fakes.tool_main(argv, prog="python -m services.fake_autopilot",
+                           description="A fake PX4 autopilot (MAVLink 2) on loopback.",
+                           add_arguments=add_arguments, run=run)
 
 
 if __name__ == "__main__":

@@ -10,13 +10,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from services.bebop_bridge.arsdk.discovery import DEFAULT_DISCOVERY_PORT
-from services.common.fakes import (
-    add_scene_arguments,
-    scene_from_args,
-    stop_event,
-    tool_main,
-    wait_for,
-)
+from services.common import fakes
 
 if TYPE_CHECKING:
     from services.fake_bebop.server import FakeConfig
@@ -33,7 +27,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=DEFAULT_DISCOVERY_PORT,
         help=f"TCP handshake port (default {DEFAULT_DISCOVERY_PORT}, 0 = any free port)",
     )
-    add_scene_arguments(p)
+    fakes.add_scene_arguments(p)
     p.add_argument("--background", default=None,
                    help="ground: paving, grass, concrete, flat (default: drawn from the seed)")
     p.add_argument("--no-clutter", action="store_true", help="no distractors on the ground")
@@ -45,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> FakeConfig:
     from services.fake_bebop.server import FakeConfig
 
-    scene = scene_from_args(args, background=args.background, clutter=not args.no_clutter)
+    scene = fakes.scene_from_args(args, background=args.background, clutter=not args.no_clutter)
     return FakeConfig(
         host=args.host,
         discovery_port=args.discovery_port,
@@ -63,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"--discovery-port must be in [0, 65535], got {args.discovery_port}",
               file=sys.stderr)
         return 2
-    stop = stop_event()
+    stop = fakes.stop_event()
     try:
         fake = FakeBebop(config_from_args(args))
     except OSError as exc:
@@ -75,16 +69,16 @@ def run(args: argparse.Namespace) -> int:
                  "host": args.host}
         print(json.dumps(ready), flush=True)
         log.info("fake Bebop listening on %s:%d", args.host, fake.discovery_port)
-        wait_for(stop)
+        fakes.wait_for(stop)
     finally:
         fake.close()
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return tool_main(argv, prog="python -m services.fake_bebop",
-                     description="A fake Parrot Bebop 2 on loopback.",
-                     add_arguments=add_arguments, run=run)
+    return fakes.tool_main(argv, prog="python -m services.fake_bebop",
+                           description="A fake Parrot Bebop 2 on loopback.",
+                           add_arguments=add_arguments, run=run)
 
 
 if __name__ == "__main__":
