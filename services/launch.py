@@ -39,6 +39,7 @@ from schemas import (
     VehicleState,
     to_json_dict,
 )
+from schemas.keys import DEFAULT_VEHICLE
 from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISCOVERY_PORT
 from services.common.certs import files as cert_files
 from services.common.certs import make_run_certs
@@ -77,7 +78,7 @@ class ServiceSpec:
 class RunOptions:
     """What a landing run is made of (``helipad up`` flags)."""
 
-    vehicle: str = "bebop1"
+    vehicle: str = DEFAULT_VEHICLE
     backend: str = "sim"
     scenario: str = "static"
     seed: int = 0

@@ -31,6 +31,8 @@ from typing import Any, TypeVar
 
 import yaml
 
+from schemas.keys import DEFAULT_VEHICLE
+
 ENV_PREFIX = "HELIPAD_"
 #: Environment variable naming a settings file (``--settings`` wins over it).
 SETTINGS_FILE_ENV = "HELIPAD_SETTINGS"
@@ -56,7 +58,7 @@ class ServiceSettings:
         Seconds between two status log lines (counters); 0 disables them.
     """
 
-    vehicle: str = "bebop1"
+    vehicle: str = DEFAULT_VEHICLE
     log_level: str = "INFO"
     status_period_s: float = 5.0
 

@@ -37,13 +37,14 @@ BRIDGE = "bebop_bridge"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from schemas.keys import DEFAULT_VEHICLE
     from services.common.zenoh_config import add_zenoh_args
 
     p = sub.add_parser("cmd", help="operator commands to the bridge (hover hold, land, ...)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("action", choices=[*ACTIONS, "status"],
                    help="hover holds until resume; emergency CUTS THE MOTORS")
-    p.add_argument("--vehicle", default="bebop1", help="vehicle name: helipad/<vehicle>/...")
+    p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help="vehicle name: helipad/<vehicle>/...")
     p.add_argument("--reason", default=None, help="why (logged by the bridge, recorded)")
     p.add_argument("--timeout", type=float, default=5.0,
                    help="seconds to wait for the bridge, then for its acknowledgement")

@@ -9,6 +9,8 @@ from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from schemas.keys import DEFAULT_VEHICLE
+
     p = sub.add_parser(
         "schemas",
         help="print the JSON Schemas of the wire messages (or the key table with --keys)",
@@ -23,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", action="store_true", help="compact JSON on one line")
     p.add_argument("--keys", action="store_true", help="print the key-expression table instead")
-    p.add_argument("--vehicle", default="bebop1", help="vehicle for --keys (default bebop1)")
+    p.add_argument("--vehicle", default=DEFAULT_VEHICLE,
+                   help=f"vehicle for --keys (default {DEFAULT_VEHICLE})")
     p.set_defaults(func=run)
 
 

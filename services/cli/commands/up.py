@@ -52,6 +52,7 @@ from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISC
 
 def register(sub: argparse._SubParsersAction) -> None:
     from helipad.pad import DEFAULT_PAD
+    from schemas.keys import DEFAULT_VEHICLE
     p = sub.add_parser("up", help="run a landing end to end (router + every service)")
     p.add_argument("--backend", choices=["sim", "bebop", "mavlink"], default="sim")
     p.add_argument("--connect", default="udp:127.0.0.1:14540",
@@ -74,7 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", default="static", help="sim scenario (default static)")
     p.add_argument("--seed", type=int, default=0, help="sim trial seed (default 0)")
     p.add_argument("--pad", default=DEFAULT_PAD, help="pad profile name or YAML file")
-    p.add_argument("--vehicle", default="bebop1", help="vehicle name: helipad/<vehicle>/...")
+    p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help="vehicle name: helipad/<vehicle>/...")
     p.add_argument("--record", default=None, metavar="PATH", help="record the run to MCAP")
     p.add_argument("--timeout", type=float, default=90.0, help="give up after S seconds")
     p.add_argument("--split", action="store_true",
