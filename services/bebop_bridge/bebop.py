@@ -111,9 +111,10 @@ class BebopOptions:
     Attributes
     ----------
     ip : str
-        The drone (a Bebop 2 on its own Wi-Fi: 192.168.42.1; the fake: 127.0.0.1).
+        The drone (default a Bebop 2 on its own Wi-Fi, ``arsdk.discovery.BEBOP_DEFAULT_IP``;
+        the fake: 127.0.0.1).
     discovery_port : int
-        TCP port of the ARSDK3 handshake (44444).
+        TCP port of the ARSDK3 handshake (``arsdk.discovery.DEFAULT_DISCOVERY_PORT``).
     limits : PcmdLimits
         Max tilt, vertical speed and rotation speed set on the drone at start: what
         100 % of a PCMD means. Must equal the limits of the bridge's velocity -> PCMD

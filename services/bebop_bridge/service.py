@@ -101,7 +101,8 @@ class BridgeSettings(ServiceSettings):
         Where to write the JSON summary at exit (empty: nowhere).
     ip, discovery_port : str, int
         Address of the Bebop and its ARSDK3 discovery TCP port (bebop backend;
-        ``192.168.42.1`` and ``44444``, the drone's own, by default).
+        the drone's own by default, ``arsdk.discovery.BEBOP_DEFAULT_IP`` and
+        ``DEFAULT_DISCOVERY_PORT``).
     camera_info : str
         Camera-info YAML (ROS ``camera_info`` layout, ``helipad calibrate`` writes one)
         to publish on ``camera/info`` instead of the backend's built-in camera (empty:

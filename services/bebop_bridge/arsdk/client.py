@@ -51,7 +51,7 @@ class ClientConfig:
     Attributes
     ----------
     host, discovery_port : str, int
-        The drone (a real Bebop 2: 192.168.42.1:44444).
+        The drone (default a real Bebop 2's, from ``discovery``).
     d2c_port : int
         Local UDP port for drone -> controller frames; 0 picks a free one (it is
         told to the drone in the handshake).

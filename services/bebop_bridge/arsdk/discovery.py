@@ -1,7 +1,7 @@
 """The ARSDK3 discovery handshake (libARDiscovery "connection" over TCP).
 
-The controller opens TCP to the drone's discovery port (44444 on a real
-Bebop 2, at 192.168.42.1 on its own Wi-Fi) and sends one JSON object, NUL
+The controller opens TCP to the drone's discovery port (``DEFAULT_DISCOVERY_PORT`` on a
+real Bebop 2, at ``BEBOP_DEFAULT_IP`` on its own Wi-Fi) and sends one JSON object, NUL
 terminated::
 
     {"controller_type": "...", "controller_name": "...", "d2c_port": 43210,
