@@ -25,7 +25,6 @@ on arrival from a Bebop, after rendering in the simulator). Its p50/p95/p99 trav
 
 from __future__ import annotations
 
-import importlib
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -171,7 +170,7 @@ def make_backend(settings: BridgeSettings, camera: CameraModel | None = None) ->
     Raises
     ------
     ValueError
-        For ``bebop`` until the ARSDK3 adapter exists, or a bad scenario/pad.
+        For a bad scenario or pad.
     """
     if settings.backend == "sim":
         from services.bebop_bridge.sim import SimBackend
@@ -187,15 +186,9 @@ def make_backend(settings: BridgeSettings, camera: CameraModel | None = None) ->
         mavlink_backend: Backend = MavlinkBackend(settings.mavlink_options(),
                                                   pad=load_pad(settings.pad))
         return mavlink_backend
-    try:
-        adapter = importlib.import_module("services.bebop_bridge.bebop")
-    except ImportError:
-        raise ValueError(
-            "backend: the bebop backend adapter (services/bebop_bridge/bebop.py) is not built "
-            "yet; use --backend sim"
-        ) from None
-    backend: Backend = adapter.BebopBackend(settings)
-    return backend
+    from services.bebop_bridge.bebop import BebopBackend
+
+    return BebopBackend(settings)
 
 
 def apply_camera_info(backend: Backend, camera: CameraModel, name: str) -> Rectifier | None:
