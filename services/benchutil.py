@@ -41,3 +41,9 @@ def timed_ms(fn: Callable[..., Any], *args: Any) -> tuple[Any, float, float]:
 def percentiles(samples: ArrayLike, qs: Sequence[int] = (50, 95)) -> dict[str, float]:
     """``{"p50": ..., "p95": ...}`` of ``samples`` for a printed table: NaN when there are none."""
     return stats.percentiles(samples, qs, empty=float("nan"))
+
+
+def median_p95(name: str, samples: ArrayLike) -> dict[str, float]:
+    """``{name}_median`` and ``{name}_p95`` of ``samples`` (NaN when there are none)."""
+    p50, p95 = percentiles(samples).values()
+    return {f"{name}_median": p50, f"{name}_p95": p95}

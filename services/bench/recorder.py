@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 
+from services.benchutil import median_p95
 from services.cli.commands.bench import machine_line
 
 
@@ -80,16 +81,14 @@ def run(args: argparse.Namespace) -> int:
         "file_mb": file_mb,
         "mb_per_s": raw_bytes / 1e6 / elapsed,
         "frames_per_s": n_frames / elapsed,
-        "frame_write_ms_median": float(np.median(w)),
-        "frame_write_ms_p95": float(np.percentile(w, 95)),
+        **median_p95("frame_write_ms", w),
         "frame_write_ms_max": float(w.max()),
         "unpaced_view_dropped": stats.view_dropped,
         "paced_frames": paced_frames,
         "paced_raw_written": sum(paced_stats.raw_messages.values()),
         "paced_offered": len(paced),
         "paced_view_dropped": paced_stats.view_dropped,
-        "paced_lag_ms_median": float(np.median(lag_ms)),
-        "paced_lag_ms_p95": float(np.percentile(lag_ms, 95)),
+        **median_p95("paced_lag_ms", lag_ms),
     }
     print(f"machine: {result['machine']}")
     print(

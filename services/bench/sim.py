@@ -24,9 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
-
     from helipad.evaluate import run_one
+    from services.benchutil import median_p95
     from services.cli.commands.bench import machine_line
 
     if args.trials < 1:
@@ -46,12 +45,8 @@ def run(args: argparse.Namespace) -> int:
             end_s = r.land_issued_s if r.land_issued_s is not None else float("inf")
             frames = sum(1 for t in r.series["t_s"] if t <= end_s)
             frame_ms.append(1e3 * wall / max(frames, 1))
-        stats = {
-            "sim_s_per_wall_s_median": float(np.median(rates)),
-            "sim_s_per_wall_s_p95": float(np.percentile(rates, 95)),
-            "wall_ms_per_frame_median": float(np.median(frame_ms)),
-            "wall_ms_per_frame_p95": float(np.percentile(frame_ms, 95)),
-        }
+        stats = {**median_p95("sim_s_per_wall_s", rates),
+                 **median_p95("wall_ms_per_frame", frame_ms)}
         results[perception] = stats
         print(f"{perception:<7} sim s / wall s  median {stats['sim_s_per_wall_s_median']:7.2f}  "
               f"p95 {stats['sim_s_per_wall_s_p95']:7.2f}   wall per frame  median "
