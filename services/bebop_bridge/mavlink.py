@@ -707,26 +707,31 @@ class MavlinkBackend:
             return "flying" if speed > 0.2 else "hovering"
         return "hovering" if v.armed else "landed"
 
-    def _depth_m(self, now: float) -> float | None:
+    def _height(self, now: float) -> tuple[float, str] | None:
+        """The camera's height and its source: a fresh rangefinder, else the local position."""
         v = self._v
         if v.range_m is not None and now - v.range_s <= 0.5:
-            return v.range_m
+            return v.range_m, "rangefinder"
         if v.ned is not None:
-            return max(0.0, -float(v.ned[2])) + self.options.camera_height_landed_m
+            return self._camera_height_m(v.ned), "local_position"
         return None
+
+    def _camera_height_m(self, ned: NDArray[np.float64]) -> float:
+        """The camera's height over the ground at a NED position (the landed height at least)."""
+        return max(0.0, -float(ned[2])) + self.options.camera_height_landed_m
+
+    def _depth_m(self, now: float) -> float | None:
+        height = self._height(now)
+        return None if height is None else height[0]
 
     def _altitude(self, now: float) -> AltitudeReading | None:
         # 5 Hz, as the other backends report altitude.
         if now - self._last_alt_s < 0.2:
             return None
-        v = self._v
-        if v.range_m is not None and now - v.range_s <= 0.5:
-            z, source = v.range_m, "rangefinder"
-        elif v.ned is not None:
-            z = max(0.0, -float(v.ned[2])) + self.options.camera_height_landed_m
-            source = "local_position"
-        else:
+        height = self._height(now)
+        if height is None:
             return None
+        z, source = height
         self._last_alt_s = now
         reading = AltitudeReading(self._alt_seq, self.clock_ns(), z, source)
         self._alt_seq += 1
@@ -758,7 +763,7 @@ class MavlinkBackend:
             ned, yaw = self._v.ned, self._v.yaw_ned
         if self._sim_camera is None or ned is None or yaw is None:
             return []
-        height = max(0.0, -float(ned[2])) + self.options.camera_height_landed_m
+        height = self._camera_height_m(ned)
         image = self._sim_camera.render(float(ned[0]), float(ned[1]), height, yaw)
         frame = Frame(self._frame_seq, self.clock_ns(), image)  # stamped once rendered
         self._frame_seq += 1
