@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from helipad.pad import DEFAULT_PAD
 from schemas import (
     BridgeStatus,
     HoverCommand,
@@ -40,6 +41,8 @@ from schemas import (
 )
 from schemas.io import AIR, GROUND, service_io
 from schemas.io import SERVICES as SERVICE_TABLE
+from schemas.keys import DEFAULT_VEHICLE
+from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISCOVERY_PORT
 from services.common.certs import files as cert_files
 from services.common.certs import make_run_certs
 from services.common.procs import LOOPBACK, client_args, free_tcp_port, start_module, stop_process
@@ -80,17 +83,17 @@ class ServiceSpec:
 class RunOptions:
     """What a landing run is made of (``helipad up`` flags)."""
 
-    vehicle: str = "bebop1"
+    vehicle: str = DEFAULT_VEHICLE
     backend: str = "sim"
     scenario: str = "static"
     seed: int = 0
-    pad: str = "paper"
+    pad: str = DEFAULT_PAD
     record: str | None = None
     stats_file: str | None = None
     log_level: str = "INFO"
     #: The Bebop's address and discovery port (``--backend bebop`` only).
-    ip: str = "192.168.42.1"
-    discovery_port: int = 44444
+    ip: str = BEBOP_DEFAULT_IP
+    discovery_port: int = DEFAULT_DISCOVERY_PORT
     #: The MAVLink link, mode, camera and system id (``--backend mavlink`` only).
     mavlink_connect: str = "udp:127.0.0.1:14540"
     mavlink_mode: str = "velocity"

@@ -33,6 +33,7 @@ from dataclasses import dataclass, replace
 from services.bebop_bridge.arsdk import commands as cmds
 from services.bebop_bridge.arsdk import frames as fr
 from services.bebop_bridge.arsdk.discovery import (
+    BEBOP_DEFAULT_IP,
     DEFAULT_DISCOVERY_PORT,
     DiscoveryError,
     DiscoveryReply,
@@ -43,8 +44,6 @@ from services.bebop_bridge.pacing import FixedRate
 
 log = logging.getLogger(__name__)
 
-BEBOP_DEFAULT_IP = "192.168.42.1"
-
 
 @dataclass(frozen=True)
 class ClientConfig:
@@ -53,7 +52,7 @@ class ClientConfig:
     Attributes
     ----------
     host, discovery_port : str, int
-        The drone (a real Bebop 2: 192.168.42.1:44444).
+        The drone (default a real Bebop 2's, from ``discovery``).
     d2c_port : int
         Local UDP port for drone -> controller frames; 0 picks a free one (it is
         told to the drone in the handshake).
