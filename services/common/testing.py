@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from schemas import Message, decode, encode
-from schemas.keys import key_expr, spec_for
+from schemas.keys import DEFAULT_VEHICLE, key_expr, spec_for
 from services.common.channels import Channel, Inbox
 from services.common.node import AliveWatch, Node, RawSample
 
@@ -87,7 +87,9 @@ class FakeNode(Node):
         Initial value of the scripted clock.
     """
 
-    def __init__(self, service: str = "test", vehicle: str = "bebop1", *, start_s: float = 0.0):
+    def __init__(
+        self, service: str = "test", vehicle: str = DEFAULT_VEHICLE, *, start_s: float = 0.0
+    ):
         self._now_s = float(start_s)
         super().__init__(service, vehicle, inbox=None)
         self.inbox = _ScriptedInbox(self)

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from helipad.detect import Detection as PadDetection
 from helipad.detect import DetectParams, detect
-from helipad.pad import PadSpec
+from helipad.pad import DEFAULT_PAD, PadSpec
 from schemas import Altitude, CameraImage, CameraInfo, Detection, SearchFrame
 from schemas.io import service_io
 from schemas.messages import corners_from_array
@@ -59,7 +59,7 @@ class DetectorSettings(ServiceSettings):
         An altitude older than this at the frame's stamp gives no hint.
     """
 
-    pad: str = "paper"
+    pad: str = DEFAULT_PAD
     source: str = "search"
     altitude_hint: bool = False
     altitude_max_age_s: float = 1.0

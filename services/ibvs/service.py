@@ -30,6 +30,7 @@ import numpy as np
 
 from helipad.camera import CameraIntrinsics
 from helipad.landing import Decision, LandingController
+from helipad.pad import DEFAULT_PAD
 from helipad.reference import reference_from_pose
 from helipad.servo_settings import ServoSettings
 from schemas import (
@@ -63,7 +64,7 @@ class IbvsSettings(ServoSettings, ServiceSettings):
         Altitude readings kept to match tracks to (5 Hz: 50 is 10 s).
     """
 
-    pad: str = "paper"
+    pad: str = DEFAULT_PAD
     altitude_history: int = 50
 
     def __post_init__(self) -> None:

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from helipad.pad import DEFAULT_PAD
 from helipad.track import TRACKING, Tracker, TrackParams, TrackResult
 from schemas import CameraImage, Detection, SearchFrame, Track
 from schemas.io import service_io
@@ -51,7 +52,7 @@ class TrackerSettings(ServiceSettings):
         Frames kept for catch-up (``TrackParams.buffer_frames``).
     """
 
-    pad: str = "paper"
+    pad: str = DEFAULT_PAD
     search_hz: float = 5.0
     search_scale: float = 1.0
     jpeg_quality: int = 85
