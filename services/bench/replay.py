@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
             with RunWriter(path) as writer:
                 for key, payload, log_ns in synthetic_run(SyntheticRun(duration_s=args.seconds)):
                     writer.write(key, payload, log_ns)
-        request = ReplayRequest(path, ReplayOptions(fast=True), with_services=True,
+        request = ReplayRequest(path, ReplayOptions(fast=True), mode="processes",
                                 compare=args.compare)  # fmt: skip
         runs = [replay(request) for _ in range(args.repeat)]
     fps = percentiles([r["frames_per_s"] for r in runs])

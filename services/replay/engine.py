@@ -16,7 +16,7 @@ for optional answers), and, when the detector shares the vehicle
 has sent so far. A wait that times out is counted, never fatal. The
 compare-mode detector lane runs on its own thread, one search frame at a time.
 
-Outputs (``plan.OUTPUT_KEYS`` and ``cmd/land``) are collected on a subscriber
+Outputs (``recording.OUTPUT_KEYS``) are collected on a subscriber
 whose callback only appends bytes; they are decoded on the replay's threads.
 """
 
@@ -33,10 +33,8 @@ import zenoh
 
 import schemas
 from schemas import DecodeError, keys
-from services.replay.plan import OUTPUT_KEYS, Expectation, Plan, Step
-
-#: Keys collected from the services.
-COLLECTED = (*OUTPUT_KEYS, "cmd/land")
+from services.replay.plan import Expectation, Plan, Step
+from services.replay.recording import OUTPUT_KEYS
 
 
 @dataclass(frozen=True)
@@ -133,7 +131,7 @@ class Collector:
                     vehicle, spec = keys.spec_for_key_expr(key)
                 except ValueError:
                     continue
-                if spec.name not in COLLECTED:
+                if spec.name not in OUTPUT_KEYS:
                     continue
                 self.payloads.setdefault((vehicle, spec.name), []).append(payload)
                 try:

@@ -21,11 +21,18 @@ from dataclasses import dataclass, field
 from mcap.records import Channel, Message
 
 from schemas import keys
+from schemas.io import SERVICES, published_by, service_io
 from services.mcaptools.recover import NotMcapError, ScanState, scan
 
-#: Keys republished by default: what the bridge gives the on-board services
-#: (DESIGN section 1). ``sim/truth`` is evaluation only, no service reads it.
-INPUT_KEYS = ("camera/image", "camera/info", "altitude", "state")
+#: The services a recording is replayed through: those that publish on input only
+#: (the bridge acts on its own clock, the recorder and viz publish nothing).
+REPLAYED = tuple(row.name for row in SERVICES if row.outputs and not row.periodic)
+#: What they publish: the outputs a replay compares.
+OUTPUT_KEYS = published_by(*REPLAYED)
+#: What they read that none of them publishes: what the bridge gives them, republished
+#: by default (``sim/truth`` and ``bridge/status`` are read by none).
+INPUT_KEYS = tuple(dict.fromkeys(i.name for name in REPLAYED for i in service_io(name).inputs
+                                 if i.name not in OUTPUT_KEYS))  # fmt: skip
 
 
 class ReplayError(ValueError):

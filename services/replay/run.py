@@ -1,35 +1,41 @@
-"""One replay from start to summary: load, plan, (start services), send, compare.
+"""One replay from start to summary: load, (plan, start services, send), compare.
 
-Used by ``helipad replay`` and ``helipad bench replay``. Returns the summary
-dict the command prints (``--json``: its last line)::
+Used by ``helipad replay`` and ``helipad bench replay``. Three modes:
+
+* ``in-process`` (default): each service's class fed its recorded inputs, lock-step,
+  no bus (:mod:`services.replay.inprocess`).
+* ``processes``: a router and the services started as processes, the recording
+  published to them over Zenoh (:mod:`services.replay.plan`, ``engine``, ``stack``).
+* ``bus``: published over Zenoh to whatever listens (the Zenoh flags say where).
+
+Returns the summary dict the command prints (``--json``: its last line)::
 
     {"file", "vehicle", "mode", "speed", "sent": {key: n}, "received": {key: n}, "frames",
-     "skipped_live", "search_skipped_live", "moved", "recorded_s", "wall_s",
-     "x_realtime", "frames_per_s",
-     "timeouts": {"required", "optional"}, "compare": {...} | null}
+     "skipped_live", "search_skipped_live", "recorded_s", "wall_s", "x_realtime",
+     "frames_per_s", "timeouts": {"required", "optional"}, "no_subscriber",
+     "library_errors", "compare": {...} | null}
 
-``compare`` is :meth:`services.replay.compare.Comparison.to_dict`:
-identical count, max corner difference (px), max velocity difference, per-key
-counts and the first differing messages.
+``compare`` is :meth:`services.replay.compare.Comparison.to_dict`: identical count,
+max corner difference (px), max velocity difference, per-key counts and the first
+differing messages.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import tempfile
-from collections.abc import Callable
+import time
+from collections import Counter
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import zenoh
-
-from services.common.procs import client_args
-from services.common.zenoh_config import build_config
 from services.replay import compare as cmp
-from services.replay import engine, plan, stack
 from services.replay.recording import (
     INPUT_KEYS,
+    OUTPUT_KEYS,
     Recording,
     ReplayError,
     load_recording,
@@ -37,6 +43,9 @@ from services.replay.recording import (
 )
 
 log = logging.getLogger("helipad.replay")
+
+#: How a replay runs (see the module docstring).
+MODES = ("in-process", "processes", "bus")
 
 
 @dataclass(frozen=True)
@@ -47,44 +56,44 @@ class ReplayRequest:
     ----------
     path : str
         The run file.
-    options : engine.ReplayOptions
-        Pacing and flow control.
+    options : engine.ReplayOptions or None
+        Pacing and flow control over a bus (None: the defaults).
     keys : str or None
-        ``--keys`` pattern restricting the inputs.
-    with_services : bool
-        Start a router and the services (else connect with ``zenoh_config``).
+        ``--keys`` pattern restricting the inputs published over a bus.
+    mode : str
+        One of :data:`MODES`.
     compare : bool
         Compare the fresh outputs with the recorded ones.
     vehicle : str or None
         Vehicle to replay when the file holds several.
     pad : str
-        Pad profile the started services use.
+        Pad profile of the services.
     zenoh_config : zenoh.Config or None
-        Session config when the services run elsewhere.
+        Session config of ``bus`` mode.
     log_dir : str or None
         Keep the started services' logs here (default: a temporary directory).
+    env : mapping or None
+        Environment the in-process services' settings read (default ``os.environ``,
+        which the started processes inherit).
     """
 
     path: str
-    options: engine.ReplayOptions = field(default_factory=engine.ReplayOptions)
+    options: Any = None
     keys: str | None = None
-    with_services: bool = False
+    mode: str = "in-process"
     compare: bool = False
     vehicle: str | None = None
     pad: str = "paper"
-    zenoh_config: zenoh.Config | None = None
+    zenoh_config: Any = None
     log_dir: str | None = None
+    env: Mapping[str, str] | None = field(default=None, compare=False)
 
-
-def prepare(request: ReplayRequest) -> tuple[Recording, plan.Plan]:
-    """Load and plan (raises ``ReplayError`` / ``ValueError`` with the reason)."""
-    recording = load_recording(request.path, request.vehicle)
-    names = select_keys(recording.names(), request.keys)
-    if not names:
-        raise ReplayError(f"{request.path}: none of the input keys {list(INPUT_KEYS)}"
-                          f"{' matching ' + repr(request.keys) if request.keys else ''} "
-                          "was recorded: nothing to replay")  # fmt: skip
-    return recording, plan.build_plan(recording, names, compare=request.compare)
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode: must be one of {MODES}, got {self.mode!r}")
+        if self.mode == "in-process" and self.keys is not None:
+            raise ValueError("keys: selects what is published over a bus "
+                             "(--processes or --bus), not what in-process replay feeds")  # fmt: skip
 
 
 def replay(request: ReplayRequest, should_stop: Callable[[], bool] = lambda: False
@@ -94,98 +103,87 @@ def replay(request: ReplayRequest, should_stop: Callable[[], bool] = lambda: Fal
     Raises
     ------
     ReplayError, ValueError
-        The file cannot be replayed (nothing was sent).
+        The file cannot be replayed (nothing was sent), or bad settings.
     RuntimeError
         The services did not start, or the Zenoh session could not be opened.
     """
-    recording, the_plan = prepare(request)
-    vehicle = recording.vehicle
-    lane_vehicle = plan.detector_vehicle(vehicle) if request.compare else vehicle
-    options = request.options
-    if request.with_services and not request.compare and options.fast:
-        options = engine.ReplayOptions(**{**vars(options), "wait_detections": True})
-    collect = [vehicle, lane_vehicle]
-    if request.with_services:
-        opts = stack.StackOptions(vehicle, lane_vehicle, request.pad)
-        with tempfile.TemporaryDirectory(prefix="helipad-replay-") as tmp:
-            log_dir = Path(request.log_dir) if request.log_dir else Path(tmp)
-            with stack.started(opts, log_dir) as (procs, endpoint):
-                config = build_config(mode="client", connect=[endpoint],
-                                      multicast_scouting=False, env={})  # fmt: skip
-                with _Session(config) as session:
-                    stack.wait_alive(session, stack.alive_keys(opts), procs)
-                    log.info("services up on %s (%s)", endpoint, " ".join(client_args(endpoint)))
-                    result = engine.run_replay(session, the_plan, options,
-                                               collect_vehicles=collect, should_stop=should_stop)
-    else:
-        config = request.zenoh_config if request.zenoh_config is not None else zenoh.Config()
-        with _Session(config) as session:
-            result = engine.run_replay(session, the_plan, options, collect_vehicles=collect,
-                                       should_stop=should_stop)  # fmt: skip
-    return summarize(request, recording, the_plan, result, lane_vehicle)
+    if request.mode == "in-process":
+        return replay_in_process(request)
+    from services.replay import bus
+
+    return bus.replay_over_bus(request, should_stop)
 
 
-class _Session:
-    """``zenoh.open`` as a context manager that always closes (a RuntimeError on failure)."""
+def replay_in_process(request: ReplayRequest) -> dict[str, Any]:
+    """Feed each service's class its recorded inputs (``services.replay.inprocess``)."""
+    from services.replay import inprocess
 
-    def __init__(self, config: zenoh.Config) -> None:
-        self._config = config
-        self._session: zenoh.Session | None = None
-
-    def __enter__(self) -> zenoh.Session:
-        try:
-            self._session = zenoh.open(self._config)
-        except zenoh.ZError as exc:
-            raise RuntimeError(f"cannot open the Zenoh session: {exc}") from None
-        return self._session
-
-    def __exit__(self, *exc: object) -> None:
-        if self._session is not None:
-            self._session.close()
-
-
-def summarize(request: ReplayRequest, recording: Recording, the_plan: plan.Plan,
-              result: engine.ReplayResult, lane_vehicle: str) -> dict[str, Any]:  # fmt: skip
-    """The summary dict of one replay."""
-    wall = max(result.wall_s, 1e-9)
-    summary: dict[str, Any] = {
-        "file": request.path,
-        "vehicle": recording.vehicle,
-        "mode": "fast" if request.options.fast else "paced",
-        "speed": None if request.options.fast else request.options.speed,
-        "sent": dict(sorted(result.sent.items())),
-        "received": _received(result, recording.vehicle, lane_vehicle),
-        "frames": result.frames,
-        "skipped_live": the_plan.skipped_live,
-        "search_skipped_live": the_plan.search_skipped_live,
-        "moved": dict(the_plan.moved),
-        "recorded_s": round(result.recorded_s, 3),
-        "wall_s": round(result.wall_s, 3),
-        "x_realtime": round(result.recorded_s / wall, 3),
-        "frames_per_s": round(result.frames / wall, 2),
-        "timeouts": {"required": result.timeouts_required, "optional": result.timeouts_optional},
-        "no_subscriber": result.unmatched,
-        "compare": None,
-    }
+    recording = load_recording(request.path, request.vehicle)
+    if request.compare and not recording.names() & set(OUTPUT_KEYS):
+        raise ReplayError(f"{request.path}: no recorded outputs ({', '.join(OUTPUT_KEYS)}) "
+                          "to compare with")  # fmt: skip
+    env = os.environ if request.env is None else request.env
+    start = time.perf_counter()
+    runs = inprocess.replay_in_process(recording, env=env, flags={"pad": request.pad})
+    wall = time.perf_counter() - start
+    if not runs:
+        raise ReplayError(f"{request.path}: none of the services' inputs "
+                          f"{list(INPUT_KEYS)} was recorded: nothing to replay")  # fmt: skip
+    fresh: dict[str, list[bytes]] = {}
+    sent: Counter[str] = Counter()
+    not_consumed: Counter[str] = Counter()
+    for run in runs:
+        for key, payloads in run.outputs.items():
+            fresh.setdefault(key, []).extend(payloads)
+        sent.update({f"{run.name} {key}": n for key, n in run.fed.items()})
+        not_consumed.update({f"{run.name} {key}": n for key, n in run.not_consumed.items()})
+    frames = max((r.fed["camera/image"] for r in runs), default=0)
+    summary = base_summary(request, recording, sent, fresh, frames, wall)
+    summary["skipped_live"] = not_consumed["tracker camera/image"]
+    summary["search_skipped_live"] = not_consumed["detector camera/search"]
+    summary["library_errors"] = sum(r.library_errors for r in runs)
+    summary["services"] = {r.name: round(r.wall_s, 4) for r in runs}
     if request.compare:
-        summary["compare"] = compare_result(recording, result, lane_vehicle).to_dict()
+        summary["compare"] = compare_with_recording(recording, fresh).to_dict()
     return summary
 
 
-def _received(result: engine.ReplayResult, vehicle: str, lane_vehicle: str) -> dict[str, int]:
-    out = {name: len(p) for name, p in result.fresh_of(vehicle).items()}
-    if lane_vehicle != vehicle:
-        out.update({f"{name} (detector lane)": len(p)
-                    for name, p in result.fresh_of(lane_vehicle).items()})  # fmt: skip
-    return dict(sorted(out.items()))
+def recorded_span_s(recording: Recording) -> float:
+    """Log time from the first to the last recorded input (s)."""
+    times = [m.log_time_ns for m in recording.messages if m.name in INPUT_KEYS]
+    return (max(times) - min(times)) / 1e9 if times else 0.0
 
 
-def compare_result(recording: Recording, result: engine.ReplayResult,
-                   lane_vehicle: str) -> cmp.Comparison:  # fmt: skip
-    """Recorded outputs against the collected ones (detections from the detector lane)."""
-    recorded = {name: [m.payload for m in recording.by_name(name)] for name in plan.OUTPUT_KEYS}
-    fresh_main = result.fresh_of(recording.vehicle)
-    fresh_lane = result.fresh_of(lane_vehicle)
-    fresh = {name: fresh_main.get(name, []) for name in plan.OUTPUT_KEYS if name != "detection"}
-    fresh["detection"] = fresh_lane.get("detection", [])
-    return cmp.compare_outputs(recorded, fresh)
+def base_summary(request: ReplayRequest, recording: Recording, sent: Mapping[str, int],
+             fresh: Mapping[str, list[bytes]], frames: int, wall_s: float) -> dict[str, Any]:  # fmt: skip
+    recorded_s = recorded_span_s(recording)
+    wall = max(wall_s, 1e-9)
+    options = request.options
+    fast = options is not None and options.fast
+    return {
+        "file": request.path,
+        "vehicle": recording.vehicle,
+        "mode": request.mode if request.mode == "in-process" else
+        f"{request.mode}, {'fast' if fast else 'paced'}",
+        "speed": None if fast or options is None else options.speed,
+        "sent": dict(sorted(sent.items())),
+        "received": dict(sorted((k, len(v)) for k, v in fresh.items())),
+        "frames": frames,
+        "skipped_live": 0,
+        "search_skipped_live": 0,
+        "recorded_s": round(recorded_s, 3),
+        "wall_s": round(wall_s, 4),
+        "x_realtime": round(recorded_s / wall, 3),
+        "frames_per_s": round(frames / wall, 2),
+        "timeouts": {"required": 0, "optional": 0},
+        "no_subscriber": False,
+        "library_errors": 0,
+        "compare": None,
+    }
+
+
+def compare_with_recording(recording: Recording,
+                           fresh: Mapping[str, list[bytes]]) -> cmp.Comparison:  # fmt: skip
+    """The recorded outputs of the replayed services against the fresh ones."""
+    recorded = {name: [m.payload for m in recording.by_name(name)] for name in OUTPUT_KEYS}
+    return cmp.compare_outputs(recorded, {name: list(fresh.get(name, [])) for name in OUTPUT_KEYS})

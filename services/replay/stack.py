@@ -1,4 +1,4 @@
-"""``--with-services``: a router and the services a recording is replayed through.
+"""``--processes``: a router and the services a recording is replayed through.
 
 The router and the tracker, detector and ibvs are started as processes with
 ``services.launch`` (the same command lines as ``helipad up``), on a free
@@ -22,8 +22,7 @@ import zenoh
 
 from schemas import keys
 from services.launch import RunOptions, ServiceSpec, Stack, service_specs
-
-REPLAYED_SERVICES = ("tracker", "detector", "ibvs")
+from services.replay.recording import REPLAYED
 
 
 @dataclass(frozen=True)
@@ -38,23 +37,20 @@ class StackOptions:
 
 def replay_specs(opts: StackOptions) -> list[ServiceSpec]:
     """The tracker, detector and ibvs of ``helipad up``, the detector on its own vehicle."""
-    specs = service_specs(RunOptions(vehicle=opts.vehicle, pad=opts.pad, log_level=opts.log_level))
     out = []
-    for spec in specs:
-        if spec.name not in REPLAYED_SERVICES:
-            continue
-        if spec.name == "detector" and opts.detector_vehicle != opts.vehicle:
-            args = list(spec.args)
-            args[args.index("--vehicle") + 1] = opts.detector_vehicle
-            spec = ServiceSpec(spec.name, spec.module, tuple(args))
-        out.append(spec)
+    for name in REPLAYED:
+        run = RunOptions(vehicle=_vehicle_of(name, opts), pad=opts.pad, log_level=opts.log_level)
+        out += [spec for spec in service_specs(run) if spec.name == name]
     return out
+
+
+def _vehicle_of(service: str, opts: StackOptions) -> str:
+    return opts.detector_vehicle if service == "detector" else opts.vehicle
 
 
 def alive_keys(opts: StackOptions) -> list[str]:
     """The liveliness tokens the started services hold."""
-    return [keys.alive_key(opts.detector_vehicle if name == "detector" else opts.vehicle, name)
-            for name in REPLAYED_SERVICES]  # fmt: skip
+    return [keys.alive_key(_vehicle_of(name, opts), name) for name in REPLAYED]
 
 
 @contextlib.contextmanager

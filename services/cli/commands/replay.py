@@ -1,14 +1,14 @@
-"""``helipad replay FILE [--speed X | --fast] [--keys PATTERN] [--with-services] [--compare]``.
+"""``helipad replay FILE [--compare] [--processes | --bus] [--speed X | --fast] [--keys PATTERN]``.
 
-Republishes the recorded inputs of a run (``camera/image``, ``camera/info``,
-``altitude``, ``state``) on their original keys with their original bytes,
-paced by the recorded log times (``--speed``) or as fast as the services keep
-up without dropping (``--fast``: each frame waits for its ``track``; see
-``services.replay.engine``). ``--with-services`` starts a router, the tracker,
-the detector and the ibvs itself; otherwise it connects with the Zenoh flags.
-``--compare`` reproduces what each service consumed live (``services.replay.plan``)
-and compares the fresh outputs with the recorded ones, matched by frame seq.
-Without ``--with-services`` it expects a detector on vehicle ``<vehicle>.replay``.
+By default in one process: each service's class (tracker, detector, ibvs) is fed its
+recorded inputs in the order it consumed them live, lock-step, through the same
+handlers the live process runs (``services.replay.inprocess``). ``--processes``
+starts a router and the services as processes and publishes the recorded inputs to
+them over Zenoh with their original bytes, paced by the recorded log times
+(``--speed``) or as fast as they keep up without dropping (``--fast``); ``--bus``
+publishes them to whatever the Zenoh flags connect to (a detector on vehicle
+``<vehicle>.replay`` answers the search frames with ``--compare``). ``--compare``
+compares the fresh outputs with the recorded ones, matched by frame seq.
 
 Exit status: 0 done (with ``--compare``: every output identical), 1 outputs
 differ or a service did not answer, 2 the file cannot be replayed or bad flags.
@@ -27,22 +27,25 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("replay", help="replay a recorded run through the services")
     p.add_argument("file", metavar="FILE", help="MCAP run file (helipad up --record)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--processes", action="store_true",
+                       help="start a router and the services, replay through them over Zenoh")
+    where.add_argument("--bus", action="store_true",
+                       help="publish the inputs over Zenoh (the Zenoh flags say where)")
     pace = p.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=float, default=1.0, metavar="X",
-                      help="time scale of the recorded times (default 1: real time)")
+    pace.add_argument("--speed", type=float, default=None, metavar="X",
+                      help="over a bus: time scale of the recorded times (default 1: real time)")
     pace.add_argument("--fast", action="store_true",
-                      help="as fast as the services keep up, without dropping")
+                      help="over a bus: as fast as the services keep up, without dropping")
     p.add_argument("--keys", default=None, metavar="PATTERN",
-                   help="restrict the inputs: comma-separated globs over key names, "
-                        "e.g. 'camera/*,altitude'")  # fmt: skip
-    p.add_argument("--with-services", action="store_true",
-                   help="start a router, the tracker, the detector and the ibvs")
+                   help="over a bus: restrict the inputs, comma-separated globs over key "
+                        "names, e.g. 'camera/*,altitude'")  # fmt: skip
     p.add_argument("--compare", action="store_true",
                    help="compare the fresh outputs with the recorded ones")
     p.add_argument("--vehicle", default=None, help="vehicle to replay if the file holds several")
     p.add_argument("--pad", default="paper", help="pad profile of the started services")
-    p.add_argument("--timeout", type=float, default=5.0, metavar="S",
-                   help="longest wait for a frame's track in --fast mode (default 5)")
+    p.add_argument("--timeout", type=float, default=None, metavar="S",
+                   help="over a bus: longest wait for a frame's track with --fast (default 5)")
     p.add_argument("--log-dir", default=None, help="keep the started services' logs here")
     p.add_argument("--list", type=int, default=5, metavar="N",
                    help="differing messages listed (default 5)")
@@ -53,15 +56,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from services.common.zenoh_config import config_from_args
-    from services.replay.engine import ReplayOptions
     from services.replay.recording import ReplayError
     from services.replay.run import ReplayRequest, replay
 
+    mode = "processes" if args.processes else "bus" if args.bus else "in-process"
     try:
-        options = ReplayOptions(speed=args.speed, fast=args.fast, frame_timeout_s=args.timeout)
-        config = None if args.with_services else config_from_args(args)
-        request = ReplayRequest(args.file, options, args.keys, args.with_services, args.compare,
-                                args.vehicle, args.pad, config, args.log_dir)  # fmt: skip
+        options = None
+        if mode != "in-process":
+            from services.replay.engine import ReplayOptions
+
+            options = ReplayOptions(speed=1.0 if args.speed is None else args.speed,
+                                    fast=args.fast, frame_timeout_s=args.timeout or 5.0)
+        elif args.speed is not None or args.fast or args.timeout is not None:
+            raise ValueError("--speed, --fast and --timeout pace a replay over a bus: "
+                             "add --processes or --bus")  # fmt: skip
+        config = config_from_args(args) if mode == "bus" else None
+        request = ReplayRequest(args.file, options, args.keys, mode, args.compare, args.vehicle,
+                                args.pad, config, args.log_dir)  # fmt: skip
         summary = replay(request)
     except ReplayError as exc:
         print(f"helipad replay: {exc}", file=sys.stderr)
@@ -85,14 +96,18 @@ def run(args: argparse.Namespace) -> int:
 def _print(summary: dict[str, Any], n_listed: int) -> None:
     sent = ", ".join(f"{k} {v}" for k, v in summary["sent"].items())
     print(f"replayed {summary['file']} ({summary['vehicle']}, {summary['mode']}): {sent}")
+    timeouts = summary["timeouts"]
     print(f"{summary['frames']} frames, {summary['recorded_s']} s recorded in "
           f"{summary['wall_s']} s ({summary['x_realtime']} x real time, "
-          f"{summary['frames_per_s']} frames/s); timeouts {summary['timeouts']['required']} "
-          f"required, {summary['timeouts']['optional']} optional")  # fmt: skip
+          f"{summary['frames_per_s']} frames/s)"
+          + ("" if summary["mode"] == "in-process" else
+             f"; timeouts {timeouts['required']} required, {timeouts['optional']} optional"))
+    if summary["library_errors"]:
+        print(f"warning: {summary['library_errors']} library errors in the services' handlers")
     if summary["skipped_live"]:
-        print(f"{summary['skipped_live']} frames not sent: the tracker skipped them live")
+        print(f"{summary['skipped_live']} frames not fed: the tracker skipped them live")
     if summary["search_skipped_live"]:
-        print(f"{summary['search_skipped_live']} search frames not sent: "
+        print(f"{summary['search_skipped_live']} search frames not fed: "
               "the detector never answered them live")
     if summary["no_subscriber"]:
         print("warning: nobody subscribed to the replayed keys when sending started")

@@ -1,0 +1,130 @@
+"""In-process replay: each service's class fed its recorded inputs, lock-step, no bus.
+
+Every replayed service (a row of ``schemas.io`` that publishes and has no clock of its
+own) is built as ``Cls(node, settings)`` on a :class:`ReplayNode`, its settings resolved
+as the live process resolves them (defaults < file < ``HELIPAD_<SERVICE>_*`` < flags), and
+subscribed by the shared runner's :class:`~services.common.runner.Inputs`. Its recorded
+inputs are then delivered one at a time, in the order the live service consumed them
+(:mod:`services.replay.consumed`), each handed to its ``on_<input>`` method by the same
+code the live runner uses, before the next is delivered: nothing is dropped, nothing
+waits. Services are replayed one after another, each on the recorded outputs of the
+others (as openpilot's process replay does), so a change shows in the service it is in.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from collections import Counter
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from schemas.io import service_io
+from services.common.runner import Inputs
+from services.common.settings import resolve_settings
+from services.common.testing import FakeNode
+from services.replay.consumed import service_feed
+from services.replay.recording import REPLAYED, Recorded, Recording
+
+
+class ReplayNode(FakeNode):
+    """A :class:`FakeNode` the replay delivers recorded messages to, one at a time.
+
+    Its clock is the log time of the message being delivered; what the service
+    publishes is kept (``published_raw``).
+    """
+
+    def deliver(self, message: Recorded) -> None:
+        """Put one recorded message in the subscription of its key, at its log time."""
+        self._now_s = message.log_time_ns / 1e9
+        self._deliver(message.key_expr, message.payload)
+
+
+@dataclass
+class ServiceReplay:
+    """What one service was fed and published.
+
+    Attributes
+    ----------
+    fed, not_consumed : Counter of str
+        Inputs delivered per key; recorded inputs the live service never saw.
+    outputs : dict of str to list of bytes
+        Payloads it published, per key of its row.
+    wall_s : float
+        Time spent in its handlers and the delivery.
+    library_errors : int
+        Unexpected library failures its handlers met (logged by the node).
+    """
+
+    name: str
+    fed: Counter[str] = field(default_factory=Counter)
+    not_consumed: Counter[str] = field(default_factory=Counter)
+    outputs: dict[str, list[bytes]] = field(default_factory=dict)
+    wall_s: float = 0.0
+    library_errors: int = 0
+
+
+def service_class(name: str) -> tuple[type, type]:
+    """The service class and its settings class, from ``<row module>.service``.
+
+    The module names them ``<Something>Service`` and ``<Something>Settings``.
+    """
+    module = importlib.import_module(service_io(name).module + ".service")
+    found: dict[str, type] = {}
+    for attr, value in vars(module).items():
+        if isinstance(value, type) and value.__module__ == module.__name__:
+            for suffix in ("Service", "Settings"):
+                if attr.endswith(suffix):
+                    found[suffix] = value
+    if set(found) != {"Service", "Settings"}:
+        raise ValueError(f"{module.__name__}: no *Service and *Settings classes to replay")
+    return found["Service"], found["Settings"]
+
+
+def replay_service(recording: Recording, name: str, *, env: Mapping[str, str] | None = None,
+                   flags: Mapping[str, Any] | None = None) -> ServiceReplay:  # fmt: skip
+    """Feed one service its recorded inputs (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        Settings that do not resolve (naming the source and the field).
+    """
+    io = service_io(name)
+    cls, settings_cls = service_class(name)
+    settings = resolve_settings(settings_cls, service=name, env=env, flags=flags)
+    node = ReplayNode(name, recording.vehicle)
+    service = cls(node, settings)
+    inputs = Inputs(node, service, io)
+    feed = service_feed(recording, name, [row.name for row, _, _ in inputs.entries])
+    out = ServiceReplay(name, not_consumed=feed.not_consumed)
+    start = time.perf_counter()
+    for message in feed.messages:
+        node.deliver(message)
+        inputs.handle_pending()
+        out.fed[message.name] += 1
+    out.wall_s = time.perf_counter() - start
+    out.outputs = {key: node.published_raw(key) for key in io.outputs}
+    out.library_errors = node.library_errors
+    return out
+
+
+def replay_in_process(recording: Recording, services: tuple[str, ...] = REPLAYED, *,
+                      env: Mapping[str, str] | None = None,
+                      flags: Mapping[str, Any] | None = None) -> list[ServiceReplay]:  # fmt: skip
+    """Replay every service of ``services`` that has an input in the recording.
+
+    ``flags`` are given to every service whose settings have the field (``pad``).
+    """
+    names = recording.names()
+    out = []
+    for name in services:
+        io = service_io(name)
+        if not any(i.name in names for i in io.inputs):
+            continue
+        _, settings_cls = service_class(name)
+        mine = {k: v for k, v in (flags or {}).items()
+                if k in getattr(settings_cls, "__dataclass_fields__", {})}  # fmt: skip
+        out.append(replay_service(recording, name, env=env, flags=mine))
+    return out
