@@ -19,8 +19,14 @@ import zenoh
 from services.common.procs import client_args
 from services.common.zenoh_config import build_config
 from services.replay import engine, plan, stack
-from services.replay.recording import INPUT_KEYS, OUTPUT_KEYS, Recording, ReplayError
-from services.replay.recording import load_recording, select_keys
+from services.replay.recording import (
+    INPUT_KEYS,
+    OUTPUT_KEYS,
+    Recording,
+    ReplayError,
+    load_recording,
+    select_keys,
+)
 from services.replay.run import ReplayRequest, base_summary, compare_with_recording
 
 log = logging.getLogger("helipad.replay")

@@ -30,10 +30,8 @@ from typing import Any
 import schemas
 from schemas import DecodeError, keys
 from schemas.io import service_io
+from schemas.messages import AIRBORNE
 from services.replay.recording import Recorded, Recording
-
-#: Flying states in which the ibvs steps (its ``AIRBORNE``; services never import each other).
-AIRBORNE = ("hovering", "flying")
 
 
 def decode_recorded(message: Recorded) -> Any:

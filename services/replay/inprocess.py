@@ -82,31 +82,63 @@ def service_class(name: str) -> tuple[type, type]:
     return found["Service"], found["Settings"]
 
 
-def replay_service(recording: Recording, name: str, *, env: Mapping[str, str] | None = None,
-                   flags: Mapping[str, Any] | None = None) -> ServiceReplay:  # fmt: skip
-    """Feed one service its recorded inputs (see the module docstring).
+class Harness:
+    """One service built as the live process builds it, on a :class:`ReplayNode`.
+
+    ``env`` and ``flags`` resolve its settings (defaults < file < env < flags); flags
+    its settings do not have are left out (``pad`` is given to every service).
 
     Raises
     ------
     ValueError
         Settings that do not resolve (naming the source and the field).
     """
-    io = service_io(name)
-    cls, settings_cls = service_class(name)
-    settings = resolve_settings(settings_cls, service=name, env=env, flags=flags)
-    node = ReplayNode(name, recording.vehicle)
-    service = cls(node, settings)
-    inputs = Inputs(node, service, io)
-    feed = service_feed(recording, name, [row.name for row, _, _ in inputs.entries])
+
+    def __init__(self, name: str, vehicle: str, *, env: Mapping[str, str] | None = None,
+                 flags: Mapping[str, Any] | None = None) -> None:  # fmt: skip
+        self.io = service_io(name)
+        cls, settings_cls = service_class(name)
+        fields = getattr(settings_cls, "__dataclass_fields__", {})
+        mine = {k: v for k, v in (flags or {}).items() if k in fields}
+        self.settings: Any = resolve_settings(settings_cls, service=name, env=env, flags=mine)
+        self.node = ReplayNode(name, vehicle)
+        self.service = cls(self.node, self.settings)
+        self.inputs = Inputs(self.node, self.service, self.io)
+        self._taken = {key: 0 for key in self.io.outputs}
+
+    @property
+    def wanted(self) -> tuple[str, ...]:
+        """The inputs its settings subscribe to."""
+        return tuple(row.name for row, _, _ in self.inputs.entries)
+
+    def handle(self, message: Recorded) -> None:
+        """Deliver one message and let the runner's code hand it to its handler."""
+        self.node.deliver(message)
+        self.inputs.handle_pending()
+
+    def take(self) -> list[tuple[str, bytes]]:
+        """What it published since the last call, as ``(key name, payload)``."""
+        out = []
+        for key in self.io.outputs:
+            sent = self.node.published_raw(key)
+            out += [(key, p) for p in sent[self._taken[key]:]]
+            self._taken[key] = len(sent)
+        return out
+
+
+def replay_service(recording: Recording, name: str, *, env: Mapping[str, str] | None = None,
+                   flags: Mapping[str, Any] | None = None) -> ServiceReplay:  # fmt: skip
+    """Feed one service its recorded inputs (see the module docstring)."""
+    harness = Harness(name, recording.vehicle, env=env, flags=flags)
+    feed = service_feed(recording, name, harness.wanted)
     out = ServiceReplay(name, not_consumed=feed.not_consumed)
     start = time.perf_counter()
     for message in feed.messages:
-        node.deliver(message)
-        inputs.handle_pending()
+        harness.handle(message)
         out.fed[message.name] += 1
     out.wall_s = time.perf_counter() - start
-    out.outputs = {key: node.published_raw(key) for key in io.outputs}
-    out.library_errors = node.library_errors
+    out.outputs = {key: harness.node.published_raw(key) for key in harness.io.outputs}
+    out.library_errors = harness.node.library_errors
     return out
 
 
@@ -118,13 +150,5 @@ def replay_in_process(recording: Recording, services: tuple[str, ...] = REPLAYED
     ``flags`` are given to every service whose settings have the field (``pad``).
     """
     names = recording.names()
-    out = []
-    for name in services:
-        io = service_io(name)
-        if not any(i.name in names for i in io.inputs):
-            continue
-        _, settings_cls = service_class(name)
-        mine = {k: v for k, v in (flags or {}).items()
-                if k in getattr(settings_cls, "__dataclass_fields__", {})}  # fmt: skip
-        out.append(replay_service(recording, name, env=env, flags=mine))
-    return out
+    return [replay_service(recording, name, env=env, flags=flags) for name in services
+            if any(i.name in names for i in service_io(name).inputs)]  # fmt: skip

@@ -91,8 +91,8 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
                          "to compare with")  # fmt: skip
     counts = Counter((m.name, seq_of(m)) for m in recording.messages if m.name in OUTPUT_KEYS)
     if not compare:
-        main = [_step(m, recording.vehicle, counts) for m in recording.messages if m.name in names]
-        return Plan(main)
+        return Plan([_step(m, recording.vehicle, counts) for m in recording.messages
+                     if m.name in names])  # fmt: skip
     tracker = service_feed(recording, "tracker", ("detection", *names))
     ibvs = service_feed(recording, "ibvs", ("track", *names)).messages
     pending = iter(ibvs)

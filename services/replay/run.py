@@ -24,12 +24,10 @@ from __future__ import annotations
 
 import logging
 import os
-import tempfile
 import time
 from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from services.replay import compare as cmp
@@ -39,7 +37,6 @@ from services.replay.recording import (
     Recording,
     ReplayError,
     load_recording,
-    select_keys,
 )
 
 log = logging.getLogger("helipad.replay")
@@ -92,8 +89,8 @@ class ReplayRequest:
         if self.mode not in MODES:
             raise ValueError(f"mode: must be one of {MODES}, got {self.mode!r}")
         if self.mode == "in-process" and self.keys is not None:
-            raise ValueError("keys: selects what is published over a bus "
-                             "(--processes or --bus), not what in-process replay feeds")  # fmt: skip
+            raise ValueError("keys: selects what is published over a bus (--processes or "
+                             "--bus), not what in-process replay feeds")  # fmt: skip
 
 
 def replay(request: ReplayRequest, should_stop: Callable[[], bool] = lambda: False
@@ -155,7 +152,9 @@ def recorded_span_s(recording: Recording) -> float:
 
 
 def base_summary(request: ReplayRequest, recording: Recording, sent: Mapping[str, int],
-             fresh: Mapping[str, list[bytes]], frames: int, wall_s: float) -> dict[str, Any]:  # fmt: skip
+                 fresh: Mapping[str, list[bytes]], frames: int,
+                 wall_s: float) -> dict[str, Any]:  # fmt: skip
+    """The summary fields every mode has (the bus modes fill in their timeouts)."""
     recorded_s = recorded_span_s(recording)
     wall = max(wall_s, 1e-9)
     options = request.options
