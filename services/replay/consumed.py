@@ -70,10 +70,12 @@ def service_feed(recording: Recording, service: str, wanted: Iterable[str] | Non
     service : str
         A row of the service table (``"tracker"``, ``"detector"``, ``"ibvs"``).
     wanted : iterable of str, optional
-        The inputs the service's settings use (default: every input of its row).
+        The inputs the service's settings use (default: every input of its row);
+        names outside its row are ignored.
     """
     io = service_io(service)
-    names = [i.name for i in io.inputs] if wanted is None else list(wanted)
+    chosen = None if wanted is None else set(wanted)
+    names = [i.name for i in io.inputs if chosen is None or i.name in chosen]
     inputs = [m for m in recording.messages if m.name in names]
     feed = Feed(service)
     if not any(m.name in io.outputs for m in recording.messages):

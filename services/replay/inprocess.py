@@ -116,6 +116,11 @@ class Harness:
         self.node.deliver(message)
         self.inputs.handle_pending()
 
+    def dropped(self, key: str) -> int:
+        """Messages of ``key`` its subscription replaced unread (none in lock-step replay)."""
+        counters = self.node.counters().get(key)
+        return 0 if counters is None else counters.dropped
+
     def take(self) -> list[tuple[str, bytes]]:
         """What it published since the last call, as ``(key name, payload)``."""
         out = []

@@ -18,7 +18,7 @@ ibvs's answers optional), and a state that may change whether the ibvs steps wai
 from __future__ import annotations
 
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from schemas import keys
 from services.replay.consumed import seq_of, service_feed
@@ -97,14 +97,19 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
     ibvs = service_feed(recording, "ibvs", ("track", *names)).messages
     pending = iter(ibvs)
     main: list[Step] = []
+    frame: int | None = None
     for m in tracker.messages:
         if m.name == "camera/image" and (seq := seq_of(m)) is not None:
+            frame = seq
             for other in pending:  # the ibvs's inputs that came before this frame's track
                 if other.name == "track" and seq_of(other) == seq:
                     break
                 if other.name != "track" and other.name in names:
                     main.append(_step(other, recording.vehicle, counts))
-        main.append(_step(m, recording.vehicle, counts))
+        step = _step(m, recording.vehicle, counts)
+        if m.name == "detection" and frame is not None and counts[("track", frame)] > 1:
+            step = replace(step, expect=_catch_up(frame, recording.vehicle, counts))
+        main.append(step)
     main += [_step(m, recording.vehicle, counts) for m in pending
              if m.name != "track" and m.name in names]  # fmt: skip
     detector = service_feed(recording, "detector", ["camera/search"])
@@ -117,6 +122,14 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
         lane_steps.append(Step(m, key, seq, expect))
     return Plan(main, lane_steps, tracker.not_consumed["camera/image"],
                 detector.not_consumed["camera/search"])  # fmt: skip
+
+
+def _catch_up(frame: int, vehicle: str, counts: Counter[tuple[str, int | None]]
+              ) -> tuple[Expectation, ...]:  # fmt: skip
+    """A detection applied after ``frame``: its catch-up track (and the ibvs's answers) come
+    before the next frame is sent, which could otherwise overtake it on another key."""
+    return tuple(Expectation(name, frame, counts[(name, frame)], False, vehicle)
+                 for name in ("track", "ibvs/status", "cmd/velocity") if counts[(name, frame)])
 
 
 def _step(m: Recorded, vehicle: str, counts: Counter[tuple[str, int | None]]) -> Step:

@@ -5,9 +5,9 @@
 flight state, and feeds them to the real tracker, detector and ibvs
 (:class:`services.replay.inprocess.Harness`) chained as on the bus: a message is
 handed to every service whose table row subscribes to it, and what a service
-publishes is written to the file and delivered a fixed latency later. What timing
-decided live is scripted instead: frames the tracker never saw (replaced unread on
-its latest-value input) and how long the detector takes to answer.
+publishes is written to the file and delivered when its handling ends. How long a
+service stays busy is scripted (``LiveRun.busy_ms``): what arrives meanwhile waits in its
+real subscriptions, so a slow tracker drops frames and takes detections in late, as live.
 """
 
 from __future__ import annotations
@@ -53,10 +53,10 @@ class LiveRun:
         Seed of the image noise.
     states : tuple of (int, str)
         ``(frame index, flying state)``: a ``state`` published with that frame.
-    missed_frames : tuple of int
-        Frames the tracker never processes.
-    tracker_ms, detector_ms, ibvs_ms : float
-        From a service consuming a message to its outputs being heard.
+    busy_ms : tuple of (str, float)
+        Service -> how long handling one message keeps it busy: what arrives meanwhile
+        waits in its subscriptions (a latest-value one keeps the newest only), and its
+        outputs are heard when the handling ends.
     """
 
     frames: int
@@ -65,42 +65,71 @@ class LiveRun:
     color: bool = False
     seed: int = 0
     states: tuple[tuple[int, str], ...] = ((0, "hovering"),)
-    missed_frames: tuple[int, ...] = ()
-    tracker_ms: float = 4.0
-    detector_ms: float = 95.0
-    ibvs_ms: float = 1.0
+    busy_ms: tuple[tuple[str, float], ...] = (("tracker", 8.0), ("detector", 95.0),
+                                             ("ibvs", 1.0))  # fmt: skip
+
+
+class _Live:
+    """The services of one run, each busy for a while after handling, as on the bus."""
+
+    def __init__(self, spec: LiveRun, vehicle: str, writer: RunWriter) -> None:
+        self.vehicle, self.writer = vehicle, writer
+        self.harness = {name: Harness(name, vehicle, env={}) for name in REPLAYED}
+        self.busy_ns = {name: int(ms * 1e6) for name, ms in spec.busy_ms}
+        self.free_at = dict.fromkeys(self.harness, 0)
+        self.events: list[tuple[int, int, str, bytes]] = []  # (time, order, key or wake, ...)
+        self._order = 0
+
+    def push(self, t_ns: int, what: str, payload: bytes = b"") -> None:
+        heapq.heappush(self.events, (t_ns, self._order, what, payload))
+        self._order += 1
+
+    def run(self) -> None:
+        while self.events:
+            t_ns, _, what, payload = heapq.heappop(self.events)
+            if what.startswith("wake:"):
+                self._round(what[5:], t_ns)
+                continue
+            key = keys.key_expr(what, self.vehicle)
+            self.writer.write(key, payload, t_ns)
+            for service in consumers_of(what):
+                h = self.harness.get(service)
+                if h is None or what not in h.wanted:
+                    continue
+                h.node.deliver(Recorded(key, what, self.vehicle, payload, t_ns, t_ns, 0))
+                if self.free_at[service] <= t_ns:
+                    self._round(service, t_ns)
+
+    def _round(self, service: str, t_ns: int) -> None:
+        """The runner's round: hand over everything pending, in table order."""
+        h = self.harness[service]
+        handled = h.inputs.handle_pending()
+        if not handled:
+            return
+        end = t_ns + handled * self.busy_ns[service]
+        for i, (key, payload) in enumerate(h.take()):
+            self.push(end + i * 1000, key, payload)
+        self.free_at[service] = end
+        self.push(end, f"wake:{service}")
 
 
 def live_run(path: Path, spec: LiveRun, vehicle: str = keys.DEFAULT_VEHICLE) -> Path:
     """Write the run file of ``spec`` to ``path`` (see the module docstring)."""
-    harness = {name: Harness(name, vehicle, env={}) for name in REPLAYED}
-    latency_ns = {"tracker": spec.tracker_ms, "detector": spec.detector_ms, "ibvs": spec.ibvs_ms}
-    events: list[tuple[int, int, str, bytes]] = []  # (log time, order, key name, payload)
-    order = 0
+    return live_run_dropped(path, spec, vehicle)[0]
 
-    def publish(t_ns: int, name: str, payload: bytes) -> None:
-        nonlocal order
-        heapq.heappush(events, (t_ns, order, name, payload))
-        order += 1
 
-    for t_ns, name, msg in _bridge(spec):
-        publish(t_ns, name, schemas.encode(msg))
-    missed = set(spec.missed_frames)
+def live_run_dropped(path: Path, spec: LiveRun, vehicle: str = keys.DEFAULT_VEHICLE
+                     ) -> tuple[Path, dict[str, int]]:  # fmt: skip
+    """:func:`live_run`, and what each service's subscriptions dropped (``"tracker
+    camera/image"`` -> frames replaced unread)."""
     with RunWriter(path) as writer:
-        while events:
-            t_ns, _, name, payload = heapq.heappop(events)
-            writer.write(keys.key_expr(name, vehicle), payload, t_ns)
-            for service in consumers_of(name):
-                if service not in harness or name not in harness[service].wanted:
-                    continue
-                if service == "tracker" and name == "camera/image" and _seq(payload) in missed:
-                    continue
-                h = harness[service]
-                h.handle(Recorded(keys.key_expr(name, vehicle), name, vehicle, payload, t_ns,
-                                  t_ns, 0))  # fmt: skip
-                for i, (out, out_payload) in enumerate(h.take()):
-                    publish(t_ns + int(latency_ns[service] * 1e6) + i * 1000, out, out_payload)
-    return path
+        live = _Live(spec, vehicle, writer)
+        for t_ns, name, msg in _bridge(spec):
+            live.push(t_ns, name, schemas.encode(msg))
+        live.run()
+    dropped = {f"{name} {key}": h.dropped(key) for name, h in live.harness.items()
+               for key in h.wanted}  # fmt: skip
+    return path, {k: n for k, n in dropped.items() if n}
 
 
 def _bridge(spec: LiveRun) -> Iterator[tuple[int, str, schemas.Message]]:
@@ -126,18 +155,15 @@ def _bridge(spec: LiveRun) -> Iterator[tuple[int, str, schemas.Message]]:
             yield stamp + 1_500_000, "altitude", schemas.Altitude(stamp, i // 6, z_m, "sim")
 
 
-def _seq(payload: bytes) -> int:
-    return int(schemas.decode(payload, schemas.CameraImage).seq)
-
-
 #: The runs whose outputs are kept as references (``tests/data/replay``).
 REFERENCE_RUNS: dict[str, LiveRun] = {
     # Search, a detection answered three frames late (applied after a later frame),
     # tracking and servoing once hovering.
     "descent": LiveRun(45, seed=3, states=((0, "landed"), (4, "takingoff"), (8, "hovering"))),
-    # Colour frames from another start, frames the tracker missed, and the vehicle
+    # Colour frames from another start, a tracker slower than the frames (it drops some,
+    # and takes detections in after the frame it was busy with), and the vehicle
     # leaving the air before the end (the ibvs stops stepping).
-    "missed_frames": LiveRun(36, (-0.4, 0.3, 1.6, -0.5), color=True, seed=11,
-                             states=((0, "hovering"), (30, "landing")),
-                             missed_frames=(2, 3, 9, 20, 21, 22), detector_ms=60.0),
+    "slow_tracker": LiveRun(36, (-0.4, 0.3, 1.6, -0.5), color=True, seed=11,
+                            states=((0, "hovering"), (30, "landing")),
+                            busy_ms=(("tracker", 45.0), ("detector", 60.0), ("ibvs", 1.0))),
 }  # fmt: skip

@@ -47,8 +47,12 @@ def digest(name: str, payload: bytes) -> dict[str, Any]:
 def fresh_outputs(run: str) -> list[dict[str, Any]]:
     """Make run ``run``, replay it in one process, its outputs as lines (key order)."""
     with tempfile.TemporaryDirectory(prefix="helipad-refs-") as tmp:
-        path = live_run(Path(tmp) / f"{run}.mcap", REFERENCE_RUNS[run])
-        services = replay_in_process(load_recording(path), env={})
+        return outputs_of(live_run(Path(tmp) / f"{run}.mcap", REFERENCE_RUNS[run]))
+
+
+def outputs_of(path: Path) -> list[dict[str, Any]]:
+    """Replay run file ``path`` in one process (default settings), its outputs as lines."""
+    services = replay_in_process(load_recording(path), env={})
     outputs: dict[str, list[bytes]] = {}
     for s in services:
         for key, payloads in s.outputs.items():
@@ -72,25 +76,42 @@ def write_reference(run: str, lines: Sequence[Mapping[str, Any]]) -> Path:
 
 def changes(old: Sequence[Mapping[str, Any]] | None, new: Sequence[Mapping[str, Any]],
             n_listed: int = 8) -> list[str]:  # fmt: skip
-    """What differs, in words: per key the counts, then the first differing fields."""
+    """What differs, in words: per key the counts, then the first differing messages.
+
+    Messages are paired by key, seq and rank within the seq (a frame can have two tracks).
+    """
     if old is None:
         return [f"no reference yet: {len(new)} outputs"]
+    a, b = _indexed(old), _indexed(new)
     out: list[str] = []
     listed = 0
-    for key in dict.fromkeys([*(m["key"] for m in old), *(m["key"] for m in new)]):
-        a = [m for m in old if m["key"] == key]
-        b = [m for m in new if m["key"] == key]
-        changed = [(x, y) for x, y in zip(a, b, strict=False) if x != y]
-        if not changed and len(a) == len(b):
+    for key in dict.fromkeys([k for k, _, _ in (*a, *b)]):
+        ids = sorted({i for i in (*a, *b) if i[0] == key}, key=lambda i: (str(i[1]), i[2]))
+        changed = [i for i in ids if a.get(i) != b.get(i)]
+        if not changed:
             continue
-        out.append(f"{key}: {len(a)} -> {len(b)} messages, {len(changed)} changed")
-        for x, y in changed:
-            if listed >= n_listed:
-                break
-            fields = [f for f in dict.fromkeys([*x, *y]) if x.get(f) != y.get(f)]
-            out.append(f"  seq {x.get('seq', '?')}: " + "; ".join(
-                f"{f} {_short(x.get(f))} -> {_short(y.get(f))}" for f in fields))  # fmt: skip
+        n_old, n_new = sum(i in a for i in ids), sum(i in b for i in ids)
+        out.append(f"{key}: {n_old} -> {n_new} messages, {len(changed)} differ")
+        for i in changed[:max(0, n_listed - listed)]:
+            where = f"  seq {i[1]}" + (f" #{i[2] + 1}" if i[2] else "")
+            x, y = a.get(i), b.get(i)
+            if x is None or y is None:
+                out.append(f"{where}: {'new' if x is None else 'gone'}")
+            else:
+                fields = [f for f in dict.fromkeys([*x, *y]) if x.get(f) != y.get(f)]
+                out.append(f"{where}: " + "; ".join(
+                    f"{f} {_short(x.get(f))} -> {_short(y.get(f))}" for f in fields))  # fmt: skip
             listed += 1
+    return out
+
+
+def _indexed(lines: Sequence[Mapping[str, Any]]) -> dict[tuple[str, Any, int], Mapping[str, Any]]:
+    out: dict[tuple[str, Any, int], Mapping[str, Any]] = {}
+    rank: dict[tuple[str, Any], int] = {}
+    for line in lines:
+        group = (line["key"], line.get("seq"))
+        rank[group] = rank.get(group, -1) + 1
+        out[(*group, rank[group])] = line
     return out
 
 
