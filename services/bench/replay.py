@@ -2,7 +2,7 @@
 
 Replays a run file (default: a synthetic landing of ``--seconds`` written to a
 temporary file, ``services.mcaptools.synthetic``) through freshly started
-services (``--with-services``: router, tracker, detector, ibvs) with flow
+services (``--processes``: router, tracker, detector, ibvs) with flow
 control, ``--repeat`` times, and prints frames per second and the multiple
 of real time, median and p95 over the repeats, plus the flow-control timeouts.
 With ``--compare`` the compare-mode plan is timed (detector lane included).

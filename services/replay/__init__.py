@@ -1,15 +1,19 @@
 """Replay of recorded runs through the services (``helipad replay``).
 
 * :mod:`~services.replay.recording`: read the raw channels of a run file
-  (``services.mcaptools``), refuse what cannot be replayed with a clear reason.
-* :mod:`~services.replay.plan`: which recorded messages are sent, in which
-  order, and which outputs each send must be answered by (pure, no Zenoh).
-* :mod:`~services.replay.compare`: fresh outputs against recorded ones, matched
-  by frame seq (pure).
-* :mod:`~services.replay.engine`: the Zenoh side: publish the original bytes,
-  pace them, wait for the services (``--fast``), collect their outputs.
-* :mod:`~services.replay.stack`: start the router and the services for
-  ``--with-services``.
+  (``services.mcaptools``), refuse what cannot be replayed with a clear reason; which
+  services are replayed and their input and output keys, from ``schemas.io``.
+* :mod:`~services.replay.consumed`: what each live service consumed, in order, read
+  from the outputs it recorded (pure).
+* :mod:`~services.replay.inprocess`: the default: each service's class fed that,
+  lock-step, in this process.
+* :mod:`~services.replay.compare`: fresh outputs against recorded ones, matched by
+  frame seq (pure).
+* :mod:`~services.replay.run`: one replay from file to summary, in any mode.
+* Over Zenoh (``--processes``, ``--bus``): :mod:`~services.replay.plan` (what is
+  published and awaited, pure), :mod:`~services.replay.engine` (publish, pace,
+  collect), :mod:`~services.replay.stack` (start the router and the services),
+  :mod:`~services.replay.bus` (the two tied together).
 
 Nothing is imported here, so importing the pure parts never loads Zenoh.
 """

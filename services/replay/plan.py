@@ -11,8 +11,9 @@ frames on a lane of its own, under :func:`detector_vehicle`.
 
 Over a bus nothing is lock-step, so each frame step carries *expectations*, the
 outputs to wait for in ``--fast`` mode before the next step (``track`` required, the
-ibvs's answers optional), and a state that may change whether the ibvs steps waits
-:data:`STATE_SETTLE_S` first, so the ibvs has finished the tracks before it.
+ibvs's answers optional; after an applied detection, its catch-up track), and a state
+that changes whether the ibvs steps waits :data:`STATE_SETTLE_S` first, so the ibvs has
+finished the tracks before it.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from collections import Counter
 from dataclasses import dataclass, field, replace
 
 from schemas import keys
-from services.replay.consumed import seq_of, service_feed
+from schemas.messages import AIRBORNE
+from services.replay.consumed import decode_recorded, seq_of, service_feed
 from services.replay.recording import OUTPUT_KEYS, Recorded, Recording
 
 #: Pause before a state (s): the ibvs finishes the tracks already sent (it answers none
@@ -90,8 +92,9 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
         raise ValueError(f"{recording.path}: no recorded outputs ({', '.join(OUTPUT_KEYS)}) "
                          "to compare with")  # fmt: skip
     counts = Counter((m.name, seq_of(m)) for m in recording.messages if m.name in OUTPUT_KEYS)
+    switches = _airborne_switches(recording)
     if not compare:
-        return Plan([_step(m, recording.vehicle, counts) for m in recording.messages
+        return Plan([_step(m, recording.vehicle, counts, switches) for m in recording.messages
                      if m.name in names])  # fmt: skip
     tracker = service_feed(recording, "tracker", ("detection", *names))
     ibvs = service_feed(recording, "ibvs", ("track", *names)).messages
@@ -105,12 +108,12 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
                 if other.name == "track" and seq_of(other) == seq:
                     break
                 if other.name != "track" and other.name in names:
-                    main.append(_step(other, recording.vehicle, counts))
-        step = _step(m, recording.vehicle, counts)
+                    main.append(_step(other, recording.vehicle, counts, switches))
+        step = _step(m, recording.vehicle, counts, switches)
         if m.name == "detection" and frame is not None and counts[("track", frame)] > 1:
             step = replace(step, expect=_catch_up(frame, recording.vehicle, counts))
         main.append(step)
-    main += [_step(m, recording.vehicle, counts) for m in pending
+    main += [_step(m, recording.vehicle, counts, switches) for m in pending
              if m.name != "track" and m.name in names]  # fmt: skip
     detector = service_feed(recording, "detector", ["camera/search"])
     lane = detector_vehicle(recording.vehicle)
@@ -132,11 +135,23 @@ def _catch_up(frame: int, vehicle: str, counts: Counter[tuple[str, int | None]]
                  for name in ("track", "ibvs/status", "cmd/velocity") if counts[(name, frame)])
 
 
-def _step(m: Recorded, vehicle: str, counts: Counter[tuple[str, int | None]]) -> Step:
+def _airborne_switches(recording: Recording) -> set[int]:
+    """File indices of the states that change whether the vehicle is airborne."""
+    out, airborne = set(), False
+    for m in recording.by_name("state"):
+        msg = decode_recorded(m)
+        if msg is not None and (msg.flying_state in AIRBORNE) != airborne:
+            airborne = not airborne
+            out.add(m.index)
+    return out
+
+
+def _step(m: Recorded, vehicle: str, counts: Counter[tuple[str, int | None]],
+          switches: set[int]) -> Step:  # fmt: skip
     """One step; a frame awaits its track (and the ibvs's answers the recording has)."""
     seq = seq_of(m)
     if m.name == "state":
-        return Step(m, m.key_expr, None, settle_s=STATE_SETTLE_S)
+        return Step(m, m.key_expr, None, settle_s=STATE_SETTLE_S if m.index in switches else 0.0)
     if m.name != "camera/image" or seq is None:
         return Step(m, m.key_expr, seq)
     expect = [Expectation("track", seq, 1, True, vehicle)]

@@ -1,4 +1,4 @@
-"""Replay without a bus: reading run files, planning the sends, comparing outputs, bad files."""
+"""Replay without a bus: reading run files, plans for one, comparing outputs, bad files."""
 
 from __future__ import annotations
 
@@ -14,7 +14,8 @@ from services.cli import main as cli_main
 from services.mcaptools.synthetic import SyntheticRun, synthetic_run
 from services.mcaptools.writer import RunWriter
 from services.replay.compare import compare_outputs
-from services.replay.plan import build_plan, decode_recorded, detector_vehicle
+from services.replay.consumed import decode_recorded
+from services.replay.plan import build_plan, detector_vehicle
 from services.replay.recording import INPUT_KEYS, ReplayError, load_recording, select_keys
 
 RUN = SyntheticRun(duration_s=1.2)
@@ -159,7 +160,7 @@ def test_moved_corners_changed_velocity_and_lost_messages_are_reported(run_file)
 
 
 def _cli(capsys, *argv):
-    code = cli_main(["replay", *map(str, argv), "--fast"])
+    code = cli_main(["replay", *map(str, argv)])
     return code, capsys.readouterr()
 
 
@@ -186,7 +187,13 @@ def test_a_truncated_file_is_refused_with_the_way_to_recover_it(tmp_path, run_fi
 
 def test_a_file_with_no_inputs_is_refused(tmp_path, capsys):
     path = _write(tmp_path / "outputs.mcap", _items(lambda name, msg: name in INPUT_KEYS))
+    code, out = _cli(capsys, path, "--bus", "--fast")
+    assert code == 2 and "nothing to replay" in out.err
+    code, out = _cli(capsys, path, "--bus", "--fast", "--keys", "sim/*")
+    assert code == 2 and "matches none" in out.err
+    # In one process the ibvs and the detector still have their inputs: the recorded
+    # tracks and search frames. A file with nothing any service reads is refused.
+    path = _write(tmp_path / "truth.mcap",
+                  _items(lambda name, msg: name not in ("sim/truth", "bridge/status")))  # fmt: skip
     code, out = _cli(capsys, path)
     assert code == 2 and "nothing to replay" in out.err
-    code, out = _cli(capsys, path, "--keys", "sim/*")
-    assert code == 2 and "matches none" in out.err

@@ -1,8 +1,9 @@
-"""Replay through real processes: a real router, the recorder, the real services.
+"""Replay of a real recording: a real router, the recorder, the real services.
 
 A short simulated landing is recorded first (router, sim bridge, tracker,
 detector, ibvs and recorder as processes, as ``helipad up --record`` starts
-them), then replayed with ``helipad replay`` as a user runs it.
+them), then replayed with ``helipad replay`` as a user runs it: in one process
+(the default) and, once, through the services as processes (``--processes``).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from services.common.runner import ZenohNode
 from services.launch import SERVICES, RunOptions, Stack, client_node, service_specs, wait_alive
 from services.mcaptools.synthetic import SyntheticRun, synthetic_run
 from services.mcaptools.writer import RunWriter
-from services.replay.plan import decode_recorded
+from services.replay.consumed import decode_recorded
 from services.replay.recording import INPUT_KEYS, load_recording
 
 pytestmark = pytest.mark.timeout(120)
@@ -52,7 +53,7 @@ def test_inputs_are_republished_byte_identical_in_recorded_order(tmp_path):
                             [*client_args(endpoint), "-o", str(tmp_path / "heard.mcap")],
                             stderr=subprocess.DEVNULL)  # fmt: skip
     try:
-        code, summary, _ = _replay(str(source), "--speed", "5", *client_args(endpoint))
+        code, summary, _ = _replay(str(source), "--bus", "--speed", "5", *client_args(endpoint))
         time.sleep(0.3)  # the last samples reach the recorder
     finally:
         stop_process(recorder)
@@ -119,31 +120,41 @@ def landing(tmp_path_factory) -> Path:
     return path
 
 
-def test_unchanged_services_reproduce_every_recorded_output(landing, tmp_path):
-    code, summary, text = _replay(str(landing), "--fast", "--with-services", "--compare",
-                                  "--log-dir", str(tmp_path))  # fmt: skip
+def _all_identical(summary: dict, text: str) -> None:
     c = summary["compare"]
-    assert code == 0, text
-    assert c["all_identical"] and c["different"] == 0
+    assert c["all_identical"] and c["different"] == 0, text
     assert c["max_corner_diff_px"] == 0.0 and c["max_velocity_diff"] == 0.0
     for name in ("track", "ibvs/status", "cmd/velocity", "detection"):
         k = c["per_key"][name]
         assert k["recorded"] > 0 and k["identical"] == k["recorded"] == k["fresh"], name
+
+
+def test_unchanged_services_reproduce_every_recorded_output_in_both_modes(landing, tmp_path):
+    code, summary, text = _replay(str(landing), "--compare")
+    assert code == 0, text
+    _all_identical(summary, text)
+    assert summary["mode"] == "in-process" and summary["library_errors"] == 0
+    code, summary, text = _replay(str(landing), "--processes", "--fast", "--compare",
+                                  "--log-dir", str(tmp_path))  # fmt: skip
+    assert code == 0, text
+    _all_identical(summary, text)
     assert summary["timeouts"]["required"] == 0
+    # Flow control: the tracker's latest-value subscription replaced no frame unread.
+    frames = summary["sent"]["camera/image"]
+    log = (tmp_path / "tracker.log").read_text()
+    rx = re.findall(r"rx camera/image=(\d+) dropped=(\d+)", log)
+    assert rx and int(rx[-1][0]) == frames and int(rx[-1][1]) == 0
 
 
-def test_a_changed_tracker_parameter_shows_up_as_differences(landing):
+def test_a_changed_tracker_parameter_shows_up_in_the_tracker_only(landing):
     # Half-size search frames: every search frame the tracker sends changes. One buffered
     # frame: a detection naming an older frame can no longer start a track.
     env = {"HELIPAD_TRACKER_SEARCH_SCALE": "0.5", "HELIPAD_TRACKER_BUFFER_FRAMES": "1"}
-    code, summary, text = _replay(str(landing), "--fast", "--with-services", "--compare",
-                                  env=env)  # fmt: skip
+    code, summary, text = _replay(str(landing), "--compare", env=env)
     c = summary["compare"]
     assert code == 1, text
     assert not c["all_identical"]
     search = c["per_key"]["camera/search"]
-    # Every recorded search frame changed: resized, or (the tracking itself changed with
-    # the one-frame buffer) not sent at all on that frame. None came out the same.
     assert search["recorded"] > 0 and search["different"] > 0
     assert search["identical"] == 0
     assert search["different"] + search["missing"] == search["recorded"]
@@ -154,19 +165,6 @@ def test_a_changed_tracker_parameter_shows_up_as_differences(landing):
     if any(seq > det for det, seq in applied.items()):  # the live detection came a frame late
         track = c["per_key"]["track"]
         assert track["different"] + track["missing"] > 0
-    # The detector did not change: its lane still matches.
-    assert c["per_key"]["detection"]["different"] == 0
-
-
-def test_fast_replay_through_the_services_drops_no_frame(landing, tmp_path):
-    code, summary, text = _replay(str(landing), "--fast", "--with-services",
-                                  "--log-dir", str(tmp_path))  # fmt: skip
-    assert code == 0, text
-    frames = summary["sent"]["camera/image"]
-    assert frames == summary["frames"] > 300
-    assert summary["received"]["track"] >= frames
-    assert summary["timeouts"]["required"] == 0
-    # The tracker's own count of frames replaced unread on its latest-value subscription.
-    log = (tmp_path / "tracker.log").read_text()
-    rx = re.findall(r"rx camera/image=(\d+) dropped=(\d+)", log)
-    assert rx and int(rx[-1][0]) == frames and int(rx[-1][1]) == 0
+    # The detector and the ibvs are fed what was recorded: unchanged, they still match.
+    for name in ("detection", "ibvs/status", "cmd/velocity"):
+        assert c["per_key"][name]["different"] + c["per_key"][name]["missing"] == 0, name
