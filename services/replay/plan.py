@@ -13,7 +13,8 @@ Over a bus nothing is lock-step, so each frame step carries *expectations*, the
 outputs to wait for in ``--fast`` mode before the next step (``track`` required, the
 ibvs's answers optional; after an applied detection, its catch-up track), and a state
 that changes whether the ibvs steps waits :data:`STATE_SETTLE_S` first, so the ibvs has
-finished the tracks before it.
+finished the tracks before it; a frame after the ibvs's own inputs waits
+:data:`INPUT_SETTLE_S`.
 """
 
 from __future__ import annotations
@@ -29,6 +30,11 @@ from services.replay.recording import OUTPUT_KEYS, Recorded, Recording
 #: Pause before a state (s): the ibvs finishes the tracks already sent (it answers none
 #: of them while grounded, so there is nothing to wait for instead).
 STATE_SETTLE_S = 0.05
+
+
+#: Pause before a frame that follows inputs of the ibvs (s): they reach it before the
+#: frame's track does, as the recording says they did (no answer says they have).
+INPUT_SETTLE_S = 0.02
 
 
 def detector_vehicle(vehicle: str) -> str:
@@ -101,15 +107,18 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
     pending = iter(ibvs)
     main: list[Step] = []
     frame: int | None = None
+    before = 0
     for m in tracker.messages:
         if m.name == "camera/image" and (seq := seq_of(m)) is not None:
-            frame = seq
+            frame, before = seq, len(main)
             for other in pending:  # the ibvs's inputs that came before this frame's track
                 if other.name == "track" and seq_of(other) == seq:
                     break
                 if other.name != "track" and other.name in names:
                     main.append(_step(other, recording.vehicle, counts, switches))
         step = _step(m, recording.vehicle, counts, switches)
+        if m.name == "camera/image" and len(main) > before:
+            step = replace(step, settle_s=INPUT_SETTLE_S)
         if m.name == "detection" and frame is not None and counts[("track", frame)] > 1:
             step = replace(step, expect=_catch_up(frame, recording.vehicle, counts))
         main.append(step)
