@@ -7,8 +7,8 @@ subscribed by the shared runner's :class:`~services.common.runner.Inputs`. Its r
 inputs are then delivered one at a time, in the order the live service consumed them
 (:mod:`services.replay.consumed`), each handed to its ``on_<input>`` method by the same
 code the live runner uses, before the next is delivered: nothing is dropped, nothing
-waits. Services are replayed one after another, each on the recorded outputs of the
-others (as openpilot's process replay does), so a change shows in the service it is in.
+waits. Each service is replayed on the recorded outputs of the others (as openpilot's
+process replay does), so a change shows in the service it is in.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import importlib
 import time
 from collections import Counter
 from collections.abc import Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -152,8 +153,13 @@ def replay_in_process(recording: Recording, services: tuple[str, ...] = REPLAYED
                       flags: Mapping[str, Any] | None = None) -> list[ServiceReplay]:  # fmt: skip
     """Replay every service of ``services`` that has an input in the recording.
 
-    ``flags`` are given to every service whose settings have the field (``pad``).
+    ``flags`` are given to every service whose settings have the field (``pad``). The
+    services share nothing, so each runs on a thread of its own: their image work
+    (OpenCV releases the GIL) overlaps, and each one's outputs stay what they are.
     """
     names = recording.names()
-    return [replay_service(recording, name, env=env, flags=flags) for name in services
-            if any(i.name in names for i in service_io(name).inputs)]  # fmt: skip
+    chosen = [name for name in services if any(i.name in names for i in service_io(name).inputs)]
+    with ThreadPoolExecutor(max_workers=max(1, len(chosen)),
+                            thread_name_prefix="replay") as pool:  # fmt: skip
+        return list(pool.map(lambda name: replay_service(recording, name, env=env, flags=flags),
+                             chosen))  # fmt: skip
