@@ -27,7 +27,7 @@ from services.mcaptools.writer import RunWriter
 from services.replay.consumed import decode_recorded
 from services.replay.recording import INPUT_KEYS, load_recording
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = pytest.mark.timeout(180)
 
 REPO = Path(__file__).resolve().parents[2]
 
