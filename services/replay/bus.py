@@ -39,12 +39,12 @@ def prepare(request: ReplayRequest) -> tuple[Recording, plan.Plan]:
     if not names:
         raise ReplayError(f"{request.path}: none of the input keys {list(INPUT_KEYS)}"
                           f"{' matching ' + repr(request.keys) if request.keys else ''} "
-                          "was recorded: nothing to replay")  # fmt: skip
+                          "was recorded: nothing to replay")
     return recording, plan.build_plan(recording, names, compare=request.compare)
 
 
 def replay_over_bus(request: ReplayRequest, should_stop: Callable[[], bool] = lambda: False
-                    ) -> dict[str, Any]:  # fmt: skip
+                    ) -> dict[str, Any]:
     """Publish the plan over Zenoh and collect the outputs; the summary dict."""
     recording, the_plan = prepare(request)
     vehicle = recording.vehicle
@@ -60,7 +60,7 @@ def replay_over_bus(request: ReplayRequest, should_stop: Callable[[], bool] = la
             log_dir = Path(request.log_dir) if request.log_dir else Path(tmp)
             with stack.started(opts, log_dir) as (procs, endpoint):
                 config = build_config(mode="client", connect=[endpoint],
-                                      multicast_scouting=False, env={})  # fmt: skip
+                                      multicast_scouting=False, env={})
                 with _Session(config) as session:
                     stack.wait_alive(session, stack.alive_keys(opts), procs)
                     log.info("services up on %s (%s)", endpoint, " ".join(client_args(endpoint)))
@@ -70,7 +70,7 @@ def replay_over_bus(request: ReplayRequest, should_stop: Callable[[], bool] = la
         config = request.zenoh_config if request.zenoh_config is not None else zenoh.Config()
         with _Session(config) as session:
             result = engine.run_replay(session, the_plan, options, collect_vehicles=collect,
-                                       should_stop=should_stop)  # fmt: skip
+                                       should_stop=should_stop)
     fresh = result.fresh_of(vehicle)
     summary = base_summary(request, recording, result.sent, fresh, result.frames, result.wall_s)
     if lane_vehicle != vehicle:

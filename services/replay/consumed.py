@@ -86,7 +86,7 @@ def service_feed(recording: Recording, service: str, wanted: Iterable[str] | Non
     elif service == "detector":
         answered = {seq_of(m) for m in recording.by_name("detection")}
         feed.messages = _keep(inputs, ("camera/search", "camera/image"), answered,
-                              feed.not_consumed)  # fmt: skip
+                              feed.not_consumed)
     elif service == "ibvs":
         feed.messages = _ibvs_feed(recording, inputs)
     else:
@@ -95,7 +95,7 @@ def service_feed(recording: Recording, service: str, wanted: Iterable[str] | Non
 
 
 def _keep(inputs: list[Recorded], latest: tuple[str, ...], seen: set[int | None],
-          dropped: Counter[str]) -> list[Recorded]:  # fmt: skip
+          dropped: Counter[str]) -> list[Recorded]:
     """``inputs`` without the messages of keys ``latest`` whose seq is not in ``seen``.
 
     An undecodable one is kept: the live node dropped it too, counted, and so does replay.
@@ -112,7 +112,7 @@ def _keep(inputs: list[Recorded], latest: tuple[str, ...], seen: set[int | None]
 
 
 def _tracker_feed(recording: Recording, inputs: list[Recorded],
-                  dropped: Counter[str]) -> list[Recorded]:  # fmt: skip
+                  dropped: Counter[str]) -> list[Recorded]:
     processed: set[int | None] = set()
     applied_after: dict[int, int] = {}  # detection seq -> frame after which it was applied
     for m in recording.messages:
@@ -125,7 +125,7 @@ def _tracker_feed(recording: Recording, inputs: list[Recorded],
         if m.name == "track" and msg.detection_seq >= 0:
             applied_after.setdefault(msg.detection_seq, msg.seq)
     frames = _keep([m for m in inputs if m.name != "detection"], ("camera/image",), processed,
-                   dropped)  # fmt: skip
+                   dropped)
     after_frame: dict[int, list[Recorded]] = {}
     by_log: list[Recorded] = []
     for m in (m for m in inputs if m.name == "detection"):
@@ -170,7 +170,7 @@ def _ibvs_feed(recording: Recording, inputs: list[Recorded]) -> list[Recorded]:
         tracks = [i for i, m in enumerate(kept) if m.name == "track" and seq_of(m) == seq]
         if not tracks:
             at = next((i for i, m in enumerate(kept) if m.log_time_ns > state.log_time_ns),
-                      len(kept))  # fmt: skip
+                      len(kept))
         else:
             at = tracks[0] if before else tracks[-1] + 1
         kept.insert(at, state)
@@ -178,7 +178,7 @@ def _ibvs_feed(recording: Recording, inputs: list[Recorded]) -> list[Recorded]:
 
 
 def _switch_track(steps: list[tuple[int, int | None]], log_time_ns: int,
-                  airborne: bool) -> int | None:  # fmt: skip
+                  airborne: bool) -> int | None:
     """The track a change of "airborne" logged at ``log_time_ns`` goes before (or after)."""
     if airborne:
         return next((seq for t, seq in steps if t > log_time_ns), None)

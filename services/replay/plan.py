@@ -96,12 +96,12 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
         raise ValueError(f"{recording.path}: no input messages ({', '.join(names)}) to replay")
     if compare and not recording.names() & set(OUTPUT_KEYS):
         raise ValueError(f"{recording.path}: no recorded outputs ({', '.join(OUTPUT_KEYS)}) "
-                         "to compare with")  # fmt: skip
+                         "to compare with")
     counts = Counter((m.name, seq_of(m)) for m in recording.messages if m.name in OUTPUT_KEYS)
     switches = _airborne_switches(recording)
     if not compare:
         return Plan([_step(m, recording.vehicle, counts, switches) for m in recording.messages
-                     if m.name in names])  # fmt: skip
+                     if m.name in names])
     tracker = service_feed(recording, "tracker", ("detection", *names))
     ibvs = service_feed(recording, "ibvs", ("track", *names)).messages
     pending = iter(ibvs)
@@ -123,7 +123,7 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
             step = replace(step, expect=_catch_up(frame, recording.vehicle, counts))
         main.append(step)
     main += [_step(m, recording.vehicle, counts, switches) for m in pending
-             if m.name != "track" and m.name in names]  # fmt: skip
+             if m.name != "track" and m.name in names]
     detector = service_feed(recording, "detector", ["camera/search"])
     lane = detector_vehicle(recording.vehicle)
     key = keys.key_expr("camera/search", lane)
@@ -133,11 +133,11 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
         expect = () if seq is None else (Expectation("detection", seq, 1, True, lane),)
         lane_steps.append(Step(m, key, seq, expect))
     return Plan(main, lane_steps, tracker.not_consumed["camera/image"],
-                detector.not_consumed["camera/search"])  # fmt: skip
+                detector.not_consumed["camera/search"])
 
 
 def _catch_up(frame: int, vehicle: str, counts: Counter[tuple[str, int | None]]
-              ) -> tuple[Expectation, ...]:  # fmt: skip
+              ) -> tuple[Expectation, ...]:
     """A detection applied after ``frame``: its catch-up track (and the ibvs's answers) come
     before the next frame is sent, which could otherwise overtake it on another key."""
     return tuple(Expectation(name, frame, counts[(name, frame)], False, vehicle)
@@ -156,7 +156,7 @@ def _airborne_switches(recording: Recording) -> set[int]:
 
 
 def _step(m: Recorded, vehicle: str, counts: Counter[tuple[str, int | None]],
-          switches: set[int]) -> Step:  # fmt: skip
+          switches: set[int]) -> Step:
     """One step; a frame awaits its track (and the ibvs's answers the recording has)."""
     seq = seq_of(m)
     if m.name == "state":
@@ -165,5 +165,5 @@ def _step(m: Recorded, vehicle: str, counts: Counter[tuple[str, int | None]],
         return Step(m, m.key_expr, seq)
     expect = [Expectation("track", seq, 1, True, vehicle)]
     expect += [Expectation(name, seq, 1, False, vehicle) for name in ("ibvs/status", "cmd/velocity")
-               if counts[(name, seq)]]  # fmt: skip
+               if counts[(name, seq)]]
     return Step(m, m.key_expr, seq, tuple(expect))

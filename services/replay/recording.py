@@ -32,7 +32,7 @@ OUTPUT_KEYS = published_by(*REPLAYED)
 #: What they read that none of them publishes: what the bridge gives them, republished
 #: by default (``sim/truth`` and ``bridge/status`` are read by none).
 INPUT_KEYS = tuple(dict.fromkeys(i.name for name in REPLAYED for i in service_io(name).inputs
-                                 if i.name not in OUTPUT_KEYS))  # fmt: skip
+                                 if i.name not in OUTPUT_KEYS))
 
 
 class ReplayError(ValueError):

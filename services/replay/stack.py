@@ -64,7 +64,7 @@ def started(opts: StackOptions, log_dir: Path) -> Iterator[tuple[Stack, str]]:
 
 
 def wait_alive(session: zenoh.Session, tokens: list[str], stack: Stack,
-               timeout_s: float = 30.0) -> None:  # fmt: skip
+               timeout_s: float = 30.0) -> None:
     """Wait until every liveliness token in ``tokens`` is seen.
 
     Raises
@@ -86,7 +86,7 @@ def wait_alive(session: zenoh.Session, tokens: list[str], stack: Stack,
                 return
             if dead := stack.exited():
                 names = ", ".join(f"{p.name} (exit {p.popen.returncode}, log {p.log_path})"
-                                  for p in dead)  # fmt: skip
+                                  for p in dead)
                 raise RuntimeError(f"exited before the replay started: {names}")
             time.sleep(0.05)
         missing = sorted(set(tokens) - seen)

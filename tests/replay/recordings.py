@@ -66,7 +66,7 @@ class LiveRun:
     seed: int = 0
     states: tuple[tuple[int, str], ...] = ((0, "hovering"),)
     busy_ms: tuple[tuple[str, float], ...] = (("tracker", 8.0), ("detector", 95.0),
-                                             ("ibvs", 1.0))  # fmt: skip
+                                             ("ibvs", 1.0))
 
 
 class _Live:
@@ -119,7 +119,7 @@ def live_run(path: Path, spec: LiveRun, vehicle: str = keys.DEFAULT_VEHICLE) -> 
 
 
 def live_run_dropped(path: Path, spec: LiveRun, vehicle: str = keys.DEFAULT_VEHICLE
-                     ) -> tuple[Path, dict[str, int]]:  # fmt: skip
+                     ) -> tuple[Path, dict[str, int]]:
     """:func:`live_run`, and what each service's subscriptions dropped (``"tracker
     camera/image"`` -> frames replaced unread)."""
     with RunWriter(path) as writer:
@@ -128,7 +128,7 @@ def live_run_dropped(path: Path, spec: LiveRun, vehicle: str = keys.DEFAULT_VEHI
             live.push(t_ns, name, schemas.encode(msg))
         live.run()
     dropped = {f"{name} {key}": h.dropped(key) for name, h in live.harness.items()
-               for key in h.wanted}  # fmt: skip
+               for key in h.wanted}
     return path, {k: n for k, n in dropped.items() if n}
 
 
@@ -142,7 +142,7 @@ def _bridge(spec: LiveRun) -> Iterator[tuple[int, str, schemas.Message]]:
         z_m = max(0.4, z0 * decay)
         pose = CameraPose(x0 * decay, y0 * decay, z_m, yaw0 * decay)
         view = render_view(PAPER, CAMERA, pose, PadPose(), np.random.default_rng(spec.seed + i),
-                           color=spec.color)  # fmt: skip
+                           color=spec.color)
         yield stamp + 2_000_000, "camera/image", schemas.CameraImage.from_array(view.image,
                                                                                  stamp, i)
         if i % 30 == 0:
@@ -166,4 +166,4 @@ REFERENCE_RUNS: dict[str, LiveRun] = {
     "slow_tracker": LiveRun(36, (-0.4, 0.3, 1.6, -0.5), color=True, seed=11,
                             states=((0, "hovering"), (30, "landing")),
                             busy_ms=(("tracker", 45.0), ("detector", 60.0), ("ibvs", 1.0))),
-}  # fmt: skip
+}

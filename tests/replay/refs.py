@@ -75,7 +75,7 @@ def write_reference(run: str, lines: Sequence[Mapping[str, Any]]) -> Path:
 
 
 def changes(old: Sequence[Mapping[str, Any]] | None, new: Sequence[Mapping[str, Any]],
-            n_listed: int = 8) -> list[str]:  # fmt: skip
+            n_listed: int = 8) -> list[str]:
     """What differs, in words: per key the counts, then the first differing messages.
 
     Messages are paired by key, seq and rank within the seq (a frame can have two tracks).
@@ -100,7 +100,7 @@ def changes(old: Sequence[Mapping[str, Any]] | None, new: Sequence[Mapping[str, 
             else:
                 fields = [f for f in dict.fromkeys([*x, *y]) if x.get(f) != y.get(f)]
                 out.append(f"{where}: " + "; ".join(
-                    f"{f} {_short(x.get(f))} -> {_short(y.get(f))}" for f in fields))  # fmt: skip
+                    f"{f} {_short(x.get(f))} -> {_short(y.get(f))}" for f in fields))
             listed += 1
     return out
 

@@ -194,6 +194,6 @@ def test_a_file_with_no_inputs_is_refused(tmp_path, capsys):
     # In one process the ibvs and the detector still have their inputs: the recorded
     # tracks and search frames. A file with nothing any service reads is refused.
     path = _write(tmp_path / "truth.mcap",
-                  _items(lambda name, msg: name not in ("sim/truth", "bridge/status")))  # fmt: skip
+                  _items(lambda name, msg: name not in ("sim/truth", "bridge/status")))
     code, out = _cli(capsys, path)
     assert code == 2 and "nothing to replay" in out.err

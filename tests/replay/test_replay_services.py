@@ -135,7 +135,7 @@ def test_unchanged_services_reproduce_every_recorded_output_in_both_modes(landin
     _all_identical(summary, text)
     assert summary["mode"] == "in-process" and summary["library_errors"] == 0
     code, summary, text = _replay(str(landing), "--processes", "--fast", "--compare",
-                                  "--log-dir", str(tmp_path))  # fmt: skip
+                                  "--log-dir", str(tmp_path))
     assert code == 0, text
     _all_identical(summary, text)
     assert summary["timeouts"]["required"] == 0

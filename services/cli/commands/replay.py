@@ -39,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                       help="over a bus: as fast as the services keep up, without dropping")
     p.add_argument("--keys", default=None, metavar="PATTERN",
                    help="over a bus: restrict the inputs, comma-separated globs over key "
-                        "names, e.g. 'camera/*,altitude'")  # fmt: skip
+                        "names, e.g. 'camera/*,altitude'")
     p.add_argument("--compare", action="store_true",
                    help="compare the fresh outputs with the recorded ones")
     p.add_argument("--vehicle", default=None, help="vehicle to replay if the file holds several")
@@ -69,10 +69,10 @@ def run(args: argparse.Namespace) -> int:
                                     fast=args.fast, frame_timeout_s=args.timeout or 5.0)
         elif args.speed is not None or args.fast or args.timeout is not None:
             raise ValueError("--speed, --fast and --timeout pace a replay over a bus: "
-                             "add --processes or --bus")  # fmt: skip
+                             "add --processes or --bus")
         config = config_from_args(args) if mode == "bus" else None
         request = ReplayRequest(args.file, options, args.keys, mode, args.compare, args.vehicle,
-                                args.pad, config, args.log_dir)  # fmt: skip
+                                args.pad, config, args.log_dir)
         summary = replay(request)
     except ReplayError as exc:
         print(f"helipad replay: {exc}", file=sys.stderr)
