@@ -310,7 +310,7 @@ class Bridge:
         if now >= self._next_info:
             stamp = self.backend.clock_ns()
             self._pub_info.put(CameraInfo.from_intrinsics(
-                self.backend.camera, stamp, self.backend.camera_id))  # fmt: skip
+                self.backend.camera, stamp, self.backend.camera_id))
             self._next_info = now + 1.0
         return min(self._next_pcmd - now, self._next_frame_in_s(), 0.05)
 
@@ -322,25 +322,17 @@ class Bridge:
         if self.gate.on_velocity(cmd, self.node.now_s()) is None:
             if not self.gate.holding:
                 self.node.log.warning("velocity command dropped (seq %d): %s", cmd.seq,
-                                      self._last_reject())  # fmt: skip
+                                      self._last_reject())
             return
         if len(self.latency_ms) < MAX_LATENCY_SAMPLES:
             self.latency_ms.append((self.backend.clock_ns() - cmd.stamp_ns) * 1e-6)
 
-    def on_cmd_takeoff(self, msg: TakeoffCommand) -> None:
+    def _queue_command(self, msg: Any) -> None:
+        """An operator command: carried out by this turn's ``tick``, in sending order."""
         self._received.append(msg)
 
-    def on_cmd_hover(self, msg: HoverCommand) -> None:
-        self._received.append(msg)
-
-    def on_cmd_resume(self, msg: ResumeCommand) -> None:
-        self._received.append(msg)
-
-    def on_cmd_land(self, msg: LandCommand) -> None:
-        self._received.append(msg)
-
-    def on_cmd_emergency(self, msg: EmergencyCommand) -> None:
-        self._received.append(msg)
+    on_cmd_takeoff = on_cmd_hover = on_cmd_resume = on_cmd_land = _queue_command
+    on_cmd_emergency = _queue_command
 
     def on_track(self, track: Track) -> None:
         self._tracks.append(track)
