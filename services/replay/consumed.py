@@ -17,7 +17,12 @@ always what a service saw. The outputs say it, because each carries the seq it a
   ``ibvs/status`` names the stepped tracks, where log times race with the runner's order.
 
 Everything else keeps the recorded order. A recording without any output of a service
-tells nothing of it: every input is fed, in log-time order.
+tells nothing of it: every input is fed, in log-time order. What no output says: whether
+an altitude or state logged between a track and its answer was handed over before that
+track (the runner takes them first when both are pending), and likewise for the
+detector's altitude hint. With the defaults no output depends on it; with the ibvs's
+``compensate_delay`` its "now" (the newest stamp seen) does, and replay may differ:
+echoing that "now" in ``ibvs/status`` would settle it.
 """
 
 from __future__ import annotations
