@@ -105,13 +105,15 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
     tracker = service_feed(recording, "tracker", ("detection", *names))
     ibvs = service_feed(recording, "ibvs", ("track", *names)).messages
     pending = iter(ibvs)
+    answered = {seq_of(m) for m in ibvs if m.name == "track"}
     main: list[Step] = []
     frame: int | None = None
     before = 0
     for m in tracker.messages:
         if m.name == "camera/image" and (seq := seq_of(m)) is not None:
             frame, before = seq, len(main)
-            for other in pending:  # the ibvs's inputs that came before this frame's track
+            for other in pending if seq in answered else ():
+                # The ibvs's inputs that came before this frame's track.
                 if other.name == "track" and seq_of(other) == seq:
                     break
                 if other.name != "track" and other.name in names:

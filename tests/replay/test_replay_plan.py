@@ -197,3 +197,29 @@ def test_a_file_with_no_inputs_is_refused(tmp_path, capsys):
                   _items(lambda name, msg: name not in ("sim/truth", "bridge/status")))
     code, out = _cli(capsys, path)
     assert code == 2 and "nothing to replay" in out.err
+
+
+def test_compare_plan_over_a_bus_sends_the_ibvs_inputs_where_they_came_among_its_tracks(
+        tmp_path):
+    from services.replay.consumed import seq_of, service_feed
+    from tests.replay.recordings import REFERENCE_RUNS, live_run
+
+    rec = load_recording(live_run(tmp_path / "run.mcap", REFERENCE_RUNS["slow_tracker"]))
+    main = build_plan(rec, select_keys(rec.names(), None), compare=True).main
+
+    def order(messages, marker):
+        # Each non-marker input tagged with the seq of the next marker (frame or track).
+        out, waiting = [], []
+        for m in messages:
+            if m.name == marker:
+                out += [(w.index, seq_of(m)) for w in waiting]
+                waiting = []
+            elif m.name in ("state", "altitude", "camera/info"):
+                waiting.append(m)
+        return out
+
+    sent = order([s.message for s in main], "camera/image")
+    fed = order(service_feed(rec, "ibvs").messages, "track")
+    assert sent and sent == [t for t in fed if t[0] in dict(sent)]
+    frames_after_inputs = [s for s in main if s.message.name == "camera/image" and s.settle_s]
+    assert frames_after_inputs
