@@ -142,6 +142,9 @@ def replay_service(recording: Recording, name: str, *, env: Mapping[str, str] | 
     for message in feed.messages:
         harness.handle(message)
         out.fed[message.name] += 1
+    close = getattr(harness.service, "close", None)
+    if callable(close):  # as the runner does when the live service stops
+        close()
     out.wall_s = time.perf_counter() - start
     out.outputs = {key: harness.node.published_raw(key) for key in harness.io.outputs}
     out.library_errors = harness.node.library_errors
