@@ -155,21 +155,30 @@ def _merge_by_log(a: list[Recorded], b: list[Recorded]) -> list[Recorded]:
     return sorted([*a, *b], key=lambda m: (m.log_time_ns, m.index))
 
 
+def airborne_switches(messages: Iterable[Recorded]) -> dict[int, bool]:
+    """File index -> new value, of each ``state`` that changes whether the vehicle is
+    airborne (it starts on the ground)."""
+    out, airborne = {}, False
+    for m in messages:
+        msg = decode_recorded(m) if m.name == "state" else None
+        if msg is not None and (msg.flying_state in AIRBORNE) != airborne:
+            airborne = not airborne
+            out[m.index] = airborne
+    return out
+
+
 def _ibvs_feed(recording: Recording, inputs: list[Recorded]) -> list[Recorded]:
     """Log-time order, with each change of "airborne" moved to where the steps say."""
     steps = [(m.log_time_ns, seq_of(m)) for m in recording.by_name("ibvs/status")]
+    switches = airborne_switches(inputs)
     moved: list[tuple[Recorded, int, bool]] = []  # (state, track seq, before that track?)
     kept: list[Recorded] = []
-    airborne = False
     for m in inputs:
-        if m.name == "state":
-            msg = decode_recorded(m)
-            if msg is not None and (msg.flying_state in AIRBORNE) != airborne:
-                airborne = not airborne
-                seq = _switch_track(steps, m.log_time_ns, airborne)
-                if seq is not None:
-                    moved.append((m, seq, airborne))
-                    continue
+        if m.index in switches:
+            seq = _switch_track(steps, m.log_time_ns, switches[m.index])
+            if seq is not None:
+                moved.append((m, seq, switches[m.index]))
+                continue
         kept.append(m)
     for state, seq, before in moved:
         tracks = [i for i, m in enumerate(kept) if m.name == "track" and seq_of(m) == seq]

@@ -20,11 +20,11 @@ finished the tracks before it; a frame after the ibvs's own inputs waits
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 
 from schemas import keys
-from schemas.messages import AIRBORNE
-from services.replay.consumed import decode_recorded, seq_of, service_feed
+from services.replay.consumed import airborne_switches, seq_of, service_feed
 from services.replay.recording import OUTPUT_KEYS, Recorded, Recording
 
 #: Pause before a state (s): the ibvs finishes the tracks already sent (it answers none
@@ -98,7 +98,7 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
         raise ValueError(f"{recording.path}: no recorded outputs ({', '.join(OUTPUT_KEYS)}) "
                          "to compare with")
     counts = Counter((m.name, seq_of(m)) for m in recording.messages if m.name in OUTPUT_KEYS)
-    switches = _airborne_switches(recording)
+    switches = airborne_switches(recording.by_name("state"))
     if not compare:
         return Plan([_step(m, recording.vehicle, counts, switches) for m in recording.messages
                      if m.name in names])
@@ -146,19 +146,8 @@ def _catch_up(frame: int, vehicle: str, counts: Counter[tuple[str, int | None]]
                  for name in ("track", "ibvs/status", "cmd/velocity") if counts[(name, frame)])
 
 
-def _airborne_switches(recording: Recording) -> set[int]:
-    """File indices of the states that change whether the vehicle is airborne."""
-    out, airborne = set(), False
-    for m in recording.by_name("state"):
-        msg = decode_recorded(m)
-        if msg is not None and (msg.flying_state in AIRBORNE) != airborne:
-            airborne = not airborne
-            out.add(m.index)
-    return out
-
-
 def _step(m: Recorded, vehicle: str, counts: Counter[tuple[str, int | None]],
-          switches: set[int]) -> Step:
+          switches: Mapping[int, bool]) -> Step:
     """One step; a frame awaits its track (and the ibvs's answers the recording has)."""
     seq = seq_of(m)
     if m.name == "state":
