@@ -16,8 +16,13 @@ venv: $(STAMP)
 run: $(STAMP)
 	$(VENV)/bin/helipad up
 
+# The suite in parallel processes (pytest-xdist), one test file per worker at a time: a
+# file's module fixtures (a recorded landing, a compose stack) are made once. The
+# integration landings run in real time and mostly wait, so two workers overlap them on
+# two cores. TEST_WORKERS=0 runs everything in this process.
+TEST_WORKERS ?= 2
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check helipad schemas services tests

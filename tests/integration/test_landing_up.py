@@ -22,13 +22,8 @@ def _up(tmp_path: Path, *args: str) -> subprocess.Popen[str]:
     )
 
 
-@pytest.mark.timeout(150)
-@pytest.mark.parametrize("seed", [0, 3])
-def test_helipad_up_lands_the_simulated_drone_on_the_pad(tmp_path: Path, seed: int) -> None:
-    proc = _up(tmp_path, "--json", "--seed", str(seed), "--timeout", "60")
-    out, err = proc.communicate(timeout=140)
-    assert proc.returncode == 0, f"exit {proc.returncode}\n{out}\n{err[-3000:]}"
-    summary = json.loads(out.strip().splitlines()[-1])
+def check_landed_on_the_pad(summary: dict) -> None:
+    """What a ``helipad up --json`` summary of a simulated landing must say."""
     assert summary["landed"] is True
     assert summary["pos_err_m"] < 0.10
     assert summary["yaw_err_deg"] < 5.0
@@ -36,6 +31,15 @@ def test_helipad_up_lands_the_simulated_drone_on_the_pad(tmp_path: Path, seed: i
     assert summary["latency_ms"]["p50"] is not None and summary["latency_ms"]["p50"] > 0
     assert set(summary) >= {"landed", "pos_err_m", "yaw_err_deg", "time_s", "frames",
                             "latency_ms", "dropped", "record"}  # fmt: skip
+
+
+@pytest.mark.timeout(150)
+def test_helipad_up_lands_the_simulated_drone_on_the_pad(tmp_path: Path) -> None:
+    # Seed 3 lands in test_viz_live.py, with the live view on and these same checks.
+    proc = _up(tmp_path, "--json", "--seed", "0", "--timeout", "60")
+    out, err = proc.communicate(timeout=140)
+    assert proc.returncode == 0, f"exit {proc.returncode}\n{out}\n{err[-3000:]}"
+    check_landed_on_the_pad(json.loads(out.strip().splitlines()[-1]))
 
 
 @pytest.mark.timeout(90)

@@ -3,6 +3,7 @@
 The client speaks the protocol as Foxglove does (subprotocol ``foxglove.sdk.v1``:
 ``serverInfo``, ``advertise``, ``subscribe``, binary ``messageData`` frames) and checks
 that the camera, the track overlay and the plots arrive and decode as their schemas.
+The landing under the live view (seed 3) must land on the pad like any other.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 import pytest
 
 from services.common.procs import free_tcp_port
+from tests.integration.test_landing_up import check_landed_on_the_pad
 from tests.replay.test_mcap_writer import _validate
 
 pytestmark = pytest.mark.integration
@@ -94,7 +96,8 @@ def test_a_landing_is_seen_live_in_foxglove_s_protocol(tmp_path: Path) -> None:
     image = got["view/bebop1/camera"][0]
     assert image["format"] == "jpeg" and image["data"]
     assert any(ann["points"] for ann in got["view/bebop1/track"])
-    assert json.loads(out.strip().splitlines()[-1])["landed"]
+    # The landing itself is checked as test_landing_up.py checks seed 0's.
+    check_landed_on_the_pad(json.loads(out.strip().splitlines()[-1]))
 
 
 def test_a_live_view_on_a_port_in_use_exits_1_naming_the_port(router) -> None:
