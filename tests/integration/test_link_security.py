@@ -1,11 +1,21 @@
-"""Attacks on the split deployment's link, during one real landing over mutual TLS.
+"""Attacks on the split deployment's link and faults of the link, during one real landing.
 
-A process on the ground side connects to the ground router's link endpoint with no
-certificate, with one from another CA, in plain TCP, and with a ``viewer`` and a
-``ground`` certificate of the right CA, and tries to publish cmd/emergency, cmd/takeoff
-and cmd/velocity and to receive camera/image and track. Nothing reaches the drone or
-the attacker, the landing completes, and every refusal is in a router's log. The link
-runs through a relay in test code that scans every byte for keys and schema names.
+The landing is a split one over mutual TLS, through a relay in test code that adds the
+faults a real flight would meet, in that order: a 3 s stall right after take-off
+(searching: the drone holds, nothing reaches the detector), then 200 ms delay with
+100 ms jitter under a 2 Mbit/s cap until the pad is tracked (the detection arrives late
+and the tracker catches up), then a reset of the connection while tracking (the landing
+goes on on board; the air router reconnects). The landing completes on the pad; the
+bridge rejects no command and flies only what the on-board ibvs computed, since
+velocity commands never cross the link.
+
+All through the same flight, a process on the ground side connects to the ground
+router's link endpoint with no certificate, with one from another CA, in plain TCP,
+and with a ``viewer`` and a ``ground`` certificate of the right CA, and tries to
+publish cmd/emergency, cmd/takeoff and cmd/velocity and to receive camera/image and
+track. Nothing reaches the drone or
+the attacker, and every refusal is in a router's log. The relay scans every byte of the
+link for keys and schema names. One flight (a module fixture) serves both tests.
 """
 
 from __future__ import annotations
@@ -14,6 +24,7 @@ import json
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +44,15 @@ from services.common import certs
 from services.common.procs import free_tcp_port
 from services.common.runner import ZenohNode
 from services.common.zenoh_config import TlsFiles, build_config
-from services.launch import AIR_SERVICES, Observer, RunOptions, client_node, split, wait_alive
+from services.launch import (
+    AIR_SERVICES,
+    Observer,
+    RunOptions,
+    client_node,
+    split,
+    truth_errors,
+    wait_alive,
+)
 from tests.integration.linkrelay import LinkRelay, find_in_clear
 
 pytestmark = pytest.mark.integration
@@ -86,12 +105,37 @@ class Attacker:
         self.pubs["cmd/velocity"].put(VelocityCommand(now, MARK_SEQ, 1.0, 0.0, -1.0, 0.0))
 
 
-@pytest.mark.timeout(150)
-def test_link_attacks_are_refused_and_the_landing_completes(tmp_path: Path) -> None:
+@dataclass
+class Flight:
+    """What the one split landing under faults and attacks showed (the tests below read it)."""
+
+    refused: dict[str, bool]
+    phases: dict[str, float]
+    search_during_stall: int
+    landed: bool
+    status: BridgeStatus | None
+    pos_err_m: float | None
+    dropped: int
+    connections: int
+    hostile: dict[str, int]
+    stolen: dict[str, dict[str, int]]
+    control: dict[str, int]
+    cli_out: dict[str, tuple[int, str]]
+    ground_log: str
+    air_log: str
+    seen: bytes  # what the relay saw, both ways
+    up_total: int
+    down_total: int
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
+    """One split landing over mutual TLS through the relay, under the faults and attacks."""
+    tmp_path = tmp_path_factory.mktemp("link")
     run_certs = certs.make_run_certs(tmp_path / "certs")
     rogue = certs.make_run_certs(tmp_path / "rogue")  # another CA, the same role names
     link_port = free_tcp_port()
-    opts = RunOptions(seed=3, stats_file=str(tmp_path / "stats.json"), certs_dir=str(run_certs),
+    opts = RunOptions(seed=6, stats_file=str(tmp_path / "stats.json"), certs_dir=str(run_certs),
                       link_port=link_port)  # fmt: skip
     link = f"tls/127.0.0.1:{link_port}"
     ca = str(run_certs / "ca.pem")
@@ -101,9 +145,10 @@ def test_link_attacks_are_refused_and_the_landing_completes(tmp_path: Path) -> N
         return TlsFiles(str(f.cert), str(f.key), ca)
 
     refused: dict[str, bool] = {}
-    with LinkRelay(link_port) as relay, split(
+    phases: dict[str, float] = {}
+    with LinkRelay(link_port, seed=6) as relay, split(
         opts, tmp_path / "logs", link_connect=f"tls/127.0.0.1:{relay.port}"
-    ) as (stack, air, _ground):
+    ) as (stack, air, ground):
         # Refused at connect: no certificate, another CA's, plain TCP to the TLS port.
         refused["no certificate"] = not _opens(_tls_config(link, {"root_ca_certificate": ca}))
         refused["another CA's certificate (operator)"] = not _opens(
@@ -112,6 +157,7 @@ def test_link_attacks_are_refused_and_the_landing_completes(tmp_path: Path) -> N
         refused["plain TCP"] = not _opens(_tls_config(f"tcp/127.0.0.1:{link_port}", None))
         with (
             client_node(air, "observer", opts.vehicle) as node,
+            client_node(ground, "groundspy", opts.vehicle) as spy,
             ZenohNode.open("viewer-attacker", opts.vehicle, build_config(
                 mode="client", connect=[link], multicast_scouting=False, env={},
                 tls=role_tls(run_certs, "viewer"))) as viewer_node,
@@ -119,44 +165,85 @@ def test_link_attacks_are_refused_and_the_landing_completes(tmp_path: Path) -> N
                 mode="client", connect=[link], multicast_scouting=False, env={},
                 tls=role_tls(run_certs, "ground"))) as ground_node,
         ):  # fmt: skip
+            searched = spy.subscribe_raw("helipad/*/camera/search", depth=256, label="search")
             # On board: what arrives on the keys the attackers publish.
             onboard = {k: node.subscribe_raw(key_expr(k), depth=512, label=k)
                        for k in ATTACK_KEYS}  # fmt: skip
             attackers = [Attacker(viewer_node, "viewer"), Attacker(ground_node, "ground")]
             observer = Observer(node)
             wait_alive(node, (*AIR_SERVICES, "detector"), stack)
-            observer.take_off(stack)
-            # helipad cmd over the link: an operator reads the status; a viewer's hover is
-            # dropped (never acknowledged), so the landing goes on.
+            # helipad cmd over the link, before the faults start (a stalled link would time
+            # them out): an operator reads the status; a viewer's hover is dropped (never
+            # acknowledged), so the drone takes off and lands.
             cli = {who: subprocess.Popen(
                 [sys.executable, "-m", "services.cli", "cmd", action, "--timeout", "4",
                  "--connect", link, *role_tls(run_certs, who).argv()],
                 stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=REPO)
                 for who, action in (("operator", "status"), ("viewer", "hover"))}  # fmt: skip
-            last = [0.0]
+            cli_out = {who: (p.wait(60), p.communicate()[0].decode()) for who, p in cli.items()}
+            observer.take_off(stack)
+            # The faults in the order a real flight would meet them: a 3 s stall right
+            # after take-off (searching), then delay, jitter and a cap until the pad is
+            # tracked, then a reset while tracking.
+            t0 = time.monotonic()
+            relay.faults.stall_until = t0 + 3.0
+            phases["stall"] = t0
+            state = {"tracking": 0, "search_during_stall": 0, "attacked": 0.0}
 
-            def keep_attacking(obs: Observer) -> None:
-                if time.monotonic() - last[0] >= 0.2:
-                    last[0] = time.monotonic()
+            def on_tick(obs: Observer) -> None:
+                now = time.monotonic()
+                if now - state["attacked"] >= 0.2:  # all through the flight
+                    state["attacked"] = now
                     for a in attackers:
                         a.attack()
+                if "stalled" not in phases and now >= t0 + 0.5:  # what was in flight is in
+                    state["search_during_stall"] = -searched.counters.received
+                    phases["stalled"] = now
+                if "stall-end" not in phases and now >= relay.faults.stall_until - 0.3:
+                    state["search_during_stall"] += searched.counters.received  # before the flush
+                    phases["stall-end"] = now
+                if "delay" not in phases and now >= relay.faults.stall_until:
+                    relay.faults.delay_s, relay.faults.jitter_s = 0.2, 0.1
+                    relay.faults.rate_bps = 2e6
+                    phases["delay"] = now
+                tracking = obs.last_track is not None and obs.last_track.status == "tracking"
+                state["tracking"] = state["tracking"] + 1 if tracking else 0
+                if "delay" in phases and "reset" not in phases and state["tracking"] >= 15:
+                    relay.faults.delay_s = relay.faults.jitter_s = relay.faults.rate_bps = 0
+                    relay.reset()
+                    phases["reset"] = now
 
-            landed = observer.until_landed(stack, 60, on_tick=keep_attacking)
+            landed = observer.until_landed(stack, 90, on_tick=on_tick)
             status = observer.wait_status(lambda s: s.flying_state == "landed", 2.0)
+            pos_err, _ = truth_errors(observer.obs.truth)
             hostile = {k: _attacker_samples(sub) for k, sub in onboard.items()}
             stolen = {a.role: {k: s.counters.received for k, s in a.secret.items()}
                       for a in attackers}  # fmt: skip
             control = {a.role: len(a.control.drain()) for a in attackers}
-            cli_out = {who: (p.wait(30), p.communicate()[0].decode()) for who, p in cli.items()}
+            dropped = observer.obs.dropped()
+        reconnect_deadline = time.monotonic() + 15
+        while relay.connections < 2 and time.monotonic() < reconnect_deadline:
+            time.sleep(0.1)
         ground_log = stack.find("ground-router").log()
         air_log = stack.find("air-router").log()
-    assert refused == dict.fromkeys(refused, True), refused
-    assert landed, "the landing did not complete under attack"
+    return Flight(refused, phases, int(state["search_during_stall"]), landed, status, pos_err,
+                  dropped, relay.connections, hostile, stolen, control, cli_out, ground_log,
+                  air_log, bytes(relay.up.data) + bytes(relay.down.data), relay.up.total,
+                  relay.down.total)  # fmt: skip
+
+
+@pytest.mark.timeout(240)  # the first of the two makes the flight
+def test_link_attacks_are_refused_and_the_landing_completes(flight: Flight) -> None:
+    assert flight.refused == dict.fromkeys(flight.refused, True), flight.refused
+    assert flight.landed, "the landing did not complete under attack"
+    status = flight.status
     assert isinstance(status, BridgeStatus) and status.safety_state != "emergency"
-    assert hostile == dict.fromkeys(ATTACK_KEYS, 0), f"attacker commands on board: {hostile}"
-    assert stolen == {"viewer": dict.fromkeys(SECRET_KEYS, 0),
-                      "ground": dict.fromkeys(SECRET_KEYS, 0)}, stolen  # fmt: skip
-    assert all(n > 0 for n in control.values()), f"the attackers' sessions were dead: {control}"
+    assert flight.hostile == dict.fromkeys(ATTACK_KEYS, 0), f"on board: {flight.hostile}"
+    assert flight.stolen == {"viewer": dict.fromkeys(SECRET_KEYS, 0),
+                             "ground": dict.fromkeys(SECRET_KEYS, 0)}, flight.stolen  # fmt: skip
+    assert all(n > 0 for n in flight.control.values()), (
+        f"the attackers' sessions were dead: {flight.control}")  # fmt: skip
+    cli_out, ground_log, air_log = flight.cli_out, flight.ground_log, flight.air_log
     assert cli_out["operator"][0] == 0 and '"safety_state"' in cli_out["operator"][1], cli_out
     assert cli_out["viewer"][0] == 1 and '"acknowledged": false' in cli_out["viewer"][1], cli_out
     # Each refusal is in a router's log.
@@ -172,9 +259,28 @@ def test_link_attacks_are_refused_and_the_landing_completes(tmp_path: Path) -> N
         assert _refusal(air_log, "ground", "Put (egress)", key), key
     # Nothing readable on the link, which carried the whole run (the landing needed the
     # ground's detection, so search frames went up and a detection came down through it).
-    assert relay.up.total > 5_000 and relay.down.total > 1_000, (relay.up.total, relay.down.total)
-    clear = find_in_clear(bytes(relay.up.data) + bytes(relay.down.data), NEEDLES)
+    assert flight.up_total > 5_000 and flight.down_total > 1_000, (
+        flight.up_total, flight.down_total)  # fmt: skip
+    clear = find_in_clear(flight.seen, NEEDLES)
     assert clear == dict.fromkeys(NEEDLES, 0), clear
+
+
+@pytest.mark.timeout(240)
+def test_landing_completes_through_a_stall_delay_jitter_cap_and_reset(flight: Flight) -> None:
+    phases, status = flight.phases, flight.status
+    assert set(phases) == {"stall", "stalled", "stall-end", "delay", "reset"}, phases
+    assert flight.search_during_stall == 0, "search frames crossed a stalled link"
+    assert flight.landed and flight.pos_err_m is not None and flight.pos_err_m < 0.15, (
+        flight.landed, flight.pos_err_m)  # fmt: skip
+    # The bridge rejects no command (none out of order) and flies only what the on-board
+    # ibvs computed: velocity commands never cross the link.
+    assert status is not None and status.commands_rejected == 0
+    assert flight.connections >= 2, "the air router did not reconnect after the reset"
+    delayed_s = phases["reset"] - phases["delay"]
+    print(f"touchdown error {flight.pos_err_m} m; delay/jitter/cap phase {delayed_s:.1f} s "
+          f"(to 15 tracked frames); frames dropped by the tracker {flight.dropped}; bridge "
+          f"latency p50 {status.latency_p50_ms} p95 {status.latency_p95_ms} p99 "
+          f"{status.latency_p99_ms} ms")
 
 
 def _attacker_samples(sub: Any) -> int:
