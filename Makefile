@@ -17,7 +17,7 @@ run: $(STAMP)
 	$(VENV)/bin/helipad up
 
 # The suite in parallel processes (pytest-xdist), one test file per worker at a time: a
-# file's module fixtures (a recorded landing, a compose stack) are made once. The
+# file's module fixtures (a recorded landing, the link tests' flight) are made once. The
 # integration landings run in real time and mostly wait, so two workers overlap them on
 # two cores. TEST_WORKERS=0 runs everything in this process.
 TEST_WORKERS ?= 2
