@@ -86,7 +86,9 @@ def test_start_sets_the_limits_the_pcmd_mapping_assumes_camera_down_and_video(
     assert lim.max_yaw_rate_radps == pytest.approx(asked.max_yaw_rate_radps)
     assert cmds.CAMERA_ORIENTATION_V2.name in fake.commands
     assert fake.video_enabled
-    tel = poll_until(backend, lambda t: t.flying_state != "unknown")
+    reported = {"max_tilt_deg", "max_rotation_speed_dps"}  # may arrive after the flying state
+    tel = poll_until(backend, lambda t: t.flying_state != "unknown"
+                     and reported <= backend.drone_settings.keys())  # fmt: skip
     assert tel is not None and tel.connected and tel.flying_state == "landed"
     assert backend.camera_tilt_deg == pytest.approx(-90.0)  # reported back by the drone
     # The drone's own reports of its settings came back and were recorded.
