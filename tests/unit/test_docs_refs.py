@@ -372,3 +372,12 @@ def test_numbered_headings_and_slugs():
     text = "# Title\n## 3. Timing\n### 3.4 Latency budget\n```\n## 9. in code\n```\n"
     assert section_numbers(text) == {"3", "3.4"}
     assert slug("3. Frames and units") == "3-frames-and-units"
+
+
+def test_architecture_shows_the_service_table_as_printed():
+    from schemas.io import table_text
+
+    text = (REPO / ARCHITECTURE).read_text(encoding="utf-8")
+    assert f"```\n{table_text()}\n```" in text, (
+        "docs/architecture.md §8.1: paste the output of python -m schemas.io"
+    )
