@@ -3,8 +3,8 @@
 For each run of :data:`tests.replay.recordings.REFERENCE_RUNS` the run file is made
 afresh, replayed in one process, and every output the services publish is kept in
 ``tests/data/replay/<run>.jsonl``: one line per message, its key and its decoded fields
-(bytes as a digest, wall-clock measurements left out). ``test_replay_refs`` fails when
-the outputs differ from the file; after a deliberate change::
+(bytes as a digest, wall-clock measurements left out). ``test_replay_inprocess`` fails
+when the outputs differ from the file; after a deliberate change::
 
     .venv/bin/python -m tests.replay.refs          # rewrite the files, say what changed
     .venv/bin/python -m tests.replay.refs --check  # only say what changed (exit 1 if any)
