@@ -16,6 +16,8 @@
   logs such a message and keeps running.
 * :mod:`schemas.keys` is the key-expression table (key, type, rate, recorded,
   crosses the link); services take keys from it, never from literals.
+  :mod:`schemas.io` says what each service reads and publishes, and
+  :mod:`schemas.link` which role may send what across the link, built from both.
 * :func:`jsonschema_for` gives each type's JSON Schema for MCAP records.
 
 Nothing here imports Zenoh: the glue in ``services.common`` moves the bytes.

@@ -5,7 +5,8 @@ The shared runner subscribes a service to its ``inputs`` in the order listed and
 time it wakes, hands the pending messages to the service's ``on_<input>`` methods in
 that order (state before the message that steps on it). The launcher takes the
 module and the side of a split deployment from here, replay takes what to feed and
-what to compare, and the link rules are checked against it. Nothing else lists them.
+what to compare, and the link rules (:mod:`schemas.link`) are built from it. Nothing
+else lists them.
 
 An input with ``steps`` may publish when it is handled; the others only update what
 the service knows. An input with a ``setting`` is subscribed only when that setting

@@ -26,7 +26,7 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-#: Roles a certificate can carry (its common name); see ``schemas.keys.LINK_ROLES``.
+#: Roles a certificate can carry (its common name); see ``schemas.link.LINK_ROLES``.
 ROLES = ("air", "ground", "operator", "viewer")
 CA_NAME = "ca"
 ORGANISATION = "helipad"

@@ -1,6 +1,6 @@
-"""The routers' access control, generated from the key table's link roles.
+"""The routers' access control, generated from the link roles.
 
-``schemas.keys.LINK_ROLES`` says what each role (a certificate's common name) may send
+``schemas.link.LINK_ROLES`` says what each role (a certificate's common name) may send
 and receive across the link; this module turns it into Zenoh ``access_control`` blocks:
 
 * air router (secure): default deny. Its on-board clients (plain TCP on loopback, the
@@ -28,7 +28,8 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from schemas.keys import KEYS, ROOT, LinkRole, link_role
+from schemas.keys import KEYS, ROOT
+from schemas.link import LinkRole, link_role
 
 PUBLISH = ["put", "delete"]
 SUBSCRIBE = ["declare_subscriber"]

@@ -271,7 +271,8 @@ def test_every_reference_in_the_repository_resolves():
 
 
 def test_architecture_names_every_key_role_and_process_that_exists():
-    from schemas.keys import KEYS, LINK_ROLES
+    from schemas.keys import KEYS
+    from schemas.link import LINK_ROLES
 
     text = (REPO / ARCHITECTURE).read_text(encoding="utf-8")
     names = {spec.name for spec in KEYS}
@@ -364,7 +365,7 @@ def test_dotted_names_are_read_from_the_source():
     assert dotted_name_exists("helipad.camera.BEBOP2")
     assert dotted_name_exists("schemas.keys.KeySpec.crosses_link")
     assert not dotted_name_exists("helipad.camera.NO_SUCH_CAMERA")
-    assert not dotted_name_exists("schemas.keys.LinkRole.no_such_field")
+    assert not dotted_name_exists("schemas.link.LinkRole.no_such_field")
     assert not dotted_name_exists("helipad.no_such_module")
 
 

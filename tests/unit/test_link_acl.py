@@ -1,4 +1,4 @@
-"""The routers' link rules: generated from the key table's LINK_ROLES, pinned to config/.
+"""The routers' link rules: generated from schemas.link.LINK_ROLES, pinned to config/.
 
 An evaluator of Zenoh's default-deny rules (allow when an allow rule of a policy naming
 the subject lists the flow, the message and a key expression including the key) checks
@@ -15,7 +15,8 @@ from typing import Any
 import pytest
 import zenoh
 
-from schemas.keys import KEYS, LINK_ROLES, OPERATOR_COMMANDS, STATUS_KEYS, link_role
+from schemas.keys import KEYS
+from schemas.link import LINK_ROLES, OPERATOR_COMMANDS, STATUS_KEYS, link_role
 from services.router.acl import air_acl, air_acl_insecure, ground_acl
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"

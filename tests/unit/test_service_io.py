@@ -20,7 +20,8 @@ from schemas.io import (
     published_by,
     service_io,
 )
-from schemas.keys import KEYS, link_role
+from schemas.keys import KEYS
+from schemas.link import link_role
 from schemas.messages import corners_from_array
 from services.common.runner import Inputs, serve
 from services.common.testing import FakeNode
