@@ -492,6 +492,8 @@ PRINT = _designed(
 )
 
 PROFILES: dict[str, PadSpec] = {p.name: p for p in (PAPER, MAT, ORANGE, PRINT)}
+#: The profile ``DEFAULT_PAD`` names: what a pad argument left out stands for.
+DEFAULT_PAD_SPEC = PROFILES[DEFAULT_PAD]
 
 
 def get_profile(name: str) -> PadSpec:

@@ -1,7 +1,7 @@
 """``helipad bench track``: cost of one full tracking step, and the flights it runs on.
 
-The flights are rendered sequences (856x480, 30 fps, the Bebop 2 camera, the
-``paper`` pad) that the tracker's tests use too, so the benchmark measures
+The flights are rendered sequences (856x480, 30 fps, the Bebop 2 camera, the default
+pad ``helipad.pad.DEFAULT_PAD_SPEC``) that the tracker's tests use too, so the benchmark measures
 the same work the tests check: a descent from 5 m to 1 m while yawing at
 45 deg/s and drifting, a sideways sweep at 1 m/s, a slow low pass, a fast
 pass at 1.5 m, and a flight that loses the pad, under changing light, noise,
@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.geometry import CameraPose, PadPose
-from helipad.pad import PAPER, PadSpec
+from helipad.pad import DEFAULT_PAD_SPEC, PadSpec
 
 if TYPE_CHECKING:
     from helipad.render import RenderConditions
@@ -165,7 +165,7 @@ def render_flight(
     name: str,
     seed: int,
     *,
-    pad: PadSpec = PAPER,
+    pad: PadSpec = DEFAULT_PAD_SPEC,
     camera: CameraIntrinsics = BEBOP2,
     occluder: tuple[int, int, int] | None = None,
 ) -> Iterator[FlightFrame]:
@@ -239,8 +239,9 @@ def _run(args: argparse.Namespace) -> int:
     from services.cli.commands.bench import machine_line
 
     cv2.setNumThreads(1)
-    frames = list(render_flight(args.flight, args.seed))
-    tracker = Tracker(PAPER)
+    pad = DEFAULT_PAD_SPEC  # the pad render_flight draws
+    frames = list(render_flight(args.flight, args.seed, pad=pad))
+    tracker = Tracker(pad)
     step_ms: list[float] = []
     step_cpu_ms: list[float] = []
     tracked = 0
@@ -253,7 +254,7 @@ def _run(args: argparse.Namespace) -> int:
             step_cpu_ms.append(dc)
             tracked += 1
         elif res.status == SEARCHING:
-            det = detect(f.image, PAPER)
+            det = detect(f.image, pad)
             if det and tracker.on_detection(det, f.seq):
                 tracked += 1
     # Catch-up: a detection delivered 9 frames (300 ms) late, at several points.
@@ -262,10 +263,10 @@ def _run(args: argparse.Namespace) -> int:
     catchup_ok = 0
     starts = range(0, len(frames) - late - 1, 20)
     for k in starts:
-        det = detect(frames[k].image, PAPER)
+        det = detect(frames[k].image, pad)
         if not det:
             continue
-        t = Tracker(PAPER)
+        t = Tracker(pad)
         for f in frames[k : k + late + 1]:
             t.on_frame(f.seq, f.stamp_ns, f.image)
         t0 = time.perf_counter()

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.geometry import PadPose
-from helipad.pad import PAPER, PadSpec
+from helipad.pad import DEFAULT_PAD_SPEC, PadSpec
 from helipad.pcmd import Pcmd, PcmdLimits
 from helipad.render import RenderConditions, make_background, render_view
 from helipad.sim.dynamics import DroneState
@@ -66,7 +66,7 @@ class Scene:
     start_xy_m: tuple[float, float] = (0.3, -0.2)
     start_yaw_rad: float = 0.2
     pad: PadPose = field(default_factory=PadPose)
-    pad_spec: PadSpec = PAPER
+    pad_spec: PadSpec = DEFAULT_PAD_SPEC
     background: str | None = None
     clutter: bool = True
     seed: int = 0

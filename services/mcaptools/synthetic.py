@@ -21,7 +21,7 @@ import numpy as np
 import schemas
 from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.geometry import CameraPose, PadPose, project_pad_points, wrap_angle
-from helipad.pad import PAPER, PadSpec
+from helipad.pad import DEFAULT_PAD_SPEC, PadSpec
 from schemas import keys
 
 FRAME_PERIOD_NS = 33_333_333
@@ -83,7 +83,7 @@ def synthetic_run(
     seed: int = 0,
     vehicle: str = keys.DEFAULT_VEHICLE,
     camera: CameraIntrinsics = BEBOP2,
-    pad: PadSpec = PAPER,
+    pad: PadSpec = DEFAULT_PAD_SPEC,
 ) -> Iterator[tuple[str, bytes, int]]:
     """Yield ``(key_expr, payload, log_time_ns)`` in (near) receive order."""
     if run.encoding not in ("mono8", "bgr8"):
