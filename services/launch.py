@@ -42,7 +42,7 @@ from schemas import (
 from schemas.io import AIR, GROUND, service_io
 from schemas.io import SERVICES as SERVICE_TABLE
 from schemas.keys import DEFAULT_VEHICLE
-from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISCOVERY_PORT
+from services.bebop_bridge.service import BridgeSettings
 from services.common.certs import files as cert_files
 from services.common.certs import make_run_certs
 from services.common.procs import LOOPBACK, client_args, free_tcp_port, start_module, stop_process
@@ -62,6 +62,8 @@ GROUND_SERVICES = tuple(r.name for r in SERVICE_TABLE if r.outputs and r.side ==
 SERVICES = (*AIR_SERVICES, *GROUND_SERVICES)
 #: The landing services in the table's order: their start order.
 START_ORDER = tuple(r.name for r in SERVICE_TABLE if r.name in SERVICES)
+#: The bridge's own defaults, which a run starts from.
+_BRIDGE = BridgeSettings()
 #: What ``fly`` restarts when it crashes mid-flight. Not the bridge: it owns the vehicle,
 #: and its crash is the drone's own failsafe (docs/flying-a-bebop.md).
 RESTARTABLE = ("tracker", "ibvs", "detector")
@@ -84,21 +86,21 @@ class RunOptions:
     """What a landing run is made of (``helipad up`` flags)."""
 
     vehicle: str = DEFAULT_VEHICLE
-    backend: str = "sim"
-    scenario: str = "static"
-    seed: int = 0
+    backend: str = _BRIDGE.backend
+    scenario: str = _BRIDGE.scenario
+    seed: int = _BRIDGE.seed
     pad: str = DEFAULT_PAD
     record: str | None = None
     stats_file: str | None = None
-    log_level: str = "INFO"
+    log_level: str = _BRIDGE.log_level
     #: The Bebop's address and discovery port (``--backend bebop`` only).
-    ip: str = BEBOP_DEFAULT_IP
-    discovery_port: int = DEFAULT_DISCOVERY_PORT
+    ip: str = _BRIDGE.ip
+    discovery_port: int = _BRIDGE.discovery_port
     #: The MAVLink link, mode, camera and system id (``--backend mavlink`` only).
-    mavlink_connect: str = "udp:127.0.0.1:14540"
-    mavlink_mode: str = "velocity"
-    camera: str = "rtp://127.0.0.1:5600"
-    system_id: int = 0
+    mavlink_connect: str = _BRIDGE.mavlink_connect
+    mavlink_mode: str = _BRIDGE.mavlink_mode
+    camera: str = _BRIDGE.camera
+    system_id: int = _BRIDGE.system_id
     #: Loopback port of the router (of the air router when split); None: a free one.
     router_port: int | None = None
     #: WebSocket port of the live view (``services.viz``); None: no live view.

@@ -59,17 +59,23 @@ import numpy as np
 from numpy.typing import NDArray
 
 from helipad.camera import BEBOP2, CameraIntrinsics
-from helipad.pad import PAPER, PadSpec
+from helipad.pad import DEFAULT_PAD_SPEC, PadSpec
 from helipad.pcmd import Pcmd
 from schemas import Track
 from services.bebop_bridge import mavproto as mp
 from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry
+from services.bebop_bridge.mavlink_defaults import (
+    DEFAULT_CAMERA,
+    DEFAULT_CONNECT,
+    DEFAULT_MODE,
+    DEFAULT_SYSTEM_ID,
+    MODES,
+)
 from services.bebop_bridge.mavproto import mav
 from services.bebop_bridge.pacing import FixedRate
 
 log = logging.getLogger(__name__)
 
-MODES = ("velocity", "target")
 #: Frame period of the ``sim`` camera (the Bebop 2's 30 fps).
 SIM_FRAME_PERIOD_S = 1.0 / 30.0
 PX4, ARDUPILOT = "px4", "ardupilot"
@@ -86,10 +92,10 @@ OWN_HOLD_S = 2.0
 class MavlinkOptions:
     """How to reach the vehicle and what to feed it (the bridge's ``--connect`` etc.)."""
 
-    connect: str = "udp:127.0.0.1:14540"
-    mode: str = "velocity"
-    camera: str = "rtp://127.0.0.1:5600"
-    system_id: int = 0  # 0: the first autopilot heard
+    connect: str = DEFAULT_CONNECT
+    mode: str = DEFAULT_MODE
+    camera: str = DEFAULT_CAMERA
+    system_id: int = DEFAULT_SYSTEM_ID  # 0: the first autopilot heard
     source_system: int = 1
     source_component: int = mav.MAV_COMP_ID_ONBOARD_COMPUTER
     setpoint_hz: float = 30.0
@@ -166,7 +172,7 @@ class MavlinkBackend:
     name = "mavlink"
     camera_id = "mavlink"
 
-    def __init__(self, options: MavlinkOptions | Any, *, pad: PadSpec = PAPER,
+    def __init__(self, options: MavlinkOptions | Any, *, pad: PadSpec = DEFAULT_PAD_SPEC,
                  camera: CameraIntrinsics = BEBOP2,
                  monotonic_ns: Callable[[], int] = time.monotonic_ns,
                  epoch_ns: Callable[[], int] = time.time_ns) -> None:  # fmt: skip

@@ -57,6 +57,12 @@ from schemas.io import service_io
 from schemas.messages import AIRBORNE
 from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISCOVERY_PORT
 from services.bebop_bridge.backend import Backend, Telemetry
+from services.bebop_bridge.mavlink_defaults import (
+    DEFAULT_CAMERA,
+    DEFAULT_CONNECT,
+    DEFAULT_MODE,
+    DEFAULT_SYSTEM_ID,
+)
 from services.bebop_bridge.safety import SafetyGate, SafetyLimits
 from services.common.node import Node
 from services.common.runner import serve
@@ -131,10 +137,10 @@ class BridgeSettings(ServiceSettings):
     ip: str = BEBOP_DEFAULT_IP
     discovery_port: int = DEFAULT_DISCOVERY_PORT
     camera_info: str = ""
-    mavlink_connect: str = "udp:127.0.0.1:14540"
-    mavlink_mode: str = "velocity"
-    camera: str = "rtp://127.0.0.1:5600"
-    system_id: int = 0
+    mavlink_connect: str = DEFAULT_CONNECT
+    mavlink_mode: str = DEFAULT_MODE
+    camera: str = DEFAULT_CAMERA
+    system_id: int = DEFAULT_SYSTEM_ID
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -9,6 +9,7 @@ import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
+from services.bebop_bridge.mavlink_defaults import PEER_CONNECT, PEER_VIDEO_TO
 from services.common import fakes
 
 if TYPE_CHECKING:
@@ -19,11 +20,12 @@ log = logging.getLogger("services.fake_autopilot")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The fake's flags (shared by ``helipad fake-autopilot``)."""
-    p.add_argument("--connect", default="udpout:127.0.0.1:14540",
-                   help="its MAVLink endpoint (default udpout:127.0.0.1:14540, where PX4 SITL "
+    p.add_argument("--connect", default=PEER_CONNECT,
+                   help=f"its MAVLink endpoint (default {PEER_CONNECT}, where PX4 SITL "
                         "sends to a companion; udpin:/tcpin:HOST:PORT listen)")
-    p.add_argument("--video-to", default="127.0.0.1:5600",
-                   help="HOST:PORT the H.264/RTP camera stream is sent to ('' for none)")
+    p.add_argument("--video-to", default=PEER_VIDEO_TO,
+                   help=f"HOST:PORT the H.264/RTP camera stream is sent to (default "
+                        f"{PEER_VIDEO_TO}; '' for none)")
     p.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
     p.add_argument("--takeoff-alt", type=float, default=2.0,
                    help="take-off altitude, m (PX4's MIS_TAKEOFF_ALT; default 2.0)")

@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.bebop_bridge import mavproto as mp
+from services.bebop_bridge.mavlink_defaults import PEER_CONNECT, PEER_VIDEO_TO
 from services.bebop_bridge.mavproto import mav
 from services.bebop_bridge.video import stream_video
 from services.fake_autopilot.vehicle import AutopilotParams, Px4Vehicle
@@ -60,8 +61,9 @@ class FakeAutopilotConfig:
     Attributes
     ----------
     connect : str
-        Its MAVLink endpoint. ``udpout:127.0.0.1:14540`` (default) sends to a companion
-        listening there, as PX4 SITL does; ``udpin:HOST:PORT`` / ``tcpin:HOST:PORT`` listen.
+        Its MAVLink endpoint. ``udpout:127.0.0.1:14540`` (default, ``PEER_CONNECT``) sends
+        to a companion listening there, as PX4 SITL does; ``udpin:HOST:PORT`` /
+        ``tcpin:HOST:PORT`` listen.
     video_to : str
         ``HOST:PORT`` the RTP/H.264 camera stream goes to ("" for no video).
     physics_hz, fps : float, int
@@ -69,8 +71,8 @@ class FakeAutopilotConfig:
         Render the pad scene (False: the fake Bebop's cheap test pattern).
     """
 
-    connect: str = "udpout:127.0.0.1:14540"
-    video_to: str = "127.0.0.1:5600"
+    connect: str = PEER_CONNECT
+    video_to: str = PEER_VIDEO_TO
     physics_hz: float = 100.0
     fps: int = 30
     render: bool = True

@@ -47,33 +47,39 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISCOVERY_PORT
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     from helipad.pad import DEFAULT_PAD
     from schemas.keys import DEFAULT_VEHICLE
+    from services.bebop_bridge.mavlink_defaults import MODES
+    from services.bebop_bridge.service import BACKEND_NAMES, BridgeSettings
+
+    bridge = BridgeSettings()  # its defaults are the run's
     p = sub.add_parser("up", help="run a landing end to end (router + every service)")
-    p.add_argument("--backend", choices=["sim", "bebop", "mavlink"], default="sim")
-    p.add_argument("--connect", default="udp:127.0.0.1:14540",
+    p.add_argument("--backend", choices=BACKEND_NAMES, default=bridge.backend)
+    p.add_argument("--connect", default=bridge.mavlink_connect,
                    help="mavlink backend: the autopilot link (udp:/udpin:/tcp:HOST:PORT or a "
-                        "serial device; default udp:127.0.0.1:14540)")
-    p.add_argument("--mavlink-mode", choices=["velocity", "target"], default="velocity",
+                        f"serial device; default {bridge.mavlink_connect})")
+    p.add_argument("--mavlink-mode", choices=MODES, default=bridge.mavlink_mode,
                    help="mavlink backend: our IBVS flies velocity setpoints, or LANDING_TARGET "
-                        "feeds the autopilot's precision landing (default velocity)")
-    p.add_argument("--camera", default="rtp://127.0.0.1:5600",
-                   help="mavlink backend: camera source, rtp://HOST:PORT or /dev/videoN")
-    p.add_argument("--system-id", type=int, default=0,
-                   help="mavlink backend: the vehicle's system id (default 0: the first heard)")
-    p.add_argument("--ip", default=BEBOP_DEFAULT_IP,
-                   help=f"bebop backend: the drone's address (default {BEBOP_DEFAULT_IP})")
-    p.add_argument("--discovery-port", type=int, default=DEFAULT_DISCOVERY_PORT,
+                        f"feeds the autopilot's precision landing (default {bridge.mavlink_mode})")
+    p.add_argument("--camera", default=bridge.camera,
+                   help="mavlink backend: camera source, rtp://HOST:PORT or /dev/videoN "
+                        f"(default {bridge.camera})")
+    p.add_argument("--system-id", type=int, default=bridge.system_id,
+                   help="mavlink backend: the vehicle's system id "
+                        f"(default {bridge.system_id}: the first heard)")
+    p.add_argument("--ip", default=bridge.ip,
+                   help=f"bebop backend: the drone's address (default {bridge.ip})")
+    p.add_argument("--discovery-port", type=int, default=bridge.discovery_port,
                    help="bebop backend: ARSDK3 discovery TCP port "
-                        f"(default {DEFAULT_DISCOVERY_PORT})")
+                        f"(default {bridge.discovery_port})")
     p.add_argument("--port", type=int, default=None,
                    help="loopback port of the router (default: a free one, printed on stderr)")
-    p.add_argument("--scenario", default="static", help="sim scenario (default static)")
-    p.add_argument("--seed", type=int, default=0, help="sim trial seed (default 0)")
+    p.add_argument("--scenario", default=bridge.scenario,
+                   help=f"sim scenario (default {bridge.scenario})")
+    p.add_argument("--seed", type=int, default=bridge.seed,
+                   help=f"sim trial seed (default {bridge.seed})")
     p.add_argument("--pad", default=DEFAULT_PAD, help="pad profile name or YAML file")
     p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help="vehicle name: helipad/<vehicle>/...")
     p.add_argument("--record", default=None, metavar="PATH", help="record the run to MCAP")
@@ -93,8 +99,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--camera-info", default=None, metavar="FILE",
                    help="camera-info YAML (helipad calibrate) the bridge publishes and, with "
                         "the sim backend, renders through")
-    p.add_argument("--viz-port", type=int, default=8765,
-                   help="WebSocket port of --viz (default 8765; Foxglove: ws://localhost:PORT)")
+    p.add_argument("--viz-port", type=int, default=None,
+                   help="WebSocket port of --viz (default: the live view's own; Foxglove: "
+                        "ws://localhost:PORT)")
     p.set_defaults(func=run)
 
 
@@ -133,6 +140,11 @@ def run(args: argparse.Namespace) -> int:
               "unauthenticated and unencrypted; anyone on the network can command the drone",
               file=sys.stderr, flush=True)  # fmt: skip
     router_port = args.port if args.port is not None else free_tcp_port()
+    viz_port = None
+    if args.viz:
+        from services.viz.service import VizSettings
+
+        viz_port = VizSettings().port if args.viz_port is None else args.viz_port
     record = None
     if args.record:
         record = str(Path(args.record).resolve())
@@ -164,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
                           discovery_port=args.discovery_port, router_port=router_port,
                           mavlink_connect=args.connect, mavlink_mode=args.mavlink_mode,
                           camera=args.camera, system_id=args.system_id,
-                          viz_port=args.viz_port if args.viz else None,
+                          viz_port=viz_port,
                           insecure=args.insecure, certs_dir=certs, link_port=link_port,
                           camera_info=camera_info)  # fmt: skip
         endpoint = f"tcp/{LOOPBACK}:{router_port}"
