@@ -9,9 +9,10 @@ from these rows (``services/router/acl.py``).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
-from schemas.io import GROUND, SERVICES, published_by
+from schemas.io import GROUND, SERVICES, ServiceIO
 from schemas.keys import KEYS
 
 
@@ -34,23 +35,28 @@ STATUS_KEYS = ("camera/info", "altitude", "state", "bridge/status", "ibvs/status
 #: What an operator may command from the ground (take-off stays on board).
 OPERATOR_COMMANDS = ("cmd/hover", "cmd/land", "cmd/resume", "cmd/emergency")
 _LINK_KEYS = tuple(spec.name for spec in KEYS if spec.crosses_link)
-#: What the ground-side services publish that may cross, in key-table order.
-_GROUND_SENDS = tuple(k for k in _LINK_KEYS
-                      if k in published_by(*(r.name for r in SERVICES if r.side == GROUND)))
 
-LINK_ROLES: tuple[LinkRole, ...] = (
-    LinkRole(
-        "air",
-        # Everything crossing the link except what the ground sends (the operator's
-        # commands too, so the ground's recorder has them).
-        tuple(k for k in _LINK_KEYS if k not in _GROUND_SENDS),
-        (*_GROUND_SENDS, *OPERATOR_COMMANDS),
-        "the drone's router: its on-board services' traffic",
-    ),
-    LinkRole("ground", _GROUND_SENDS, _LINK_KEYS, "detector, recorder, displays"),
-    LinkRole("operator", OPERATOR_COMMANDS, STATUS_KEYS, "hover, land, resume, emergency"),
-    LinkRole("viewer", (), _LINK_KEYS, "receive only"),
-)
+
+def build_link_roles(services: Sequence[ServiceIO] = SERVICES) -> tuple[LinkRole, ...]:
+    """The rows for a service table: the ground sends what its ground-side services
+    publish and may cross (in key-table order), the air everything else that may."""
+    ground_outputs = {k for row in services if row.side == GROUND for k in row.outputs}
+    ground_sends = tuple(k for k in _LINK_KEYS if k in ground_outputs)
+    return (
+        LinkRole(
+            "air",
+            # The operator's commands too, so the ground's recorder has them.
+            tuple(k for k in _LINK_KEYS if k not in ground_sends),
+            (*ground_sends, *(c for c in OPERATOR_COMMANDS if c not in ground_sends)),
+            "the drone's router: its on-board services' traffic",
+        ),
+        LinkRole("ground", ground_sends, _LINK_KEYS, "detector, recorder, displays"),
+        LinkRole("operator", OPERATOR_COMMANDS, STATUS_KEYS, "hover, land, resume, emergency"),
+        LinkRole("viewer", (), _LINK_KEYS, "receive only"),
+    )
+
+
+LINK_ROLES: tuple[LinkRole, ...] = build_link_roles()
 _ROLE_BY_NAME = {role.name: role for role in LINK_ROLES}
 
 

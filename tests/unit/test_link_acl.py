@@ -16,7 +16,13 @@ import pytest
 import zenoh
 
 from schemas.keys import KEYS
-from schemas.link import LINK_ROLES, OPERATOR_COMMANDS, STATUS_KEYS, link_role
+from schemas.link import (
+    LINK_ROLES,
+    OPERATOR_COMMANDS,
+    STATUS_KEYS,
+    build_link_roles,
+    link_role,
+)
 from services.router.acl import air_acl, air_acl_insecure, ground_acl
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
@@ -82,6 +88,29 @@ def test_the_table_roles_keep_the_onboard_keys_on_board_and_the_operator_minimal
     assert ground_side == set(link_role("air").receives)
     assert set(link_role("air").sends) <= set(link_role("ground").receives)
     assert "cmd/takeoff" not in link_role("air").receives  # take-off is never from the ground
+
+
+def test_what_the_ground_sends_follows_the_service_table():
+    # A ground-side service publishing a key that may cross: the ground sends it, the air
+    # takes it and no longer sends it; one publishing an on-board key changes nothing.
+    from dataclasses import replace
+
+    from schemas.io import AIR, GROUND, SERVICES
+
+    moved = tuple(replace(r, side=GROUND) if r.name == "ibvs" else r for r in SERVICES)
+    roles = {r.name: r for r in build_link_roles(moved)}
+    assert roles["ground"].sends == ("detection", "ibvs/status", "cmd/land")
+    receives = roles["air"].receives
+    assert set(receives) == {"detection", "ibvs/status", *OPERATOR_COMMANDS}
+    assert len(receives) == len(set(receives))  # cmd/land once
+    assert not {"ibvs/status", "cmd/land"} & set(roles["air"].sends)
+    assert "cmd/velocity" not in roles["ground"].sends  # on board only, whoever publishes it
+    # The detector moved on board: nothing of a service's own comes from the ground.
+    aboard = tuple(replace(r, side=AIR) if r.name == "detector" else r for r in SERVICES)
+    roles = {r.name: r for r in build_link_roles(aboard)}
+    assert roles["ground"].sends == ()
+    assert roles["air"].receives == OPERATOR_COMMANDS
+    assert build_link_roles() == LINK_ROLES
 
 
 @pytest.mark.parametrize("role", ["air", "ground", "operator", "viewer"])
