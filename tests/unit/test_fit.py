@@ -138,9 +138,10 @@ def test_no_detection_on_pad_free_cluttered_views_from_1_to_12_m():
 
 
 def test_bench_range_refuses_bad_arguments_with_one_line(capsys):
-    for bad in (argparse.Namespace(pad="paper", views=0, seed=0, json=False),
-                argparse.Namespace(pad="no-such-pad", views=1, seed=0, json=False)):  # fmt: skip
-        assert bench_range.run(bad) == 2
+    good = {"pad": "paper", "views": 1, "negatives": 0, "heights": "12", "seed": 0, "json": False}
+    for bad in ({"views": 0}, {"negatives": -1}, {"heights": "3,x"}, {"heights": "-2"},
+                {"pad": "no-such-pad"}):  # fmt: skip
+        assert bench_range.run(argparse.Namespace(**{**good, **bad})) == 2
         out = capsys.readouterr().out.strip().splitlines()
         assert len(out) == 1 and out[0].startswith("error:")
 
