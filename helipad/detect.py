@@ -62,6 +62,7 @@ Pipeline, per frame:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -140,6 +141,12 @@ class DetectParams:
     ring_max_spread : float
         The ring's pixels lie at a near-constant distance: radial standard
         deviation over mean distance at most this.
+    ring_max_residual : float
+        The ring's inner edge must be an ellipse (a circle on the ground seen
+        by a pinhole camera): the median distance of its points from the
+        fitted ellipse, over its radius, at most this. Rendered and real pads
+        measured 0.001-0.005; the bright ground around a dark square with an
+        H on it (clutter that passed every other check as a ring) 0.08-0.1.
     ring_min_coverage : float
         Fraction of directions (out of 36) the ring must cover; less than 1 so
         a ring cut by the frame edge or partly occluded is still a ring.
@@ -173,6 +180,7 @@ class DetectParams:
     hint_tolerance: float = 0.4
     crop_margin: float = 1.5
     ring_max_spread: float = 0.2
+    ring_max_residual: float = 0.03
     ring_min_coverage: float = 0.4
     keep_shrink: float = 0.92
     ring_size_px: int = 160
@@ -207,12 +215,17 @@ class Ring:
         Ellipse orientation (OpenCV ``RotatedRect`` convention).
     outer_radius_px : float
         Equivalent radius of the outer edge (NaN when not fitted).
+    edge_residual : float
+        Median distance of the inner-edge points from the fitted ellipse, over
+        its equivalent radius (NaN when not measured): a round edge measures
+        about 0.01, the inside of a square 0.05 or more.
     """
 
     center_uv: NDArray[np.float64]
     inner_axes_px: tuple[float, float]
     angle_deg: float
     outer_radius_px: float
+    edge_residual: float = float("nan")
 
     @property
     def inner_radius_px(self) -> float:
@@ -727,7 +740,26 @@ def fit_ring(
     if not (a > 0 and b > 0 and min(a, b) / max(a, b) > 0.6):
         return None
     center = (c + 0.5) / s - 0.5
-    return Ring(center, (float(a), float(b)), float(ang), float("nan"))
+    residual = _ellipse_residual(pts, c, (w_ax / 2, h_ax / 2), ang)
+    if not residual <= params.ring_max_residual:
+        return None  # not round: the inside of a square, a polygon
+    return Ring(center, (float(a), float(b)), float(ang), float("nan"), residual)
+
+
+def _ellipse_residual(
+    pts: NDArray[np.float64], center: NDArray[np.float64], axes: tuple[float, float],
+    angle_deg: float,
+) -> float:
+    """Median distance of ``pts`` from an ellipse (``RotatedRect`` convention) over its
+    equivalent radius; the radial distance, which is close to the true one when the
+    ellipse is near round (the ring's axis ratio is above 0.6)."""
+    t = np.deg2rad(angle_deg)
+    d = pts - center
+    x = d[:, 0] * np.cos(t) + d[:, 1] * np.sin(t)
+    y = -d[:, 0] * np.sin(t) + d[:, 1] * np.cos(t)
+    rho = np.hypot(x / axes[0], y / axes[1])  # 1 on the ellipse
+    dist = np.abs(rho - 1) * np.hypot(x, y) / np.maximum(rho, 1e-9)
+    return float(np.median(dist) / np.sqrt(axes[0] * axes[1]))
 
 
 def _keep_mask(shape: tuple[int, int], ring: Ring, shrink: float) -> NDArray[np.uint8]:
@@ -747,8 +779,7 @@ def _examine(
     ring = fit_ring(patch, np.array([u, v]) - origin, r, params)
     if ring is None:
         return _fitted(gray, cand, None, pad, params, "no ring")
-    ring_frame = Ring(ring.center_uv + origin, ring.inner_axes_px, ring.angle_deg,
-                      ring.outer_radius_px)  # fmt: skip
+    ring_frame = dataclasses.replace(ring, center_uv=ring.center_uv + origin)
     if ring.inner_radius_px < params.corner_min_radius_px:
         return _fitted(gray, cand, ring_frame, pad, params, "ring too small for corners")
     # Re-crop around the refined ring so the H sits at the centre of a 228 px crop.
