@@ -1,63 +1,30 @@
-"""Full-frame helipad detection (paper section 2) with the fixes DESIGN section 5 asks for.
+"""Full-frame helipad detection (paper section 2), from a few pixels of ring to the whole frame.
 
-Pipeline, per frame:
+Per frame (``detect``; docs/detection.md has the reasons and measurements):
 
-1. Grayscale (BGR input is converted).
-2. Candidate circles: a gradient Hough transform (each edge pixel votes along
-   its gradient; circles with votes above ``hough_votes``) on an *octave
-   pyramid*: the frame is resized so that each octave's radius band [r, 2r)
-   appears as ``octave_radius_px`` to twice that, so the radius is always
-   bounded (DESIGN section 5), the vote threshold means the same at every
-   scale, the downscaling averages paving and grass texture away before Canny
-   (so the votes come from the high-contrast paint edges, not salt-and-
-   pepper), and the cost is a few milliseconds. With ``radius_hint_px`` one
-   band around the hint is searched. Without, in three stages, each
-   examining its own strongest circles, until one holds a clear pass (step
-   7): radii from twice ``split_radius_px`` up, then ``split_radius_px`` to
-   twice that, then ``min_radius_px`` to ``split_radius_px`` (a small pad
-   from high up: the most pixels and texture edges, and a small ring has
-   fewer votes than large clutter, so it gets a ranking of its own). Votes are
-   counted per radius into a bordered accumulator (no bounds test, integer
-   counts), which made the vote several times cheaper than weighted votes.
-   Deviation, measured in one trial (``cv2.HoughCircles`` on the same
-   octaves): voting on an adaptive-threshold image gave 38 of 76 real mat
-   frames a candidate on the ring, voting on the grey octaves 72 of 76; the
-   paper's "adaptive" threshold is therefore applied per candidate region
-   instead (Otsu's level of each crop, step 3).
-3. Per candidate: crop a square of ``crop_margin`` times the Hough radius
-   around it, with the TRUE offset (a circle cut by the frame edge is padded
-   with black, never shifted); resize to 228 px (paper section 2.3); threshold
-   at Otsu's level.
-4. Ring refinement (DESIGN section 5): the ring is the bright component that
-   surrounds the candidate centre at a near-constant distance; ellipses are
-   fitted to its inner and outer edges (the frame border excluded). The
-   inner-edge ellipse gives the refined centre and the radius ``r_in`` every
-   check uses. A candidate without such a ring is rejected (paper property 1,
-   "a bold circle surrounding the H"): this is what rejects an H with no ring.
-5. H extraction (``helipad.corners.find_h_corners``) inside the ring's inner
-   ellipse, shrunk by ``keep_shrink``: on a thin-stroke mat the largest bright
-   component is the ring, so it is masked off before "the largest component"
-   is taken; this also separates an H that touches its ring.
-   On a ring of under ``fit_max_radius_px`` (inner edge) where this finds
-   no H with 12 corners, the pad's planar model is fitted to the image
-   instead and the 12 corners are read off it (``helipad.fit``: why, and
-   how the paper's checks are then measured).
-6. The three elimination checks (paper section 2.4), tolerances from the
-   ``PadSpec``: diagonal intersection of the 4 outer corners, H centroid (both
-   offsets from the refined centre over ``r_in``, at most
-   ``pad.center_tolerance``), and ``area_ratio`` = H area / area inside the
-   ring's inner edge (pi * a * b of the inner ellipse, so a tilted view keeps
-   the ratio), within ``pad.area_ratio_min..max``.
-7. More than one pad passing (the paper is silent): candidates are examined
-   strongest Hough support first, and the first one that passes with a clear
-   margin (check score at most ``early_exit_score``) is taken without
-   examining the rest, which makes a frame with a pad cost one or two
-   candidates instead of ``max_candidates``. Otherwise the passing candidate
-   with the smallest check score (sum of each check's value over its
-   tolerance, the area ratio measured from the middle of its range) wins;
-   duplicates of the same ring from two octaves are merged first. So with two
-   clearly valid pads in view, the one with the stronger ring edges (usually
-   the nearer, larger one) is returned.
+1. The appearance front-end (``helipad.appearance.pad_gray``): any pad's H and
+   ring come out bright on a dark disc.
+2. Candidate circles: a gradient Hough transform on an octave pyramid (each
+   octave resized so its radius band is ``octave_radius_px`` to twice that:
+   bounded radii, one vote threshold for every scale). Without a hint, in
+   stages from large radii to small, each with its own strongest circles;
+   with ``radius_hint_px``, one band around the hint.
+3. Per candidate: a crop with its true offset (black beyond the frame edge),
+   thresholded at Otsu's level (the paper's adaptive threshold, per region).
+4. Ring refinement: the bright component around the centre at a near-constant
+   distance; an ellipse fitted to its inner edge gives the centre and the
+   radius ``r_in`` every check uses, and the edge must be an ellipse.
+5. H extraction and its 12 corners inside the ring (``helipad.corners``).
+   Where that fails, or the ring is too small for corners, the pad's planar
+   model is fitted to the image and the corners are read off it
+   (``helipad.fit``).
+6. The paper's three checks (section 2.4), tolerances from the ``PadSpec``:
+   diagonal intersection and H centroid within ``center_tolerance`` of the
+   centre (over ``r_in``), ``area_ratio`` (H over the area inside the ring's
+   inner ellipse) within the pad's range.
+7. Several passing candidates (the paper is silent): strongest Hough support
+   first, the first clear pass (score at most ``early_exit_score``) ends the
+   search, else the best check score wins.
 """
 
 from __future__ import annotations
@@ -166,7 +133,7 @@ class DetectParams:
 
     corner: CornerParams = field(default_factory=CornerParams)
     fit: FitParams = field(default_factory=FitParams)
-    fit_max_radius_px: float = 64.0
+    fit_max_radius_px: float = 400.0
     corner_min_radius_px: float = 11.0
     confirm_radius_px: float = 18.0
     min_radius_px: float = 10.0
@@ -813,14 +780,20 @@ def _fitted(
 ) -> tuple[Candidate, Detection | None]:
     """The model fit (``helipad.fit``) on a small candidate the corner path failed on."""
     u, v, r = cand
+    guesses: list[float]
     if ring is not None:
-        center, r_in = ring.center_uv, ring.inner_radius_px
-    else:  # no ring fitted: take the Hough circle for the ring's middle
+        center, guesses = ring.center_uv, [ring.inner_radius_px]
+    else:
+        # No ring fitted: the Hough circle is one of the pad's round edges, the ring's
+        # middle or either of its edges, or the disc's (on a print, a stronger edge
+        # than the ring's): the fit starts from the guess that correlates best.
         center = np.array([u, v])
-        r_in = r * 2 * pad.ring_inner_radius_m / (pad.ring_inner_radius_m + pad.ring_outer_radius_m)
-    if r_in > params.fit_max_radius_px:
+        r_i, r_o = pad.ring_inner_radius_m, pad.ring_outer_radius_m
+        edges = (0.5 * (r_i + r_o), r_i, r_o, 0.5 * pad.ground_size_m)
+        guesses = [g for e in edges if (g := r * r_i / e) <= params.fit_max_radius_px]
+    if not guesses or min(guesses) > params.fit_max_radius_px:
         return Candidate((u, v), r, ring, reason=reason), None
-    fit = fit_pad(gray, center, r_in, pad, params.fit)
+    fit = fit_pad(gray, center, guesses, pad, params.fit)
     if not fit:
         return Candidate((u, v), r, ring, reason=f"{reason}; fit: {fit.reason}"), None
     passed = bool(fit.checks["diag_offset"] <= pad.center_tolerance

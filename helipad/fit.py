@@ -1,41 +1,23 @@
 """The pad's planar model fitted to the image: the 12 corners of a small pad.
 
-Departure from the paper (section 2.3-3), and why: the paper thresholds a
-crop, keeps the H component and finds its 12 corners with Shi-Tomasi. With
-the ring under about 40 px of radius the H's strokes are 2 to 6 px wide and
-blurred, and the thresholded H no longer has 12 separable corners, so the
-paper's path finds nothing. Here, once a ring candidate is known, the pad's
-known model (H and ring bright on a dark disc, from the ``PadSpec``
-geometry) is aligned to the grey crop by intensity (ECC, Evangelidis and
-Psarakis 2008: ``cv2.findTransformECCWithMask``, an affine warp: at these
-sizes and under 15 degrees of tilt the perspective part is under a tenth of
-a pixel) and the 12 corners are read off the fitted model, then labelled by
-the paper's rule (``helipad.corners.label_corners``). The H's axis comes
-from the crop's gradients (the H's edges all run along its two axes: the
-4-fold mean of the gradient direction), tried both ways round (the H is
-taller than wide, which the fit then tells apart).
-
-The paper's checks (section 2.4) stay the acceptance test, measured on the
-image rectified by the fitted model, where they still mean something:
-
-* ``area_ratio``: the H's area (its paint over the disc's grey level, summed,
-  over the ring's, times the ring's known area) over the inner disc's area;
-* ``centroid_offset``: that paint's centroid from the model centre;
-* ``diag_offset``: the fitted model's diagonals meet at its centre by
-  construction, so this is the distance between the ring centre found
-  independently (``helipad.detect.fit_ring``, or the Hough centre) and the
-  fitted pad centre, over the inner radius.
-
-Added, because a fitted model can make any bright blob look like a pad: the
-correlation of the fitted model with the image over the whole pad and over
-the H alone (inside the ring's inner edge) must both be high, and the fitted
-warp must be nearly a similarity (a nadir camera tilted under ~30 degrees).
+Departure from the paper (sections 2.3-3): with the ring under about 40 px of
+radius the thresholded H no longer has 12 separable corners. Here, once a
+ring candidate is known, the pad's model (H and ring bright on a dark disc,
+from the ``PadSpec`` geometry) is aligned to the grey crop by intensity (ECC,
+an affine warp), the H's axis from the crop's gradients, tried both ways
+round, and the 12 corners are read off the fitted model and labelled by the
+paper's rule. The paper's checks stay the acceptance test, measured on the
+crop rectified by the fit (``_checks``); the model's correlation with the
+image, over the pad and over the H alone, the warp's skew and the ring's
+brightness all round are added, because a fitted model can make any bright
+blob look like a pad. docs/detection.md says why each is as it is.
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, TypedDict, Unpack
 
@@ -175,6 +157,7 @@ class _Model:
     ring_px2: float  # the ring's area in model pixels
     ring_sectors: tuple[NDArray[np.bool_], ...]  # fully on the ring, by eighths of a turn
     inside_dark: NDArray[np.bool_]  # fully on the disc, inside the ring
+    dark_core: NDArray[np.bool_]  # on the disc a pixel clear of any paint (for its level)
     px_per_m: float
     center_px: float  # model pixel of the pad centre (both axes)
 
@@ -203,8 +186,12 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
             - np.clip((pad.ring_inner_radius_m - r) * ppm + 0.5, 0, 1))  # fmt: skip
     image = (h_cov + ring).astype(np.float32)
     g = pad.ground_size_m / 2
-    in_square = (np.abs(c) <= g)[:, None] & (np.abs(c) <= g)[None, :]
-    mask = (in_square & (r <= domain_frac * pad.ring_outer_radius_m)).astype(np.uint8) * 255
+    on_disc: NDArray[np.bool_]
+    if pad.ground_shape == "round":  # a round disc: its corners are ground, not disc
+        on_disc = r <= g
+    else:
+        on_disc = (np.abs(c) <= g)[:, None] & (np.abs(c) <= g)[None, :]
+    mask = (on_disc & (r <= domain_frac * pad.ring_outer_radius_m)).astype(np.uint8) * 255
     h_region = r <= pad.ring_inner_radius_m - 1.0 / ppm
     half_way = 0.5 * (0.5 * math.hypot(pad.h_width_m, pad.h_height_m) + pad.ring_inner_radius_m)
     h_area = r <= half_way
@@ -214,10 +201,14 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     sector = ((np.arctan2(c[:, None], c[None, :]) + np.pi) / (np.pi / 4)).astype(int) % 8
     ring_sectors = tuple(core & (sector == k) for k in range(8))
     inside_dark = (mask > 0) & (image < 0.01) & (r < pad.ring_inner_radius_m)
-    for arr in (image, mask, h_region, h_area, ring_area, inside_dark, *ring_sectors):
+    dark = ((mask > 0) & (image < 0.02)).astype(np.uint8)
+    eroded = cv2.erode(dark, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                       borderValue=0)  # fmt: skip
+    dark_core = (eroded if eroded.sum() >= 8 else dark) > 0
+    for arr in (image, mask, h_region, h_area, ring_area, inside_dark, dark_core, *ring_sectors):
         arr.setflags(write=False)
     return _Model(image, mask, h_region, h_area, ring_area, ring_px2, ring_sectors, inside_dark,
-                  ppm, center)  # fmt: skip
+                  dark_core, ppm, center)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=32)
@@ -258,10 +249,52 @@ def h_axis_rad(crop: NDArray[np.float32], center: ArrayLike, radius_px: float) -
     return float(np.angle(z) / 4)
 
 
+@dataclass(frozen=True)
+class _Start:
+    """The crop, model and two starting warps (best first) for one radius guess."""
+
+    rho: float  # the better start's correlation
+    crop: NDArray[np.float32]
+    valid: NDArray[np.uint8]
+    origin: NDArray[np.float64]
+    s: float  # work pixels per frame pixel
+    model: _Model
+    k: float  # work pixels per model pixel at the start
+    starts: list[tuple[float, NDArray[np.float32]]]
+
+
+def _start(
+    img: NDArray[np.uint8], c0: NDArray[np.float64], inner_radius_px: float, pad: PadSpec,
+    params: FitParams,
+) -> _Start:
+    """The starting warps for one guess at the ring's inner radius (``fit_pad``)."""
+    r_out = inner_radius_px * pad.ring_outer_radius_m / pad.ring_inner_radius_m
+    s = min(1.0, params.work_radius_px / r_out)  # work pixels per frame pixel
+    half = params.domain_frac * r_out * 1.3 + 3  # frame px: the model plus the fit's room
+    crop, valid, origin = _work_crop(img, c0, half, s)
+    c_work = (c0 - origin + 0.5) * s - 0.5
+    # Model scales in half-pixel steps (so they are cached); the start warp makes up the rest.
+    model = _model(pad, max(round(2 * r_out * s) / 2, 4.0), params.domain_frac)
+    m_c = model.center_px
+    k = r_out * s / (pad.ring_outer_radius_m * model.px_per_m)
+    theta0 = h_axis_rad(crop, c_work, 0.9 * inner_radius_px * s)
+    known = model.mask > 0
+    shape = model.image.shape[::-1]
+    starts = []
+    for theta in (theta0, theta0 + np.pi / 2):  # the H's axis either way round
+        ct, st = k * math.cos(theta), k * math.sin(theta)
+        warp = np.array([[ct, -st, c_work[0] - (ct * m_c - st * m_c)],
+                         [st, ct, c_work[1] - (st * m_c + ct * m_c)]], np.float32)  # fmt: skip
+        seen = cv2.warpAffine(crop, warp, shape, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        starts.append((_zncc(np.asarray(seen, np.float32), model.image, known), warp))
+    starts.sort(key=lambda sw: -sw[0])
+    return _Start(starts[0][0], crop, valid, origin, s, model, k, starts)
+
+
 def fit_pad(
     gray: NDArray[np.uint8],
     center_uv: ArrayLike,
-    inner_radius_px: float,
+    inner_radius_px: float | Sequence[float],
     pad: PadSpec,
     params: FitParams = FitParams(),
 ) -> PadFit:
@@ -273,9 +306,10 @@ def fit_pad(
         The frame (bright H and ring on a dark disc).
     center_uv : array_like, shape (2,)
         The ring's centre, frame pixels.
-    inner_radius_px : float
+    inner_radius_px : float or sequence of float
         The ring's inner-edge radius, frame pixels (a rough value will do:
-        the fit corrects it by up to ``params.max_scale_change``).
+        the fit corrects it by up to ``params.max_scale_change``), or several
+        guesses at it: the fit starts from the one whose start correlates best.
     pad : PadSpec
     params : FitParams
 
@@ -288,31 +322,18 @@ def fit_pad(
     if img.ndim != 2 or img.dtype != np.uint8:
         raise ValueError(f"gray must be a 2-D uint8 array, got {img.dtype} {img.shape}")
     c0 = np.asarray(center_uv, np.float64).reshape(2)
-    if not (np.all(np.isfinite(c0)) and math.isfinite(inner_radius_px) and inner_radius_px > 0):
+    radii = np.atleast_1d(np.asarray(inner_radius_px, np.float64)).ravel()
+    if not (np.all(np.isfinite(c0)) and radii.size and np.all(np.isfinite(radii))
+            and np.all(radii > 0)):  # fmt: skip
         raise ValueError("center_uv and inner_radius_px must be finite, the radius positive")
-    r_out = inner_radius_px * pad.ring_outer_radius_m / pad.ring_inner_radius_m
-    s = min(1.0, params.work_radius_px / r_out)  # work pixels per frame pixel
-    half = params.domain_frac * r_out * 1.3 + 3  # frame px: the model plus the fit's room
-    crop, valid, origin = _work_crop(img, c0, half, s)
-    c_work = (c0 - origin + 0.5) * s - 0.5
-    # Model scales in half-pixel steps (so they are cached); the start warp makes up the rest.
-    model = _model(pad, max(round(2 * r_out * s) / 2, 4.0), params.domain_frac)
+    st = max((_start(img, c0, float(r), pad, params) for r in radii), key=lambda x: x.rho)
+    crop, valid, origin, s, model, k, starts = (st.crop, st.valid, st.origin, st.s, st.model,
+                                                st.k, st.starts)  # fmt: skip
     m_c = model.center_px
-    k = r_out * s / (pad.ring_outer_radius_m * model.px_per_m)
-    theta0 = h_axis_rad(crop, c_work, 0.9 * inner_radius_px * s)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, params.max_iterations, 1e-4)
-    known = model.mask > 0
     shape = model.image.shape[::-1]
-    starts = []
+    start_rho = st.rho
     warp: NDArray[Any]  # float32 for the ECC, float64 once fitted
-    for theta in (theta0, theta0 + np.pi / 2):  # the H's axis either way round
-        ct, st = k * math.cos(theta), k * math.sin(theta)
-        warp = np.array([[ct, -st, c_work[0] - (ct * m_c - st * m_c)],
-                         [st, ct, c_work[1] - (st * m_c + ct * m_c)]], np.float32)  # fmt: skip
-        seen = cv2.warpAffine(crop, warp, shape, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
-        starts.append((_zncc(np.asarray(seen, np.float32), model.image, known), warp))
-    starts.sort(key=lambda sw: -sw[0])
-    start_rho = starts[0][0]
     if start_rho < params.min_start_correlation:
         # The cheap gate: most Hough candidates on clutter end here, before any ECC.
         return PadFit.failed(f"start correlation {start_rho:.2f}", start_correlation=start_rho)
@@ -413,7 +434,9 @@ def _checks(
     # around but keep its mass, where a threshold made a 1.3 px stroke (a thin-stroke
     # pad at range) look twice as wide or half as wide. H and ring are taken to be
     # the same paint (as on every profile).
-    dark = float(np.median(rectified[(model.mask > 0) & (model.image < 0.02)]))
+    # The disc's level where no paint's blur reaches: next to a stroke 2 px wide the
+    # blur lifts the disc, and that lift, taken for the disc, hid a third of the H.
+    dark = float(np.median(rectified[model.dark_core]))
     excess = rectified - np.float32(dark)
     ring_mass = float(excess[model.ring_area].sum())
     weights = np.where(model.h_area, excess, 0)

@@ -16,7 +16,7 @@ from helipad.detect import (
 )
 from helipad.geometry import CameraPose, PadPose
 from helipad.pad import MAT, PAPER
-from helipad.render import RenderConditions, render_view
+from helipad.render import RenderConditions, render_clutter_only, render_view
 
 
 def view(pad, z_m, pad_xy=(0.0, 0.0), yaw=0.3, seed=0, conditions=None):
@@ -173,3 +173,39 @@ def test_a_clear_pass_ends_the_search_with_the_answer_of_the_full_search():
     assert len(fast.candidates) < len(full.candidates)
     np.testing.assert_allclose(fast.corners_uv, full.corners_uv, atol=1e-9)
     assert np.linalg.norm(fast.center_uv - r.center_uv) < 0.5
+
+
+
+@pytest.mark.slow
+def test_the_ground_around_a_dark_square_with_an_h_is_not_a_ring():
+    # The pad-free clutter view (an H on a dark square, bright paving round it) on
+    # which the mat profile once found a pad: ``helipad bench pads``' negatives, view 165.
+    from services.bench.pads import _MAX_TILT_DEG, backgrounds
+
+    bgs = backgrounds()
+    rng = np.random.default_rng(77)
+    for i in range(166):
+        z = float(rng.uniform(1.0, 6.0))
+        tilt, az = np.deg2rad(rng.uniform(0, _MAX_TILT_DEG)), rng.uniform(-np.pi, np.pi)
+        pose = CameraPose(rng.uniform(-8, 8), rng.uniform(-8, 8), z, rng.uniform(-np.pi, np.pi),
+                          tilt * np.cos(az), tilt * np.sin(az))  # fmt: skip
+        image = render_clutter_only(BEBOP2, pose, rng, RenderConditions.random(rng),
+                                    background=bgs[i % 3], color=True)  # fmt: skip
+    assert detect(image, MAT, DetectParams(ring_max_residual=1.0)), "the view has changed"
+    assert not detect(image, MAT)
+
+def test_ring_edge_residual_tells_an_ellipse_from_a_square():
+    from helipad.detect import _crop, fit_ring
+
+    ellipse = np.full((200, 200), 25, np.uint8)
+    cv2.ellipse(ellipse, (100, 100), (60, 52), 30, 0, 360, 235, 8, cv2.LINE_AA)
+    patch, origin = _crop(ellipse, np.array([100.0, 100.0]), 90)
+    ring = fit_ring(patch, np.array([100.0, 100.0]) - origin, 56.0)
+    assert ring is not None and ring.edge_residual < 0.01
+    square = np.full((200, 200), 235, np.uint8)
+    cv2.rectangle(square, (50, 50), (150, 150), 25, -1)
+    patch, origin = _crop(square, np.array([100.0, 100.0]), 90)
+    assert fit_ring(patch, np.array([100.0, 100.0]) - origin, 55.0) is None
+    loose = DetectParams(ring_max_residual=1.0)
+    ring = fit_ring(patch, np.array([100.0, 100.0]) - origin, 55.0, loose)
+    assert ring is not None and ring.edge_residual > 0.05
