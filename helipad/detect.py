@@ -61,11 +61,9 @@ class DetectParams:
         pads (``helipad.fit``).
     fit_max_radius_px : float
         Candidates whose ring (inner edge) is at most this large and fail the
-        paper's corner path are given to the model fit (``helipad.fit``):
-        on rendered views the corner path found every bold pad with a ring
-        of 40 px outer radius (33 px inner) and missed more and more below;
-        a thin-stroke pad (the mat) it missed 3 in 30 at 54 px (48 px inner),
-        which the fit then found.
+        paper's corner path are given to the model fit (``helipad.fit``),
+        which works at a ring of 24 px whatever the pad's size: so at every
+        size (a 2 m orange pad the corner path mislabelled was then found).
     corner_min_radius_px : float
         Rings (inner edge) smaller than this go straight to the model fit:
         the corner path found none of the rendered pads of 13.4 px outer

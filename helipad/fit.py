@@ -57,8 +57,9 @@ class FitParams:
     max_scale_change : float
         The fitted scale may differ from the candidate's by at most this factor.
     min_ring_evenness : float
-        The ring's contrast over the disc inside it in its dimmest eighth of
-        a turn, as a fraction of its median over the eighths, at least.
+        The ring's contrast over the disc inside it, eighth by eighth of a
+        turn: the dimmest over the median, at least (a shadow dims some
+        eighths to 0.4; a dark square's sides under the ring leave about 0).
     min_start_correlation : float
         Model vs image correlation at the starting warp (the candidate's
         centre, radius and H axis) below which no fit is tried: true pads
@@ -75,7 +76,7 @@ class FitParams:
     min_axis_ratio: float = 0.85
     max_scale_change: float = 1.35
     min_start_correlation: float = 0.5
-    min_ring_evenness: float = 0.5
+    min_ring_evenness: float = 0.3
 
     def __post_init__(self) -> None:
         if not self.work_radius_px >= 8:
@@ -158,6 +159,7 @@ class _Model:
     ring_sectors: tuple[NDArray[np.bool_], ...]  # fully on the ring, by eighths of a turn
     inside_dark: NDArray[np.bool_]  # fully on the disc, inside the ring
     dark_core: NDArray[np.bool_]  # on the disc a pixel clear of any paint (for its level)
+    inside_sectors: tuple[NDArray[np.bool_], ...]  # inside_dark by eighths of a turn
     px_per_m: float
     center_px: float  # model pixel of the pad centre (both axes)
 
@@ -205,10 +207,12 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     eroded = cv2.erode(dark, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
                        borderValue=0)  # fmt: skip
     dark_core = (eroded if eroded.sum() >= 8 else dark) > 0
-    for arr in (image, mask, h_region, h_area, ring_area, inside_dark, dark_core, *ring_sectors):
+    inside_sectors = tuple(inside_dark & (sector == k) for k in range(8))
+    for arr in (image, mask, h_region, h_area, ring_area, inside_dark, dark_core, *ring_sectors,
+                *inside_sectors):  # fmt: skip
         arr.setflags(write=False)
     return _Model(image, mask, h_region, h_area, ring_area, ring_px2, ring_sectors, inside_dark,
-                  dark_core, ppm, center)  # fmt: skip
+                  dark_core, inside_sectors, ppm, center)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=32)
@@ -374,8 +378,14 @@ def fit_pad(
     # The ring must be bright all the way round (paper property 1, "a bold circle
     # surrounding the H"): a dark square with an H on it and bright ground around
     # correlates with the ring otherwise, the ring lying on the square's corners.
+    # Each eighth against the disc next to it: a shadow across the pad dims ring and
+    # disc alike (to 0.4 of the light on rendered views), the square's sides leave
+    # no contrast at all.
     inside = float(np.median(rectified[model.inside_dark]))
-    sectors = [float(np.median(rectified[sec])) - inside for sec in model.ring_sectors]
+    pairs = zip(model.ring_sectors, model.inside_sectors, strict=True)
+    sectors = [float(np.median(rectified[sec]))
+               - (float(np.median(rectified[near])) if near.sum() >= 3 else inside)
+               for sec, near in pairs]  # fmt: skip
     if min(sectors) < params.min_ring_evenness * float(np.median(sectors)):
         return PadFit.failed(f"ring not bright all round ({min(sectors):.0f} of "
                              f"{float(np.median(sectors)):.0f} grey levels)", correlation=rho,
@@ -394,7 +404,7 @@ def fit_pad(
         return PadFit.failed(f"labelling: {labels.reason}", correlation=rho, h_correlation=h_rho,
                              start_correlation=start_rho)  # fmt: skip
     r_in_px = pad.ring_inner_radius_m * math.sqrt(abs(float(np.linalg.det(aff[:, :2]))))
-    checks = _checks(rectified, model, pad, c0, center, r_in_px)
+    checks = _checks(rectified, model, pad, c0, center, r_in_px, sectors)
     return PadFit(
         labels.corners, center, aff, r_in_px, rho, h_rho, start_rho, checks, labels.half_turn
     )
@@ -427,8 +437,13 @@ def _checks(
     ring_center_uv: NDArray[np.float64],
     center_uv: NDArray[np.float64],
     r_in_px: float,
+    ring_contrast: list[float],
 ) -> dict[str, float]:
-    """The paper's three checks on the rectified crop (module docstring)."""
+    """The paper's three checks on the rectified crop (module docstring).
+
+    ``ring_contrast``: the ring's contrast per eighth of a turn, from which the
+    light across the pad is taken to vary linearly.
+    """
     # The H's area from its paint "mass" (grey levels above the disc's, summed) over
     # the ring's, times the ring's known area: blur and the camera's gain move paint
     # around but keep its mass, where a threshold made a 1.3 px stroke (a thin-stroke
@@ -438,6 +453,17 @@ def _checks(
     # blur lifts the disc, and that lift, taken for the disc, hid a third of the H.
     dark = float(np.median(rectified[model.dark_core]))
     excess = rectified - np.float32(dark)
+    # A shadow or a light gradient across the pad dims one side's paint: the paint is
+    # weighed under the light the ring's eighths show, a plane fitted to them (else a
+    # shadow over half a pad moved the H's centroid 0.14 of the radius).
+    t = -np.pi + (np.arange(8) + 0.5) * np.pi / 4
+    a, b, c = np.linalg.lstsq(np.column_stack([np.ones(8), np.cos(t), np.sin(t)]),
+                              np.asarray(ring_contrast), rcond=None)[0]  # fmt: skip
+    if a > 0:
+        idx = (np.arange(rectified.shape[0]) - model.center_px) / (
+            0.5 * (pad.ring_inner_radius_m + pad.ring_outer_radius_m) * model.px_per_m)
+        light = 1 + (b / a) * idx[None, :] + (c / a) * idx[:, None]
+        excess = excess / np.clip(light, 0.25, None).astype(np.float32)
     ring_mass = float(excess[model.ring_area].sum())
     weights = np.where(model.h_area, excess, 0)
     h_mass = float(weights.sum())
