@@ -13,7 +13,7 @@ from helipad.corners import label_corners
 from helipad.detect import detect
 from helipad.fit import FitParams, fit_pad, h_axis_rad
 from helipad.geometry import BODY_TO_CAMERA, CameraPose, PadPose
-from helipad.pad import MAT, PAPER
+from helipad.pad import MAT, ORANGE, PAPER
 from helipad.render import RenderConditions, make_background, render_clutter_only, render_view
 from services.bench import range as bench_range
 from services.bench.range import corner_errors, scaled_pad
@@ -152,3 +152,44 @@ def test_corner_errors_tell_a_half_turn_or_shift_of_the_labels():
     turned = np.concatenate([np.roll(c[g], -2, axis=0) for g in (slice(0, 4), slice(4, 8),
                                                                    slice(8, 12))])  # fmt: skip
     assert corner_errors(turned, c)[1] == 2
+
+
+@pytest.mark.parametrize("design", [ORANGE, MAT], ids=["orange", "mat"])
+def test_fit_measures_the_area_ratio_of_a_13_to_16_px_colour_pad(design):
+    # The disc's level is taken clear of the paint's blur and, on a round disc, on the
+    # disc only: taking the blur's lift for the disc hid a third of the H at 12 m.
+    # (The print pad measures 1.1-1.35 here: its 1.7 px ring loses paint to the blur.)
+    from helipad.appearance import pad_gray
+
+    pad = scaled_pad(design)
+    ground = make_background(BEBOP2, np.random.default_rng(11), kind="grass", size_m=20.0,
+                             px_per_m=40.0, clutter=False)  # fmt: skip
+    rng = np.random.default_rng(5)
+    nominal = pad.h_area_m2 / (np.pi * pad.ring_inner_radius_m**2)
+    ratios = []
+    for ring_px in (13.4, 14.5, 16.0):
+        z = pad.ring_outer_radius_m * BEBOP2.fx_px / ring_px
+        pose = CameraPose(0.0, 0.0, z, rng.uniform(-np.pi, np.pi))
+        r = render_view(pad, BEBOP2, pose, PadPose(0.3, -0.2, rng.uniform(-np.pi, np.pi)), rng,
+                        RenderConditions(noise_sigma=2.0, blur_px=1.5), background=ground,
+                        color=True)  # fmt: skip
+        r_in = ring_px * pad.ring_inner_radius_m / pad.ring_outer_radius_m
+        fit = fit_pad(pad_gray(r.image, pad), r.center_uv, r_in, pad)
+        assert fit, fit.reason
+        ratios.append(fit.checks["area_ratio"] / nominal)
+    assert np.all(np.abs(np.array(ratios) - 1) < 0.25), ratios
+
+
+def test_fit_starts_from_the_best_of_several_radius_guesses(ground):
+    rng = np.random.default_rng(4)
+    r = small_view(rng, 14.0, ground, RenderConditions(noise_sigma=2.0))
+    rough = 14.0 * PAD.ring_inner_radius_m / PAD.ring_outer_radius_m
+    r_in = fit_pad(r.image, r.center_uv, rough * np.linspace(0.8, 1.2, 5), PAD).inner_radius_px
+    assert np.isfinite(r_in)
+    assert not fit_pad(r.image, r.center_uv, 1.3 * r_in, PAD)  # too far from the truth
+    single = fit_pad(r.image, r.center_uv, r_in, PAD)
+    fit = fit_pad(r.image, r.center_uv, [1.3 * r_in, r_in], PAD)
+    assert single and fit
+    np.testing.assert_allclose(fit.corners_uv, single.corners_uv)
+    with pytest.raises(ValueError):
+        fit_pad(r.image, r.center_uv, [r_in, -1.0], PAD)
