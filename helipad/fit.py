@@ -197,7 +197,7 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     h_region = r <= pad.ring_inner_radius_m - 1.0 / ppm
     half_way = 0.5 * (0.5 * math.hypot(pad.h_width_m, pad.h_height_m) + pad.ring_inner_radius_m)
     h_area = r <= half_way
-    ring_area = (r > half_way) & (r <= pad.ring_outer_radius_m + 1.0 / ppm) & (mask > 0)
+    ring_area = (r > half_way) & (r <= pad.ring_outer_radius_m + 2.0 / ppm) & (mask > 0)
     ring_px2 = math.pi * (pad.ring_outer_radius_m**2 - pad.ring_inner_radius_m**2) * ppm**2
     core = ring > 0.9
     sector = ((np.arctan2(c[:, None], c[None, :]) + np.pi) / (np.pi / 4)).astype(int) % 8
