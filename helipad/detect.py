@@ -1,67 +1,35 @@
-"""Full-frame helipad detection (paper section 2) with the departures of docs/architecture.md §7.2.
+"""Full-frame helipad detection (paper section 2), from a few pixels of ring to the whole frame.
 
-Pipeline, per frame:
+Per frame (``detect``; docs/detection.md has the reasons and measurements):
 
-1. Grayscale (BGR input is converted).
-2. Candidate circles: a gradient Hough transform (each edge pixel votes along
-   its gradient; circles with votes above ``hough_votes``) on an *octave
-   pyramid*: the frame is resized so that each octave's radius band [r, 2r)
-   appears as ``octave_radius_px`` to twice that, so the radius is always
-   bounded, the vote threshold means the same at every
-   scale, the downscaling averages paving and grass texture away before Canny
-   (so the votes come from the high-contrast paint edges, not salt-and-
-   pepper), and the cost is a few milliseconds. With ``radius_hint_px`` one
-   band around the hint is searched. Without, in three stages, each
-   examining its own strongest circles, until one holds a clear pass (step
-   7): radii from twice ``split_radius_px`` up, then ``split_radius_px`` to
-   twice that, then ``min_radius_px`` to ``split_radius_px`` (a small pad
-   from high up: the most pixels and texture edges, and a small ring has
-   fewer votes than large clutter, so it gets a ranking of its own). Votes are
-   counted per radius into a bordered accumulator (no bounds test, integer
-   counts), which made the vote several times cheaper than weighted votes.
-   Deviation, measured in one trial (``cv2.HoughCircles`` on the same
-   octaves): voting on an adaptive-threshold image gave 38 of 76 real mat
-   frames a candidate on the ring, voting on the grey octaves 72 of 76; the
-   paper's "adaptive" threshold is therefore applied per candidate region
-   instead (Otsu's level of each crop, step 3).
-3. Per candidate: crop a square of ``crop_margin`` times the Hough radius
-   around it, with the TRUE offset (a circle cut by the frame edge is padded
-   with black, never shifted); resize to 228 px (paper section 2.3); threshold
-   at Otsu's level.
-4. Ring refinement: the ring is the bright component that
-   surrounds the candidate centre at a near-constant distance; ellipses are
-   fitted to its inner and outer edges (the frame border excluded). The
-   inner-edge ellipse gives the refined centre and the radius ``r_in`` every
-   check uses. A candidate without such a ring is rejected (paper property 1,
-   "a bold circle surrounding the H"): this is what rejects an H with no ring.
-5. H extraction (``helipad.corners.find_h_corners``) inside the ring's inner
-   ellipse, shrunk by ``keep_shrink``: on a thin-stroke mat the largest bright
-   component is the ring, so it is masked off before "the largest component"
-   is taken; this also separates an H that touches its ring.
-   On a ring of under ``fit_max_radius_px`` (inner edge) where this finds
-   no H with 12 corners, the pad's planar model is fitted to the image
-   instead and the 12 corners are read off it (``helipad.fit``: why, and
-   how the paper's checks are then measured).
-6. The three elimination checks (paper section 2.4), tolerances from the
-   ``PadSpec``: diagonal intersection of the 4 outer corners, H centroid (both
-   offsets from the refined centre over ``r_in``, at most
-   ``pad.center_tolerance``), and ``area_ratio`` = H area / area inside the
-   ring's inner edge (pi * a * b of the inner ellipse, so a tilted view keeps
-   the ratio), within ``pad.area_ratio_min..max``.
-7. More than one pad passing (the paper is silent): candidates are examined
-   strongest Hough support first, and the first one that passes with a clear
-   margin (check score at most ``early_exit_score``) is taken without
-   examining the rest, which makes a frame with a pad cost one or two
-   candidates instead of ``max_candidates``. Otherwise the passing candidate
-   with the smallest check score (sum of each check's value over its
-   tolerance, the area ratio measured from the middle of its range) wins;
-   duplicates of the same ring from two octaves are merged first. So with two
-   clearly valid pads in view, the one with the stronger ring edges (usually
-   the nearer, larger one) is returned.
+1. The appearance front-end (``helipad.appearance.pad_gray``): any pad's H and
+   ring come out bright on a dark disc.
+2. Candidate circles: a gradient Hough transform on an octave pyramid (each
+   octave resized so its radius band is ``octave_radius_px`` to twice that:
+   bounded radii, one vote threshold for every scale). Without a hint, in
+   stages from large radii to small, each with its own strongest circles;
+   with ``radius_hint_px``, one band around the hint.
+3. Per candidate: a crop with its true offset (black beyond the frame edge),
+   thresholded at Otsu's level (the paper's adaptive threshold, per region).
+4. Ring refinement: the bright component around the centre at a near-constant
+   distance; an ellipse fitted to its inner edge gives the centre and the
+   radius ``r_in`` every check uses, and the edge must be an ellipse.
+5. H extraction and its 12 corners inside the ring (``helipad.corners``).
+   Where that fails, or the ring is too small for corners, the pad's planar
+   model is fitted to the image and the corners are read off it
+   (``helipad.fit``).
+6. The paper's three checks (section 2.4), tolerances from the ``PadSpec``:
+   diagonal intersection and H centroid within ``center_tolerance`` of the
+   centre (over ``r_in``), ``area_ratio`` (H over the area inside the ring's
+   inner ellipse) within the pad's range.
+7. Several passing candidates (the paper is silent): strongest Hough support
+   first, the first clear pass (score at most ``early_exit_score``) ends the
+   search, else the best check score wins.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -71,6 +39,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from helipad.corners import CornerParams, HCorners, convex_quad_areas, find_h_corners
 from helipad.fit import FitParams, PadFit, fit_pad
+from helipad.image import to_gray
 from helipad.pad import PadSpec
 
 #: Rays cast from a candidate centre when looking for the ring (5 degree steps).
@@ -93,11 +62,9 @@ class DetectParams:
         pads (``helipad.fit``).
     fit_max_radius_px : float
         Candidates whose ring (inner edge) is at most this large and fail the
-        paper's corner path are given to the model fit (``helipad.fit``):
-        on rendered views the corner path found every bold pad with a ring
-        of 40 px outer radius (33 px inner) and missed more and more below;
-        a thin-stroke pad (the mat) it missed 3 in 30 at 54 px (48 px inner),
-        which the fit then found.
+        paper's corner path are given to the model fit (``helipad.fit``),
+        which works at a ring of 24 px whatever the pad's size: so at every
+        size (a 2 m orange pad the corner path mislabelled was then found).
     corner_min_radius_px : float
         Rings (inner edge) smaller than this go straight to the model fit:
         the corner path found none of the rendered pads of 13.4 px outer
@@ -140,6 +107,12 @@ class DetectParams:
     ring_max_spread : float
         The ring's pixels lie at a near-constant distance: radial standard
         deviation over mean distance at most this.
+    ring_max_residual : float
+        The ring's inner edge must be an ellipse (a circle on the ground seen
+        by a pinhole camera): the median distance of its points from the
+        fitted ellipse, over its radius, at most this. Rendered and real pads
+        measured 0.001-0.005; the bright ground around a dark square with an
+        H on it (clutter that passed every other check as a ring) 0.08-0.1.
     ring_min_coverage : float
         Fraction of directions (out of 36) the ring must cover; less than 1 so
         a ring cut by the frame edge or partly occluded is still a ring.
@@ -159,7 +132,7 @@ class DetectParams:
 
     corner: CornerParams = field(default_factory=CornerParams)
     fit: FitParams = field(default_factory=FitParams)
-    fit_max_radius_px: float = 64.0
+    fit_max_radius_px: float = 400.0
     corner_min_radius_px: float = 11.0
     confirm_radius_px: float = 18.0
     min_radius_px: float = 10.0
@@ -173,6 +146,7 @@ class DetectParams:
     hint_tolerance: float = 0.4
     crop_margin: float = 1.5
     ring_max_spread: float = 0.2
+    ring_max_residual: float = 0.03
     ring_min_coverage: float = 0.4
     keep_shrink: float = 0.92
     ring_size_px: int = 160
@@ -207,12 +181,17 @@ class Ring:
         Ellipse orientation (OpenCV ``RotatedRect`` convention).
     outer_radius_px : float
         Equivalent radius of the outer edge (NaN when not fitted).
+    edge_residual : float
+        Median distance of the inner-edge points from the fitted ellipse, over
+        its equivalent radius (NaN when not measured): a round edge measures
+        about 0.01, the inside of a square 0.05 or more.
     """
 
     center_uv: NDArray[np.float64]
     inner_axes_px: tuple[float, float]
     angle_deg: float
     outer_radius_px: float
+    edge_residual: float = float("nan")
 
     @property
     def inner_radius_px(self) -> float:
@@ -408,20 +387,8 @@ def _score(checks: dict[str, float], pad: PadSpec) -> float:
 # --------------------------------------------------------------------------- candidates
 
 
-def to_gray(image: NDArray[np.uint8], name: str = "image") -> NDArray[np.uint8]:
-    """Validate a uint8 grey or BGR frame and return it as grey ``(H, W)``."""
-    arr: NDArray[Any] = np.asarray(image)
-    if arr.dtype != np.uint8:
-        raise ValueError(f"{name} must be uint8, got {arr.dtype}")
-    if arr.ndim == 3 and arr.shape[2] == 3:
-        arr = cv2.cvtColor(arr, cv2.COLOR_BGR2GRAY)
-    elif arr.ndim == 3 and arr.shape[2] == 1:
-        arr = arr[:, :, 0]
-    if arr.ndim != 2:
-        raise ValueError(f"{name} must be (H, W) or (H, W, 3), got shape {np.shape(image)}")
-    if min(arr.shape) < 16:
-        raise ValueError(f"{name} is too small: {arr.shape}")
-    return np.ascontiguousarray(arr)
+#: The smallest frame side examined (a 16 px frame holds no ring worth fitting).
+MIN_FRAME_SIDE_PX = 16
 
 
 def _contrast(small: NDArray[np.uint8]) -> float:
@@ -607,7 +574,7 @@ def hough_candidates(
 
     See the module docstring, step 2.
     """
-    gray = to_gray(gray, "gray")
+    gray = to_gray(gray, "gray", min_side_px=MIN_FRAME_SIDE_PX)
     found = _circles(_octaves(gray, params, radius_hint_px), params)
     found.sort(key=lambda c: -c[3])
     return [(u, v, r) for u, v, r, _ in found]
@@ -727,7 +694,26 @@ def fit_ring(
     if not (a > 0 and b > 0 and min(a, b) / max(a, b) > 0.6):
         return None
     center = (c + 0.5) / s - 0.5
-    return Ring(center, (float(a), float(b)), float(ang), float("nan"))
+    residual = _ellipse_residual(pts, c, (w_ax / 2, h_ax / 2), ang)
+    if not residual <= params.ring_max_residual:
+        return None  # not round: the inside of a square, a polygon
+    return Ring(center, (float(a), float(b)), float(ang), float("nan"), residual)
+
+
+def _ellipse_residual(
+    pts: NDArray[np.float64], center: NDArray[np.float64], axes: tuple[float, float],
+    angle_deg: float,
+) -> float:
+    """Median distance of ``pts`` from an ellipse (``RotatedRect`` convention) over its
+    equivalent radius; the radial distance, which is close to the true one when the
+    ellipse is near round (the ring's axis ratio is above 0.6)."""
+    t = np.deg2rad(angle_deg)
+    d = pts - center
+    x = d[:, 0] * np.cos(t) + d[:, 1] * np.sin(t)
+    y = -d[:, 0] * np.sin(t) + d[:, 1] * np.cos(t)
+    rho = np.hypot(x / axes[0], y / axes[1])  # 1 on the ellipse
+    dist = np.abs(rho - 1) * np.hypot(x, y) / np.maximum(rho, 1e-9)
+    return float(np.median(dist) / np.sqrt(axes[0] * axes[1]))
 
 
 def _keep_mask(shape: tuple[int, int], ring: Ring, shrink: float) -> NDArray[np.uint8]:
@@ -747,8 +733,7 @@ def _examine(
     ring = fit_ring(patch, np.array([u, v]) - origin, r, params)
     if ring is None:
         return _fitted(gray, cand, None, pad, params, "no ring")
-    ring_frame = Ring(ring.center_uv + origin, ring.inner_axes_px, ring.angle_deg,
-                      ring.outer_radius_px)  # fmt: skip
+    ring_frame = dataclasses.replace(ring, center_uv=ring.center_uv + origin)
     if ring.inner_radius_px < params.corner_min_radius_px:
         return _fitted(gray, cand, ring_frame, pad, params, "ring too small for corners")
     # Re-crop around the refined ring so the H sits at the centre of a 228 px crop.
@@ -782,14 +767,20 @@ def _fitted(
 ) -> tuple[Candidate, Detection | None]:
     """The model fit (``helipad.fit``) on a small candidate the corner path failed on."""
     u, v, r = cand
+    guesses: list[float]
     if ring is not None:
-        center, r_in = ring.center_uv, ring.inner_radius_px
-    else:  # no ring fitted: take the Hough circle for the ring's middle
+        center, guesses = ring.center_uv, [ring.inner_radius_px]
+    else:
+        # No ring fitted: the Hough circle is one of the pad's round edges, the ring's
+        # middle or either of its edges, or the disc's (on a print, a stronger edge
+        # than the ring's): the fit starts from the guess that correlates best.
         center = np.array([u, v])
-        r_in = r * 2 * pad.ring_inner_radius_m / (pad.ring_inner_radius_m + pad.ring_outer_radius_m)
-    if r_in > params.fit_max_radius_px:
+        r_i, r_o = pad.ring_inner_radius_m, pad.ring_outer_radius_m
+        edges = (0.5 * (r_i + r_o), r_i, r_o, 0.5 * pad.ground_size_m)
+        guesses = [g for e in edges if (g := r * r_i / e) <= params.fit_max_radius_px]
+    if not guesses or min(guesses) > params.fit_max_radius_px:
         return Candidate((u, v), r, ring, reason=reason), None
-    fit = fit_pad(gray, center, r_in, pad, params.fit)
+    fit = fit_pad(gray, center, guesses, pad, params.fit)
     if not fit:
         return Candidate((u, v), r, ring, reason=f"{reason}; fit: {fit.reason}"), None
     passed = bool(fit.checks["diag_offset"] <= pad.center_tolerance
@@ -845,7 +836,7 @@ def detect(
     from helipad.appearance import pad_gray  # any pad: its H and ring become bright
 
     image = pad_gray(image, pad)
-    gray = to_gray(image)
+    gray = to_gray(image, min_side_px=MIN_FRAME_SIDE_PX)
     stages = _stages(gray.shape, params, radius_hint_px)
     cache: dict[float, NDArray[np.uint8]] = {}
     tried: list[Candidate] = []
