@@ -38,6 +38,7 @@ from schemas.fields import (
     str_field,
     vec_field,
 )
+from schemas.phases import PHASE_NAMES
 
 #: Number of ordered H corners (paper section 3).
 N_CORNERS = 12
@@ -412,7 +413,7 @@ class Track(Message):
         return np.array(self.corners_uv, dtype=np.float64)
 
 
-IBVS_PHASES = ("searching", "servoing", "landing", "landed", "aborted")
+IBVS_PHASES = PHASE_NAMES
 
 
 @dataclass(frozen=True)

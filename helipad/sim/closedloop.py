@@ -40,6 +40,7 @@ from helipad.sim.scenarios import TrialSetup
 from helipad.sim.sensors import AltitudeSensor, SpeedSensor
 from helipad.sim.video import VideoLink, VideoLinkParams
 from helipad.sim.world import Truth, World, drone_pose_for_camera
+from schemas.phases import Phase
 
 __all__ = ["LAW_DESCRIPTIONS", "LoopParams", "TrialResult", "ibvs_params_for_law",
            "loop_params_for_law", "loop_params_from", "oracle_factory", "run_trial"]
@@ -212,7 +213,7 @@ def run_trial(
     series: dict[str, list[float]] = {"t_s": [], "error_norm": [], "z_m": [], "phase": [],
                                       "pos_err_m": [], "yaw_err_deg": [], "vx_mps": [],
                                       "vy_mps": [], "vz_mps": [], "wz_radps": []}
-    phase_codes = {"searching": 0, "servoing": 1, "landing": 2, "landed": 3, "aborted": 4}
+    phase_codes = {phase: i for i, phase in enumerate(Phase)}  # searching 0 .. aborted 4
     dt_s = 1.0 / (TICK_HZ * SUBSTEPS)
     n_ticks = int(lp.max_time_s * TICK_HZ)
     for k in range(n_ticks):
@@ -256,7 +257,7 @@ def run_trial(
         if k % CAMERA_EVERY == 0:
             truth = world.truth()
             if land_issued_s is not None:  # the drone's own land manoeuvre: truth still counts
-                error, phase, v_body = float("nan"), "landed", np.zeros(4)
+                error, phase, v_body = float("nan"), Phase.LANDED, np.zeros(4)
             series["t_s"].append(world.t_s)
             series["error_norm"].append(error)
             series["z_m"].append(truth.drone.z_m)
