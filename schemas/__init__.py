@@ -23,32 +23,50 @@
 Nothing here imports Zenoh: the glue in ``services.common`` moves the bytes.
 """
 
-from schemas.codec import PAYLOAD, DecodeError, decode, decode_any, encode
-from schemas.fields import InvalidMessage
-from schemas.jsonschema import jsonschema_for, to_json_dict
-from schemas.messages import (
-    BY_SCHEMA,
-    MESSAGE_TYPES,
-    N_CORNERS,
-    Altitude,
-    BridgeStatus,
-    CameraImage,
-    CameraInfo,
-    Detection,
-    EmergencyCommand,
-    HoverCommand,
-    IbvsStatus,
-    LandCommand,
-    Message,
-    ResumeCommand,
-    SearchFrame,
-    SimTruth,
-    TakeoffCommand,
-    Track,
-    VehicleState,
-    VelocityCommand,
-    corners_from_array,
-)
+from typing import TYPE_CHECKING
+
+# Loaded on first use (PEP 562), so that importing a light submodule such as
+# ``schemas.phases`` (the landing library does) does not pull in msgpack.
+_EXPORTS = {
+    "schemas.codec": ("PAYLOAD", "DecodeError", "decode", "decode_any", "encode"),
+    "schemas.fields": ("InvalidMessage",),
+    "schemas.jsonschema": ("jsonschema_for", "to_json_dict"),
+    "schemas.messages": (
+        "BY_SCHEMA", "MESSAGE_TYPES", "N_CORNERS", "Altitude", "BridgeStatus", "CameraImage",
+        "CameraInfo", "Detection", "EmergencyCommand", "HoverCommand", "IbvsStatus",
+        "LandCommand", "Message", "ResumeCommand", "SearchFrame", "SimTruth", "TakeoffCommand",
+        "Track", "VehicleState", "VelocityCommand", "corners_from_array",
+    ),
+}
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
+
+if TYPE_CHECKING:
+    from schemas.codec import PAYLOAD, DecodeError, decode, decode_any, encode
+    from schemas.fields import InvalidMessage
+    from schemas.jsonschema import jsonschema_for, to_json_dict
+    from schemas.messages import (
+        BY_SCHEMA,
+        MESSAGE_TYPES,
+        N_CORNERS,
+        Altitude,
+        BridgeStatus,
+        CameraImage,
+        CameraInfo,
+        Detection,
+        EmergencyCommand,
+        HoverCommand,
+        IbvsStatus,
+        LandCommand,
+        Message,
+        ResumeCommand,
+        SearchFrame,
+        SimTruth,
+        TakeoffCommand,
+        Track,
+        VehicleState,
+        VelocityCommand,
+        corners_from_array,
+    )
 
 __all__ = [
     "BY_SCHEMA",
@@ -81,3 +99,18 @@ __all__ = [
     "jsonschema_for",
     "to_json_dict",
 ]
+
+
+def __getattr__(name: str) -> object:
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module 'schemas' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_MODULE_OF])
