@@ -4,10 +4,11 @@ A message on the wire is one msgpack map: ``schema`` (str), ``version``
 (int) and every dataclass field under its own name; bytes travel as msgpack
 ``bin``, fixed-size arrays as arrays. :func:`decode` checks, in this order:
 payload size against the type's cap, msgpack well-formedness, a map at the
-top level, ``schema``, ``version``, missing then extra fields, and finally
-every field's type and range plus the cross-field rules (through the
-message's own constructor). Any failure is a :class:`DecodeError` naming the
-field; nothing else escapes.
+top level, ``schema``, ``version``, missing then extra fields (a field declared
+with a default, added after the first writers, may be missing: it takes the
+default, so older recordings still decode), and finally every field's type
+and range plus the cross-field rules (through the message's own constructor).
+Any failure is a :class:`DecodeError` naming the field; nothing else escapes.
 """
 
 from __future__ import annotations
@@ -146,14 +147,15 @@ def _check_schema(wire: dict[Any, Any], cls: type[Message]) -> None:
 
 def _build(wire: dict[Any, Any], cls: type[M]) -> M:
     specs = cls.field_specs()
+    defaults = cls.field_defaults()
     for name, _ in specs:
-        if name not in wire:
+        if name not in wire and name not in defaults:
             raise DecodeError(name, "missing")
-    if len(wire) != len(specs) + len(_RESERVED):
-        known = {name for name, _ in specs}.union(_RESERVED)
-        extra = next(k for k in wire if k not in known)
+    known = {name for name, _ in specs}.union(_RESERVED)
+    extra = next((k for k in wire if k not in known), None)
+    if extra is not None:
         raise DecodeError(str(extra)[:60], f"unexpected field in {cls.SCHEMA}")
     try:
-        return cls(**{name: wire[name] for name, _ in specs})
+        return cls(**{name: wire[name] for name, _ in specs if name in wire})
     except InvalidMessage as exc:
         raise DecodeError(exc.field, exc.problem) from None

@@ -27,6 +27,9 @@ DEFAULT_MAX_STR_LEN = 256
 
 _SPEC_KEY = "helipad_spec"
 
+#: Marks a value as "no default": the field is required on the wire.
+_REQUIRED = object()
+
 
 class InvalidMessage(ValueError):  # noqa: N818 (a value error, named for what it reports)
     """A message field holds a value the contract does not allow.
@@ -236,8 +239,10 @@ class MatSpec(FieldSpec):
         }
 
 
-def _declare(spec: FieldSpec) -> Any:
-    return field(metadata={_SPEC_KEY: spec})
+def _declare(spec: FieldSpec, default: Any = _REQUIRED) -> Any:
+    if default is _REQUIRED:
+        return field(metadata={_SPEC_KEY: spec})
+    return field(default=spec.check(default, "default"), metadata={_SPEC_KEY: spec})
 
 
 def spec_of(dataclass_field: Any) -> FieldSpec:
@@ -245,8 +250,11 @@ def spec_of(dataclass_field: Any) -> FieldSpec:
     return dataclass_field.metadata[_SPEC_KEY]
 
 
-def int_field(doc: str, *, ge: int = INT64_MIN, le: int = INT64_MAX) -> Any:
-    return _declare(IntSpec(doc, ge, le))
+def int_field(doc: str, *, ge: int = INT64_MIN, le: int = INT64_MAX,
+              default: Any = _REQUIRED) -> Any:
+    """An integer field. With ``default``, a field added after the first writers: a payload
+    without it (an older recording) decodes with that value. Declare such fields last."""
+    return _declare(IntSpec(doc, ge, le), default)
 
 
 def float_field(doc: str, *, ge: float = -math.inf, le: float = math.inf) -> Any:

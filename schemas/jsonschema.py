@@ -32,8 +32,11 @@ def jsonschema_for(msg_type: type[Message]) -> dict[str, Any]:
         "schema": {"const": msg_type.SCHEMA, "description": "message type name"},
         "version": {"const": msg_type.VERSION, "description": "message type version"},
     }
+    defaults = msg_type.field_defaults()
     for name, spec in msg_type.field_specs():
         properties[name] = spec.json_schema()
+        if name in defaults:
+            properties[name]["default"] = defaults[name]
     doc = (msg_type.__doc__ or "").strip().split("\n\n")[0]
     return {
         "$schema": DRAFT,
@@ -42,7 +45,7 @@ def jsonschema_for(msg_type: type[Message]) -> dict[str, Any]:
         "description": " ".join(doc.split()),
         "type": "object",
         "properties": properties,
-        "required": list(properties),
+        "required": [name for name in properties if name not in defaults],
         "additionalProperties": False,
     }
 

@@ -75,6 +75,12 @@ class Message:
             cls._field_specs = cached  # type: ignore[attr-defined]
         return cached
 
+    @classmethod
+    def field_defaults(cls) -> dict[str, Any]:
+        """Value of each field a payload may lack (added after the first writers)."""
+        return {f.name: f.default for f in dataclasses.fields(cls)  # type: ignore[arg-type]
+                if f.default is not dataclasses.MISSING}
+
     def __post_init__(self) -> None:
         for name, spec in self.field_specs():
             # frozen dataclass: canonicalise through object.__setattr__.
@@ -434,6 +440,9 @@ class IbvsStatus(Message):
     yaw_rate_radps: float = float_field("commanded yaw rate, counter-clockwise from above")
     gain: float = float_field("gain lambda used on this frame", ge=0.0)
     z_m: float = float_field("depth Z used for the interaction matrix (altitude)")
+    altitude_seq: int = int_field(
+        "seq of the newest altitude handled before this step, -1: none yet (or not recorded)",
+        ge=-1, default=-1)
 
 
 @dataclass(frozen=True)

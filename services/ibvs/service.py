@@ -5,7 +5,9 @@ track's frame (a short history is kept, so a late track still gets the altitude 
 own instant), the 12 corners are normalised with ``camera/info``, and
 ``helipad.landing.LandingController`` (4-DOF IBVS, paper section 5, plus the landing
 phases) decides. The service publishes ``cmd/velocity`` and ``ibvs/status`` stamped with
-the track's frame, and ``cmd/land`` once when the landing logic says so.
+the track's frame, and ``cmd/land`` once when the landing logic says so. The status also
+names the newest altitude handled before the step, so a replay can feed the altitudes and
+tracks in the order they were handled (log times race with the runner's order).
 
 A track's frame is older than the moment it is served (video link, tracking). The
 service's "now" is the newest stamp it has seen on any input (track, altitude, state),
@@ -113,6 +115,7 @@ class IbvsService:
         self.land_sent = False
         self.now_ns: int | None = None  # the newest stamp seen on any input
         self._last_seq = 0
+        self._altitude_seq = -1  # the newest altitude handled, echoed in ibvs/status
         self._pub_vel = node.publisher("cmd/velocity", VelocityCommand)
         self._pub_status = node.publisher("ibvs/status", IbvsStatus)
         self._pub_land = node.publisher("cmd/land", LandCommand)
@@ -133,6 +136,7 @@ class IbvsService:
     def on_altitude(self, alt: Altitude) -> Decision | None:
         """Keep the reading; if the newest features are now too old, send a hold (else None)."""
         self.altitudes.add(alt.stamp_ns, alt.z_m)
+        self._altitude_seq = max(self._altitude_seq, alt.seq)
         self._saw(alt.stamp_ns)
         if (self.controller is None or self.flying_state not in AIRBORNE or self.land_sent
                 or self.now_ns is None):
@@ -165,7 +169,7 @@ class IbvsService:
         self._pub_status.put(IbvsStatus(
             track.stamp_ns, track.seq, decision.phase, _finite(decision.error_norm),
             decision.metric, vx, vy, vz, wz, _finite(decision.gain),
-            float(reading[1]) if reading is not None else 0.0,
+            float(reading[1]) if reading is not None else 0.0, self._altitude_seq,
         ))  # fmt: skip
         if decision.land and not self.land_sent:
             self.land_sent = True

@@ -7,7 +7,8 @@ it applied a detection: the frame's, then the catch-up result). A pair is
 identical when the payloads are the same bytes, or when the decoded messages
 are equal field for field (floats exactly) outside the measurement fields of
 :data:`MEASUREMENTS`, which report the wall-clock cost of a computation and
-are not decisions (the detector's ``detect_ms``).
+are not decisions (the detector's ``detect_ms``). A field the recorded payload lacks
+(added after it was written: it decoded to its default) is not compared either.
 
 Two figures sum up how far apart the differing pairs are: the largest corner
 distance in pixels (tracks both tracking, detections both found: a corner set
@@ -22,6 +23,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+import msgpack
 import numpy as np
 
 import schemas
@@ -157,6 +159,9 @@ def _compare_pair(
     ignored = MEASUREMENTS.get(name, frozenset())
     changed = [f for f in old.__dataclass_fields__
                if f not in ignored and getattr(old, f) != getattr(new, f)]  # fmt: skip
+    if any(f in old.field_defaults() for f in changed):  # added later: older files lack it
+        recorded = msgpack.unpackb(a[0], raw=False)
+        changed = [f for f in changed if f in recorded]
     if not changed:
         return None
     parts = []

@@ -12,21 +12,25 @@ always what a service saw. The outputs say it, because each carries the seq it a
   keep their log-time place.
 * detector: a search frame (raw frame with ``source=image``) was examined iff a recorded
   ``detection`` names it.
-* ibvs: tracks are a FIFO, all fed. A ``state`` that changes "airborne" goes right before
-  the first track stepped after it (or right after the last one stepped before it):
-  ``ibvs/status`` names the stepped tracks, where log times race with the runner's order.
+* ibvs: tracks are a FIFO, all fed. Each altitude goes right before the first track whose
+  ``ibvs/status`` names it, or a later one, as handled (``altitude_seq``): the runner hands
+  a pending altitude over before a pending track, so log times do not tell. A ``state``
+  that changes "airborne" goes right before the first track stepped after it (or right
+  after the last one stepped before it): ``ibvs/status`` names the stepped tracks.
 
 Everything else keeps the recorded order. A recording without any output of a service
-tells nothing of it: every input is fed, in log-time order. What no output says: whether
-an altitude or state logged between a track and its answer was handed over before that
-track (the runner takes them first when both are pending), and likewise for the
-detector's altitude hint. With the defaults no output depends on it; with the ibvs's
-``compensate_delay`` its "now" (the newest stamp seen) does, and replay may differ:
-echoing that "now" in ``ibvs/status`` would settle it.
+tells nothing of it: every input is fed, in log-time order; an altitude no status names
+(after the last step, or a recording older than ``altitude_seq``) keeps its log-time place.
+What no output says: whether a ``state`` that does not change "airborne", or a
+``camera/info``, logged between a track and its answer was handed over before that track,
+and likewise for the detector's altitude hint. A repeated camera/info changes nothing; a
+state moves the ibvs's "now" (the newest stamp seen), which only the ``compensate_delay``
+prediction and the idle hold use, so with them replay may differ there.
 """
 
 from __future__ import annotations
 
+import bisect
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field
@@ -168,8 +172,11 @@ def airborne_switches(messages: Iterable[Recorded]) -> dict[int, bool]:
 
 
 def _ibvs_feed(recording: Recording, inputs: list[Recorded]) -> list[Recorded]:
-    """Log-time order, with each change of "airborne" moved to where the steps say."""
-    steps = [(m.log_time_ns, seq_of(m)) for m in recording.by_name("ibvs/status")]
+    """Log-time order, with each change of "airborne" and each altitude moved to where
+    the steps say."""
+    statuses = [(m.log_time_ns, decode_recorded(m)) for m in recording.by_name("ibvs/status")]
+    steps = [(t, getattr(msg, "seq", None)) for t, msg in statuses]
+    inputs = _place_altitudes([msg for _, msg in statuses if msg is not None], inputs)
     switches = airborne_switches(inputs)
     moved: list[tuple[Recorded, int, bool]] = []  # (state, track seq, before that track?)
     kept: list[Recorded] = []
@@ -198,3 +205,38 @@ def _switch_track(steps: list[tuple[int, int | None]], log_time_ns: int,
         return next((seq for t, seq in steps if t > log_time_ns), None)
     before = [seq for t, seq in steps if t < log_time_ns]
     return before[-1] if before else None
+
+
+def _place_altitudes(statuses: list[Any], inputs: list[Recorded]) -> list[Recorded]:
+    """Each altitude right before the first stepped track whose status names it (or a later
+    one) as handled; one no status names (or undecodable) keeps its log-time place."""
+    handled: list[int] = []  # running max of the altitude seqs named, in step order
+    steps: list[tuple[int, int]] = []  # (track seq, n-th step of that seq)
+    occurrence: Counter[int] = Counter()
+    for st in statuses:
+        handled.append(max(st.altitude_seq, handled[-1] if handled else -1))
+        steps.append((st.seq, occurrence[st.seq]))
+        occurrence[st.seq] += 1
+    before: dict[tuple[int, int], list[Recorded]] = {}  # in recorded order
+    kept: list[Recorded] = []
+    for m in inputs:
+        seq = seq_of(m) if m.name == "altitude" else None
+        i = len(handled) if seq is None else bisect.bisect_left(handled, seq)
+        if i < len(handled):
+            before.setdefault(steps[i], []).append(m)
+        else:
+            kept.append(m)
+    if not before:
+        return inputs
+    out: list[Recorded] = []
+    seen: Counter[int] = Counter()
+    for m in kept:
+        seq = seq_of(m) if m.name == "track" else None
+        if seq is not None:
+            out += before.pop((seq, seen[seq]), [])
+            seen[seq] += 1
+        out.append(m)
+    for m in (m for rest in before.values() for m in rest):  # its track is not in the file
+        at = next((i for i, o in enumerate(out) if o.log_time_ns > m.log_time_ns), len(out))
+        out.insert(at, m)
+    return out

@@ -154,7 +154,8 @@ def example(msg_type: type[M]) -> M:
         ),
         Track: Track(stamp, seq, "tracking", "", (350.0, 160.0, 160.0, 160.0), corners, 4200),
         IbvsStatus: IbvsStatus(
-            stamp, seq, "servoing", 0.42, "l2_norm_normalised_xy", 0.1, -0.05, -0.2, 0.01, 0.5, 2.5
+            stamp, seq, "servoing", 0.42, "l2_norm_normalised_xy", 0.1, -0.05, -0.2, 0.01, 0.5, 2.5,
+            seq - 3,
         ),
         VelocityCommand: VelocityCommand(stamp, seq, 0.1, -0.05, -0.2, 0.01),
         LandCommand: LandCommand(stamp, "error below threshold"),

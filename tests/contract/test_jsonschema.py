@@ -30,6 +30,7 @@ _SUPPORTED = {
     "$id",
     "title",
     "description",
+    "default",  # an annotation: nothing to validate
     "type",
     "properties",
     "required",
@@ -121,7 +122,10 @@ def test_schema_is_draft_2020_12_object_requiring_every_wire_field(msg_type):
     assert schema["title"] == msg_type.SCHEMA
     assert schema["type"] == "object" and schema["additionalProperties"] is False
     wire_fields = set(msgpack.unpackb(encode(example(msg_type)), raw=False))
-    assert set(schema["required"]) == set(schema["properties"]) == wire_fields
+    assert set(schema["properties"]) == wire_fields
+    defaults = msg_type.field_defaults()
+    assert set(schema["required"]) == wire_fields - set(defaults)
+    assert all(schema["properties"][n]["default"] == v for n, v in defaults.items())
     assert schema["properties"]["schema"]["const"] == msg_type.SCHEMA
     assert schema["properties"]["version"]["const"] == msg_type.VERSION
     assert all(p.get("description") for p in schema["properties"].values())

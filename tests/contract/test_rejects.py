@@ -128,6 +128,12 @@ FIELDS = [
     pytest.param(t, name, id=f"{t.__name__}.{name}")
     for t in MESSAGE_TYPES
     for name, _ in t.field_specs()
+    if name not in t.field_defaults()
+]
+DEFAULTED = [
+    pytest.param(t, name, id=f"{t.__name__}.{name}")
+    for t in MESSAGE_TYPES
+    for name in t.field_defaults()
 ]
 TYPES = pytest.mark.parametrize("msg_type", MESSAGE_TYPES, ids=lambda t: t.__name__)
 
@@ -166,6 +172,22 @@ def test_missing_field_is_rejected(msg_type, name):
     del wire[name]
     err = _rejects(_pack(wire), msg_type, name)
     assert "missing" in str(err)
+
+
+def test_some_field_is_added_with_a_default():
+    assert DEFAULTED, "no field has a default: the test below checks nothing"
+
+
+@pytest.mark.parametrize("msg_type, name", DEFAULTED)
+def test_missing_field_with_a_default_decodes_to_it(msg_type, name):
+    # A field added after the first writers: an older recording lacks it.
+    wire = _wire(msg_type)
+    del wire[name]
+    msg = decode(_pack(wire), msg_type)
+    assert getattr(msg, name) == msg_type.field_defaults()[name]
+    assert decode_any(_pack(wire)) == msg
+    others = [n for n, _ in msg_type.field_specs() if n != name]
+    assert all(getattr(msg, n) == getattr(example(msg_type), n) for n in others)
 
 
 @TYPES

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import msgpack
 import numpy as np
 import pytest
 
@@ -14,9 +15,16 @@ from services.cli import main as cli_main
 from services.mcaptools.synthetic import SyntheticRun, synthetic_run
 from services.mcaptools.writer import RunWriter
 from services.replay.compare import compare_outputs
-from services.replay.consumed import decode_recorded
+from services.replay.consumed import decode_recorded, service_feed
 from services.replay.plan import build_plan, detector_vehicle
-from services.replay.recording import INPUT_KEYS, ReplayError, load_recording, select_keys
+from services.replay.recording import (
+    INPUT_KEYS,
+    Recorded,
+    Recording,
+    ReplayError,
+    load_recording,
+    select_keys,
+)
 
 RUN = SyntheticRun(duration_s=1.2)
 
@@ -223,3 +231,67 @@ def test_compare_plan_over_a_bus_sends_the_ibvs_inputs_where_they_came_among_its
     assert sent and sent == [t for t in fed if t[0] in dict(sent)]
     frames_after_inputs = [s for s in main if s.message.name == "camera/image" and s.settle_s]
     assert frames_after_inputs
+
+
+def _ibvs_recording(statuses_name_altitudes: bool = True):
+    """A state, three tracks with their statuses, altitudes 5 (logged after track 1 but
+    handled before it), 6 (logged before track 2, handled after it), 7 (named by none)."""
+    corners = tuple((400.0 + i, 200.0 + i) for i in range(12))
+    used = {1: 5, 2: 5, 3: 6}
+
+    def status(seq):
+        msg = schemas.IbvsStatus(seq * 1000, seq, "servoing", 0.1, "l2", 0.1, 0.0, -0.1, 0.0,
+                                 0.5, 2.0, used[seq])
+        if statuses_name_altitudes:
+            return schemas.encode(msg)
+        wire = msgpack.unpackb(schemas.encode(msg), raw=False)
+        del wire["altitude_seq"]  # as written before the field existed
+        return msgpack.packb(wire, use_bin_type=True)
+
+    def track(seq):
+        return schemas.encode(schemas.Track(seq * 1000, seq, "tracking", "",
+                                            (350.0, 160.0, 160.0, 160.0), corners, 100))
+
+    def alt(seq):
+        return schemas.encode(schemas.Altitude(seq * 300, seq, 2.0, "fused"))
+
+    order = [("state", schemas.encode(schemas.VehicleState(0, "hovering", 90.0, "sim", True))),
+             ("track", track(1)), ("altitude", alt(5)), ("ibvs/status", status(1)),
+             ("altitude", alt(6)), ("track", track(2)), ("ibvs/status", status(2)),
+             ("track", track(3)), ("ibvs/status", status(3)), ("altitude", alt(7))]
+    messages = [Recorded(keys.key_expr(name), name, keys.DEFAULT_VEHICLE, payload, 10 * i, 0, i)
+                for i, (name, payload) in enumerate(order)]
+    return Recording("run.mcap", keys.DEFAULT_VEHICLE, messages)
+
+
+def _tracks_and_altitudes(feed):
+    return [(m.name, decode_recorded(m).seq) for m in feed.messages
+            if m.name in ("track", "altitude")]
+
+
+def test_an_altitude_is_fed_before_the_first_track_whose_status_names_it():
+    feed = service_feed(_ibvs_recording(), "ibvs")
+    # 5: logged after track 1, used by it; 6: logged before track 2, handled after it.
+    assert _tracks_and_altitudes(feed) == [
+        ("altitude", 5), ("track", 1), ("track", 2), ("altitude", 6), ("track", 3),
+        ("altitude", 7)]
+    assert [m.name for m in feed.messages].count("state") == 1
+
+
+def test_statuses_without_altitude_seq_decode_and_leave_altitudes_in_log_time_order():
+    rec = _ibvs_recording(statuses_name_altitudes=False)
+    assert all(decode_recorded(m).altitude_seq == -1 for m in rec.by_name("ibvs/status"))
+    assert _tracks_and_altitudes(service_feed(rec, "ibvs")) == [
+        ("track", 1), ("altitude", 5), ("altitude", 6), ("track", 2), ("track", 3),
+        ("altitude", 7)]
+
+
+def test_a_field_an_older_recording_lacks_is_not_compared():
+    old = [m.payload for m in _ibvs_recording(False).by_name("ibvs/status")]
+    new = [m.payload for m in _ibvs_recording().by_name("ibvs/status")]
+    assert compare_outputs({"ibvs/status": old}, {"ibvs/status": new}).all_identical
+    # Recorded with the field, a change of it is a difference.
+    moved = [schemas.encode(dataclasses.replace(decode_recorded(m), altitude_seq=9))
+             for m in _ibvs_recording().by_name("ibvs/status")]
+    result = compare_outputs({"ibvs/status": new}, {"ibvs/status": moved})
+    assert result.per_key["ibvs/status"].different == 3
