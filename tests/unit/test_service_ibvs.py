@@ -53,6 +53,8 @@ def test_every_track_gives_a_velocity_command_with_its_frame_stamp_and_seq() -> 
     status = node.published("ibvs/status")
     # The track at 0.2 s gets the reading of 0 s, not the later one of 0.5 s.
     assert [s.z_m for s in status] == [2.0, 2.0, 2.0]
+    # ... yet both were handled before the first track, and the status says so.
+    assert [s.altitude_seq for s in status] == [1, 1, 1]
     assert all(s.phase == "servoing" for s in status)
     # The pad is behind the camera's x (forward): the drone is asked to move back.
     assert cmds[-1].vx_mps < 0
@@ -127,3 +129,17 @@ def test_altitude_after_frames_stopped_sends_a_hold_unless_compensation_is_off()
         assert len(cmds) == holds
         if holds:
             assert cmds[0].vz_mps == 0.0 and np.hypot(cmds[0].vx_mps, cmds[0].vy_mps) < 0.1
+
+
+def test_the_status_names_the_newest_altitude_handled_before_the_step() -> None:
+    node = FakeNode("ibvs")
+    service = IbvsService(node, IbvsSettings())
+    service.on_camera_info(CameraInfo.from_intrinsics(BEBOP2, 0, "sim"))
+    service.on_state(VehicleState(0, "hovering", 90.0, "sim", True))
+    service.on_track(_track(0, 0, 2.0))  # no altitude yet
+    service.on_altitude(Altitude(NS // 10, 7, 2.0, "sim"))
+    service.on_altitude(Altitude(0, 6, 2.1, "sim"))  # late, out of order: 7 stays the newest
+    service.on_track(_track(1, NS // 30, 2.0))
+    status = node.published("ibvs/status")
+    assert [s.altitude_seq for s in status] == [-1, 7]
+    assert status[1].z_m == 2.1  # the reading at the frame's stamp, the late one
