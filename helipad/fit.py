@@ -162,6 +162,14 @@ class _Model:
     inside_sectors: tuple[NDArray[np.bool_], ...]  # inside_dark by eighths of a turn
     px_per_m: float
     center_px: float  # model pixel of the pad centre (both axes)
+    angle: NDArray[np.float64]  # of each pixel about the centre, radians
+    ring_radius: NDArray[np.float64]  # distance from the centre over the ring's mid radius
+    rim_radius: NDArray[np.float64]  # the same over the rim's (``rim_sectors``) mid radius
+    light_sectors: tuple[NDArray[np.bool_], ...]  # on the ring, by sixteenths of a turn
+    rim_sectors: tuple[NDArray[np.bool_], ...]  # on the disc just inside the ring, the same
+
+
+_N_LIGHT = 16  # sectors of a turn the light across the pad is sampled in
 
 
 def _coverage(c: NDArray[np.float64], half: float, lo: float, hi: float) -> NDArray[np.float64]:
@@ -208,11 +216,41 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
                        borderValue=0)  # fmt: skip
     dark_core = (eroded if eroded.sum() >= 8 else dark) > 0
     inside_sectors = tuple(inside_dark & (sector == k) for k in range(8))
+    # The light's samples all round: sixteenths of the ring (its core where it has one:
+    # a thin ring at range may have no texel 0.9 covered) and of the disc inside it.
+    angle = np.arctan2(c[:, None], c[None, :])
+    sixteenth = ((angle + np.pi) / (np.pi / 8)).astype(int) % _N_LIGHT
+    on_ring = core if core.sum() >= 4 * _N_LIGHT else ring > 0.5
+    light_sectors = tuple(on_ring & (sixteenth == k) for k in range(_N_LIGHT))
+    rim_lo = max(0.7 * pad.ring_inner_radius_m, 0.5 * math.hypot(pad.h_width_m, pad.h_height_m))
+    rim = dark_core & (r >= rim_lo) & (r < pad.ring_inner_radius_m)
+    rim_sectors = tuple(rim & (sixteenth == k) for k in range(_N_LIGHT))
+    ring_radius = r / (0.5 * (pad.ring_inner_radius_m + pad.ring_outer_radius_m))
+    rim_radius = r / (0.5 * (rim_lo + pad.ring_inner_radius_m))
     for arr in (image, mask, h_region, h_area, ring_area, inside_dark, dark_core, *ring_sectors,
-                *inside_sectors):  # fmt: skip
+                *inside_sectors, angle, ring_radius, rim_radius, *light_sectors,
+                *rim_sectors):  # fmt: skip
         arr.setflags(write=False)
     return _Model(image, mask, h_region, h_area, ring_area, ring_px2, ring_sectors, inside_dark,
-                  dark_core, inside_sectors, ppm, center)  # fmt: skip
+                  dark_core, inside_sectors, ppm, center, angle, ring_radius, rim_radius,
+                  light_sectors, rim_sectors)  # fmt: skip
+
+
+def _harmonic(
+    values: NDArray[np.float64], angle: NDArray[np.float64], rel_radius: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """The harmonic function inside a circle with ``values`` on it (equal sectors of a
+    turn from -pi), at pixels of ``angle`` and ``rel_radius`` (1 on the circle; beyond
+    it, the circle's value): each harmonic of the values fades as ``rel_radius ** k``."""
+    n = len(values)
+    t = -np.pi + (np.arange(n) + 0.5) * (2 * np.pi / n)
+    rho = np.clip(rel_radius, 0, 1)
+    out = np.full(angle.shape, float(np.mean(values)))
+    for k in range(1, (n - 1) // 2 + 1):  # the Nyquist term has no phase: left out
+        a = 2 / n * float(values @ np.cos(k * t))
+        b = 2 / n * float(values @ np.sin(k * t))
+        out += rho**k * (a * np.cos(k * angle) + b * np.sin(k * angle))
+    return out
 
 
 @functools.lru_cache(maxsize=32)
@@ -404,7 +442,7 @@ def fit_pad(
         return PadFit.failed(f"labelling: {labels.reason}", correlation=rho, h_correlation=h_rho,
                              start_correlation=start_rho)  # fmt: skip
     r_in_px = pad.ring_inner_radius_m * math.sqrt(abs(float(np.linalg.det(aff[:, :2]))))
-    checks = _checks(rectified, model, pad, c0, center, r_in_px, sectors)
+    checks = _checks(rectified, model, pad, c0, center, r_in_px)
     return PadFit(
         labels.corners, center, aff, r_in_px, rho, h_rho, start_rho, checks, labels.half_turn
     )
@@ -437,13 +475,8 @@ def _checks(
     ring_center_uv: NDArray[np.float64],
     center_uv: NDArray[np.float64],
     r_in_px: float,
-    ring_contrast: list[float],
 ) -> dict[str, float]:
-    """The paper's three checks on the rectified crop (module docstring).
-
-    ``ring_contrast``: the ring's contrast per eighth of a turn, from which the
-    light across the pad is taken to vary linearly.
-    """
+    """The paper's three checks on the rectified crop (module docstring)."""
     # The H's area from its paint "mass" (grey levels above the disc's, summed) over
     # the ring's, times the ring's known area: blur and the camera's gain move paint
     # around but keep its mass, where a threshold made a 1.3 px stroke (a thin-stroke
@@ -454,16 +487,21 @@ def _checks(
     dark = float(np.median(rectified[model.dark_core]))
     excess = rectified - np.float32(dark)
     # A shadow or a light gradient across the pad dims one side's paint: the paint is
-    # weighed under the light the ring's eighths show, a plane fitted to them (else a
-    # shadow over half a pad moved the H's centroid 0.14 of the radius).
-    t = -np.pi + (np.arange(8) + 0.5) * np.pi / 4
-    a, b, c = np.linalg.lstsq(np.column_stack([np.ones(8), np.cos(t), np.sin(t)]),
-                              np.asarray(ring_contrast), rcond=None)[0]  # fmt: skip
-    if a > 0:
-        idx = (np.arange(rectified.shape[0]) - model.center_px) / (
-            0.5 * (pad.ring_inner_radius_m + pad.ring_outer_radius_m) * model.px_per_m)
-        light = 1 + (b / a) * idx[None, :] + (c / a) * idx[:, None]
-        excess = excess / np.clip(light, 0.25, None).astype(np.float32)
+    # weighed under the light the ring shows all round, carried inside harmonically
+    # (the Poisson extension: each harmonic of the ring's contrast over the turn fades
+    # as (r / R) ** k towards the centre). A plane (the first harmonic alone) left a
+    # hard shadow edge across a pad moving the H's centroid 0.09-0.10 of the radius.
+    # The disc's own level is carried in the same way from the disc just inside the ring
+    # (a shadow darkens the disc too, which read as negative paint).
+    disc = np.array([float(np.median(rectified[sec])) if sec.sum() >= 3 else dark
+                     for sec in model.rim_sectors])  # fmt: skip
+    paint = np.array([float(np.median(rectified[sec])) if sec.any() else np.nan
+                      for sec in model.light_sectors])  # fmt: skip
+    contrast = paint - disc
+    if np.all(np.isfinite(contrast)) and float(np.median(contrast)) > 0:
+        light = _harmonic(contrast, model.angle, model.ring_radius) / float(np.median(contrast))
+        level = _harmonic(disc, model.angle, model.rim_radius)
+        excess = np.asarray((rectified - level) / np.clip(light, 0.25, None), np.float32)
     ring_mass = float(excess[model.ring_area].sum())
     weights = np.where(model.h_area, excess, 0)
     h_mass = float(weights.sum())
