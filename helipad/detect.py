@@ -600,11 +600,40 @@ def _crop(gray: NDArray[np.uint8], center: NDArray, half: float) -> tuple[NDArra
     return patch, np.array([x0, y0], np.float64)
 
 
+def flatten_light(patch: NDArray[np.uint8], window_px: float) -> NDArray[np.uint8]:
+    """The crop with the light across it taken out, before a threshold.
+
+    The ground level under each pixel is the grey opening by a square wider than
+    any stroke (a shadow's edge, a step, is kept by an opening as it is), the paint
+    level the dilation by the same square; each pixel is put on the scale from the
+    one to the other, with a floor of half the crop's largest such span (a dimmed
+    half keeps its paint bright; the plain disc, far from any paint, stays dark).
+    Departure from the paper, whose single threshold per crop split a hard shadow
+    across a pad off as if it were paint, or the shadowed paint off as ground.
+    """
+    k = max(3, 2 * round(window_px / 2) + 1)
+    square = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+    ground = cv2.morphologyEx(patch, cv2.MORPH_OPEN, square)
+    span = cv2.subtract(cv2.dilate(patch, square), ground).astype(np.float32)
+    floor = max(0.5 * float(span.max()), 1.0)
+    out = cv2.subtract(patch, ground).astype(np.float32) * (255 / np.maximum(span, floor))
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def light_window_px(pad: PadSpec, ring_outer_px: float) -> float:
+    """``flatten_light``'s square for a ring of outer radius ``ring_outer_px``: 1.5
+    times the pad's widest stroke (H bar, crossbar or ring) at that scale."""
+    ring_m = pad.ring_outer_radius_m - pad.ring_inner_radius_m
+    widest = max(pad.h_stroke_m, pad.h_crossbar_m, ring_m)
+    return 1.5 * widest / pad.ring_outer_radius_m * ring_outer_px
+
+
 def fit_ring(
     patch: NDArray[np.uint8],
     center_px: ArrayLike,
     radius_px: float,
     params: DetectParams = DetectParams(),
+    light_window: float | None = None,
 ) -> Ring | None:
     """Fit the ring's edges around a candidate in a square crop; None when there is no ring.
 
@@ -626,6 +655,9 @@ def fit_ring(
     radius_px : float
         The Hough radius, crop pixels.
     params : DetectParams
+    light_window : float, optional
+        Crop pixels: the light across the crop is taken out first
+        (``flatten_light``) with this square.
 
     Returns
     -------
@@ -637,7 +669,9 @@ def fit_ring(
     size = int(min(params.ring_size_px, max(96, 4 * patch.shape[0])))
     s = size / patch.shape[0]
     interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
-    small = cv2.resize(patch, (size, size), interpolation=interp)
+    small = np.asarray(cv2.resize(patch, (size, size), interpolation=interp), np.uint8)
+    if light_window is not None:
+        small = flatten_light(small, light_window * s)
     _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     n, labels = cv2.connectedComponents(binary, connectivity=8)
     if n < 2:
@@ -730,7 +764,10 @@ def _examine(
 ) -> tuple[Candidate, Detection | None]:
     u, v, r = cand
     patch, origin = _crop(gray, np.array([u, v]), params.crop_margin * r)
-    ring = fit_ring(patch, np.array([u, v]) - origin, r, params)
+    # The Hough circle may be the disc's edge (a print's sheet): the largest of the
+    # pad's round edges makes the widest square, never narrower than a stroke.
+    window = light_window_px(pad, r)
+    ring = fit_ring(patch, np.array([u, v]) - origin, r, params, window)
     if ring is None:
         return _fitted(gray, cand, None, pad, params, "no ring")
     ring_frame = dataclasses.replace(ring, center_uv=ring.center_uv + origin)
@@ -741,6 +778,8 @@ def _examine(
     patch2, origin2 = _crop(gray, ring_frame.center_uv, half)
     local = Ring(ring_frame.center_uv - origin2, ring.inner_axes_px, ring.angle_deg, 0.0)
     keep = _keep_mask(patch2.shape, local, params.keep_shrink)
+    r_out = ring.inner_radius_px * pad.ring_outer_radius_m / pad.ring_inner_radius_m
+    patch2 = flatten_light(patch2, light_window_px(pad, r_out))
     hc = find_h_corners(patch2, params.corner, origin_uv=origin2,
                         center_uv=ring_frame.center_uv, keep=keep)  # fmt: skip
     if not hc:
