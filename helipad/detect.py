@@ -46,6 +46,8 @@ from helipad.pad import PadSpec
 _N_RAYS = 72
 #: Half side of the H crop over the ring's inner radius: the ring's inside and a margin.
 _H_CROP = 1.1
+#: Frame pixels a stroke's edge spreads by under the blur of a moving, defocused camera.
+_BLUR_PX = 2.0
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
 
@@ -69,6 +71,11 @@ class DetectParams:
         Rings (inner edge) smaller than this go straight to the model fit:
         the corner path found none of the rendered pads of 13.4 px outer
         radius (11.2 px inner).
+    flatten_min_radius_px : float
+        Candidates (Hough radius) at least this large have the light across
+        their crops taken out before each threshold (``flatten_light``); on
+        smaller ones, with strokes of a few blurred pixels, it lost two of 60
+        rendered rings at 10 m, and the model fit weighs the light itself.
     confirm_radius_px : float
         A ring (inner edge) under this that passes the paper's checks must
         also pass the model fit: bright ground around a small dark square
@@ -134,6 +141,7 @@ class DetectParams:
     fit: FitParams = field(default_factory=FitParams)
     fit_max_radius_px: float = 400.0
     corner_min_radius_px: float = 11.0
+    flatten_min_radius_px: float = 24.0
     confirm_radius_px: float = 18.0
     min_radius_px: float = 10.0
     split_radius_px: float = 16.0
@@ -622,10 +630,12 @@ def flatten_light(patch: NDArray[np.uint8], window_px: float) -> NDArray[np.uint
 
 def light_window_px(pad: PadSpec, ring_outer_px: float) -> float:
     """``flatten_light``'s square for a ring of outer radius ``ring_outer_px``: 1.5
-    times the pad's widest stroke (H bar, crossbar or ring) at that scale."""
+    times the pad's widest stroke (H bar, crossbar or ring) at that scale, plus the
+    blur's reach (``_BLUR_PX`` each side): a square a blurred stroke holds would take
+    the stroke's paint for ground (a print at 10 m lost its ring)."""
     ring_m = pad.ring_outer_radius_m - pad.ring_inner_radius_m
     widest = max(pad.h_stroke_m, pad.h_crossbar_m, ring_m)
-    return 1.5 * widest / pad.ring_outer_radius_m * ring_outer_px
+    return 1.5 * widest / pad.ring_outer_radius_m * ring_outer_px + 2 * _BLUR_PX
 
 
 def fit_ring(
@@ -766,7 +776,8 @@ def _examine(
     patch, origin = _crop(gray, np.array([u, v]), params.crop_margin * r)
     # The Hough circle may be the disc's edge (a print's sheet): the largest of the
     # pad's round edges makes the widest square, never narrower than a stroke.
-    window = light_window_px(pad, r)
+    flatten = r >= params.flatten_min_radius_px
+    window = light_window_px(pad, r) if flatten else None
     ring = fit_ring(patch, np.array([u, v]) - origin, r, params, window)
     if ring is None:
         return _fitted(gray, cand, None, pad, params, "no ring")
@@ -779,7 +790,8 @@ def _examine(
     local = Ring(ring_frame.center_uv - origin2, ring.inner_axes_px, ring.angle_deg, 0.0)
     keep = _keep_mask(patch2.shape, local, params.keep_shrink)
     r_out = ring.inner_radius_px * pad.ring_outer_radius_m / pad.ring_inner_radius_m
-    patch2 = flatten_light(patch2, light_window_px(pad, r_out))
+    if flatten:
+        patch2 = flatten_light(patch2, light_window_px(pad, r_out))
     hc = find_h_corners(patch2, params.corner, origin_uv=origin2,
                         center_uv=ring_frame.center_uv, keep=keep)  # fmt: skip
     if not hc:

@@ -468,6 +468,35 @@ def _work_crop(
     return patch.astype(np.float32), valid, np.array([x0, y0], np.float64)
 
 
+def _clip_bias(rectified: NDArray[np.float32], model: _Model, floor: float) -> float:
+    """How much a clip at ``floor`` inflates the H's paint mass over the ring's, on
+    the model: blurred (the blur that fits the unclipped pixels best), scaled to
+    the image's contrast by least squares there, then clipped as the image is."""
+    known = model.mask > 0
+    lit = known & (rectified > floor + 1)
+    if lit.sum() < 12:
+        return 1.0
+    y = rectified[lit].astype(np.float64)
+    best: tuple[float, NDArray[np.float64]] | None = None
+    for sigma in (0.5, 0.8, 1.1, 1.5, 2.0):
+        p = cv2.GaussianBlur(model.image, (0, 0), sigma).astype(np.float64)
+        a = np.column_stack([p[lit], np.ones(int(lit.sum()))])
+        (gain, offset), *_ = np.linalg.lstsq(a, y, rcond=None)
+        if not gain > 0:
+            continue
+        pred = np.maximum(gain * p + offset, floor)
+        err = float(np.sum((pred[known] - rectified[known]) ** 2))
+        if best is None or err < best[0]:
+            best = (err, pred - floor)
+    if best is None:
+        return 1.0
+    pred = best[1]
+    ring = float(pred[model.ring_area].sum())
+    h = float(pred[model.h_area].sum())
+    nominal = float(model.image[model.h_area].sum()) / float(model.image[model.ring_area].sum())
+    return h / ring / nominal if ring > 0 and h > 0 else 1.0
+
+
 def _checks(
     rectified: NDArray[np.float32],
     model: _Model,
@@ -506,6 +535,13 @@ def _checks(
     weights = np.where(model.h_area, excess, 0)
     h_mass = float(weights.sum())
     area_m2 = h_mass / ring_mass * model.ring_px2 / model.px_per_m**2 if ring_mass > 0 else np.inf
+    # An overexposed sheet clips the disc: a pixel the paint covers in part loses its
+    # paint below the clip, the ring's (thin, mostly partly covered) more than the H's
+    # (a print's ring at 8-12 m measured 1.4-1.5 times the H's nominal area). The same
+    # clipping applied to the model tells that bias, which is divided out.
+    floor = float(rectified[model.mask > 0].min())
+    if np.isfinite(area_m2) and np.mean(rectified[model.dark_core] <= floor + 0.5) > 0.5:
+        area_m2 /= _clip_bias(rectified, model, floor)
     w = np.clip(weights, 0, None)
     total = float(w.sum())
     r_in_model = pad.ring_inner_radius_m * model.px_per_m
