@@ -191,7 +191,10 @@ def test_the_ground_around_a_dark_square_with_an_h_is_not_a_ring():
                           tilt * np.cos(az), tilt * np.sin(az))  # fmt: skip
         image = render_clutter_only(BEBOP2, pose, rng, RenderConditions.random(rng),
                                     background=bgs[i % 3], color=True)  # fmt: skip
-    assert detect(image, MAT, DetectParams(ring_max_residual=1.0)), "the view has changed"
+    # Flattening the light also hides that ground (it is wider than any stroke): off here,
+    # so the residual check alone is tested.
+    loose = DetectParams(ring_max_residual=1.0, flatten_min_radius_px=np.inf)
+    assert detect(image, MAT, loose), "the view has changed"
     assert not detect(image, MAT)
 
 def test_ring_edge_residual_tells_an_ellipse_from_a_square():
