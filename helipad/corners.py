@@ -523,6 +523,26 @@ def _stroke_width(mask: NDArray[np.uint8]) -> float:
     return float(2.0 * median)
 
 
+def flatten_light(patch: NDArray[np.uint8], window_px: float) -> NDArray[np.uint8]:
+    """The crop with the light across it taken out, before a threshold.
+
+    The ground level under each pixel is the grey opening by a square wider than
+    any stroke (a shadow's edge, a step, is kept by an opening as it is), the paint
+    level the dilation by the same square; each pixel is put on the scale from the
+    one to the other, with a floor of half the crop's largest such span (a dimmed
+    half keeps its paint bright; the plain disc, far from any paint, stays dark).
+    Departure from the paper, whose single threshold per crop split a hard shadow
+    across a pad off as if it were paint, or the shadowed paint off as ground.
+    """
+    k = max(3, 2 * round(window_px / 2) + 1)
+    square = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+    ground = cv2.morphologyEx(patch, cv2.MORPH_OPEN, square)
+    span = cv2.subtract(cv2.dilate(patch, square), ground).astype(np.float32)
+    floor = max(0.5 * float(span.max()), 1.0)
+    out = cv2.subtract(patch, ground).astype(np.float32) * (255 / np.maximum(span, floor))
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
 def find_h_corners(
     patch: NDArray[np.uint8],
     params: CornerParams = CornerParams(),
@@ -531,6 +551,7 @@ def find_h_corners(
     center_uv: ArrayLike | None = None,
     keep: NDArray[np.uint8] | None = None,
     threshold: float | None = None,
+    light_window_px: float | None = None,
 ) -> HCorners:
     """Extract the H from a grey patch and return its 12 labelled corners.
 
@@ -554,6 +575,9 @@ def find_h_corners(
         Non-zero where the H may be (inside the ring).
     threshold : float, optional
         Grey level separating paint from ground; default Otsu on the patch.
+    light_window_px : float, optional
+        Patch pixels: the light across the patch is taken out after the resize,
+        before the threshold (``flatten_light`` with this square).
 
     Returns
     -------
@@ -570,6 +594,8 @@ def find_h_corners(
     sx, sy = size[0] / w, size[1] / h  # cv2.resize maps pixel centres: u' = (u + .5) s - .5
     interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
     small = cv2.resize(gray, size, interpolation=interp)
+    if light_window_px is not None:
+        small = flatten_light(np.asarray(small, np.uint8), light_window_px * min(sx, sy))
     if threshold is None:
         _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     else:

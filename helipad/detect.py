@@ -37,7 +37,13 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from helipad.corners import CornerParams, HCorners, convex_quad_areas, find_h_corners
+from helipad.corners import (
+    CornerParams,
+    HCorners,
+    convex_quad_areas,
+    find_h_corners,
+    flatten_light,
+)
 from helipad.fit import FitParams, PadFit, fit_pad
 from helipad.image import to_gray
 from helipad.pad import PadSpec
@@ -608,26 +614,6 @@ def _crop(gray: NDArray[np.uint8], center: NDArray, half: float) -> tuple[NDArra
     return patch, np.array([x0, y0], np.float64)
 
 
-def flatten_light(patch: NDArray[np.uint8], window_px: float) -> NDArray[np.uint8]:
-    """The crop with the light across it taken out, before a threshold.
-
-    The ground level under each pixel is the grey opening by a square wider than
-    any stroke (a shadow's edge, a step, is kept by an opening as it is), the paint
-    level the dilation by the same square; each pixel is put on the scale from the
-    one to the other, with a floor of half the crop's largest such span (a dimmed
-    half keeps its paint bright; the plain disc, far from any paint, stays dark).
-    Departure from the paper, whose single threshold per crop split a hard shadow
-    across a pad off as if it were paint, or the shadowed paint off as ground.
-    """
-    k = max(3, 2 * round(window_px / 2) + 1)
-    square = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
-    ground = cv2.morphologyEx(patch, cv2.MORPH_OPEN, square)
-    span = cv2.subtract(cv2.dilate(patch, square), ground).astype(np.float32)
-    floor = max(0.5 * float(span.max()), 1.0)
-    out = cv2.subtract(patch, ground).astype(np.float32) * (255 / np.maximum(span, floor))
-    return np.clip(out, 0, 255).astype(np.uint8)
-
-
 def light_window_px(pad: PadSpec, ring_outer_px: float) -> float:
     """``flatten_light``'s square for a ring of outer radius ``ring_outer_px``: 1.5
     times the pad's widest stroke (H bar, crossbar or ring) at that scale, plus the
@@ -790,10 +776,10 @@ def _examine(
     local = Ring(ring_frame.center_uv - origin2, ring.inner_axes_px, ring.angle_deg, 0.0)
     keep = _keep_mask(patch2.shape, local, params.keep_shrink)
     r_out = ring.inner_radius_px * pad.ring_outer_radius_m / pad.ring_inner_radius_m
-    if flatten:
-        patch2 = flatten_light(patch2, light_window_px(pad, r_out))
+    h_window = light_window_px(pad, r_out) if flatten else None
     hc = find_h_corners(patch2, params.corner, origin_uv=origin2,
-                        center_uv=ring_frame.center_uv, keep=keep)  # fmt: skip
+                        center_uv=ring_frame.center_uv, keep=keep,
+                        light_window_px=h_window)  # fmt: skip
     if not hc:
         return _fitted(gray, cand, ring_frame, pad, params, hc.reason)
     checks, passed = elimination_checks(hc, ring_frame.center_uv, ring.inner_radius_px,
