@@ -551,7 +551,6 @@ def find_h_corners(
     center_uv: ArrayLike | None = None,
     keep: NDArray[np.uint8] | None = None,
     threshold: float | None = None,
-    light_window_px: float | None = None,
 ) -> HCorners:
     """Extract the H from a grey patch and return its 12 labelled corners.
 
@@ -575,9 +574,6 @@ def find_h_corners(
         Non-zero where the H may be (inside the ring).
     threshold : float, optional
         Grey level separating paint from ground; default Otsu on the patch.
-    light_window_px : float, optional
-        Patch pixels: the light across the patch is taken out after the resize,
-        before the threshold (``flatten_light`` with this square).
 
     Returns
     -------
@@ -594,8 +590,6 @@ def find_h_corners(
     sx, sy = size[0] / w, size[1] / h  # cv2.resize maps pixel centres: u' = (u + .5) s - .5
     interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
     small = cv2.resize(gray, size, interpolation=interp)
-    if light_window_px is not None:
-        small = flatten_light(np.asarray(small, np.uint8), light_window_px * min(sx, sy))
     if threshold is None:
         _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     else:

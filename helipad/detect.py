@@ -79,7 +79,7 @@ class DetectParams:
         radius (11.2 px inner).
     flatten_min_radius_px : float
         Candidates (Hough radius) at least this large have the light across
-        their crops taken out before each threshold (``flatten_light``); on
+        their ring crops taken out before the threshold (``flatten_light``); on
         smaller ones, with strokes of a few blurred pixels, it lost two of 60
         rendered rings at 10 m, and the model fit weighs the light itself.
     confirm_radius_px : float
@@ -775,11 +775,10 @@ def _examine(
     patch2, origin2 = _crop(gray, ring_frame.center_uv, half)
     local = Ring(ring_frame.center_uv - origin2, ring.inner_axes_px, ring.angle_deg, 0.0)
     keep = _keep_mask(patch2.shape, local, params.keep_shrink)
-    r_out = ring.inner_radius_px * pad.ring_outer_radius_m / pad.ring_inner_radius_m
-    h_window = light_window_px(pad, r_out) if flatten else None
+    # The H crop is thresholded as it is: flattened too, a real mat frame's H merged
+    # with its ring (the ring's crop alone is flattened, which finds a shadowed ring).
     hc = find_h_corners(patch2, params.corner, origin_uv=origin2,
-                        center_uv=ring_frame.center_uv, keep=keep,
-                        light_window_px=h_window)  # fmt: skip
+                        center_uv=ring_frame.center_uv, keep=keep)  # fmt: skip
     if not hc:
         return _fitted(gray, cand, ring_frame, pad, params, hc.reason)
     checks, passed = elimination_checks(hc, ring_frame.center_uv, ring.inner_radius_px,
