@@ -78,10 +78,10 @@ class DetectParams:
         the corner path found none of the rendered pads of 13.4 px outer
         radius (11.2 px inner).
     flatten_min_radius_px : float
-        Candidates (Hough radius) at least this large have the light across
-        their ring crops taken out before the threshold (``flatten_light``); on
-        smaller ones, with strokes of a few blurred pixels, it lost two of 60
-        rendered rings at 10 m, and the model fit weighs the light itself.
+        Candidates (Hough radius) at least this large on which no pad is found
+        are tried again with the light across the ring's crop taken out
+        (``flatten_light``); on smaller ones, with strokes of a few blurred
+        pixels, it lost rings, and the model fit weighs the light itself.
     confirm_radius_px : float
         A ring (inner edge) under this that passes the paper's checks must
         also pass the model fit: bright ground around a small dark square
@@ -758,12 +758,25 @@ def _keep_mask(shape: tuple[int, int], ring: Ring, shrink: float) -> NDArray[np.
 def _examine(
     gray: NDArray[np.uint8], cand: tuple[float, float, float], pad: PadSpec, params: DetectParams
 ) -> tuple[Candidate, Detection | None]:
-    u, v, r = cand
-    patch, origin = _crop(gray, np.array([u, v]), params.crop_margin * r)
+    """One candidate: its crop as it is, then, where that finds no pad, with the light
+    taken out of the ring's crop (``flatten_light``). Flattened first, a real mat
+    frame's ring fit went astray (its ring merges with bright ground), so the plain
+    crop keeps what it found before; a hard shadow across a large pad needs the second."""
+    info, det = _examine_with(gray, cand, pad, params, None)
+    if det is not None or cand[2] < params.flatten_min_radius_px:
+        return info, det
     # The Hough circle may be the disc's edge (a print's sheet): the largest of the
     # pad's round edges makes the widest square, never narrower than a stroke.
-    flatten = r >= params.flatten_min_radius_px
-    window = light_window_px(pad, r) if flatten else None
+    info2, det2 = _examine_with(gray, cand, pad, params, light_window_px(pad, cand[2]))
+    return (info2, det2) if det2 is not None else (info, det)
+
+
+def _examine_with(
+    gray: NDArray[np.uint8], cand: tuple[float, float, float], pad: PadSpec, params: DetectParams,
+    window: float | None,
+) -> tuple[Candidate, Detection | None]:
+    u, v, r = cand
+    patch, origin = _crop(gray, np.array([u, v]), params.crop_margin * r)
     ring = fit_ring(patch, np.array([u, v]) - origin, r, params, window)
     if ring is None:
         return _fitted(gray, cand, None, pad, params, "no ring")
