@@ -778,6 +778,9 @@ def _examine_with(
     u, v, r = cand
     patch, origin = _crop(gray, np.array([u, v]), params.crop_margin * r)
     ring = fit_ring(patch, np.array([u, v]) - origin, r, params, window)
+    if ring is None and window is not None:
+        # The fit from the Hough circle alone was tried on the plain crop already.
+        return Candidate((u, v), r, None, reason="no ring in the flattened crop"), None
     if ring is None:
         return _fitted(gray, cand, None, pad, params, "no ring")
     ring_frame = dataclasses.replace(ring, center_uv=ring.center_uv + origin)
