@@ -791,8 +791,8 @@ def _examine_with(
     patch2, origin2 = _crop(gray, ring_frame.center_uv, half)
     local = Ring(ring_frame.center_uv - origin2, ring.inner_axes_px, ring.angle_deg, 0.0)
     keep = _keep_mask(patch2.shape, local, params.keep_shrink)
-    # The H crop is thresholded as it is: flattened too, a real mat frame's H merged
-    # with its ring (the ring's crop alone is flattened, which finds a shadowed ring).
+    # The H crop is thresholded as it is: once the ring is found (on the flattened crop
+    # if need be) the shadowed pads' H passed, and flattening it cost 1.5 ms at 1 m.
     hc = find_h_corners(patch2, params.corner, origin_uv=origin2,
                         center_uv=ring_frame.center_uv, keep=keep)  # fmt: skip
     if not hc:
