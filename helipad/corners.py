@@ -523,6 +523,26 @@ def _stroke_width(mask: NDArray[np.uint8]) -> float:
     return float(2.0 * median)
 
 
+def flatten_light(patch: NDArray[np.uint8], window_px: float) -> NDArray[np.uint8]:
+    """The crop with the light across it taken out, before a threshold.
+
+    The ground level under each pixel is the grey opening by a square wider than
+    any stroke (a shadow's edge, a step, is kept by an opening as it is), the paint
+    level the dilation by the same square; each pixel is put on the scale from the
+    one to the other, with a floor of half the crop's largest such span (a dimmed
+    half keeps its paint bright; the plain disc, far from any paint, stays dark).
+    Departure from the paper, whose single threshold per crop split a hard shadow
+    across a pad off as if it were paint, or the shadowed paint off as ground.
+    """
+    k = max(3, 2 * round(window_px / 2) + 1)
+    square = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
+    ground = cv2.morphologyEx(patch, cv2.MORPH_OPEN, square)
+    span = cv2.subtract(cv2.dilate(patch, square), ground).astype(np.float32)
+    floor = max(0.5 * float(span.max()), 1.0)
+    out = cv2.subtract(patch, ground).astype(np.float32) * (255 / np.maximum(span, floor))
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
 def find_h_corners(
     patch: NDArray[np.uint8],
     params: CornerParams = CornerParams(),

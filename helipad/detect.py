@@ -37,7 +37,13 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from helipad.corners import CornerParams, HCorners, convex_quad_areas, find_h_corners
+from helipad.corners import (
+    CornerParams,
+    HCorners,
+    convex_quad_areas,
+    find_h_corners,
+    flatten_light,
+)
 from helipad.fit import FitParams, PadFit, fit_pad
 from helipad.image import to_gray
 from helipad.pad import PadSpec
@@ -46,6 +52,8 @@ from helipad.pad import PadSpec
 _N_RAYS = 72
 #: Half side of the H crop over the ring's inner radius: the ring's inside and a margin.
 _H_CROP = 1.1
+#: Frame pixels a stroke's edge spreads by under the blur of a moving, defocused camera.
+_BLUR_PX = 2.0
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
 
@@ -69,6 +77,11 @@ class DetectParams:
         Rings (inner edge) smaller than this go straight to the model fit:
         the corner path found none of the rendered pads of 13.4 px outer
         radius (11.2 px inner).
+    flatten_min_radius_px : float
+        Candidates (Hough radius) at least this large on which no pad is found
+        are tried again with the light across the ring's crop taken out
+        (``flatten_light``); on smaller ones, with strokes of a few blurred
+        pixels, it lost rings, and the model fit weighs the light itself.
     confirm_radius_px : float
         A ring (inner edge) under this that passes the paper's checks must
         also pass the model fit: bright ground around a small dark square
@@ -134,6 +147,7 @@ class DetectParams:
     fit: FitParams = field(default_factory=FitParams)
     fit_max_radius_px: float = 400.0
     corner_min_radius_px: float = 11.0
+    flatten_min_radius_px: float = 24.0
     confirm_radius_px: float = 18.0
     min_radius_px: float = 10.0
     split_radius_px: float = 16.0
@@ -600,11 +614,22 @@ def _crop(gray: NDArray[np.uint8], center: NDArray, half: float) -> tuple[NDArra
     return patch, np.array([x0, y0], np.float64)
 
 
+def light_window_px(pad: PadSpec, ring_outer_px: float) -> float:
+    """``flatten_light``'s square for a ring of outer radius ``ring_outer_px``: 1.5
+    times the pad's widest stroke (H bar, crossbar or ring) at that scale, plus the
+    blur's reach (``_BLUR_PX`` each side): a square a blurred stroke holds would take
+    the stroke's paint for ground (a print at 10 m lost its ring)."""
+    ring_m = pad.ring_outer_radius_m - pad.ring_inner_radius_m
+    widest = max(pad.h_stroke_m, pad.h_crossbar_m, ring_m)
+    return 1.5 * widest / pad.ring_outer_radius_m * ring_outer_px + 2 * _BLUR_PX
+
+
 def fit_ring(
     patch: NDArray[np.uint8],
     center_px: ArrayLike,
     radius_px: float,
     params: DetectParams = DetectParams(),
+    light_window: float | None = None,
 ) -> Ring | None:
     """Fit the ring's edges around a candidate in a square crop; None when there is no ring.
 
@@ -626,6 +651,9 @@ def fit_ring(
     radius_px : float
         The Hough radius, crop pixels.
     params : DetectParams
+    light_window : float, optional
+        Crop pixels: the light across the crop is taken out first
+        (``flatten_light``) with this square.
 
     Returns
     -------
@@ -637,7 +665,9 @@ def fit_ring(
     size = int(min(params.ring_size_px, max(96, 4 * patch.shape[0])))
     s = size / patch.shape[0]
     interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
-    small = cv2.resize(patch, (size, size), interpolation=interp)
+    small = np.asarray(cv2.resize(patch, (size, size), interpolation=interp), np.uint8)
+    if light_window is not None:
+        small = flatten_light(small, light_window * s)
     _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     n, labels = cv2.connectedComponents(binary, connectivity=8)
     if n < 2:
@@ -728,9 +758,29 @@ def _keep_mask(shape: tuple[int, int], ring: Ring, shrink: float) -> NDArray[np.
 def _examine(
     gray: NDArray[np.uint8], cand: tuple[float, float, float], pad: PadSpec, params: DetectParams
 ) -> tuple[Candidate, Detection | None]:
+    """One candidate: its crop as it is, then, where that finds no pad, with the light
+    taken out of the ring's crop (``flatten_light``). Flattened first, a real mat
+    frame's ring fit went astray (its ring merges with bright ground), so the plain
+    crop keeps what it found before; a hard shadow across a large pad needs the second."""
+    info, det = _examine_with(gray, cand, pad, params, None)
+    if det is not None or cand[2] < params.flatten_min_radius_px:
+        return info, det
+    # The Hough circle may be the disc's edge (a print's sheet): the largest of the
+    # pad's round edges makes the widest square, never narrower than a stroke.
+    info2, det2 = _examine_with(gray, cand, pad, params, light_window_px(pad, cand[2]))
+    return (info2, det2) if det2 is not None else (info, det)
+
+
+def _examine_with(
+    gray: NDArray[np.uint8], cand: tuple[float, float, float], pad: PadSpec, params: DetectParams,
+    window: float | None,
+) -> tuple[Candidate, Detection | None]:
     u, v, r = cand
     patch, origin = _crop(gray, np.array([u, v]), params.crop_margin * r)
-    ring = fit_ring(patch, np.array([u, v]) - origin, r, params)
+    ring = fit_ring(patch, np.array([u, v]) - origin, r, params, window)
+    if ring is None and window is not None:
+        # The fit from the Hough circle alone was tried on the plain crop already.
+        return Candidate((u, v), r, None, reason="no ring in the flattened crop"), None
     if ring is None:
         return _fitted(gray, cand, None, pad, params, "no ring")
     ring_frame = dataclasses.replace(ring, center_uv=ring.center_uv + origin)
@@ -741,6 +791,8 @@ def _examine(
     patch2, origin2 = _crop(gray, ring_frame.center_uv, half)
     local = Ring(ring_frame.center_uv - origin2, ring.inner_axes_px, ring.angle_deg, 0.0)
     keep = _keep_mask(patch2.shape, local, params.keep_shrink)
+    # The H crop is thresholded as it is: once the ring is found (on the flattened crop
+    # if need be) the shadowed pads' H passed, and flattening it cost 1.5 ms at 1 m.
     hc = find_h_corners(patch2, params.corner, origin_uv=origin2,
                         center_uv=ring_frame.center_uv, keep=keep)  # fmt: skip
     if not hc:
