@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+from collections.abc import Iterator
 from typing import Any
 
 #: Heights of the recall table (metres).
@@ -98,6 +99,24 @@ def view(pad: Any, z_m: float, rng: Any, background: Any, *, attempts: int = 200
     return None
 
 
+def negative_views(n: int, bgs: list[Any], seed: int = 77) -> Iterator[Any]:
+    """The ``n`` pad-free cluttered colour views false positives are counted on, in order."""
+    import numpy as np
+
+    from helipad.camera import BEBOP2
+    from helipad.geometry import CameraPose
+    from helipad.render import RenderConditions, render_clutter_only
+
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        z = float(rng.uniform(1.0, 6.0))
+        tilt, az = np.deg2rad(rng.uniform(0, _MAX_TILT_DEG)), rng.uniform(-np.pi, np.pi)
+        pose = CameraPose(rng.uniform(-8, 8), rng.uniform(-8, 8), z, rng.uniform(-np.pi, np.pi),
+                          tilt * np.cos(az), tilt * np.sin(az))  # fmt: skip
+        yield render_clutter_only(BEBOP2, pose, rng, RenderConditions.random(rng),
+                                  background=bgs[i % 3], color=True)  # fmt: skip
+
+
 def _ring_m(radius_m: float) -> Any:
     import numpy as np
 
@@ -152,14 +171,9 @@ def photo(pad: Any, seed: int, kind: str = "concrete") -> Any:
 def run(args: argparse.Namespace) -> int:
     import sys
 
-    import numpy as np
-
-    from helipad.camera import BEBOP2
     from helipad.detect import detect
-    from helipad.geometry import CameraPose
     from helipad.pad import PROFILES
     from helipad.padlearn import learn_pad
-    from helipad.render import RenderConditions, render_clutter_only
     from services.cli.commands.bench import machine_line
 
     try:
@@ -186,16 +200,7 @@ def run(args: argparse.Namespace) -> int:
         out["recall"][name], out["views"][name] = rates, counts
         print(f"{name:<7} " + "  ".join(cells), flush=True)
     for name, pad in PROFILES.items():
-        rng = np.random.default_rng(77)
-        false = 0
-        for i in range(args.negatives):
-            z = float(rng.uniform(1.0, 6.0))
-            tilt, az = np.deg2rad(rng.uniform(0, _MAX_TILT_DEG)), rng.uniform(-np.pi, np.pi)
-            pose = CameraPose(rng.uniform(-8, 8), rng.uniform(-8, 8), z, rng.uniform(-np.pi, np.pi),
-                              tilt * np.cos(az), tilt * np.sin(az))  # fmt: skip
-            image = render_clutter_only(BEBOP2, pose, rng, RenderConditions.random(rng),
-                                        background=bgs[i % 3], color=True)  # fmt: skip
-            false += bool(detect(image, pad))
+        false = sum(bool(detect(image, pad)) for image in negative_views(args.negatives, bgs))
         out["false_positives"][name] = false
         print(f"false positives {name:<7} {false}/{args.negatives}", flush=True)
     for k, (label, pad) in enumerate(designs().items()):

@@ -16,7 +16,7 @@ from helipad.detect import (
 )
 from helipad.geometry import CameraPose, PadPose
 from helipad.pad import MAT, PAPER
-from helipad.render import RenderConditions, render_clutter_only, render_view
+from helipad.render import RenderConditions, render_view
 
 
 def view(pad, z_m, pad_xy=(0.0, 0.0), yaw=0.3, seed=0, conditions=None):
@@ -180,17 +180,9 @@ def test_a_clear_pass_ends_the_search_with_the_answer_of_the_full_search():
 def test_the_ground_around_a_dark_square_with_an_h_is_not_a_ring():
     # The pad-free clutter view (an H on a dark square, bright paving round it) on
     # which the mat profile once found a pad: ``helipad bench pads``' negatives, view 165.
-    from services.bench.pads import _MAX_TILT_DEG, backgrounds
+    from services.bench.pads import backgrounds, negative_views
 
-    bgs = backgrounds()
-    rng = np.random.default_rng(77)
-    for i in range(166):
-        z = float(rng.uniform(1.0, 6.0))
-        tilt, az = np.deg2rad(rng.uniform(0, _MAX_TILT_DEG)), rng.uniform(-np.pi, np.pi)
-        pose = CameraPose(rng.uniform(-8, 8), rng.uniform(-8, 8), z, rng.uniform(-np.pi, np.pi),
-                          tilt * np.cos(az), tilt * np.sin(az))  # fmt: skip
-        image = render_clutter_only(BEBOP2, pose, rng, RenderConditions.random(rng),
-                                    background=bgs[i % 3], color=True)  # fmt: skip
+    *_, image = negative_views(166, backgrounds())
     # Flattening the light also hides that ground (it is wider than any stroke): off here,
     # so the residual check alone is tested.
     loose = DetectParams(ring_max_residual=1.0, flatten_min_radius_px=np.inf)
