@@ -26,6 +26,7 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check helipad schemas services tests
+	$(VENV)/bin/ruff format --check helipad schemas services tests
 	$(VENV)/bin/mypy
 
 # A Docker engine, compose v2 and the base image for docker-compose.yml (root; idempotent,

@@ -77,14 +77,17 @@ class Board:
             if self.marker_m == 0:
                 object.__setattr__(self, "marker_m", 0.75 * self.square_m)
             if not 0 < self.marker_m < self.square_m:
-                raise ValueError(f"marker_m must be in (0, square_m={self.square_m}), "
-                                 f"got {self.marker_m}")  # fmt: skip
+                raise ValueError(
+                    f"marker_m must be in (0, square_m={self.square_m}), got {self.marker_m}"
+                )
             if not self.dictionary.startswith("DICT_") or not hasattr(cv2.aruco, self.dictionary):
                 raise ValueError(f"dictionary: unknown ArUco dictionary {self.dictionary!r}")
             n_markers = (self.cols * self.rows) // 2
             if n_markers > _dictionary(self.dictionary).bytesList.shape[0]:
-                raise ValueError(f"dictionary {self.dictionary} has too few markers for a "
-                                 f"{self.cols}x{self.rows} board ({n_markers} needed)")  # fmt: skip
+                raise ValueError(
+                    f"dictionary {self.dictionary} has too few markers for a "
+                    f"{self.cols}x{self.rows} board ({n_markers} needed)"
+                )
 
     @property
     def pattern_size(self) -> tuple[int, int]:
@@ -128,8 +131,9 @@ def _dictionary(name: str) -> cv2.aruco.Dictionary:
 
 @functools.lru_cache(maxsize=8)
 def _charuco_detector(board: Board) -> cv2.aruco.CharucoDetector:
-    target = cv2.aruco.CharucoBoard((board.cols, board.rows), board.square_m, board.marker_m,
-                                    _dictionary(board.dictionary))  # fmt: skip
+    target = cv2.aruco.CharucoBoard(
+        (board.cols, board.rows), board.square_m, board.marker_m, _dictionary(board.dictionary)
+    )
     return cv2.aruco.CharucoDetector(target)
 
 
@@ -137,8 +141,9 @@ def charuco_board_image(board: Board, px_per_square: int, margin_px: int = 0) ->
     """The ChArUco board drawn by OpenCV, ``px_per_square`` pixels a square (for printing)."""
     if board.kind != "charuco":
         raise ValueError(f"board must be a charuco board, got {board.kind}")
-    target = cv2.aruco.CharucoBoard((board.cols, board.rows), board.square_m, board.marker_m,
-                                    _dictionary(board.dictionary))  # fmt: skip
+    target = cv2.aruco.CharucoBoard(
+        (board.cols, board.rows), board.square_m, board.marker_m, _dictionary(board.dictionary)
+    )
     size = (board.cols * px_per_square + 2 * margin_px, board.rows * px_per_square + 2 * margin_px)
     return np.asarray(target.generateImage(size, marginSize=margin_px), dtype=np.uint8)
 
@@ -152,8 +157,9 @@ def find_board(image: ArrayLike, board: Board) -> BoardView:
     """
     gray = to_gray(image)
     if board.kind == "chessboard":
-        flags = (cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-                 | cv2.CALIB_CB_FAST_CHECK)
+        flags = (
+            cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_FAST_CHECK
+        )
         ok, corners = cv2.findChessboardCorners(gray, board.pattern_size, flags=flags)
         if not ok or corners is None:
             return BoardView(reason="chessboard not found")
@@ -178,14 +184,16 @@ def _spacing_px(uv: NDArray[np.float32]) -> float:
     return float(d.min())
 
 
-def _refine(gray: NDArray[np.uint8], uv: NDArray[np.float32], spacing_px: float
-            ) -> NDArray[np.float64]:
+def _refine(
+    gray: NDArray[np.uint8], uv: NDArray[np.float32], spacing_px: float
+) -> NDArray[np.float64]:
     """Sub-pixel corners, the search window under half the nearest-corner spacing (a
     wider window would reach the neighbouring corner and pull towards it)."""
     half = int(np.clip(0.4 * spacing_px, 2, 11))
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_COUNT, 50, 1e-3)
-    out = cv2.cornerSubPix(gray, uv.reshape(-1, 1, 2).astype(np.float32).copy(), (half, half),
-                           (-1, -1), criteria)  # fmt: skip
+    out = cv2.cornerSubPix(
+        gray, uv.reshape(-1, 1, 2).astype(np.float32).copy(), (half, half), (-1, -1), criteria
+    )
     return np.asarray(out, dtype=np.float64).reshape(-1, 2)
 
 
@@ -207,9 +215,15 @@ def view_features(view: BoardView, width_px: int, height_px: int) -> NDArray[np.
     edge = np.linalg.norm(q - np.roll(q, -1, axis=0), axis=1)  # top, right, bottom, left
     area = 0.5 * abs(np.dot(q[:, 0], np.roll(q[:, 1], -1)) - np.dot(q[:, 1], np.roll(q[:, 0], -1)))
     centre = q.mean(axis=0)
-    return np.array([centre[0] / width_px, centre[1] / height_px,
-                     np.sqrt(area / (width_px * height_px)),
-                     np.log(edge[1] / edge[3]), np.log(edge[2] / edge[0])])  # fmt: skip
+    return np.array(
+        [
+            centre[0] / width_px,
+            centre[1] / height_px,
+            np.sqrt(area / (width_px * height_px)),
+            np.log(edge[1] / edge[3]),
+            np.log(edge[2] / edge[0]),
+        ]
+    )
 
 
 def select_views(
@@ -269,8 +283,10 @@ def check_views(features: ArrayLike) -> str:
         return f"{len(f)} distinct board views, at least {MIN_VIEWS} needed"
     tilted = int(np.sum(np.max(np.abs(f[:, 3:]), axis=1) >= MIN_TILT))
     if tilted < MIN_TILTED_VIEWS:
-        return (f"only {tilted} views with the board tilted to the camera, at least "
-                f"{MIN_TILTED_VIEWS} needed (tilt the board by 20 degrees or more)")  # fmt: skip
+        return (
+            f"only {tilted} views with the board tilted to the camera, at least "
+            f"{MIN_TILTED_VIEWS} needed (tilt the board by 20 degrees or more)"
+        )
     return ""
 
 
@@ -298,20 +314,27 @@ def calibrate(
     try:
         if model == "pinhole":
             _, k, d, rvecs, tvecs = cv2.calibrateCamera(
-                [o.astype(np.float32) for o in obj], [i.astype(np.float32) for i in img],
-                size, None, None, criteria=criteria)  # fmt: skip
+                [o.astype(np.float32) for o in obj],
+                [i.astype(np.float32) for i in img],
+                size,
+                None,
+                None,
+                criteria=criteria,
+            )
         else:
             flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
             _, k, d, rvecs, tvecs = cv2.fisheye.calibrate(
-                obj, img, size, np.eye(3), np.zeros((4, 1)), flags=flags, criteria=criteria)
+                obj, img, size, np.eye(3), np.zeros((4, 1)), flags=flags, criteria=criteria
+            )
     except cv2.error as exc:
         last = str(exc).strip().splitlines()[-1]
         return Calibration(reason=f"OpenCV could not calibrate: {last}")
     d = np.asarray(d, dtype=np.float64).ravel()[: (5 if model == "pinhole" else 4)]
     if not (np.all(np.isfinite(k)) and np.all(np.isfinite(d)) and k[0, 0] > 0 and k[1, 1] > 0):
         return Calibration(reason="the calibration diverged (non-finite or negative focal length)")
-    intr = CameraIntrinsics(size[0], size[1], float(k[0, 0]), float(k[1, 1]),
-                            float(k[0, 2]), float(k[1, 2]))  # fmt: skip
+    intr = CameraIntrinsics(
+        size[0], size[1], float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2])
+    )
     camera = CameraModel(intr, CAMERA_MODELS[model], tuple(float(x) for x in d))
     per_view, sq_sum, n = [], 0.0, 0
     for o, i, r, t in zip(obj, img, rvecs, tvecs, strict=True):
@@ -337,8 +360,9 @@ class Rectifier:
         r = np.asarray(camera.rectification, dtype=np.float64).reshape(3, 3)
         d = np.asarray(camera.distortion, dtype=np.float64)
         size = (raw.width_px, raw.height_px)
-        init = (cv2.fisheye.initUndistortRectifyMap if camera.fisheye
-                else cv2.initUndistortRectifyMap)
+        init = (
+            cv2.fisheye.initUndistortRectifyMap if camera.fisheye else cv2.initUndistortRectifyMap
+        )
         self.map1, self.map2 = init(raw.matrix, d, r, out.matrix, size, cv2.CV_16SC2)
         self.size = size
 

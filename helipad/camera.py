@@ -131,12 +131,16 @@ class CameraModel:
     def __post_init__(self) -> None:
         n = DISTORTION_MODELS.get(self.distortion_model)
         if n is None:
-            raise ValueError(f"distortion_model must be one of {sorted(DISTORTION_MODELS)}, "
-                             f"got {self.distortion_model!r}")  # fmt: skip
+            raise ValueError(
+                f"distortion_model must be one of {sorted(DISTORTION_MODELS)}, "
+                f"got {self.distortion_model!r}"
+            )
         d = tuple(float(x) for x in self.distortion)
         if len(d) != n or not all(np.isfinite(d)):
-            raise ValueError(f"distortion must be {n} finite coefficients for "
-                             f"{self.distortion_model}, got {self.distortion!r}")  # fmt: skip
+            raise ValueError(
+                f"distortion must be {n} finite coefficients for "
+                f"{self.distortion_model}, got {self.distortion!r}"
+            )
         r = tuple(float(x) for x in self.rectification)
         if len(r) != 9 or not all(np.isfinite(r)):
             raise ValueError(f"rectification must be 9 finite numbers, got {self.rectification!r}")
@@ -145,7 +149,8 @@ class CameraModel:
         if self.rectified is None:
             object.__setattr__(self, "rectified", self.intrinsics)
         if (self.stream.width_px, self.stream.height_px) != (
-            self.intrinsics.width_px, self.intrinsics.height_px
+            self.intrinsics.width_px,
+            self.intrinsics.height_px,
         ):
             raise ValueError("rectified image size must equal the raw image size")
 

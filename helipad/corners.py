@@ -152,9 +152,10 @@ def _subset_areas(tri_area: NDArray[np.float64], quads: NDArray[np.intp]) -> NDA
 
 #: The four triangles of each 4-subset of 12 points, as rows of ``_TRIPLES_12``.
 _QUAD_TRIPLES_12 = _TRIPLE_ID[
-    _COMBOS_12[:, _TRIANGLES][..., 0], _COMBOS_12[:, _TRIANGLES][..., 1],
-    _COMBOS_12[:, _TRIANGLES][..., 2]
-]  # fmt: skip
+    _COMBOS_12[:, _TRIANGLES][..., 0],
+    _COMBOS_12[:, _TRIANGLES][..., 1],
+    _COMBOS_12[:, _TRIANGLES][..., 2],
+]
 
 
 def _complements(combos: NDArray[np.intp], n: int) -> NDArray[np.intp]:
@@ -446,8 +447,15 @@ class HCorners:
     @classmethod
     def failed(cls, reason: str, area_px: float = 0.0) -> HCorners:
         nan2 = np.full(2, np.nan)
-        return cls(np.full((12, 2), np.nan), Labelling.failed(reason), area_px, nan2,
-                   (0.0, 0.0, 0.0, 0.0), 0.0, reason)  # fmt: skip
+        return cls(
+            np.full((12, 2), np.nan),
+            Labelling.failed(reason),
+            area_px,
+            nan2,
+            (0.0, 0.0, 0.0, 0.0),
+            0.0,
+            reason,
+        )
 
 
 def _check_patch(patch: NDArray, name: str) -> NDArray[np.uint8]:
@@ -635,8 +643,9 @@ def find_h_corners(
         win = int(np.clip(round(params.subpix_win_frac * stroke_px), 2, 15))
         win = min(win, (min(gray.shape) - 5) // 2)
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
-        refined = cv2.cornerSubPix(gray, pts.astype(np.float32).reshape(-1, 1, 2),
-                                   (win, win), (-1, -1), crit).reshape(-1, 2)  # fmt: skip
+        refined = cv2.cornerSubPix(
+            gray, pts.astype(np.float32).reshape(-1, 1, 2), (win, win), (-1, -1), crit
+        ).reshape(-1, 2)
         # A corner that wanders more than a stroke has locked onto something else.
         moved = np.linalg.norm(refined - pts, axis=1)
         pts = np.where((moved < 0.5 * stroke_px)[:, None], refined, pts)

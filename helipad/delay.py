@@ -52,8 +52,9 @@ class CommandHistory:
         while len(self._items) > 1 and self._items[1][0] < t - self._horizon_ns:
             self._items.popleft()
 
-    def segments(self, start_ns: int, end_ns: int,
-                 delay_ns: int = 0) -> list[tuple[float, NDArray[np.float64]]]:
+    def segments(
+        self, start_ns: int, end_ns: int, delay_ns: int = 0
+    ) -> list[tuple[float, NDArray[np.float64]]]:
         """``(duration_s, twist)`` flown over ``[start_ns, end_ns]`` (zero before any command)."""
         start_ns, end_ns = int(start_ns), int(end_ns)
         if end_ns <= start_ns:

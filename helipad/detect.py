@@ -268,8 +268,17 @@ class Detection:
 
     @classmethod
     def none(cls, candidates: list[Candidate]) -> Detection:
-        return cls(np.full(2, np.nan), float("nan"), np.full((12, 2), np.nan), {}, False,
-                   (0.0, 0.0, 0.0, 0.0), None, candidates, found=False)  # fmt: skip
+        return cls(
+            np.full(2, np.nan),
+            float("nan"),
+            np.full((12, 2), np.nan),
+            {},
+            False,
+            (0.0, 0.0, 0.0, 0.0),
+            None,
+            candidates,
+            found=False,
+        )
 
 
 # --------------------------------------------------------------------------- checks
@@ -358,7 +367,10 @@ def diagonal_intersection(quad_uv: ArrayLike) -> NDArray[np.float64]:
 
 
 def elimination_checks(
-    h: HCorners, center_uv: ArrayLike, inner_radius_px: float, inner_area_px: float,
+    h: HCorners,
+    center_uv: ArrayLike,
+    inner_radius_px: float,
+    inner_area_px: float,
     pad: PadSpec,
 ) -> tuple[dict[str, float], bool]:
     """The three checks of paper section 2.4 on an extracted H.
@@ -511,8 +523,11 @@ def _stages(
         while r < r_max:
             edges.append(r)
             r *= 2
-    bands = [(lo, min(hi, r_max)) for lo, hi in zip(edges, [*edges[1:], r_max], strict=True)
-             if lo < r_max]  # fmt: skip
+    bands = [
+        (lo, min(hi, r_max))
+        for lo, hi in zip(edges, [*edges[1:], r_max], strict=True)
+        if lo < r_max
+    ]
     if r_min >= params.split_radius_px:
         return [bands[1:], bands[:1]] if len(bands) > 1 else [bands]
     stages = [bands[2:], bands[1:2], bands[:1]]
@@ -520,7 +535,9 @@ def _stages(
 
 
 def _pyramid(
-    gray: NDArray[np.uint8], bands: list[tuple[float, float]], params: DetectParams,
+    gray: NDArray[np.uint8],
+    bands: list[tuple[float, float]],
+    params: DetectParams,
     cache: dict[float, NDArray[np.uint8]],
 ) -> list[_Octave]:
     """Octave images for some bands: each resized so its band lies within
@@ -609,8 +626,9 @@ def _crop(gray: NDArray[np.uint8], center: NDArray, half: float) -> tuple[NDArra
         return np.zeros((side, side), np.uint8), np.array([x0, y0], np.float64)
     patch: NDArray[Any] = gray[ya:yb, xa:xb]
     if (xa, ya, xb, yb) != (x0, y0, x0 + side, y0 + side):
-        patch = cv2.copyMakeBorder(patch, ya - y0, y0 + side - yb, xa - x0, x0 + side - xb,
-                                   cv2.BORDER_CONSTANT, value=0)  # fmt: skip
+        patch = cv2.copyMakeBorder(
+            patch, ya - y0, y0 + side - yb, xa - x0, x0 + side - xb, cv2.BORDER_CONSTANT, value=0
+        )
     return patch, np.array([x0, y0], np.float64)
 
 
@@ -702,9 +720,11 @@ def fit_ring(
             var = (filled**2).sum(axis=1) / np.maximum(hit.sum(axis=1), 1) - mean**2
             spread = np.sqrt(np.maximum(var, 0)) / np.maximum(mean, 1e-9)
             ok = (
-                (covered >= params.ring_min_coverage) & (spread < params.ring_max_spread)
-                & (mean > 0.5 * r) & (mean < 1.6 * r)
-            )  # fmt: skip
+                (covered >= params.ring_min_coverage)
+                & (spread < params.ring_max_spread)
+                & (mean > 0.5 * r)
+                & (mean < 1.6 * r)
+            )
             ok[0] = False
             if not ok.any():
                 return None
@@ -731,7 +751,9 @@ def fit_ring(
 
 
 def _ellipse_residual(
-    pts: NDArray[np.float64], center: NDArray[np.float64], axes: tuple[float, float],
+    pts: NDArray[np.float64],
+    center: NDArray[np.float64],
+    axes: tuple[float, float],
     angle_deg: float,
 ) -> float:
     """Median distance of ``pts`` from an ellipse (``RotatedRect`` convention) over its
@@ -748,10 +770,20 @@ def _ellipse_residual(
 
 def _keep_mask(shape: tuple[int, int], ring: Ring, shrink: float) -> NDArray[np.uint8]:
     keep = np.zeros(shape, np.uint8)
-    axes = (max(1, round(ring.inner_axes_px[0] * shrink)), max(1, round(ring.inner_axes_px[1] *
-            shrink)))  # fmt: skip
-    cv2.ellipse(keep, (round(ring.center_uv[0]), round(ring.center_uv[1])), axes,
-                ring.angle_deg, 0, 360, 255, -1)  # fmt: skip
+    axes = (
+        max(1, round(ring.inner_axes_px[0] * shrink)),
+        max(1, round(ring.inner_axes_px[1] * shrink)),
+    )
+    cv2.ellipse(
+        keep,
+        (round(ring.center_uv[0]), round(ring.center_uv[1])),
+        axes,
+        ring.angle_deg,
+        0,
+        360,
+        255,
+        -1,
+    )
     return keep
 
 
@@ -772,7 +804,10 @@ def _examine(
 
 
 def _examine_with(
-    gray: NDArray[np.uint8], cand: tuple[float, float, float], pad: PadSpec, params: DetectParams,
+    gray: NDArray[np.uint8],
+    cand: tuple[float, float, float],
+    pad: PadSpec,
+    params: DetectParams,
     window: float | None,
 ) -> tuple[Candidate, Detection | None]:
     u, v, r = cand
@@ -793,12 +828,14 @@ def _examine_with(
     keep = _keep_mask(patch2.shape, local, params.keep_shrink)
     # The H crop is thresholded as it is: once the ring is found (on the flattened crop
     # if need be) the shadowed pads' H passed, and flattening it cost 1.5 ms at 1 m.
-    hc = find_h_corners(patch2, params.corner, origin_uv=origin2,
-                        center_uv=ring_frame.center_uv, keep=keep)  # fmt: skip
+    hc = find_h_corners(
+        patch2, params.corner, origin_uv=origin2, center_uv=ring_frame.center_uv, keep=keep
+    )
     if not hc:
         return _fitted(gray, cand, ring_frame, pad, params, hc.reason)
-    checks, passed = elimination_checks(hc, ring_frame.center_uv, ring.inner_radius_px,
-                                        ring.inner_area_px, pad)  # fmt: skip
+    checks, passed = elimination_checks(
+        hc, ring_frame.center_uv, ring.inner_radius_px, ring.inner_area_px, pad
+    )
     cand_out = Candidate((u, v), r, ring_frame, checks, passed, "" if passed else "checks")
     if not passed:
         return _fitted(gray, cand, ring_frame, pad, params, "checks")
@@ -808,14 +845,25 @@ def _examine_with(
         fit = fit_pad(gray, ring_frame.center_uv, ring.inner_radius_px, pad, params.fit)
         if not fit:
             return Candidate((u, v), r, ring_frame, checks, False, f"model: {fit.reason}"), None
-    det = Detection(ring_frame.center_uv, ring.inner_radius_px, hc.corners_uv, checks,
-                    hc.labelling.half_turn, hc.bbox_uv, ring_frame)  # fmt: skip
+    det = Detection(
+        ring_frame.center_uv,
+        ring.inner_radius_px,
+        hc.corners_uv,
+        checks,
+        hc.labelling.half_turn,
+        hc.bbox_uv,
+        ring_frame,
+    )
     return cand_out, det
 
 
 def _fitted(
-    gray: NDArray[np.uint8], cand: tuple[float, float, float], ring: Ring | None, pad: PadSpec,
-    params: DetectParams, reason: str,
+    gray: NDArray[np.uint8],
+    cand: tuple[float, float, float],
+    ring: Ring | None,
+    pad: PadSpec,
+    params: DetectParams,
+    reason: str,
 ) -> tuple[Candidate, Detection | None]:
     """The model fit (``helipad.fit``) on a small candidate the corner path failed on."""
     u, v, r = cand
@@ -835,17 +883,26 @@ def _fitted(
     fit = fit_pad(gray, center, guesses, pad, params.fit)
     if not fit:
         return Candidate((u, v), r, ring, reason=f"{reason}; fit: {fit.reason}"), None
-    passed = bool(fit.checks["diag_offset"] <= pad.center_tolerance
-                  and fit.checks["centroid_offset"] <= pad.center_tolerance
-                  and pad.area_ratio_min <= fit.checks["area_ratio"] <= pad.area_ratio_max)
+    passed = bool(
+        fit.checks["diag_offset"] <= pad.center_tolerance
+        and fit.checks["centroid_offset"] <= pad.center_tolerance
+        and pad.area_ratio_min <= fit.checks["area_ratio"] <= pad.area_ratio_max
+    )
     fitted_ring = _ring_of_fit(fit, pad)
     info = Candidate((u, v), r, fitted_ring, fit.checks, passed, "" if passed else "fit checks")
     if not passed:
         return info, None
     lo, hi = fit.corners_uv.min(axis=0), fit.corners_uv.max(axis=0)
     bbox = (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
-    det = Detection(fit.center_uv, fit.inner_radius_px, fit.corners_uv, fit.checks,
-                    fit.half_turn, bbox, fitted_ring)  # fmt: skip
+    det = Detection(
+        fit.center_uv,
+        fit.inner_radius_px,
+        fit.corners_uv,
+        fit.checks,
+        fit.half_turn,
+        bbox,
+        fitted_ring,
+    )
     return info, det
 
 
@@ -854,8 +911,9 @@ def _ring_of_fit(fit: PadFit, pad: PadSpec) -> Ring:
     u, sv, _ = np.linalg.svd(fit.affine[:, :2])
     angle = float(np.degrees(np.arctan2(u[1, 0], u[0, 0])))
     axes = (float(sv[0] * pad.ring_inner_radius_m), float(sv[1] * pad.ring_inner_radius_m))
-    return Ring(fit.center_uv.copy(), axes, angle, float(np.sqrt(sv[0] * sv[1])
-                * pad.ring_outer_radius_m))  # fmt: skip
+    return Ring(
+        fit.center_uv.copy(), axes, angle, float(np.sqrt(sv[0] * sv[1]) * pad.ring_outer_radius_m)
+    )
 
 
 def detect(
@@ -897,13 +955,16 @@ def detect(
         # Each stage examines its own strongest circles (a small pad's ring votes
         # less than a large clutter disc's, so one ranking over all stages would
         # never reach it).
-        circles = sorted(_circles(_pyramid(gray, bands, params, cache), params),
-                         key=lambda c: -c[3])[: params.max_candidates]  # fmt: skip
+        circles = sorted(
+            _circles(_pyramid(gray, bands, params, cache), params), key=lambda c: -c[3]
+        )[: params.max_candidates]
         clear_pass = False
         for circle in circles:
             cand = (circle[0], circle[1], circle[2])
-            if any(np.hypot(cand[0] - d.center_uv[0], cand[1] - d.center_uv[1])
-                   < 0.3 * d.radius_px for d in found):  # fmt: skip
+            if any(
+                np.hypot(cand[0] - d.center_uv[0], cand[1] - d.center_uv[1]) < 0.3 * d.radius_px
+                for d in found
+            ):
                 continue  # the same ring from another octave
             info, det = _examine(gray, cand, pad, params)
             tried.append(info)
@@ -918,15 +979,28 @@ def detect(
     if not found:
         return Detection.none(tried)
     best = min(found, key=lambda d: (_score(d.checks, pad), -d.radius_px))
-    return Detection(best.center_uv, best.radius_px, best.corners_uv, best.checks,
-                     best.half_turn, best.bbox_uv, best.ring, tried)  # fmt: skip
+    return Detection(
+        best.center_uv,
+        best.radius_px,
+        best.corners_uv,
+        best.checks,
+        best.half_turn,
+        best.bbox_uv,
+        best.ring,
+        tried,
+    )
 
 
 def detection_to_dict(det: Detection) -> dict[str, Any]:
     """JSON-ready fields of a detection (``found``, ``center_uv``, ...)."""
     if not det:
-        return {"found": False, "center_uv": None, "radius_px": None, "corners_uv": None,
-                "checks": {}}  # fmt: skip
+        return {
+            "found": False,
+            "center_uv": None,
+            "radius_px": None,
+            "corners_uv": None,
+            "checks": {},
+        }
     return {
         "found": True,
         "center_uv": [round(float(x), 3) for x in det.center_uv],

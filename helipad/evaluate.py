@@ -53,8 +53,13 @@ def run_one(
         raise ValueError(f"perception must be one of {PERCEPTIONS}, got {perception!r}")
     servo = ServoSettings(law=law) if servo is None else servo
     spec = get_profile(pad) if isinstance(pad, str) else pad
-    setup = sample_trial(get_scenario(scenario, pad_speed_mps=pad_speed_mps), seed, spec, BEBOP2,
-                         asked_yaw_rad=float(np.radians(servo.landing_yaw_deg)))
+    setup = sample_trial(
+        get_scenario(scenario, pad_speed_mps=pad_speed_mps),
+        seed,
+        spec,
+        BEBOP2,
+        asked_yaw_rad=float(np.radians(servo.landing_yaw_deg)),
+    )
     if perception == "vision":
         from helipad.sim.vision import vision_factory  # the renderer/detector stack
 
@@ -103,8 +108,16 @@ def run_trials(
         raise ValueError(f"trials must be >= 1, got {trials}")
     out = []
     for i in range(trials):
-        r = run_one(scenario, seed + i, law=law, perception=perception, pad=pad,
-                    pad_speed_mps=pad_speed_mps, servo=servo, video_latency_ms=video_latency_ms)
+        r = run_one(
+            scenario,
+            seed + i,
+            law=law,
+            perception=perception,
+            pad=pad,
+            pad_speed_mps=pad_speed_mps,
+            servo=servo,
+            video_latency_ms=video_latency_ms,
+        )
         out.append(r)
         if progress is not None:
             progress(i, r)

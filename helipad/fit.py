@@ -142,8 +142,14 @@ class PadFit:
     @classmethod
     def failed(cls, reason: str, **values: Unpack[_Scores]) -> PadFit:
         nan = np.full(2, np.nan)
-        return cls(np.full((12, 2), np.nan), nan, np.full((2, 3), np.nan), float("nan"),
-                   reason=reason, **values)  # fmt: skip
+        return cls(
+            np.full((12, 2), np.nan),
+            nan,
+            np.full((2, 3), np.nan),
+            float("nan"),
+            reason=reason,
+            **values,
+        )
 
 
 @dataclass(frozen=True)
@@ -189,11 +195,14 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     w, h = pad.h_width_m / 2, pad.h_height_m / 2
     xi, cb = w - pad.h_stroke_m, pad.h_crossbar_m / 2
     bars_x = _coverage(c, ht, -w, -xi) + _coverage(c, ht, xi, w)
-    h_cov = (_coverage(c, ht, -h, h)[:, None] * bars_x[None, :]
-             + _coverage(c, ht, -cb, cb)[:, None] * _coverage(c, ht, -xi, xi)[None, :])  # fmt: skip
+    h_cov = (
+        _coverage(c, ht, -h, h)[:, None] * bars_x[None, :]
+        + _coverage(c, ht, -cb, cb)[:, None] * _coverage(c, ht, -xi, xi)[None, :]
+    )
     r = np.hypot(c[None, :], c[:, None])
-    ring = (np.clip((pad.ring_outer_radius_m - r) * ppm + 0.5, 0, 1)
-            - np.clip((pad.ring_inner_radius_m - r) * ppm + 0.5, 0, 1))  # fmt: skip
+    ring = np.clip((pad.ring_outer_radius_m - r) * ppm + 0.5, 0, 1) - np.clip(
+        (pad.ring_inner_radius_m - r) * ppm + 0.5, 0, 1
+    )
     image = (h_cov + ring).astype(np.float32)
     g = pad.ground_size_m / 2
     on_disc: NDArray[np.bool_]
@@ -212,8 +221,9 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     ring_sectors = tuple(core & (sector == k) for k in range(8))
     inside_dark = (mask > 0) & (image < 0.01) & (r < pad.ring_inner_radius_m)
     dark = ((mask > 0) & (image < 0.02)).astype(np.uint8)
-    eroded = cv2.erode(dark, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
-                       borderValue=0)  # fmt: skip
+    eroded = cv2.erode(
+        dark, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=0
+    )
     dark_core = (eroded if eroded.sum() >= 8 else dark) > 0
     inside_sectors = tuple(inside_dark & (sector == k) for k in range(8))
     # The light's samples all round: sixteenths of the ring (its core where it has one:
@@ -227,13 +237,42 @@ def _model(pad: PadSpec, ring_px: float, domain_frac: float) -> _Model:
     rim_sectors = tuple(rim & (sixteenth == k) for k in range(_N_LIGHT))
     ring_radius = r / (0.5 * (pad.ring_inner_radius_m + pad.ring_outer_radius_m))
     rim_radius = r / (0.5 * (rim_lo + pad.ring_inner_radius_m))
-    for arr in (image, mask, h_region, h_area, ring_area, inside_dark, dark_core, *ring_sectors,
-                *inside_sectors, angle, ring_radius, rim_radius, *light_sectors,
-                *rim_sectors):  # fmt: skip
+    for arr in (
+        image,
+        mask,
+        h_region,
+        h_area,
+        ring_area,
+        inside_dark,
+        dark_core,
+        *ring_sectors,
+        *inside_sectors,
+        angle,
+        ring_radius,
+        rim_radius,
+        *light_sectors,
+        *rim_sectors,
+    ):
         arr.setflags(write=False)
-    return _Model(image, mask, h_region, h_area, ring_area, ring_px2, ring_sectors, inside_dark,
-                  dark_core, inside_sectors, ppm, center, angle, ring_radius, rim_radius,
-                  light_sectors, rim_sectors)  # fmt: skip
+    return _Model(
+        image,
+        mask,
+        h_region,
+        h_area,
+        ring_area,
+        ring_px2,
+        ring_sectors,
+        inside_dark,
+        dark_core,
+        inside_sectors,
+        ppm,
+        center,
+        angle,
+        ring_radius,
+        rim_radius,
+        light_sectors,
+        rim_sectors,
+    )
 
 
 def _harmonic(
@@ -306,7 +345,10 @@ class _Start:
 
 
 def _start(
-    img: NDArray[np.uint8], c0: NDArray[np.float64], inner_radius_px: float, pad: PadSpec,
+    img: NDArray[np.uint8],
+    c0: NDArray[np.float64],
+    inner_radius_px: float,
+    pad: PadSpec,
     params: FitParams,
 ) -> _Start:
     """The starting warps for one guess at the ring's inner radius (``fit_pad``)."""
@@ -325,8 +367,13 @@ def _start(
     starts = []
     for theta in (theta0, theta0 + np.pi / 2):  # the H's axis either way round
         ct, st = k * math.cos(theta), k * math.sin(theta)
-        warp = np.array([[ct, -st, c_work[0] - (ct * m_c - st * m_c)],
-                         [st, ct, c_work[1] - (st * m_c + ct * m_c)]], np.float32)  # fmt: skip
+        warp = np.array(
+            [
+                [ct, -st, c_work[0] - (ct * m_c - st * m_c)],
+                [st, ct, c_work[1] - (st * m_c + ct * m_c)],
+            ],
+            np.float32,
+        )
         seen = cv2.warpAffine(crop, warp, shape, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         starts.append((_zncc(np.asarray(seen, np.float32), model.image, known), warp))
     starts.sort(key=lambda sw: -sw[0])
@@ -365,12 +412,20 @@ def fit_pad(
         raise ValueError(f"gray must be a 2-D uint8 array, got {img.dtype} {img.shape}")
     c0 = np.asarray(center_uv, np.float64).reshape(2)
     radii = np.atleast_1d(np.asarray(inner_radius_px, np.float64)).ravel()
-    if not (np.all(np.isfinite(c0)) and radii.size and np.all(np.isfinite(radii))
-            and np.all(radii > 0)):  # fmt: skip
+    if not (
+        np.all(np.isfinite(c0)) and radii.size and np.all(np.isfinite(radii)) and np.all(radii > 0)
+    ):
         raise ValueError("center_uv and inner_radius_px must be finite, the radius positive")
     st = max((_start(img, c0, float(r), pad, params) for r in radii), key=lambda x: x.rho)
-    crop, valid, origin, s, model, k, starts = (st.crop, st.valid, st.origin, st.s, st.model,
-                                                st.k, st.starts)  # fmt: skip
+    crop, valid, origin, s, model, k, starts = (
+        st.crop,
+        st.valid,
+        st.origin,
+        st.s,
+        st.model,
+        st.k,
+        st.starts,
+    )
     m_c = model.center_px
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, params.max_iterations, 1e-4)
     shape = model.image.shape[::-1]
@@ -381,14 +436,21 @@ def fit_pad(
         return PadFit.failed(f"start correlation {start_rho:.2f}", start_correlation=start_rho)
     best: tuple[float, NDArray[np.float64]] | None = None
     for rho0, warp in starts:
-        if best is not None and (rho0 < params.min_start_correlation
-                                 or best[0] >= params.min_correlation):  # fmt: skip
+        if best is not None and (
+            rho0 < params.min_start_correlation or best[0] >= params.min_correlation
+        ):
             break
         try:
             rho, warp = cv2.findTransformECCWithMask(
-                model.image, crop, model.mask, valid, warp, cv2.MOTION_AFFINE, crit,
+                model.image,
+                crop,
+                model.mask,
+                valid,
+                warp,
+                cv2.MOTION_AFFINE,
+                crit,
                 params.gauss_size,
-            )  # fmt: skip
+            )
         except cv2.error:
             continue  # did not converge (a flat or degenerate crop)
         if best is None or rho > best[0]:
@@ -399,20 +461,32 @@ def fit_pad(
     a = warp[:, :2]
     sv = np.linalg.svd(a, compute_uv=False)
     if not sv[1] / sv[0] >= params.min_axis_ratio:
-        return PadFit.failed(f"fitted warp too skewed ({sv[1] / sv[0]:.2f})", correlation=rho,
-                             start_correlation=start_rho)  # fmt: skip
+        return PadFit.failed(
+            f"fitted warp too skewed ({sv[1] / sv[0]:.2f})",
+            correlation=rho,
+            start_correlation=start_rho,
+        )
     scale = math.sqrt(abs(float(np.linalg.det(a)))) / k
     if not 1 / params.max_scale_change <= scale <= params.max_scale_change:
-        return PadFit.failed(f"fitted scale {scale:.2f} of the candidate's", correlation=rho,
-                             start_correlation=start_rho)  # fmt: skip
-    rectified = np.asarray(cv2.warpAffine(crop, warp.astype(np.float32), shape,
-                                          flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP),
-                           np.float32)  # fmt: skip
+        return PadFit.failed(
+            f"fitted scale {scale:.2f} of the candidate's",
+            correlation=rho,
+            start_correlation=start_rho,
+        )
+    rectified = np.asarray(
+        cv2.warpAffine(
+            crop, warp.astype(np.float32), shape, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        ),
+        np.float32,
+    )
     h_rho = _zncc(rectified, model.image, model.h_region)
     if rho < params.min_correlation or h_rho < params.min_h_correlation:
-        return PadFit.failed(f"model correlation {rho:.2f}, inside the ring {h_rho:.2f}",
-                             correlation=rho, h_correlation=h_rho,
-                             start_correlation=start_rho)  # fmt: skip
+        return PadFit.failed(
+            f"model correlation {rho:.2f}, inside the ring {h_rho:.2f}",
+            correlation=rho,
+            h_correlation=h_rho,
+            start_correlation=start_rho,
+        )
     # The ring must be bright all the way round (paper property 1, "a bold circle
     # surrounding the H"): a dark square with an H on it and bright ground around
     # correlates with the ring otherwise, the ring lying on the square's corners.
@@ -421,13 +495,19 @@ def fit_pad(
     # no contrast at all.
     inside = float(np.median(rectified[model.inside_dark]))
     pairs = zip(model.ring_sectors, model.inside_sectors, strict=True)
-    sectors = [float(np.median(rectified[sec]))
-               - (float(np.median(rectified[near])) if near.sum() >= 3 else inside)
-               for sec, near in pairs]  # fmt: skip
+    sectors = [
+        float(np.median(rectified[sec]))
+        - (float(np.median(rectified[near])) if near.sum() >= 3 else inside)
+        for sec, near in pairs
+    ]
     if min(sectors) < params.min_ring_evenness * float(np.median(sectors)):
-        return PadFit.failed(f"ring not bright all round ({min(sectors):.0f} of "
-                             f"{float(np.median(sectors)):.0f} grey levels)", correlation=rho,
-                             h_correlation=h_rho, start_correlation=start_rho)  # fmt: skip
+        return PadFit.failed(
+            f"ring not bright all round ({min(sectors):.0f} of "
+            f"{float(np.median(sectors)):.0f} grey levels)",
+            correlation=rho,
+            h_correlation=h_rho,
+            start_correlation=start_rho,
+        )
     # Work pixels -> frame pixels, and pad metres -> model pixels -> frame pixels.
     off = 0.5 / s - 0.5  # work pixel w is frame pixel (w + 0.5) / s - 0.5 + origin
     to_frame = np.array([[1 / s, 0, off + origin[0]], [0, 1 / s, off + origin[1]]])
@@ -439,8 +519,12 @@ def fit_pad(
     center = aff[:, 2].copy()
     labels = label_corners(corners, center)
     if not labels:
-        return PadFit.failed(f"labelling: {labels.reason}", correlation=rho, h_correlation=h_rho,
-                             start_correlation=start_rho)  # fmt: skip
+        return PadFit.failed(
+            f"labelling: {labels.reason}",
+            correlation=rho,
+            h_correlation=h_rho,
+            start_correlation=start_rho,
+        )
     r_in_px = pad.ring_inner_radius_m * math.sqrt(abs(float(np.linalg.det(aff[:, :2]))))
     checks = _checks(rectified, model, pad, c0, center, r_in_px)
     return PadFit(
@@ -522,10 +606,12 @@ def _checks(
     # hard shadow edge across a pad moving the H's centroid 0.09-0.10 of the radius.
     # The disc's own level is carried in the same way from the disc just inside the ring
     # (a shadow darkens the disc too, which read as negative paint).
-    disc = np.array([float(np.median(rectified[sec])) if sec.sum() >= 3 else dark
-                     for sec in model.rim_sectors])  # fmt: skip
-    paint = np.array([float(np.median(rectified[sec])) if sec.any() else np.nan
-                      for sec in model.light_sectors])  # fmt: skip
+    disc = np.array(
+        [float(np.median(rectified[sec])) if sec.sum() >= 3 else dark for sec in model.rim_sectors]
+    )
+    paint = np.array(
+        [float(np.median(rectified[sec])) if sec.any() else np.nan for sec in model.light_sectors]
+    )
     contrast = paint - disc
     if np.all(np.isfinite(contrast)) and float(np.median(contrast)) > 0:
         light = _harmonic(contrast, model.angle, model.ring_radius) / float(np.median(contrast))

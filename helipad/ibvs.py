@@ -115,8 +115,9 @@ class IbvsParams:
     @classmethod
     def paper(cls) -> IbvsParams:
         """The paper's plain law: constant λ = 1, current L, no integral or damping term."""
-        return cls(gain=Gain.constant(1.0), interaction="current", integral_gain=0.0,
-                   derivative_gain=0.0)
+        return cls(
+            gain=Gain.constant(1.0), interaction="current", integral_gain=0.0, derivative_gain=0.0
+        )
 
 
 @dataclass(frozen=True)
@@ -234,8 +235,7 @@ class IbvsController:
             if vz_camera is not None:
                 raise ValueError("give vz_camera or vz_body, not both")
             vz_camera = self.robot.camera_vz(vz_body)
-        task = self.task.compute(points_xy, z_m, reference_xy, reference_z_m,
-                                 vz_camera=vz_camera)
+        task = self.task.compute(points_xy, z_m, reference_xy, reference_z_m, vz_camera=vz_camera)
         cmd = self.controller.step(task, stamp_ns, self.robot.saturate)
         return IbvsOutput(
             v_camera=cmd.v_camera,

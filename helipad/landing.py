@@ -131,15 +131,31 @@ class LandingParams:
     def __post_init__(self) -> None:
         if not self.land_error > 0:
             raise ValueError("need land_error > 0")
-        if min(self.descent_offset_m, self.land_offset_m, self.land_yaw_deg,
-               self.settle_slowdown_m, self.settle_dwell_s) <= 0:
-            raise ValueError("descent_offset_m, land_offset_m, land_yaw_deg, settle_slowdown_m "
-                             "and settle_dwell_s must be > 0")
+        if (
+            min(
+                self.descent_offset_m,
+                self.land_offset_m,
+                self.land_yaw_deg,
+                self.settle_slowdown_m,
+                self.settle_dwell_s,
+            )
+            <= 0
+        ):
+            raise ValueError(
+                "descent_offset_m, land_offset_m, land_yaw_deg, settle_slowdown_m "
+                "and settle_dwell_s must be > 0"
+            )
         if not 0 < self.land_altitude_m < self.blind_altitude_m:
             raise ValueError("need 0 < land_altitude_m < blind_altitude_m")
-        positive = (self.dwell_s, self.error_filter_s, self.descent_speed_mps,
-                    self.blind_timeout_s, self.search_climb_mps, self.abort_climb_mps,
-                    self.altitude_timeout_s)  # fmt: skip
+        positive = (
+            self.dwell_s,
+            self.error_filter_s,
+            self.descent_speed_mps,
+            self.blind_timeout_s,
+            self.search_climb_mps,
+            self.abort_climb_mps,
+            self.altitude_timeout_s,
+        )
         if min(positive) <= 0 or self.search_hold_s < 0 or self.abort_climb_s < 0:
             raise ValueError("durations and speeds must be positive")
         if not (self.max_feature_age_s > 0 and self.command_delay_s >= 0):
@@ -324,8 +340,9 @@ class LandingController:
             raise ValueError(f"z_m must be a finite height >= 0, got {z_m!r}")
         self._altitude_m, self._altitude_ns = float(z_m), int(stamp_ns)
 
-    def step(self, stamp_ns: int, points_xy: ArrayLike | None, *,
-             now_ns: int | None = None) -> Decision:
+    def step(
+        self, stamp_ns: int, points_xy: ArrayLike | None, *, now_ns: int | None = None
+    ) -> Decision:
         """One track message: the 12 normalised features (label order) or ``None``.
 
         ``stamp_ns`` is the frame's capture time; ``now_ns`` (message time, at or after
@@ -344,8 +361,9 @@ class LandingController:
             )
         z = self._altitude(stamp_ns)
         if z is None:
-            return self._sent(now, Decision(self._phase, _ZERO.copy(),
-                                            reason="no fresh altitude: holding"))
+            return self._sent(
+                now, Decision(self._phase, _ZERO.copy(), reason="no fresh altitude: holding")
+            )
         if pts is None:
             self._features_ns = None
             return self._sent(now, self._decide(stamp_ns, None, z))
@@ -390,9 +408,11 @@ class LandingController:
         if self._phase_timer.elapsed_s(stamp_ns) < p.search_hold_s or z >= p.search_max_altitude_m:
             v = np.array([follow[0], follow[1], 0.0, 0.0])
             return Decision(Phase.SEARCHING, v, reason=f"no track: holding{how}")
-        return Decision(Phase.SEARCHING,
-                        np.array([follow[0], follow[1], p.search_climb_mps, 0.0]),
-                        reason=f"no track: climbing to widen the view{how}")
+        return Decision(
+            Phase.SEARCHING,
+            np.array([follow[0], follow[1], p.search_climb_mps, 0.0]),
+            reason=f"no track: climbing to widen the view{how}",
+        )
 
     def _servoing(self, stamp_ns: int, pts: Track, z: float) -> Decision:
         """Full 4-DOF IBVS towards ``s*`` at the reference altitude (paper section 5).
@@ -416,10 +436,16 @@ class LandingController:
         close = self._error.update(stamp_ns, out.error_norm) < p.land_error
         if self._dwell.held(stamp_ns, close, p.dwell_s):
             self._enter(Phase.LANDING, stamp_ns)
-            return Decision(Phase.LANDING, v, error_norm=out.error_norm, gain=out.gain,
-                            reason="error below threshold: descending")
-        return Decision(Phase.SERVOING, v, error_norm=out.error_norm, gain=out.gain,
-                        reason="servoing")
+            return Decision(
+                Phase.LANDING,
+                v,
+                error_norm=out.error_norm,
+                gain=out.gain,
+                reason="error below threshold: descending",
+            )
+        return Decision(
+            Phase.SERVOING, v, error_norm=out.error_norm, gain=out.gain, reason="servoing"
+        )
 
     def _landing(self, stamp_ns: int, pts: Track, z: float) -> Decision:
         """The final approach, flown by the servo.
@@ -451,14 +477,16 @@ class LandingController:
         if z <= p.settle_altitude_m:
             if self._settle(stamp_ns):
                 self._enter(Phase.LANDED, stamp_ns)
-                return Decision(Phase.LANDED, _ZERO.copy(), land=True,
-                                reason="settled over a still pad: land issued")
+                return Decision(
+                    Phase.LANDED,
+                    _ZERO.copy(),
+                    land=True,
+                    reason="settled over a still pad: land issued",
+                )
             if not a.settled:
                 vz_body = 0.0  # last look before the blind part: settle first
-        out = self._servo_step(pts, depth, ref.at_depth(depth), depth, stamp_ns,
-                               vz_body=vz_body)
-        return self._maybe_land(stamp_ns, z, out.v_body, out.error_norm, out.gain,
-                                "final approach")
+        out = self._servo_step(pts, depth, ref.at_depth(depth), depth, stamp_ns, vz_body=vz_body)
+        return self._maybe_land(stamp_ns, z, out.v_body, out.error_norm, out.gain, "final approach")
 
     def _landing_blind(self, stamp_ns: int, z: float) -> Decision:
         """The track lost in the final approach.
@@ -477,11 +505,16 @@ class LandingController:
                 ff = self._pad_velocity_body()
                 if still:
                     self._enter(Phase.LANDED, stamp_ns)
-                    return Decision(Phase.LANDED, _ZERO.copy(), land=True,
-                                    reason="blind over a still pad: land issued")
+                    return Decision(
+                        Phase.LANDED,
+                        _ZERO.copy(),
+                        land=True,
+                        reason="blind over a still pad: land issued",
+                    )
                 v = np.array([ff[0], ff[1], -p.descent_speed_mps, ff[3]])
-                return self._maybe_land(stamp_ns, z, v, float("nan"), float("nan"),
-                                        "blind final descent")
+                return self._maybe_land(
+                    stamp_ns, z, v, float("nan"), float("nan"), "blind final descent"
+                )
         self._lose_track()
         self._enter(Phase.ABORTED, stamp_ns)
         return self._aborted(stamp_ns, None, z)
@@ -524,9 +557,16 @@ class LandingController:
         self._enter(Phase.SERVOING, stamp_ns)
         return self._servoing(stamp_ns, pts, z)
 
-    def _servo_step(self, pts: NDArray[np.float64], z_m: float, ref_xy: NDArray[np.float64],
-                    ref_z_m: float, stamp_ns: int, *, vz_body: float | None = None
-                    ) -> IbvsOutput:
+    def _servo_step(
+        self,
+        pts: NDArray[np.float64],
+        z_m: float,
+        ref_xy: NDArray[np.float64],
+        ref_z_m: float,
+        stamp_ns: int,
+        *,
+        vz_body: float | None = None,
+    ) -> IbvsOutput:
         out = self.servo.step(pts, z_m, ref_xy, ref_z_m, stamp_ns, vz_body=vz_body)
         self._pad.update(out)
         return out
@@ -552,12 +592,19 @@ class LandingController:
             return np.zeros(2)
         return self._follow_v
 
-    def _maybe_land(self, stamp_ns: int, z: float, v: NDArray[np.float64], err: float,
-                    gain: float, reason: str) -> Decision:
+    def _maybe_land(
+        self, stamp_ns: int, z: float, v: NDArray[np.float64], err: float, gain: float, reason: str
+    ) -> Decision:
         if z <= self.params.land_altitude_m:
             self._enter(Phase.LANDED, stamp_ns)
-            return Decision(Phase.LANDED, _ZERO.copy(), land=True, error_norm=err, gain=gain,
-                            reason="land altitude reached: land issued")
+            return Decision(
+                Phase.LANDED,
+                _ZERO.copy(),
+                land=True,
+                error_norm=err,
+                gain=gain,
+                reason="land altitude reached: land issued",
+            )
         return Decision(Phase.LANDING, v, error_norm=err, gain=gain, reason=reason)
 
     def _settle(self, stamp_ns: int) -> bool:
@@ -579,14 +626,17 @@ class LandingController:
         v = np.array([ff[0], ff[1], 0.0, ff[3]])
         return Decision(self._phase, v, reason=f"features {age_s:.2f} s old: holding")
 
-    def _predict(self, pts: NDArray[np.float64], z: float, stamp_ns: int,
-                 now_ns: int) -> tuple[NDArray[np.float64], float]:
+    def _predict(
+        self, pts: NDArray[np.float64], z: float, stamp_ns: int, now_ns: int
+    ) -> tuple[NDArray[np.float64], float]:
         # The drone flew the commands sent since the capture; the pad its estimated velocity.
         robot = self.servo.robot
         pad_cam = self._pad.velocity_camera
         delay_ns = int(self.params.command_delay_s * 1e9)
-        segments = [(dt, robot.to_camera(v) - pad_cam)
-                    for dt, v in self._commands.segments(stamp_ns, now_ns, delay_ns)]
+        segments = [
+            (dt, robot.to_camera(v) - pad_cam)
+            for dt, v in self._commands.segments(stamp_ns, now_ns, delay_ns)
+        ]
         xy, z_pred = predict_features(pts, max(z, 1e-3), segments)
         return xy, z_pred
 
@@ -604,8 +654,9 @@ class LandingController:
         # about land_brake_s: it comes down near offset + land_brake_s * relative speed.
         pose, rate = self._pad.offset_camera, self._pad.rate_camera
         predicted = pose[:2] + self.params.land_brake_s * rate[:2]
-        return (float(np.hypot(*predicted)) < self.params.land_offset_m
-                and abs(float(pose[3])) < np.radians(self.params.land_yaw_deg))
+        return float(np.hypot(*predicted)) < self.params.land_offset_m and abs(
+            float(pose[3])
+        ) < np.radians(self.params.land_yaw_deg)
 
     def _pad_velocity_body(self) -> NDArray[np.float64]:
         """The estimated pad velocity in the body frame (vx, vy, vz, ωz)."""

@@ -347,9 +347,11 @@ def patch_ncc(
         v0 = np.minimum(np.maximum(c[:, 1], r), h - 1 - r) - r
         # As np.lib.stride_tricks.sliding_window_view, without its checks (read only).
         windows = np.lib.stride_tricks.as_strided(
-            img, (h - patch_px + 1, w - patch_px + 1, patch_px, patch_px), img.strides * 2,
+            img,
+            (h - patch_px + 1, w - patch_px + 1, patch_px, patch_px),
+            img.strides * 2,
             writeable=False,
-        )  # fmt: skip
+        )
         return windows[v0, u0].reshape(len(pts), -1)  # (N, P * P)
 
     n = len(pts_a)
@@ -422,8 +424,11 @@ def _lk(
     Points in and out are level-0 pixels.
     """
     win = params.win_size_px
-    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, params.lk_iterations,
-            params.lk_epsilon_px)  # fmt: skip
+    crit = (
+        cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS,
+        params.lk_iterations,
+        params.lk_epsilon_px,
+    )
     pts_uv = np.asarray(pts_uv, dtype=np.float32)
     # Scaling by a power of two is exact in float32, so the points' extent at a
     # level is their level-0 extent scaled: computed once, not per level.
@@ -451,10 +456,16 @@ def _lk(
         lx1, ly1 = min(a.shape[1], int(hi[0]) + 2), min(a.shape[0], int(hi[1]) + 2)
         off = np.array([lx0, ly0], dtype=np.float32)
         g_out, st, _ = cv2.calcOpticalFlowPyrLK(
-            a[ly0:ly1, lx0:lx1], dst.levels[level][ly0:ly1, lx0:lx1], p - off, g - off,
-            winSize=(win, win), maxLevel=0, criteria=crit,
-            flags=cv2.OPTFLOW_USE_INITIAL_FLOW, minEigThreshold=params.min_eig_threshold,
-        )  # fmt: skip
+            a[ly0:ly1, lx0:lx1],
+            dst.levels[level][ly0:ly1, lx0:lx1],
+            p - off,
+            g - off,
+            winSize=(win, win),
+            maxLevel=0,
+            criteria=crit,
+            flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
+            minEigThreshold=params.min_eig_threshold,
+        )
         guess = np.asarray(g_out, dtype=np.float32) + off
         # A point that ran off beyond the search region is not followed further
         # (np.clip's result, without its overhead).
@@ -572,6 +583,4 @@ def median_flow(
         return fail(f"box shrank to {nw:.1f}x{nh:.1f} px", median_fb_px=med_fb, n_points=n)
     if _inside_fraction(new_box, nxt.shape) < params.min_inside_fraction:
         return fail("box left the frame", median_fb_px=med_fb, n_points=n)
-    return MedianFlowResult(
-        True, "", new_box, shift, scale, rotation, med_fb, n, a, b
-    )
+    return MedianFlowResult(True, "", new_box, shift, scale, rotation, med_fb, n, a, b)

@@ -95,8 +95,11 @@ class PadSpec:
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"name must be a non-empty string, got {self.name!r}")
         for f in fields(self):
-            if f.name.endswith("_m") or f.name in ("center_tolerance", "area_ratio_min",
-                                                    "area_ratio_max"):  # fmt: skip
+            if f.name.endswith("_m") or f.name in (
+                "center_tolerance",
+                "area_ratio_min",
+                "area_ratio_max",
+            ):
                 value = getattr(self, f.name)
                 if isinstance(value, bool) or not isinstance(value, int | float):
                     raise ValueError(f"{f.name} must be a number, got {value!r}")
@@ -137,9 +140,11 @@ class PadSpec:
             if (
                 not isinstance(value, list | tuple)
                 or len(value) != 3
-                or any(isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255
-                       for v in value)
-            ):  # fmt: skip
+                or any(
+                    isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= 255
+                    for v in value
+                )
+            ):
                 raise ValueError(
                     f"{name} must be None or 3 ints in 0..255 (B, G, R), got {value!r}"
                 )
@@ -154,10 +159,12 @@ class PadSpec:
         if (
             not isinstance(w, list | tuple)
             or len(w) != 3
-            or any(isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
-                   for v in w)
+            or any(
+                isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
+                for v in w
+            )
             or not any(w)
-        ):  # fmt: skip
+        ):
             raise ValueError(
                 f"projection_bgr must be None or 3 finite weights, not all 0, got {w!r}"
             )
@@ -174,7 +181,7 @@ class PadSpec:
 
     @property
     def stroke_weight(self) -> Literal["thin", "bold"]:
-        """"bold" when a bar of the H is at least a fifth of its width (the paper's
+        """ "bold" when a bar of the H is at least a fifth of its width (the paper's
         pad: a third), else "thin" (the real mat: 0.15)."""
         return "bold" if self.h_stroke_m >= BOLD_STROKE_FRAC * self.h_width_m else "thin"
 
@@ -210,11 +217,21 @@ class PadSpec:
         c = self.h_crossbar_m / 2
         return np.array(
             [
-                [-w, -h], [-xi, -h], [-xi, -c], [xi, -c], [xi, -h], [w, -h],
-                [w, h], [xi, h], [xi, c], [-xi, c], [-xi, h], [-w, h],
+                [-w, -h],
+                [-xi, -h],
+                [-xi, -c],
+                [xi, -c],
+                [xi, -h],
+                [w, -h],
+                [w, h],
+                [xi, h],
+                [xi, c],
+                [-xi, c],
+                [-xi, h],
+                [-w, h],
             ],
             dtype=np.float64,
-        )  # fmt: skip
+        )
 
     def corners_m(self) -> NDArray[np.float64]:
         """The 12 corners in the paper's label order (section 3), ``(12, 2)``.
@@ -399,8 +416,11 @@ class _Geometry(TypedDict):
 def _acceptance(geometry: _Geometry) -> AcceptanceDict:
     """``acceptance_from_geometry`` of a profile's ring and H."""
     return acceptance_from_geometry(
-        geometry["ring_inner_radius_m"], geometry["h_height_m"], geometry["h_width_m"],
-        geometry["h_stroke_m"], geometry["h_crossbar_m"],
+        geometry["ring_inner_radius_m"],
+        geometry["h_height_m"],
+        geometry["h_width_m"],
+        geometry["h_stroke_m"],
+        geometry["h_crossbar_m"],
     ).as_dict()
 
 
@@ -424,7 +444,6 @@ MAT = PadSpec(
     ground_gray=45,
     **_acceptance(_MAT_GEOMETRY),
 )
-
 
 
 def _gray_of(bgr: tuple[int, int, int]) -> int:
@@ -452,8 +471,12 @@ def _designed(
     from helipad.appearance import projection_from_colors
 
     geometry: _Geometry = {
-        "ring_outer_radius_m": ring_m[0], "ring_inner_radius_m": ring_m[1],
-        "h_height_m": h_m[0], "h_width_m": h_m[1], "h_stroke_m": h_m[2], "h_crossbar_m": h_m[3],
+        "ring_outer_radius_m": ring_m[0],
+        "ring_inner_radius_m": ring_m[1],
+        "h_height_m": h_m[0],
+        "h_width_m": h_m[1],
+        "h_stroke_m": h_m[2],
+        "h_crossbar_m": h_m[3],
     }
     colour = max(max(c) - min(c) for c in (marking_bgr, ground_bgr)) > 25  # a chromatic pad
     return PadSpec(
@@ -479,16 +502,25 @@ def _designed(
 #: projection is along white minus orange, mostly blue and green: orange is
 #: dark there (62 of 255), white bright (235), grey ground in between (~150).
 ORANGE = _designed(
-    "orange", ring_m=(0.34, 0.30), h_m=(0.36, 0.26, 0.065, 0.065), ground_size_m=0.80,
-    marking_bgr=(235, 235, 235), ground_bgr=(30, 105, 230), ground_shape="round",
+    "orange",
+    ring_m=(0.34, 0.30),
+    h_m=(0.36, 0.26, 0.065, 0.065),
+    ground_size_m=0.80,
+    marking_bgr=(235, 235, 235),
+    ground_bgr=(30, 105, 230),
+    ground_shape="round",
 )
 
 #: A pad printed black on a white 0.6 m sheet (an A1 print trimmed square):
 #: the marking is darker than its disc, so a grey frame is inverted for the
 #: detector (``helipad.appearance``); no colour is needed to separate them.
 PRINT = _designed(
-    "print", ring_m=(0.27, 0.235), h_m=(0.30, 0.20, 0.05, 0.05), ground_size_m=0.60,
-    marking_bgr=(25, 25, 25), ground_bgr=(232, 234, 235),
+    "print",
+    ring_m=(0.27, 0.235),
+    h_m=(0.30, 0.20, 0.05, 0.05),
+    ground_size_m=0.60,
+    marking_bgr=(25, 25, 25),
+    ground_bgr=(232, 234, 235),
 )
 
 PROFILES: dict[str, PadSpec] = {p.name: p for p in (PAPER, MAT, ORANGE, PRINT)}

@@ -148,8 +148,9 @@ def learn_pad(
     if scale < 1:
         gray = np.asarray(cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA))
         if bgr is not None:
-            bgr = np.asarray(cv2.resize(bgr, None, fx=scale, fy=scale,
-                                        interpolation=cv2.INTER_AREA))  # fmt: skip
+            bgr = np.asarray(
+                cv2.resize(bgr, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+            )
     chroma = 0.0 if bgr is None else float(np.std(bgr.astype(np.float32), axis=(0, 1)).max())
     if float(gray.std()) < 8 and chroma < 8:
         return LearnedPad(None, "the image has no contrast")
@@ -159,8 +160,7 @@ def learn_pad(
         for thresh in _thresholds(view):
             result = _find_pad(view, thresh, max_ellipticity)
             if isinstance(result, _Found):
-                return _profile(result, gray, bgr, view_name, scale, size_m, size_of, name,
-                                margin)  # fmt: skip
+                return _profile(result, gray, bgr, view_name, scale, size_m, size_of, name, margin)
             stage, reason = result
             if stage > best_stage:
                 best_stage, best_reason = stage, reason
@@ -185,8 +185,9 @@ def _profile(
     h_region = f.h_mask.astype(bool)
     ring_region = f.labels == f.ring_label
     disc_region = _dark_annulus(gray.shape, f.center, f.r_in, f.white)
-    disc_px, round_disc = _disc_size(_disc_like(gray, bgr, disc_region), f.labels, f.ring_label,
-                                     f.h_label, f.r_out)  # fmt: skip
+    disc_px, round_disc = _disc_size(
+        _disc_like(gray, bgr, disc_region), f.labels, f.ring_label, f.h_label, f.r_out
+    )
     appearance: dict[str, Any] = {
         "h_gray": _robust_level(gray, h_region),
         "ring_gray": _robust_level(gray, ring_region),
@@ -209,8 +210,14 @@ def _profile(
         "view": view_name,
     }
     if bgr is not None:
-        colours = {part: _robust_colour(bgr, region) for part, region in
-                   (("h_bgr", h_region), ("ring_bgr", ring_region), ("ground_bgr", disc_region))}
+        colours = {
+            part: _robust_colour(bgr, region)
+            for part, region in (
+                ("h_bgr", h_region),
+                ("ring_bgr", ring_region),
+                ("ground_bgr", disc_region),
+            )
+        }
         appearance |= colours
         if max(max(c) - min(c) for c in colours.values()) > _CHROMA_MIN:
             marks = _interior(h_region | ring_region)
@@ -264,8 +271,9 @@ def _views(
     sample = bgr.reshape(-1, 3)[:: max(1, bgr.shape[0] * bgr.shape[1] // 20000)]
     criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 20, 1.0)
     cv2.setRNGSeed(0)  # k-means++ seeding: the same photo always gives the same views
-    _, labels, centers = cv2.kmeans(sample.astype(np.float32), _N_COLOURS, None, criteria, 3,
-                                    cv2.KMEANS_PP_CENTERS)  # fmt: skip
+    _, labels, centers = cv2.kmeans(
+        sample.astype(np.float32), _N_COLOURS, None, criteria, 3, cv2.KMEANS_PP_CENTERS
+    )
     counts = np.bincount(labels.ravel(), minlength=_N_COLOURS)
     order = np.argsort(-counts)
     for i in order:
@@ -273,8 +281,11 @@ def _views(
             if i == j or np.abs(centers[i] - centers[j]).max() < 20:
                 continue
             w = projection_from_colors(centers[i], centers[j])
-            yield f"colour {np.round(centers[i]).astype(int).tolist()} over " \
-                  f"{np.round(centers[j]).astype(int).tolist()}", project(bgr, w)
+            yield (
+                f"colour {np.round(centers[i]).astype(int).tolist()} over "
+                f"{np.round(centers[j]).astype(int).tolist()}",
+                project(bgr, w),
+            )
 
 
 def _thresholds(view: NDArray[np.uint8]) -> list[float]:

@@ -104,8 +104,13 @@ class VelocityMapParams:
     integral_limit_mps2: float = 1.5
 
     def __post_init__(self) -> None:
-        values = (self.drag_per_s, self.velocity_gain_per_s, self.deadband_mps,
-                  self.integral_gain_per_s2, self.integral_limit_mps2)
+        values = (
+            self.drag_per_s,
+            self.velocity_gain_per_s,
+            self.deadband_mps,
+            self.integral_gain_per_s2,
+            self.integral_limit_mps2,
+        )
         if min(values) < 0:
             raise ValueError("VelocityMapParams values must all be >= 0")
 
@@ -175,8 +180,7 @@ class VelocityLoop:
     def reset(self) -> None:
         self._integral_mps2 = np.zeros(2)
 
-    def update(self, v_body: ArrayLike, measured_velocity_b: ArrayLike | None,
-               dt_s: float) -> Pcmd:
+    def update(self, v_body: ArrayLike, measured_velocity_b: ArrayLike | None, dt_s: float) -> Pcmd:
         """One PCMD for the command ``v_body`` (4,), ``dt_s`` after the previous one."""
         p = self.params
         v = np.asarray(v_body, dtype=np.float64)
@@ -184,7 +188,9 @@ class VelocityLoop:
             err = v[:2] - np.asarray(measured_velocity_b, dtype=np.float64)[:2]
             self._integral_mps2 = np.clip(
                 self._integral_mps2 + p.integral_gain_per_s2 * err * float(dt_s),
-                -p.integral_limit_mps2, p.integral_limit_mps2,
+                -p.integral_limit_mps2,
+                p.integral_limit_mps2,
             )
-        return velocity_to_pcmd(v, p, measured_velocity_b=measured_velocity_b,
-                                extra_accel_b=self._integral_mps2)
+        return velocity_to_pcmd(
+            v, p, measured_velocity_b=measured_velocity_b, extra_accel_b=self._integral_mps2
+        )

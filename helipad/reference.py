@@ -153,8 +153,12 @@ class Reference:
 
 
 def reference_from_pose(
-    pad: PadSpec, camera: CameraIntrinsics, z_m: float, yaw_rad: float = 0.0,
-    *, mount: CameraMount | None = None,
+    pad: PadSpec,
+    camera: CameraIntrinsics,
+    z_m: float,
+    yaw_rad: float = 0.0,
+    *,
+    mount: CameraMount | None = None,
 ) -> Reference:
     """``s*`` for the drone ``z_m`` above the pad centre, yawed ``yaw_rad`` from the pad.
 

@@ -781,8 +781,12 @@ def _motion_kernel(length_px: float, angle_rad: float) -> NDArray[np.float32]:
     # bilinear splat: a sub-pixel-exact line whose centroid is the kernel centre
     x0, y0 = np.floor(xs).astype(int), np.floor(ys).astype(int)
     fx, fy = xs - x0, ys - y0
-    for dx, dy, wgt in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)),
-                        (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):  # fmt: skip
+    for dx, dy, wgt in (
+        (0, 0, (1 - fx) * (1 - fy)),
+        (1, 0, fx * (1 - fy)),
+        (0, 1, (1 - fx) * fy),
+        (1, 1, fx * fy),
+    ):
         np.add.at(kernel, (y0 + dy, x0 + dx), wgt)
     kernel /= kernel.sum()
     out = kernel.astype(np.float32)
@@ -1055,8 +1059,15 @@ def _draw_item(
     elif kind in ("ring", "ring_letter"):
         thick = max(p["thick"] * 0.5 * r, 1.0)
         radius = 0.9 * r - thick / 2
-        cv2.circle(tile, center, round(radius * (1 << _SHIFT)), p["bright"],
-                   max(round(thick), 1), aa, _SHIFT)  # fmt: skip
+        cv2.circle(
+            tile,
+            center,
+            round(radius * (1 << _SHIFT)),
+            p["bright"],
+            max(round(thick), 1),
+            aa,
+            _SHIFT,
+        )
         if kind == "ring_letter":
             _draw_letter(tile, p["letter"], cx, cy, 0.9 * (radius - thick), p["bright"])
     elif kind == "h":

@@ -170,17 +170,20 @@ class ServoSettings:
         if self.law not in LAW_DESCRIPTIONS:
             raise ValueError(f"law: must be one of {', '.join(LAWS)}, got {self.law!r}")
         if self.interaction not in (None, "current", "desired", "mean"):
-            raise ValueError(f"interaction: must be current, desired or mean, "
-                             f"got {self.interaction!r}")
+            raise ValueError(
+                f"interaction: must be current, desired or mean, got {self.interaction!r}"
+            )
         for name, (lo, hi, lo_open) in _RANGES.items():
             _check_range(name, getattr(self, name), lo, hi, lo_open)
         for name in _LANDING_FIELDS:
             for v in _values(getattr(self, name)):
                 _check_range(name, v, 0.0, _LANDING_MAX, False)
-        if len(self.mount_offset_m) != 3 or not all(abs(float(v)) <= 1.0
-                                                    for v in self.mount_offset_m):
-            raise ValueError(f"mount_offset_m: must be 3 values in [-1, 1] m, "
-                             f"got {self.mount_offset_m!r}")
+        if len(self.mount_offset_m) != 3 or not all(
+            abs(float(v)) <= 1.0 for v in self.mount_offset_m
+        ):
+            raise ValueError(
+                f"mount_offset_m: must be 3 values in [-1, 1] m, got {self.mount_offset_m!r}"
+            )
         if len(self.view_margin) != 2:
             raise ValueError(f"view_margin: must be 2 values, got {self.view_margin!r}")
         try:  # the cross-field rules of the parameter sets, named by their fields
@@ -206,8 +209,9 @@ class ServoSettings:
         if at_zero < at_inf:
             raise ValueError(f"gain_at_zero ({at_zero}) must be >= gain_at_infinity ({at_inf})")
         if slope <= 0:
-            raise ValueError("gain_slope: must be > 0 for an adaptive gain (gain_at_zero > "
-                             "gain_at_infinity)")
+            raise ValueError(
+                "gain_slope: must be > 0 for an adaptive gain (gain_at_zero > gain_at_infinity)"
+            )
         return Gain.adaptive(at_zero, at_inf, slope)
 
     def ibvs_params(self) -> IbvsParams:
@@ -216,17 +220,29 @@ class ServoSettings:
         return replace(
             law,
             gain=self.gain(),
-            interaction=(law.interaction if self.interaction is None  # checked in __post_init__
-                         else cast(InteractionChoice, self.interaction)),
+            interaction=(
+                law.interaction
+                if self.interaction is None  # checked in __post_init__
+                else cast(InteractionChoice, self.interaction)
+            ),
             integral_gain=law.integral_gain if self.integral_gain is None else self.integral_gain,
-            derivative_gain=(law.derivative_gain if self.derivative_gain is None
-                             else self.derivative_gain),
-            max_velocity=(self.max_speed_xy_mps, self.max_speed_xy_mps, self.max_vz_mps,
-                          self.max_yaw_rate_radps),
+            derivative_gain=(
+                law.derivative_gain if self.derivative_gain is None else self.derivative_gain
+            ),
+            max_velocity=(
+                self.max_speed_xy_mps,
+                self.max_speed_xy_mps,
+                self.max_vz_mps,
+                self.max_yaw_rate_radps,
+            ),
             integral_window=self.integral_window,
             integral_yaw_window=self.integral_yaw_window,
-            integral_limit=(self.integral_limit_xy_mps, self.integral_limit_xy_mps,
-                            law.integral_limit[2], self.integral_limit_yaw_radps),
+            integral_limit=(
+                self.integral_limit_xy_mps,
+                self.integral_limit_xy_mps,
+                law.integral_limit[2],
+                self.integral_limit_yaw_radps,
+            ),
             derivative_filter_s=self.derivative_filter_s,
             mount=self.mount(),
         )

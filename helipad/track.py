@@ -237,8 +237,7 @@ def box_from_corners(corners_uv: ArrayLike, pad: PadSpec) -> NDArray[np.float64]
     c = _as_corners(corners_uv, "corners_uv")
     q = c[:4]
     q_next = q[_NEXT_OF_4]  # np.roll(q, -1, axis=0)
-    area_px = 0.5 * abs(float(np.dot(q[:, 0], q_next[:, 1])
-                              - np.dot(q[:, 1], q_next[:, 0])))  # fmt: skip
+    area_px = 0.5 * abs(float(np.dot(q[:, 0], q_next[:, 1]) - np.dot(q[:, 1], q_next[:, 0])))
     px_per_m = np.sqrt(area_px / (pad.h_width_m * pad.h_height_m))
     r = pad.ring_outer_radius_m * px_per_m
     center = c.mean(axis=0)
@@ -272,9 +271,7 @@ def corners_in_box(
     keep = np.zeros(patch.shape, np.uint8)
     radius = _keep_frac(pad, params) * 0.25 * (w + h)
     cv2.circle(keep, (round(cu - x0), round(cv - y0)), max(1, round(radius)), 255, -1)
-    found = find_h_corners(
-        patch, params.corners, origin_uv=(x0, y0), center_uv=(cu, cv), keep=keep
-    )
+    found = find_h_corners(patch, params.corners, origin_uv=(x0, y0), center_uv=(cu, cv), keep=keep)
     r_in = 0.25 * (w + h) * pad.ring_inner_radius_m / pad.ring_outer_radius_m
     if found or r_in > params.fit_max_radius_px:
         return found
@@ -286,8 +283,14 @@ def corners_in_box(
     lo, hi = fit.corners_uv.min(axis=0), fit.corners_uv.max(axis=0)
     bbox = (float(lo[0]), float(lo[1]), float(hi[0] - lo[0]), float(hi[1] - lo[1]))
     stroke_px = pad.h_stroke_m * fit.inner_radius_px / pad.ring_inner_radius_m
-    return HCorners(fit.corners_uv, Labelling(fit.corners_uv, fit.half_turn), area_px,
-                    fit.center_uv, bbox, stroke_px)  # fmt: skip
+    return HCorners(
+        fit.corners_uv,
+        Labelling(fit.corners_uv, fit.half_turn),
+        area_px,
+        fit.center_uv,
+        bbox,
+        stroke_px,
+    )
 
 
 def _predict(
@@ -340,8 +343,7 @@ def track_step(
     prev_c = _as_corners(prev_corners_uv, "prev_corners_uv")
     flow = median_flow(prev, nxt, box_xywh, params.flow)
     if not flow:
-        return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh,
-                          lost_by=LOST_BY_FLOW)
+        return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh, lost_by=LOST_BY_FLOW)
     box = flow.box_xywh
     found = corners_in_box(nxt.gray, box, pad, params)
     if not found:
@@ -352,19 +354,25 @@ def track_step(
     check = area_check(found.area_px, pad, inner_radius_px=inner_radius_px)
     if not check:
         return StepResult(
-            False, f"area check: ratio {check.ratio:.3f} outside "
-            f"{pad.area_ratio_min}-{pad.area_ratio_max}", box, area_ratio=check.ratio,
+            False,
+            f"area check: ratio {check.ratio:.3f} outside "
+            f"{pad.area_ratio_min}-{pad.area_ratio_max}",
+            box,
+            area_ratio=check.ratio,
             lost_by=LOST_BY_CHECK,
-        )  # fmt: skip
+        )
     motion = flow if rotation_rad is None else replace(flow, rotation_rad=float(rotation_rad))
     predicted = _predict(prev_c, motion.similarity())
     corners = relabel_consistent(found.corners_uv, predicted)
     residual = float(np.max(np.linalg.norm(corners - predicted, axis=1)))
     if check_residual and residual > params.max_corner_residual_px:
         return StepResult(
-            False, f"corners: {residual:.1f} px from the flow prediction", box,
-            area_ratio=check.ratio, lost_by=LOST_BY_CORNERS,
-        )  # fmt: skip
+            False,
+            f"corners: {residual:.1f} px from the flow prediction",
+            box,
+            area_ratio=check.ratio,
+            lost_by=LOST_BY_CORNERS,
+        )
     return StepResult(True, "", box_from_corners(corners, pad), corners, check.ratio)
 
 
@@ -405,8 +413,8 @@ class Tracker:
             raise ValueError(f"pad must be a PadSpec, got {type(pad).__name__}")
         self.pad = pad
         self.params = params
-        self.reference_uv = None if reference_uv is None else _as_corners(
-            reference_uv, "reference_uv"
+        self.reference_uv = (
+            None if reference_uv is None else _as_corners(reference_uv, "reference_uv")
         )
         self.stats = TrackerStats()
         self._buffer: deque[_Buffered] = deque(maxlen=params.buffer_frames)
@@ -452,8 +460,9 @@ class Tracker:
         """
         gray = pad_gray(image, self.pad)  # checked there, H and ring bright
         seq, stamp_ns = int(seq), int(stamp_ns)
-        if self._buffer and (seq <= self._buffer[-1].seq
-                             or gray.shape != self._buffer[-1].frame.shape):  # fmt: skip
+        if self._buffer and (
+            seq <= self._buffer[-1].seq or gray.shape != self._buffer[-1].frame.shape
+        ):
             self.reset("frame stream restarted")
         frame = build_frame(gray, self.params.flow)
         prev = self._buffer[-1] if self._buffer else None
@@ -541,10 +550,15 @@ class Tracker:
     def _advance(self, prev: FlowFrame, nxt: FlowFrame, *, catching_up: bool = False) -> None:
         assert self._box is not None and self._corners is not None
         step = track_step(
-            prev, nxt, self._box, self._corners, self.pad, self.params,
+            prev,
+            nxt,
+            self._box,
+            self._corners,
+            self.pad,
+            self.params,
             rotation_rad=None if catching_up else self._rate_rad,
             check_residual=not catching_up,
-        )  # fmt: skip
+        )
         if not step:
             self._lose(step.reason, step.lost_by)
             return
@@ -588,4 +602,3 @@ class Tracker:
             self._area_ratio,
             self._lost_by if self._status == LOST else "",
         )
-

@@ -250,8 +250,9 @@ def spec_of(dataclass_field: Any) -> FieldSpec:
     return dataclass_field.metadata[_SPEC_KEY]
 
 
-def int_field(doc: str, *, ge: int = INT64_MIN, le: int = INT64_MAX,
-              default: Any = _REQUIRED) -> Any:
+def int_field(
+    doc: str, *, ge: int = INT64_MIN, le: int = INT64_MAX, default: Any = _REQUIRED
+) -> Any:
     """An integer field. With ``default``, a field added after the first writers: a payload
     without it (an older recording) decodes with that value. Declare such fields last."""
     return _declare(IntSpec(doc, ge, le), default)

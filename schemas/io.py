@@ -106,8 +106,7 @@ class ServiceIO:
         if len(set(names)) != len(names):
             raise ValueError(f"{self.name}: an input is listed twice: {names}")
         if self.side not in (AIR, GROUND):
-            raise ValueError(f"{self.name}: side must be {AIR!r} or {GROUND!r}, "
-                             f"got {self.side!r}")
+            raise ValueError(f"{self.name}: side must be {AIR!r} or {GROUND!r}, got {self.side!r}")
 
     @property
     def triggers(self) -> tuple[str, ...]:
@@ -119,49 +118,65 @@ class ServiceIO:
         for i in self.inputs:
             if i.name == name:
                 return i
-        raise ValueError(f"{self.name}: {name!r} is not among its inputs "
-                         f"{[i.name for i in self.inputs]}")
+        raise ValueError(
+            f"{self.name}: {name!r} is not among its inputs {[i.name for i in self.inputs]}"
+        )
 
 
 _COMMANDS = ("cmd/takeoff", "cmd/hover", "cmd/resume", "cmd/land", "cmd/emergency")
 
 SERVICES: tuple[ServiceIO, ...] = (
     ServiceIO(
-        "bebop_bridge", "services.bebop_bridge",
+        "bebop_bridge",
+        "services.bebop_bridge",
         # Velocity first: a turn's velocity commands are judged before its other commands.
-        (Input("cmd/velocity", 8), *(Input(c, 8) for c in _COMMANDS),
-         Input("track", 4, setting="mavlink_mode=target")),
+        (
+            Input("cmd/velocity", 8),
+            *(Input(c, 8) for c in _COMMANDS),
+            Input("track", 4, setting="mavlink_mode=target"),
+        ),
         ("camera/image", "camera/info", "altitude", "state", "bridge/status", "sim/truth"),
-        AIR, periodic=True,
+        AIR,
+        periodic=True,
         description="owns the vehicle: sensors out, commands through the safety gate",
     ),
     ServiceIO(
-        "tracker", "services.tracker",
+        "tracker",
+        "services.tracker",
         (Input("detection", 8, steps=True), Input("camera/image", LATEST, steps=True)),
         ("track", "camera/search"),
         AIR,
         description="Median Flow between detections; search frames while lost",
     ),
     ServiceIO(
-        "detector", "services.detector",
-        (Input("camera/info", LATEST, setting="altitude_hint"),
-         Input("altitude", LATEST, setting="altitude_hint"),
-         Input("camera/search", LATEST, steps=True),
-         Input("camera/image", LATEST, steps=True, setting="source=image")),
+        "detector",
+        "services.detector",
+        (
+            Input("camera/info", LATEST, setting="altitude_hint"),
+            Input("altitude", LATEST, setting="altitude_hint"),
+            Input("camera/search", LATEST, steps=True),
+            Input("camera/image", LATEST, steps=True, setting="source=image"),
+        ),
         ("detection",),
         GROUND,
         description="finds the pad in a search frame",
     ),
     ServiceIO(
-        "ibvs", "services.ibvs",
-        (Input("camera/info", LATEST), Input("state", 16), Input("altitude", 32, steps=True),
-         Input("track", 4, steps=True)),
+        "ibvs",
+        "services.ibvs",
+        (
+            Input("camera/info", LATEST),
+            Input("state", 16),
+            Input("altitude", 32, steps=True),
+            Input("track", 4, steps=True),
+        ),
         ("cmd/velocity", "ibvs/status", "cmd/land"),
         AIR,
         description="4-DOF visual servo and the landing phases",
     ),
     ServiceIO(
-        "recorder", "services.recorder",
+        "recorder",
+        "services.recorder",
         (Input(ALL_KEYS, UNBOUNDED),),
         (),
         GROUND,
@@ -169,10 +184,17 @@ SERVICES: tuple[ServiceIO, ...] = (
         description="every key of the vehicle to an MCAP file",
     ),
     ServiceIO(
-        "viz", "services.viz",
-        (Input("camera/image", LATEST), Input("camera/search", 2), Input("detection", 4),
-         Input("track", 4), Input("ibvs/status", 64), Input("cmd/velocity", 64),
-         Input("altitude", 64)),
+        "viz",
+        "services.viz",
+        (
+            Input("camera/image", LATEST),
+            Input("camera/search", 2),
+            Input("detection", 4),
+            Input("track", 4),
+            Input("ibvs/status", 64),
+            Input("cmd/velocity", 64),
+            Input("altitude", 64),
+        ),
         (),
         GROUND,  # it shows what crosses the link
         description="the viewing channels, live to Foxglove over WebSocket",
@@ -201,8 +223,7 @@ def published_by(*services: str) -> tuple[str, ...]:
 def consumers_of(key: str) -> tuple[str, ...]:
     """The services that subscribe to key ``key`` (the recorder's wildcard included)."""
     spec_for(key)
-    return tuple(row.name for row in SERVICES
-                 if any(i.name in (key, ALL_KEYS) for i in row.inputs))
+    return tuple(row.name for row in SERVICES if any(i.name in (key, ALL_KEYS) for i in row.inputs))
 
 
 def _input_text(i: Input) -> str:

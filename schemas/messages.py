@@ -79,8 +79,11 @@ class Message:
     @classmethod
     def field_defaults(cls) -> dict[str, Any]:
         """Value of each field a payload may lack (added after the first writers)."""
-        return {f.name: f.default for f in dataclasses.fields(cls)  # type: ignore[arg-type]
-                if f.default is not dataclasses.MISSING}
+        return {
+            f.name: f.default
+            for f in dataclasses.fields(cls)  # type: ignore[arg-type]
+            if f.default is not dataclasses.MISSING
+        }
 
     def __post_init__(self) -> None:
         for name, spec in self.field_specs():
@@ -443,7 +446,9 @@ class IbvsStatus(Message):
     z_m: float = float_field("depth Z used for the interaction matrix (altitude)")
     altitude_seq: int = int_field(
         "seq of the newest altitude handled before this step, -1: none yet (or not recorded)",
-        ge=-1, default=-1)
+        ge=-1,
+        default=-1,
+    )
 
 
 @dataclass(frozen=True)

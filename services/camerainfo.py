@@ -29,8 +29,16 @@ import yaml
 
 from helipad.camera import DISTORTION_MODELS, CameraIntrinsics, CameraModel
 
-FIELDS = ("image_width", "image_height", "camera_name", "camera_matrix", "distortion_model",
-          "distortion_coefficients", "rectification_matrix", "projection_matrix")  # fmt: skip
+FIELDS = (
+    "image_width",
+    "image_height",
+    "camera_name",
+    "camera_matrix",
+    "distortion_model",
+    "distortion_coefficients",
+    "rectification_matrix",
+    "projection_matrix",
+)
 #: Largest image side accepted (the wire's ``MAX_SIDE_PX``).
 MAX_SIDE_PX = 8192
 
@@ -97,16 +105,18 @@ def camera_from_dict(data: Any, path: str = "<camera info>") -> tuple[CameraMode
     for name in ("image_width", "image_height"):
         v = data[name]
         if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_SIDE_PX:
-            raise CameraInfoError(path, name,
-                                  f"must be an integer in [1, {MAX_SIDE_PX}], got {v!r}")
+            raise CameraInfoError(
+                path, name, f"must be an integer in [1, {MAX_SIDE_PX}], got {v!r}"
+            )
         size.append(v)
     name = data["camera_name"]
     if not isinstance(name, str) or not name.strip() or len(name) > 256:
         raise CameraInfoError(path, "camera_name", f"must be a non-empty string, got {name!r}")
     model = data["distortion_model"]
     if model not in DISTORTION_MODELS:
-        raise CameraInfoError(path, "distortion_model",
-                              f"must be one of {sorted(DISTORTION_MODELS)}, got {model!r}")
+        raise CameraInfoError(
+            path, "distortion_model", f"must be one of {sorted(DISTORTION_MODELS)}, got {model!r}"
+        )
     k = _pinhole(_matrix(data, "camera_matrix", 3, 3, path), 3, "camera_matrix", path)
     n = DISTORTION_MODELS[model]
     dist = _matrix(data, "distortion_coefficients", 1, n, path)
@@ -114,12 +124,16 @@ def camera_from_dict(data: Any, path: str = "<camera info>") -> tuple[CameraMode
     proj = _matrix(data, "projection_matrix", 3, 4, path)
     p = _pinhole(proj, 4, "projection_matrix", path)
     if proj[3] != 0 or proj[7] != 0 or proj[11] != 0:
-        raise CameraInfoError(path, "projection_matrix",
-                              "Tx, Ty, Tz must be 0 (a stereo pair's second camera: not supported)")
+        raise CameraInfoError(
+            path,
+            "projection_matrix",
+            "Tx, Ty, Tz must be 0 (a stereo pair's second camera: not supported)",
+        )
     w, h = size
     try:
-        return CameraModel(CameraIntrinsics(w, h, *k), model, tuple(dist),
-                           CameraIntrinsics(w, h, *p), tuple(rect)), name.strip()  # fmt: skip
+        return CameraModel(
+            CameraIntrinsics(w, h, *k), model, tuple(dist), CameraIntrinsics(w, h, *p), tuple(rect)
+        ), name.strip()
     except ValueError as exc:
         raise CameraInfoError(path, "<file>", str(exc)) from None
 
@@ -154,16 +168,24 @@ def camera_info_dict(camera: CameraModel, name: str) -> dict[str, Any]:
         "image_width": k.width_px,
         "image_height": k.height_px,
         "camera_name": name,
-        "camera_matrix": {"rows": 3, "cols": 3,
-                          "data": [k.fx_px, 0.0, k.cx_px, 0.0, k.fy_px, k.cy_px, 0.0, 0.0, 1.0]},
+        "camera_matrix": {
+            "rows": 3,
+            "cols": 3,
+            "data": [k.fx_px, 0.0, k.cx_px, 0.0, k.fy_px, k.cy_px, 0.0, 0.0, 1.0],
+        },
         "distortion_model": camera.distortion_model,
-        "distortion_coefficients": {"rows": 1, "cols": len(camera.distortion),
-                                    "data": list(camera.distortion)},
+        "distortion_coefficients": {
+            "rows": 1,
+            "cols": len(camera.distortion),
+            "data": list(camera.distortion),
+        },
         "rectification_matrix": {"rows": 3, "cols": 3, "data": list(camera.rectification)},
-        "projection_matrix": {"rows": 3, "cols": 4,
-                              "data": [p.fx_px, 0.0, p.cx_px, 0.0, 0.0, p.fy_px, p.cy_px, 0.0,
-                                       0.0, 0.0, 1.0, 0.0]},
-    }  # fmt: skip
+        "projection_matrix": {
+            "rows": 3,
+            "cols": 4,
+            "data": [p.fx_px, 0.0, p.cx_px, 0.0, 0.0, p.fy_px, p.cy_px, 0.0, 0.0, 0.0, 1.0, 0.0],
+        },
+    }
 
 
 def write_camera_info(
@@ -175,8 +197,9 @@ def write_camera_info(
     """
     target = Path(path)
     head = "".join(f"# {line}\n" for line in comment.splitlines())
-    text = head + yaml.safe_dump(camera_info_dict(camera, name), sort_keys=False,
-                                 default_flow_style=None)  # fmt: skip
+    text = head + yaml.safe_dump(
+        camera_info_dict(camera, name), sort_keys=False, default_flow_style=None
+    )
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as f:

@@ -119,8 +119,17 @@ class RunOptions:
 def service_specs(opts: RunOptions) -> list[ServiceSpec]:
     """Every service of a run with its flags (Zenoh flags are added at start)."""
     common = ("--vehicle", opts.vehicle, "--log-level", opts.log_level)
-    bridge = [*common, "--backend", opts.backend, "--scenario", opts.scenario,
-              "--seed", str(opts.seed), "--pad", opts.pad]  # fmt: skip
+    bridge = [
+        *common,
+        "--backend",
+        opts.backend,
+        "--scenario",
+        opts.scenario,
+        "--seed",
+        str(opts.seed),
+        "--pad",
+        opts.pad,
+    ]
     if opts.stats_file:
         bridge += ["--stats-file", opts.stats_file]
     if opts.backend == "bebop":
@@ -128,8 +137,16 @@ def service_specs(opts: RunOptions) -> list[ServiceSpec]:
     if opts.camera_info:
         bridge += ["--camera-info", opts.camera_info]
     if opts.backend == "mavlink":
-        bridge += ["--mavlink-connect", opts.mavlink_connect, "--mavlink-mode", opts.mavlink_mode,
-                   "--camera", opts.camera, "--system-id", str(opts.system_id)]
+        bridge += [
+            "--mavlink-connect",
+            opts.mavlink_connect,
+            "--mavlink-mode",
+            opts.mavlink_mode,
+            "--camera",
+            opts.camera,
+            "--system-id",
+            str(opts.system_id),
+        ]
     args: dict[str, tuple[str, ...]] = {name: (*common, "--pad", opts.pad) for name in SERVICES}
     args["bebop_bridge"] = tuple(bridge)
     # The recorder first (it hears everything the others say), the live view last.
@@ -203,8 +220,13 @@ class Stack:
         return path, handle
 
     def start_router(
-        self, name: str = "router", *, port: int | None = None, config: Path | None = None,
-        connect: Sequence[str] = (), extra: Sequence[str] = (),
+        self,
+        name: str = "router",
+        *,
+        port: int | None = None,
+        config: Path | None = None,
+        connect: Sequence[str] = (),
+        extra: Sequence[str] = (),
     ) -> str:
         """Start a router on a free loopback port; returns its endpoint."""
         args = list(extra)
@@ -293,8 +315,9 @@ def wait_alive(
         if all(w.alive for w in watches.values()):
             return
         if stack is not None and (dead := stack.exited()):
-            names = ", ".join(f"{p.name} (exit {p.popen.returncode}, log {p.log_path})"
-                              for p in dead)  # fmt: skip
+            names = ", ".join(
+                f"{p.name} (exit {p.popen.returncode}, log {p.log_path})" for p in dead
+            )
             raise RuntimeError(f"exited before the run started: {names}")
         node.sleep(0.05)
         if not node.ok():
@@ -317,7 +340,10 @@ def one_machine(opts: RunOptions, log_dir: Path) -> Iterator[tuple[Stack, str]]:
 
 @contextlib.contextmanager
 def split(
-    opts: RunOptions, log_dir: Path, *, ground_port: int | None = None,
+    opts: RunOptions,
+    log_dir: Path,
+    *,
+    ground_port: int | None = None,
     link_connect: str | None = None,
 ) -> Iterator[tuple[Stack, str, str]]:
     """Air and ground routers joined over loopback, each side's services on its router.
@@ -339,16 +365,29 @@ def split(
             stack.link = f"tcp/{LOOPBACK}:{link_port}"
             ground_extra, air_extra = ["--insecure-link", "ground"], ["--insecure-link", "air"]
         else:
-            certs = Path(opts.certs_dir) if opts.certs_dir else make_run_certs(
-                scope.enter_context(tempfile.TemporaryDirectory(prefix="helipad-certs-")))
+            certs = (
+                Path(opts.certs_dir)
+                if opts.certs_dir
+                else make_run_certs(
+                    scope.enter_context(tempfile.TemporaryDirectory(prefix="helipad-certs-"))
+                )
+            )
             stack.link, stack.certs_dir = f"tls/{LOOPBACK}:{link_port}", certs
             ground_extra = ["--log-refusals", *_tls_argv(certs, "ground")]
             air_extra = ["--log-refusals", *_tls_argv(certs, "air")]
-        ground = stack.start_router("ground-router", port=ground_port, config=GROUND_ROUTER_CONFIG,
-                                    extra=["--listen", stack.link, *ground_extra])  # fmt: skip
-        air = stack.start_router("air-router", port=opts.router_port, config=AIR_ROUTER_CONFIG,
-                                 connect=[link_connect or stack.link],
-                                 extra=air_extra)  # fmt: skip
+        ground = stack.start_router(
+            "ground-router",
+            port=ground_port,
+            config=GROUND_ROUTER_CONFIG,
+            extra=["--listen", stack.link, *ground_extra],
+        )
+        air = stack.start_router(
+            "air-router",
+            port=opts.router_port,
+            config=AIR_ROUTER_CONFIG,
+            connect=[link_connect or stack.link],
+            extra=air_extra,
+        )
         for spec in service_specs(opts):
             stack.start_service(spec, ground if is_ground(spec) else air)
             if spec.name == "recorder":
@@ -431,8 +470,11 @@ class Supervisor:
     """
 
     def __init__(
-        self, stack: Stack, restartable: Sequence[str] = RESTARTABLE,
-        loop: CrashLoop | None = None, clock: Callable[[], float] = time.monotonic,
+        self,
+        stack: Stack,
+        restartable: Sequence[str] = RESTARTABLE,
+        loop: CrashLoop | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.stack = stack
         self.restartable = tuple(restartable)
@@ -450,11 +492,14 @@ class Supervisor:
             if self.crash_loop is not None or self.loop.exited(dead.name, now):
                 self.stack.forget(dead)
                 if self.crash_loop is None:
-                    self.crash_loop = (f"crash loop: {dead.name} exited {self.loop.count} times "
-                                       f"within {self.loop.window_s:g} s (last exit {code})")
+                    self.crash_loop = (
+                        f"crash loop: {dead.name} exited {self.loop.count} times "
+                        f"within {self.loop.window_s:g} s (last exit {code})"
+                    )
                     observer.node.log.error("%s; landing in place", self.crash_loop)
                     observer.node.publisher("cmd/land", LandCommand).put(
-                        LandCommand(time.time_ns(), self.crash_loop))  # fmt: skip
+                        LandCommand(time.time_ns(), self.crash_loop)
+                    )
                 continue
             observer.node.log.warning("%s exited (%s) mid-flight: restarting it", dead.name, code)
             self.stack.restart(dead)
@@ -569,11 +614,15 @@ class Observer:
                 raise RuntimeError(f"a service exited before take-off; logs in {stack.log_dir}")
             self.node.wait(0.05)
         if self.node.ok():
-            raise RuntimeError(f"the vehicle did not take off within {timeout_s} s (last state "
-                               f"{self.obs.last_state or 'none'}); logs in {stack.log_dir}")
+            raise RuntimeError(
+                f"the vehicle did not take off within {timeout_s} s (last state "
+                f"{self.obs.last_state or 'none'}); logs in {stack.log_dir}"
+            )
 
     def until_landed(
-        self, stack: Stack, timeout_s: float,
+        self,
+        stack: Stack,
+        timeout_s: float,
         on_tick: Callable[[Observer], None] | None = None,
     ) -> bool:
         """Wait for the touchdown; False on timeout, interruption or a service exiting."""
@@ -585,8 +634,10 @@ class Observer:
             if on_tick is not None:
                 on_tick(self)
             if dead := stack.exited():
-                self.node.log.error("a service exited mid-flight: %s",
-                                    ", ".join(f"{p.name} ({p.popen.returncode})" for p in dead))
+                self.node.log.error(
+                    "a service exited mid-flight: %s",
+                    ", ".join(f"{p.name} ({p.popen.returncode})" for p in dead),
+                )
                 return False
         return False
 
@@ -597,11 +648,13 @@ class Observer:
         if backend != "sim":
             self.node.log.warning("hovering the drone before stopping: land it by hand")
             self.node.publisher("cmd/hover", HoverCommand).put(
-                HoverCommand(time.time_ns(), "helipad up stop"))  # fmt: skip
+                HoverCommand(time.time_ns(), "helipad up stop")
+            )
             return
         self.node.log.warning("landing the drone before stopping")
         self.node.publisher("cmd/land", LandCommand).put(
-            LandCommand(time.time_ns(), "helipad up stop"))  # fmt: skip
+            LandCommand(time.time_ns(), "helipad up stop")
+        )
         deadline = time.monotonic() + wait_s
         with contextlib.suppress(KeyboardInterrupt):  # a second Ctrl-C: stop waiting
             while time.monotonic() < deadline and not self.obs.landed:
@@ -609,16 +662,25 @@ class Observer:
                 self.poll()
 
 
-def fly(opts: RunOptions, log_dir: Path, *, timeout_s: float, split_run: bool = False,
-        land_wait_s: float = 8.0) -> dict[str, Any]:
+def fly(
+    opts: RunOptions,
+    log_dir: Path,
+    *,
+    timeout_s: float,
+    split_run: bool = False,
+    land_wait_s: float = 8.0,
+) -> dict[str, Any]:
     """Start everything, take off, let the landing logic land, stop everything; the summary.
 
     SIGINT/SIGTERM while flying: land (sim) or hover (bebop), wait up to ``land_wait_s``
     for the touchdown, then stop. A touchdown forced that way (or after the timeout) is
     not a landing: ``landed`` is false. Raises RuntimeError when the system does not start.
     """
-    names = [*SERVICES, *(["recorder"] if opts.record else []),
-             *(["viz"] if opts.viz_port is not None else [])]
+    names = [
+        *SERVICES,
+        *(["recorder"] if opts.record else []),
+        *(["viz"] if opts.viz_port is not None else []),
+    ]
     interrupted = landed = False
     with stop_on_signals() as signals:
         ctx = split(opts, log_dir) if split_run else one_machine(opts, log_dir)
@@ -653,9 +715,11 @@ def fly(opts: RunOptions, log_dir: Path, *, timeout_s: float, split_run: bool = 
     if status is not None:  # the source; the stats file is the fallback
         frames = status.frames_published
         counted = status.latency_count > 0
-        latency = {"p50": status.latency_p50_ms if counted else None,
-                   "p95": status.latency_p95_ms if counted else None,
-                   "p99": status.latency_p99_ms if counted else None}  # fmt: skip
+        latency = {
+            "p50": status.latency_p50_ms if counted else None,
+            "p95": status.latency_p95_ms if counted else None,
+            "p99": status.latency_p99_ms if counted else None,
+        }
     return {
         "landed": bool(landed and not interrupted),
         "pos_err_m": pos_err,
@@ -668,9 +732,14 @@ def fly(opts: RunOptions, log_dir: Path, *, timeout_s: float, split_run: bool = 
         "interrupted": interrupted,
         "bridge": stats,
         "bridge_status": None if status is None else to_json_dict(status),
-        "restarts": [{"service": r.service, "exit": r.exit_code,
-                      "restart_s": round(r.restarted_at_s - r.exited_at_s, 3)}
-                     for r in supervisor.restarts],
+        "restarts": [
+            {
+                "service": r.service,
+                "exit": r.exit_code,
+                "restart_s": round(r.restarted_at_s - r.exited_at_s, 3),
+            }
+            for r in supervisor.restarts
+        ],
         "crash_loop": supervisor.crash_loop,
     }
 

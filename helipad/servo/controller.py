@@ -175,8 +175,9 @@ class PidController:
         self._wind(task, pose_err, axes & ~limited, dt_s)
         return Command(v_camera=v, gain=lam, limited=limited)
 
-    def _wind(self, task: TaskError, pose_err: NDArray[np.float64], grow: NDArray[np.bool_],
-              dt_s: float) -> None:
+    def _wind(
+        self, task: TaskError, pose_err: NDArray[np.float64], grow: NDArray[np.bool_], dt_s: float
+    ) -> None:
         # Anti-windup: integrate only near the goal (‖e‖·Z, the error at unit depth) and only
         # the components the bounds left alone; the yaw only once its error is small.
         k_i = self.integral_gain

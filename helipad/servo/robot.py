@@ -36,8 +36,10 @@ class CameraMount:
     def __post_init__(self) -> None:
         offset = tuple(float(v) for v in self.offset_m)
         if len(offset) != 3 or not all(np.isfinite(offset)) or not np.isfinite(self.yaw_rad):
-            raise ValueError(f"offset_m must be 3 finite metres and yaw_rad finite, "
-                             f"got {self.offset_m!r}, {self.yaw_rad!r}")
+            raise ValueError(
+                f"offset_m must be 3 finite metres and yaw_rad finite, "
+                f"got {self.offset_m!r}, {self.yaw_rad!r}"
+            )
         object.__setattr__(self, "offset_m", offset)
 
     @property
@@ -95,8 +97,7 @@ class DroneRobot:
         direction kept), vz and the yaw rate are clipped on their own.
     """
 
-    def __init__(self, mount: CameraMount, max_velocity: tuple[float, float, float, float]
-                 ) -> None:
+    def __init__(self, mount: CameraMount, max_velocity: tuple[float, float, float, float]) -> None:
         self.mount = mount
         self._cap_body = np.asarray(max_velocity, dtype=np.float64)
 
@@ -112,8 +113,9 @@ class DroneRobot:
         """The camera's vZ for a body vertical speed (up +): the mount only turns about z."""
         return float(self.mount.camera_to_body[2, 2]) * float(vz_body_mps)
 
-    def saturate(self, v_camera: NDArray[np.float64]
-                 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    def saturate(
+        self, v_camera: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
         """Apply the body bounds to a camera twist; also say which components were limited."""
         # The bounds are body-frame ones (they keep the small-tilt assumption, eq. 8B). The
         # horizontal pair is scaled as a whole, so a long descent or a large yaw error does

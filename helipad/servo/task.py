@@ -87,9 +87,7 @@ class FeatureTask:
 
     def __init__(self, interaction: InteractionChoice = "mean") -> None:
         if interaction not in INTERACTION_CHOICES:
-            raise ValueError(
-                f"interaction must be current, desired or mean, got {interaction!r}"
-            )
+            raise ValueError(f"interaction must be current, desired or mean, got {interaction!r}")
         self.interaction = interaction
 
     def compute(

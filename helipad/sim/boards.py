@@ -69,15 +69,21 @@ def _outline_m(board: Board) -> NDArray[np.float64]:
 
 
 def random_poses(
-    board: Board, camera: CameraModel, n: int, rng: np.random.Generator, *,
-    max_tilt_deg: float = 40.0, fill: tuple[float, float] = (0.4, 0.7),
+    board: Board,
+    camera: CameraModel,
+    n: int,
+    rng: np.random.Generator,
+    *,
+    max_tilt_deg: float = 40.0,
+    fill: tuple[float, float] = (0.4, 0.7),
 ) -> list[BoardPose]:
     """``n`` poses with the whole board (margin included) in view, tilted up to
     ``max_tilt_deg`` about a random axis, its width ``fill`` of the image's."""
     cam = camera.intrinsics
     width_m = (board.cols + 2) * board.square_m
-    centre_b = np.array([(board.cols - 2) / 2 * board.square_m,
-                         (board.rows - 2) / 2 * board.square_m, 0.0])  # fmt: skip
+    centre_b = np.array(
+        [(board.cols - 2) / 2 * board.square_m, (board.rows - 2) / 2 * board.square_m, 0.0]
+    )
     outline = _outline_m(board)
     poses: list[BoardPose] = []
     for _ in range(200 * n):
@@ -96,8 +102,12 @@ def random_poses(
         if np.any(pts_c[:, 2] <= 0.05):
             continue
         uv = project(camera, pose, outline)
-        inside = (uv[:, 0] > 4) & (uv[:, 0] < cam.width_px - 5) & (uv[:, 1] > 4) & (
-            uv[:, 1] < cam.height_px - 5)
+        inside = (
+            (uv[:, 0] > 4)
+            & (uv[:, 0] < cam.width_px - 5)
+            & (uv[:, 1] > 4)
+            & (uv[:, 1] < cam.height_px - 5)
+        )
         if np.all(inside):
             poses.append(pose)
     if len(poses) < n:
@@ -116,8 +126,14 @@ class BoardRenderer:
         # Pixel centres of the supersampled image; its K maps the same rays (area-average
         # down: small pixel i covers big pixels s*i .. s*i+s-1).
         half = (s - 1) / 2
-        big = CameraIntrinsics(cam.width_px * s, cam.height_px * s, cam.fx_px * s, cam.fy_px * s,
-                               cam.cx_px * s + half, cam.cy_px * s + half)  # fmt: skip
+        big = CameraIntrinsics(
+            cam.width_px * s,
+            cam.height_px * s,
+            cam.fx_px * s,
+            cam.fy_px * s,
+            cam.cx_px * s + half,
+            cam.cy_px * s + half,
+        )
         d = np.asarray(camera.distortion)
         if camera.fisheye or any(d):
             # Undistortion is smooth: solve it on a grid every GRID_PX pixels and
@@ -143,13 +159,24 @@ class BoardRenderer:
         r = self._rays_xy.astype(np.float64)
         self._rim = np.concatenate([r[0], r[-1], r[:, 0], r[:, -1]])
 
-    def render(self, pose: BoardPose, rng: np.random.Generator | None = None, *,
-               blur_sigma_px: float = 0.6, noise_sigma: float = 2.0) -> NDArray[np.uint8]:
+    def render(
+        self,
+        pose: BoardPose,
+        rng: np.random.Generator | None = None,
+        *,
+        blur_sigma_px: float = 0.6,
+        noise_sigma: float = 2.0,
+    ) -> NDArray[np.uint8]:
         """The grey frame of the board at ``pose`` (background mid-grey)."""
         rot, _ = cv2.Rodrigues(np.asarray(pose.rvec, dtype=np.float64))
         h = np.column_stack([rot[:, 0], rot[:, 1], pose.tvec])  # board (x, y, 1) -> ray
-        to_tex = np.array([[self._px_per_m, 0, self._first_px - 0.5],
-                           [0, self._px_per_m, self._first_px - 0.5], [0, 0, 1]])  # fmt: skip
+        to_tex = np.array(
+            [
+                [self._px_per_m, 0, self._first_px - 0.5],
+                [0, self._px_per_m, self._first_px - 0.5],
+                [0, 0, 1],
+            ]
+        )
         m = to_tex @ np.linalg.inv(h)  # ray (x, y, 1) -> texture pixel centres
         maps = cv2.perspectiveTransform(self._rays_xy, m)
         # w (linear in the ray) is least on the image's rim: test there, the whole frame
@@ -157,8 +184,14 @@ class BoardRenderer:
         if (self._rim @ m[2, :2] + m[2, 2]).min() <= 1e-9:
             w = cv2.transform(self._rays_xy, m[2:3].astype(np.float32))
             maps[w <= 1e-9] = -1e4
-        big = cv2.remap(self.texture, maps, None, cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_CONSTANT, borderValue=128)  # fmt: skip
+        big = cv2.remap(
+            self.texture,
+            maps,
+            None,
+            cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=128,
+        )
         cam = self.camera.intrinsics
         img = cv2.resize(big, (cam.width_px, cam.height_px), interpolation=cv2.INTER_AREA)
         out = img.astype(np.float64)

@@ -42,8 +42,16 @@ from helipad.sim.video import VideoLink, VideoLinkParams
 from helipad.sim.world import Truth, World, drone_pose_for_camera
 from schemas.phases import Phase
 
-__all__ = ["LAW_DESCRIPTIONS", "LoopParams", "TrialResult", "ibvs_params_for_law",
-           "loop_params_for_law", "loop_params_from", "oracle_factory", "run_trial"]
+__all__ = [
+    "LAW_DESCRIPTIONS",
+    "LoopParams",
+    "TrialResult",
+    "ibvs_params_for_law",
+    "loop_params_for_law",
+    "loop_params_from",
+    "oracle_factory",
+    "run_trial",
+]
 
 TICK_HZ = 60
 CAMERA_EVERY = 2
@@ -61,8 +69,9 @@ class Perception(Protocol):
 
     name: str
 
-    def observe(self, seq: int, stamp_ns: int, truth: Truth,
-                altitude_m: float | None = None) -> NDArray[np.float64] | None: ...
+    def observe(
+        self, seq: int, stamp_ns: int, truth: Truth, altitude_m: float | None = None
+    ) -> NDArray[np.float64] | None: ...
 
 
 class OraclePerception:
@@ -74,20 +83,31 @@ class OraclePerception:
 
     name = "oracle"
 
-    def __init__(self, pad: PadSpec, camera: CameraIntrinsics, rng: np.random.Generator,
-                 *, noise_px: float = 0.3, margin_px: float = 3.0) -> None:
+    def __init__(
+        self,
+        pad: PadSpec,
+        camera: CameraIntrinsics,
+        rng: np.random.Generator,
+        *,
+        noise_px: float = 0.3,
+        margin_px: float = 3.0,
+    ) -> None:
         self.pad, self.camera, self._rng = pad, camera, rng
         self.noise_px, self.margin_px = noise_px, margin_px
         self._corners_m = pad.corners_m()
 
-    def observe(self, seq: int, stamp_ns: int, truth: Truth,
-                altitude_m: float | None = None) -> NDArray[np.float64] | None:
+    def observe(
+        self, seq: int, stamp_ns: int, truth: Truth, altitude_m: float | None = None
+    ) -> NDArray[np.float64] | None:
         if truth.camera.z_m <= 0.05:
             return None
         uv = project_pad_points(self.camera, truth.camera, truth.pad, self._corners_m)
         c, m = self.camera, self.margin_px
-        if (np.any(uv < m) or np.any(uv[:, 0] > c.width_px - 1 - m)
-                or np.any(uv[:, 1] > c.height_px - 1 - m)):
+        if (
+            np.any(uv < m)
+            or np.any(uv[:, 0] > c.width_px - 1 - m)
+            or np.any(uv[:, 1] > c.height_px - 1 - m)
+        ):
             return None
         return uv + self._rng.normal(0.0, self.noise_px, size=uv.shape)
 
@@ -131,9 +151,12 @@ def loop_params_for_law(law: str, **overrides: object) -> LoopParams:
 
 def loop_params_from(servo: ServoSettings, **overrides: object) -> LoopParams:
     """The closed loop flying ``servo`` (what the live ``ibvs`` service would fly)."""
-    return LoopParams(ibvs=servo.ibvs_params(), landing=servo.landing_params(),
-                      reference_altitude_m=servo.reference_altitude_m,
-                      **overrides)  # type: ignore[arg-type]
+    return LoopParams(
+        ibvs=servo.ibvs_params(),
+        landing=servo.landing_params(),
+        reference_altitude_m=servo.reference_altitude_m,
+        **overrides,  # type: ignore[arg-type]
+    )
 
 
 @dataclass
@@ -188,14 +211,20 @@ def run_trial(
     mount = lp.ibvs.mount
     # s* is the camera's view with the drone's centre over the pad (the mount shifts it), so
     # the servo lands the centre, not the camera, on the pad.
-    ref = reference or reference_from_pose(pad, camera, lp.reference_altitude_m,
-                                           setup.asked_yaw_rad, mount=mount)
+    ref = reference or reference_from_pose(
+        pad, camera, lp.reference_altitude_m, setup.asked_yaw_rad, mount=mount
+    )
     ctrl = LandingController(ref, lp.ibvs, lp.landing)
     # The trial's start is a camera pose (its first view): the drone is placed to give it.
     st = drone_pose_for_camera(setup.start, mount)
-    world = World(DroneState(np.array([st.x_m, st.y_m, st.z_m]), yaw_rad=st.yaw_rad),
-                  setup.pad, setup.wind, np.random.default_rng([setup.seed, 0x3D]),
-                  drone_params=lp.drone, mount=mount)
+    world = World(
+        DroneState(np.array([st.x_m, st.y_m, st.z_m]), yaw_rad=st.yaw_rad),
+        setup.pad,
+        setup.wind,
+        np.random.default_rng([setup.seed, 0x3D]),
+        drone_params=lp.drone,
+        mount=mount,
+    )
     perception = perception_factory(setup, pad, camera)
     altimeter = AltitudeSensor(np.random.default_rng([setup.seed, 0xA1]), setup.altitude)
     speedo = SpeedSensor(rng)
@@ -210,9 +239,18 @@ def run_trial(
     arriving: deque[tuple[int, int, NDArray[np.float64] | None]] = deque()  # (avail, capture, xy)
     readings: deque[tuple[int, float]] = deque(maxlen=64)  # altitude (stamp, z), ~13 s at 5 Hz
     error, phase, v_body = float("nan"), ctrl.phase, np.zeros(4)
-    series: dict[str, list[float]] = {"t_s": [], "error_norm": [], "z_m": [], "phase": [],
-                                      "pos_err_m": [], "yaw_err_deg": [], "vx_mps": [],
-                                      "vy_mps": [], "vz_mps": [], "wz_radps": []}
+    series: dict[str, list[float]] = {
+        "t_s": [],
+        "error_norm": [],
+        "z_m": [],
+        "phase": [],
+        "pos_err_m": [],
+        "yaw_err_deg": [],
+        "vx_mps": [],
+        "vy_mps": [],
+        "vz_mps": [],
+        "wz_radps": [],
+    }
     phase_codes = {phase: i for i, phase in enumerate(Phase)}  # searching 0 .. aborted 4
     dt_s = 1.0 / (TICK_HZ * SUBSTEPS)
     n_ticks = int(lp.max_time_s * TICK_HZ)
@@ -234,8 +272,7 @@ def run_trial(
             # the video link delivers the frame, still stamped with its capture time.
             avail_ns = video.deliver(stamp)
             if avail_ns is not None:
-                corners_uv = perception.observe(k // CAMERA_EVERY, stamp, world.truth(),
-                                                altitude_m)
+                corners_uv = perception.observe(k // CAMERA_EVERY, stamp, world.truth(), altitude_m)
                 xy = None if corners_uv is None else camera.normalise(corners_uv)
                 arriving.append((avail_ns, stamp, xy))
         stepped = False
@@ -264,8 +301,7 @@ def run_trial(
             series["phase"].append(phase_codes[phase])
             series["pos_err_m"].append(position_error_m(truth))
             series["yaw_err_deg"].append(yaw_error_deg(truth, setup.asked_yaw_rad))
-            for key, value in zip(("vx_mps", "vy_mps", "vz_mps", "wz_radps"), v_body,
-                                  strict=True):
+            for key, value in zip(("vx_mps", "vy_mps", "vz_mps", "wz_radps"), v_body, strict=True):
                 series[key].append(float(value))
         while pending and pending[0][0] <= stamp:
             _, v, land = pending.popleft()

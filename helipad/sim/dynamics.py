@@ -74,8 +74,13 @@ class DroneParams:
     autopilot_drag_tau_s: float = 0.5
 
     def __post_init__(self) -> None:
-        taus = (self.tilt_tau_s, self.yaw_tau_s, self.vz_tau_s, self.hover_brake_tau_s,
-                self.autopilot_drag_tau_s)
+        taus = (
+            self.tilt_tau_s,
+            self.yaw_tau_s,
+            self.vz_tau_s,
+            self.hover_brake_tau_s,
+            self.autopilot_drag_tau_s,
+        )
         if min(taus) <= 0:
             raise ValueError("time constants must be positive")
         if self.drag_per_s < 0 or self.land_speed_mps <= 0 or self.takeoff_speed_mps <= 0:

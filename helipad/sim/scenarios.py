@@ -163,8 +163,13 @@ def _conditions(kind: str, rng: np.random.Generator) -> RenderConditions:
     raise ValueError(f"unknown conditions kind {kind!r}")
 
 
-def pad_fully_in_view(camera: CameraIntrinsics, pose: CameraPose, pad_pose: PadPose,
-                      pad: PadSpec, margin_px: float = 10.0) -> bool:
+def pad_fully_in_view(
+    camera: CameraIntrinsics,
+    pose: CameraPose,
+    pad_pose: PadPose,
+    pad: PadSpec,
+    margin_px: float = 10.0,
+) -> bool:
     """Whether the pad's ring lies inside the image with ``margin_px`` to spare."""
     a = np.linspace(0, 2 * np.pi, 48, endpoint=False)
     ring = pad.ring_outer_radius_m * np.column_stack([np.cos(a), np.sin(a)])
@@ -176,14 +181,23 @@ def pad_fully_in_view(camera: CameraIntrinsics, pose: CameraPose, pad_pose: PadP
     )
 
 
-def sample_trial(scenario: Scenario, seed: int, pad: PadSpec,
-                 camera: CameraIntrinsics = BEBOP2, *, asked_yaw_rad: float = 0.0) -> TrialSetup:
+def sample_trial(
+    scenario: Scenario,
+    seed: int,
+    pad: PadSpec,
+    camera: CameraIntrinsics = BEBOP2,
+    *,
+    asked_yaw_rad: float = 0.0,
+) -> TrialSetup:
     """Draw trial ``seed`` of ``scenario`` (the same seed gives the same trial)."""
     rng = np.random.default_rng([int(seed), 0x1A4D])
     pad_pose = PadPose(0.0, 0.0, float(rng.uniform(-np.pi, np.pi)))
     z = float(rng.uniform(*scenario.start_altitude_m))
-    yaw = wrap_angle(pad_pose.yaw_rad + asked_yaw_rad
-                     + float(rng.uniform(-scenario.yaw_offset_rad, scenario.yaw_offset_rad)))
+    yaw = wrap_angle(
+        pad_pose.yaw_rad
+        + asked_yaw_rad
+        + float(rng.uniform(-scenario.yaw_offset_rad, scenario.yaw_offset_rad))
+    )
     for _ in range(1000):
         # Offsets up to the widest half-footprint; rejection keeps the ring in view.
         r = float(rng.uniform(0, 0.8 * z)) ** 1.0
@@ -210,10 +224,13 @@ def sample_trial(scenario: Scenario, seed: int, pad: PadSpec,
         bias_drift_sigma=scenario.altitude_drift_mps,
     )
     # The video link from its own stream, so the other scenarios' draws are unchanged.
-    latency_ms = float(np.random.default_rng([int(seed), 0x7E]).uniform(
-        *scenario.video_latency_ms))
-    video = VideoLinkParams(latency_ms / 1e3, scenario.video_jitter_ms / 1e3,
-                            scenario.video_burst_start_p, scenario.video_burst_mean_frames)
+    latency_ms = float(np.random.default_rng([int(seed), 0x7E]).uniform(*scenario.video_latency_ms))
+    video = VideoLinkParams(
+        latency_ms / 1e3,
+        scenario.video_jitter_ms / 1e3,
+        scenario.video_burst_start_p,
+        scenario.video_burst_mean_frames,
+    )
     return TrialSetup(
         scenario=scenario.name,
         seed=int(seed),
@@ -225,7 +242,6 @@ def sample_trial(scenario: Scenario, seed: int, pad: PadSpec,
         asked_yaw_rad=asked_yaw_rad,
         background_seed=int(rng.integers(0, 2**31)),
         frame_seed=int(rng.integers(0, 2**31)),
-        extra={"pad_speed_mps": speed, "wind_mean_mps": wind_speed,
-               "video_latency_ms": latency_ms},
+        extra={"pad_speed_mps": speed, "wind_mean_mps": wind_speed, "video_latency_ms": latency_ms},
         video=video,
     )

@@ -37,11 +37,15 @@ class VideoLinkParams:
 
     def __post_init__(self) -> None:
         if not (0 <= self.latency_s <= 2.0 and 0 <= self.jitter_s <= 1.0):
-            raise ValueError(f"latency_s must be in [0, 2] and jitter_s in [0, 1], "
-                             f"got {self.latency_s}, {self.jitter_s}")
+            raise ValueError(
+                f"latency_s must be in [0, 2] and jitter_s in [0, 1], "
+                f"got {self.latency_s}, {self.jitter_s}"
+            )
         if not (0 <= self.burst_start_p < 1 and self.burst_mean_frames >= 1):
-            raise ValueError(f"burst_start_p must be in [0, 1) and burst_mean_frames >= 1, "
-                             f"got {self.burst_start_p}, {self.burst_mean_frames}")
+            raise ValueError(
+                f"burst_start_p must be in [0, 1) and burst_mean_frames >= 1, "
+                f"got {self.burst_start_p}, {self.burst_mean_frames}"
+            )
 
     @property
     def ideal(self) -> bool:

@@ -56,13 +56,21 @@ class VisionPerception:
         self.last_image: NDArray[np.uint8] | None = None
         self.detections_run = 0
 
-    def observe(self, seq: int, stamp_ns: int, truth: Truth,
-                altitude_m: float | None = None) -> NDArray[np.float64] | None:
+    def observe(
+        self, seq: int, stamp_ns: int, truth: Truth, altitude_m: float | None = None
+    ) -> NDArray[np.float64] | None:
         """Render frame ``seq`` and return the tracked corners (pixels) or ``None``."""
         if truth.camera.z_m <= 0.05:
             return None
-        view = render_view(self.pad, self.camera, truth.camera, truth.pad, self._rng,
-                           self.conditions, background=self.background)
+        view = render_view(
+            self.pad,
+            self.camera,
+            truth.camera,
+            truth.pad,
+            self._rng,
+            self.conditions,
+            background=self.background,
+        )
         self.last_image = view.image
         result = self.tracker.on_frame(seq, stamp_ns, view.image)
         while self._inflight and self._inflight[0][0] <= seq:
@@ -87,7 +95,9 @@ def vision_factory(setup: TrialSetup, pad: PadSpec, camera: CameraIntrinsics) ->
     """The vision chain for a trial: its ground, its light, its frame noise."""
     bg_rng = np.random.default_rng(setup.background_seed)
     start = setup.pad.start
-    background = make_background(camera, bg_rng, clutter=True,
-                                 keep_clear=((start.x_m, start.y_m, 0.8),))
-    return VisionPerception(pad, camera, setup.conditions, background,
-                            np.random.default_rng(setup.frame_seed))
+    background = make_background(
+        camera, bg_rng, clutter=True, keep_clear=((start.x_m, start.y_m, 0.8),)
+    )
+    return VisionPerception(
+        pad, camera, setup.conditions, background, np.random.default_rng(setup.frame_seed)
+    )

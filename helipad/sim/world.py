@@ -153,8 +153,9 @@ class World:
         st = self.drone.state
         offset_w = rot_z(st.yaw_rad) @ np.asarray(self.mount.offset_m, dtype=np.float64)
         p = st.position_m + offset_w
-        return CameraPose(float(p[0]), float(p[1]), float(p[2]),
-                          wrap_angle(st.yaw_rad + self.mount.yaw_rad))
+        return CameraPose(
+            float(p[0]), float(p[1]), float(p[2]), wrap_angle(st.yaw_rad + self.mount.yaw_rad)
+        )
 
     def drone_pose(self) -> CameraPose:
         """The drone's centre and heading (no roll or pitch: only position and yaw count)."""
@@ -164,5 +165,12 @@ class World:
 
     def truth(self) -> Truth:
         st = self.drone.state
-        return Truth(self.t_s, self.camera_pose(), self.pad_pose(), st.velocity_mps.copy(),
-                     self.wind.current(), st.flying_state, self.drone_pose())
+        return Truth(
+            self.t_s,
+            self.camera_pose(),
+            self.pad_pose(),
+            st.velocity_mps.copy(),
+            self.wind.current(),
+            st.flying_state,
+            self.drone_pose(),
+        )

@@ -11,8 +11,13 @@ from services.common.runner import run_service
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m services.bebop_bridge``."""
-    return run_service(SERVICE, run, BridgeSettings, argv,
-                       description="The vehicle bridge (sim, bebop, mavlink); safety gate.")
+    return run_service(
+        SERVICE,
+        run,
+        BridgeSettings,
+        argv,
+        description="The vehicle bridge (sim, bebop, mavlink); safety gate.",
+    )
 
 
 if __name__ == "__main__":

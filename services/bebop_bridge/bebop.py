@@ -153,8 +153,12 @@ class BebopOptions:
             raise ValueError(
                 f"camera_height_landed_m: must be in [0, 1), got {self.camera_height_landed_m}"
             )
-        for name in ("handshake_timeout_s", "setup_timeout_s", "loss_timeout_s",
-                     "reconnect_interval_s"):  # fmt: skip
+        for name in (
+            "handshake_timeout_s",
+            "setup_timeout_s",
+            "loss_timeout_s",
+            "reconnect_interval_s",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: must be positive, got {value}")
@@ -250,14 +254,18 @@ class BebopBackend:
         opts = self.options
         self._video = self._open_video(0)
         self._client = BebopClient(
-            ClientConfig(host=opts.ip, discovery_port=opts.discovery_port,
-                         bind_host=self._bind_host, video_stream_port=self._video.port,
-                         video_control_port=self._video.port + 1,
-                         handshake_timeout_s=opts.handshake_timeout_s,
-                         loss_timeout_s=opts.loss_timeout_s,
-                         reconnect_interval_s=opts.reconnect_interval_s),
+            ClientConfig(
+                host=opts.ip,
+                discovery_port=opts.discovery_port,
+                bind_host=self._bind_host,
+                video_stream_port=self._video.port,
+                video_control_port=self._video.port + 1,
+                handshake_timeout_s=opts.handshake_timeout_s,
+                loss_timeout_s=opts.loss_timeout_s,
+                reconnect_interval_s=opts.reconnect_interval_s,
+            ),
             clock_ns=self.clock_ns,
-        )  # fmt: skip
+        )
         try:
             self._client.connect()
             failed = self._setup(wait=True)
@@ -270,8 +278,11 @@ class BebopBackend:
             raise ConnectionError(
                 f"bebop: cannot connect to {opts.ip}:{opts.discovery_port}: {exc}"
             ) from exc
-        log.info("bebop at %s: connected, camera down, video on, limits %s", opts.ip,
-                 _limits_text(opts.limits))  # fmt: skip
+        log.info(
+            "bebop at %s: connected, camera down, video on, limits %s",
+            opts.ip,
+            _limits_text(opts.limits),
+        )
 
     def stop(self) -> None:
         """Hover, close the link and the video port; idempotent."""
@@ -332,8 +343,11 @@ class BebopBackend:
     def emergency(self) -> None:
         client = self._require_client()
         if not client.connected:
-            log.error("bebop: EMERGENCY NOT SENT, link down; retry with `helipad bebop "
-                      "emergency --ip %s`", self.options.ip)  # fmt: skip
+            log.error(
+                "bebop: EMERGENCY NOT SENT, link down; retry with `helipad bebop "
+                "emergency --ip %s`",
+                self.options.ip,
+            )
             return
         client.emergency()  # retried until acknowledged (emergency buffer)
         log.warning("bebop: emergency sent (motors cut)")
@@ -358,8 +372,13 @@ class BebopBackend:
         return self._client
 
     def _open_video(self, port: int) -> VideoReceiver:
-        return VideoReceiver(port, host=self._bind_host, clock_ns=self.clock_ns,
-                             on_frame=self._on_frame, color=self.options.color)  # fmt: skip
+        return VideoReceiver(
+            port,
+            host=self._bind_host,
+            clock_ns=self.clock_ns,
+            on_frame=self._on_frame,
+            color=self.options.color,
+        )
 
     def _on_frame(self, frame: VideoFrame) -> None:
         # Video thread: queue only (never block it).
@@ -382,31 +401,42 @@ class BebopBackend:
             ("camera down", client.camera_down),
             ("video on", lambda: client.video_enable(True)),
             ("max tilt", lambda: client.set_max_tilt(math.degrees(lim.max_tilt_rad))),
-            ("max vertical speed",
-             lambda: client.set_max_vertical_speed(lim.max_vertical_speed_mps)),
-            ("max rotation speed",
-             lambda: client.set_max_rotation_speed(math.degrees(lim.max_yaw_rate_radps))),
+            (
+                "max vertical speed",
+                lambda: client.set_max_vertical_speed(lim.max_vertical_speed_mps),
+            ),
+            (
+                "max rotation speed",
+                lambda: client.set_max_rotation_speed(math.degrees(lim.max_yaw_rate_radps)),
+            ),
             ("all states", client.request_all_states),
-        ]  # fmt: skip
+        ]
         for attempt in range(SETUP_ATTEMPTS if wait else 1):
             deliveries = [(name, send()) for name, send in steps]
             if not wait:
                 return []
             timeout_s = self.options.setup_timeout_s
-            steps = [(name, send) for (name, d), (_, send) in zip(deliveries, steps, strict=True)
-                     if not d.wait(timeout_s)]  # fmt: skip
+            steps = [
+                (name, send)
+                for (name, d), (_, send) in zip(deliveries, steps, strict=True)
+                if not d.wait(timeout_s)
+            ]
             if not steps:
                 return []
-            log.warning("bebop setup: no acknowledgement of %s (attempt %d)",
-                        ", ".join(name for name, _ in steps), attempt + 1)  # fmt: skip
+            log.warning(
+                "bebop setup: no acknowledgement of %s (attempt %d)",
+                ", ".join(name for name, _ in steps),
+                attempt + 1,
+            )
         return [name for name, _ in steps]
 
     def _on_event(self, stamped: StampedEvent, out: Telemetry) -> None:
         ev = stamped.event
         if isinstance(ev, cmds.AltitudeEvent):
             z_m = max(0.0, ev.z_m) + self.options.camera_height_landed_m
-            out.altitudes.append(AltitudeReading(self._alt_seq, stamped.stamp_ns, z_m,
-                                                 ALTITUDE_SOURCE))  # fmt: skip
+            out.altitudes.append(
+                AltitudeReading(self._alt_seq, stamped.stamp_ns, z_m, ALTITUDE_SOURCE)
+            )
             self._alt_seq += 1
         elif isinstance(ev, cmds.AttitudeEvent):
             self._yaw_ned_rad = ev.yaw_rad
@@ -428,8 +458,10 @@ class BebopBackend:
             log.warning("bebop video stream: %s", ev.state.name.lower())
         elif isinstance(ev, ConnectionLost):
             self.losses += 1
-            log.warning("bebop link lost (%.1f s silent): the drone hovers on its own; "
-                        "reconnecting", ev.silence_s)  # fmt: skip
+            log.warning(
+                "bebop link lost (%.1f s silent): the drone hovers on its own; reconnecting",
+                ev.silence_s,
+            )
         elif isinstance(ev, Connected) and ev.reconnect:
             self._on_reconnect(stamped.stamp_ns)
 
@@ -442,14 +474,21 @@ class BebopBackend:
             "max_rotation_speed_dps": math.degrees(lim.max_yaw_rate_radps),
         }.get(ev.name)
         if asked is not None and not math.isclose(ev.current, asked, rel_tol=1e-3):
-            log.warning("bebop reports %s = %.3f, not the %.3f the PCMD mapping assumes",
-                        ev.name, ev.current, asked)  # fmt: skip
+            log.warning(
+                "bebop reports %s = %.3f, not the %.3f the PCMD mapping assumes",
+                ev.name,
+                ev.current,
+                asked,
+            )
 
     def _on_camera_tilt(self, tilt_deg: float) -> None:
         # The IBVS assumes a nadir camera (docs/architecture.md §3.2): warn if the drone clamps it
         if self.camera_tilt_deg != tilt_deg and abs(tilt_deg - CAMERA_DOWN_DEG) > 1.0:
-            log.warning("bebop camera tilt is %.1f deg, not %.0f: the camera is not looking "
-                        "straight down", tilt_deg, CAMERA_DOWN_DEG)  # fmt: skip
+            log.warning(
+                "bebop camera tilt is %.1f deg, not %.0f: the camera is not looking straight down",
+                tilt_deg,
+                CAMERA_DOWN_DEG,
+            )
         self.camera_tilt_deg = tilt_deg
 
     def _on_reconnect(self, stamp_ns: int) -> None:
@@ -473,6 +512,8 @@ class BebopBackend:
 
 
 def _limits_text(lim: PcmdLimits) -> str:
-    return (f"tilt {math.degrees(lim.max_tilt_rad):.1f} deg, vertical "
-            f"{lim.max_vertical_speed_mps:.2f} m/s, rotation "
-            f"{math.degrees(lim.max_yaw_rate_radps):.0f} deg/s")  # fmt: skip
+    return (
+        f"tilt {math.degrees(lim.max_tilt_rad):.1f} deg, vertical "
+        f"{lim.max_vertical_speed_mps:.2f} m/s, rotation "
+        f"{math.degrees(lim.max_yaw_rate_radps):.0f} deg/s"
+    )

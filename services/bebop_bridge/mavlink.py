@@ -128,22 +128,25 @@ def camera_source(text: str) -> tuple[str, Any]:
         return "sim", None
     for scheme in ("rtp://", "udp://"):
         if s.startswith(scheme):
-            host, sep, port = s[len(scheme):].rpartition(":")
+            host, sep, port = s[len(scheme) :].rpartition(":")
             host = host.lstrip("@") or "0.0.0.0"
             if not sep or not port.isdigit() or not 0 < int(port) < 65536:
                 raise ValueError(f"camera: {s!r} needs {scheme}HOST:PORT")
             return "rtp", (host, int(port))
     if s.startswith("/dev/video") or s.isdigit():
         return "v4l2", int(s) if s.isdigit() else s
-    raise ValueError(f"camera: {s!r} is not rtp://HOST:PORT, udp://HOST:PORT, /dev/videoN "
-                     "or sim")  # fmt: skip
+    raise ValueError(f"camera: {s!r} is not rtp://HOST:PORT, udp://HOST:PORT, /dev/videoN or sim")
 
 
 def options_from_settings(settings: Any) -> MavlinkOptions:
     """``MavlinkOptions`` from the bridge's settings (``BridgeSettings``)."""
-    return MavlinkOptions(connect=settings.connect, mode=settings.mavlink_mode,
-                          camera=settings.camera, system_id=settings.system_id,
-                          color=bool(settings.color))  # fmt: skip
+    return MavlinkOptions(
+        connect=settings.connect,
+        mode=settings.mavlink_mode,
+        camera=settings.camera,
+        system_id=settings.system_id,
+        color=bool(settings.color),
+    )
 
 
 @dataclass
@@ -172,10 +175,15 @@ class MavlinkBackend:
     name = "mavlink"
     camera_id = "mavlink"
 
-    def __init__(self, options: MavlinkOptions | Any, *, pad: PadSpec = DEFAULT_PAD_SPEC,
-                 camera: CameraIntrinsics = BEBOP2,
-                 monotonic_ns: Callable[[], int] = time.monotonic_ns,
-                 epoch_ns: Callable[[], int] = time.time_ns) -> None:  # fmt: skip
+    def __init__(
+        self,
+        options: MavlinkOptions | Any,
+        *,
+        pad: PadSpec = DEFAULT_PAD_SPEC,
+        camera: CameraIntrinsics = BEBOP2,
+        monotonic_ns: Callable[[], int] = time.monotonic_ns,
+        epoch_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
         opts = options if isinstance(options, MavlinkOptions) else options_from_settings(options)
         self.options = opts
         self.camera: CameraIntrinsics = camera
@@ -223,10 +231,18 @@ class MavlinkBackend:
         self.target_sent_s: collections.deque[float] = collections.deque(maxlen=20_000)
         self.acks: collections.deque[tuple[int, int]] = collections.deque(maxlen=200)
         self.frames_skipped = 0
-        self.counters: dict[str, int] = {"rx": 0, "bad_data": 0, "other_system": 0,
-                                         "reboots": 0, "link_losses": 0,
-                                         "zero_setpoints": 0, "setpoints": 0, "targets": 0,
-                                         "mode_requests": 0, "holds": 0}  # fmt: skip
+        self.counters: dict[str, int] = {
+            "rx": 0,
+            "bad_data": 0,
+            "other_system": 0,
+            "reboots": 0,
+            "link_losses": 0,
+            "zero_setpoints": 0,
+            "setpoints": 0,
+            "targets": 0,
+            "mode_requests": 0,
+            "holds": 0,
+        }
 
     # -- Backend ----------------------------------------------------------------------
 
@@ -239,8 +255,9 @@ class MavlinkBackend:
             If the link or the camera cannot be opened (nothing is left open).
         """
         try:
-            self._link = mp.open_link(self.options.connect, self.options.source_system,
-                                      self.options.source_component)  # fmt: skip
+            self._link = mp.open_link(
+                self.options.connect, self.options.source_system, self.options.source_component
+            )
         except (OSError, ValueError) as exc:
             raise ConnectionError(f"mavlink: cannot open {self.options.connect}: {exc}") from exc
         try:
@@ -252,12 +269,17 @@ class MavlinkBackend:
         targets = [self._rx_loop, self._tx_loop]
         if camera_source(self.options.camera)[0] == "v4l2":
             targets.append(self._v4l2_loop)
-        self._threads = [threading.Thread(target=t, name=f"mavlink-{t.__name__}", daemon=True)
-                         for t in targets]  # fmt: skip
+        self._threads = [
+            threading.Thread(target=t, name=f"mavlink-{t.__name__}", daemon=True) for t in targets
+        ]
         for t in self._threads:
             t.start()
-        log.info("mavlink: link %s, mode %s, camera %s", self.options.connect, self.options.mode,
-                 self.options.camera)  # fmt: skip
+        log.info(
+            "mavlink: link %s, mode %s, camera %s",
+            self.options.connect,
+            self.options.mode,
+            self.options.camera,
+        )
 
     def stop(self) -> None:
         """Put the vehicle in its hold if flying offboard, close everything; idempotent."""
@@ -360,8 +382,9 @@ class MavlinkBackend:
         if self._v.autopilot == ARDUPILOT:
             self._set_mode(mp.COPTER_MODES["LAND"], 0)
         else:
-            self._command(mav.MAV_CMD_NAV_LAND, 0, precision, 0, math.nan, math.nan, math.nan,
-                          math.nan)  # fmt: skip
+            self._command(
+                mav.MAV_CMD_NAV_LAND, 0, precision, 0, math.nan, math.nan, math.nan, math.nan
+            )
         log.info("mavlink: land sent (precision mode %d)", precision)
 
     def emergency(self) -> None:
@@ -374,7 +397,8 @@ class MavlinkBackend:
     @property
     def connected(self) -> bool:
         return self._v.sysid != 0 and (
-            time.monotonic() - self._v.heartbeat_s <= self.options.heartbeat_timeout_s)
+            time.monotonic() - self._v.heartbeat_s <= self.options.heartbeat_timeout_s
+        )
 
     @property
     def autopilot(self) -> str:
@@ -453,7 +477,8 @@ class MavlinkBackend:
             v.yaw_ned = float(msg.yaw)
         elif kind == "DISTANCE_SENSOR":
             if msg.orientation == mav.MAV_SENSOR_ROTATION_PITCH_270 and (
-                    msg.min_distance <= msg.current_distance <= msg.max_distance):
+                msg.min_distance <= msg.current_distance <= msg.max_distance
+            ):
                 v.range_m, v.range_s = msg.current_distance / 100.0, now
         elif kind == "COMMAND_ACK":
             self.acks.append((int(msg.command), int(msg.result)))
@@ -468,8 +493,9 @@ class MavlinkBackend:
         v = self._v
         if v.boot_ms >= 0 and boot_ms + 1000 < v.boot_ms:
             self.counters["reboots"] += 1
-            log.warning("mavlink: the autopilot rebooted (boot time %d -> %d ms)", v.boot_ms,
-                        boot_ms)  # fmt: skip
+            log.warning(
+                "mavlink: the autopilot rebooted (boot time %d -> %d ms)", v.boot_ms, boot_ms
+            )
             self._on_link_back(now, "reboot")
         v.boot_ms = boot_ms
 
@@ -485,10 +511,12 @@ class MavlinkBackend:
         if self._landing:
             return  # our land command: the autopilot's landing mode
         self.overridden = True
-        log.warning("mavlink: the vehicle left %s for %s, not asked by us (a pilot or a "
-                    "failsafe): no offboard or precision landing until the next take-off",
-                    "the offboard mode" if not self._precland_asked else "precision landing",
-                    self.vehicle_mode)  # fmt: skip
+        log.warning(
+            "mavlink: the vehicle left %s for %s, not asked by us (a pilot or a "
+            "failsafe): no offboard or precision landing until the next take-off",
+            "the offboard mode" if not self._precland_asked else "precision landing",
+            self.vehicle_mode,
+        )
 
     def _in_precland(self) -> bool:
         v = self._v
@@ -525,15 +553,25 @@ class MavlinkBackend:
         while not self._stop.is_set():
             now = time.monotonic()
             if now >= next_hb:
-                self._send(mav.MAVLink_heartbeat_message(
-                    mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0,
-                    mav.MAV_STATE_ACTIVE, 3))
+                self._send(
+                    mav.MAVLink_heartbeat_message(
+                        mav.MAV_TYPE_ONBOARD_CONTROLLER,
+                        mav.MAV_AUTOPILOT_INVALID,
+                        0,
+                        0,
+                        mav.MAV_STATE_ACTIVE,
+                        3,
+                    )
+                )
                 next_hb = now + HEARTBEAT_PERIOD_S
             if not self.connected and self._was_connected and self._v.sysid:
                 self._was_connected = False
                 self.counters["link_losses"] += 1
-                log.warning("mavlink: no heartbeat for %.1f s: link lost (the autopilot's own "
-                            "failsafe flies)", opts.heartbeat_timeout_s)  # fmt: skip
+                log.warning(
+                    "mavlink: no heartbeat for %.1f s: link lost (the autopilot's own "
+                    "failsafe flies)",
+                    opts.heartbeat_timeout_s,
+                )
             try:
                 tick = self._tick_velocity if opts.mode == "velocity" else self._tick_target
                 sent = tick(now)
@@ -542,8 +580,9 @@ class MavlinkBackend:
                 sent = False
             if sent:
                 if last_sent is not None:
-                    (self.setpoint_sent_s if opts.mode == "velocity"
-                     else self.target_sent_s).append(now - last_sent)  # fmt: skip
+                    (
+                        self.setpoint_sent_s if opts.mode == "velocity" else self.target_sent_s
+                    ).append(now - last_sent)
                 last_sent = now
             else:
                 last_sent = None
@@ -562,18 +601,42 @@ class MavlinkBackend:
                 return False
             vel = self._velocity
             fresh = vel is not None and now - vel[1] <= opts.setpoint_max_age_s
-            obey = (fresh and not self._hover_asked and self._hold_since_ns is None
-                    and not self.overridden)  # fmt: skip
+            obey = (
+                fresh
+                and not self._hover_asked
+                and self._hold_since_ns is None
+                and not self.overridden
+            )
             v_flu = vel[0] if (obey and vel is not None) else np.zeros(4)
             if self._stream_since is None:
                 self._stream_since = now
             stream_ok = now - self._stream_since >= opts.stream_warmup_s
-        frame = (mav.MAV_FRAME_BODY_OFFSET_NED if self._v.autopilot == ARDUPILOT
-                 else mav.MAV_FRAME_BODY_NED)  # fmt: skip
+        frame = (
+            mav.MAV_FRAME_BODY_OFFSET_NED
+            if self._v.autopilot == ARDUPILOT
+            else mav.MAV_FRAME_BODY_NED
+        )
         vx, vy, vz, yaw_rate = (float(c) for c in mp.flu_to_frd(v_flu))
-        self._send(mav.MAVLink_set_position_target_local_ned_message(
-            self._boot_ms(), self._v.sysid, self._v.compid, frame, mp.VELOCITY_YAW_RATE_MASK,
-            0.0, 0.0, 0.0, vx, vy, vz, 0.0, 0.0, 0.0, 0.0, yaw_rate))
+        self._send(
+            mav.MAVLink_set_position_target_local_ned_message(
+                self._boot_ms(),
+                self._v.sysid,
+                self._v.compid,
+                frame,
+                mp.VELOCITY_YAW_RATE_MASK,
+                0.0,
+                0.0,
+                0.0,
+                vx,
+                vy,
+                vz,
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+                yaw_rate,
+            )
+        )
         self.counters["setpoints" if obey else "zero_setpoints"] += 1
         retry = now - self._mode_asked_s > MODE_RETRY_S
         if obey and stream_ok and not self._in_offboard() and retry:
@@ -589,8 +652,13 @@ class MavlinkBackend:
             tr = self._track
             v = self._v
             fresh = tr is not None and now - tr[1] <= opts.target_max_age_s
-            ready = (self.connected and fresh and v.ned is not None and v.yaw_ned is not None
-                     and self._hold_since_ns is None)  # fmt: skip
+            ready = (
+                self.connected
+                and fresh
+                and v.ned is not None
+                and v.yaw_ned is not None
+                and self._hold_since_ns is None
+            )
             depth = self._depth_m(now)
             if not ready or depth is None or depth <= 0.1:
                 self._stream_since = None if not fresh else self._stream_since
@@ -602,9 +670,12 @@ class MavlinkBackend:
                     self._stream_since = now
             since = self._stream_since
             stream_ok = since is not None and now - since >= opts.stream_warmup_s
-            obey = (self._velocity is not None and not self._hover_asked
-                    and now - self._velocity[1] <= opts.setpoint_max_age_s
-                    and not self.overridden)  # fmt: skip
+            obey = (
+                self._velocity is not None
+                and not self._hover_asked
+                and now - self._velocity[1] <= opts.setpoint_max_age_s
+                and not self.overridden
+            )
             airborne, landing = self._airborne(), self._landing
         if msg is not None:
             self._send(msg)
@@ -612,23 +683,28 @@ class MavlinkBackend:
         if airborne and not landing:
             if obey and stream_ok and not self._precland_asked:
                 self._precland_asked = True
-                self._command(mav.MAV_CMD_NAV_LAND, 0, 2, 0, math.nan, math.nan, math.nan,
-                              math.nan)  # fmt: skip
+                self._command(mav.MAV_CMD_NAV_LAND, 0, 2, 0, math.nan, math.nan, math.nan, math.nan)
                 log.info("mavlink: LANDING_TARGET streaming; precision landing asked")
             elif not obey and self._precland_asked and not self.overridden:
                 self._precland_asked = False
                 self._ask_hold(now, force=True)
         return msg is not None
 
-    def _landing_target(self, track: Track, depth_m: float, ned: NDArray[np.float64],
-                        yaw: float) -> Any:
+    def _landing_target(
+        self, track: Track, depth_m: float, ned: NDArray[np.float64], yaw: float
+    ) -> Any:
         corners_uv = track.corners_array()
         cam = self.camera
-        xy = np.column_stack([(corners_uv[:, 0] - cam.cx_px) / cam.fx_px,
-                              (corners_uv[:, 1] - cam.cy_px) / cam.fy_px])  # fmt: skip
-        fix = mp.target_fix(xy.mean(axis=0), depth_m,
-                            camera_forward_m=self.options.camera_forward_m,
-                            corners_xy=xy, model_corners_m=self._model_corners)
+        xy = np.column_stack(
+            [(corners_uv[:, 0] - cam.cx_px) / cam.fx_px, (corners_uv[:, 1] - cam.cy_px) / cam.fy_px]
+        )
+        fix = mp.target_fix(
+            xy.mean(axis=0),
+            depth_m,
+            camera_forward_m=self.options.camera_forward_m,
+            corners_xy=xy,
+            model_corners_m=self._model_corners,
+        )
         q = mp.yaw_quaternion(yaw + fix.yaw_in_image_rad)
         t_us = track.stamp_ns // 1000
         if self._v.autopilot == PX4:
@@ -640,9 +716,21 @@ class MavlinkBackend:
             frame, xyz = mav.MAV_FRAME_BODY_FRD, fix.body_frd_m
             distance = float(np.linalg.norm(xyz))
         return mav.MAVLink_landing_target_message(
-            t_us, 0, frame, fix.angle_x_rad, fix.angle_y_rad, distance, 0.0, 0.0,
-            float(xyz[0]), float(xyz[1]), float(xyz[2]), q, mav.LANDING_TARGET_TYPE_VISION_FIDUCIAL,
-            1)
+            t_us,
+            0,
+            frame,
+            fix.angle_x_rad,
+            fix.angle_y_rad,
+            distance,
+            0.0,
+            0.0,
+            float(xyz[0]),
+            float(xyz[1]),
+            float(xyz[2]),
+            q,
+            mav.LANDING_TARGET_TYPE_VISION_FIDUCIAL,
+            1,
+        )
 
     # -- modes and commands -----------------------------------------------------------
 
@@ -673,8 +761,9 @@ class MavlinkBackend:
 
     def _set_mode(self, main: int, sub: int) -> None:
         with self._lock:
-            self._mode_pending = (mp.Px4Mode(main, sub).custom_mode if self._v.autopilot == PX4
-                                  else main)  # fmt: skip
+            self._mode_pending = (
+                mp.Px4Mode(main, sub).custom_mode if self._v.autopilot == PX4 else main
+            )
         self._command(mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub)
 
     def _command(self, command: int, *params: float) -> None:
@@ -751,8 +840,13 @@ class MavlinkBackend:
             from services.bebop_bridge.video import VideoReceiver
 
             host, port = where
-            self._video = VideoReceiver(port, host=host, clock_ns=self.clock_ns,
-                                        on_frame=self._on_video, color=self.options.color)
+            self._video = VideoReceiver(
+                port,
+                host=host,
+                clock_ns=self.clock_ns,
+                on_frame=self._on_video,
+                color=self.options.color,
+            )
         elif kind == "v4l2":
             import cv2
 
@@ -811,23 +905,34 @@ class SimCamera:
     world is x north, y west, z up, so a NED pose (n, e, yaw) is (n, -e, -yaw) there.
     """
 
-    def __init__(self, pad: PadSpec, camera: CameraIntrinsics, *, color: bool = False,
-                 seed: int = 0) -> None:  # fmt: skip
+    def __init__(
+        self, pad: PadSpec, camera: CameraIntrinsics, *, color: bool = False, seed: int = 0
+    ) -> None:
         from helipad.render import RenderConditions, make_background
 
         self.pad, self.camera, self.color = pad, camera, color
         self._rng = np.random.default_rng(seed)
         self._conditions = RenderConditions.clean()
         self._background = make_background(
-            camera, np.random.default_rng(seed + 1),
-            keep_clear=((0.0, 0.0, 1.5 * pad.ring_outer_radius_m),))
+            camera,
+            np.random.default_rng(seed + 1),
+            keep_clear=((0.0, 0.0, 1.5 * pad.ring_outer_radius_m),),
+        )
 
-    def render(self, north_m: float, east_m: float, height_m: float,
-               yaw_ned_rad: float) -> NDArray[np.uint8]:  # fmt: skip
+    def render(
+        self, north_m: float, east_m: float, height_m: float, yaw_ned_rad: float
+    ) -> NDArray[np.uint8]:
         from helipad.geometry import CameraPose, PadPose
         from helipad.render import render_view
 
         pose = CameraPose(north_m, -east_m, max(height_m, 0.02), -yaw_ned_rad)
-        return render_view(self.pad, self.camera, pose, PadPose(0.0, 0.0, 0.0), self._rng,
-                           self._conditions, background=self._background,
-                           color=self.color).image  # fmt: skip
+        return render_view(
+            self.pad,
+            self.camera,
+            pose,
+            PadPose(0.0, 0.0, 0.0),
+            self._rng,
+            self._conditions,
+            background=self._background,
+            color=self.color,
+        ).image

@@ -27,22 +27,39 @@ DIALECT = "ardupilotmega"
 #: SET_POSITION_TARGET_LOCAL_NED.type_mask for "velocity + yaw rate only": position,
 #: acceleration and yaw are ignored (bits 0-2, 6-8, 10), the yaw rate (bit 11) is used.
 VELOCITY_YAW_RATE_MASK = (
-    mav.POSITION_TARGET_TYPEMASK_X_IGNORE | mav.POSITION_TARGET_TYPEMASK_Y_IGNORE
-    | mav.POSITION_TARGET_TYPEMASK_Z_IGNORE | mav.POSITION_TARGET_TYPEMASK_AX_IGNORE
-    | mav.POSITION_TARGET_TYPEMASK_AY_IGNORE | mav.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+    mav.POSITION_TARGET_TYPEMASK_X_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_Y_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_Z_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_AX_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_AY_IGNORE
+    | mav.POSITION_TARGET_TYPEMASK_AZ_IGNORE
     | mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE
-)  # fmt: skip
+)
 #: Bits that must be set (ignored) for a setpoint to be velocity-only (yaw rate may be either).
 _VELOCITY_ONLY_REQUIRED = VELOCITY_YAW_RATE_MASK
 
 #: PX4 main modes (px4_custom_mode.h) and AUTO sub-modes.
-PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6,
-            "STABILIZED": 7}  # fmt: skip
-PX4_AUTO = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6,
-            "PRECLAND": 9}  # fmt: skip
+PX4_MAIN = {
+    "MANUAL": 1,
+    "ALTCTL": 2,
+    "POSCTL": 3,
+    "AUTO": 4,
+    "ACRO": 5,
+    "OFFBOARD": 6,
+    "STABILIZED": 7,
+}
+PX4_AUTO = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6, "PRECLAND": 9}
 #: ArduCopter flight modes (the custom_mode numbers).
-COPTER_MODES = {"STABILIZE": 0, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6,
-                "LAND": 9, "BRAKE": 17}  # fmt: skip
+COPTER_MODES = {
+    "STABILIZE": 0,
+    "ALT_HOLD": 2,
+    "AUTO": 3,
+    "GUIDED": 4,
+    "LOITER": 5,
+    "RTL": 6,
+    "LAND": 9,
+    "BRAKE": 17,
+}
 
 #: Magic param2 of MAV_CMD_COMPONENT_ARM_DISARM that forces a disarm in the air (motors cut).
 FORCE_DISARM = 21196.0
@@ -104,8 +121,9 @@ def parse_connect(text: str) -> str:
         if baud and not baud.isdigit():
             raise ValueError(f"connect: baud rate of {s!r} is not a number")
         return s
-    raise ValueError(f"connect: {s!r} is not udp:/udpin:/udpout:/tcp:/tcpin:HOST:PORT or a "
-                     "serial device")  # fmt: skip
+    raise ValueError(
+        f"connect: {s!r} is not udp:/udpin:/udpout:/tcp:/tcpin:HOST:PORT or a serial device"
+    )
 
 
 def open_link(connect: str, source_system: int, source_component: int) -> mavutil.mavfile:
@@ -115,9 +133,14 @@ def open_link(connect: str, source_system: int, source_component: int) -> mavuti
     if dev.startswith("/dev/") or dev.upper().startswith("COM"):
         dev, _, b = dev.partition(",")
         baud = int(b) if b else 921600
-    link = mavutil.mavlink_connection(dev, baud=baud, source_system=source_system,
-                                      source_component=source_component, dialect=DIALECT,
-                                      autoreconnect=True)  # fmt: skip
+    link = mavutil.mavlink_connection(
+        dev,
+        baud=baud,
+        source_system=source_system,
+        source_component=source_component,
+        dialect=DIALECT,
+        autoreconnect=True,
+    )
     link.WIRE_PROTOCOL_VERSION = "2.0"
     return link
 
@@ -173,9 +196,14 @@ class TargetFix:
     yaw_in_image_rad: float
 
 
-def target_fix(center_xy: ArrayLike, depth_m: float, *, camera_forward_m: float = 0.0,
-               corners_xy: ArrayLike | None = None,
-               model_corners_m: ArrayLike | None = None) -> TargetFix:
+def target_fix(
+    center_xy: ArrayLike,
+    depth_m: float,
+    *,
+    camera_forward_m: float = 0.0,
+    corners_xy: ArrayLike | None = None,
+    model_corners_m: ArrayLike | None = None,
+) -> TargetFix:
     """The pad as a landing target from its centre in normalised image coordinates.
 
     A nadir camera, image top towards the nose (docs/architecture.md §3.2): image x is body right,
@@ -185,15 +213,16 @@ def target_fix(center_xy: ArrayLike, depth_m: float, *, camera_forward_m: float 
     """
     x, y = (float(c) for c in np.asarray(center_xy, dtype=np.float64)[:2])
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(depth_m) and depth_m > 0):
-        raise ValueError(f"center_xy and depth_m must be finite, depth > 0; got {x}, {y}, "
-                         f"{depth_m}")  # fmt: skip
+        raise ValueError(
+            f"center_xy and depth_m must be finite, depth > 0; got {x}, {y}, {depth_m}"
+        )
     body = np.array([camera_forward_m - y * depth_m, x * depth_m, depth_m])
     yaw = 0.0
     if corners_xy is not None and model_corners_m is not None:
-        yaw = _rotation_2d(np.asarray(model_corners_m, dtype=np.float64),
-                           np.asarray(corners_xy, dtype=np.float64))  # fmt: skip
-    return TargetFix(math.atan(x), math.atan(y), depth_m * math.sqrt(1 + x * x + y * y),
-                     body, yaw)  # fmt: skip
+        yaw = _rotation_2d(
+            np.asarray(model_corners_m, dtype=np.float64), np.asarray(corners_xy, dtype=np.float64)
+        )
+    return TargetFix(math.atan(x), math.atan(y), depth_m * math.sqrt(1 + x * x + y * y), body, yaw)
 
 
 def _rotation_2d(model: NDArray[np.float64], seen: NDArray[np.float64]) -> float:

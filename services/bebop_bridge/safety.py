@@ -87,8 +87,7 @@ class SafetyLimits:
     require_ibvs: bool = True
 
     def __post_init__(self) -> None:
-        values = (self.max_speed_xy_mps, self.max_vz_mps, self.max_yaw_rate_radps,
-                  self.watchdog_s)  # fmt: skip
+        values = (self.max_speed_xy_mps, self.max_vz_mps, self.max_yaw_rate_radps, self.watchdog_s)
         if not all(math.isfinite(v) and v > 0 for v in values):
             raise ValueError(f"limits: speeds, yaw rate and watchdog_s must be > 0, got {values}")
         if not self.reject_factor >= 1:
@@ -258,8 +257,11 @@ class SafetyGate:
         if not np.all(np.isfinite(v)):
             return "not finite"
         k = lim.reject_factor
-        if (float(np.hypot(v[0], v[1])) > k * lim.max_speed_xy_mps or abs(v[2]) > k * lim.max_vz_mps
-                or abs(v[3]) > k * lim.max_yaw_rate_radps):  # fmt: skip
+        if (
+            float(np.hypot(v[0], v[1])) > k * lim.max_speed_xy_mps
+            or abs(v[2]) > k * lim.max_vz_mps
+            or abs(v[3]) > k * lim.max_yaw_rate_radps
+        ):
             return "far beyond the limits"
         if self._last_stamp_ns is not None and cmd.stamp_ns < self._last_stamp_ns:
             return "older than the last obeyed command"

@@ -159,12 +159,22 @@ class BridgeSettings(ServiceSettings):
     def mavlink_options(self) -> Any:
         from services.bebop_bridge.mavlink import MavlinkOptions
 
-        return MavlinkOptions(connect=self.mavlink_connect, mode=self.mavlink_mode,
-                              camera=self.camera, system_id=self.system_id, color=self.color)
+        return MavlinkOptions(
+            connect=self.mavlink_connect,
+            mode=self.mavlink_mode,
+            camera=self.camera,
+            system_id=self.system_id,
+            color=self.color,
+        )
 
     def limits(self) -> SafetyLimits:
-        return SafetyLimits(self.max_speed_xy_mps, self.max_vz_mps, self.max_yaw_rate_radps,
-                            self.watchdog_s, require_ibvs=self.require_ibvs)  # fmt: skip
+        return SafetyLimits(
+            self.max_speed_xy_mps,
+            self.max_vz_mps,
+            self.max_yaw_rate_radps,
+            self.watchdog_s,
+            require_ibvs=self.require_ibvs,
+        )
 
 
 def latency_summary(samples_ms: list[float]) -> dict[str, float | int | None]:
@@ -184,15 +194,21 @@ def make_backend(settings: BridgeSettings, camera: CameraModel | None = None) ->
         from services.bebop_bridge.sim import SimBackend
         from services.padfile import load_pad
 
-        return SimBackend(load_pad(settings.pad), settings.scenario, settings.seed,
-                          fps=settings.fps, color=settings.color,
-                          camera=BEBOP2 if camera is None else camera.stream)  # fmt: skip
+        return SimBackend(
+            load_pad(settings.pad),
+            settings.scenario,
+            settings.seed,
+            fps=settings.fps,
+            color=settings.color,
+            camera=BEBOP2 if camera is None else camera.stream,
+        )
     if settings.backend == "mavlink":
         from services.bebop_bridge.mavlink import MavlinkBackend
         from services.padfile import load_pad
 
-        mavlink_backend: Backend = MavlinkBackend(settings.mavlink_options(),
-                                                  pad=load_pad(settings.pad))
+        mavlink_backend: Backend = MavlinkBackend(
+            settings.mavlink_options(), pad=load_pad(settings.pad)
+        )
         return mavlink_backend
     from services.bebop_bridge.bebop import BebopBackend
 
@@ -227,8 +243,12 @@ class Bridge:
     IO = service_io(SERVICE)
 
     def __init__(
-        self, node: Node, settings: BridgeSettings, backend: Backend,
-        camera: CameraModel | None = None, rectifier: Rectifier | None = None,
+        self,
+        node: Node,
+        settings: BridgeSettings,
+        backend: Backend,
+        camera: CameraModel | None = None,
+        rectifier: Rectifier | None = None,
     ) -> None:
         self.node, self.settings, self.backend = node, settings, backend
         self.camera, self.rectifier = camera, rectifier
@@ -307,8 +327,9 @@ class Bridge:
             self._next_status = now + STATUS_PERIOD_S
         if now >= self._next_info:
             stamp = self.backend.clock_ns()
-            self._pub_info.put(CameraInfo.from_intrinsics(
-                self.backend.camera, stamp, self.backend.camera_id))
+            self._pub_info.put(
+                CameraInfo.from_intrinsics(self.backend.camera, stamp, self.backend.camera_id)
+            )
             self._next_info = now + 1.0
         return min(self._next_pcmd - now, self._next_frame_in_s(), 0.05)
 
@@ -319,8 +340,9 @@ class Bridge:
         self.gate.on_ibvs_alive(self._ibvs.alive)
         if self.gate.on_velocity(cmd, self.node.now_s()) is None:
             if not self.gate.holding:
-                self.node.log.warning("velocity command dropped (seq %d): %s", cmd.seq,
-                                      self._last_reject())
+                self.node.log.warning(
+                    "velocity command dropped (seq %d): %s", cmd.seq, self._last_reject()
+                )
             return
         if len(self.latency_ms) < MAX_LATENCY_SAMPLES:
             self.latency_ms.append((self.backend.clock_ns() - cmd.stamp_ns) * 1e-6)
@@ -442,16 +464,26 @@ class Bridge:
             self.frames_wrong_size += 1
             if (w, h) not in self._wrong_sizes:
                 self._wrong_sizes.add((w, h))
-                self.node.log.error("frames are %dx%d, the camera info %s says %dx%d: "
-                                    "frames of this size are dropped", w, h,
-                                    self.settings.camera_info, cam.width_px,
-                                    cam.height_px)  # fmt: skip
+                self.node.log.error(
+                    "frames are %dx%d, the camera info %s says %dx%d: "
+                    "frames of this size are dropped",
+                    w,
+                    h,
+                    self.settings.camera_info,
+                    cam.width_px,
+                    cam.height_px,
+                )
             return None
         return image if self.rectifier is None else self.rectifier(image)
 
     def _state(self, tel: Telemetry) -> VehicleState:
-        return VehicleState(self.backend.clock_ns(), tel.flying_state, tel.battery_pct,
-                            self.backend.name, tel.connected)  # fmt: skip
+        return VehicleState(
+            self.backend.clock_ns(),
+            tel.flying_state,
+            tel.battery_pct,
+            self.backend.name,
+            tel.connected,
+        )
 
     def _next_frame_in_s(self) -> float:
         due = getattr(self.backend, "next_frame_in_s", None)
@@ -466,18 +498,30 @@ class Bridge:
         name, stamp_ns, done = self.last_command
         undecodable = sum(v.undecodable for v in self.node.counters().values())
         return BridgeStatus(
-            stamp_ns=self.backend.clock_ns(), backend=self.backend.name,
-            connected=self.connected, flying_state=self.flying_state,
-            safety_state=state, hover_reason=reason,
-            latency_p50_ms=float(lat["p50"] or 0.0), latency_p95_ms=float(lat["p95"] or 0.0),
-            latency_p99_ms=float(lat["p99"] or 0.0), latency_count=int(lat["n"] or 0),
-            render_p50_ms=render[0], render_p95_ms=render[1],
+            stamp_ns=self.backend.clock_ns(),
+            backend=self.backend.name,
+            connected=self.connected,
+            flying_state=self.flying_state,
+            safety_state=state,
+            hover_reason=reason,
+            latency_p50_ms=float(lat["p50"] or 0.0),
+            latency_p95_ms=float(lat["p95"] or 0.0),
+            latency_p99_ms=float(lat["p99"] or 0.0),
+            latency_count=int(lat["n"] or 0),
+            render_p50_ms=render[0],
+            render_p95_ms=render[1],
             frames_published=self.frames_published,
             frames_skipped=int(getattr(self.backend, "frames_skipped", 0)),
-            commands_accepted=c.accepted, commands_rejected=c.rejected,
-            commands_clamped=c.clamped, commands_held=c.held,
-            watchdog_trips=c.watchdog_trips, ibvs_lost=c.ibvs_lost, undecodable=undecodable,
-            last_command=name, last_command_stamp_ns=stamp_ns, last_command_accepted=done,
+            commands_accepted=c.accepted,
+            commands_rejected=c.rejected,
+            commands_clamped=c.clamped,
+            commands_held=c.held,
+            watchdog_trips=c.watchdog_trips,
+            ibvs_lost=c.ibvs_lost,
+            undecodable=undecodable,
+            last_command=name,
+            last_command_stamp_ns=stamp_ns,
+            last_command_accepted=done,
         )
 
     def stats(self) -> dict[str, Any]:
@@ -540,10 +584,16 @@ def run(node: Node, settings: BridgeSettings) -> None:
         raise ServiceStartError(str(exc)) from None
     backend = make_backend(settings, camera)
     rectifier = apply_camera_info(backend, camera, name)
-    node.log.info("camera info %s: %s %dx%d fx %.3f fy %.3f cx %.3f cy %.3f%s",
-                  settings.camera_info, name, camera.stream.width_px, camera.stream.height_px,
-                  camera.stream.fx_px, camera.stream.fy_px, camera.stream.cx_px,
-                  camera.stream.cy_px, ", frames rectified" if rectifier else "")  # fmt: skip
+    node.log.info(
+        "camera info %s: %s %dx%d fx %.3f fy %.3f cx %.3f cy %.3f%s",
+        settings.camera_info,
+        name,
+        camera.stream.width_px,
+        camera.stream.height_px,
+        camera.stream.fx_px,
+        camera.stream.fy_px,
+        camera.stream.cx_px,
+        camera.stream.cy_px,
+        ", frames rectified" if rectifier else "",
+    )
     Bridge(node, settings, backend, camera, rectifier).run()
-
-

@@ -131,22 +131,30 @@ class SimBackend:
 
     def start(self) -> None:
         st = self.setup.start
-        drone_params = replace(DroneParams(), takeoff_altitude_m=float(st.z_m),
-                               takeoff_speed_mps=TAKEOFF_SPEED_MPS)  # fmt: skip
+        drone_params = replace(
+            DroneParams(), takeoff_altitude_m=float(st.z_m), takeoff_speed_mps=TAKEOFF_SPEED_MPS
+        )
         gear = drone_params.gear_height_m
-        state = DroneState(np.array([st.x_m, st.y_m, gear]), yaw_rad=float(st.yaw_rad),
-                           flying_state="landed")  # fmt: skip
-        self._world = World(state, self.setup.pad, self.setup.wind,
-                            np.random.default_rng([self.setup.seed, 0x3D]),
-                            drone_params=drone_params)  # fmt: skip
+        state = DroneState(
+            np.array([st.x_m, st.y_m, gear]), yaw_rad=float(st.yaw_rad), flying_state="landed"
+        )
+        self._world = World(
+            state,
+            self.setup.pad,
+            self.setup.wind,
+            np.random.default_rng([self.setup.seed, 0x3D]),
+            drone_params=drone_params,
+        )
         pad0 = self.setup.pad.start
         self._background = make_background(
-            self.camera, np.random.default_rng(self.setup.background_seed),
+            self.camera,
+            np.random.default_rng(self.setup.background_seed),
             keep_clear=((pad0.x_m, pad0.y_m, 1.5 * self.pad.ring_outer_radius_m),),
         )
         self._frame_rng = np.random.default_rng([self.setup.seed, self.setup.frame_seed])
-        self._altimeter = AltitudeSensor(np.random.default_rng([self.setup.seed, 0xA1]),
-                                         self.setup.altitude)  # fmt: skip
+        self._altimeter = AltitudeSensor(
+            np.random.default_rng([self.setup.seed, 0xA1]), self.setup.altitude
+        )
         self._speedo = SpeedSensor(np.random.default_rng([self.setup.seed, 0x5E]))
         self._anchor_ns = self._epoch_ns()
         self._mono0_ns = self._monotonic_ns()
@@ -249,9 +257,16 @@ class SimBackend:
     def _render(self, truth: Truth) -> Frame:
         """Render the world as ``truth`` has it; stamped when the image is ready."""
         start_ns = self._monotonic_ns()
-        result = render_view(self.pad, self.camera, truth.camera, truth.pad, self._frame_rng,
-                             self.setup.conditions, background=self._background,
-                             color=self.color)  # fmt: skip
+        result = render_view(
+            self.pad,
+            self.camera,
+            truth.camera,
+            truth.pad,
+            self._frame_rng,
+            self.setup.conditions,
+            background=self._background,
+            color=self.color,
+        )
         stamp_ns = self.clock_ns()  # available now: after rendering (module docstring)
         self.render_ms.append((self._monotonic_ns() - start_ns) * 1e-6)
         seq = self._frame_seq
@@ -263,10 +278,18 @@ class SimBackend:
         st = self._require_world().drone.state
         v = truth.drone_velocity_mps
         return SimTruth(
-            stamp_ns=frame.stamp_ns, seq=frame.seq,
-            drone_x_m=truth.drone.x_m, drone_y_m=truth.drone.y_m, drone_z_m=truth.drone.z_m,
-            drone_roll_rad=st.roll_rad, drone_pitch_rad=st.pitch_rad,
+            stamp_ns=frame.stamp_ns,
+            seq=frame.seq,
+            drone_x_m=truth.drone.x_m,
+            drone_y_m=truth.drone.y_m,
+            drone_z_m=truth.drone.z_m,
+            drone_roll_rad=st.roll_rad,
+            drone_pitch_rad=st.pitch_rad,
             drone_yaw_rad=truth.drone.yaw_rad,  # the centre, not the nose camera, lands
-            drone_vx_mps=float(v[0]), drone_vy_mps=float(v[1]), drone_vz_mps=float(v[2]),
-            pad_x_m=truth.pad.x_m, pad_y_m=truth.pad.y_m, pad_yaw_rad=truth.pad.yaw_rad,
+            drone_vx_mps=float(v[0]),
+            drone_vy_mps=float(v[1]),
+            drone_vz_mps=float(v[2]),
+            pad_x_m=truth.pad.x_m,
+            pad_y_m=truth.pad.y_m,
+            pad_yaw_rad=truth.pad.yaw_rad,
         )

@@ -34,15 +34,23 @@ def run(args: argparse.Namespace) -> int:
     from services.cli.commands.bench import machine_line
 
     cv2.setNumThreads(1)
-    pinhole = CameraModel(CameraIntrinsics(856, 480, 537.29, 527.0, 431.8, 236.4), "plumb_bob",
-                          (-0.12, 0.04, 0.001, -0.0008, 0.0))  # fmt: skip
-    fisheye = CameraModel(CameraIntrinsics(856, 480, 310.0, 308.0, 430.2, 241.7), "equidistant",
-                          (0.04, -0.012, 0.006, -0.0015))  # fmt: skip
+    pinhole = CameraModel(
+        CameraIntrinsics(856, 480, 537.29, 527.0, 431.8, 236.4),
+        "plumb_bob",
+        (-0.12, 0.04, 0.001, -0.0008, 0.0),
+    )
+    fisheye = CameraModel(
+        CameraIntrinsics(856, 480, 310.0, 308.0, 430.2, 241.7),
+        "equidistant",
+        (0.04, -0.012, 0.006, -0.0015),
+    )
     chess = Board("chessboard", 9, 7, 0.025)
     charuco = Board("charuco", 9, 7, 0.03, 0.022, "DICT_5X5_100")
-    cases = {"chessboard_pinhole": (chess, pinhole, "pinhole"),
-             "charuco_pinhole": (charuco, pinhole, "pinhole"),
-             "chessboard_fisheye": (chess, fisheye, "fisheye")}  # fmt: skip
+    cases = {
+        "chessboard_pinhole": (chess, pinhole, "pinhole"),
+        "charuco_pinhole": (charuco, pinhole, "pinhole"),
+        "chessboard_fisheye": (chess, fisheye, "fisheye"),
+    }
     print(machine_line())
     result: dict[str, object] = {"views": args.views}
     frames = []
@@ -58,13 +66,20 @@ def run(args: argparse.Namespace) -> int:
             result[name] = {"error": cal.reason}
             continue
         found, truth = cal.camera.intrinsics, camera.intrinsics
-        errors = {f: 100 * (getattr(found, f) / getattr(truth, f) - 1)
-                  for f in ("fx_px", "fy_px", "cx_px", "cy_px")}  # fmt: skip
-        result[name] = {"views_used": cal.views_used, "rms_px": cal.rms_px,
-                        **{f: getattr(found, f) for f in errors},
-                        **{f"{f}_err_pct": e for f, e in errors.items()}}  # fmt: skip
-        text = "  ".join(f"{f[:2]} {getattr(found, f):.3f} ({getattr(truth, f):.2f}, "
-                         f"{e:+.3f} %)" for f, e in errors.items())  # fmt: skip
+        errors = {
+            f: 100 * (getattr(found, f) / getattr(truth, f) - 1)
+            for f in ("fx_px", "fy_px", "cx_px", "cy_px")
+        }
+        result[name] = {
+            "views_used": cal.views_used,
+            "rms_px": cal.rms_px,
+            **{f: getattr(found, f) for f in errors},
+            **{f"{f}_err_pct": e for f, e in errors.items()},
+        }
+        text = "  ".join(
+            f"{f[:2]} {getattr(found, f):.3f} ({getattr(truth, f):.2f}, {e:+.3f} %)"
+            for f, e in errors.items()
+        )
         print(f"{name:<19} {cal.views_used} views  RMS {cal.rms_px:.4f} px  {text}")
     aruco = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_5X5_100))
     costs = {
@@ -72,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         "find_charuco": lambda im: find_board(im, charuco),
         "aruco_detectMarkers (reference)": lambda im: aruco.detectMarkers(im),
     }
+
     def per_frame(fn, images=frames):
         cycle = itertools.cycle(images)
         return percentiles(time_calls_ms(lambda: fn(next(cycle)), len(images)))
@@ -81,11 +97,16 @@ def run(args: argparse.Namespace) -> int:
     rect_grey = per_frame(rectify, frames[:100])
     rect_bgr = per_frame(rectify, [cv2.cvtColor(f, cv2.COLOR_GRAY2BGR) for f in frames[:100]])
     ref = costs_frames["aruco_detectMarkers (reference)"]["p50"]
-    for k, s in [*costs_frames.items(), ("rectify_grey_856x480", rect_grey),
-                 ("rectify_bgr_856x480", rect_bgr)]:  # fmt: skip
+    for k, s in [
+        *costs_frames.items(),
+        ("rectify_grey_856x480", rect_grey),
+        ("rectify_bgr_856x480", rect_bgr),
+    ]:
         ratio = s["p50"] / ref if ref else float("nan")
-        print(f"{k:<33} median {s['p50']:7.2f} ms  p95 {s['p95']:7.2f} ms  "
-              f"({ratio:.2f}x detectMarkers)")  # fmt: skip
+        print(
+            f"{k:<33} median {s['p50']:7.2f} ms  p95 {s['p95']:7.2f} ms  "
+            f"({ratio:.2f}x detectMarkers)"
+        )
         result[f"{k.split(' ')[0]}_ms"] = s
     if args.json:
         print(json.dumps(result))

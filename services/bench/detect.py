@@ -40,11 +40,16 @@ def _frames(n: int) -> tuple[list[Any], list[Any], list[float]]:
     pads, arucos, hints = [], [], []
     for _ in range(n):
         z = float(rng.uniform(1.0, 5.0))
-        pose = CameraPose(float(rng.uniform(-5, 5)), float(rng.uniform(-5, 5)), z,
-                          float(rng.uniform(-np.pi, np.pi)))  # fmt: skip
+        pose = CameraPose(
+            float(rng.uniform(-5, 5)),
+            float(rng.uniform(-5, 5)),
+            z,
+            float(rng.uniform(-np.pi, np.pi)),
+        )
         pad_pose = PadPose(pose.x_m, pose.y_m, float(rng.uniform(-np.pi, np.pi)))
-        r = render_view(PAPER, BEBOP2, pose, pad_pose, rng, RenderConditions.random(rng),
-                        background=background)  # fmt: skip
+        r = render_view(
+            PAPER, BEBOP2, pose, pad_pose, rng, RenderConditions.random(rng), background=background
+        )
         pads.append(r.image)
         # Same frame, a marker as wide as the ring's outer diameter over the pad.
         side = 2 * PAPER.ring_outer_radius_m * BEBOP2.fx_px / z
@@ -60,7 +65,6 @@ def _frames(n: int) -> tuple[list[Any], list[Any], list[float]]:
         arucos.append(img)
         hints.append(PAPER.ring_outer_radius_m * BEBOP2.fx_px / z)
     return pads, arucos, hints
-
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,29 +103,56 @@ def run(args: argparse.Namespace) -> int:
         aru_wall.append(wall)
         aru_cpu.append(cpu)
     load = os.getloadavg()
-    stats = {name: percentiles(v) for name, v in (("detect_ms", det_wall), ("aruco_ms", aru_wall),
-             ("detect_cpu_ms", det_cpu), ("aruco_cpu_ms", aru_cpu),
-             ("hint_ms", hint_wall), ("hint_cpu_ms", hint_cpu))}  # fmt: skip
+    stats = {
+        name: percentiles(v)
+        for name, v in (
+            ("detect_ms", det_wall),
+            ("aruco_ms", aru_wall),
+            ("detect_cpu_ms", det_cpu),
+            ("aruco_cpu_ms", aru_cpu),
+            ("hint_ms", hint_wall),
+            ("hint_cpu_ms", hint_cpu),
+        )
+    }
     print(machine_line())
     after = " ".join(f"{x:.2f}" for x in load)
-    print(f"frames {args.frames} (856x480, single thread), "
-          f"load average {load_before[0]:.2f} before, {after} after")  # fmt: skip
-    for label, key, n_found in (("helipad detect", "detect", found),
-                                ("  with a hint ", "hint", hint_found),
-                                ("aruco 4x4_50  ", "aruco", marker_found)):  # fmt: skip
+    print(
+        f"frames {args.frames} (856x480, single thread), "
+        f"load average {load_before[0]:.2f} before, {after} after"
+    )
+    for label, key, n_found in (
+        ("helipad detect", "detect", found),
+        ("  with a hint ", "hint", hint_found),
+        ("aruco 4x4_50  ", "aruco", marker_found),
+    ):
         w, c = stats[f"{key}_ms"], stats[f"{key}_cpu_ms"]
-        print(f"{label}  wall median {w['p50']:6.2f} ms  p95 {w['p95']:6.2f} ms   "
-              f"cpu median {c['p50']:6.2f} ms  p95 {c['p95']:6.2f} ms   "
-              f"found {n_found}/{args.frames}")  # fmt: skip
+        print(
+            f"{label}  wall median {w['p50']:6.2f} ms  p95 {w['p95']:6.2f} ms   "
+            f"cpu median {c['p50']:6.2f} ms  p95 {c['p95']:6.2f} ms   "
+            f"found {n_found}/{args.frames}"
+        )
     # Ratios of medians to ArUco's on the same frames (CPU time: robust to other load).
     ratio = stats["detect_cpu_ms"]["p50"] / stats["aruco_cpu_ms"]["p50"]
     ratio_hint = stats["hint_cpu_ms"]["p50"] / stats["aruco_cpu_ms"]["p50"]
     ratio_wall = stats["detect_ms"]["p50"] / stats["aruco_ms"]["p50"]
     ratio_hint_wall = stats["hint_ms"]["p50"] / stats["aruco_ms"]["p50"]
-    print(f"ratio to aruco (cpu medians): no hint {ratio:.2f}x, altitude hint {ratio_hint:.2f}x; "
-          f"(wall medians: {ratio_wall:.2f}x, {ratio_hint_wall:.2f}x)")  # fmt: skip
+    print(
+        f"ratio to aruco (cpu medians): no hint {ratio:.2f}x, altitude hint {ratio_hint:.2f}x; "
+        f"(wall medians: {ratio_wall:.2f}x, {ratio_hint_wall:.2f}x)"
+    )
     if args.json:
-        print(json.dumps({"frames": args.frames, **stats, "found": found, "hint_found": hint_found,
-                          "ratio": round(ratio, 3), "ratio_hint": round(ratio_hint, 3),
-                          "aruco_found": marker_found, "loadavg": [round(x, 2) for x in load]}))
+        print(
+            json.dumps(
+                {
+                    "frames": args.frames,
+                    **stats,
+                    "found": found,
+                    "hint_found": hint_found,
+                    "ratio": round(ratio, 3),
+                    "ratio_hint": round(ratio_hint, 3),
+                    "aruco_found": marker_found,
+                    "loadavg": [round(x, 2) for x in load],
+                }
+            )
+        )
     return 0

@@ -25,12 +25,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("e2e", help="end-to-end latency, drops and CPU per service (sim)")
     p.add_argument("--seconds", type=float, default=15.0, help="flight time measured per run")
     p.add_argument("--seed", type=int, default=0, help="sim trial seed")
-    p.add_argument("--split", action="store_true",
-                   help="split only, over mutual TLS and over plain TCP (--insecure) in the "
-                        "same run, plus the link's own round trip (64 B and 20 kB)")
+    p.add_argument(
+        "--split",
+        action="store_true",
+        help="split only, over mutual TLS and over plain TCP (--insecure) in the "
+        "same run, plus the link's own round trip (64 B and 20 kB)",
+    )
     p.add_argument("--pings", type=int, default=200, help="--split: link round trips per size")
-    p.add_argument("--repeat", type=int, default=1,
-                   help="--split: TLS/TCP pairs, the order swapped every pair (load drifts)")
+    p.add_argument(
+        "--repeat",
+        type=int,
+        default=1,
+        help="--split: TLS/TCP pairs, the order swapped every pair (load drifts)",
+    )
     p.add_argument("--json", action="store_true", help="also print a last line of JSON")
     p.set_defaults(func=run)
 
@@ -45,8 +52,9 @@ def _link_round_trips(air: str, ground: str, vehicle: str, size: int, count: int
     from services.common.zenoh_config import build_config
 
     def session(endpoint: str) -> zenoh.Session:
-        return zenoh.open(build_config(mode="client", connect=[endpoint],
-                                       multicast_scouting=False, env={}))  # fmt: skip
+        return zenoh.open(
+            build_config(mode="client", connect=[endpoint], multicast_scouting=False, env={})
+        )
 
     ask, answer = f"helipad/{vehicle}/altitude", f"helipad/{vehicle}/detection"
     back = threading.Event()
@@ -78,8 +86,9 @@ def _link_round_trips(air: str, ground: str, vehicle: str, size: int, count: int
         ground_s.close()
 
 
-def _measure(split_run: bool, seconds: float, seed: int, tmp: Path, *,
-             insecure: bool = False, pings: int = 0) -> dict[str, Any]:  # fmt: skip
+def _measure(
+    split_run: bool, seconds: float, seed: int, tmp: Path, *, insecure: bool = False, pings: int = 0
+) -> dict[str, Any]:
     import psutil
 
     from services.launch import (
@@ -94,8 +103,12 @@ def _measure(split_run: bool, seconds: float, seed: int, tmp: Path, *,
     )
 
     name = ("split-tcp" if insecure else "split") if split_run else "one"
-    opts = RunOptions(seed=seed, stats_file=str(tmp / f"{name}-stats.json"), log_level="WARNING",
-                      insecure=insecure)  # fmt: skip
+    opts = RunOptions(
+        seed=seed,
+        stats_file=str(tmp / f"{name}-stats.json"),
+        log_level="WARNING",
+        insecure=insecure,
+    )
     logs = tmp / f"{name}-logs"
     ctx = split(opts, logs) if split_run else one_machine(opts, logs)
     with ctx as started:
@@ -117,14 +130,22 @@ def _measure(split_run: bool, seconds: float, seed: int, tmp: Path, *,
             t0 = time.monotonic()
             observer.until_landed(stack, seconds)
             wall = time.monotonic() - t0
-            cpu = {n: round(100.0 * (sum(p.cpu_times()[:2]) - cpu0[n]) / wall, 1)
-                   for n, p in procs.items()}  # fmt: skip
+            cpu = {
+                n: round(100.0 * (sum(p.cpu_times()[:2]) - cpu0[n]) / wall, 1)
+                for n, p in procs.items()
+            }
             dropped = observer.obs.dropped()
     stats = json.loads(Path(opts.stats_file or "").read_text(encoding="utf-8"))
     lat = stats["latency_ms"]
-    return {"latency_ms": {k: lat[k] for k in ("p50", "p95", "p99")}, "n": lat["n"],
-            "dropped": dropped, "cpu_pct": cpu, "window_s": round(wall, 1),
-            "frames": stats["frames_published"], "link_rtt_ms": link_ms}  # fmt: skip
+    return {
+        "latency_ms": {k: lat[k] for k in ("p50", "p95", "p99")},
+        "n": lat["n"],
+        "dropped": dropped,
+        "cpu_pct": cpu,
+        "window_s": round(wall, 1),
+        "frames": stats["frames_published"],
+        "link_rtt_ms": link_ms,
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -141,15 +162,26 @@ def run(args: argparse.Namespace) -> int:
     print(f"machine: {machine_line()}")
     for label, r in (("one router", one), ("split air/ground", two)):
         lat = r["latency_ms"]
-        print(f"{label}: latency frame->command p50 {lat['p50']} ms  p95 {lat['p95']} ms  "
-              f"p99 {lat['p99']} ms  ({r['n']} commands, {r['window_s']} s, {r['frames']} frames)")
+        print(
+            f"{label}: latency frame->command p50 {lat['p50']} ms  p95 {lat['p95']} ms  "
+            f"p99 {lat['p99']} ms  ({r['n']} commands, {r['window_s']} s, {r['frames']} frames)"
+        )
         print(f"  frames dropped by the tracker: {r['dropped']}")
         print("  cpu % of one core: " + ", ".join(f"{k} {v}" for k, v in r["cpu_pct"].items()))
     if args.json:
-        print(json.dumps({"seconds": args.seconds, "latency_ms": one["latency_ms"],
-                          "split_latency_ms": two["latency_ms"], "dropped": one["dropped"],
-                          "split_dropped": two["dropped"], "cpu_pct": one["cpu_pct"],
-                          "split_cpu_pct": two["cpu_pct"]}))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "seconds": args.seconds,
+                    "latency_ms": one["latency_ms"],
+                    "split_latency_ms": two["latency_ms"],
+                    "dropped": one["dropped"],
+                    "split_dropped": two["dropped"],
+                    "cpu_pct": one["cpu_pct"],
+                    "split_cpu_pct": two["cpu_pct"],
+                }
+            )
+        )
     return 0
 
 
@@ -161,32 +193,47 @@ def _run_split(args: argparse.Namespace, machine: str) -> int:
     runs: list[tuple[str, dict[str, Any]]] = []
     with tempfile.TemporaryDirectory(prefix="helipad-e2e-") as tmp:
         for i in range(args.repeat):
-            for insecure in ((False, True) if i % 2 == 0 else (True, False)):
-                r = _measure(True, args.seconds, args.seed, Path(tmp) / f"{i}", insecure=insecure,
-                             pings=args.pings)  # fmt: skip
+            for insecure in (False, True) if i % 2 == 0 else (True, False):
+                r = _measure(
+                    True,
+                    args.seconds,
+                    args.seed,
+                    Path(tmp) / f"{i}",
+                    insecure=insecure,
+                    pings=args.pings,
+                )
                 runs.append(("tcp" if insecure else "tls", r))
     print(f"machine: {machine}")
     for label, r in runs:
         lat = r["latency_ms"]
         name = "plain TCP link" if label == "tcp" else "mutual TLS link"
-        print(f"split, {name}: latency frame->command p50 {lat['p50']} ms  p95 {lat['p95']} ms  "
-              f"p99 {lat['p99']} ms  ({r['n']} commands, {r['window_s']} s, {r['frames']} frames, "
-              f"{r['dropped']} dropped)")
+        print(
+            f"split, {name}: latency frame->command p50 {lat['p50']} ms  p95 {lat['p95']} ms  "
+            f"p99 {lat['p99']} ms  ({r['n']} commands, {r['window_s']} s, {r['frames']} frames, "
+            f"{r['dropped']} dropped)"
+        )
         for size, rt in r["link_rtt_ms"].items():
-            print(f"  link round trip {size} B: p50 {rt['p50']:.3f} ms  p95 {rt['p95']:.3f} ms  "
-                  f"p99 {rt['p99']:.3f} ms  (n {rt['n']})")
+            print(
+                f"  link round trip {size} B: p50 {rt['p50']:.3f} ms  p95 {rt['p95']:.3f} ms  "
+                f"p99 {rt['p99']:.3f} ms  (n {rt['n']})"
+            )
     import statistics
 
     def median_of(label: str, pick: Any) -> float:
         return statistics.median(pick(r) for lab, r in runs if lab == label)
 
     d50 = median_of("tls", lambda r: r["latency_ms"]["p50"]) - median_of(
-        "tcp", lambda r: r["latency_ms"]["p50"])
-    rtt = {size: median_of("tls", lambda r, s=size: r["link_rtt_ms"][s]["p50"])
-           - median_of("tcp", lambda r, s=size: r["link_rtt_ms"][s]["p50"])
-           for size in runs[0][1]["link_rtt_ms"]}  # fmt: skip
-    print(f"TLS - TCP at p50 (median over runs): frame->command {d50:.3f} ms; link round trip "
-          + ", ".join(f"{size} B {d:.3f} ms" for size, d in rtt.items()))
+        "tcp", lambda r: r["latency_ms"]["p50"]
+    )
+    rtt = {
+        size: median_of("tls", lambda r, s=size: r["link_rtt_ms"][s]["p50"])
+        - median_of("tcp", lambda r, s=size: r["link_rtt_ms"][s]["p50"])
+        for size in runs[0][1]["link_rtt_ms"]
+    }
+    print(
+        f"TLS - TCP at p50 (median over runs): frame->command {d50:.3f} ms; link round trip "
+        + ", ".join(f"{size} B {d:.3f} ms" for size, d in rtt.items())
+    )
     if args.json:
         out = [{"link": lab, **r} for lab, r in runs]
         print(json.dumps({"seconds": args.seconds, "runs": out}))

@@ -44,8 +44,9 @@ def _intervals(times: list[float]) -> list[float]:
     return [b - a for a, b in itertools.pairwise(times) if b - a < 1.0]
 
 
-def _trial(mode: str, seed: int, endpoint: str, stack: Any, timeout_s: float,
-           vehicle: str) -> dict[str, Any]:  # fmt: skip
+def _trial(
+    mode: str, seed: int, endpoint: str, stack: Any, timeout_s: float, vehicle: str
+) -> dict[str, Any]:
     from helipad.geometry import PadPose
     from services.bebop_bridge.mavlink import MavlinkBackend, MavlinkOptions
     from services.bebop_bridge.service import Bridge, BridgeSettings
@@ -55,18 +56,27 @@ def _trial(mode: str, seed: int, endpoint: str, stack: Any, timeout_s: float,
     from services.launch import Observer, client_node, wait_alive
 
     rng = random.Random(seed)
-    scene = Scene(start_xy_m=(rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5)),
-                  start_yaw_rad=rng.uniform(-0.6, 0.6), pad=PadPose(0.0, 0.0, 0.0), seed=seed)
+    scene = Scene(
+        start_xy_m=(rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5)),
+        start_yaw_rad=rng.uniform(-0.6, 0.6),
+        pad=PadPose(0.0, 0.0, 0.0),
+        seed=seed,
+    )
     mport, vport = free_tcp_port(), free_tcp_port()
-    opts = MavlinkOptions(connect=f"udp:127.0.0.1:{mport}", mode=mode,
-                          camera=f"rtp://127.0.0.1:{vport}")  # fmt: skip
+    opts = MavlinkOptions(
+        connect=f"udp:127.0.0.1:{mport}", mode=mode, camera=f"rtp://127.0.0.1:{vport}"
+    )
     backend = MavlinkBackend(opts)
-    settings = BridgeSettings(vehicle=vehicle, backend="mavlink", mavlink_mode=mode,
-                              log_level="WARNING")  # fmt: skip
-    config = FakeAutopilotConfig(connect=f"udpout:127.0.0.1:{mport}",
-                                 video_to=f"127.0.0.1:{vport}", scene=scene)  # fmt: skip
-    with client_node(endpoint, "bebop_bridge", vehicle) as bridge_node, \
-            client_node(endpoint, "bench", vehicle) as node:  # fmt: skip
+    settings = BridgeSettings(
+        vehicle=vehicle, backend="mavlink", mavlink_mode=mode, log_level="WARNING"
+    )
+    config = FakeAutopilotConfig(
+        connect=f"udpout:127.0.0.1:{mport}", video_to=f"127.0.0.1:{vport}", scene=scene
+    )
+    with (
+        client_node(endpoint, "bebop_bridge", vehicle) as bridge_node,
+        client_node(endpoint, "bench", vehicle) as node,
+    ):
         bridge = Bridge(bridge_node, settings, backend)
         thread = threading.Thread(target=bridge.run, name="bridge", daemon=True)
         thread.start()
@@ -84,14 +94,19 @@ def _trial(mode: str, seed: int, endpoint: str, stack: Any, timeout_s: float,
             world = fake.vehicle.sim.world
             drone, pad = world.drone.state, world.pad_pose()
             err = math.hypot(drone.position_m[0] - pad.x_m, drone.position_m[1] - pad.y_m)
-            return {"seed": seed, "landed": bool(landed and drone.flying_state == "landed"),
-                    "pos_err_m": round(err, 4), "time_s": round(flight_s, 2),
-                    "setpoint_intervals_s": _intervals(list(fake.setpoint_times)),
-                    "target_intervals_s": _intervals(list(fake.target_times)),
-                    "sent_intervals_s": list(backend.setpoint_sent_s if mode == "velocity"
-                                             else backend.target_sent_s),
-                    "failsafes": [r for _, r in fake.vehicle.events.failsafes],
-                    "modes": [m for _, m in fake.vehicle.events.modes]}
+            return {
+                "seed": seed,
+                "landed": bool(landed and drone.flying_state == "landed"),
+                "pos_err_m": round(err, 4),
+                "time_s": round(flight_s, 2),
+                "setpoint_intervals_s": _intervals(list(fake.setpoint_times)),
+                "target_intervals_s": _intervals(list(fake.target_times)),
+                "sent_intervals_s": list(
+                    backend.setpoint_sent_s if mode == "velocity" else backend.target_sent_s
+                ),
+                "failsafes": [r for _, r in fake.vehicle.events.failsafes],
+                "modes": [m for _, m in fake.vehicle.events.modes],
+            }
 
 
 def _median_p95(samples: Any) -> dict[str, float | None]:
@@ -108,19 +123,25 @@ def _summary(mode: str, trials: list[dict[str, Any]]) -> dict[str, Any]:
     gaps = np.array([g for t in trials for g in t[key]]) * 1e3
     sent = np.array([g for t in trials for g in t["sent_intervals_s"]]) * 1e3
     return {
-        "mode": mode, "trials": len(trials), "landed": sum(t["landed"] for t in trials),
-        "success": ok, "success_rate": round(ok / max(1, len(trials)), 3),
+        "mode": mode,
+        "trials": len(trials),
+        "landed": sum(t["landed"] for t in trials),
+        "success": ok,
+        "success_rate": round(ok / max(1, len(trials)), 3),
         "pos_err_m": percentiles(errs, ndigits=4),
         "time_s_median": round(float(np.median([t["time_s"] for t in trials])), 2),
         "stream_interval_ms": {
-            "n": int(gaps.size), "covered_s": round(float(gaps.sum()) / 1e3, 1),
-            **_median_p95(gaps)},
-        "sent_interval_ms": {
-            "n": int(sent.size),
-            **_median_p95(sent)},
-        "failures": [{k: t[k] for k in ("seed", "landed", "pos_err_m", "failsafes")}
-                     for t in trials if not (t["landed"] and t["pos_err_m"] <= POS_TOL_M)],
-    }  # fmt: skip
+            "n": int(gaps.size),
+            "covered_s": round(float(gaps.sum()) / 1e3, 1),
+            **_median_p95(gaps),
+        },
+        "sent_interval_ms": {"n": int(sent.size), **_median_p95(sent)},
+        "failures": [
+            {k: t[k] for k in ("seed", "landed", "pos_err_m", "failsafes")}
+            for t in trials
+            if not (t["landed"] and t["pos_err_m"] <= POS_TOL_M)
+        ],
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -144,15 +165,21 @@ def run(args: argparse.Namespace) -> int:
                 for i in range(args.trials):
                     t = _trial(mode, args.seed + i, endpoint, stack, args.timeout, vehicle)
                     trials.append(t)
-                    print(f"{mode} trial {i}: landed {t['landed']} error {t['pos_err_m']} m "
-                          f"in {t['time_s']} s", file=sys.stderr, flush=True)  # fmt: skip
+                    print(
+                        f"{mode} trial {i}: landed {t['landed']} error {t['pos_err_m']} m "
+                        f"in {t['time_s']} s",
+                        file=sys.stderr,
+                        flush=True,
+                    )
                 s = _summary(mode, trials)
                 out.append(s)
-                print(f"{mode}: success {s['success']}/{s['trials']} (landed {s['landed']}), "
-                      f"touchdown error p50 {s['pos_err_m']['p50']} p95 {s['pos_err_m']['p95']} "
-                      f"m, stream interval median {s['stream_interval_ms']['median']} p95 "
-                      f"{s['stream_interval_ms']['p95']} ms over "
-                      f"{s['stream_interval_ms']['covered_s']} s")  # fmt: skip
+                print(
+                    f"{mode}: success {s['success']}/{s['trials']} (landed {s['landed']}), "
+                    f"touchdown error p50 {s['pos_err_m']['p50']} p95 {s['pos_err_m']['p95']} "
+                    f"m, stream interval median {s['stream_interval_ms']['median']} p95 "
+                    f"{s['stream_interval_ms']['p95']} ms over "
+                    f"{s['stream_interval_ms']['covered_s']} s"
+                )
     if args.json:
         print(json.dumps(out, sort_keys=True))
     return 0

@@ -37,8 +37,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("pads", help="recall of every built-in profile in colour, and learnt pads")
     p.add_argument("--views", type=int, default=30, help="views per profile and height")
     p.add_argument("--negatives", type=int, default=300, help="pad-free views per profile")
-    p.add_argument("--heights", default=",".join(f"{h:g}" for h in HEIGHTS_M),
-                   help="comma-separated heights, metres")  # fmt: skip
+    p.add_argument(
+        "--heights",
+        default=",".join(f"{h:g}" for h in HEIGHTS_M),
+        help="comma-separated heights, metres",
+    )
     p.add_argument("--json", action="store_true", help="also print a last line of JSON")
     p.set_defaults(func=run)
 
@@ -67,8 +70,10 @@ def backgrounds(seed: int = 2024) -> list[Any]:
     from helipad.render import make_background
 
     rng = np.random.default_rng(seed)
-    return [make_background(BEBOP2, rng, kind=k, size_m=24.0, px_per_m=70.0)
-            for k in ("paving", "grass", "concrete")]  # fmt: skip
+    return [
+        make_background(BEBOP2, rng, kind=k, size_m=24.0, px_per_m=70.0)
+        for k in ("paving", "grass", "concrete")
+    ]
 
 
 def view(pad: Any, z_m: float, rng: Any, background: Any, *, attempts: int = 200) -> Any:
@@ -82,8 +87,14 @@ def view(pad: Any, z_m: float, rng: Any, background: Any, *, attempts: int = 200
     for _ in range(attempts):
         tilt = np.deg2rad(rng.uniform(0, _MAX_TILT_DEG))
         az = rng.uniform(-np.pi, np.pi)
-        pose = CameraPose(rng.uniform(-6, 6), rng.uniform(-6, 6), z_m, rng.uniform(-np.pi, np.pi),
-                          tilt * np.cos(az), tilt * np.sin(az))  # fmt: skip
+        pose = CameraPose(
+            rng.uniform(-6, 6),
+            rng.uniform(-6, 6),
+            z_m,
+            rng.uniform(-np.pi, np.pi),
+            tilt * np.cos(az),
+            tilt * np.sin(az),
+        )
         u, v = rng.uniform(0, BEBOP2.width_px), rng.uniform(0, BEBOP2.height_px)
         ray_c = np.array([(u - BEBOP2.cx_px) / BEBOP2.fx_px, (v - BEBOP2.cy_px) / BEBOP2.fy_px, 1])
         ray_w = pose.rotation @ BODY_TO_CAMERA @ ray_c
@@ -92,8 +103,16 @@ def view(pad: Any, z_m: float, rng: Any, background: Any, *, attempts: int = 200
         ring = project_pad_points(BEBOP2, pose, pad_pose, _ring_m(pad.ring_outer_radius_m))
         if not (np.all(ring >= 0) and np.all(ring <= [BEBOP2.width_px - 1, BEBOP2.height_px - 1])):
             continue  # not rendered: only views with the whole ring in view count
-        r = render_view(pad, BEBOP2, pose, pad_pose, rng, RenderConditions.random(rng),
-                        background=background, color=True)  # fmt: skip
+        r = render_view(
+            pad,
+            BEBOP2,
+            pose,
+            pad_pose,
+            rng,
+            RenderConditions.random(rng),
+            background=background,
+            color=True,
+        )
         if r.fully_visible:
             return r
     return None
@@ -111,10 +130,17 @@ def negative_views(n: int, bgs: list[Any], seed: int = 77) -> Iterator[Any]:
     for i in range(n):
         z = float(rng.uniform(1.0, 6.0))
         tilt, az = np.deg2rad(rng.uniform(0, _MAX_TILT_DEG)), rng.uniform(-np.pi, np.pi)
-        pose = CameraPose(rng.uniform(-8, 8), rng.uniform(-8, 8), z, rng.uniform(-np.pi, np.pi),
-                          tilt * np.cos(az), tilt * np.sin(az))  # fmt: skip
-        yield render_clutter_only(BEBOP2, pose, rng, RenderConditions.random(rng),
-                                  background=bgs[i % 3], color=True)  # fmt: skip
+        pose = CameraPose(
+            rng.uniform(-8, 8),
+            rng.uniform(-8, 8),
+            z,
+            rng.uniform(-np.pi, np.pi),
+            tilt * np.cos(az),
+            tilt * np.sin(az),
+        )
+        yield render_clutter_only(
+            BEBOP2, pose, rng, RenderConditions.random(rng), background=bgs[i % 3], color=True
+        )
 
 
 def _ring_m(radius_m: float) -> Any:
@@ -164,8 +190,9 @@ def photo(pad: Any, seed: int, kind: str = "concrete") -> Any:
     bg = make_background(cam, rng, kind=kind, size_m=4, px_per_m=150, keep_clear=clear)
     z = 2.0 * pad.ground_size_m  # the disc about half the photo across
     cond = RenderConditions(noise_sigma=2.0, jpeg_quality=85, vignetting=0.2, gradient=0.2)
-    return render_view(pad, cam, CameraPose(0.0, 0.0, z, 0.4), PadPose(), rng, cond,
-                       background=bg, color=True).image  # fmt: skip
+    return render_view(
+        pad, cam, CameraPose(0.0, 0.0, z, 0.4), PadPose(), rng, cond, background=bg, color=True
+    ).image
 
 
 def run(args: argparse.Namespace) -> int:
@@ -179,16 +206,23 @@ def run(args: argparse.Namespace) -> int:
     try:
         heights = [float(h) for h in args.heights.split(",") if h.strip()]
     except ValueError:
-        print(f"helipad bench pads: --heights must be numbers, got {args.heights!r}",
-              file=sys.stderr)  # fmt: skip
+        print(
+            f"helipad bench pads: --heights must be numbers, got {args.heights!r}", file=sys.stderr
+        )
         return 1
     if args.views < 1 or args.negatives < 0 or not heights or min(heights) <= 0:
         print("helipad bench pads: --views >= 1, --negatives >= 0, heights > 0", file=sys.stderr)
         return 1
     print(machine_line())
     bgs = backgrounds()
-    out: dict[str, Any] = {"heights_m": heights, "recall": {}, "views": {}, "false_positives": {},
-                           "negatives": args.negatives, "learnt": {}}  # fmt: skip
+    out: dict[str, Any] = {
+        "heights_m": heights,
+        "recall": {},
+        "views": {},
+        "false_positives": {},
+        "negatives": args.negatives,
+        "learnt": {},
+    }
     print("recall (hits/views) per height, m: " + "  ".join(f"{h:g}" for h in heights))
     for name, pad in PROFILES.items():
         cells, rates, counts = [], [], []
@@ -213,10 +247,17 @@ def run(args: argparse.Namespace) -> int:
         for j, z in enumerate(CLOSE_HEIGHTS_M):
             h, v = recall(pad, z, args.views, 2000 + 10 * k + j, bgs, detect_pad=learned.pad)
             hits, views = hits + h, views + v
-        out["learnt"][label] = {"learnt": True, "hits": hits, "views": views,
-                                "recall": round(hits / max(views, 1), 4)}  # fmt: skip
-        print(f"learnt {label:<15} recall {hits}/{views} at {CLOSE_HEIGHTS_M} m "
-              f"(view {learned.measured_px.get('view')})", flush=True)  # fmt: skip
+        out["learnt"][label] = {
+            "learnt": True,
+            "hits": hits,
+            "views": views,
+            "recall": round(hits / max(views, 1), 4),
+        }
+        print(
+            f"learnt {label:<15} recall {hits}/{views} at {CLOSE_HEIGHTS_M} m "
+            f"(view {learned.measured_px.get('view')})",
+            flush=True,
+        )
     if args.json:
         print(json.dumps(out))
     return 0

@@ -34,13 +34,18 @@ MAX_TILT_DEG = 5.0
 
 def register(sub: argparse._SubParsersAction) -> None:
     from helipad.pad import DEFAULT_PAD
+
     p = sub.add_parser("range", help="recall per height 1-12 m, ours vs ArUco DICT_4X4_50")
     p.add_argument("--pad", default=DEFAULT_PAD, help="built-in profile name or pad YAML file")
     p.add_argument("--views", type=int, default=30, help="views per height (default 30)")
-    p.add_argument("--negatives", type=int, default=30,
-                   help="pad-free views per height (default 30)")  # fmt: skip
-    p.add_argument("--heights", default=",".join(f"{h:g}" for h in HEIGHTS_M),
-                   help="comma-separated heights, metres")  # fmt: skip
+    p.add_argument(
+        "--negatives", type=int, default=30, help="pad-free views per height (default 30)"
+    )
+    p.add_argument(
+        "--heights",
+        default=",".join(f"{h:g}" for h in HEIGHTS_M),
+        help="comma-separated heights, metres",
+    )
     p.add_argument("--seed", type=int, default=0, help="random seed of the views")
     p.add_argument("--json", action="store_true", help="also print a last line of JSON")
     p.set_defaults(func=run)
@@ -49,8 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def scaled_pad(pad: Any, ring_diameter_m: float = RING_DIAMETER_M) -> Any:
     """The pad with every length scaled so its ring's outer diameter is ``ring_diameter_m``."""
     k = ring_diameter_m / (2 * pad.ring_outer_radius_m)
-    lengths = {f.name: getattr(pad, f.name) * k for f in dataclasses.fields(pad)
-               if f.name.endswith("_m")}  # fmt: skip
+    lengths = {
+        f.name: getattr(pad, f.name) * k for f in dataclasses.fields(pad) if f.name.endswith("_m")
+    }
     return dataclasses.replace(pad, **lengths)
 
 
@@ -60,8 +66,14 @@ def _tilted_pose(rng: Any, x_m: float, y_m: float, z_m: float) -> Any:
     from helipad.geometry import CameraPose
 
     tilt, azimuth = np.deg2rad(rng.uniform(0, MAX_TILT_DEG)), rng.uniform(-np.pi, np.pi)
-    return CameraPose(x_m, y_m, z_m, float(rng.uniform(-np.pi, np.pi)),
-                      float(tilt * np.cos(azimuth)), float(tilt * np.sin(azimuth)))  # fmt: skip
+    return CameraPose(
+        x_m,
+        y_m,
+        z_m,
+        float(rng.uniform(-np.pi, np.pi)),
+        float(tilt * np.cos(azimuth)),
+        float(tilt * np.sin(azimuth)),
+    )
 
 
 def _view_pose(rng: Any, z_m: float, camera: Any, pad: Any) -> tuple[Any, Any]:
@@ -108,8 +120,9 @@ def _marker_scene(clean: Any, homography: Any, pad: Any) -> Any:
     cells = 6  # 4x4 bits and a one-cell black border
     px_cell = 64
     marker = cv2.aruco.generateImageMarker(dictionary, 7, cells * px_cell, borderBits=1)
-    quiet = cv2.copyMakeBorder(marker, px_cell, px_cell, px_cell, px_cell,
-                               cv2.BORDER_CONSTANT, value=255)  # fmt: skip
+    quiet = cv2.copyMakeBorder(
+        marker, px_cell, px_cell, px_cell, px_cell, cv2.BORDER_CONSTANT, value=255
+    )
     n = quiet.shape[0]
     half_m = pad.ring_outer_radius_m * (cells + 2) / cells  # the marker plus its quiet zone
     black, white = marker_colors(pad)
@@ -129,8 +142,9 @@ def _marker_scene(clean: Any, homography: Any, pad: Any) -> Any:
     up = np.diag([4.0, 4.0, 1.0]) @ np.array([[1, 0, 1.5 / 4], [0, 1, 1.5 / 4], [0, 0, 1]])
     big = (w * 4, h * 4)
     warped = cv2.warpPerspective(tex, up @ M, big, flags=cv2.INTER_LINEAR)
-    alpha = cv2.warpPerspective(np.ones(tex.shape[:2], np.float32), up @ M, big,
-                                flags=cv2.INTER_LINEAR)  # fmt: skip
+    alpha = cv2.warpPerspective(
+        np.ones(tex.shape[:2], np.float32), up @ M, big, flags=cv2.INTER_LINEAR
+    )
     warped = cv2.resize(warped, (w, h), interpolation=cv2.INTER_AREA)
     alpha = cv2.resize(alpha, (w, h), interpolation=cv2.INTER_AREA)
     if clean.ndim == 3:
@@ -147,8 +161,10 @@ def _grounds(seed: int) -> list[Any]:
     from helipad.render import make_background
 
     rng = np.random.default_rng(seed)
-    return [make_background(BEBOP2, rng, kind=k, size_m=40.0, px_per_m=50.0)
-            for k in ("paving", "grass", "concrete")]  # fmt: skip
+    return [
+        make_background(BEBOP2, rng, kind=k, size_m=40.0, px_per_m=50.0)
+        for k in ("paving", "grass", "concrete")
+    ]
 
 
 def make_views(
@@ -172,8 +188,16 @@ def make_views(
         made = 0
         while made < n_per_height:
             pose, pad_pose = _view_pose(rng, z, BEBOP2, pad)
-            clean = render_view(pad, BEBOP2, pose, pad_pose, rng, RenderConditions.clean(),
-                                background=grounds[made % 3], color=color)  # fmt: skip
+            clean = render_view(
+                pad,
+                BEBOP2,
+                pose,
+                pad_pose,
+                rng,
+                RenderConditions.clean(),
+                background=grounds[made % 3],
+                color=color,
+            )
             if not (clean.fully_visible and _marker_in_view(clean.homography, pad, BEBOP2)):
                 continue
             made += 1
@@ -181,12 +205,21 @@ def make_views(
             state = rng.bit_generator.state
             image = _apply_camera(clean.image.astype(np.float32), cond, rng, BEBOP2)
             rng.bit_generator.state = state  # the same noise on the marker frame
-            marker = _apply_camera(_marker_scene(clean.image, clean.homography, pad), cond, rng,
-                                   BEBOP2)  # fmt: skip
+            marker = _apply_camera(
+                _marker_scene(clean.image, clean.homography, pad), cond, rng, BEBOP2
+            )
             truth = label_corners(clean.corners_uv, clean.center_uv)
             ring_px = pad.ring_outer_radius_m * BEBOP2.fx_px / z
-            views.append({"z_m": z, "image": image, "marker": marker, "ring_px": ring_px,
-                          "center_uv": clean.center_uv, "corners_uv": truth.corners})  # fmt: skip
+            views.append(
+                {
+                    "z_m": z,
+                    "image": image,
+                    "marker": marker,
+                    "ring_px": ring_px,
+                    "center_uv": clean.center_uv,
+                    "corners_uv": truth.corners,
+                }
+            )
     return views
 
 
@@ -203,8 +236,14 @@ def make_negatives(n_per_height: int, seed: int, heights: Any = HEIGHTS_M) -> li
     for z in heights:
         for i in range(n_per_height):
             pose = _tilted_pose(rng, float(rng.uniform(-20, 20)), float(rng.uniform(-20, 20)), z)
-            image = render_clutter_only(BEBOP2, pose, rng, RenderConditions.random(rng),
-                                        background=grounds[i % 3], color=True)  # fmt: skip
+            image = render_clutter_only(
+                BEBOP2,
+                pose,
+                rng,
+                RenderConditions.random(rng),
+                background=grounds[i % 3],
+                color=True,
+            )
             out.append({"z_m": z, "image": image})
     return out
 
@@ -266,9 +305,10 @@ def run(args: argparse.Namespace) -> int:
         detect(v["image"], pad)
         aruco.detectMarkers(v["marker"])
     det_ms, aru_ms, det_wall, aru_wall, neg_ms, neg_aru_ms = [], [], [], [], [], []
-    rows: dict[float, dict[str, Any]] = {z: {"n": 0, "found": 0, "aruco": 0, "errors": [],
-                                             "label_errors": 0, "neg": 0, "false": 0}
-                                         for z in heights}  # fmt: skip
+    rows: dict[float, dict[str, Any]] = {
+        z: {"n": 0, "found": 0, "aruco": 0, "errors": [], "label_errors": 0, "neg": 0, "false": 0}
+        for z in heights
+    }
     for v in views:  # interleaved: a loaded machine slows both alike
         det, wall, ms = timed_ms(detect, v["image"], pad)
         det_ms.append(ms)
@@ -293,11 +333,14 @@ def run(args: argparse.Namespace) -> int:
         rows[v["z_m"]]["neg"] += 1
         rows[v["z_m"]]["false"] += bool(det)
     print(machine_line())
-    print(f"pad {pad.name} scaled to a {RING_DIAMETER_M:.2f} m ring, {args.views} views and "
-          f"{args.negatives} pad-free views per height, 856x480 colour, "
-          "tilt <= 5 deg, single thread, full frame, no hint")  # fmt: skip
-    print(" height  ring px  recall  aruco   corner err median/p95 px  label errors  "
-          "false positives")  # fmt: skip
+    print(
+        f"pad {pad.name} scaled to a {RING_DIAMETER_M:.2f} m ring, {args.views} views and "
+        f"{args.negatives} pad-free views per height, 856x480 colour, "
+        "tilt <= 5 deg, single thread, full frame, no hint"
+    )
+    print(
+        " height  ring px  recall  aruco   corner err median/p95 px  label errors  false positives"
+    )
     recall, aruco_recall, err_med, err_p95, label_err, false = [], [], [], [], [], []
     for z in heights:
         row = rows[z]
@@ -310,30 +353,50 @@ def run(args: argparse.Namespace) -> int:
         label_err.append(row["label_errors"])
         false.append(row["false"])
         ring_px = pad.ring_outer_radius_m * BEBOP2.fx_px / z
-        print(f"{z:6.1f} m {ring_px:7.1f} {100 * rec:6.1f} % {100 * arec:5.1f} %   "
-              f"{e['p50']:8.2f} / {e['p95']:5.2f}          {row['label_errors']:<13} "
-              f"{row['false']}/{row['neg']}")  # fmt: skip
+        print(
+            f"{z:6.1f} m {ring_px:7.1f} {100 * rec:6.1f} % {100 * arec:5.1f} %   "
+            f"{e['p50']:8.2f} / {e['p95']:5.2f}          {row['label_errors']:<13} "
+            f"{row['false']}/{row['neg']}"
+        )
     d, a = percentiles(det_ms), percentiles(aru_ms)
     dw, aw = percentiles(det_wall), percentiles(aru_wall)
-    print(f"cpu time per frame with a pad: ours median {d['p50']:.2f} ms p95 {d['p95']:.2f} ms; "
-          f"aruco median {a['p50']:.2f} ms p95 {a['p95']:.2f} ms; "
-          f"ratio median {d['p50'] / a['p50']:.2f} p95 {d['p95'] / a['p95']:.2f}")  # fmt: skip
+    print(
+        f"cpu time per frame with a pad: ours median {d['p50']:.2f} ms p95 {d['p95']:.2f} ms; "
+        f"aruco median {a['p50']:.2f} ms p95 {a['p95']:.2f} ms; "
+        f"ratio median {d['p50'] / a['p50']:.2f} p95 {d['p95'] / a['p95']:.2f}"
+    )
     nd, na = percentiles(neg_ms), percentiles(neg_aru_ms)
     if neg_ms:
-        print(f"cpu time per pad-free frame: ours median {nd['p50']:.2f} ms p95 "
-              f"{nd['p95']:.2f} ms; aruco median {na['p50']:.2f} ms p95 {na['p95']:.2f} ms; "
-              f"ratio median {nd['p50'] / na['p50']:.2f} "
-              f"p95 {nd['p95'] / na['p95']:.2f}")  # fmt: skip
-    print(f"wall time per frame: ours median {dw['p50']:.2f} ms; aruco median {aw['p50']:.2f} ms; "
-          f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")  # fmt: skip
+        print(
+            f"cpu time per pad-free frame: ours median {nd['p50']:.2f} ms p95 "
+            f"{nd['p95']:.2f} ms; aruco median {na['p50']:.2f} ms p95 {na['p95']:.2f} ms; "
+            f"ratio median {nd['p50'] / na['p50']:.2f} "
+            f"p95 {nd['p95'] / na['p95']:.2f}"
+        )
+    print(
+        f"wall time per frame: ours median {dw['p50']:.2f} ms; aruco median {aw['p50']:.2f} ms; "
+        f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+    )
     if args.json:
         nan_free = {k: (round(x, 3) if np.isfinite(x) else None) for k, x in nd.items()}
         nan_free_a = {k: (round(x, 3) if np.isfinite(x) else None) for k, x in na.items()}
-        print(json.dumps({"heights_m": list(heights), "recall": recall,
-                          "aruco_recall": aruco_recall, "detect_ms": d, "aruco_ms": a,
-                          "false_positives": false, "negatives_per_height": args.negatives,
-                          "negative_detect_ms": nan_free, "negative_aruco_ms": nan_free_a,
-                          "corner_error_px": {"p50": err_med, "p95": err_p95},
-                          "label_errors": label_err, "views_per_height": args.views,
-                          "pad": pad.name}))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "heights_m": list(heights),
+                    "recall": recall,
+                    "aruco_recall": aruco_recall,
+                    "detect_ms": d,
+                    "aruco_ms": a,
+                    "false_positives": false,
+                    "negatives_per_height": args.negatives,
+                    "negative_detect_ms": nan_free,
+                    "negative_aruco_ms": nan_free_a,
+                    "corner_error_px": {"p50": err_med, "p95": err_p95},
+                    "label_errors": label_err,
+                    "views_per_height": args.views,
+                    "pad": pad.name,
+                }
+            )
+        )
     return 0

@@ -27,8 +27,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seconds", type=float, default=6.0, help="length of the synthetic run")
     p.add_argument("--repeat", type=int, default=3, help="replays timed (default 3)")
     p.add_argument("--compare", action="store_true", help="time the compare-mode replay")
-    p.add_argument("--in-process", action="store_true",
-                   help="time the in-process replay instead (no bus, lock-step)")
+    p.add_argument(
+        "--in-process",
+        action="store_true",
+        help="time the in-process replay instead (no bus, lock-step)",
+    )
     p.add_argument("--json", action="store_true", help="end with one JSON line")
     p.set_defaults(func=run)
 
@@ -51,8 +54,9 @@ def run(args: argparse.Namespace) -> int:
         if args.in_process:
             request = ReplayRequest(path, compare=args.compare)
         else:
-            request = ReplayRequest(path, ReplayOptions(fast=True), mode="processes",
-                                    compare=args.compare)
+            request = ReplayRequest(
+                path, ReplayOptions(fast=True), mode="processes", compare=args.compare
+            )
         runs = [replay(request) for _ in range(args.repeat)]
     fps = percentiles([r["frames_per_s"] for r in runs])
     xrt = percentiles([r["x_realtime"] for r in runs])
@@ -70,12 +74,16 @@ def run(args: argparse.Namespace) -> int:
     }
     print(result["machine"])
     how = "in one process" if args.in_process else "--processes --fast"
-    print(f"replay {how} of {result['file']}: {result['frames']} frames "
-          f"({result['recorded_s']} s recorded), {args.repeat} replays")  # fmt: skip
+    print(
+        f"replay {how} of {result['file']}: {result['frames']} frames "
+        f"({result['recorded_s']} s recorded), {args.repeat} replays"
+    )
     print(f"frames/s  median {fps['p50']:.1f}  p95 {fps['p95']:.1f}")
     print(f"x real time  median {xrt['p50']:.2f}  p95 {xrt['p95']:.2f}")
-    print(f"flow-control timeouts: {result['timeouts_required']} required, "
-          f"{result['timeouts_optional']} optional")  # fmt: skip
+    print(
+        f"flow-control timeouts: {result['timeouts_required']} required, "
+        f"{result['timeouts_optional']} optional"
+    )
     if args.json:
         print(json.dumps(result))
     return 0

@@ -30,8 +30,11 @@ def run(args: argparse.Namespace) -> int:
 
     if args.trials < 1:
         raise SystemExit("helipad bench sim: --trials must be >= 1")
-    results: dict[str, Any] = {"machine": machine_line(), "trials": args.trials,
-                               "scenario": args.scenario}
+    results: dict[str, Any] = {
+        "machine": machine_line(),
+        "trials": args.trials,
+        "scenario": args.scenario,
+    }
     print(machine_line())
     for perception in ("vision", "oracle"):
         rates, frame_ms = [], []
@@ -45,13 +48,17 @@ def run(args: argparse.Namespace) -> int:
             end_s = r.land_issued_s if r.land_issued_s is not None else float("inf")
             frames = sum(1 for t in r.series["t_s"] if t <= end_s)
             frame_ms.append(1e3 * wall / max(frames, 1))
-        stats = {**median_p95("sim_s_per_wall_s", rates),
-                 **median_p95("wall_ms_per_frame", frame_ms)}
+        stats = {
+            **median_p95("sim_s_per_wall_s", rates),
+            **median_p95("wall_ms_per_frame", frame_ms),
+        }
         results[perception] = stats
-        print(f"{perception:<7} sim s / wall s  median {stats['sim_s_per_wall_s_median']:7.2f}  "
-              f"p95 {stats['sim_s_per_wall_s_p95']:7.2f}   wall per frame  median "
-              f"{stats['wall_ms_per_frame_median']:6.1f} ms  p95 "
-              f"{stats['wall_ms_per_frame_p95']:6.1f} ms")
+        print(
+            f"{perception:<7} sim s / wall s  median {stats['sim_s_per_wall_s_median']:7.2f}  "
+            f"p95 {stats['sim_s_per_wall_s_p95']:7.2f}   wall per frame  median "
+            f"{stats['wall_ms_per_frame_median']:6.1f} ms  p95 "
+            f"{stats['wall_ms_per_frame_p95']:6.1f} ms"
+        )
     if args.json:
         print(json.dumps(results))
     return 0

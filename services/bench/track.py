@@ -186,9 +186,12 @@ def render_flight(
 
     rng = np.random.default_rng(seed)
     background = make_background(
-        camera, rng, kind=("paving", "grass", "concrete")[seed % 3], size_m=8.0,
+        camera,
+        rng,
+        kind=("paving", "grass", "concrete")[seed % 3],
+        size_m=8.0,
         keep_clear=((0.0, 0.0, 0.65),),
-    )  # fmt: skip
+    )
     poses = flight_poses(name)
     conditions = flight_conditions(name, len(poses))
     pad_pose = PadPose()
@@ -212,9 +215,16 @@ def render_flight(
             image[v0c:v1, u0c:u1] = slab[v0c:v1, u0c:u1]
             occluded = np.array([u0, v0, u1, v1], dtype=np.float64)
         yield FlightFrame(
-            seq, round(seq * 1e9 / FPS), image, view.corners_uv, view.center_uv, radius,
-            view.fully_visible, pose, occluded,
-        )  # fmt: skip
+            seq,
+            round(seq * 1e9 / FPS),
+            image,
+            view.corners_uv,
+            view.center_uv,
+            radius,
+            view.fully_visible,
+            pose,
+            occluded,
+        )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -274,34 +284,46 @@ def _run(args: argparse.Namespace) -> int:
         catchup_ms.append((time.perf_counter() - t0) * 1e3)
         truth = frames[k + late].corners_uv
         if caught and caught.corners_uv is not None:
-            err = min(np.abs(caught.corners_uv - truth).max(),
-                      np.abs(caught.corners_uv - half_turn_relabel(truth)).max())
+            err = min(
+                np.abs(caught.corners_uv - truth).max(),
+                np.abs(caught.corners_uv - half_turn_relabel(truth)).max(),
+            )
             catchup_ok += int(err < 2.0)
     fraction = tracked / len(frames)
     p50, p95 = percentiles(step_ms).values()
     c50, c95 = percentiles(catchup_ms).values()
     print(f"machine: {machine_line()}, cv2 threads 1")
-    print(f"flight {args.flight} seed {args.seed}: {len(frames)} frames 856x480, "
-          f"tracked {fraction:.4f}")  # fmt: skip
+    print(
+        f"flight {args.flight} seed {args.seed}: {len(frames)} frames 856x480, "
+        f"tracked {fraction:.4f}"
+    )
     cpu50, cpu95 = percentiles(step_cpu_ms).values()
-    print(f"tracking step (pyramid + Median Flow + area check + 12 corners): "
-          f"median {p50:.2f} ms, p95 {p95:.2f} ms wall over {len(step_ms)} steps "
-          f"(process CPU: median {cpu50:.2f} ms, p95 {cpu95:.2f} ms)")  # fmt: skip
-    print(f"catch-up of {late} frames: median {c50:.2f} ms, p95 {c95:.2f} ms; "
-          f"corners within 2 px in {catchup_ok}/{len(catchup_ms)}")  # fmt: skip
+    print(
+        f"tracking step (pyramid + Median Flow + area check + 12 corners): "
+        f"median {p50:.2f} ms, p95 {p95:.2f} ms wall over {len(step_ms)} steps "
+        f"(process CPU: median {cpu50:.2f} ms, p95 {cpu95:.2f} ms)"
+    )
+    print(
+        f"catch-up of {late} frames: median {c50:.2f} ms, p95 {c95:.2f} ms; "
+        f"corners within 2 px in {catchup_ok}/{len(catchup_ms)}"
+    )
     if args.real:
         real = track_real_frames(args.real, args.profile)
         real.pop("statuses")
         real.pop("reasons")
         print(f"real frames ({args.profile}): {json.dumps(real)}")
     if args.json:
-        print(json.dumps({
-            "frames": len(frames),
-            "track_ms": {"p50": round(p50, 3), "p95": round(p95, 3)},
-            "tracked_fraction": round(fraction, 4),
-            "track_cpu_ms": {"p50": round(cpu50, 3), "p95": round(cpu95, 3)},
-            "catchup_ms": {"p50": round(c50, 3), "p95": round(c95, 3), "frames": late},
-        }))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "frames": len(frames),
+                    "track_ms": {"p50": round(p50, 3), "p95": round(p95, 3)},
+                    "tracked_fraction": round(fraction, 4),
+                    "track_cpu_ms": {"p50": round(cpu50, 3), "p95": round(cpu95, 3)},
+                    "catchup_ms": {"p50": round(c50, 3), "p95": round(c95, 3), "frames": late},
+                }
+            )
+        )
     return 0
 
 
@@ -358,8 +380,9 @@ def track_real_frames(dataset_dir: str, profile: str = "mat", params: Any = None
         kinds.append(row["kind"])
         reasons.append(res.reason)
     first = next((i for i, s in enumerate(statuses) if s == TRACKING), len(statuses))
-    continued = sum(s == TRACKING and not started
-                    for s, started in zip(statuses, started_here, strict=True))  # fmt: skip
+    continued = sum(
+        s == TRACKING and not started for s, started in zip(statuses, started_here, strict=True)
+    )
     pad_after = [s for s, k in zip(statuses[first:], kinds[first:], strict=True) if k == "pad"]
     st = tracker.stats
     return {

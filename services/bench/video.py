@@ -95,8 +95,10 @@ def run(args: argparse.Namespace) -> int:
         "units_dropped": stats.units_dropped,
     }
     print(machine_line())
-    print(f"{len(sample)} frames {sample[0].image.shape[1]}x{sample[0].image.shape[0]} "
-          f"at {results['fps']:.1f} fps, {stats.lost_packets} packets lost")
+    print(
+        f"{len(sample)} frames {sample[0].image.shape[1]}x{sample[0].image.shape[0]} "
+        f"at {results['fps']:.1f} fps, {stats.lost_packets} packets lost"
+    )
     for label in ("arrival_to_decoded", "first_to_last_packet", "capture_to_decoded"):
         s = results[label]
         print(f"{label:<22} median {s['median_ms']:7.2f} ms   p95 {s['p95_ms']:7.2f} ms")

@@ -85,10 +85,12 @@ def init_ca(directory: str | os.PathLike[str], *, force: bool = False) -> CertFi
     out = files(d, CA_NAME)
     _refuse_overwrite(out, force)
     key = ec.generate_private_key(ec.SECP256R1())
-    name = x509.Name([
-        x509.NameAttribute(NameOID.ORGANIZATION_NAME, ORGANISATION),
-        x509.NameAttribute(NameOID.COMMON_NAME, f"{ORGANISATION} link CA"),
-    ])  # fmt: skip
+    name = x509.Name(
+        [
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, ORGANISATION),
+            x509.NameAttribute(NameOID.COMMON_NAME, f"{ORGANISATION} link CA"),
+        ]
+    )
     now = _now()
     cert = (
         x509.CertificateBuilder()
@@ -130,8 +132,9 @@ def issue(
     if role not in ROLES:
         raise CertError(f"unknown role {role!r}; one of {', '.join(ROLES)}")
     if not isinstance(name, str) or not _NAME_RE.fullmatch(name) or name == CA_NAME:
-        raise CertError(f"name must be 1-64 letters, digits, '_', '.', '-' (not 'ca'), "
-                        f"got {name!r}")  # fmt: skip
+        raise CertError(
+            f"name must be 1-64 letters, digits, '_', '.', '-' (not 'ca'), got {name!r}"
+        )
     if not isinstance(days, int) or not 1 <= days <= CA_DAYS:
         raise CertError(f"days must be in [1, {CA_DAYS}], got {days!r}")
     ca_cert, ca_key = load_ca(directory)
@@ -139,11 +142,13 @@ def issue(
     _refuse_overwrite(out, force)
     sans = _san_list((*DEFAULT_HOSTS, *hosts))
     key = ec.generate_private_key(ec.SECP256R1())
-    subject = x509.Name([
-        x509.NameAttribute(NameOID.ORGANIZATION_NAME, ORGANISATION),
-        x509.NameAttribute(NameOID.ORGANIZATIONAL_UNIT_NAME, name),
-        x509.NameAttribute(NameOID.COMMON_NAME, role),
-    ])  # fmt: skip
+    subject = x509.Name(
+        [
+            x509.NameAttribute(NameOID.ORGANIZATION_NAME, ORGANISATION),
+            x509.NameAttribute(NameOID.ORGANIZATIONAL_UNIT_NAME, name),
+            x509.NameAttribute(NameOID.COMMON_NAME, role),
+        ]
+    )
     now = _now()
     not_after = min(now + dt.timedelta(days=days), ca_cert.not_valid_after_utc)
     cert = (
@@ -157,11 +162,16 @@ def issue(
         .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
         .add_extension(_leaf_key_usage(), critical=True)
         # Routers are TLS servers and clients at once (listen and connect): both usages.
-        .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH,
-                                              ExtendedKeyUsageOID.CLIENT_AUTH]), False)
+        .add_extension(
+            x509.ExtendedKeyUsage(
+                [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]
+            ),
+            False,
+        )
         .add_extension(x509.SubjectAlternativeName(sans), critical=False)
-        .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(
-            ca_key.public_key()), False)
+        .add_extension(
+            x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), False
+        )
         .sign(ca_key, hashes.SHA256())
     )
     _write(out, cert, key)
@@ -238,8 +248,13 @@ def _info(name: str, cert: x509.Certificate, ca_cert: x509.Certificate) -> CertI
     cn = str(cns[0].value) if cns else None
     try:
         sans = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
-        hosts = tuple(str(v) for v in (*sans.get_values_for_type(x509.DNSName),
-                                       *sans.get_values_for_type(x509.IPAddress)))  # fmt: skip
+        hosts = tuple(
+            str(v)
+            for v in (
+                *sans.get_values_for_type(x509.DNSName),
+                *sans.get_values_for_type(x509.IPAddress),
+            )
+        )
     except x509.ExtensionNotFound:
         hosts = ()
     try:
@@ -289,8 +304,9 @@ def _refuse_overwrite(out: CertFiles, force: bool) -> None:
 
 
 def _write(out: CertFiles, cert: x509.Certificate, key: ec.EllipticCurvePrivateKey) -> None:
-    key_pem = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                serialization.NoEncryption())  # fmt: skip
+    key_pem = key.private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+    )
     # The key is created 0600 (never world-readable, not even for an instant), then replaced.
     tmp = out.key.with_name(out.key.name + ".tmp")
     with contextlib.suppress(FileNotFoundError):
@@ -304,15 +320,31 @@ def _write(out: CertFiles, cert: x509.Certificate, key: ec.EllipticCurvePrivateK
 
 
 def _ca_key_usage() -> x509.KeyUsage:
-    return x509.KeyUsage(digital_signature=True, content_commitment=False, key_encipherment=False,
-                         data_encipherment=False, key_agreement=False, key_cert_sign=True,
-                         crl_sign=True, encipher_only=False, decipher_only=False)  # fmt: skip
+    return x509.KeyUsage(
+        digital_signature=True,
+        content_commitment=False,
+        key_encipherment=False,
+        data_encipherment=False,
+        key_agreement=False,
+        key_cert_sign=True,
+        crl_sign=True,
+        encipher_only=False,
+        decipher_only=False,
+    )
 
 
 def _leaf_key_usage() -> x509.KeyUsage:
-    return x509.KeyUsage(digital_signature=True, content_commitment=False, key_encipherment=False,
-                         data_encipherment=False, key_agreement=True, key_cert_sign=False,
-                         crl_sign=False, encipher_only=False, decipher_only=False)  # fmt: skip
+    return x509.KeyUsage(
+        digital_signature=True,
+        content_commitment=False,
+        key_encipherment=False,
+        data_encipherment=False,
+        key_agreement=True,
+        key_cert_sign=False,
+        crl_sign=False,
+        encipher_only=False,
+        decipher_only=False,
+    )
 
 
 def _now() -> dt.datetime:

@@ -22,11 +22,23 @@ if TYPE_CHECKING:
 def add_scene_arguments(p: argparse.ArgumentParser) -> None:
     """``--seed``, ``--start``, ``--start-yaw`` and ``--pad``: where the drone and pad are."""
     p.add_argument("--seed", type=int, default=0, help="seeds the ground texture and noise")
-    p.add_argument("--start", type=float, nargs=2, default=(0.3, -0.2), metavar=("X_M", "Y_M"),
-                   help="drone start on the ground, world metres")
+    p.add_argument(
+        "--start",
+        type=float,
+        nargs=2,
+        default=(0.3, -0.2),
+        metavar=("X_M", "Y_M"),
+        help="drone start on the ground, world metres",
+    )
     p.add_argument("--start-yaw", type=float, default=0.2, help="drone start yaw, rad (CCW)")
-    p.add_argument("--pad", type=float, nargs=3, default=(0.0, 0.0, 0.0),
-                   metavar=("X_M", "Y_M", "YAW_RAD"), help="pad pose on the ground")
+    p.add_argument(
+        "--pad",
+        type=float,
+        nargs=3,
+        default=(0.0, 0.0, 0.0),
+        metavar=("X_M", "Y_M", "YAW_RAD"),
+        help="pad pose on the ground",
+    )
 
 
 def scene_from_args(args: argparse.Namespace, **extra: Any) -> Scene:
@@ -34,10 +46,13 @@ def scene_from_args(args: argparse.Namespace, **extra: Any) -> Scene:
     from helipad.geometry import PadPose
     from services.fake_bebop.drone import Scene
 
-    return Scene(start_xy_m=(float(args.start[0]), float(args.start[1])),
-                 start_yaw_rad=float(args.start_yaw),
-                 pad=PadPose(float(args.pad[0]), float(args.pad[1]), float(args.pad[2])),
-                 seed=int(args.seed), **extra)
+    return Scene(
+        start_xy_m=(float(args.start[0]), float(args.start[1])),
+        start_yaw_rad=float(args.start_yaw),
+        pad=PadPose(float(args.pad[0]), float(args.pad[1]), float(args.pad[2])),
+        seed=int(args.seed),
+        **extra,
+    )
 
 
 def stop_event() -> threading.Event:
@@ -67,6 +82,9 @@ def tool_main(
     parser.add_argument("--log-level", default="WARNING")
     add_arguments(parser)
     args = parser.parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=args.log_level.upper(),
+        stream=sys.stderr,
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+    )
     return run(args)

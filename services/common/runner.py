@@ -58,6 +58,7 @@ class ServiceStartError(RuntimeError):
     ``run_service`` logs its message alone, without a traceback, and exits 1.
     """
 
+
 LOG_FORMAT = "%(asctime)s %(levelname)s %(name)s: %(message)s"
 
 _log = logging.getLogger("helipad.runner")

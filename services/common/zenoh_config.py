@@ -77,11 +77,19 @@ def add_zenoh_args(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="disable multicast scouting (use explicit --connect endpoints)",
     )
-    group.add_argument("--cert", default=None, metavar="PEM",
-                       help="TLS: this node's certificate (helipad certs issue); with --key, --ca")
+    group.add_argument(
+        "--cert",
+        default=None,
+        metavar="PEM",
+        help="TLS: this node's certificate (helipad certs issue); with --key, --ca",
+    )
     group.add_argument("--key", default=None, metavar="PEM", help="TLS: its private key")
-    group.add_argument("--ca", default=None, metavar="PEM",
-                       help="TLS: the CA certificate the peer's certificate must be signed by")
+    group.add_argument(
+        "--ca",
+        default=None,
+        metavar="PEM",
+        help="TLS: the CA certificate the peer's certificate must be signed by",
+    )
 
 
 def validate_endpoint(endpoint: str, *, flag: str = "endpoint") -> str:
@@ -259,8 +267,9 @@ def config_from_args(
         config_file=args.config,
         multicast_scouting=False if args.no_multicast_scouting else None,
         env=env,
-        tls=TlsFiles.from_flags(getattr(args, "cert", None), getattr(args, "key", None),
-                                getattr(args, "ca", None)),
+        tls=TlsFiles.from_flags(
+            getattr(args, "cert", None), getattr(args, "key", None), getattr(args, "ca", None)
+        ),
     )
 
 

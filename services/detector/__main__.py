@@ -11,8 +11,13 @@ from services.detector.service import SERVICE, DetectorSettings, run
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m services.detector``."""
-    return run_service(SERVICE, run, DetectorSettings, argv,
-                       description="Helipad detection on search frames (paper sections 2-3).")
+    return run_service(
+        SERVICE,
+        run,
+        DetectorSettings,
+        argv,
+        description="Helipad detection on search frames (paper sections 2-3).",
+    )
 
 
 if __name__ == "__main__":

@@ -76,8 +76,12 @@ MIN_HINT_ALTITUDE_M = 0.3  # below it the ring can overflow the frame: search it
 
 
 def radius_hint(
-    altitude: Altitude | None, info: CameraInfo | None, pad: PadSpec, stamp_ns: int,
-    frame_width_px: int, max_age_s: float,
+    altitude: Altitude | None,
+    info: CameraInfo | None,
+    pad: PadSpec,
+    stamp_ns: int,
+    frame_width_px: int,
+    max_age_s: float,
 ) -> float | None:
     """The ring's expected outer radius in this frame's pixels, or None (no usable data).
 
@@ -126,8 +130,13 @@ def detection_message(
 
 
 def detect_frame(
-    image: NDArray[np.uint8], pad: PadSpec, params: DetectParams, stamp_ns: int, seq: int,
-    scale_uv: tuple[float, float] = (1.0, 1.0), radius_hint_px: float | None = None,
+    image: NDArray[np.uint8],
+    pad: PadSpec,
+    params: DetectParams,
+    stamp_ns: int,
+    seq: int,
+    scale_uv: tuple[float, float] = (1.0, 1.0),
+    radius_hint_px: float | None = None,
 ) -> Detection:
     """Run the detector on one frame and build its message (compute time included)."""
     t0 = time.perf_counter()  # the compute time is a measurement, not a decision
@@ -170,24 +179,36 @@ class DetectorService:
         image = decode_search_frame(msg)
         if image is None:
             self.bad_jpeg += 1
-            self.node.log.warning("search frame %d: JPEG does not decode to %dx%d [%d so far]",
-                                  msg.seq, msg.width_px, msg.height_px,
-                                  self.bad_jpeg)
+            self.node.log.warning(
+                "search frame %d: JPEG does not decode to %dx%d [%d so far]",
+                msg.seq,
+                msg.width_px,
+                msg.height_px,
+                self.bad_jpeg,
+            )
             return
         self._detect(image, msg.stamp_ns, msg.seq, msg.scale_to_source)
 
     def on_camera_image(self, frame: CameraImage) -> None:
         self._detect(frame.to_array(), frame.stamp_ns, frame.seq, (1.0, 1.0))
 
-    def _detect(self, image: NDArray[np.uint8], stamp_ns: int, seq: int,
-                scale: tuple[float, float]) -> None:
+    def _detect(
+        self, image: NDArray[np.uint8], stamp_ns: int, seq: int, scale: tuple[float, float]
+    ) -> None:
         hint = None
         if self.settings.altitude_hint:
-            hint = radius_hint(self.altitude, self.info, self.pad, stamp_ns, image.shape[1],
-                               self.settings.altitude_max_age_s)
+            hint = radius_hint(
+                self.altitude,
+                self.info,
+                self.pad,
+                stamp_ns,
+                image.shape[1],
+                self.settings.altitude_max_age_s,
+            )
         try:
-            out = detect_frame(image, self.pad, self.params, stamp_ns, seq, scale,
-                               radius_hint_px=hint)
+            out = detect_frame(
+                image, self.pad, self.params, stamp_ns, seq, scale, radius_hint_px=hint
+            )
         except ValueError as exc:
             self.node.log.warning("frame %d not examined: %s", seq, exc)
             return

@@ -20,24 +20,44 @@ log = logging.getLogger("services.fake_autopilot")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The fake's flags (shared by ``helipad fake-autopilot``)."""
-    p.add_argument("--connect", default=PEER_CONNECT,
-                   help=f"its MAVLink endpoint (default {PEER_CONNECT}, where PX4 SITL "
-                        "sends to a companion; udpin:/tcpin:HOST:PORT listen)")
-    p.add_argument("--video-to", default=PEER_VIDEO_TO,
-                   help=f"HOST:PORT the H.264/RTP camera stream is sent to (default "
-                        f"{PEER_VIDEO_TO}; '' for none)")
+    p.add_argument(
+        "--connect",
+        default=PEER_CONNECT,
+        help=f"its MAVLink endpoint (default {PEER_CONNECT}, where PX4 SITL "
+        "sends to a companion; udpin:/tcpin:HOST:PORT listen)",
+    )
+    p.add_argument(
+        "--video-to",
+        default=PEER_VIDEO_TO,
+        help=f"HOST:PORT the H.264/RTP camera stream is sent to (default "
+        f"{PEER_VIDEO_TO}; '' for none)",
+    )
     p.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
-    p.add_argument("--takeoff-alt", type=float, default=2.0,
-                   help="take-off altitude, m (PX4's MIS_TAKEOFF_ALT; default 2.0)")
-    p.add_argument("--offboard-loss-action", choices=["hold", "land"], default="hold",
-                   help="failsafe when the OFFBOARD setpoints stop for 0.5 s (default hold)")
+    p.add_argument(
+        "--takeoff-alt",
+        type=float,
+        default=2.0,
+        help="take-off altitude, m (PX4's MIS_TAKEOFF_ALT; default 2.0)",
+    )
+    p.add_argument(
+        "--offboard-loss-action",
+        choices=["hold", "land"],
+        default="hold",
+        help="failsafe when the OFFBOARD setpoints stop for 0.5 s (default hold)",
+    )
     p.add_argument("--no-rangefinder", action="store_true", help="send no DISTANCE_SENSOR")
     fakes.add_scene_arguments(p)
-    p.add_argument("--stats-file", default="",
-                   help="at exit, write the counters and the intervals between the setpoints "
-                        "and LANDING_TARGETs received (median, p95) here as JSON")
-    p.add_argument("--test-pattern", action="store_true",
-                   help="stream a cheap test pattern instead of rendering the scene")
+    p.add_argument(
+        "--stats-file",
+        default="",
+        help="at exit, write the counters and the intervals between the setpoints "
+        "and LANDING_TARGETs received (median, p95) here as JSON",
+    )
+    p.add_argument(
+        "--test-pattern",
+        action="store_true",
+        help="stream a cheap test pattern instead of rendering the scene",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> FakeAutopilotConfig:
@@ -45,15 +65,22 @@ def config_from_args(args: argparse.Namespace) -> FakeAutopilotConfig:
     from services.fake_autopilot.server import FakeAutopilotConfig, parse_host_port
     from services.fake_autopilot.vehicle import AutopilotParams
 
-    params = AutopilotParams(system_id=args.system_id, takeoff_alt_m=args.takeoff_alt,
-                             offboard_loss_action=args.offboard_loss_action,
-                             rangefinder=not args.no_rangefinder)  # fmt: skip
+    params = AutopilotParams(
+        system_id=args.system_id,
+        takeoff_alt_m=args.takeoff_alt,
+        offboard_loss_action=args.offboard_loss_action,
+        rangefinder=not args.no_rangefinder,
+    )
     parse_connect(args.connect)
     if args.video_to:
         parse_host_port(args.video_to)
-    return FakeAutopilotConfig(connect=args.connect, video_to=args.video_to,
-                               render=not args.test_pattern, params=params,
-                               scene=fakes.scene_from_args(args))
+    return FakeAutopilotConfig(
+        connect=args.connect,
+        video_to=args.video_to,
+        render=not args.test_pattern,
+        params=params,
+        scene=fakes.scene_from_args(args),
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -72,8 +99,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"fake-autopilot: cannot open {args.connect}: {exc}", file=sys.stderr)
         return 1
     try:
-        print(json.dumps({"connect": args.connect, "video_to": args.video_to,
-                          "system_id": args.system_id}), flush=True)
+        print(
+            json.dumps(
+                {"connect": args.connect, "video_to": args.video_to, "system_id": args.system_id}
+            ),
+            flush=True,
+        )
         log.info("fake PX4 autopilot on %s", args.connect)
         fakes.wait_for(stop)
     finally:
@@ -92,14 +123,20 @@ def _write_stats(fake: object, path: str) -> None:
         d = np.diff(np.asarray(times, dtype=np.float64)) * 1e3
         d = d[d < 1000.0]  # a pause between two streams is not an interval of either
         p50, p95 = percentiles(d, ndigits=2).values()
-        return {"n": int(d.size), "median_ms": p50, "p95_ms": p95,
-                "covered_s": round(float(d.sum()) / 1e3, 1)}
+        return {
+            "n": int(d.size),
+            "median_ms": p50,
+            "p95_ms": p95,
+            "covered_s": round(float(d.sum()) / 1e3, 1),
+        }
 
-    stats = {"counters": dict(fake.counters),  # type: ignore[attr-defined]
-             "setpoint_intervals": gaps(fake.setpoint_times),  # type: ignore[attr-defined]
-             "landing_target_intervals": gaps(fake.target_times),  # type: ignore[attr-defined]
-             "modes": [m for _, m in fake.vehicle.events.modes],  # type: ignore[attr-defined]
-             "failsafes": [r for _, r in fake.vehicle.events.failsafes]}  # type: ignore[attr-defined]
+    stats = {
+        "counters": dict(fake.counters),  # type: ignore[attr-defined]
+        "setpoint_intervals": gaps(fake.setpoint_times),  # type: ignore[attr-defined]
+        "landing_target_intervals": gaps(fake.target_times),  # type: ignore[attr-defined]
+        "modes": [m for _, m in fake.vehicle.events.modes],  # type: ignore[attr-defined]
+        "failsafes": [r for _, r in fake.vehicle.events.failsafes],  # type: ignore[attr-defined]
+    }
     try:
         with open(path, "w", encoding="utf-8") as f:
             json.dump(stats, f)
@@ -108,9 +145,13 @@ def _write_stats(fake: object, path: str) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return fakes.tool_main(argv, prog="python -m services.fake_autopilot",
-                           description="A fake PX4 autopilot (MAVLink 2) on loopback.",
-                           add_arguments=add_arguments, run=run)
+    return fakes.tool_main(
+        argv,
+        prog="python -m services.fake_autopilot",
+        description="A fake PX4 autopilot (MAVLink 2) on loopback.",
+        add_arguments=add_arguments,
+        run=run,
+    )
 
 
 if __name__ == "__main__":

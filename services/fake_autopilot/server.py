@@ -83,8 +83,12 @@ class FakeAutopilotConfig:
 class FakeAutopilot:
     """A PX4-like vehicle on a MAVLink link. Use as a context manager or call ``close()``."""
 
-    def __init__(self, config: FakeAutopilotConfig | None = None, *,
-                 clock: Callable[[], float] = time.monotonic) -> None:  # fmt: skip
+    def __init__(
+        self,
+        config: FakeAutopilotConfig | None = None,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.config = cfg = config or FakeAutopilotConfig()
         self._clock = clock
         self._lock = threading.RLock()
@@ -94,10 +98,18 @@ class FakeAutopilot:
         self.vehicle = Px4Vehicle(cfg.scene, cfg.params, render=cfg.render)
         sysid = cfg.params.system_id
         self.link = mp.open_link(cfg.connect, sysid, mav.MAV_COMP_ID_AUTOPILOT1)
-        self.counters: dict[str, int] = {"rx": 0, "bad": 0, "wrong_target": 0, "commands": 0,
-                                         "setpoints": 0, "setpoints_ignored": 0, "targets": 0,
-                                         "targets_ignored": 0, "video_frames": 0,
-                                         "reboots": 0}  # fmt: skip
+        self.counters: dict[str, int] = {
+            "rx": 0,
+            "bad": 0,
+            "wrong_target": 0,
+            "commands": 0,
+            "setpoints": 0,
+            "setpoints_ignored": 0,
+            "targets": 0,
+            "targets_ignored": 0,
+            "video_frames": 0,
+            "reboots": 0,
+        }
         self.acks: list[tuple[int, int]] = []  # (command, result), in order
         self.setpoint_times: collections.deque[float] = collections.deque(maxlen=200_000)
         self.target_times: collections.deque[float] = collections.deque(maxlen=200_000)
@@ -106,12 +118,14 @@ class FakeAutopilot:
         self._muted = False
         self._deaf = False
         self._video_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._threads = [threading.Thread(target=self._rx_loop, name="fap-rx", daemon=True),
-                         threading.Thread(target=self._flight_loop, name="fap-flight",
-                                          daemon=True)]  # fmt: skip
+        self._threads = [
+            threading.Thread(target=self._rx_loop, name="fap-rx", daemon=True),
+            threading.Thread(target=self._flight_loop, name="fap-flight", daemon=True),
+        ]
         if self._video_to is not None:
-            self._threads.append(threading.Thread(target=self._video_loop, name="fap-video",
-                                                  daemon=True))  # fmt: skip
+            self._threads.append(
+                threading.Thread(target=self._video_loop, name="fap-video", daemon=True)
+            )
         for t in self._threads:
             t.start()
 
@@ -195,8 +209,8 @@ class FakeAutopilot:
             if cmd == mav.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and result == mav.MAV_RESULT_ACCEPTED:
                 self.reboot()
             self.acks.append((cmd, result))
-            self._send(mav.MAVLink_command_ack_message(
-                cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))  # type: ignore[attr-defined]  # fmt: skip
+            sender = msg.get_srcSystem(), msg.get_srcComponent()  # type: ignore[attr-defined]
+            self._send(mav.MAVLink_command_ack_message(cmd, result, 0, 0, *sender))
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             ok = v.on_setpoint(msg, now)
             self.counters["setpoints" if ok else "setpoints_ignored"] += 1
@@ -250,37 +264,76 @@ class FakeAutopilot:
         out: list[object] = []
         if "heartbeat" in kinds:
             base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (
-                mav.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0)
+                mav.MAV_MODE_FLAG_SAFETY_ARMED if v.armed else 0
+            )
             status = mav.MAV_STATE_ACTIVE if v.armed else mav.MAV_STATE_STANDBY
-            out.append(mav.MAVLink_heartbeat_message(
-                mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, base, v.mode.custom_mode, status, 3))
+            out.append(
+                mav.MAVLink_heartbeat_message(
+                    mav.MAV_TYPE_QUADROTOR,
+                    mav.MAV_AUTOPILOT_PX4,
+                    base,
+                    v.mode.custom_mode,
+                    status,
+                    3,
+                )
+            )
             battery = max(0, round(v.sim.telemetry().battery_percent))
-            out.append(mav.MAVLink_sys_status_message(0, 0, 0, 500, 15800, -1, battery,
-                                                      0, 0, 0, 0, 0, 0))  # fmt: skip
+            out.append(
+                mav.MAVLink_sys_status_message(0, 0, 0, 500, 15800, -1, battery, 0, 0, 0, 0, 0, 0)
+            )
         if "state" in kinds:
-            out.append(mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_MC,
-                                                              v.landed_state))  # fmt: skip
+            out.append(
+                mav.MAVLink_extended_sys_state_message(mav.MAV_VTOL_STATE_MC, v.landed_state)
+            )
             n, e, d = v.position_ned()
             lat = HOME_LAT_DEG + math.degrees(n / EARTH_RADIUS_M)
-            lon = HOME_LON_DEG + math.degrees(e / (EARTH_RADIUS_M * math.cos(
-                math.radians(HOME_LAT_DEG))))
+            lon = HOME_LON_DEG + math.degrees(
+                e / (EARTH_RADIUS_M * math.cos(math.radians(HOME_LAT_DEG)))
+            )
             vn, ve, vd = v.velocity_ned()
-            out.append(mav.MAVLink_global_position_int_message(
-                t_ms, int(lat * 1e7), int(lon * 1e7), int((HOME_ALT_M - d) * 1000),
-                int(-d * 1000), int(vn * 100), int(ve * 100), int(vd * 100),
-                int(math.degrees(v.yaw_ned()) % 360 * 100)))
+            out.append(
+                mav.MAVLink_global_position_int_message(
+                    t_ms,
+                    int(lat * 1e7),
+                    int(lon * 1e7),
+                    int((HOME_ALT_M - d) * 1000),
+                    int(-d * 1000),
+                    int(vn * 100),
+                    int(ve * 100),
+                    int(vd * 100),
+                    int(math.degrees(v.yaw_ned()) % 360 * 100),
+                )
+            )
         if "pose" in kinds:
             st = v.sim.world.drone.state
-            out.append(mav.MAVLink_attitude_message(t_ms, float(st.roll_rad), float(st.pitch_rad),
-                                                    v.yaw_ned(), 0.0, 0.0,
-                                                    -float(st.yaw_rate_radps)))  # fmt: skip
+            out.append(
+                mav.MAVLink_attitude_message(
+                    t_ms,
+                    float(st.roll_rad),
+                    float(st.pitch_rad),
+                    v.yaw_ned(),
+                    0.0,
+                    0.0,
+                    -float(st.yaw_rate_radps),
+                )
+            )
             p, vel = v.position_ned(), v.velocity_ned()
-            out.append(mav.MAVLink_local_position_ned_message(t_ms, *map(float, p),
-                                                              *map(float, vel)))  # fmt: skip
+            out.append(
+                mav.MAVLink_local_position_ned_message(t_ms, *map(float, p), *map(float, vel))
+            )
         if v.params.rangefinder and "range" in kinds:
-            out.append(mav.MAVLink_distance_sensor_message(
-                t_ms, 5, 4000, max(1, round(v.height_m() * 100)), mav.MAV_DISTANCE_SENSOR_LASER,
-                0, mav.MAV_SENSOR_ROTATION_PITCH_270, 0))
+            out.append(
+                mav.MAVLink_distance_sensor_message(
+                    t_ms,
+                    5,
+                    4000,
+                    max(1, round(v.height_m() * 100)),
+                    mav.MAV_DISTANCE_SENSOR_LASER,
+                    0,
+                    mav.MAV_SENSOR_ROTATION_PITCH_270,
+                    0,
+                )
+            )
         return out
 
     def _video_loop(self) -> None:
@@ -292,10 +345,16 @@ class FakeAutopilot:
             with self._lock:
                 return self.vehicle.sim.camera_image(index), self._clock()
 
-        stream_video(grab, lambda packet: self._video_sock.sendto(packet, target),
-                     size_px=(cam.width_px, cam.height_px), fps=self.config.fps,
-                     ssrc=random.Random(self.config.scene.seed).getrandbits(32),
-                     stop=self._stop, clock=self._clock, counters=self.counters)  # fmt: skip
+        stream_video(
+            grab,
+            lambda packet: self._video_sock.sendto(packet, target),
+            size_px=(cam.width_px, cam.height_px),
+            fps=self.config.fps,
+            ssrc=random.Random(self.config.scene.seed).getrandbits(32),
+            stop=self._stop,
+            clock=self._clock,
+            counters=self.counters,
+        )
 
 
 def parse_host_port(text: str) -> tuple[str, int]:

@@ -61,7 +61,8 @@ class AutopilotParams:
     def __post_init__(self) -> None:
         if self.offboard_loss_action not in ("hold", "land"):
             raise ValueError(
-                f"offboard_loss_action: hold or land, got {self.offboard_loss_action!r}")
+                f"offboard_loss_action: hold or land, got {self.offboard_loss_action!r}"
+            )
         if not 1 <= self.system_id <= 255:
             raise ValueError(f"system_id: must be in [1, 255], got {self.system_id}")
         if not 0.5 <= self.takeoff_alt_m <= 20:
@@ -95,13 +96,22 @@ class Px4Vehicle:
     Time comes in as ``now_s`` (the server's monotonic clock) on every call.
     """
 
-    def __init__(self, scene: Scene | None = None, params: AutopilotParams | None = None, *,
-                 camera: CameraIntrinsics = BEBOP2, render: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self,
+        scene: Scene | None = None,
+        params: AutopilotParams | None = None,
+        *,
+        camera: CameraIntrinsics = BEBOP2,
+        render: bool = True,
+    ) -> None:
         self.params = params or AutopilotParams()
         self.sim = SimulatedBebop(scene or Scene(), camera, render=render)
         drone = self.sim.world.drone
-        drone.params = replace(drone.params, takeoff_altitude_m=self.params.takeoff_alt_m,
-                               land_speed_mps=self.params.land_speed_mps)  # fmt: skip
+        drone.params = replace(
+            drone.params,
+            takeoff_altitude_m=self.params.takeoff_alt_m,
+            land_speed_mps=self.params.land_speed_mps,
+        )
         self._gear_m = drone.params.gear_height_m
         self._home = drone.state.position_m[:2].copy()
         self.loop = VelocityLoop()

@@ -28,11 +28,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"TCP handshake port (default {DEFAULT_DISCOVERY_PORT}, 0 = any free port)",
     )
     fakes.add_scene_arguments(p)
-    p.add_argument("--background", default=None,
-                   help="ground: paving, grass, concrete, flat (default: drawn from the seed)")
+    p.add_argument(
+        "--background",
+        default=None,
+        help="ground: paving, grass, concrete, flat (default: drawn from the seed)",
+    )
     p.add_argument("--no-clutter", action="store_true", help="no distractors on the ground")
-    p.add_argument("--test-pattern", action="store_true",
-                   help="stream a cheap test pattern instead of rendering the scene")
+    p.add_argument(
+        "--test-pattern",
+        action="store_true",
+        help="stream a cheap test pattern instead of rendering the scene",
+    )
     p.add_argument("--no-video", action="store_true", help="never stream video")
 
 
@@ -54,19 +60,23 @@ def run(args: argparse.Namespace) -> int:
     from services.fake_bebop.server import FakeBebop
 
     if not 0 <= args.discovery_port < 65536:
-        print(f"--discovery-port must be in [0, 65535], got {args.discovery_port}",
-              file=sys.stderr)
+        print(f"--discovery-port must be in [0, 65535], got {args.discovery_port}", file=sys.stderr)
         return 2
     stop = fakes.stop_event()
     try:
         fake = FakeBebop(config_from_args(args))
     except OSError as exc:
-        print(f"fake-bebop: cannot listen on {args.host}:{args.discovery_port}: {exc}",
-              file=sys.stderr)
+        print(
+            f"fake-bebop: cannot listen on {args.host}:{args.discovery_port}: {exc}",
+            file=sys.stderr,
+        )
         return 1
     try:
-        ready = {"discovery_port": fake.discovery_port, "c2d_port": fake.c2d_port,
-                 "host": args.host}
+        ready = {
+            "discovery_port": fake.discovery_port,
+            "c2d_port": fake.c2d_port,
+            "host": args.host,
+        }
         print(json.dumps(ready), flush=True)
         log.info("fake Bebop listening on %s:%d", args.host, fake.discovery_port)
         fakes.wait_for(stop)
@@ -76,9 +86,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return fakes.tool_main(argv, prog="python -m services.fake_bebop",
-                           description="A fake Parrot Bebop 2 on loopback.",
-                           add_arguments=add_arguments, run=run)
+    return fakes.tool_main(
+        argv,
+        prog="python -m services.fake_bebop",
+        description="A fake Parrot Bebop 2 on loopback.",
+        add_arguments=add_arguments,
+        run=run,
+    )
 
 
 if __name__ == "__main__":

@@ -153,8 +153,9 @@ class SimulatedBebop:
         """A PCMD as received (values already range-checked by the codec)."""
         self.pcmd_received += 1
         clamp = lambda v: max(-100, min(100, int(v)))  # noqa: E731 - the drone clamps too
-        self.world.drone.command(Pcmd(1 if flag else 0, clamp(roll), clamp(pitch),
-                                      clamp(yaw), clamp(gaz)))
+        self.world.drone.command(
+            Pcmd(1 if flag else 0, clamp(roll), clamp(pitch), clamp(yaw), clamp(gaz))
+        )
 
     def hover(self) -> None:
         """What the Bebop does when the controller goes silent."""

@@ -299,8 +299,15 @@ class FakeBebop:
         with self._lock:
             if key == cmds.PCMD.key:
                 self.pcmds.append(
-                    ReceivedPcmd(self._clock(), a["flag"], a["roll"], a["pitch"], a["yaw"],
-                                 a["gaz"], self._session)
+                    ReceivedPcmd(
+                        self._clock(),
+                        a["flag"],
+                        a["roll"],
+                        a["pitch"],
+                        a["yaw"],
+                        a["gaz"],
+                        self._session,
+                    )
                 )
                 v.pcmd(a["flag"], a["roll"], a["pitch"], a["yaw"], a["gaz"])
             elif key == cmds.TAKE_OFF.key:
@@ -422,6 +429,13 @@ class FakeBebop:
             if target is not None:
                 self._udp.sendto(packet, target)
 
-        stream_video(grab, send, size_px=(cam.width_px, cam.height_px), fps=self.config.fps,
-                     ssrc=random.Random(self.config.scene.seed).getrandbits(32),
-                     stop=self._stop, clock=self._clock, counters=self.counters)  # fmt: skip
+        stream_video(
+            grab,
+            send,
+            size_px=(cam.width_px, cam.height_px),
+            fps=self.config.fps,
+            ssrc=random.Random(self.config.scene.seed).getrandbits(32),
+            stop=self._stop,
+            clock=self._clock,
+            counters=self.counters,
+        )

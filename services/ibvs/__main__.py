@@ -11,8 +11,13 @@ from services.ibvs.service import SERVICE, IbvsSettings, run
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m services.ibvs``."""
-    return run_service(SERVICE, run, IbvsSettings, argv,
-                       description="4-DOF IBVS and the landing logic (paper section 5).")
+    return run_service(
+        SERVICE,
+        run,
+        IbvsSettings,
+        argv,
+        description="4-DOF IBVS and the landing logic (paper section 5).",
+    )
 
 
 if __name__ == "__main__":

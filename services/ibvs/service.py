@@ -86,7 +86,7 @@ class AltitudeHistory:
         if self._items and stamp_ns < self._items[-1][0]:
             items = sorted([*self._items, (stamp_ns, z_m)])
             self._items.clear()
-            self._items.extend(items[-(self._items.maxlen or len(items)):])
+            self._items.extend(items[-(self._items.maxlen or len(items)) :])
             return
         self._items.append((stamp_ns, z_m))
 
@@ -138,8 +138,12 @@ class IbvsService:
         self.altitudes.add(alt.stamp_ns, alt.z_m)
         self._altitude_seq = max(self._altitude_seq, alt.seq)
         self._saw(alt.stamp_ns)
-        if (self.controller is None or self.flying_state not in AIRBORNE or self.land_sent
-                or self.now_ns is None):
+        if (
+            self.controller is None
+            or self.flying_state not in AIRBORNE
+            or self.land_sent
+            or self.now_ns is None
+        ):
             return None
         held = self.controller.idle(self.now_ns)
         if held is not None:
@@ -166,11 +170,22 @@ class IbvsService:
         decision = ctrl.step(track.stamp_ns, xy, now_ns=self.now_ns)
         vx, vy, vz, wz = (float(x) for x in np.asarray(decision.v_body, dtype=np.float64))
         self._pub_vel.put(VelocityCommand(track.stamp_ns, track.seq, vx, vy, vz, wz))
-        self._pub_status.put(IbvsStatus(
-            track.stamp_ns, track.seq, decision.phase, _finite(decision.error_norm),
-            decision.metric, vx, vy, vz, wz, _finite(decision.gain),
-            float(reading[1]) if reading is not None else 0.0, self._altitude_seq,
-        ))  # fmt: skip
+        self._pub_status.put(
+            IbvsStatus(
+                track.stamp_ns,
+                track.seq,
+                decision.phase,
+                _finite(decision.error_norm),
+                decision.metric,
+                vx,
+                vy,
+                vz,
+                wz,
+                _finite(decision.gain),
+                float(reading[1]) if reading is not None else 0.0,
+                self._altitude_seq,
+            )
+        )
         if decision.land and not self.land_sent:
             self.land_sent = True
             self.node.log.info("land: %s (frame %d)", decision.reason, track.seq)
@@ -181,8 +196,13 @@ class IbvsService:
         if self.controller is None:
             st = self.settings
             # s* is the view with the drone's centre over the pad: the mount shifts it.
-            ref = reference_from_pose(self.pad, camera, st.reference_altitude_m,
-                                      float(np.radians(st.landing_yaw_deg)), mount=st.mount())
+            ref = reference_from_pose(
+                self.pad,
+                camera,
+                st.reference_altitude_m,
+                float(np.radians(st.landing_yaw_deg)),
+                mount=st.mount(),
+            )
             self.controller = LandingController(ref, self._ibvs, self._landing, camera=camera)
         return self.controller
 

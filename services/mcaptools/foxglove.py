@@ -217,9 +217,7 @@ def compressed_image(data: bytes, stamp_ns: int, frame_id: str, fmt: str = "jpeg
     }
 
 
-def detection_annotations(
-    center_uv: Any, radius_px: float, corners_uv: Any, stamp_ns: int
-) -> dict:
+def detection_annotations(center_uv: Any, radius_px: float, corners_uv: Any, stamp_ns: int) -> dict:
     """``foxglove.ImageAnnotations``: the circle, the 12 corners and their labels.
 
     Parameters
@@ -260,15 +258,17 @@ def track_annotations(bbox_uv: Any, corners_uv: Any, status: str, stamp_ns: int)
     points = []
     if status == "tracking":
         x, y, w, h = (float(v) for v in bbox_uv)
-        points.append({
-            "timestamp": ts,
-            "type": LINE_LOOP,
-            "points": [_point(p) for p in ((x, y), (x + w, y), (x + w, y + h), (x, y + h))],
-            "outline_color": _color(TRACK_RGBA),
-            "outline_colors": [],
-            "fill_color": _color(TRANSPARENT),
-            "thickness": 2.0,
-        })
+        points.append(
+            {
+                "timestamp": ts,
+                "type": LINE_LOOP,
+                "points": [_point(p) for p in ((x, y), (x + w, y), (x + w, y + h), (x, y + h))],
+                "outline_color": _color(TRACK_RGBA),
+                "outline_colors": [],
+                "fill_color": _color(TRANSPARENT),
+                "thickness": 2.0,
+            }
+        )
         points.append(_corner_points(np.asarray(corners_uv, dtype=np.float64).reshape(-1, 2), ts))
         text_at = (x, max(y - 4.0, 12.0))
     status_text = {

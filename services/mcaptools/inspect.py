@@ -199,8 +199,7 @@ def format_text(ins: Inspection) -> str:
         f"status    {'complete' if ins.complete else 'INCOMPLETE'}"
         + (f": {ins.problem}" if ins.problem else ""),
         f"chunks    {ins.chunks} read, {ins.chunks_bad} unreadable",
-        f"messages  {ins.messages} over {ins.duration_s:.2f} s, "
-        f"{ins.decode_errors} decode errors",
+        f"messages  {ins.messages} over {ins.duration_s:.2f} s, {ins.decode_errors} decode errors",
         "",
         f"{'topic':44} {'kind':7} {'count':>7} {'rate Hz':>8} {'max gap s':>10} "
         f"{'MB':>8} {'errors':>6}",

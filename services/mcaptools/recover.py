@@ -91,7 +91,9 @@ def scan(path: str | os.PathLike[str], state: ScanState | None = None) -> Iterat
     stream, state.size_bytes = open_mcap(path)
     with stream:
         reader = StreamReader(
-            stream, skip_magic=True, emit_chunks=True,
+            stream,
+            skip_magic=True,
+            emit_chunks=True,
             record_size_limit=RECORD_SIZE_LIMIT_BYTES,
         )
         records = reader.records
@@ -201,8 +203,11 @@ def recover(
     """
     if os.path.abspath(in_path) == os.path.abspath(out_path):
         raise ValueError("out_path must differ from in_path")
-    comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-            "none": CompressionType.NONE}.get(compression)
+    comp = {
+        "zstd": CompressionType.ZSTD,
+        "lz4": CompressionType.LZ4,
+        "none": CompressionType.NONE,
+    }.get(compression)
     if comp is None:
         raise ValueError(f"compression must be zstd, lz4 or none, got {compression!r}")
     state = ScanState(os.fspath(in_path))
@@ -219,33 +224,43 @@ def recover(
         for record in _chain(pending, records):
             if isinstance(record, Schema):
                 schema_ids[record.id] = writer.register_schema(
-                    record.name, record.encoding, record.data)
+                    record.name, record.encoding, record.data
+                )
             elif isinstance(record, Channel):
                 channel_ids[record.id] = writer.register_channel(
-                    record.topic, record.message_encoding,
-                    schema_ids.get(record.schema_id, 0), dict(record.metadata))
+                    record.topic,
+                    record.message_encoding,
+                    schema_ids.get(record.schema_id, 0),
+                    dict(record.metadata),
+                )
             elif isinstance(record, Message):
                 channel_id = channel_ids.get(record.channel_id)
                 if channel_id is None:  # its channel record was in a lost chunk
                     continue
-                writer.add_message(channel_id, record.log_time, record.data,
-                                   record.publish_time, record.sequence)
+                writer.add_message(
+                    channel_id, record.log_time, record.data, record.publish_time, record.sequence
+                )
                 messages += 1
                 last_log = record.log_time if last_log is None else max(last_log, record.log_time)
             elif isinstance(record, Metadata):
                 writer.add_metadata(record.name, dict(record.metadata))
             elif isinstance(record, Attachment):
-                writer.add_attachment(record.create_time, record.log_time, record.name,
-                                      record.media_type, record.data)
-        writer.add_metadata("helipad.recovered", {
-            "source": os.path.basename(os.fspath(in_path)),
-            "input_complete": str(state.complete).lower(),
-            "problem": state.problem or "",
-            "chunks_dropped": str(state.chunks_bad),
-        })
+                writer.add_attachment(
+                    record.create_time, record.log_time, record.name, record.media_type, record.data
+                )
+        writer.add_metadata(
+            "helipad.recovered",
+            {
+                "source": os.path.basename(os.fspath(in_path)),
+                "input_complete": str(state.complete).lower(),
+                "problem": state.problem or "",
+                "chunks_dropped": str(state.chunks_bad),
+            },
+        )
         writer.finish()
-    return RecoverResult(messages, state.chunks_read, state.chunks_bad, state.complete,
-                         state.problem, last_log)
+    return RecoverResult(
+        messages, state.chunks_read, state.chunks_bad, state.complete, state.problem, last_log
+    )
 
 
 def _chain(first: list[Record], rest: Iterator[Record]) -> Iterator[Record]:

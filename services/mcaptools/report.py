@@ -33,8 +33,15 @@ from services.mcaptools.recover import ScanState, scan
 
 #: Keys the report reads (schemas.keys names).
 REPORT_KEYS = (
-    "camera/image", "ibvs/status", "cmd/velocity", "altitude", "track", "detection",
-    "sim/truth", "state", "cmd/land",
+    "camera/image",
+    "ibvs/status",
+    "cmd/velocity",
+    "altitude",
+    "track",
+    "detection",
+    "sim/truth",
+    "state",
+    "cmd/land",
 )
 
 #: Drone height under which it counts as touched down (sim truth), metres.
@@ -89,8 +96,11 @@ def load_run(path: str | os.PathLike[str], vehicle: str | None = None) -> RunDat
                 msg = _FrameStamp(msg.stamp_ns, msg.seq)  # pixels are not needed here
             per_vehicle[veh][name].append((record.log_time, msg))
     if vehicle is None:
-        vehicle = max(per_vehicle, key=lambda v: sum(map(len, per_vehicle[v].values())),
-                      default=schema_keys.DEFAULT_VEHICLE)
+        vehicle = max(
+            per_vehicle,
+            key=lambda v: sum(map(len, per_vehicle[v].values())),
+            default=schema_keys.DEFAULT_VEHICLE,
+        )
     data = RunData(vehicle, per_vehicle.get(vehicle, defaultdict(list)), errors[vehicle], state)
     for items in data.messages.values():
         items.sort(key=lambda item: (item[1].stamp_ns, item[0]))
@@ -186,8 +196,12 @@ def _shade_phases(ax: Any, data: RunData, t0: int) -> None:
     items = data.messages.get("ibvs/status", [])
     if not items:
         return
-    colors = {"servoing": "#dbe9f6", "landing": "#fde2c8", "landed": "#d5efd5",
-              "aborted": "#f6d5d5"}
+    colors = {
+        "servoing": "#dbe9f6",
+        "landing": "#fde2c8",
+        "landed": "#d5efd5",
+        "aborted": "#f6d5d5",
+    }
     t = [(m.stamp_ns - t0) / 1e9 for _, m in items]
     t_end = max((v[-1][1].stamp_ns - t0) / 1e9 for v in data.messages.values() if v)
     phases = [m.phase for _, m in items]
@@ -226,14 +240,19 @@ def _plot_velocity(data: RunData, t0: int, out: str, summary: dict) -> str | Non
     t = data.stamps_s("cmd/velocity", t0)
     fig, ax = _figure()
     _shade_phases(ax, data, t0)
-    for attr, label in (("vx_mps", "vx (forward)"), ("vy_mps", "vy (left)"),
-                        ("vz_mps", "vz (up)")):
+    for attr, label in (("vx_mps", "vx (forward)"), ("vy_mps", "vy (left)"), ("vz_mps", "vz (up)")):
         ax.plot(t, data.values("cmd/velocity", attr), lw=1.4, label=f"{label} [m/s]")
     ax.set_ylabel("velocity [m/s]")
     ax.set_xlabel("time [s]")
     ax2 = ax.twinx()
-    ax2.plot(t, data.values("cmd/velocity", "yaw_rate_radps"), color="C3", lw=1.2, ls="--",
-             label="yaw rate [rad/s]")
+    ax2.plot(
+        t,
+        data.values("cmd/velocity", "yaw_rate_radps"),
+        color="C3",
+        lw=1.2,
+        ls="--",
+        label="yaw rate [rad/s]",
+    )
     ax2.set_ylabel("yaw rate [rad/s]", color="C3")
     lines = ax.get_lines() + ax2.get_lines()
     ax.legend(lines, [ln.get_label() for ln in lines], loc="upper right", fontsize=8)
@@ -250,11 +269,23 @@ def _plot_altitude(data: RunData, t0: int, out: str, summary: dict) -> str | Non
     fig, ax = _figure()
     _shade_phases(ax, data, t0)
     if alt:
-        ax.plot(data.stamps_s("altitude", t0), data.values("altitude", "z_m"), "o-", ms=3,
-                lw=1.2, label=f"altitude ({alt[0][1].source})")
+        ax.plot(
+            data.stamps_s("altitude", t0),
+            data.values("altitude", "z_m"),
+            "o-",
+            ms=3,
+            lw=1.2,
+            label=f"altitude ({alt[0][1].source})",
+        )
     if truth:
-        ax.plot(data.stamps_s("sim/truth", t0), data.values("sim/truth", "drone_z_m"),
-                color="k", lw=0.8, alpha=0.6, label="sim truth z")
+        ax.plot(
+            data.stamps_s("sim/truth", t0),
+            data.values("sim/truth", "drone_z_m"),
+            color="k",
+            lw=0.8,
+            alpha=0.6,
+            label="sim truth z",
+        )
     ax.set_xlabel("time [s]")
     ax.set_ylabel("height [m]")
     ax.set_ylim(bottom=0)
@@ -272,8 +303,10 @@ def _plot_states(data: RunData, t0: int, out: str, summary: dict) -> str | None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(2, 1, figsize=(9.0, 3.6), dpi=110, sharex=True)
-    rows = ((axes[0], "ibvs/status", "phase", PHASES, "landing phase"),
-            (axes[1], "track", "status", TRACK_STATES, "track status"))
+    rows = (
+        (axes[0], "ibvs/status", "phase", PHASES, "landing phase"),
+        (axes[1], "track", "status", TRACK_STATES, "track status"),
+    )
     for ax, name, attr, levels, label in rows:
         items = data.messages.get(name, [])
         ax.grid(True, alpha=0.3)
@@ -302,8 +335,7 @@ def _plot_latency(data: RunData, t0: int, out: str, summary: dict) -> str | None
         return "no cmd/velocity messages in the file"
     if not frames:
         return "no camera/image messages to match the commands' frame stamps against"
-    lat_ms = np.array([(log - frames[m.stamp_ns]) / 1e6 for log, m in cmds
-                       if m.stamp_ns in frames])
+    lat_ms = np.array([(log - frames[m.stamp_ns]) / 1e6 for log, m in cmds if m.stamp_ns in frames])
     if not len(lat_ms):
         return "no velocity command names a recorded frame (stamps do not match)"
     fig, ax = _figure(3.2)
@@ -344,8 +376,15 @@ def _plot_trajectory(data: RunData, t0: int, out: str, summary: dict) -> str | N
     if touch is not None:
         err_m = float(math.hypot(x[touch] - px, y[touch] - py))
         yaw_err = _wrap(truth[touch][1].drone_yaw_rad - last.pad_yaw_rad)
-        ax.plot(-y[touch], x[touch], "rx", ms=10, mew=2, zorder=5,
-                label=f"touchdown: {100 * err_m:.1f} cm, yaw {math.degrees(yaw_err):.1f} deg")
+        ax.plot(
+            -y[touch],
+            x[touch],
+            "rx",
+            ms=10,
+            mew=2,
+            zorder=5,
+            label=f"touchdown: {100 * err_m:.1f} cm, yaw {math.degrees(yaw_err):.1f} deg",
+        )
         summary["touchdown_error_m"] = err_m
         summary["touchdown_yaw_error_deg"] = math.degrees(yaw_err)
         summary["touchdown_time_s"] = (truth[touch][1].stamp_ns - t0) / 1e9
@@ -380,9 +419,14 @@ def _html(summary: dict, figures: list[tuple[str, str]], missing: list[str]) -> 
     rows = "".join(
         f"<tr><th>{esc(str(k))}</th><td>{esc(_fmt(v))}</td></tr>" for k, v in summary.items()
     )
-    status = "" if summary.get("complete") else (
-        f"<p class=warn>This file is not complete: {esc(str(summary.get('problem')))}. "
-        "Plots show what could be read; <code>helipad mcap recover</code> rewrites it.</p>")
+    status = (
+        ""
+        if summary.get("complete")
+        else (
+            f"<p class=warn>This file is not complete: {esc(str(summary.get('problem')))}. "
+            "Plots show what could be read; <code>helipad mcap recover</code> rewrites it.</p>"
+        )
+    )
     missing_html = "".join(f"<li>{esc(m)}</li>" for m in missing)
     figs = "".join(
         f"<figure><img src='{esc(f)}' alt='{esc(t)}'><figcaption>{esc(t)}</figcaption></figure>"

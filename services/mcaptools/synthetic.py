@@ -63,8 +63,9 @@ def _ground(camera: CameraIntrinsics, rng: np.random.Generator) -> np.ndarray:
     return np.clip(base, 0, 255).astype(np.uint8)
 
 
-def _frame(ground: np.ndarray, camera: CameraIntrinsics, pose: CameraPose, pad: PadSpec,
-           noise: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _frame(
+    ground: np.ndarray, camera: CameraIntrinsics, pose: CameraPose, pad: PadSpec, noise: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A test-pattern frame (white disc, dark H) and the H vertices / centre in pixels."""
     image = ground.copy()
     angles = np.linspace(0.0, 2 * np.pi, 48, endpoint=False)
@@ -100,8 +101,12 @@ def synthetic_run(
         stamp = run.t0_ns + i * FRAME_PERIOD_NS
         decay = np.exp(-t_s / run.tau_s)
         z_m = max(0.0, run.start_z_m * np.exp(-t_s / (1.4 * run.tau_s)) - 0.25)
-        pose = CameraPose(run.start_xy_m[0] * decay, run.start_xy_m[1] * decay, max(z_m, 0.3),
-                          wrap_angle(run.start_yaw_rad * decay))
+        pose = CameraPose(
+            run.start_xy_m[0] * decay,
+            run.start_xy_m[1] * decay,
+            max(z_m, 0.3),
+            wrap_angle(run.start_yaw_rad * decay),
+        )
         out: list[tuple[str, bytes, int]] = []
 
         def put(
@@ -117,18 +122,54 @@ def synthetic_run(
             put("camera/info", schemas.CameraInfo.from_intrinsics(camera, stamp, "sim"), 1_000_000)
             state = "landed" if landed_at is not None else "flying"
             put("state", schemas.VehicleState(stamp, state, 90.0 - t_s, "sim", True), 1_000_000)
-            put("bridge/status", schemas.BridgeStatus(
-                stamp_ns=stamp, backend="sim", connected=True, flying_state=state,
-                safety_state="obeying" if i else "hover_no_command", hover_reason="",
-                latency_p50_ms=7.0, latency_p95_ms=9.0, latency_p99_ms=14.0, latency_count=i,
-                render_p50_ms=6.0, render_p95_ms=7.5, frames_published=i, frames_skipped=0,
-                commands_accepted=i, commands_rejected=0, commands_clamped=0, commands_held=0,
-                watchdog_trips=0, ibvs_lost=0, undecodable=0, last_command="takeoff",
-                last_command_stamp_ns=run.t0_ns, last_command_accepted=True), 1_200_000)
+            put(
+                "bridge/status",
+                schemas.BridgeStatus(
+                    stamp_ns=stamp,
+                    backend="sim",
+                    connected=True,
+                    flying_state=state,
+                    safety_state="obeying" if i else "hover_no_command",
+                    hover_reason="",
+                    latency_p50_ms=7.0,
+                    latency_p95_ms=9.0,
+                    latency_p99_ms=14.0,
+                    latency_count=i,
+                    render_p50_ms=6.0,
+                    render_p95_ms=7.5,
+                    frames_published=i,
+                    frames_skipped=0,
+                    commands_accepted=i,
+                    commands_rejected=0,
+                    commands_clamped=0,
+                    commands_held=0,
+                    watchdog_trips=0,
+                    ibvs_lost=0,
+                    undecodable=0,
+                    last_command="takeoff",
+                    last_command_stamp_ns=run.t0_ns,
+                    last_command_accepted=True,
+                ),
+                1_200_000,
+            )
         if i % 6 == 0:
             put("altitude", schemas.Altitude(stamp, i // 6, z_m, "sim"), 1_500_000)
-        truth = schemas.SimTruth(stamp, i, pose.x_m, pose.y_m, z_m, 0.0, 0.0, pose.yaw_rad,
-                                 -pose.x_m / run.tau_s, -pose.y_m / run.tau_s, 0.0, 0.0, 0.0, 0.0)
+        truth = schemas.SimTruth(
+            stamp,
+            i,
+            pose.x_m,
+            pose.y_m,
+            z_m,
+            0.0,
+            0.0,
+            pose.yaw_rad,
+            -pose.x_m / run.tau_s,
+            -pose.y_m / run.tau_s,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        )
         put("sim/truth", truth, 500_000)
         corners = schemas.corners_from_array(h_uv)
         radius_px = float(np.hypot(*(h_uv[0] - center_uv))) * 1.3
@@ -136,37 +177,92 @@ def synthetic_run(
         if searching and i % 6 == 0:
             small = cv2.resize(image, (camera.width_px // 2, camera.height_px // 2))
             _, jpeg = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 70])
-            put("camera/search", schemas.SearchFrame(
-                stamp, i, small.shape[1], small.shape[0], camera.width_px, camera.height_px,
-                "jpeg", jpeg.tobytes()), 6_000_000)
+            put(
+                "camera/search",
+                schemas.SearchFrame(
+                    stamp,
+                    i,
+                    small.shape[1],
+                    small.shape[0],
+                    camera.width_px,
+                    camera.height_px,
+                    "jpeg",
+                    jpeg.tobytes(),
+                ),
+                6_000_000,
+            )
         if i == round(run.search_s * 30 * 0.8):
-            put("detection", schemas.Detection(
-                stamp, i, True, tuple(center_uv), radius_px, corners, 0.02, 0.03, 0.25, False,
-                40.0), 60_000_000)
+            put(
+                "detection",
+                schemas.Detection(
+                    stamp,
+                    i,
+                    True,
+                    tuple(center_uv),
+                    radius_px,
+                    corners,
+                    0.02,
+                    0.03,
+                    0.25,
+                    False,
+                    40.0,
+                ),
+                60_000_000,
+            )
         x, y = h_uv.min(axis=0)
         w, h = h_uv.max(axis=0) - h_uv.min(axis=0)
         status = "searching" if searching else "tracking"
         zeros = schemas.corners_from_array(np.zeros((12, 2)))
-        put("track", schemas.Track(
-            stamp, i, status, "" if not searching else "no detection yet",
-            (x, y, w, h) if not searching else (0.0, 0.0, 0.0, 0.0),
-            corners if not searching else zeros, -1 if searching else 12), 8_000_000)
+        put(
+            "track",
+            schemas.Track(
+                stamp,
+                i,
+                status,
+                "" if not searching else "no detection yet",
+                (x, y, w, h) if not searching else (0.0, 0.0, 0.0, 0.0),
+                corners if not searching else zeros,
+                -1 if searching else 12,
+            ),
+            8_000_000,
+        )
         if not searching and landed_at is None:
             error = float(np.hypot(pose.x_m, pose.y_m) + abs(pose.yaw_rad) * 0.3) * 0.4
             vx, vy = -pose.x_m / run.tau_s, -pose.y_m / run.tau_s
             vz = -0.4 if z_m > 0.3 else 0.0
             wz = -pose.yaw_rad / run.tau_s
             phase = "servoing" if z_m > 0.3 else "landing"
-            put("ibvs/status", schemas.IbvsStatus(
-                stamp, i, phase, error, "l2_norm_normalised_xy", vx, vy, vz, wz, 0.5,
-                max(z_m, 0.3)), 11_000_000)
-            put("cmd/velocity", schemas.VelocityCommand(stamp, i, vx, vy, vz, wz),
-                11_500_000 + int(rng.integers(0, 4_000_000)))
+            put(
+                "ibvs/status",
+                schemas.IbvsStatus(
+                    stamp,
+                    i,
+                    phase,
+                    error,
+                    "l2_norm_normalised_xy",
+                    vx,
+                    vy,
+                    vz,
+                    wz,
+                    0.5,
+                    max(z_m, 0.3),
+                ),
+                11_000_000,
+            )
+            put(
+                "cmd/velocity",
+                schemas.VelocityCommand(stamp, i, vx, vy, vz, wz),
+                11_500_000 + int(rng.integers(0, 4_000_000)),
+            )
             if z_m <= 0.3:
                 put("cmd/land", schemas.LandCommand(stamp, "error converged"), 12_000_000)
                 landed_at = i
         elif landed_at is not None and i == landed_at + 15:
-            put("ibvs/status", schemas.IbvsStatus(
-                stamp, i, "landed", 0.0, "l2_norm_normalised_xy", 0, 0, 0, 0, 0.5, 0.0),
-                11_000_000)
+            put(
+                "ibvs/status",
+                schemas.IbvsStatus(
+                    stamp, i, "landed", 0.0, "l2_norm_normalised_xy", 0, 0, 0, 0, 0.5, 0.0
+                ),
+                11_000_000,
+            )
         yield from sorted(out, key=lambda item: item[2])

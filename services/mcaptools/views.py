@@ -61,14 +61,21 @@ def light_view(name: str, msg: Any) -> View | None:
     if name == DETECTION_KEY:
         if not msg.found:
             return None
-        return _view("detection", foxglove.detection_annotations(
-            msg.center_uv, msg.radius_px, msg.corners_uv, msg.stamp_ns))
+        return _view(
+            "detection",
+            foxglove.detection_annotations(
+                msg.center_uv, msg.radius_px, msg.corners_uv, msg.stamp_ns
+            ),
+        )
     if name == TRACK_KEY:
-        return _view("track", foxglove.track_annotations(
-            msg.bbox_uv, msg.corners_uv, msg.status, msg.stamp_ns))
+        return _view(
+            "track",
+            foxglove.track_annotations(msg.bbox_uv, msg.corners_uv, msg.status, msg.stamp_ns),
+        )
     if name in PLOT_KEYS:
-        return _view(f"plot/{PLOT_KEYS[name]}",
-                     foxglove.plot_sample(message_fields(msg), msg.stamp_ns))
+        return _view(
+            f"plot/{PLOT_KEYS[name]}", foxglove.plot_sample(message_fields(msg), msg.stamp_ns)
+        )
     return None
 
 

@@ -351,8 +351,13 @@ class RunWriter:
             log.debug("no viewing message for %s: %s", name, exc)
             return
         if view is not None:
-            self._write_view(views.view_topic(vehicle, view.suffix), view.schema_name,
-                             view.body, log_time_ns, msg.stamp_ns)
+            self._write_view(
+                views.view_topic(vehicle, view.suffix),
+                view.schema_name,
+                view.body,
+                log_time_ns,
+                msg.stamp_ns,
+            )
 
     def _write_view(
         self, topic: str, schema_name: str, body: dict, log_time_ns: int, stamp_ns: int
@@ -380,8 +385,13 @@ class RunWriter:
             vehicle, msg, log_time_ns = item
             try:
                 view = views.camera_view(msg, self.params.jpeg_quality)
-                self._write_view(views.view_topic(vehicle, view.suffix), view.schema_name,
-                                 view.body, log_time_ns, msg.stamp_ns)
+                self._write_view(
+                    views.view_topic(vehicle, view.suffix),
+                    view.schema_name,
+                    view.body,
+                    log_time_ns,
+                    msg.stamp_ns,
+                )
             except Exception as exc:  # a bad frame must not kill the viewing thread
                 self.stats.view_errors += 1
                 log.warning("camera frame not JPEG-encoded: %s", exc)

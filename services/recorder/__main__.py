@@ -14,15 +14,25 @@ __all__ = ["RecorderSettings", "main"]
 
 
 def _short_output_flag(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("-o", dest="output", default=argparse.SUPPRESS, metavar="PATH",
-                        help="MCAP file to write (same as --output)")
+    parser.add_argument(
+        "-o",
+        dest="output",
+        default=argparse.SUPPRESS,
+        metavar="PATH",
+        help="MCAP file to write (same as --output)",
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m services.recorder``."""
-    return run_service(SERVICE, run, RecorderSettings, argv,
-                       description="Record helipad/** to an MCAP file.",
-                       add_args=_short_output_flag)
+    return run_service(
+        SERVICE,
+        run,
+        RecorderSettings,
+        argv,
+        description="Record helipad/** to an MCAP file.",
+        add_args=_short_output_flag,
+    )
 
 
 if __name__ == "__main__":

@@ -95,10 +95,15 @@ class RecorderService:
         #: The raw subscription's key expression (read by the runner).
         self.key_pattern = settings.key_pattern()
         self.written = 0
-        self.writer = RunWriter(settings.output, settings.writer_params(), metadata={
-            "key_pattern": self.key_pattern, "vehicle": settings.vehicle,
-            "started_unix_ns": str(node.time_ns()),
-        })
+        self.writer = RunWriter(
+            settings.output,
+            settings.writer_params(),
+            metadata={
+                "key_pattern": self.key_pattern,
+                "vehicle": settings.vehicle,
+                "started_unix_ns": str(node.time_ns()),
+            },
+        )
         self._status_period_ns = int(settings.status_period_s * 1e9)
         self._next_status_ns = node.time_ns() + self._status_period_ns
         log.info("recording %s to %s", self.key_pattern, settings.output)
@@ -122,8 +127,13 @@ class RecorderService:
         log.info(
             "recorded %d messages (%.1f MB) on %d channels, %d waiting; decode errors %d, "
             "unknown keys %d, view frames dropped %d",
-            sum(s.raw_messages.values()), s.raw_bytes / 1e6, len(s.raw_messages),
-            self.node.pending(), s.decode_errors, s.unknown_key_messages, s.view_dropped,
+            sum(s.raw_messages.values()),
+            s.raw_bytes / 1e6,
+            len(s.raw_messages),
+            self.node.pending(),
+            s.decode_errors,
+            s.unknown_key_messages,
+            s.view_dropped,
         )
 
     def close(self) -> None:
@@ -132,8 +142,11 @@ class RecorderService:
         log.info(
             "finished %s: %d messages, %d decode errors, %d unknown-key messages, "
             "%d view frames dropped",
-            self.settings.output, sum(stats.raw_messages.values()), stats.decode_errors,
-            stats.unknown_key_messages, stats.view_dropped,
+            self.settings.output,
+            sum(stats.raw_messages.values()),
+            stats.decode_errors,
+            stats.unknown_key_messages,
+            stats.view_dropped,
         )
 
 

@@ -37,14 +37,17 @@ def prepare(request: ReplayRequest) -> tuple[Recording, plan.Plan]:
     recording = load_recording(request.path, request.vehicle)
     names = select_keys(recording.names(), request.keys)
     if not names:
-        raise ReplayError(f"{request.path}: none of the input keys {list(INPUT_KEYS)}"
-                          f"{' matching ' + repr(request.keys) if request.keys else ''} "
-                          "was recorded: nothing to replay")
+        raise ReplayError(
+            f"{request.path}: none of the input keys {list(INPUT_KEYS)}"
+            f"{' matching ' + repr(request.keys) if request.keys else ''} "
+            "was recorded: nothing to replay"
+        )
     return recording, plan.build_plan(recording, names, compare=request.compare)
 
 
-def replay_over_bus(request: ReplayRequest, should_stop: Callable[[], bool] = lambda: False
-                    ) -> dict[str, Any]:
+def replay_over_bus(
+    request: ReplayRequest, should_stop: Callable[[], bool] = lambda: False
+) -> dict[str, Any]:
     """Publish the plan over Zenoh and collect the outputs; the summary dict."""
     recording, the_plan = prepare(request)
     vehicle = recording.vehicle
@@ -59,23 +62,31 @@ def replay_over_bus(request: ReplayRequest, should_stop: Callable[[], bool] = la
         with tempfile.TemporaryDirectory(prefix="helipad-replay-") as tmp:
             log_dir = Path(request.log_dir) if request.log_dir else Path(tmp)
             with stack.started(opts, log_dir) as (procs, endpoint):
-                config = build_config(mode="client", connect=[endpoint],
-                                      multicast_scouting=False, env={})
+                config = build_config(
+                    mode="client", connect=[endpoint], multicast_scouting=False, env={}
+                )
                 with _Session(config) as session:
                     stack.wait_alive(session, stack.alive_keys(opts), procs)
                     log.info("services up on %s (%s)", endpoint, " ".join(client_args(endpoint)))
-                    result = engine.run_replay(session, the_plan, options,
-                                               collect_vehicles=collect, should_stop=should_stop)
+                    result = engine.run_replay(
+                        session,
+                        the_plan,
+                        options,
+                        collect_vehicles=collect,
+                        should_stop=should_stop,
+                    )
     else:
         config = request.zenoh_config if request.zenoh_config is not None else zenoh.Config()
         with _Session(config) as session:
-            result = engine.run_replay(session, the_plan, options, collect_vehicles=collect,
-                                       should_stop=should_stop)
+            result = engine.run_replay(
+                session, the_plan, options, collect_vehicles=collect, should_stop=should_stop
+            )
     fresh = result.fresh_of(vehicle)
     summary = base_summary(request, recording, result.sent, fresh, result.frames, result.wall_s)
     if lane_vehicle != vehicle:
-        summary["received"].update({f"{name} (detector lane)": len(p)
-                                    for name, p in result.fresh_of(lane_vehicle).items()})
+        summary["received"].update(
+            {f"{name} (detector lane)": len(p) for name, p in result.fresh_of(lane_vehicle).items()}
+        )
     summary.update(
         mode=f"{request.mode}, {'fast' if options.fast else 'paced'}",
         speed=None if options.fast else options.speed,

@@ -157,8 +157,11 @@ def _compare_pair(
     if old is None or new is None:
         return "payload bytes differ (undecodable)"
     ignored = MEASUREMENTS.get(name, frozenset())
-    changed = [f for f in old.__dataclass_fields__
-               if f not in ignored and getattr(old, f) != getattr(new, f)]  # fmt: skip
+    changed = [
+        f
+        for f in old.__dataclass_fields__
+        if f not in ignored and getattr(old, f) != getattr(new, f)
+    ]
     if any(f in old.field_defaults() for f in changed):  # added later: older files lack it
         recorded = msgpack.unpackb(a[0], raw=False)
         changed = [f for f in changed if f in recorded]

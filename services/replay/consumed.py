@@ -94,8 +94,9 @@ def service_feed(recording: Recording, service: str, wanted: Iterable[str] | Non
         feed.messages = _tracker_feed(recording, inputs, feed.not_consumed)
     elif service == "detector":
         answered = {seq_of(m) for m in recording.by_name("detection")}
-        feed.messages = _keep(inputs, ("camera/search", "camera/image"), answered,
-                              feed.not_consumed)
+        feed.messages = _keep(
+            inputs, ("camera/search", "camera/image"), answered, feed.not_consumed
+        )
     elif service == "ibvs":
         feed.messages = _ibvs_feed(recording, inputs)
     else:
@@ -103,8 +104,9 @@ def service_feed(recording: Recording, service: str, wanted: Iterable[str] | Non
     return feed
 
 
-def _keep(inputs: list[Recorded], latest: tuple[str, ...], seen: set[int | None],
-          dropped: Counter[str]) -> list[Recorded]:
+def _keep(
+    inputs: list[Recorded], latest: tuple[str, ...], seen: set[int | None], dropped: Counter[str]
+) -> list[Recorded]:
     """``inputs`` without the messages of keys ``latest`` whose seq is not in ``seen``.
 
     An undecodable one is kept: the live node dropped it too, counted, and so does replay.
@@ -120,8 +122,9 @@ def _keep(inputs: list[Recorded], latest: tuple[str, ...], seen: set[int | None]
     return out
 
 
-def _tracker_feed(recording: Recording, inputs: list[Recorded],
-                  dropped: Counter[str]) -> list[Recorded]:
+def _tracker_feed(
+    recording: Recording, inputs: list[Recorded], dropped: Counter[str]
+) -> list[Recorded]:
     processed: set[int | None] = set()
     applied_after: dict[int, int] = {}  # detection seq -> frame after which it was applied
     for m in recording.messages:
@@ -133,8 +136,9 @@ def _tracker_feed(recording: Recording, inputs: list[Recorded],
         processed.add(msg.seq)
         if m.name == "track" and msg.detection_seq >= 0:
             applied_after.setdefault(msg.detection_seq, msg.seq)
-    frames = _keep([m for m in inputs if m.name != "detection"], ("camera/image",), processed,
-                   dropped)
+    frames = _keep(
+        [m for m in inputs if m.name != "detection"], ("camera/image",), processed, dropped
+    )
     after_frame: dict[int, list[Recorded]] = {}
     by_log: list[Recorded] = []
     for m in (m for m in inputs if m.name == "detection"):
@@ -190,16 +194,18 @@ def _ibvs_feed(recording: Recording, inputs: list[Recorded]) -> list[Recorded]:
     for state, seq, before in moved:
         tracks = [i for i, m in enumerate(kept) if m.name == "track" and seq_of(m) == seq]
         if not tracks:
-            at = next((i for i, m in enumerate(kept) if m.log_time_ns > state.log_time_ns),
-                      len(kept))
+            at = next(
+                (i for i, m in enumerate(kept) if m.log_time_ns > state.log_time_ns), len(kept)
+            )
         else:
             at = tracks[0] if before else tracks[-1] + 1
         kept.insert(at, state)
     return kept
 
 
-def _switch_track(steps: list[tuple[int, int | None]], log_time_ns: int,
-                  airborne: bool) -> int | None:
+def _switch_track(
+    steps: list[tuple[int, int | None]], log_time_ns: int, airborne: bool
+) -> int | None:
     """The track a change of "airborne" logged at ``log_time_ns`` goes before (or after)."""
     if airborne:
         return next((seq for t, seq in steps if t > log_time_ns), None)

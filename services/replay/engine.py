@@ -174,8 +174,13 @@ class Collector:
 class _Waiter:
     """Flow control of one lane: the expectations still open and the timeout counters."""
 
-    def __init__(self, collector: Collector, options: ReplayOptions, result: ReplayResult,
-                 lock: threading.Lock) -> None:  # fmt: skip
+    def __init__(
+        self,
+        collector: Collector,
+        options: ReplayOptions,
+        result: ReplayResult,
+        lock: threading.Lock,
+    ) -> None:
         self.collector, self.options, self.result, self._lock = collector, options, result, lock
         self.pending: list[Expectation] = []
         self._optional_misses = 0
@@ -236,24 +241,33 @@ def run_replay(
     declared: list[zenoh.Publisher | zenoh.Subscriber] = []
     try:
         for vehicle in dict.fromkeys(collect_vehicles):
-            declared.append(session.declare_subscriber(
-                keys.vehicle_wildcard(vehicle), collector.on_sample,
-                allowed_origin=zenoh.Locality.REMOTE))  # fmt: skip
+            declared.append(
+                session.declare_subscriber(
+                    keys.vehicle_wildcard(vehicle),
+                    collector.on_sample,
+                    allowed_origin=zenoh.Locality.REMOTE,
+                )
+            )
         publishers: dict[str, zenoh.Publisher] = {}
         for step in (*plan.main, *plan.detector):
             if step.key_expr not in publishers:
                 publishers[step.key_expr] = session.declare_publisher(
-                    step.key_expr, congestion_control=zenoh.CongestionControl.BLOCK,
+                    step.key_expr,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
                     reliability=zenoh.Reliability.RELIABLE,
-                    allowed_destination=zenoh.Locality.REMOTE)  # fmt: skip
+                    allowed_destination=zenoh.Locality.REMOTE,
+                )
                 declared.append(publishers[step.key_expr])
         result.unmatched = not _wait_matched(publishers, plan, options.match_timeout_s)
         start = time.monotonic()
         lane = None
         if plan.detector:
-            lane = threading.Thread(target=_run_lane, name="replay-detector", daemon=True,
-                                    args=(plan.detector, publishers, collector, options, result,
-                                          lock, should_stop))  # fmt: skip
+            lane = threading.Thread(
+                target=_run_lane,
+                name="replay-detector",
+                daemon=True,
+                args=(plan.detector, publishers, collector, options, result, lock, should_stop),
+            )
             lane.start()
         _run_main(plan.main, publishers, collector, options, result, lock, should_stop)
         if lane is not None:
@@ -266,8 +280,9 @@ def run_replay(
                 entity.undeclare()
     result.frames = plan.frames()
     if plan.main:
-        result.recorded_s = (plan.main[-1].message.log_time_ns
-                             - plan.main[0].message.log_time_ns) / 1e9  # fmt: skip
+        result.recorded_s = (
+            plan.main[-1].message.log_time_ns - plan.main[0].message.log_time_ns
+        ) / 1e9
     collector.absorb()
     result.fresh = {k: list(v) for k, v in collector.payloads.items()}
     return result
@@ -284,9 +299,15 @@ def _wait_matched(publishers: dict[str, zenoh.Publisher], plan: Plan, timeout_s:
     return False
 
 
-def _run_main(steps: list[Step], publishers: dict[str, zenoh.Publisher], collector: Collector,
-              options: ReplayOptions, result: ReplayResult, lock: threading.Lock,
-              should_stop: Callable[[], bool]) -> None:  # fmt: skip
+def _run_main(
+    steps: list[Step],
+    publishers: dict[str, zenoh.Publisher],
+    collector: Collector,
+    options: ReplayOptions,
+    result: ReplayResult,
+    lock: threading.Lock,
+    should_stop: Callable[[], bool],
+) -> None:
     waiter = _Waiter(collector, options, result, lock)
     answered_search: set[tuple[str, int]] = set()
 
@@ -322,9 +343,15 @@ def _run_main(steps: list[Step], publishers: dict[str, zenoh.Publisher], collect
         waiter.settle(extra)
 
 
-def _run_lane(steps: list[Step], publishers: dict[str, zenoh.Publisher], collector: Collector,
-              options: ReplayOptions, result: ReplayResult, lock: threading.Lock,
-              should_stop: Callable[[], bool]) -> None:  # fmt: skip
+def _run_lane(
+    steps: list[Step],
+    publishers: dict[str, zenoh.Publisher],
+    collector: Collector,
+    options: ReplayOptions,
+    result: ReplayResult,
+    lock: threading.Lock,
+    should_stop: Callable[[], bool],
+) -> None:
     # One search frame at a time: the detector keeps only the newest, so never two in flight.
     waiter = _Waiter(collector, options, result, lock)
     for step in steps:

@@ -95,8 +95,14 @@ class Harness:
         Settings that do not resolve (naming the source and the field).
     """
 
-    def __init__(self, name: str, vehicle: str, *, env: Mapping[str, str] | None = None,
-                 flags: Mapping[str, Any] | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        vehicle: str,
+        *,
+        env: Mapping[str, str] | None = None,
+        flags: Mapping[str, Any] | None = None,
+    ) -> None:
         self.io = service_io(name)
         cls, settings_cls = service_class(name)
         fields = getattr(settings_cls, "__dataclass_fields__", {})
@@ -127,13 +133,18 @@ class Harness:
         out = []
         for key in self.io.outputs:
             sent = self.node.published_raw(key)
-            out += [(key, p) for p in sent[self._taken[key]:]]
+            out += [(key, p) for p in sent[self._taken[key] :]]
             self._taken[key] = len(sent)
         return out
 
 
-def replay_service(recording: Recording, name: str, *, env: Mapping[str, str] | None = None,
-                   flags: Mapping[str, Any] | None = None) -> ServiceReplay:
+def replay_service(
+    recording: Recording,
+    name: str,
+    *,
+    env: Mapping[str, str] | None = None,
+    flags: Mapping[str, Any] | None = None,
+) -> ServiceReplay:
     """Feed one service its recorded inputs (see the module docstring)."""
     harness = Harness(name, recording.vehicle, env=env, flags=flags)
     feed = service_feed(recording, name, harness.wanted)
@@ -151,9 +162,13 @@ def replay_service(recording: Recording, name: str, *, env: Mapping[str, str] | 
     return out
 
 
-def replay_in_process(recording: Recording, services: tuple[str, ...] = REPLAYED, *,
-                      env: Mapping[str, str] | None = None,
-                      flags: Mapping[str, Any] | None = None) -> list[ServiceReplay]:
+def replay_in_process(
+    recording: Recording,
+    services: tuple[str, ...] = REPLAYED,
+    *,
+    env: Mapping[str, str] | None = None,
+    flags: Mapping[str, Any] | None = None,
+) -> list[ServiceReplay]:
     """Replay every service of ``services`` that has an input in the recording.
 
     ``flags`` are given to every service whose settings have the field (``pad``). The
@@ -162,7 +177,7 @@ def replay_in_process(recording: Recording, services: tuple[str, ...] = REPLAYED
     """
     names = recording.names()
     chosen = [name for name in services if any(i.name in names for i in service_io(name).inputs)]
-    with ThreadPoolExecutor(max_workers=max(1, len(chosen)),
-                            thread_name_prefix="replay") as pool:
-        return list(pool.map(lambda name: replay_service(recording, name, env=env, flags=flags),
-                             chosen))
+    with ThreadPoolExecutor(max_workers=max(1, len(chosen)), thread_name_prefix="replay") as pool:
+        return list(
+            pool.map(lambda name: replay_service(recording, name, env=env, flags=flags), chosen)
+        )

@@ -95,13 +95,19 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
     if not any(m.name in names for m in recording.messages):
         raise ValueError(f"{recording.path}: no input messages ({', '.join(names)}) to replay")
     if compare and not recording.names() & set(OUTPUT_KEYS):
-        raise ValueError(f"{recording.path}: no recorded outputs ({', '.join(OUTPUT_KEYS)}) "
-                         "to compare with")
+        raise ValueError(
+            f"{recording.path}: no recorded outputs ({', '.join(OUTPUT_KEYS)}) to compare with"
+        )
     counts = Counter((m.name, seq_of(m)) for m in recording.messages if m.name in OUTPUT_KEYS)
     switches = airborne_switches(recording.by_name("state"))
     if not compare:
-        return Plan([_step(m, recording.vehicle, counts, switches) for m in recording.messages
-                     if m.name in names])
+        return Plan(
+            [
+                _step(m, recording.vehicle, counts, switches)
+                for m in recording.messages
+                if m.name in names
+            ]
+        )
     tracker = service_feed(recording, "tracker", ("detection", *names))
     ibvs = service_feed(recording, "ibvs", ("track", *names)).messages
     pending = iter(ibvs)
@@ -124,8 +130,11 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
         if m.name == "detection" and frame is not None and counts[("track", frame)] > 1:
             step = replace(step, expect=_catch_up(frame, recording.vehicle, counts))
         main.append(step)
-    main += [_step(m, recording.vehicle, counts, switches) for m in pending
-             if m.name != "track" and m.name in names]
+    main += [
+        _step(m, recording.vehicle, counts, switches)
+        for m in pending
+        if m.name != "track" and m.name in names
+    ]
     detector = service_feed(recording, "detector", ["camera/search"])
     lane = detector_vehicle(recording.vehicle)
     key = keys.key_expr("camera/search", lane)
@@ -134,20 +143,29 @@ def build_plan(recording: Recording, names: tuple[str, ...], *, compare: bool) -
         seq = seq_of(m)
         expect = () if seq is None else (Expectation("detection", seq, 1, True, lane),)
         lane_steps.append(Step(m, key, seq, expect))
-    return Plan(main, lane_steps, tracker.not_consumed["camera/image"],
-                detector.not_consumed["camera/search"])
+    return Plan(
+        main,
+        lane_steps,
+        tracker.not_consumed["camera/image"],
+        detector.not_consumed["camera/search"],
+    )
 
 
-def _catch_up(frame: int, vehicle: str, counts: Counter[tuple[str, int | None]]
-              ) -> tuple[Expectation, ...]:
+def _catch_up(
+    frame: int, vehicle: str, counts: Counter[tuple[str, int | None]]
+) -> tuple[Expectation, ...]:
     """A detection applied after ``frame``: its catch-up track (and the ibvs's answers) come
     before the next frame is sent, which could otherwise overtake it on another key."""
-    return tuple(Expectation(name, frame, counts[(name, frame)], False, vehicle)
-                 for name in ("track", "ibvs/status", "cmd/velocity") if counts[(name, frame)])
+    return tuple(
+        Expectation(name, frame, counts[(name, frame)], False, vehicle)
+        for name in ("track", "ibvs/status", "cmd/velocity")
+        if counts[(name, frame)]
+    )
 
 
-def _step(m: Recorded, vehicle: str, counts: Counter[tuple[str, int | None]],
-          switches: Mapping[int, bool]) -> Step:
+def _step(
+    m: Recorded, vehicle: str, counts: Counter[tuple[str, int | None]], switches: Mapping[int, bool]
+) -> Step:
     """One step; a frame awaits its track (and the ibvs's answers the recording has)."""
     seq = seq_of(m)
     if m.name == "state":
@@ -155,6 +173,9 @@ def _step(m: Recorded, vehicle: str, counts: Counter[tuple[str, int | None]],
     if m.name != "camera/image" or seq is None:
         return Step(m, m.key_expr, seq)
     expect = [Expectation("track", seq, 1, True, vehicle)]
-    expect += [Expectation(name, seq, 1, False, vehicle) for name in ("ibvs/status", "cmd/velocity")
-               if counts[(name, seq)]]
+    expect += [
+        Expectation(name, seq, 1, False, vehicle)
+        for name in ("ibvs/status", "cmd/velocity")
+        if counts[(name, seq)]
+    ]
     return Step(m, m.key_expr, seq, tuple(expect))

@@ -31,8 +31,11 @@ REPLAYED = tuple(row.name for row in SERVICES if row.outputs and not row.periodi
 OUTPUT_KEYS = published_by(*REPLAYED)
 #: What they read that none of them publishes: what the bridge gives them, republished
 #: by default (``sim/truth`` and ``bridge/status`` are read by none).
-INPUT_KEYS = tuple(dict.fromkeys(i.name for name in REPLAYED for i in service_io(name).inputs
-                                 if i.name not in OUTPUT_KEYS))
+INPUT_KEYS = tuple(
+    dict.fromkeys(
+        i.name for name in REPLAYED for i in service_io(name).inputs if i.name not in OUTPUT_KEYS
+    )
+)
 
 
 class ReplayError(ValueError):
@@ -144,8 +147,17 @@ def load_recording(path: str | os.PathLike[str], vehicle: str | None = None) -> 
                         skipped_unknown += 1
                     continue
                 key, name, veh = info
-                raw.append(Recorded(key, name, veh, bytes(record.data), int(record.log_time),
-                                    int(record.publish_time), len(raw)))  # fmt: skip
+                raw.append(
+                    Recorded(
+                        key,
+                        name,
+                        veh,
+                        bytes(record.data),
+                        int(record.log_time),
+                        int(record.publish_time),
+                        len(raw),
+                    )
+                )
     except NotMcapError as exc:
         raise ReplayError(str(exc)) from None
     except OSError as exc:
@@ -165,8 +177,7 @@ def load_recording(path: str | os.PathLike[str], vehicle: str | None = None) -> 
         vehicle = vehicles[0]
     elif vehicle not in vehicles:
         raise ReplayError(f"{path}: no messages of vehicle {vehicle!r} (it holds {vehicles})")
-    mine = sorted((m for m in raw if m.vehicle == vehicle),
-                  key=lambda m: (m.log_time_ns, m.index))  # fmt: skip
+    mine = sorted((m for m in raw if m.vehicle == vehicle), key=lambda m: (m.log_time_ns, m.index))
     return Recording(path, vehicle, mine, skipped_view, skipped_unknown)
 
 

@@ -90,12 +90,15 @@ class ReplayRequest:
         if self.mode not in MODES:
             raise ValueError(f"mode: must be one of {MODES}, got {self.mode!r}")
         if self.mode == "in-process" and self.keys is not None:
-            raise ValueError("keys: selects what is published over a bus (--processes or "
-                             "--bus), not what in-process replay feeds")
+            raise ValueError(
+                "keys: selects what is published over a bus (--processes or "
+                "--bus), not what in-process replay feeds"
+            )
 
 
-def replay(request: ReplayRequest, should_stop: Callable[[], bool] = lambda: False
-           ) -> dict[str, Any]:
+def replay(
+    request: ReplayRequest, should_stop: Callable[[], bool] = lambda: False
+) -> dict[str, Any]:
     """Run one replay; the summary dict (see the module docstring).
 
     Raises
@@ -118,15 +121,18 @@ def replay_in_process(request: ReplayRequest) -> dict[str, Any]:
 
     recording = load_recording(request.path, request.vehicle)
     if request.compare and not recording.names() & set(OUTPUT_KEYS):
-        raise ReplayError(f"{request.path}: no recorded outputs ({', '.join(OUTPUT_KEYS)}) "
-                          "to compare with")
+        raise ReplayError(
+            f"{request.path}: no recorded outputs ({', '.join(OUTPUT_KEYS)}) to compare with"
+        )
     env = os.environ if request.env is None else request.env
     start = time.perf_counter()
     runs = inprocess.replay_in_process(recording, env=env, flags={"pad": request.pad})
     wall = time.perf_counter() - start
     if not runs:
-        raise ReplayError(f"{request.path}: none of the services' inputs "
-                          f"{list(INPUT_KEYS)} was recorded: nothing to replay")
+        raise ReplayError(
+            f"{request.path}: none of the services' inputs "
+            f"{list(INPUT_KEYS)} was recorded: nothing to replay"
+        )
     fresh: dict[str, list[bytes]] = {}
     sent: Counter[str] = Counter()
     not_consumed: Counter[str] = Counter()
@@ -152,9 +158,14 @@ def recorded_span_s(recording: Recording) -> float:
     return (max(times) - min(times)) / 1e9 if times else 0.0
 
 
-def base_summary(request: ReplayRequest, recording: Recording, sent: Mapping[str, int],
-                 fresh: Mapping[str, list[bytes]], frames: int,
-                 wall_s: float) -> dict[str, Any]:
+def base_summary(
+    request: ReplayRequest,
+    recording: Recording,
+    sent: Mapping[str, int],
+    fresh: Mapping[str, list[bytes]],
+    frames: int,
+    wall_s: float,
+) -> dict[str, Any]:
     """The summary fields every mode has (the bus modes fill in their timeouts)."""
     recorded_s = recorded_span_s(recording)
     wall = max(wall_s, 1e-9)
@@ -163,8 +174,9 @@ def base_summary(request: ReplayRequest, recording: Recording, sent: Mapping[str
     return {
         "file": request.path,
         "vehicle": recording.vehicle,
-        "mode": request.mode if request.mode == "in-process" else
-        f"{request.mode}, {'fast' if fast else 'paced'}",
+        "mode": request.mode
+        if request.mode == "in-process"
+        else f"{request.mode}, {'fast' if fast else 'paced'}",
         "speed": None if fast or options is None else options.speed,
         "sent": dict(sorted(sent.items())),
         "received": dict(sorted((k, len(v)) for k, v in fresh.items())),
@@ -182,8 +194,9 @@ def base_summary(request: ReplayRequest, recording: Recording, sent: Mapping[str
     }
 
 
-def compare_with_recording(recording: Recording,
-                           fresh: Mapping[str, list[bytes]]) -> cmp.Comparison:
+def compare_with_recording(
+    recording: Recording, fresh: Mapping[str, list[bytes]]
+) -> cmp.Comparison:
     """The recorded outputs of the replayed services against the fresh ones."""
     recorded = {name: [m.payload for m in recording.by_name(name)] for name in OUTPUT_KEYS}
     return cmp.compare_outputs(recorded, {name: list(fresh.get(name, [])) for name in OUTPUT_KEYS})

@@ -64,8 +64,9 @@ def started(opts: StackOptions, log_dir: Path) -> Iterator[tuple[Stack, str]]:
         yield stack, endpoint
 
 
-def wait_alive(session: zenoh.Session, tokens: list[str], stack: Stack,
-               timeout_s: float = 30.0) -> None:
+def wait_alive(
+    session: zenoh.Session, tokens: list[str], stack: Stack, timeout_s: float = 30.0
+) -> None:
     """Wait until every liveliness token in ``tokens`` is seen.
 
     Raises
@@ -86,8 +87,9 @@ def wait_alive(session: zenoh.Session, tokens: list[str], stack: Stack,
             if seen >= set(tokens):
                 return
             if dead := stack.exited():
-                names = ", ".join(f"{p.name} (exit {p.popen.returncode}, log {p.log_path})"
-                                  for p in dead)
+                names = ", ".join(
+                    f"{p.name} (exit {p.popen.returncode}, log {p.log_path})" for p in dead
+                )
                 raise RuntimeError(f"exited before the replay started: {names}")
             time.sleep(0.05)
         missing = sorted(set(tokens) - seen)

@@ -45,12 +45,19 @@ RUST_LOG_REFUSALS = "warn,zenoh::net::routing::interceptor::access_control=trace
 def add_router_args(parser: argparse.ArgumentParser) -> None:
     """The router's flags: the standard Zenoh ones (``--mode`` is forced to router)."""
     add_zenoh_args(parser)
-    parser.add_argument("--log-refusals", action="store_true",
-                        help="log every access-control decision (Zenoh trace, on stderr)")
-    parser.add_argument("--insecure-link", choices=["air", "ground"], default=None,
-                        help="INSECURE: the link is plain TCP; replace the config's access "
-                             "control (air: the ground router named by its Zenoh id; "
-                             "ground: none)")
+    parser.add_argument(
+        "--log-refusals",
+        action="store_true",
+        help="log every access-control decision (Zenoh trace, on stderr)",
+    )
+    parser.add_argument(
+        "--insecure-link",
+        choices=["air", "ground"],
+        default=None,
+        help="INSECURE: the link is plain TCP; replace the config's access "
+        "control (air: the ground router named by its Zenoh id; "
+        "ground: none)",
+    )
 
 
 def router_config(args: argparse.Namespace, env: dict[str, str] | None = None) -> zenoh.Config:
@@ -94,8 +101,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"helipad router: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     if args.insecure_link is not None:
-        log.warning("INSECURE link (%s side): plain TCP, no authentication, rules by a Zenoh "
-                    "id anyone can claim", args.insecure_link)
+        log.warning(
+            "INSECURE link (%s side): plain TCP, no authentication, rules by a Zenoh "
+            "id anyone can claim",
+            args.insecure_link,
+        )
     with contextlib.suppress(Exception):  # Zenoh's Rust logger may already be set
         zenoh.init_log_from_env_or(RUST_LOG_REFUSALS if args.log_refusals else RUST_LOG_DEFAULT)
     stop = threading.Event()

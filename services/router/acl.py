@@ -34,8 +34,17 @@ from schemas.link import LinkRole, link_role
 PUBLISH = ["put", "delete"]
 SUBSCRIBE = ["declare_subscriber"]
 LIVELINESS = ["liveliness_token", "declare_liveliness_subscriber", "liveliness_query", "reply"]
-EVERYTHING = ["put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
-              "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]  # fmt: skip
+EVERYTHING = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "declare_queryable",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+]
 ANY_HELIPAD = f"{ROOT}/**"
 ALIVE = f"{ROOT}/*/alive/*"
 #: The ground router's Zenoh id (``--insecure`` only: the air router names it by it).
@@ -47,14 +56,25 @@ def keys(names: Sequence[str]) -> list[str]:
     return [f"{ROOT}/*/{name}" for name in names]
 
 
-def _rule(rule_id: str, flows: Sequence[str], messages: Sequence[str],
-          key_exprs: Sequence[str], permission: str = "allow") -> dict[str, Any]:  # fmt: skip
-    return {"id": rule_id, "permission": permission, "flows": list(flows),
-            "messages": list(messages), "key_exprs": list(key_exprs)}  # fmt: skip
+def _rule(
+    rule_id: str,
+    flows: Sequence[str],
+    messages: Sequence[str],
+    key_exprs: Sequence[str],
+    permission: str = "allow",
+) -> dict[str, Any]:
+    return {
+        "id": rule_id,
+        "permission": permission,
+        "flows": list(flows),
+        "messages": list(messages),
+        "key_exprs": list(key_exprs),
+    }
 
 
-def _face_rules(prefix: str, role: LinkRole, *, sends_to_face: Sequence[str],
-                any_subscription: bool) -> list[dict[str, Any]]:  # fmt: skip
+def _face_rules(
+    prefix: str, role: LinkRole, *, sends_to_face: Sequence[str], any_subscription: bool
+) -> list[dict[str, Any]]:
     """Rules for one face: it publishes ``role.sends``, receives ``sends_to_face``."""
     rules = []
     if role.sends:
@@ -76,8 +96,9 @@ def air_acl() -> dict[str, Any]:
     # The ground router speaks for every ground role: it may send what the air receives.
     ground_side = LinkRole("ground-station", air.receives, air.sends, "the ground router")
     onboard = _rule("onboard-all", ["ingress", "egress"], EVERYTHING, ["**"])
-    link = _face_rules("ground-station", ground_side, sends_to_face=air.sends,
-                       any_subscription=True)  # fmt: skip
+    link = _face_rules(
+        "ground-station", ground_side, sends_to_face=air.sends, any_subscription=True
+    )
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -99,16 +120,22 @@ def ground_acl() -> dict[str, Any]:
     subjects, policies = [], []
     for name in ("air", "ground", "operator", "viewer"):
         role = link_role(name)
-        face_rules = _face_rules(name, role, sends_to_face=role.receives,
-                                 any_subscription=name in ("air", "ground"))  # fmt: skip
+        face_rules = _face_rules(
+            name, role, sends_to_face=role.receives, any_subscription=name in ("air", "ground")
+        )
         rules += face_rules
         subjects.append({"id": name, "cert_common_names": [name], "link_protocols": ["tls"]})
         policies.append(_policy(name, face_rules))
     # The ground station's own services on its loopback (plain TCP): the ground role.
     subjects.append({"id": "ground-local", "link_protocols": ["tcp"]})
     policies[1]["subjects"].append("ground-local")
-    return {"enabled": True, "default_permission": "deny", "rules": rules,
-            "subjects": subjects, "policies": policies}  # fmt: skip
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
 
 
 def air_acl_insecure(ground_zid: str = GROUND_ZID) -> dict[str, Any]:
@@ -116,14 +143,28 @@ def air_acl_insecure(ground_zid: str = GROUND_ZID) -> dict[str, Any]:
     air = link_role("air")
     table = [spec.name for spec in KEYS]
     rules = [
-        _rule("not-from-ground", ["ingress"], PUBLISH,
-              keys([k for k in table if k not in air.receives]), "deny"),
-        _rule("not-to-ground", ["egress"], PUBLISH,
-              keys([k for k in table if k not in air.sends]), "deny"),
-    ]  # fmt: skip
-    return {"enabled": True, "default_permission": "allow", "rules": rules,
-            "subjects": [{"id": "ground-station", "zids": [ground_zid]}],
-            "policies": [_policy("ground-station", rules)]}  # fmt: skip
+        _rule(
+            "not-from-ground",
+            ["ingress"],
+            PUBLISH,
+            keys([k for k in table if k not in air.receives]),
+            "deny",
+        ),
+        _rule(
+            "not-to-ground",
+            ["egress"],
+            PUBLISH,
+            keys([k for k in table if k not in air.sends]),
+            "deny",
+        ),
+    ]
+    return {
+        "enabled": True,
+        "default_permission": "allow",
+        "rules": rules,
+        "subjects": [{"id": "ground-station", "zids": [ground_zid]}],
+        "policies": [_policy("ground-station", rules)],
+    }
 
 
 def _policy(subject: str, rules: Sequence[dict[str, Any]]) -> dict[str, Any]:

@@ -11,8 +11,13 @@ from services.tracker.service import SERVICE, TrackerSettings, run
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m services.tracker``."""
-    return run_service(SERVICE, run, TrackerSettings, argv,
-                       description="Median Flow tracking with catch-up; search frames while lost.")
+    return run_service(
+        SERVICE,
+        run,
+        TrackerSettings,
+        argv,
+        description="Median Flow tracking with catch-up; search frames while lost.",
+    )
 
 
 if __name__ == "__main__":

@@ -118,8 +118,9 @@ class TrackerService:
         from services.padfile import load_pad
 
         self.node, self.settings = node, settings
-        self.tracker = Tracker(load_pad(settings.pad),
-                               TrackParams(buffer_frames=settings.buffer_frames))
+        self.tracker = Tracker(
+            load_pad(settings.pad), TrackParams(buffer_frames=settings.buffer_frames)
+        )
         self._pub_track = node.publisher("track", Track)
         self._pub_search = node.publisher("camera/search", SearchFrame)
         self._search_period_ns = int(1e9 / settings.search_hz) if settings.search_hz > 0 else None
@@ -139,8 +140,12 @@ class TrackerService:
             self.tracker.reset()
             return
         if result is not None:
-            self.node.log.info("track started from detection on frame %d (newest %d): %s",
-                               det.seq, result.seq, result.status)
+            self.node.log.info(
+                "track started from detection on frame %d (newest %d): %s",
+                det.seq,
+                result.seq,
+                result.status,
+            )
             self._pub_track.put(track_message(result))
 
     def on_camera_image(self, frame: CameraImage) -> None:
@@ -161,8 +166,9 @@ class TrackerService:
             return
         if last_ns is not None and 0 <= frame.stamp_ns - last_ns < period_ns:
             return
-        msg = search_frame(image, frame.seq, frame.stamp_ns, self.settings.search_scale,
-                           self.settings.jpeg_quality)
+        msg = search_frame(
+            image, frame.seq, frame.stamp_ns, self.settings.search_scale, self.settings.jpeg_quality
+        )
         if msg is not None:
             self._pub_search.put(msg)
             self._last_search_ns = frame.stamp_ns

@@ -84,8 +84,15 @@ class LiveView:
         Log time of the messages (wall clock by default).
     """
 
-    def __init__(self, vehicle: str, sink: Sink, *, camera_hz: float = 10.0,
-                 jpeg_quality: int = 70, clock_ns: Callable[[], int] = time.time_ns) -> None:
+    def __init__(
+        self,
+        vehicle: str,
+        sink: Sink,
+        *,
+        camera_hz: float = 10.0,
+        jpeg_quality: int = 70,
+        clock_ns: Callable[[], int] = time.time_ns,
+    ) -> None:
         self.vehicle, self.sink = vehicle, sink
         self.camera_period_ns = int(1e9 / camera_hz)
         self.jpeg_quality = jpeg_quality
@@ -136,7 +143,8 @@ class FoxgloveSink:
             import foxglove as fg  # the optional extra "viz"
         except ImportError as exc:
             raise ServiceStartError(
-                "the live view needs foxglove-sdk: pip install -e '.[viz]'") from exc
+                "the live view needs foxglove-sdk: pip install -e '.[viz]'"
+            ) from exc
         self._fg = fg
         try:
             self.server = fg.start_server(name=name, host=host, port=port)
@@ -149,8 +157,9 @@ class FoxgloveSink:
         """The channel of ``topic``, made (and advertised to every client) on first use."""
         channel = self._channels.get(topic)
         if channel is None:
-            schema = self._fg.Schema(name=schema_name, encoding="jsonschema",
-                                     data=foxglove.schema_bytes(schema_name))
+            schema = self._fg.Schema(
+                name=schema_name, encoding="jsonschema", data=foxglove.schema_bytes(schema_name)
+            )
             channel = self._fg.Channel(topic, schema=schema, message_encoding="json")
             self._channels[topic] = channel
         return channel
@@ -189,11 +198,15 @@ class VizService:
             self._server = FoxgloveSink(settings.host, settings.port, f"helipad {node.vehicle}")
             for suffix, schema_name in views.VIEW_SCHEMAS.items():
                 self._server.declare(views.view_topic(node.vehicle, suffix), schema_name)
-            log.info("Foxglove live view on ws://%s:%d (Open connection in Foxglove)",
-                     settings.host, self._server.port)
+            log.info(
+                "Foxglove live view on ws://%s:%d (Open connection in Foxglove)",
+                settings.host,
+                self._server.port,
+            )
             sink = self._server
-        self.live = LiveView(node.vehicle, sink, camera_hz=settings.camera_hz,
-                             jpeg_quality=settings.jpeg_quality)
+        self.live = LiveView(
+            node.vehicle, sink, camera_hz=settings.camera_hz, jpeg_quality=settings.jpeg_quality
+        )
 
     def _show(self, name: str, msg: Any) -> None:
         try:
@@ -211,8 +224,11 @@ class VizService:
 
     def close(self) -> None:
         """Stop the server (if this service started it) and log what was shown."""
-        log.info("live view sent %d viewing messages (%d could not be shown)",
-                 self.live.sent, self.live.errors)
+        log.info(
+            "live view sent %d viewing messages (%d could not be shown)",
+            self.live.sent,
+            self.live.errors,
+        )
         if self._server is not None:
             self._server.close()
 
@@ -223,5 +239,10 @@ def run(node: Node, settings: VizSettings) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    return run_service(SERVICE, run, VizSettings, argv,
-                       description="Serve the viewing channels live to Foxglove (WebSocket).")
+    return run_service(
+        SERVICE,
+        run,
+        VizSettings,
+        argv,
+        description="Serve the viewing channels live to Foxglove (WebSocket).",
+    )

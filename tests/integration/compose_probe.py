@@ -55,8 +55,7 @@ def observe(node, timeout_s: float) -> dict:
 
 
 def spy(node, timeout_s: float) -> dict:
-    subs = {k.name: node.subscribe_raw(f"helipad/*/{k.name}", depth=64, label=k.name)
-            for k in KEYS}  # fmt: skip
+    subs = {k.name: node.subscribe_raw(f"helipad/*/{k.name}", depth=64, label=k.name) for k in KEYS}
     states = node.subscribe("state", VehicleState, depth=64)
     airborne = landed = False
     deadline = time.monotonic() + timeout_s

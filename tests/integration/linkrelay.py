@@ -129,8 +129,11 @@ class LinkRelay:
                     break
                 seen.add(chunk)
                 f = self.faults
-                due = time.monotonic() + f.delay_s + (
-                    self._rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0)
+                due = (
+                    time.monotonic()
+                    + f.delay_s
+                    + (self._rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0)
+                )
                 with ready:
                     # Jitter never reorders a TCP stream: a chunk is due no earlier than the last.
                     line.append((max(due, line[-1][0]) if line else due, chunk))
@@ -146,8 +149,13 @@ class LinkRelay:
                 with contextlib.suppress(OSError):
                     s.shutdown(socket.SHUT_RDWR)
 
-    def _write(self, dst: socket.socket, line: collections.deque[tuple[float, bytes]],
-               ready: threading.Condition, done: threading.Event) -> None:  # fmt: skip
+    def _write(
+        self,
+        dst: socket.socket,
+        line: collections.deque[tuple[float, bytes]],
+        ready: threading.Condition,
+        done: threading.Event,
+    ) -> None:
         next_free = 0.0  # the bandwidth cap: when the last chunk has "left the wire"
         try:
             while not self._stop.is_set():

@@ -43,8 +43,9 @@ class RunningBridge:
 @contextlib.contextmanager
 def bridge_thread(router: Router, backend: BebopBackend) -> Iterator[RunningBridge]:
     """The bridge's loop in a thread, as a client of ``router``; stopped and joined at exit."""
-    config = build_config(mode="client", connect=[router.endpoint], multicast_scouting=False,
-                          env={})  # fmt: skip
+    config = build_config(
+        mode="client", connect=[router.endpoint], multicast_scouting=False, env={}
+    )
     settings = BridgeSettings(vehicle=VEHICLE, backend="bebop", require_ibvs=False)
     with ZenohNode.open("bebop_bridge", VEHICLE, config) as node:
         bridge = Bridge(node, settings, backend)
@@ -68,14 +69,20 @@ def bridge_thread(router: Router, backend: BebopBackend) -> Iterator[RunningBrid
 
 
 def backend_for(port: int) -> BebopBackend:
-    opts = BebopOptions(ip="127.0.0.1", discovery_port=port, loss_timeout_s=0.8,
-                        reconnect_interval_s=0.2, handshake_timeout_s=1.0)  # fmt: skip
+    opts = BebopOptions(
+        ip="127.0.0.1",
+        discovery_port=port,
+        loss_timeout_s=0.8,
+        reconnect_interval_s=0.2,
+        handshake_timeout_s=1.0,
+    )
     return BebopBackend(opts)
 
 
 def start_fake_process(processes: Processes, port: int) -> None:
-    processes.start("fake-bebop", ["-m", "services.fake_bebop", "--discovery-port", str(port),
-                                   "--test-pattern"])  # fmt: skip
+    processes.start(
+        "fake-bebop", ["-m", "services.fake_bebop", "--discovery-port", str(port), "--test-pattern"]
+    )
     wait_until(lambda: _listening(port), 10.0, 0.05)
 
 
@@ -148,8 +155,9 @@ def test_fake_killed_mid_flight_is_reported_then_reconnected_without_a_stale_com
             before_new = list(fake.pcmds)
             assert len(before_new) >= 5
             # Nothing from before the loss reaches the drone: hover only.
-            assert all((p.flag, p.roll, p.pitch, p.yaw, p.gaz) == (0, 0, 0, 0, 0)
-                       for p in before_new)  # fmt: skip
+            assert all(
+                (p.flag, p.roll, p.pitch, p.yaw, p.gaz) == (0, 0, 0, 0, 0) for p in before_new
+            )
 
             # A new command (from after the reconnection) is obeyed again, once a frame
             # from after it has arrived.
@@ -174,9 +182,11 @@ def test_bad_and_truncated_udp_frames_are_ignored_and_counted_by_the_running_bri
         b"\x02\x7f",  # shorter than a header
         bytes.fromhex("02 7f 00 ff000000 01"),  # size beyond the datagram
         bytes.fromhex("09 7f 00 07000000"),  # unknown frame type
-        fr.Frame(fr.FrameType.DATA, fr.D2C_NONACK, 250,
-                 cmds.encode(cmds.BATTERY_STATE_CHANGED, 42)).encode() + b"\x04\x7e",
-    ]  # fmt: skip
+        fr.Frame(
+            fr.FrameType.DATA, fr.D2C_NONACK, 250, cmds.encode(cmds.BATTERY_STATE_CHANGED, 42)
+        ).encode()
+        + b"\x04\x7e",
+    ]
     with FakeBebop(FakeConfig(render=False, video=False)) as fake:
         backend = backend_for(fake.discovery_port)
         with bridge_thread(router, backend):
@@ -188,8 +198,9 @@ def test_bad_and_truncated_udp_frames_are_ignored_and_counted_by_the_running_bri
                 for g in garbage:
                     fake.inject(g)
                 time.sleep(0.05)
-            assert wait_until(lambda: client.stats().datagrams_bad - before.datagrams_bad >= 20,
-                              3.0)  # fmt: skip
+            assert wait_until(
+                lambda: client.stats().datagrams_bad - before.datagrams_bad >= 20, 3.0
+            )
             # The good frame before the truncated tail still counts: battery 42 on `state`.
             assert wait_until(lambda: any(s.battery_pct == 42 for s in state_sub.drain()), 3.0)
             alt_sub.drain()
@@ -197,8 +208,7 @@ def test_bad_and_truncated_udp_frames_are_ignored_and_counted_by_the_running_bri
             after = client.stats()
             assert after.datagrams_bad - before.datagrams_bad == 20
             assert client.connected and after.losses == 0
-            print(json.dumps({"datagrams_bad": after.datagrams_bad,
-                              "bad_bytes": after.bad_bytes}))  # fmt: skip
+            print(json.dumps({"datagrams_bad": after.datagrams_bad, "bad_bytes": after.bad_bytes}))
 
 
 def test_after_a_reconnection_the_backend_hovers_until_a_frame_from_after_it_arrives() -> None:

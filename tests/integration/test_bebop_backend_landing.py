@@ -39,20 +39,39 @@ def test_helipad_up_with_the_bebop_backend_lands_the_fake_bebop(
     tmp_path: Path, processes: Processes
 ) -> None:
     port = free_tcp_port()
-    fake = processes.start("fake-bebop", ["-m", "services.fake_bebop", "--discovery-port",
-                                          str(port)])  # fmt: skip
+    fake = processes.start(
+        "fake-bebop", ["-m", "services.fake_bebop", "--discovery-port", str(port)]
+    )
     wait_for_tcp(port, fake.popen, 20.0)  # the drone is on before the bridge connects
     up = subprocess.run(
-        [sys.executable, "-m", "services.cli", "up", "--backend", "bebop", "--ip", "127.0.0.1",
-         "--discovery-port", str(port), "--json", "--timeout", "70",
-         "--log-dir", str(tmp_path / "logs")],
-        cwd=REPO, capture_output=True, text=True, timeout=140,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "up",
+            "--backend",
+            "bebop",
+            "--ip",
+            "127.0.0.1",
+            "--discovery-port",
+            str(port),
+            "--json",
+            "--timeout",
+            "70",
+            "--log-dir",
+            str(tmp_path / "logs"),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=140,
+    )
     assert fake.popen.poll() is None, f"the fake Bebop died:\n{fake.log()[-2000:]}"
     assert up.returncode == 0, f"exit {up.returncode}\n{up.stdout}\n{up.stderr[-3000:]}"
     summary = json.loads(up.stdout.strip().splitlines()[-1])
-    print(json.dumps({k: summary[k] for k in ("landed", "time_s", "frames", "latency_ms",
-                                              "dropped")}))  # fmt: skip
+    print(
+        json.dumps({k: summary[k] for k in ("landed", "time_s", "frames", "latency_ms", "dropped")})
+    )
     assert summary["landed"] is True
     assert summary["frames"] > 100
     assert summary["latency_ms"]["p50"] is not None and summary["latency_ms"]["p50"] > 0
@@ -69,8 +88,10 @@ def test_the_bebop_backend_lands_the_fake_on_its_pad_like_the_sim_backend(tmp_pa
             stack.start_service(spec, endpoint)
         backend = BebopBackend(BebopOptions(ip="127.0.0.1", discovery_port=fake.discovery_port))
         settings = BridgeSettings(vehicle=VEHICLE, backend="bebop")
-        with client_node(endpoint, "bebop_bridge", VEHICLE) as bridge_node, \
-                client_node(endpoint, "up", VEHICLE) as node:  # fmt: skip
+        with (
+            client_node(endpoint, "bebop_bridge", VEHICLE) as bridge_node,
+            client_node(endpoint, "up", VEHICLE) as node,
+        ):
             bridge = Bridge(bridge_node, settings, backend)
             thread = threading.Thread(target=bridge.run, name="bridge", daemon=True)
             thread.start()
@@ -89,13 +110,23 @@ def test_the_bebop_backend_lands_the_fake_on_its_pad_like_the_sim_backend(tmp_pa
         yaw_err = (drone.yaw_rad - pad.yaw_rad + math.pi / 2) % math.pi - math.pi / 2
         stats = bridge.stats()
         gaps_ms = np.diff([p.t_s for p in fake.pcmds]) * 1e3
-        pcmd_intervals_ms = {"median": round(float(np.median(gaps_ms)), 2),
-                             "p95": round(float(np.percentile(gaps_ms, 95)), 2)}  # fmt: skip
-        print(json.dumps({"landed": landed, "pos_err_m": round(pos_err_m, 4),
-                          "yaw_err_deg": round(abs(math.degrees(yaw_err)), 2),
-                          "latency_ms": stats["latency_ms"], "frames": stats["frames_published"],
-                          "dropped": observer.obs.dropped(),
-                          "pcmd_interval_ms": pcmd_intervals_ms}))  # fmt: skip
+        pcmd_intervals_ms = {
+            "median": round(float(np.median(gaps_ms)), 2),
+            "p95": round(float(np.percentile(gaps_ms, 95)), 2),
+        }
+        print(
+            json.dumps(
+                {
+                    "landed": landed,
+                    "pos_err_m": round(pos_err_m, 4),
+                    "yaw_err_deg": round(abs(math.degrees(yaw_err)), 2),
+                    "latency_ms": stats["latency_ms"],
+                    "frames": stats["frames_published"],
+                    "dropped": observer.obs.dropped(),
+                    "pcmd_interval_ms": pcmd_intervals_ms,
+                }
+            )
+        )
     assert landed, f"no landing; logs in {tmp_path / 'logs'}"
     assert drone.flying_state == "landed"
     assert pos_err_m < 0.10

@@ -88,7 +88,9 @@ def test_compose_parses_with_a_router_and_restart_policy_everywhere():
         # waits for whichever router its profile has
         for router in ROUTERS.values():
             assert SERVICES[name]["depends_on"][router] == {
-                "condition": "service_healthy", "required": False}  # fmt: skip
+                "condition": "service_healthy",
+                "required": False,
+            }
     for name in ROUTERS.values():
         # exactly one router per profile builds it, with the base as a build argument
         assert SERVICES[name]["build"]["dockerfile"] == "docker/Dockerfile", name
@@ -125,13 +127,18 @@ def test_split_profiles_match_the_tested_split_configuration():
 def test_split_routers_mount_the_certificates_and_show_their_role(router, role):
     svc, cmd = SERVICES[router], SERVICES[router]["command"]
     for env in ({}, _dotenv(), {"HELIPAD_CERTS": "/srv/certs"}):
-        mounts = {target: (host, mode) for host, target, mode in map(
-            lambda v: _volume(v, env), svc["volumes"])}  # fmt: skip
+        mounts = {
+            target: (host, mode)
+            for host, target, mode in map(lambda v: _volume(v, env), svc["volumes"])
+        }
         assert mounts[CERTS_IN] == (env.get("HELIPAD_CERTS", "./certs"), "ro"), mounts
         assert "/config" in mounts
     flags = {f: cmd[cmd.index(f) + 1] for f in ("--cert", "--key", "--ca")}
-    assert flags == {"--cert": f"{CERTS_IN}/{role}.pem", "--key": f"{CERTS_IN}/{role}.key",
-                     "--ca": f"{CERTS_IN}/ca.pem"}  # fmt: skip
+    assert flags == {
+        "--cert": f"{CERTS_IN}/{role}.pem",
+        "--key": f"{CERTS_IN}/{role}.key",
+        "--ca": f"{CERTS_IN}/ca.pem",
+    }
     # the same files as the router config names (what `helipad router --config` alone uses)
     config = (AIR_ROUTER_CONFIG if role == "air" else GROUND_ROUTER_CONFIG).read_text()
     assert all(path in config for path in flags.values()), flags
@@ -143,10 +150,8 @@ def test_split_routers_mount_the_certificates_and_show_their_role(router, role):
 def test_split_router_without_its_certificate_says_which_file_is_missing(router, role, tmp_path):
     empty = tmp_path / "certs"
     empty.mkdir()
-    argv = _local_argv(SERVICES[router]["command"], {}, REPO / "config", tmp_path,
-                       _dotenv(), empty)  # fmt: skip
-    proc = subprocess.run([sys.executable, *argv[1:]], capture_output=True, text=True,
-                          timeout=30)  # fmt: skip
+    argv = _local_argv(SERVICES[router]["command"], {}, REPO / "config", tmp_path, _dotenv(), empty)
+    proc = subprocess.run([sys.executable, *argv[1:]], capture_output=True, text=True, timeout=30)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
@@ -199,8 +204,12 @@ def test_dockerfile_copies_what_exists_and_installs_from_constraints():
 
 
 def _local_argv(
-    command: list[str], ports: dict[str, str], config_dir: Path, data: Path,
-    env: dict[str, str] | None = None, certs: Path | None = None,
+    command: list[str],
+    ports: dict[str, str],
+    config_dir: Path,
+    data: Path,
+    env: dict[str, str] | None = None,
+    certs: Path | None = None,
 ) -> list[str]:
     out = []
     for word in command:
@@ -218,20 +227,28 @@ def _local_argv(
 def _engine_runs_compose() -> bool:
     """Whether test_compose_up.py can run (an engine and compose v2 answer)."""
     try:
-        check = subprocess.run(["bash", str(REPO / "docker" / "dev-engine.sh"), "check"],
-                               capture_output=True, timeout=60)  # fmt: skip
+        check = subprocess.run(
+            ["bash", str(REPO / "docker" / "dev-engine.sh"), "check"],
+            capture_output=True,
+            timeout=60,
+        )
     except (OSError, subprocess.SubprocessError):
         return False
     return check.returncode == 0
 
 
-@pytest.mark.skipif(_engine_runs_compose(),
-                    reason="a Docker engine runs here: test_compose_up.py runs these commands "
-                    "in their containers (liveliness, exit 0 on SIGTERM, no restart)")  # fmt: skip
+@pytest.mark.skipif(
+    _engine_runs_compose(),
+    reason="a Docker engine runs here: test_compose_up.py runs these commands "
+    "in their containers (liveliness, exit 0 on SIGTERM, no restart)",
+)
 @pytest.mark.parametrize("profile", ["local", "air", "ground"])
 def test_every_command_of_a_profile_starts_here_and_declares_liveliness(profile, tmp_path):
-    ports = {"7447": str(free_tcp_port()), "7448": str(free_tcp_port()),
-             "8765": str(free_tcp_port())}
+    ports = {
+        "7447": str(free_tcp_port()),
+        "7448": str(free_tcp_port()),
+        "8765": str(free_tcp_port()),
+    }
     env_file = _dotenv() | {"HELIPAD_GROUND_LINK": "tls/127.0.0.1:7448"}
     certs = make_run_certs(tmp_path / "certs")  # what the split's routers mount
     names = sorted(_profile(profile) - {ROUTERS[profile]})

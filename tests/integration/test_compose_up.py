@@ -70,38 +70,58 @@ def base_image() -> str:
     """An engine with compose v2 running, and the base image to build on (its name)."""
     if not _engine_ready():
         if os.geteuid() != 0:
-            pytest.skip("no Docker engine with compose v2 answers, and not root to install "
-                        "and start one (sudo docker/dev-engine.sh)")  # fmt: skip
+            pytest.skip(
+                "no Docker engine with compose v2 answers, and not root to install "
+                "and start one (sudo docker/dev-engine.sh)"
+            )
         if shutil.which("apt-get") is None:
             pytest.skip("no Docker engine with compose v2, and no apt-get to install one")
     # Idempotent: about a second when everything is there (first run: see README).
-    proc = subprocess.run(["bash", str(DEV_ENGINE)], capture_output=True, text=True,
-                          timeout=1800)  # fmt: skip
+    proc = subprocess.run(["bash", str(DEV_ENGINE)], capture_output=True, text=True, timeout=1800)
     if proc.returncode != 0:
-        pytest.fail(f"docker/dev-engine.sh failed (exit {proc.returncode}):\n"
-                    f"{proc.stderr[-3000:]}")  # fmt: skip
+        pytest.fail(f"docker/dev-engine.sh failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
     return proc.stdout.strip().splitlines()[-1]
 
 
 class Compose:
     """One compose project of docker-compose.yml plus a test override."""
 
-    def __init__(self, tmp: Path, profiles: list[str], override: str, base_image: str,
-                 env: dict[str, str] | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        tmp: Path,
+        profiles: list[str],
+        override: str,
+        base_image: str,
+        env: dict[str, str] | None = None,
+    ) -> None:
         self.project = f"helipad-test-{uuid.uuid4().hex[:10]}"
         path = tmp / "compose.override.yml"
         path.write_text(override)
-        self.argv = ["docker", "compose", "--project-name", self.project,
-                     "--project-directory", str(REPO), "-f", str(REPO / "docker-compose.yml"),
-                     "-f", str(path)]  # fmt: skip
+        self.argv = [
+            "docker",
+            "compose",
+            "--project-name",
+            self.project,
+            "--project-directory",
+            str(REPO),
+            "-f",
+            str(REPO / "docker-compose.yml"),
+            "-f",
+            str(path),
+        ]
         # COMPOSE_PROFILES here wins over the .env file's default (local).
-        self.env = {**os.environ, "COMPOSE_PROFILES": ",".join(profiles),
-                    "HELIPAD_BASE_IMAGE": base_image, **(env or {})}  # fmt: skip
+        self.env = {
+            **os.environ,
+            "COMPOSE_PROFILES": ",".join(profiles),
+            "HELIPAD_BASE_IMAGE": base_image,
+            **(env or {}),
+        }
         self.probes: list[subprocess.Popen[str]] = []
 
     def run(self, *args: str, timeout: float, check: bool = True) -> str:
-        proc = subprocess.run([*self.argv, *args], env=self.env, capture_output=True,
-                              text=True, timeout=timeout)  # fmt: skip
+        proc = subprocess.run(
+            [*self.argv, *args], env=self.env, capture_output=True, text=True, timeout=timeout
+        )
         if check and proc.returncode != 0:
             raise AssertionError(
                 f"docker compose {' '.join(args)}: exit {proc.returncode}\n"
@@ -125,22 +145,46 @@ class Compose:
         """``compose_probe.py MODE`` inside ``router``'s namespace; returns once it is READY."""
         with open(PROBE) as script:
             proc = subprocess.Popen(
-                [*self.argv, "exec", "-T", router, "python", "-", mode, str(LANDING_TIMEOUT_S),
-                 *services],
-                env=self.env, stdin=script, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                [
+                    *self.argv,
+                    "exec",
+                    "-T",
+                    router,
+                    "python",
+                    "-",
+                    mode,
+                    str(LANDING_TIMEOUT_S),
+                    *services,
+                ],
+                env=self.env,
+                stdin=script,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
                 text=True,
-            )  # fmt: skip
+            )
         self.probes.append(proc)
         line = _read_line(proc, 90.0)
         assert line == "READY", f"{mode} probe on {router}: {line!r}\n{self.logs()}"
         return proc
 
-    def helipad_cmd(self, router: str, action: str, *zenoh: str, timeout_s: float = 20.0,
-                    check: bool = True) -> dict[str, object]:  # fmt: skip
+    def helipad_cmd(
+        self, router: str, action: str, *zenoh: str, timeout_s: float = 20.0, check: bool = True
+    ) -> dict[str, object]:
         """``helipad cmd ACTION`` in ``router``'s namespace (default: its loopback port)."""
         zenoh = zenoh or ("--connect", "tcp/127.0.0.1:7447")
-        out = self.run("exec", "-T", router, "helipad", "cmd", action, *zenoh, "--timeout",
-                       str(timeout_s), timeout=60 + timeout_s, check=check)  # fmt: skip
+        out = self.run(
+            "exec",
+            "-T",
+            router,
+            "helipad",
+            "cmd",
+            action,
+            *zenoh,
+            "--timeout",
+            str(timeout_s),
+            timeout=60 + timeout_s,
+            check=check,
+        )
         lines = out.strip().splitlines()
         return json.loads(lines[-1]) if lines else {"ok": None, "stdout": out}
 
@@ -148,11 +192,19 @@ class Compose:
         """Service name -> (restart count, exit code) of every container of the project."""
         ids = self.run("ps", "-a", "-q", timeout=30).split()
         out = subprocess.run(
-            ["docker", "inspect", "--format",
-             '{{index .Config.Labels "com.docker.compose.service"}} {{.RestartCount}} '
-             "{{.State.ExitCode}}", *ids],
-            capture_output=True, text=True, timeout=30, check=True,
-        ).stdout  # fmt: skip
+            [
+                "docker",
+                "inspect",
+                "--format",
+                '{{index .Config.Labels "com.docker.compose.service"}} {{.RestartCount}} '
+                "{{.State.ExitCode}}",
+                *ids,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=True,
+        ).stdout
         rows = (line.split() for line in out.splitlines() if line.strip())
         return {name: (int(restarts), int(code)) for name, restarts, code in rows}
 
@@ -162,8 +214,12 @@ class Compose:
                 proc.kill()
             with contextlib.suppress(subprocess.SubprocessError):
                 proc.communicate(timeout=10)
-        subprocess.run([*self.argv, "down", "--volumes", "--remove-orphans", "--timeout", "10"],
-                       env=self.env, capture_output=True, timeout=120)  # fmt: skip
+        subprocess.run(
+            [*self.argv, "down", "--volumes", "--remove-orphans", "--timeout", "10"],
+            env=self.env,
+            capture_output=True,
+            timeout=120,
+        )
 
 
 def _read_line(proc: subprocess.Popen[str], timeout_s: float) -> str:
@@ -226,8 +282,13 @@ def _read_back(path: Path) -> dict[str, int]:
 
 def _helipad(*args: str) -> None:
     """The project's own ``helipad`` command (this checkout's), failing the test on an error."""
-    proc = subprocess.run([sys.executable, "-m", "services.cli", *args], capture_output=True,
-                          text=True, timeout=60, cwd=REPO)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=REPO,
+    )
     assert proc.returncode == 0, f"helipad {' '.join(args)}: {proc.stderr[-2000:]}"
 
 
@@ -263,17 +324,22 @@ def _split_certs(tmp_path: Path) -> tuple[Path, Path]:
 
 def _landing_figures(summary: dict) -> dict[str, object]:
     status = summary["bridge_status"] or {}
-    return {"pos_err_m": summary["pos_err_m"], "yaw_err_deg": summary["yaw_err_deg"],
-            "flight_s": summary["time_s"], "frames": status.get("frames_published"),
-            "latency_p50_ms": status.get("latency_p50_ms"),
-            "latency_p95_ms": status.get("latency_p95_ms")}  # fmt: skip
+    return {
+        "pos_err_m": summary["pos_err_m"],
+        "yaw_err_deg": summary["yaw_err_deg"],
+        "flight_s": summary["time_s"],
+        "frames": status.get("frames_published"),
+        "latency_p50_ms": status.get("latency_p50_ms"),
+        "latency_p95_ms": status.get("latency_p95_ms"),
+    }
 
 
 @pytest.mark.timeout(1800)  # the first run on a machine builds the base image and the image
 def test_compose_up_local_lands_and_down_leaves_a_whole_recording(tmp_path, base_image):
     data = _data_dir(tmp_path)
-    override = ("services:\n  router:\n    network_mode: !reset null\n"
-                + _in_namespace_of("router", LOCAL_SERVICES, data))  # fmt: skip
+    override = "services:\n  router:\n    network_mode: !reset null\n" + _in_namespace_of(
+        "router", LOCAL_SERVICES, data
+    )
     t0 = time.monotonic()
     with compose(tmp_path, ["local"], override, base_image) as stack:
         stack.run("up", "--detach", timeout=1500)  # builds the image (cached: seconds)
@@ -308,17 +374,27 @@ def test_compose_split_air_and_ground_apart_land_with_the_ground_detector(tmp_pa
     user = "" if os.geteuid() == 0 else f'    user: "{os.getuid()}:{os.getgid()}"\n'
     override = (
         "services:\n"
-        "  air-router:\n    network_mode: !reset null\n    networks: [link]\n" + user
+        "  air-router:\n    network_mode: !reset null\n    networks: [link]\n"
+        + user
         + f"    volumes:\n      - {air_certs}:{CERTS_IN}:ro\n"
-        "  ground-router:\n    network_mode: !reset null\n    networks: [link]\n" + user
+        "  ground-router:\n    network_mode: !reset null\n    networks: [link]\n"
+        + user
         + _in_namespace_of("air-router", AIR_SERVICES, data)
         + _in_namespace_of("ground-router", GROUND_SERVICES, data)
         + "networks:\n  link:\n    internal: true\n"
     )
     t0 = time.monotonic()
     env = {"HELIPAD_GROUND_LINK": "tls/ground-router:7448", "HELIPAD_CERTS": str(ground_certs)}
-    operator = ("--connect", "tls/127.0.0.1:7448", "--cert", f"{CERTS_IN}/operator.pem",
-                "--key", f"{CERTS_IN}/operator.key", "--ca", f"{CERTS_IN}/ca.pem")  # fmt: skip
+    operator = (
+        "--connect",
+        "tls/127.0.0.1:7448",
+        "--cert",
+        f"{CERTS_IN}/operator.pem",
+        "--key",
+        f"{CERTS_IN}/operator.key",
+        "--ca",
+        f"{CERTS_IN}/ca.pem",
+    )
     with compose(tmp_path, ["air", "ground"], override, base_image, env=env) as stack:
         stack.run("up", "--detach", timeout=900)
         up_s = time.monotonic() - t0

@@ -18,7 +18,10 @@ REPO = Path(__file__).resolve().parents[2]
 def _up(tmp_path: Path, *args: str) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, "-m", "services.cli", "up", "--log-dir", str(tmp_path / "logs"), *args],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
 
 
@@ -29,8 +32,16 @@ def check_landed_on_the_pad(summary: dict) -> None:
     assert summary["yaw_err_deg"] < 5.0
     assert summary["frames"] > 100
     assert summary["latency_ms"]["p50"] is not None and summary["latency_ms"]["p50"] > 0
-    assert set(summary) >= {"landed", "pos_err_m", "yaw_err_deg", "time_s", "frames",
-                            "latency_ms", "dropped", "record"}  # fmt: skip
+    assert set(summary) >= {
+        "landed",
+        "pos_err_m",
+        "yaw_err_deg",
+        "time_s",
+        "frames",
+        "latency_ms",
+        "dropped",
+        "record",
+    }
 
 
 @pytest.mark.timeout(150)

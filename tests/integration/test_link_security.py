@@ -64,8 +64,16 @@ REASON = "attack"
 ATTACK_KEYS = ("cmd/emergency", "cmd/takeoff", "cmd/velocity")
 SECRET_KEYS = ("camera/image", "track")
 #: What must never be readable on the link: key chunks and schema names.
-NEEDLES = (b"helipad", b"bebop1", b"camera/", b"cmd/", b"detection", b"Detection",
-           b"BridgeStatus", b"VelocityCommand")  # fmt: skip
+NEEDLES = (
+    b"helipad",
+    b"bebop1",
+    b"camera/",
+    b"cmd/",
+    b"detection",
+    b"Detection",
+    b"BridgeStatus",
+    b"VelocityCommand",
+)
 
 
 def _tls_config(endpoint: str, tls: dict[str, Any] | None) -> zenoh.Config:
@@ -135,8 +143,12 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
     run_certs = certs.make_run_certs(tmp_path / "certs")
     rogue = certs.make_run_certs(tmp_path / "rogue")  # another CA, the same role names
     link_port = free_tcp_port()
-    opts = RunOptions(seed=6, stats_file=str(tmp_path / "stats.json"), certs_dir=str(run_certs),
-                      link_port=link_port)  # fmt: skip
+    opts = RunOptions(
+        seed=6,
+        stats_file=str(tmp_path / "stats.json"),
+        certs_dir=str(run_certs),
+        link_port=link_port,
+    )
     link = f"tls/127.0.0.1:{link_port}"
     ca = str(run_certs / "ca.pem")
 
@@ -146,40 +158,81 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
 
     refused: dict[str, bool] = {}
     phases: dict[str, float] = {}
-    with LinkRelay(link_port, seed=6) as relay, split(
-        opts, tmp_path / "logs", link_connect=f"tls/127.0.0.1:{relay.port}"
-    ) as (stack, air, ground):
+    with (
+        LinkRelay(link_port, seed=6) as relay,
+        split(opts, tmp_path / "logs", link_connect=f"tls/127.0.0.1:{relay.port}") as (
+            stack,
+            air,
+            ground,
+        ),
+    ):
         # Refused at connect: no certificate, another CA's, plain TCP to the TLS port.
         refused["no certificate"] = not _opens(_tls_config(link, {"root_ca_certificate": ca}))
         refused["another CA's certificate (operator)"] = not _opens(
-            build_config(mode="client", connect=[link], multicast_scouting=False, env={},
-                         tls=role_tls(rogue, "operator")))  # fmt: skip
+            build_config(
+                mode="client",
+                connect=[link],
+                multicast_scouting=False,
+                env={},
+                tls=role_tls(rogue, "operator"),
+            )
+        )
         refused["plain TCP"] = not _opens(_tls_config(f"tcp/127.0.0.1:{link_port}", None))
         with (
             client_node(air, "observer", opts.vehicle) as node,
             client_node(ground, "groundspy", opts.vehicle) as spy,
-            ZenohNode.open("viewer-attacker", opts.vehicle, build_config(
-                mode="client", connect=[link], multicast_scouting=False, env={},
-                tls=role_tls(run_certs, "viewer"))) as viewer_node,
-            ZenohNode.open("ground-attacker", opts.vehicle, build_config(
-                mode="client", connect=[link], multicast_scouting=False, env={},
-                tls=role_tls(run_certs, "ground"))) as ground_node,
-        ):  # fmt: skip
+            ZenohNode.open(
+                "viewer-attacker",
+                opts.vehicle,
+                build_config(
+                    mode="client",
+                    connect=[link],
+                    multicast_scouting=False,
+                    env={},
+                    tls=role_tls(run_certs, "viewer"),
+                ),
+            ) as viewer_node,
+            ZenohNode.open(
+                "ground-attacker",
+                opts.vehicle,
+                build_config(
+                    mode="client",
+                    connect=[link],
+                    multicast_scouting=False,
+                    env={},
+                    tls=role_tls(run_certs, "ground"),
+                ),
+            ) as ground_node,
+        ):
             searched = spy.subscribe_raw("helipad/*/camera/search", depth=256, label="search")
             # On board: what arrives on the keys the attackers publish.
-            onboard = {k: node.subscribe_raw(key_expr(k), depth=512, label=k)
-                       for k in ATTACK_KEYS}  # fmt: skip
+            onboard = {k: node.subscribe_raw(key_expr(k), depth=512, label=k) for k in ATTACK_KEYS}
             attackers = [Attacker(viewer_node, "viewer"), Attacker(ground_node, "ground")]
             observer = Observer(node)
             wait_alive(node, (*AIR_SERVICES, "detector"), stack)
             # helipad cmd over the link, before the faults start (a stalled link would time
             # them out): an operator reads the status; a viewer's hover is dropped (never
             # acknowledged), so the drone takes off and lands.
-            cli = {who: subprocess.Popen(
-                [sys.executable, "-m", "services.cli", "cmd", action, "--timeout", "4",
-                 "--connect", link, *role_tls(run_certs, who).argv()],
-                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=REPO)
-                for who, action in (("operator", "status"), ("viewer", "hover"))}  # fmt: skip
+            cli = {
+                who: subprocess.Popen(
+                    [
+                        sys.executable,
+                        "-m",
+                        "services.cli",
+                        "cmd",
+                        action,
+                        "--timeout",
+                        "4",
+                        "--connect",
+                        link,
+                        *role_tls(run_certs, who).argv(),
+                    ],
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.DEVNULL,
+                    cwd=REPO,
+                )
+                for who, action in (("operator", "status"), ("viewer", "hover"))
+            }
             cli_out = {who: (p.wait(60), p.communicate()[0].decode()) for who, p in cli.items()}
             observer.take_off(stack)
             # The faults in the order a real flight would meet them: a 3 s stall right
@@ -217,8 +270,9 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
             status = observer.wait_status(lambda s: s.flying_state == "landed", 2.0)
             pos_err, _ = truth_errors(observer.obs.truth)
             hostile = {k: _attacker_samples(sub) for k, sub in onboard.items()}
-            stolen = {a.role: {k: s.counters.received for k, s in a.secret.items()}
-                      for a in attackers}  # fmt: skip
+            stolen = {
+                a.role: {k: s.counters.received for k, s in a.secret.items()} for a in attackers
+            }
             control = {a.role: len(a.control.drain()) for a in attackers}
             dropped = observer.obs.dropped()
         reconnect_deadline = time.monotonic() + 15
@@ -226,10 +280,25 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
             time.sleep(0.1)
         ground_log = stack.find("ground-router").log()
         air_log = stack.find("air-router").log()
-    return Flight(refused, phases, int(state["search_during_stall"]), landed, status, pos_err,
-                  dropped, relay.connections, hostile, stolen, control, cli_out, ground_log,
-                  air_log, bytes(relay.up.data) + bytes(relay.down.data), relay.up.total,
-                  relay.down.total)  # fmt: skip
+    return Flight(
+        refused,
+        phases,
+        int(state["search_during_stall"]),
+        landed,
+        status,
+        pos_err,
+        dropped,
+        relay.connections,
+        hostile,
+        stolen,
+        control,
+        cli_out,
+        ground_log,
+        air_log,
+        bytes(relay.up.data) + bytes(relay.down.data),
+        relay.up.total,
+        relay.down.total,
+    )
 
 
 @pytest.mark.timeout(240)  # the first of the two makes the flight
@@ -239,16 +308,22 @@ def test_link_attacks_are_refused_and_the_landing_completes(flight: Flight) -> N
     status = flight.status
     assert isinstance(status, BridgeStatus) and status.safety_state != "emergency"
     assert flight.hostile == dict.fromkeys(ATTACK_KEYS, 0), f"on board: {flight.hostile}"
-    assert flight.stolen == {"viewer": dict.fromkeys(SECRET_KEYS, 0),
-                             "ground": dict.fromkeys(SECRET_KEYS, 0)}, flight.stolen  # fmt: skip
+    assert flight.stolen == {
+        "viewer": dict.fromkeys(SECRET_KEYS, 0),
+        "ground": dict.fromkeys(SECRET_KEYS, 0),
+    }, flight.stolen
     assert all(n > 0 for n in flight.control.values()), (
-        f"the attackers' sessions were dead: {flight.control}")  # fmt: skip
+        f"the attackers' sessions were dead: {flight.control}"
+    )
     cli_out, ground_log, air_log = flight.cli_out, flight.ground_log, flight.air_log
     assert cli_out["operator"][0] == 0 and '"safety_state"' in cli_out["operator"][1], cli_out
     assert cli_out["viewer"][0] == 1 and '"acknowledged": false' in cli_out["viewer"][1], cli_out
     # Each refusal is in a router's log.
-    assert "peer sent no certificates" in ground_log or "NoCertificatesPresented" in ground_log \
-        or "CertificateRequired" in ground_log, "no-certificate refusal not logged"  # fmt: skip
+    assert (
+        "peer sent no certificates" in ground_log
+        or "NoCertificatesPresented" in ground_log
+        or "CertificateRequired" in ground_log
+    ), "no-certificate refusal not logged"
     assert "UnknownIssuer" in ground_log or "BadSignature" in ground_log, "rogue CA not logged"
     for role in ("viewer", "ground"):
         for key in ATTACK_KEYS:
@@ -260,7 +335,9 @@ def test_link_attacks_are_refused_and_the_landing_completes(flight: Flight) -> N
     # Nothing readable on the link, which carried the whole run (the landing needed the
     # ground's detection, so search frames went up and a detection came down through it).
     assert flight.up_total > 5_000 and flight.down_total > 1_000, (
-        flight.up_total, flight.down_total)  # fmt: skip
+        flight.up_total,
+        flight.down_total,
+    )
     clear = find_in_clear(flight.seen, NEEDLES)
     assert clear == dict.fromkeys(NEEDLES, 0), clear
 
@@ -271,16 +348,20 @@ def test_landing_completes_through_a_stall_delay_jitter_cap_and_reset(flight: Fl
     assert set(phases) == {"stall", "stalled", "stall-end", "delay", "reset"}, phases
     assert flight.search_during_stall == 0, "search frames crossed a stalled link"
     assert flight.landed and flight.pos_err_m is not None and flight.pos_err_m < 0.15, (
-        flight.landed, flight.pos_err_m)  # fmt: skip
+        flight.landed,
+        flight.pos_err_m,
+    )
     # The bridge rejects no command (none out of order) and flies only what the on-board
     # ibvs computed: velocity commands never cross the link.
     assert status is not None and status.commands_rejected == 0
     assert flight.connections >= 2, "the air router did not reconnect after the reset"
     delayed_s = phases["reset"] - phases["delay"]
-    print(f"touchdown error {flight.pos_err_m} m; delay/jitter/cap phase {delayed_s:.1f} s "
-          f"(to 15 tracked frames); frames dropped by the tracker {flight.dropped}; bridge "
-          f"latency p50 {status.latency_p50_ms} p95 {status.latency_p95_ms} p99 "
-          f"{status.latency_p99_ms} ms")
+    print(
+        f"touchdown error {flight.pos_err_m} m; delay/jitter/cap phase {delayed_s:.1f} s "
+        f"(to 15 tracked frames); frames dropped by the tracker {flight.dropped}; bridge "
+        f"latency p50 {status.latency_p50_ms} p95 {status.latency_p95_ms} p99 "
+        f"{status.latency_p99_ms} ms"
+    )
 
 
 def _attacker_samples(sub: Any) -> int:
@@ -311,8 +392,9 @@ def test_the_relay_scanner_finds_keys_on_a_plain_tcp_link(tmp_path: Path, proces
     router = start_router(processes)
     port = int(router.endpoint.rsplit(":", 1)[1])
     with LinkRelay(port) as relay:
-        config = build_config(mode="client", connect=[f"tcp/127.0.0.1:{relay.port}"],
-                              multicast_scouting=False, env={})  # fmt: skip
+        config = build_config(
+            mode="client", connect=[f"tcp/127.0.0.1:{relay.port}"], multicast_scouting=False, env={}
+        )
         with zenoh.open(config) as session:
             session.put(key_expr("cmd/emergency"), encode(EmergencyCommand(1, REASON)))
             time.sleep(0.3)

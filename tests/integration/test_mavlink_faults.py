@@ -60,13 +60,20 @@ def _wait(pred, timeout_s: float, what: str) -> None:
 @contextmanager
 def flight(system_id: int = 0, fake_sysid: int = 1) -> Iterator[tuple[FakeAutopilot, Driver]]:
     mport, vport = free_tcp_port(), free_tcp_port()
-    backend = MavlinkBackend(MavlinkOptions(connect=f"udp:127.0.0.1:{mport}",
-                                            camera=f"rtp://127.0.0.1:{vport}",
-                                            system_id=system_id))  # fmt: skip
+    backend = MavlinkBackend(
+        MavlinkOptions(
+            connect=f"udp:127.0.0.1:{mport}", camera=f"rtp://127.0.0.1:{vport}", system_id=system_id
+        )
+    )
     backend.start()
-    fake = FakeAutopilot(FakeAutopilotConfig(
-        connect=f"udpout:127.0.0.1:{mport}", video_to=f"127.0.0.1:{vport}", render=False,
-        params=AutopilotParams(system_id=fake_sysid, takeoff_alt_m=1.0)))
+    fake = FakeAutopilot(
+        FakeAutopilotConfig(
+            connect=f"udpout:127.0.0.1:{mport}",
+            video_to=f"127.0.0.1:{vport}",
+            render=False,
+            params=AutopilotParams(system_id=fake_sysid, takeoff_alt_m=1.0),
+        )
+    )
     driver = Driver(backend)
     thread = threading.Thread(target=driver.run, daemon=True)
     thread.start()
@@ -92,9 +99,15 @@ def _mode_time(fake: FakeAutopilot, name: str, after: float) -> float:
 
 
 def _report(fault: str, outcome: str, time_to_hold_s: float | None) -> None:
-    print(json.dumps({"fault": fault, "outcome": outcome,
-                      "time_to_hold_s": None if time_to_hold_s is None
-                      else round(time_to_hold_s, 3)}))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "fault": fault,
+                "outcome": outcome,
+                "time_to_hold_s": None if time_to_hold_s is None else round(time_to_hold_s, 3),
+            }
+        )
+    )
 
 
 @pytest.mark.timeout(60)
@@ -140,8 +153,11 @@ def test_an_autopilot_reboot_ends_in_a_hold_and_the_old_setpoint_is_never_flown(
         time.sleep(0.8)
         assert fake.vehicle.mode == mp.PX4_HOLD and fake.vehicle.setpoint is None
         _wait(lambda: driver.backend.counters["reboots"] >= 1, 3.0, "the reboot detected")
-        _report("autopilot rebooted", "hold (comes back in AUTO.LOITER; no OFFBOARD until "
-                "cmd/resume)", _mode_time(fake, "AUTO.LOITER", t0) - t0)
+        _report(
+            "autopilot rebooted",
+            "hold (comes back in AUTO.LOITER; no OFFBOARD until cmd/resume)",
+            _mode_time(fake, "AUTO.LOITER", t0) - t0,
+        )
         time.sleep(2.0)  # commands keep coming; the backend does not take the vehicle back
         assert driver.backend.overridden and fake.vehicle.mode == mp.PX4_HOLD
         driver.backend.resume()  # the operator's cmd/resume
@@ -167,11 +183,19 @@ def test_another_system_on_the_link_is_ignored() -> None:
         _offboard(fake, driver, (0.0, 0.0, 0.0, 0.0))
         intruder = mp.mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{driver.backend.options.connect.rsplit(':', 1)[1]}",
-            source_system=7, source_component=1, dialect=mp.DIALECT)
+            source_system=7,
+            source_component=1,
+            dialect=mp.DIALECT,
+        )
         try:
             for _ in range(30):
-                intruder.mav.heartbeat_send(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, 0,
-                                            mp.PX4_OFFBOARD.custom_mode, mav.MAV_STATE_ACTIVE)
+                intruder.mav.heartbeat_send(
+                    mav.MAV_TYPE_QUADROTOR,
+                    mav.MAV_AUTOPILOT_PX4,
+                    0,
+                    mp.PX4_OFFBOARD.custom_mode,
+                    mav.MAV_STATE_ACTIVE,
+                )
                 intruder.mav.local_position_ned_send(10, 0, 0, -50.0, 0, 0, 0)
                 intruder.mav.extended_sys_state_send(0, mav.MAV_LANDED_STATE_ON_GROUND)
                 time.sleep(0.03)

@@ -28,15 +28,44 @@ def test_helipad_up_with_the_mavlink_backend_lands_the_fake_autopilot(
     mode: str, tmp_path: Path, processes: Processes
 ) -> None:
     mport, vport = free_tcp_port(), free_tcp_port()
-    fake = processes.start("fake-autopilot", [
-        "-m", "services.fake_autopilot", "--connect", f"udpout:127.0.0.1:{mport}",
-        "--video-to", f"127.0.0.1:{vport}", "--log-level", "INFO"])  # fmt: skip
+    fake = processes.start(
+        "fake-autopilot",
+        [
+            "-m",
+            "services.fake_autopilot",
+            "--connect",
+            f"udpout:127.0.0.1:{mport}",
+            "--video-to",
+            f"127.0.0.1:{vport}",
+            "--log-level",
+            "INFO",
+        ],
+    )
     up = subprocess.run(
-        [sys.executable, "-m", "services.cli", "up", "--backend", "mavlink", "--mavlink-mode",
-         mode, "--connect", f"udp:127.0.0.1:{mport}", "--camera", f"rtp://127.0.0.1:{vport}",
-         "--json", "--timeout", "80", "--log-dir", str(tmp_path / "logs")],
-        cwd=REPO, capture_output=True, text=True, timeout=160,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "up",
+            "--backend",
+            "mavlink",
+            "--mavlink-mode",
+            mode,
+            "--connect",
+            f"udp:127.0.0.1:{mport}",
+            "--camera",
+            f"rtp://127.0.0.1:{vport}",
+            "--json",
+            "--timeout",
+            "80",
+            "--log-dir",
+            str(tmp_path / "logs"),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=160,
+    )
     assert fake.popen.poll() is None, f"the fake autopilot died:\n{fake.log()[-2000:]}"
     assert up.returncode == 0, f"exit {up.returncode}\n{up.stdout}\n{up.stderr[-3000:]}"
     summary = json.loads(up.stdout.strip().splitlines()[-1])

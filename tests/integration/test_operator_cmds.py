@@ -31,11 +31,27 @@ VEHICLE = "opcmd"
 
 def _cmd(endpoint: str, *args: str) -> tuple[int, dict[str, Any]]:
     proc = subprocess.run(
-        [sys.executable, "-m", "services.cli", "cmd", *args, "--vehicle", VEHICLE,
-         "--mode", "client", "--connect", endpoint, "--no-multicast-scouting",
-         "--timeout", "10"],
-        cwd=REPO, capture_output=True, text=True, timeout=60,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "cmd",
+            *args,
+            "--vehicle",
+            VEHICLE,
+            "--mode",
+            "client",
+            "--connect",
+            endpoint,
+            "--no-multicast-scouting",
+            "--timeout",
+            "10",
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     lines = proc.stdout.strip().splitlines()
     assert lines, f"helipad cmd {args} printed nothing; stderr:\n{proc.stderr[-2000:]}"
     return proc.returncode, json.loads(lines[-1])
@@ -73,8 +89,10 @@ class _Watch:
                 self.statuses.append(status)
                 if predicate(status):
                     return status
-        raise AssertionError(f"no such bridge/status in {timeout_s} s; last: "
-                             f"{self.statuses[-1] if self.statuses else None}")  # fmt: skip
+        raise AssertionError(
+            f"no such bridge/status in {timeout_s} s; last: "
+            f"{self.statuses[-1] if self.statuses else None}"
+        )
 
 
 def _speed_mps(truth: SimTruth | None) -> float:
@@ -87,10 +105,28 @@ def test_helipad_cmd_hover_holds_the_drone_until_resume_then_it_lands(tmp_path: 
     port = free_tcp_port()
     endpoint = f"tcp/{LOOPBACK}:{port}"
     up = subprocess.Popen(
-        [sys.executable, "-m", "services.cli", "up", "--json", "--seed", "0", "--timeout", "100",
-         "--port", str(port), "--vehicle", VEHICLE, "--log-dir", str(tmp_path / "logs")],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "up",
+            "--json",
+            "--seed",
+            "0",
+            "--timeout",
+            "100",
+            "--port",
+            str(port),
+            "--vehicle",
+            VEHICLE,
+            "--log-dir",
+            str(tmp_path / "logs"),
+        ],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         with _watcher(endpoint, up) as node:
             watch = _Watch(node)
@@ -141,8 +177,9 @@ def test_a_take_off_after_an_emergency_is_refused_until_resume(tmp_path: Path) -
     endpoint = f"tcp/{LOOPBACK}:{free_tcp_port()}"
     config = build_config(mode="peer", listen=[endpoint], multicast_scouting=False, env={})
     with ZenohNode.open("bebop_bridge", VEHICLE, config) as node:
-        bridge = Bridge(node, BridgeSettings(vehicle=VEHICLE),
-                        SimBackend(get_profile("paper"), "static", 0))  # fmt: skip
+        bridge = Bridge(
+            node, BridgeSettings(vehicle=VEHICLE), SimBackend(get_profile("paper"), "static", 0)
+        )
         thread = threading.Thread(target=bridge.run, daemon=True)
         thread.start()
         try:
@@ -173,7 +210,13 @@ def test_the_recorder_declares_its_liveliness_token_so_up_record_can_wait_for_it
 
     with Stack(tmp_path / "logs") as stack:
         endpoint = stack.start_router("router")
-        stack.start_service(ServiceSpec("recorder", "services.recorder", (
-            "--vehicle", VEHICLE, "--output", str(tmp_path / "run.mcap"))), endpoint)  # fmt: skip
+        stack.start_service(
+            ServiceSpec(
+                "recorder",
+                "services.recorder",
+                ("--vehicle", VEHICLE, "--output", str(tmp_path / "run.mcap")),
+            ),
+            endpoint,
+        )
         with client_node(endpoint, "watcher", VEHICLE) as node:
             wait_alive(node, ["recorder"], stack, timeout_s=30)  # raises if never seen

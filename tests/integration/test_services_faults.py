@@ -27,7 +27,12 @@ from tests.integration.conftest import sample_messages
 #: The keys each service reads.
 INPUTS = {
     "bebop_bridge": (
-        "cmd/velocity", "cmd/land", "cmd/takeoff", "cmd/hover", "cmd/resume", "cmd/emergency"
+        "cmd/velocity",
+        "cmd/land",
+        "cmd/takeoff",
+        "cmd/hover",
+        "cmd/resume",
+        "cmd/emergency",
     ),
     "tracker": ("camera/image", "detection"),
     "detector": ("camera/search",),
@@ -83,7 +88,8 @@ def test_garbage_on_every_input_key_is_counted_and_the_landing_completes(tmp_pat
     for service, keys in INPUTS.items():
         for key in keys:
             assert f"undecodable message on helipad/{opts.vehicle}/{key}" in logs[service], (
-                f"{service} did not log garbage on {key}")  # fmt: skip
+                f"{service} did not log garbage on {key}"
+            )
 
 
 @pytest.mark.timeout(120)

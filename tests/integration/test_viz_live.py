@@ -28,16 +28,22 @@ websockets = pytest.importorskip("websockets")
 pytest.importorskip("foxglove", reason="the viz extra (foxglove-sdk) is part of make test")
 
 REPO = Path(__file__).resolve().parents[2]
-WANTED = {"view/bebop1/camera", "view/bebop1/track", "view/bebop1/plot/altitude",
-          "view/bebop1/plot/ibvs_status", "view/bebop1/plot/cmd_velocity"}  # fmt: skip
+WANTED = {
+    "view/bebop1/camera",
+    "view/bebop1/track",
+    "view/bebop1/plot/altitude",
+    "view/bebop1/plot/ibvs_status",
+    "view/bebop1/plot/cmd_velocity",
+}
 
 
 async def _watch(port: int, deadline: float) -> dict[str, list[dict]]:
     """Connect (retrying until the server is up), subscribe to every channel, collect."""
     while True:
         try:
-            ws = await websockets.connect(f"ws://127.0.0.1:{port}",
-                                          subprotocols=["foxglove.sdk.v1"], max_size=None)
+            ws = await websockets.connect(
+                f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], max_size=None
+            )
             break
         except OSError:
             if time.monotonic() > deadline:
@@ -77,10 +83,27 @@ async def _watch(port: int, deadline: float) -> dict[str, list[dict]]:
 def test_a_landing_is_seen_live_in_foxglove_s_protocol(tmp_path: Path) -> None:
     port = free_tcp_port()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "services.cli", "up", "--seed", "3", "--viz", "--viz-port",
-         str(port), "--json", "--timeout", "90", "--log-dir", str(tmp_path / "logs")],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "up",
+            "--seed",
+            "3",
+            "--viz",
+            "--viz-port",
+            str(port),
+            "--json",
+            "--timeout",
+            "90",
+            "--log-dir",
+            str(tmp_path / "logs"),
+        ],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         got = asyncio.run(_watch(port, time.monotonic() + 120))
         out, err = proc.communicate(timeout=150)
@@ -107,8 +130,11 @@ def test_a_live_view_on_a_port_in_use_exits_1_naming_the_port(router) -> None:
         port = busy.getsockname()[1]
         proc = subprocess.run(
             [sys.executable, "-m", "services.viz", *router.client_args(), "--port", str(port)],
-            cwd=REPO, capture_output=True, text=True, timeout=60,
-        )  # fmt: skip
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     assert proc.returncode == 1, proc.stderr
     assert "Traceback" not in proc.stderr
     assert f"cannot serve Foxglove on 127.0.0.1:{port}" in proc.stderr

@@ -75,9 +75,15 @@ def test_helipad_router_command_runs_a_router_and_stops_on_sigterm(processes):
     port = free_tcp_port()
     proc = processes.start(
         "cli-router",
-        ["-m", "services.cli", "router", "--listen", f"tcp/127.0.0.1:{port}",
-         "--no-multicast-scouting"],
-    )  # fmt: skip
+        [
+            "-m",
+            "services.cli",
+            "router",
+            "--listen",
+            f"tcp/127.0.0.1:{port}",
+            "--no-multicast-scouting",
+        ],
+    )
     wait_for_tcp(port, proc.popen, 10.0)
     assert proc.terminate() == 0
     assert f'listening on ["tcp/127.0.0.1:{port}"]' in proc.log()

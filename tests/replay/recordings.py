@@ -65,8 +65,7 @@ class LiveRun:
     color: bool = False
     seed: int = 0
     states: tuple[tuple[int, str], ...] = ((0, "hovering"),)
-    busy_ms: tuple[tuple[str, float], ...] = (("tracker", 8.0), ("detector", 95.0),
-                                             ("ibvs", 1.0))
+    busy_ms: tuple[tuple[str, float], ...] = (("tracker", 8.0), ("detector", 95.0), ("ibvs", 1.0))
 
 
 class _Live:
@@ -118,8 +117,9 @@ def live_run(path: Path, spec: LiveRun, vehicle: str = keys.DEFAULT_VEHICLE) -> 
     return live_run_dropped(path, spec, vehicle)[0]
 
 
-def live_run_dropped(path: Path, spec: LiveRun, vehicle: str = keys.DEFAULT_VEHICLE
-                     ) -> tuple[Path, dict[str, int]]:
+def live_run_dropped(
+    path: Path, spec: LiveRun, vehicle: str = keys.DEFAULT_VEHICLE
+) -> tuple[Path, dict[str, int]]:
     """:func:`live_run`, and what each service's subscriptions dropped (``"tracker
     camera/image"`` -> frames replaced unread)."""
     with RunWriter(path) as writer:
@@ -127,8 +127,9 @@ def live_run_dropped(path: Path, spec: LiveRun, vehicle: str = keys.DEFAULT_VEHI
         for t_ns, name, msg in _bridge(spec):
             live.push(t_ns, name, schemas.encode(msg))
         live.run()
-    dropped = {f"{name} {key}": h.dropped(key) for name, h in live.harness.items()
-               for key in h.wanted}
+    dropped = {
+        f"{name} {key}": h.dropped(key) for name, h in live.harness.items() for key in h.wanted
+    }
     return path, {k: n for k, n in dropped.items() if n}
 
 
@@ -141,16 +142,26 @@ def _bridge(spec: LiveRun) -> Iterator[tuple[int, str, schemas.Message]]:
         decay = float(np.exp(-i * FRAME_NS / 1e9 / spec.tau_s))
         z_m = max(0.4, z0 * decay)
         pose = CameraPose(x0 * decay, y0 * decay, z_m, yaw0 * decay)
-        view = render_view(PAPER, CAMERA, pose, PadPose(), np.random.default_rng(spec.seed + i),
-                           color=spec.color)
-        yield stamp + 2_000_000, "camera/image", schemas.CameraImage.from_array(view.image,
-                                                                                 stamp, i)
+        view = render_view(
+            PAPER, CAMERA, pose, PadPose(), np.random.default_rng(spec.seed + i), color=spec.color
+        )
+        yield (
+            stamp + 2_000_000,
+            "camera/image",
+            schemas.CameraImage.from_array(view.image, stamp, i),
+        )
         if i % 30 == 0:
-            yield stamp + 1_000_000, "camera/info", schemas.CameraInfo.from_intrinsics(
-                CAMERA, stamp, "sim")
+            yield (
+                stamp + 1_000_000,
+                "camera/info",
+                schemas.CameraInfo.from_intrinsics(CAMERA, stamp, "sim"),
+            )
         if i in states:
-            yield stamp + 500_000, "state", schemas.VehicleState(stamp, states[i], 80.0, "sim",
-                                                                 True)
+            yield (
+                stamp + 500_000,
+                "state",
+                schemas.VehicleState(stamp, states[i], 80.0, "sim", True),
+            )
         if i % 6 == 3:
             yield stamp + 1_500_000, "altitude", schemas.Altitude(stamp, i // 6, z_m, "sim")
 
@@ -163,7 +174,12 @@ REFERENCE_RUNS: dict[str, LiveRun] = {
     # Colour frames from another start, a tracker slower than the frames (it drops some,
     # and takes detections in after the frame it was busy with), and the vehicle
     # leaving the air before the end (the ibvs stops stepping).
-    "slow_tracker": LiveRun(36, (-0.4, 0.3, 1.6, -0.5), color=True, seed=11,
-                            states=((0, "hovering"), (30, "landing")),
-                            busy_ms=(("tracker", 45.0), ("detector", 60.0), ("ibvs", 1.0))),
+    "slow_tracker": LiveRun(
+        36,
+        (-0.4, 0.3, 1.6, -0.5),
+        color=True,
+        seed=11,
+        states=((0, "hovering"), (30, "landing")),
+        busy_ms=(("tracker", 45.0), ("detector", 60.0), ("ibvs", 1.0)),
+    ),
 }

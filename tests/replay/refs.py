@@ -74,8 +74,9 @@ def write_reference(run: str, lines: Sequence[Mapping[str, Any]]) -> Path:
     return path
 
 
-def changes(old: Sequence[Mapping[str, Any]] | None, new: Sequence[Mapping[str, Any]],
-            n_listed: int = 8) -> list[str]:
+def changes(
+    old: Sequence[Mapping[str, Any]] | None, new: Sequence[Mapping[str, Any]], n_listed: int = 8
+) -> list[str]:
     """What differs, in words: per key the counts, then the first differing messages.
 
     Messages are paired by key, seq and rank within the seq (a frame can have two tracks).
@@ -92,15 +93,17 @@ def changes(old: Sequence[Mapping[str, Any]] | None, new: Sequence[Mapping[str, 
             continue
         n_old, n_new = sum(i in a for i in ids), sum(i in b for i in ids)
         out.append(f"{key}: {n_old} -> {n_new} messages, {len(changed)} differ")
-        for i in changed[:max(0, n_listed - listed)]:
+        for i in changed[: max(0, n_listed - listed)]:
             where = f"  seq {i[1]}" + (f" #{i[2] + 1}" if i[2] else "")
             x, y = a.get(i), b.get(i)
             if x is None or y is None:
                 out.append(f"{where}: {'new' if x is None else 'gone'}")
             else:
                 fields = [f for f in dict.fromkeys([*x, *y]) if x.get(f) != y.get(f)]
-                out.append(f"{where}: " + "; ".join(
-                    f"{f} {_short(x.get(f))} -> {_short(y.get(f))}" for f in fields))
+                out.append(
+                    f"{where}: "
+                    + "; ".join(f"{f} {_short(x.get(f))} -> {_short(y.get(f))}" for f in fields)
+                )
             listed += 1
     return out
 
@@ -121,11 +124,18 @@ def _short(value: Any) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m tests.replay.refs", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m tests.replay.refs",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--check", action="store_true", help="only report, write nothing")
-    parser.add_argument("runs", nargs="*", default=list(REFERENCE_RUNS),
-                        help=f"runs (default all: {', '.join(REFERENCE_RUNS)})")
+    parser.add_argument(
+        "runs",
+        nargs="*",
+        default=list(REFERENCE_RUNS),
+        help=f"runs (default all: {', '.join(REFERENCE_RUNS)})",
+    )
     args = parser.parse_args(argv)
     differ = False
     for run in args.runs:

@@ -47,8 +47,9 @@ def test_counts_rates_and_gaps_match_what_was_written(run):
     assert camera.max_gap_at_s == pytest.approx((hole[0] - 33_333_333 - t0) / 1e9, abs=1e-3)
     track = raw[keys.key_expr("track")]
     assert track.rate_hz == pytest.approx(30.0, rel=0.01) and track.max_gap_s < 0.034
-    assert ins.duration_s == pytest.approx((max(t for *_, t in items)
-                                            - min(t for *_, t in items)) / 1e9)
+    assert ins.duration_s == pytest.approx(
+        (max(t for *_, t in items) - min(t for *_, t in items)) / 1e9
+    )
 
 
 def test_payloads_that_fail_the_schema_are_reported_per_channel(run):

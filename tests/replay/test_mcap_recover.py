@@ -33,7 +33,7 @@ def _chunks(path: Path) -> list[tuple[int, int, list]]:
     summary: Any = make_reader(io.BytesIO(data)).get_summary()
     out = []
     for index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-        stream = ReadDataStream(io.BytesIO(data[index.chunk_start_offset + 9:]))
+        stream = ReadDataStream(io.BytesIO(data[index.chunk_start_offset + 9 :]))
         records = breakup_chunk(Chunk.read(stream))
         out.append((index.chunk_start_offset, index.chunk_length, records))
     return out
@@ -41,8 +41,10 @@ def _chunks(path: Path) -> list[tuple[int, int, list]]:
 
 def _messages(path: Path) -> list[tuple[str, bytes, int, int]]:
     with open(path, "rb") as f:
-        return [(c.topic, m.data, m.log_time, m.publish_time)
-                for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+        return [
+            (c.topic, m.data, m.log_time, m.publish_time)
+            for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+        ]
 
 
 def _topics(path: Path) -> dict[int, str]:
@@ -52,8 +54,11 @@ def _topics(path: Path) -> dict[int, str]:
 
 
 def _key(records: list, topics: dict[int, str]) -> list[tuple[str, bytes, int, int]]:
-    return [(topics[r.channel_id], r.data, r.log_time, r.publish_time)
-            for r in records if isinstance(r, Message)]
+    return [
+        (topics[r.channel_id], r.data, r.log_time, r.publish_time)
+        for r in records
+        if isinstance(r, Message)
+    ]
 
 
 @pytest.mark.parametrize("cut_in_chunk", [1, 3, -1])
@@ -92,7 +97,7 @@ def test_a_corrupt_chunk_is_dropped_and_later_chunks_kept(finished, tmp_path):
     data = bytearray(finished.read_bytes())
     start, length, bad_records = chunks[2]
     middle = start + length // 2
-    data[middle: middle + 64] = bytes(64)  # zeroes in the compressed data: CRC or zstd fails
+    data[middle : middle + 64] = bytes(64)  # zeroes in the compressed data: CRC or zstd fails
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
     out = tmp_path / "fixed.mcap"
@@ -101,8 +106,13 @@ def test_a_corrupt_chunk_is_dropped_and_later_chunks_kept(finished, tmp_path):
     # A channel is declared in the chunk of its first message; later messages on a
     # channel declared only in the corrupt chunk have no channel and cannot be kept.
     lost_channels = {r.id for r in bad_records if isinstance(r, Channel)}
-    survivors = [r for i, (_, _, recs) in enumerate(chunks) if i != 2 for r in recs
-                 if isinstance(r, Message) and r.channel_id not in lost_channels]
+    survivors = [
+        r
+        for i, (_, _, recs) in enumerate(chunks)
+        if i != 2
+        for r in recs
+        if isinstance(r, Message) and r.channel_id not in lost_channels
+    ]
     assert sorted(_messages(out)) == sorted(_key(survivors, _topics(finished)))
     assert result.messages == len(survivors) > 0
 
@@ -112,8 +122,12 @@ def test_recover_refuses_files_that_are_not_mcap(tmp_path):
     text.write_text("hello")
     empty = tmp_path / "empty.mcap"
     empty.write_bytes(b"")
-    for path, match in [(text, "not an MCAP file"), (empty, "empty"),
-                        (tmp_path / "missing.mcap", "no such file"), (tmp_path, "directory")]:
+    for path, match in [
+        (text, "not an MCAP file"),
+        (empty, "empty"),
+        (tmp_path / "missing.mcap", "no such file"),
+        (tmp_path, "directory"),
+    ]:
         with pytest.raises(NotMcapError, match=match):
             recover(path, tmp_path / "out.mcap")
         assert not (tmp_path / "out.mcap").exists(), "no output for an input that is not MCAP"

@@ -92,10 +92,19 @@ def _validate(instance: Any, schema: dict[str, Any], where: str = "$") -> None:
     types = schema.get("type")
     if types is not None:
         types = types if isinstance(types, list) else [types]
-        py: dict[str, Any] = {"object": dict, "array": list, "string": str, "boolean": bool,
-              "integer": int, "number": (int, float)}
-        ok = any(isinstance(instance, py[t]) and not (t in ("integer", "number")
-                 and isinstance(instance, bool)) for t in types)
+        py: dict[str, Any] = {
+            "object": dict,
+            "array": list,
+            "string": str,
+            "boolean": bool,
+            "integer": int,
+            "number": (int, float),
+        }
+        ok = any(
+            isinstance(instance, py[t])
+            and not (t in ("integer", "number") and isinstance(instance, bool))
+            for t in types
+        )
         assert ok, f"{where}: {instance!r} is not of type {types}"
     if "minimum" in schema:
         assert instance >= schema["minimum"], f"{where}: below minimum"
@@ -151,16 +160,20 @@ def test_viewing_channels_are_json_valid_against_their_foxglove_schemas(run_file
 def test_camera_view_is_the_frame_as_jpeg_at_the_frame_stamp(run_file):
     path, items, _ = run_file
     _, by_topic = _read(path)
-    frames = {schemas.decode(p, schemas.CameraImage).stamp_ns: p
-              for k, p, _ in items if k.endswith("/camera/image")}
+    frames = {
+        schemas.decode(p, schemas.CameraImage).stamp_ns: p
+        for k, p, _ in items
+        if k.endswith("/camera/image")
+    }
     views = by_topic[f"view/{keys.DEFAULT_VEHICLE}/camera"]
     assert views
     for _, _, message in views[:5]:
         body = json.loads(message.data)
         stamp = body["timestamp"]["sec"] * 1_000_000_000 + body["timestamp"]["nsec"]
         assert stamp in frames and message.publish_time == stamp
-        jpeg: Any = cv2.imdecode(np.frombuffer(base64.b64decode(body["data"]), np.uint8),
-                            cv2.IMREAD_GRAYSCALE)
+        jpeg: Any = cv2.imdecode(
+            np.frombuffer(base64.b64decode(body["data"]), np.uint8), cv2.IMREAD_GRAYSCALE
+        )
         original = schemas.decode(frames[stamp], schemas.CameraImage).to_array()
         assert jpeg.shape == original.shape
         assert np.abs(jpeg.astype(int) - original).mean() < 4.0, "JPEG is not this frame"
@@ -169,9 +182,10 @@ def test_camera_view_is_the_frame_as_jpeg_at_the_frame_stamp(run_file):
 def test_detection_annotation_draws_the_circle_and_the_12_labelled_corners(run_file):
     path, items, _ = run_file
     _, by_topic = _read(path)
-    det = next(schemas.decode(p, schemas.Detection) for k, p, _ in items
-               if k.endswith("/detection"))
-    (_, _, message), = by_topic[f"view/{keys.DEFAULT_VEHICLE}/detection"]
+    det = next(
+        schemas.decode(p, schemas.Detection) for k, p, _ in items if k.endswith("/detection")
+    )
+    ((_, _, message),) = by_topic[f"view/{keys.DEFAULT_VEHICLE}/detection"]
     body = json.loads(message.data)
     (circle,) = body["circles"]
     assert (circle["position"]["x"], circle["position"]["y"]) == pytest.approx(det.center_uv)
@@ -209,8 +223,11 @@ def test_unknown_keys_and_undecodable_payloads_are_recorded_raw_and_counted(tmp_
 
 
 def test_a_full_jpeg_queue_drops_viewing_frames_never_raw_ones(tmp_path):
-    items = [it for it in synthetic_run(SyntheticRun(duration_s=1.0), seed=1)
-             if it[0].endswith("/camera/image")]
+    items = [
+        it
+        for it in synthetic_run(SyntheticRun(duration_s=1.0), seed=1)
+        if it[0].endswith("/camera/image")
+    ]
     stats = _write(tmp_path / "burst.mcap", items, WriterParams(view_queue_size=1))
     _, by_topic = _read(tmp_path / "burst.mcap")
     raw = by_topic[keys.key_expr("camera/image")]
@@ -276,8 +293,11 @@ def test_write_after_close_and_bad_params_are_clear_errors():
 def test_track_annotation_draws_the_box_only_while_tracking(run_file):
     path, items, _ = run_file
     _, by_topic = _read(path)
-    tracks = {schemas.decode(p, schemas.Track).stamp_ns: schemas.decode(p, schemas.Track)
-              for k, p, _ in items if k.endswith("/track")}
+    tracks = {
+        schemas.decode(p, schemas.Track).stamp_ns: schemas.decode(p, schemas.Track)
+        for k, p, _ in items
+        if k.endswith("/track")
+    }
     views = by_topic[f"view/{keys.DEFAULT_VEHICLE}/track"]
     assert len(views) == len(tracks)
     statuses = set()

@@ -25,9 +25,19 @@ REPO = Path(__file__).resolve().parents[2]
 #: What one landing publishes (operator-only keys and cmd/land, which a touchdown
 #: during the final blind descent may not need, aside).
 LANDING_KEYS = {
-    "camera/image", "camera/info", "altitude", "state", "bridge/status", "camera/search",
-    "detection", "track", "ibvs/status", "cmd/velocity", "cmd/takeoff", "sim/truth",
-}  # fmt: skip
+    "camera/image",
+    "camera/info",
+    "altitude",
+    "state",
+    "bridge/status",
+    "camera/search",
+    "detection",
+    "track",
+    "ibvs/status",
+    "cmd/velocity",
+    "cmd/takeoff",
+    "sim/truth",
+}
 
 
 @pytest.fixture(scope="module")
@@ -35,10 +45,26 @@ def recorded(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("up")
     path = out / "run.mcap"
     proc = subprocess.run(
-        [sys.executable, "-m", "services.cli", "up", "--seed", "2", "--record", str(path),
-         "--json", "--timeout", "90", "--log-dir", str(out / "logs")],
-        cwd=REPO, capture_output=True, text=True, timeout=150,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "services.cli",
+            "up",
+            "--seed",
+            "2",
+            "--record",
+            str(path),
+            "--json",
+            "--timeout",
+            "90",
+            "--log-dir",
+            str(out / "logs"),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=150,
+    )
     assert proc.returncode == 0, f"{proc.stdout}\n{proc.stderr[-3000:]}"
     return path, json.loads(proc.stdout.strip().splitlines()[-1])
 

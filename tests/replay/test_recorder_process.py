@@ -31,21 +31,34 @@ VEHICLE = "rec"
 
 
 def _start_recorder(processes: Processes, router: Router, out: Path):  # noqa: F811
-    return processes.start("recorder", [
-        "-m", "services.recorder", *router.client_args(), "--vehicle", VEHICLE,
-        "-o", str(out), "--status-period-s", "1",
-    ])
+    return processes.start(
+        "recorder",
+        [
+            "-m",
+            "services.recorder",
+            *router.client_args(),
+            "--vehicle",
+            VEHICLE,
+            "-o",
+            str(out),
+            "--status-period-s",
+            "1",
+        ],
+    )
 
 
 def _publish(router: Router, items: list[tuple[str, bytes, int]], *, kill=None) -> None:  # noqa: F811
     """Publish ``items`` paced by their log times (30 fps), as the bridge would."""
-    config = build_config(mode="client", connect=[router.endpoint], multicast_scouting=False,
-                          env={})
+    config = build_config(
+        mode="client", connect=[router.endpoint], multicast_scouting=False, env={}
+    )
     with zenoh.open(config) as session:
         # BLOCK: the publisher never drops, so a missing message is the recorder's fault.
         block = zenoh.CongestionControl.BLOCK
-        pubs = {key: session.declare_publisher(key, congestion_control=block)
-                for key in dict.fromkeys(k for k, _, _ in items)}
+        pubs = {
+            key: session.declare_publisher(key, congestion_control=block)
+            for key in dict.fromkeys(k for k, _, _ in items)
+        }
         camera = pubs[keys.key_expr("camera/image", VEHICLE)]
         assert wait_until(lambda: _matching(camera), 15.0), "recorder not subscribed"
         start, log0 = time.monotonic(), items[0][2]
@@ -75,7 +88,9 @@ def _read(path: Path) -> dict[str, list[bytes]]:
 
 
 def test_a_30fps_run_is_recorded_without_drops_and_sigterm_finishes_the_file(
-    processes: Processes, router: Router, tmp_path: Path  # noqa: F811
+    processes: Processes,  # noqa: F811
+    router: Router,  # noqa: F811
+    tmp_path: Path,
 ):
     out = tmp_path / "run.mcap"
     recorder = _start_recorder(processes, router, out)
@@ -106,12 +121,17 @@ def test_a_30fps_run_is_recorded_without_drops_and_sigterm_finishes_the_file(
 
 
 def test_after_sigkill_recover_keeps_all_but_the_last_chunk(
-    processes: Processes, router: Router, tmp_path: Path  # noqa: F811
+    processes: Processes,  # noqa: F811
+    router: Router,  # noqa: F811
+    tmp_path: Path,
 ):
     out = tmp_path / "killed.mcap"
     recorder = _start_recorder(processes, router, out)
-    items = [it for it in synthetic_run(SyntheticRun(duration_s=3.0), vehicle=VEHICLE)
-             if it[0].endswith(("/camera/image", "/track", "/altitude"))]
+    items = [
+        it
+        for it in synthetic_run(SyntheticRun(duration_s=3.0), vehicle=VEHICLE)
+        if it[0].endswith(("/camera/image", "/track", "/altitude"))
+    ]
     _publish(router, items, kill=lambda: recorder.popen.send_signal(signal.SIGKILL))
     recorder.popen.wait(timeout=5.0)
     assert recorder.popen.returncode == -signal.SIGKILL
@@ -120,8 +140,10 @@ def test_after_sigkill_recover_keeps_all_but_the_last_chunk(
     fixed = tmp_path / "fixed.mcap"
     assert cli(["mcap", "recover", str(out), str(fixed)]) == 0
     recorded = _read(fixed)
-    seqs = [schemas.decode(p, schemas.CameraImage).seq
-            for p in recorded[keys.key_expr("camera/image", VEHICLE)]]
+    seqs = [
+        schemas.decode(p, schemas.CameraImage).seq
+        for p in recorded[keys.key_expr("camera/image", VEHICLE)]
+    ]
     assert seqs == list(range(len(seqs))), "recovered frames must be a gap-free prefix"
     # At most the chunk in progress (1 s = 30 frames) plus what was in flight is lost.
     assert 90 - 30 - 6 <= len(seqs) <= 90, f"kept {len(seqs)} of 90 frames"

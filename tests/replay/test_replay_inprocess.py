@@ -22,8 +22,9 @@ from tests.replay.refs import changes, outputs_of, read_reference
 @pytest.fixture(scope="module")
 def live(tmp_path_factory) -> dict[str, tuple[Path, dict[str, int]]]:
     tmp = tmp_path_factory.mktemp("runs")
-    return {name: live_run_dropped(tmp / f"{name}.mcap", spec)
-            for name, spec in REFERENCE_RUNS.items()}
+    return {
+        name: live_run_dropped(tmp / f"{name}.mcap", spec) for name, spec in REFERENCE_RUNS.items()
+    }
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +49,10 @@ def test_outputs_match_the_kept_references(run_files, run):
     reference = read_reference(run)
     assert reference is not None, f"no reference for {run}: run python -m tests.replay.refs"
     diff = changes(reference, outputs_of(run_files[run]))
-    assert not diff, ("outputs changed; if on purpose, regenerate with "
-                      "python -m tests.replay.refs\n" + "\n".join(diff))
+    assert not diff, (
+        "outputs changed; if on purpose, regenerate with "
+        "python -m tests.replay.refs\n" + "\n".join(diff)
+    )
 
 
 def test_frames_a_slow_tracker_dropped_are_not_fed_and_a_detection_follows_its_frame(live):
@@ -77,8 +80,11 @@ def test_leaving_the_air_goes_right_after_the_last_track_the_ibvs_stepped(run_fi
     rec = load_recording(run_files["slow_tracker"])
     stepped = [seq_of(m) for m in rec.by_name("ibvs/status")]
     feed = service_feed(rec, "ibvs").messages
-    i = next(i for i, m in enumerate(feed)
-             if m.name == "state" and decode_recorded(m).flying_state == "landing")
+    i = next(
+        i
+        for i, m in enumerate(feed)
+        if m.name == "state" and decode_recorded(m).flying_state == "landing"
+    )
     before = [seq_of(m) for m in feed[:i] if m.name == "track"]
     assert before[-1] == stepped[-1]
     assert all(seq_of(m) not in stepped for m in feed[i:] if m.name == "track")

@@ -90,8 +90,11 @@ def test_compare_plan_sends_a_used_detection_after_the_frame_its_catch_up_track_
     steps = plan.main
     i = next(i for i, s in enumerate(steps) if s.message.name == "detection")
     det = decode_recorded(steps[i].message)
-    first_track = next(decode_recorded(m) for m in rec.by_name("track")
-                       if decode_recorded(m).detection_seq == det.seq)
+    first_track = next(
+        decode_recorded(m)
+        for m in rec.by_name("track")
+        if decode_recorded(m).detection_seq == det.seq
+    )
     previous_frame = next(s for s in reversed(steps[:i]) if s.message.name == "camera/image")
     assert previous_frame.seq == first_track.seq
     # By log time alone it would have gone earlier: the tracker applied it frames later.
@@ -114,8 +117,7 @@ def test_compare_plan_leaves_out_frames_the_tracker_skipped_live(tmp_path):
 
 
 def test_compare_needs_recorded_outputs(tmp_path):
-    path = _write(tmp_path / "inputs.mcap",
-                  _items(lambda name, msg: name not in INPUT_KEYS))  # fmt: skip
+    path = _write(tmp_path / "inputs.mcap", _items(lambda name, msg: name not in INPUT_KEYS))
     rec = load_recording(path)
     with pytest.raises(ValueError, match="no recorded outputs"):
         build_plan(rec, select_keys(rec.names(), None), compare=True)
@@ -140,18 +142,24 @@ def test_moved_corners_changed_velocity_and_lost_messages_are_reported(run_file)
     tracks = _payloads(run_file, "track")
     vels = _payloads(run_file, "cmd/velocity")
     fresh_tracks = list(tracks)
-    i = next(i for i, p in enumerate(tracks) if schemas.decode(p, schemas.Track).status
-             == "tracking")  # fmt: skip
+    i = next(
+        i for i, p in enumerate(tracks) if schemas.decode(p, schemas.Track).status == "tracking"
+    )
     t = schemas.decode(tracks[i], schemas.Track)
     moved = t.corners_array()
     moved[5] += (0.3, -0.4)
     fresh_tracks[i] = schemas.encode(
-        dataclasses.replace(t, corners_uv=schemas.corners_from_array(moved)))
+        dataclasses.replace(t, corners_uv=schemas.corners_from_array(moved))
+    )
     v = schemas.decode(vels[3], schemas.VelocityCommand)
-    fresh_vels = [*vels[:3], schemas.encode(dataclasses.replace(v, vy_mps=v.vy_mps - 0.25)),
-                  *vels[4:-1]]  # fmt: skip
-    result = compare_outputs({"track": tracks, "cmd/velocity": vels},
-                             {"track": fresh_tracks, "cmd/velocity": fresh_vels})  # fmt: skip
+    fresh_vels = [
+        *vels[:3],
+        schemas.encode(dataclasses.replace(v, vy_mps=v.vy_mps - 0.25)),
+        *vels[4:-1],
+    ]
+    result = compare_outputs(
+        {"track": tracks, "cmd/velocity": vels}, {"track": fresh_tracks, "cmd/velocity": fresh_vels}
+    )
     assert not result.all_identical
     assert result.per_key["track"].different == 1
     assert result.per_key["cmd/velocity"].different == 1
@@ -201,14 +209,15 @@ def test_a_file_with_no_inputs_is_refused(tmp_path, capsys):
     assert code == 2 and "matches none" in out.err
     # In one process the ibvs and the detector still have their inputs: the recorded
     # tracks and search frames. A file with nothing any service reads is refused.
-    path = _write(tmp_path / "truth.mcap",
-                  _items(lambda name, msg: name not in ("sim/truth", "bridge/status")))
+    path = _write(
+        tmp_path / "truth.mcap",
+        _items(lambda name, msg: name not in ("sim/truth", "bridge/status")),
+    )
     code, out = _cli(capsys, path)
     assert code == 2 and "nothing to replay" in out.err
 
 
-def test_compare_plan_over_a_bus_sends_the_ibvs_inputs_where_they_came_among_its_tracks(
-        tmp_path):
+def test_compare_plan_over_a_bus_sends_the_ibvs_inputs_where_they_came_among_its_tracks(tmp_path):
     from services.replay.consumed import seq_of, service_feed
     from tests.replay.recordings import REFERENCE_RUNS, live_run
 
@@ -240,8 +249,9 @@ def _ibvs_recording(statuses_name_altitudes: bool = True):
     used = {1: 5, 2: 5, 3: 6}
 
     def status(seq):
-        msg = schemas.IbvsStatus(seq * 1000, seq, "servoing", 0.1, "l2", 0.1, 0.0, -0.1, 0.0,
-                                 0.5, 2.0, used[seq])
+        msg = schemas.IbvsStatus(
+            seq * 1000, seq, "servoing", 0.1, "l2", 0.1, 0.0, -0.1, 0.0, 0.5, 2.0, used[seq]
+        )
         if statuses_name_altitudes:
             return schemas.encode(msg)
         wire = msgpack.unpackb(schemas.encode(msg), raw=False)
@@ -249,32 +259,51 @@ def _ibvs_recording(statuses_name_altitudes: bool = True):
         return msgpack.packb(wire, use_bin_type=True)
 
     def track(seq):
-        return schemas.encode(schemas.Track(seq * 1000, seq, "tracking", "",
-                                            (350.0, 160.0, 160.0, 160.0), corners, 100))
+        return schemas.encode(
+            schemas.Track(
+                seq * 1000, seq, "tracking", "", (350.0, 160.0, 160.0, 160.0), corners, 100
+            )
+        )
 
     def alt(seq):
         return schemas.encode(schemas.Altitude(seq * 300, seq, 2.0, "fused"))
 
-    order = [("state", schemas.encode(schemas.VehicleState(0, "hovering", 90.0, "sim", True))),
-             ("track", track(1)), ("altitude", alt(5)), ("ibvs/status", status(1)),
-             ("altitude", alt(6)), ("track", track(2)), ("ibvs/status", status(2)),
-             ("track", track(3)), ("ibvs/status", status(3)), ("altitude", alt(7))]
-    messages = [Recorded(keys.key_expr(name), name, keys.DEFAULT_VEHICLE, payload, 10 * i, 0, i)
-                for i, (name, payload) in enumerate(order)]
+    order = [
+        ("state", schemas.encode(schemas.VehicleState(0, "hovering", 90.0, "sim", True))),
+        ("track", track(1)),
+        ("altitude", alt(5)),
+        ("ibvs/status", status(1)),
+        ("altitude", alt(6)),
+        ("track", track(2)),
+        ("ibvs/status", status(2)),
+        ("track", track(3)),
+        ("ibvs/status", status(3)),
+        ("altitude", alt(7)),
+    ]
+    messages = [
+        Recorded(keys.key_expr(name), name, keys.DEFAULT_VEHICLE, payload, 10 * i, 0, i)
+        for i, (name, payload) in enumerate(order)
+    ]
     return Recording("run.mcap", keys.DEFAULT_VEHICLE, messages)
 
 
 def _tracks_and_altitudes(feed):
-    return [(m.name, decode_recorded(m).seq) for m in feed.messages
-            if m.name in ("track", "altitude")]
+    return [
+        (m.name, decode_recorded(m).seq) for m in feed.messages if m.name in ("track", "altitude")
+    ]
 
 
 def test_an_altitude_is_fed_before_the_first_track_whose_status_names_it():
     feed = service_feed(_ibvs_recording(), "ibvs")
     # 5: logged after track 1, used by it; 6: logged before track 2, handled after it.
     assert _tracks_and_altitudes(feed) == [
-        ("altitude", 5), ("track", 1), ("track", 2), ("altitude", 6), ("track", 3),
-        ("altitude", 7)]
+        ("altitude", 5),
+        ("track", 1),
+        ("track", 2),
+        ("altitude", 6),
+        ("track", 3),
+        ("altitude", 7),
+    ]
     assert [m.name for m in feed.messages].count("state") == 1
 
 
@@ -282,8 +311,13 @@ def test_statuses_without_altitude_seq_decode_and_leave_altitudes_in_log_time_or
     rec = _ibvs_recording(statuses_name_altitudes=False)
     assert all(decode_recorded(m).altitude_seq == -1 for m in rec.by_name("ibvs/status"))
     assert _tracks_and_altitudes(service_feed(rec, "ibvs")) == [
-        ("track", 1), ("altitude", 5), ("altitude", 6), ("track", 2), ("track", 3),
-        ("altitude", 7)]
+        ("track", 1),
+        ("altitude", 5),
+        ("altitude", 6),
+        ("track", 2),
+        ("track", 3),
+        ("altitude", 7),
+    ]
 
 
 def test_a_field_an_older_recording_lacks_is_not_compared():
@@ -291,7 +325,9 @@ def test_a_field_an_older_recording_lacks_is_not_compared():
     new = [m.payload for m in _ibvs_recording().by_name("ibvs/status")]
     assert compare_outputs({"ibvs/status": old}, {"ibvs/status": new}).all_identical
     # Recorded with the field, a change of it is a difference.
-    moved = [schemas.encode(dataclasses.replace(decode_recorded(m), altitude_seq=9))
-             for m in _ibvs_recording().by_name("ibvs/status")]
+    moved = [
+        schemas.encode(dataclasses.replace(decode_recorded(m), altitude_seq=9))
+        for m in _ibvs_recording().by_name("ibvs/status")
+    ]
     result = compare_outputs({"ibvs/status": new}, {"ibvs/status": moved})
     assert result.per_key["ibvs/status"].different == 3

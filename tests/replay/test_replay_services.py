@@ -34,9 +34,14 @@ REPO = Path(__file__).resolve().parents[2]
 
 def _replay(*argv: str, env: dict[str, str] | None = None) -> tuple[int, dict, str]:
     full_env = {**os.environ, **(env or {})}
-    proc = subprocess.run([sys.executable, "-m", "services.cli", "replay", *argv, "--json"],
-                          capture_output=True, text=True, timeout=100, cwd=REPO,
-                          env=full_env)  # fmt: skip
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.cli", "replay", *argv, "--json"],
+        capture_output=True,
+        text=True,
+        timeout=100,
+        cwd=REPO,
+        env=full_env,
+    )
     assert "Traceback" not in proc.stderr, proc.stderr
     lines = proc.stdout.strip().splitlines()
     assert lines, proc.stderr
@@ -49,9 +54,11 @@ def test_inputs_are_republished_byte_identical_in_recorded_order(tmp_path):
         for key, payload, log_ns in synthetic_run(SyntheticRun(duration_s=1.5), seed=5):
             writer.write(key, payload, log_ns)
     router, endpoint = start_router()
-    recorder = start_module("services.recorder",
-                            [*client_args(endpoint), "-o", str(tmp_path / "heard.mcap")],
-                            stderr=subprocess.DEVNULL)  # fmt: skip
+    recorder = start_module(
+        "services.recorder",
+        [*client_args(endpoint), "-o", str(tmp_path / "heard.mcap")],
+        stderr=subprocess.DEVNULL,
+    )
     try:
         code, summary, _ = _replay(str(source), "--bus", "--speed", "5", *client_args(endpoint))
         time.sleep(0.3)  # the last samples reach the recorder
@@ -131,8 +138,11 @@ def _all_identical(summary: dict, text: str) -> None:
 
 def _ibvs_only(summary: dict) -> bool:
     per_key = summary["compare"]["per_key"]
-    return all(k["different"] + k["missing"] + k["extra"] == 0 for name, k in per_key.items()
-               if name not in ("ibvs/status", "cmd/velocity", "cmd/land"))
+    return all(
+        k["different"] + k["missing"] + k["extra"] == 0
+        for name, k in per_key.items()
+        if name not in ("ibvs/status", "cmd/velocity", "cmd/land")
+    )
 
 
 def test_unchanged_services_reproduce_every_recorded_output_in_both_modes(landing, tmp_path):
@@ -140,13 +150,15 @@ def test_unchanged_services_reproduce_every_recorded_output_in_both_modes(landin
     assert code == 0, text
     _all_identical(summary, text)
     assert summary["mode"] == "in-process" and summary["library_errors"] == 0
-    code, summary, text = _replay(str(landing), "--processes", "--fast", "--compare",
-                                  "--log-dir", str(tmp_path))
+    code, summary, text = _replay(
+        str(landing), "--processes", "--fast", "--compare", "--log-dir", str(tmp_path)
+    )
     if code != 0 and _ibvs_only(summary):
         # Over a bus an altitude can still reach a process starved of CPU after the track
         # sent 20 ms later (two subscriptions' callbacks race for its GIL): once more.
-        code, summary, text = _replay(str(landing), "--processes", "--fast", "--compare",
-                                      "--log-dir", str(tmp_path))
+        code, summary, text = _replay(
+            str(landing), "--processes", "--fast", "--compare", "--log-dir", str(tmp_path)
+        )
     assert code == 0, text
     _all_identical(summary, text)
     assert summary["timeouts"]["required"] == 0
@@ -169,8 +181,9 @@ def test_a_changed_tracker_parameter_shows_up_in_the_tracker_only(landing):
     assert search["recorded"] > 0 and search["different"] > 0
     assert search["identical"] == 0
     assert search["different"] + search["missing"] == search["recorded"]
-    assert any("camera/search seq" in line and "width_px" in line
-               for line in c["first_differences"]), c["first_differences"]  # fmt: skip
+    assert any(
+        "camera/search seq" in line and "width_px" in line for line in c["first_differences"]
+    ), c["first_differences"]
     tracks = [decode_recorded(m) for m in load_recording(landing).by_name("track")]
     applied = {t.detection_seq: t.seq for t in reversed(tracks) if t.detection_seq >= 0}
     if any(seq > det for det, seq in applied.items()):  # the live detection came a frame late

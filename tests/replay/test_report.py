@@ -16,8 +16,14 @@ from services.mcaptools.report import TOUCHDOWN_Z_M, make_report
 from services.mcaptools.synthetic import SyntheticRun, synthetic_run
 from services.mcaptools.writer import RunWriter, WriterParams
 
-PLOTS = ("error_norm.png", "velocity.png", "altitude.png", "states.png", "latency.png",
-         "trajectory.png")
+PLOTS = (
+    "error_norm.png",
+    "velocity.png",
+    "altitude.png",
+    "states.png",
+    "latency.png",
+    "trajectory.png",
+)
 
 
 def _record(path: Path, items: list[tuple[str, bytes, int]]) -> Path:
@@ -54,18 +60,27 @@ def test_touchdown_error_and_latency_are_those_of_the_recorded_messages(landing,
     touch = next(t for t in truth[top:] if t.drone_z_m <= TOUCHDOWN_Z_M)
     expected = math.hypot(touch.drone_x_m - touch.pad_x_m, touch.drone_y_m - touch.pad_y_m)
     assert summary["touchdown_error_m"] == pytest.approx(expected)
-    frame_log = {schemas.decode(p, schemas.CameraImage).stamp_ns: t
-                 for k, p, t in items if k.endswith("/camera/image")}
-    lat = sorted((t - frame_log[schemas.decode(p, schemas.VelocityCommand).stamp_ns]) / 1e6
-                 for k, p, t in items if k.endswith("/cmd/velocity"))
+    frame_log = {
+        schemas.decode(p, schemas.CameraImage).stamp_ns: t
+        for k, p, t in items
+        if k.endswith("/camera/image")
+    }
+    lat = sorted(
+        (t - frame_log[schemas.decode(p, schemas.VelocityCommand).stamp_ns]) / 1e6
+        for k, p, t in items
+        if k.endswith("/cmd/velocity")
+    )
     assert summary["latency_ms_median"] == pytest.approx(lat[len(lat) // 2], abs=0.6)
     counts = summary["counts"]
     assert counts["ibvs/status"] == sum(k.endswith("/ibvs/status") for k, _, _ in items)
 
 
 def test_a_run_without_controller_or_truth_says_what_is_missing(tmp_path):
-    items = [it for it in synthetic_run(SyntheticRun(duration_s=0.5), seed=1)
-             if it[0] in (keys.key_expr("camera/image"), keys.key_expr("track"))]
+    items = [
+        it
+        for it in synthetic_run(SyntheticRun(duration_s=0.5), seed=1)
+        if it[0] in (keys.key_expr("camera/image"), keys.key_expr("track"))
+    ]
     path = _record(tmp_path / "frames.mcap", items)
     report = make_report(path, tmp_path / "out")
     assert [Path(f).name for f in report.figures] == ["states.png"]

@@ -26,8 +26,10 @@ def grounds():
     from helipad.render import make_background
 
     rng = np.random.default_rng(2024)
-    return [make_background(BEBOP2, rng, kind=k, size_m=14.0, px_per_m=60.0)
-            for k in ("paving", "grass", "concrete")]  # fmt: skip
+    return [
+        make_background(BEBOP2, rng, kind=k, size_m=14.0, px_per_m=60.0)
+        for k in ("paving", "grass", "concrete")
+    ]
 
 
 def test_grey_profiles_see_exactly_the_frame_they_saw_before(frame):
@@ -65,8 +67,9 @@ def test_only_a_projection_with_an_offset_is_shifted_to_black():
 
 
 def test_projection_maps_the_colour_cube_onto_0_255_without_clipping():
-    corners = np.array([[[b, g, r] for b in (0, 255) for g in (0, 255) for r in (0, 255)]],
-                       np.uint8)  # fmt: skip
+    corners = np.array(
+        [[[b, g, r] for b in (0, 255) for g in (0, 255) for r in (0, 255)]], np.uint8
+    )
     for w in ((1, 0, 0), (-1, 0, 1), (0.2, -0.5, 0.3), (-1, -1, -1)):
         out = project(corners, w)
         assert out.min() == 0 and out.max() == 255, w
@@ -75,8 +78,9 @@ def test_projection_maps_the_colour_cube_onto_0_255_without_clipping():
 
 
 def test_orange_projection_puts_white_above_grey_ground_above_orange():
-    colours = np.array([[ORANGE.color_bgr("h"), (150, 150, 152), ORANGE.color_bgr("ground")]],
-                       np.uint8)  # fmt: skip
+    colours = np.array(
+        [[ORANGE.color_bgr("h"), (150, 150, 152), ORANGE.color_bgr("ground")]], np.uint8
+    )
     white, concrete, orange = project(colours, ORANGE.projection_bgr)[0]
     assert white > concrete > orange and white - orange > 150
     # the grey frame barely tells orange from concrete: that is why the colour is used
@@ -179,7 +183,8 @@ def test_no_builtin_profile_fires_on_cluttered_colour_ground(grounds):
     rng = np.random.default_rng(9)
     for i in range(4):
         pose = CameraPose(rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(1.5, 5), 0.3 * i)
-        image = render_clutter_only(BEBOP2, pose, rng, RenderConditions.random(rng),
-                                    background=grounds[i % 3], color=True)  # fmt: skip
+        image = render_clutter_only(
+            BEBOP2, pose, rng, RenderConditions.random(rng), background=grounds[i % 3], color=True
+        )
         for pad in PROFILES.values():
             assert not detect(image, pad), (pad.name, i)

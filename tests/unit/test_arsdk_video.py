@@ -30,7 +30,11 @@ def test_rtp_header_is_parsed_as_written():
     pkt = parse_rtp(wire)
     assert pkt is not None
     assert (pkt.seq, pkt.timestamp, pkt.ssrc, pkt.marker, pkt.payload_type) == (
-        0x0102, 3000, 0xBEB0, True, 96
+        0x0102,
+        3000,
+        0xBEB0,
+        True,
+        96,
     )
     assert pkt.payload == b"\x65\x01"
     assert rtp(b"\x65\x01", 0x0102, marker=True) == wire
@@ -38,8 +42,12 @@ def test_rtp_header_is_parsed_as_written():
 
 @pytest.mark.parametrize(
     "wire",
-    [b"", b"\x80\x60\x00", bytes.fromhex("40e0 0102 00000bb8 0000beb0 65"),  # version 1
-     bytes.fromhex("a0e0 0102 00000bb8 0000beb0 65 00")],  # padding byte 0
+    [
+        b"",
+        b"\x80\x60\x00",
+        bytes.fromhex("40e0 0102 00000bb8 0000beb0 65"),  # version 1
+        bytes.fromhex("a0e0 0102 00000bb8 0000beb0 65 00"),
+    ],  # padding byte 0
 )
 def test_malformed_rtp_is_rejected(wire):
     assert parse_rtp(wire) is None
@@ -181,7 +189,13 @@ def _stream(
 
     stop = SteppedStop(clock, seconds - 1e-6)
     stream_video(
-        grab, packets.append, size_px=(64, 48), fps=fps, ssrc=1, stop=stop, clock=clock,
+        grab,
+        packets.append,
+        size_px=(64, 48),
+        fps=fps,
+        ssrc=1,
+        stop=stop,
+        clock=clock,
         counters=counters,
     )
     return grabbed, packets, counters

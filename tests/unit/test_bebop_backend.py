@@ -55,7 +55,9 @@ def backend(fake: FakeBebop) -> Iterator[BebopBackend]:
 
 
 def poll_until(
-    backend: BebopBackend, predicate: Callable[[Telemetry], bool], what: str,
+    backend: BebopBackend,
+    predicate: Callable[[Telemetry], bool],
+    what: str,
     timeout_s: float = 10.0,
 ) -> Telemetry:
     """Poll like the bridge does (every 10 ms) until ``predicate(telemetry)``.
@@ -95,8 +97,9 @@ def test_start_sets_the_limits_the_pcmd_mapping_assumes_camera_down_and_video(
 def test_custom_limits_reach_the_drone() -> None:
     limits = PcmdLimits(math.radians(20.0), 1.5, math.radians(60.0))
     with FakeBebop(FakeConfig(render=False, video=False)) as fake:
-        b = BebopBackend(BebopOptions(ip="127.0.0.1", discovery_port=fake.discovery_port,
-                                      limits=limits))  # fmt: skip
+        b = BebopBackend(
+            BebopOptions(ip="127.0.0.1", discovery_port=fake.discovery_port, limits=limits)
+        )
         b.start()
         b.stop()
         got = fake.vehicle.limits()
@@ -175,7 +178,7 @@ def test_pcmd_passes_through_unchanged_and_hover_follows(
     wait_for(twenty_received, "20 PCMDs received by the fake")
     received = on_the_wire()
     # From the first one on, every PCMD carries the value as sent (none went stale).
-    assert set(received[received.index(sent):]) == {sent}
+    assert set(received[received.index(sent) :]) == {sent}
     backend.send_pcmd(HOVER)
     wait_for(lambda: on_the_wire()[-1] == (0, 0, 0, 0, 0), "a hover PCMD at the fake")
 
@@ -256,12 +259,15 @@ def test_calls_before_start_raise_a_clear_error() -> None:
 
 @pytest.mark.parametrize(
     ("kw", "field"),
-    [({"ip": ""}, "ip"), ({"discovery_port": 0}, "discovery_port"),
-     ({"discovery_port": 70000}, "discovery_port"),
-     ({"camera_height_landed_m": -0.1}, "camera_height_landed_m"),
-     ({"loss_timeout_s": 0.0}, "loss_timeout_s"),
-     ({"setup_timeout_s": float("nan")}, "setup_timeout_s")],
-)  # fmt: skip
+    [
+        ({"ip": ""}, "ip"),
+        ({"discovery_port": 0}, "discovery_port"),
+        ({"discovery_port": 70000}, "discovery_port"),
+        ({"camera_height_landed_m": -0.1}, "camera_height_landed_m"),
+        ({"loss_timeout_s": 0.0}, "loss_timeout_s"),
+        ({"setup_timeout_s": float("nan")}, "setup_timeout_s"),
+    ],
+)
 def test_bad_options_are_rejected_naming_the_field(kw: dict, field: str) -> None:
     with pytest.raises(ValueError, match=field):
         BebopOptions(**kw)

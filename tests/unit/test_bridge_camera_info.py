@@ -72,8 +72,12 @@ def test_the_sim_renders_and_announces_the_camera_of_the_file() -> None:
     made = make_backend(settings, DISTORTED)
     assert isinstance(made, SimBackend) and made.camera == SMALL
     # The same backend on the node's scripted clock (stamps = scripted time).
-    backend = SimBackend(get_profile("paper"), camera=DISTORTED.stream,
-                         monotonic_ns=lambda: round(node.now_s() * 1e9), epoch_ns=lambda: 0)
+    backend = SimBackend(
+        get_profile("paper"),
+        camera=DISTORTED.stream,
+        monotonic_ns=lambda: round(node.now_s() * 1e9),
+        epoch_ns=lambda: 0,
+    )
     assert apply_camera_info(backend, DISTORTED, "wide") is None  # the sim renders rectified
     Bridge(node, settings, backend, DISTORTED).run()
     info = node.published("camera/info")[0]

@@ -20,14 +20,21 @@ from helipad.camera import CameraIntrinsics, CameraModel
 from helipad.sim.boards import BoardPose, BoardRenderer, project, random_poses
 
 W, H = 480, 360
-PINHOLE = CameraModel(CameraIntrinsics(W, H, 410.0, 404.0, 243.7, 176.2), "plumb_bob",
-                      (-0.15, 0.06, 0.0012, -0.0009, 0.0))  # fmt: skip
-FISHEYE = CameraModel(CameraIntrinsics(W, H, 230.0, 228.5, 238.4, 183.9), "equidistant",
-                      (0.04, -0.015, 0.008, -0.002))  # fmt: skip
+PINHOLE = CameraModel(
+    CameraIntrinsics(W, H, 410.0, 404.0, 243.7, 176.2),
+    "plumb_bob",
+    (-0.15, 0.06, 0.0012, -0.0009, 0.0),
+)
+FISHEYE = CameraModel(
+    CameraIntrinsics(W, H, 230.0, 228.5, 238.4, 183.9), "equidistant", (0.04, -0.015, 0.008, -0.002)
+)
 #: ChArUco corners (OpenCV's refinement) need larger squares than a chessboard's: with
 #: about 30 px squares and 4 px between marker and corner, errors reach 1 %.
-PINHOLE_VGA = CameraModel(CameraIntrinsics(640, 480, 540.0, 535.0, 322.4, 236.9), "plumb_bob",
-                          (-0.15, 0.06, 0.0012, -0.0009, 0.0))  # fmt: skip
+PINHOLE_VGA = CameraModel(
+    CameraIntrinsics(640, 480, 540.0, 535.0, 322.4, 236.9),
+    "plumb_bob",
+    (-0.15, 0.06, 0.0012, -0.0009, 0.0),
+)
 CHESS = Board("chessboard", 8, 6, 0.03)
 CHARUCO = Board("charuco", 9, 7, 0.03, 0.022, "DICT_4X4_50")
 
@@ -114,10 +121,14 @@ def test_rendered_corners_are_where_the_camera_model_projects_them():
 
 @pytest.mark.parametrize(
     ("kwargs", "match"),
-    [({"kind": "circles"}, "kind"), ({"cols": 2}, "cols"), ({"square_m": 0.0}, "square_m"),
-     ({"kind": "charuco", "marker_m": 0.05}, "marker_m"),
-     ({"kind": "charuco", "dictionary": "DICT_NOPE"}, "dictionary"),
-     ({"kind": "charuco", "cols": 20, "rows": 20, "dictionary": "DICT_4X4_50"}, "too few")],
+    [
+        ({"kind": "circles"}, "kind"),
+        ({"cols": 2}, "cols"),
+        ({"square_m": 0.0}, "square_m"),
+        ({"kind": "charuco", "marker_m": 0.05}, "marker_m"),
+        ({"kind": "charuco", "dictionary": "DICT_NOPE"}, "dictionary"),
+        ({"kind": "charuco", "cols": 20, "rows": 20, "dictionary": "DICT_4X4_50"}, "too few"),
+    ],
 )
 def test_a_bad_board_is_refused_by_name(kwargs, match):
     args = {"kind": "chessboard", "cols": 8, "rows": 6, "square_m": 0.03, **kwargs}

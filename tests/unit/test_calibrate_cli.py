@@ -16,8 +16,9 @@ from helipad.sim.boards import BoardRenderer, random_poses
 from services.camerainfo import load_camera_info
 from services.cli import main
 
-TRUTH = CameraModel(CameraIntrinsics(400, 300, 352.0, 349.0, 203.1, 148.4), "plumb_bob",
-                    (-0.1, 0.02, 0.0, 0.0, 0.0))  # fmt: skip
+TRUTH = CameraModel(
+    CameraIntrinsics(400, 300, 352.0, 349.0, 203.1, 148.4), "plumb_bob", (-0.1, 0.02, 0.0, 0.0, 0.0)
+)
 BOARD = Board("chessboard", 7, 5, 0.03)
 ARGS = ["--board", "chessboard", "--cols", "7", "--rows", "5", "--square-m", "0.03"]
 
@@ -99,8 +100,12 @@ def test_too_few_views_is_one_line_exit_2_and_no_file(folder, tmp_path, capsys) 
         (lambda d: d / "missing", "no such file or folder"),
         (lambda d: (d / "empty").mkdir() or d / "empty", "no images"),
         (lambda d: (d / "clip.mp4").write_text("text") and d / "clip.mp4", "as a video"),
-        (lambda d: cv2.imwrite(str(d / "one.png"), np.zeros((50, 50), np.uint8)) and d / "one.png",
-         "0 distinct board views"),
+        (
+            lambda d: (
+                cv2.imwrite(str(d / "one.png"), np.zeros((50, 50), np.uint8)) and d / "one.png"
+            ),
+            "0 distinct board views",
+        ),
     ],
     ids=["missing", "empty-folder", "not-a-video", "no-board"],
 )
@@ -113,8 +118,11 @@ def test_an_unusable_source_is_one_clear_line_and_exit_2(tmp_path, capsys, make,
 
 @pytest.mark.parametrize(
     ("extra", "message"),
-    [(["--cols", "2"], "cols"), (["--every", "0"], "--every"),
-     (["--board", "charuco", "--dict", "DICT_BAD"], "dictionary")],
+    [
+        (["--cols", "2"], "cols"),
+        (["--every", "0"], "--every"),
+        (["--board", "charuco", "--dict", "DICT_BAD"], "dictionary"),
+    ],
 )
 def test_bad_options_are_refused_before_reading(folder, tmp_path, capsys, extra, message):
     code, _, err = _calibrate(capsys, folder, tmp_path / "cam.yaml", *extra)

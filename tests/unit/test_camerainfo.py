@@ -17,8 +17,11 @@ from services.camerainfo import (
     write_camera_info,
 )
 
-FISHEYE = CameraModel(CameraIntrinsics(640, 480, 230.5, 229.0, 321.2, 238.9), "equidistant",
-                      (0.04, -0.01, 0.003, -0.001))  # fmt: skip
+FISHEYE = CameraModel(
+    CameraIntrinsics(640, 480, 230.5, 229.0, 321.2, 238.9),
+    "equidistant",
+    (0.04, -0.01, 0.003, -0.001),
+)
 
 
 @pytest.mark.parametrize("camera", [CameraModel(BEBOP2), FISHEYE], ids=["bebop2", "fisheye"])
@@ -46,7 +49,8 @@ def test_the_ros_bebop_calibration_file_is_read(tmp_path: Path) -> None:
         "  data: [0, 0, 0, 0, 0]\n"
         "rectification_matrix:\n  rows: 3\n  cols: 3\n  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\n"
         "projection_matrix:\n  rows: 3\n  cols: 4\n"
-        "  data: [537.292878, 0, 427.331854, 0, 0, 527.000348, 240.226888, 0, 0, 0, 1, 0]\n")
+        "  data: [537.292878, 0, 427.331854, 0, 0, 527.000348, 240.226888, 0, 0, 0, 1, 0]\n"
+    )
     camera, name = load_camera_info(path)
     assert name == "bebop_front" and camera.stream == BEBOP2 and not camera.distorted
 
@@ -132,8 +136,13 @@ def test_projection_of_another_size_or_a_coefficient_count_mismatch_is_refused()
 
 @pytest.mark.parametrize(
     ("content", "problem"),
-    [(None, "no such file"), ("", "got empty"), ("[1, 2]", "got list"),
-     ("a: [1, 2", "bad YAML"), (b"\xff\xfe\x00", "cannot read")],
+    [
+        (None, "no such file"),
+        ("", "got empty"),
+        ("[1, 2]", "got list"),
+        ("a: [1, 2", "bad YAML"),
+        (b"\xff\xfe\x00", "cannot read"),
+    ],
 )
 def test_an_unreadable_file_is_one_clear_error(tmp_path: Path, content, problem) -> None:
     path = tmp_path / "cam.yaml"

@@ -104,4 +104,6 @@ def test_cli_init_issue_show(tmp_path, capsys):
 
     rows = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert [(r["name"], r["role"], r["signed_by_ca"]) for r in rows] == [
-        ("ca", None, True), ("drone1", "air", True)]  # fmt: skip
+        ("ca", None, True),
+        ("drone1", "air", True),
+    ]

@@ -10,8 +10,10 @@ from services.cli import main
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["cmd", "status", "--cert", "{d}/missing.pem", "--key", "{d}/k", "--ca", "{d}/ca"],
-         "--cert: no file"),
+        (
+            ["cmd", "status", "--cert", "{d}/missing.pem", "--key", "{d}/k", "--ca", "{d}/ca"],
+            "--cert: no file",
+        ),
         (["cmd", "hover", "--cert", "{d}/c.pem"], "--key: missing"),
         (["up", "--insecure"], "--insecure and --certs go with --split"),
         (["up", "--split", "--insecure", "--certs", "{d}"], "--insecure or --certs, not both"),

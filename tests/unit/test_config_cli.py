@@ -17,8 +17,23 @@ def test_show_names_default_file_env_and_flag_sources(tmp_path, capsys, monkeypa
     f = tmp_path / "helipad.yaml"
     f.write_text("log_level: DEBUG\nibvs:\n  law: paper\n")
     monkeypatch.setenv("HELIPAD_IBVS_MAX_VZ_MPS", "0.3")
-    assert main(["config", "show", "--service", "ibvs", "--settings", str(f), "--json", "--",
-                 "--land-error", "0.05"]) == 0
+    assert (
+        main(
+            [
+                "config",
+                "show",
+                "--service",
+                "ibvs",
+                "--settings",
+                str(f),
+                "--json",
+                "--",
+                "--land-error",
+                "0.05",
+            ]
+        )
+        == 0
+    )
     shown = json.loads(capsys.readouterr().out)["ibvs"]
     assert shown["law"] == {"value": "paper", "source": f"file {f}"}
     assert shown["log_level"]["source"] == f"file {f}"

@@ -35,10 +35,12 @@ def test_the_shipped_settings_file_restates_no_default():
 
 def test_a_restated_default_is_found_at_the_top_level_and_in_a_section(tmp_path):
     path = tmp_path / "helipad.yaml"
-    path.write_text("log_level: INFO\n"
-                    "bebop_bridge: {watchdog_s: 0.3, backend: bebop}\n"
-                    "tracker: {pad: paper, search_hz: 2.0}\n"
-                    "ibvs: {max_speed_xy_mps: 0.5}\n")
+    path.write_text(
+        "log_level: INFO\n"
+        "bebop_bridge: {watchdog_s: 0.3, backend: bebop}\n"
+        "tracker: {pad: paper, search_hz: 2.0}\n"
+        "ibvs: {max_speed_xy_mps: 0.5}\n"
+    )
     found = restated_defaults(path)
     assert "bebop_bridge.watchdog_s" in found and "tracker.pad" in found
     assert "recorder.log_level" in found and "ibvs.log_level" in found

@@ -32,11 +32,22 @@ def h_in_image(pad=PAPER, theta=0.0, px_per_m=400.0, labelled=True):
 def test_paper_upright_labels_match_hand_computed_order():
     # Hand-computed for PAPER (w=0.135, h=0.18, inner x=0.045, crossbar half 0.045):
     # each group starts bottom-left and runs counter-clockwise on screen (v down).
-    expected = np.array([
-        [-0.135, 0.18], [0.135, 0.18], [0.135, -0.18], [-0.135, -0.18],
-        [-0.045, 0.18], [0.045, 0.18], [0.045, -0.18], [-0.045, -0.18],
-        [-0.045, 0.045], [0.045, 0.045], [0.045, -0.045], [-0.045, -0.045],
-    ])  # fmt: skip
+    expected = np.array(
+        [
+            [-0.135, 0.18],
+            [0.135, 0.18],
+            [0.135, -0.18],
+            [-0.135, -0.18],
+            [-0.045, 0.18],
+            [0.045, 0.18],
+            [0.045, -0.18],
+            [-0.045, -0.18],
+            [-0.045, 0.045],
+            [0.045, 0.045],
+            [0.045, -0.045],
+            [-0.045, -0.045],
+        ]
+    )
     np.testing.assert_allclose(PAPER.corners_m(), expected, atol=1e-12)
     lab = label_corners(PAPER.h_vertices_m(), np.zeros(2))
     assert lab and not lab.half_turn
@@ -133,8 +144,9 @@ def test_square_crossbar_is_oriented_by_the_other_groups():
     for theta in np.linspace(-3, 3, 13):
         truth = h_in_image(theta=theta)
         lab = label_corners(h_in_image(theta=theta, labelled=False)[::-1], CENTER)
-        err = min(np.abs(lab.corners - truth).max(),
-                  np.abs(half_turn_relabel(lab.corners) - truth).max())  # fmt: skip
+        err = min(
+            np.abs(lab.corners - truth).max(), np.abs(half_turn_relabel(lab.corners) - truth).max()
+        )
         assert err < 1e-6
 
 

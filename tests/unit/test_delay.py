@@ -84,8 +84,10 @@ def test_with_a_late_view_the_prediction_stops_the_overshoot_the_stale_features_
     ideal = _fly(0, compensate=True)
     late_on = _fly(200, compensate=True)
     late_off = _fly(200, compensate=False)
-    overshoot = {name: max(0.0, -float(o.min())) for name, o in
-                 (("ideal", ideal), ("on", late_on), ("off", late_off))}
+    overshoot = {
+        name: max(0.0, -float(o.min()))
+        for name, o in (("ideal", ideal), ("on", late_on), ("off", late_off))
+    }
     assert overshoot["ideal"] < 0.005  # a P law on fresh features does not overshoot
     assert overshoot["off"] > 0.03  # 200 ms of stale features swing past the pad
     assert overshoot["on"] < 0.2 * overshoot["off"]
@@ -119,8 +121,9 @@ def test_when_frames_stop_it_holds_once_the_newest_features_are_too_old():
 
 
 def test_without_latency_compensation_changes_nothing():
-    on, off = (LandingController(REF, params=LandingParams(compensate_delay=c))
-               for c in (True, False))
+    on, off = (
+        LandingController(REF, params=LandingParams(compensate_delay=c)) for c in (True, False)
+    )
     for k in range(40):
         stamp = k * 33 * MS
         xy = REF.xy + 0.03 * np.cos(k / 5)

@@ -114,8 +114,10 @@ def test_coarse_hough_centre_is_refined_before_the_centre_checks():
     # bring it to sub-pixel before the checks compare it with the H.
     r = view(PAPER, 4.0)
     ring_r = 0.30 * BEBOP2.fx_px / 4.0
-    u, v, _ = min(hough_candidates(r.image),
-                  key=lambda c: np.hypot(c[0] - r.center_uv[0], c[1] - r.center_uv[1]))  # fmt: skip
+    u, v, _ = min(
+        hough_candidates(r.image),
+        key=lambda c: np.hypot(c[0] - r.center_uv[0], c[1] - r.center_uv[1]),
+    )
     coarse = np.hypot(u - r.center_uv[0], v - r.center_uv[1])
     assert coarse < 0.25 * ring_r
     det = detect(r.image, PAPER)
@@ -175,7 +177,6 @@ def test_a_clear_pass_ends_the_search_with_the_answer_of_the_full_search():
     assert np.linalg.norm(fast.center_uv - r.center_uv) < 0.5
 
 
-
 @pytest.mark.slow
 def test_the_ground_around_a_dark_square_with_an_h_is_not_a_ring():
     # The pad-free clutter view (an H on a dark square, bright paving round it) on
@@ -188,6 +189,7 @@ def test_the_ground_around_a_dark_square_with_an_h_is_not_a_ring():
     loose = DetectParams(ring_max_residual=1.0, flatten_min_radius_px=np.inf)
     assert detect(image, MAT, loose), "the view has changed"
     assert not detect(image, MAT)
+
 
 def test_ring_edge_residual_tells_an_ellipse_from_a_square():
     from helipad.detect import _crop, fit_ring

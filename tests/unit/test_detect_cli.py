@@ -17,14 +17,19 @@ from helipad.render import render_view
 
 
 def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "services.cli", "detect", *args],
-                          capture_output=True, text=True, timeout=60,
-                          cwd=Path(__file__).resolve().parents[2])  # fmt: skip
+    return subprocess.run(
+        [sys.executable, "-m", "services.cli", "detect", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=Path(__file__).resolve().parents[2],
+    )
 
 
 def test_json_lines_errors_and_annotation(tmp_path):
-    r = render_view(PAPER, BEBOP2, CameraPose(0, 0, 2.0, 0.0), PadPose(0, 0, 0.4),
-                    np.random.default_rng(0))  # fmt: skip
+    r = render_view(
+        PAPER, BEBOP2, CameraPose(0, 0, 2.0, 0.0), PadPose(0, 0, 0.4), np.random.default_rng(0)
+    )
     good = tmp_path / "pad.png"
     cv2.imwrite(str(good), r.image)
     empty = tmp_path / "empty.png"
@@ -32,8 +37,17 @@ def test_json_lines_errors_and_annotation(tmp_path):
     junk = tmp_path / "junk.jpg"
     junk.write_text("not an image")
     out_dir = tmp_path / "ann"
-    res = run_cli("--json", "--pad", "paper", "--annotate", str(out_dir),
-                  str(good), str(junk), str(tmp_path / "missing.png"), str(empty))  # fmt: skip
+    res = run_cli(
+        "--json",
+        "--pad",
+        "paper",
+        "--annotate",
+        str(out_dir),
+        str(good),
+        str(junk),
+        str(tmp_path / "missing.png"),
+        str(empty),
+    )
     assert res.returncode == 1
     lines = [json.loads(line) for line in res.stdout.splitlines()]
     expected = [str(good), str(junk), str(tmp_path / "missing.png"), str(empty)]

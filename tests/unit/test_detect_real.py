@@ -38,8 +38,12 @@ def is_hit(det, row) -> bool:
 def test_mat_recall_on_real_pad_frames():
     mat = get_profile("mat")
     pads = rows("pad")
-    hits = [is_hit(d, r) if (d := detect(cv2.imread(str(DATASET / "images" / r["file"])), mat))
-            else False for r in pads]  # fmt: skip
+    hits = [
+        is_hit(d, r)
+        if (d := detect(cv2.imread(str(DATASET / "images" / r["file"])), mat))
+        else False
+        for r in pads
+    ]
     recall = sum(hits) / len(pads)
     print(f"real mat recall {sum(hits)}/{len(pads)} = {recall:.3f}")
     assert recall >= 0.95
@@ -48,6 +52,9 @@ def test_mat_recall_on_real_pad_frames():
 @pytest.mark.slow
 def test_no_detection_on_real_frames_without_a_pad():
     mat = get_profile("mat")
-    false = [r["file"] for r in rows("none")
-             if detect(cv2.imread(str(DATASET / "images" / r["file"])), mat)]  # fmt: skip
+    false = [
+        r["file"]
+        for r in rows("none")
+        if detect(cv2.imread(str(DATASET / "images" / r["file"])), mat)
+    ]
     assert false == []

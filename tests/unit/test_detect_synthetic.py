@@ -36,8 +36,10 @@ def pad_under_pixel(pose, rng):
 @pytest.fixture(scope="module")
 def backgrounds():
     rng = np.random.default_rng(2024)
-    return [make_background(BEBOP2, rng, kind=k, size_m=24.0, px_per_m=70.0)
-            for k in ("paving", "grass", "concrete", "paving")]  # fmt: skip
+    return [
+        make_background(BEBOP2, rng, kind=k, size_m=24.0, px_per_m=70.0)
+        for k in ("paving", "grass", "concrete", "paving")
+    ]
 
 
 @pytest.mark.slow
@@ -46,8 +48,15 @@ def test_paper_pad_recall_corner_error_and_labels_on_random_views(backgrounds):
     found, errors, n = 0, [], 0
     while n < N_VIEWS:
         pose = random_pose(rng)
-        r = render_view(PAPER, BEBOP2, pose, pad_under_pixel(pose, rng), rng,
-                        RenderConditions.random(rng), background=backgrounds[n % 4])  # fmt: skip
+        r = render_view(
+            PAPER,
+            BEBOP2,
+            pose,
+            pad_under_pixel(pose, rng),
+            rng,
+            RenderConditions.random(rng),
+            background=backgrounds[n % 4],
+        )
         if not r.fully_visible:
             continue
         n += 1
@@ -61,8 +70,10 @@ def test_paper_pad_recall_corner_error_and_labels_on_random_views(backgrounds):
         assert err.max() < 5.0, f"labels disagree with the truth beyond the half turn: {err}"
         errors.extend(err)
     recall = found / N_VIEWS
-    print(f"recall {recall:.3f}, corner error median {np.median(errors):.2f} px, "
-          f"p95 {np.percentile(errors, 95):.2f} px")  # fmt: skip
+    print(
+        f"recall {recall:.3f}, corner error median {np.median(errors):.2f} px, "
+        f"p95 {np.percentile(errors, 95):.2f} px"
+    )
     assert recall >= 0.99
     assert np.median(errors) <= 1.0
     assert np.percentile(errors, 95) <= 2.5
@@ -73,7 +84,12 @@ def test_no_false_positive_on_clutter_only_views(backgrounds):
     rng = np.random.default_rng(12)
     false = 0
     for i in range(N_NEGATIVES):
-        image = render_clutter_only(BEBOP2, random_pose(rng), rng, RenderConditions.random(rng),
-                                    background=backgrounds[i % 4])  # fmt: skip
+        image = render_clutter_only(
+            BEBOP2,
+            random_pose(rng),
+            rng,
+            RenderConditions.random(rng),
+            background=backgrounds[i % 4],
+        )
         false += bool(detect(image, PAPER))
     assert false == 0

@@ -32,14 +32,16 @@ OUTSIDE_ALLOWED = {
 
 # Built from pieces so this file does not match itself.
 _OUTSIDE = re.compile(
-    "|".join([
-        "DESIGN" + r"(\.md|\s+section|\s+intrinsics|'s\b)",
-        "STYLE" + r"\.md",
-        r"/" + "work/",
-        r"\.tex\b",
-        r"branch" + r"\s+report",
-    ])
-)  # fmt: skip
+    "|".join(
+        [
+            "DESIGN" + r"(\.md|\s+section|\s+intrinsics|'s\b)",
+            "STYLE" + r"\.md",
+            r"/" + "work/",
+            r"\.tex\b",
+            r"branch" + r"\s+report",
+        ]
+    )
+)
 _ISSUE = re.compile(
     r"\b(issues?|tickets?|pull\s+requests?|PRs?)\s*#\s*\d+|\b(issues?|tickets?)\s+\d+|\bissues/\d+",
     re.IGNORECASE,
@@ -64,12 +66,16 @@ _CODE_PATH = re.compile(
 def tracked_text_files() -> list[Path]:
     """Tracked text files, binaries skipped (the working tree when git is not available)."""
     try:
-        out = subprocess.run(["git", "ls-files", "-z"], cwd=REPO, capture_output=True,
-                             check=True, timeout=30).stdout.decode()  # fmt: skip
+        out = subprocess.run(
+            ["git", "ls-files", "-z"], cwd=REPO, capture_output=True, check=True, timeout=30
+        ).stdout.decode()
         names = [n for n in out.split("\0") if n]
     except (OSError, subprocess.SubprocessError):
-        names = [str(p.relative_to(REPO)) for p in REPO.rglob("*")
-                 if not any(s.startswith(".") for s in p.relative_to(REPO).parts)]  # fmt: skip
+        names = [
+            str(p.relative_to(REPO))
+            for p in REPO.rglob("*")
+            if not any(s.startswith(".") for s in p.relative_to(REPO).parts)
+        ]
     files = [REPO / n for n in names]
     return [f for f in files if f.is_file() and f.resolve() != SELF and _is_text(f)]
 
@@ -152,8 +158,9 @@ def dotted_name_exists(name: str, root: Path = REPO) -> bool:
     parts = name.split(".")
     for i in range(len(parts), 0, -1):
         base = root.joinpath(*parts[:i])
-        module = next((f for f in (base.with_suffix(".py"), base / "__init__.py") if f.is_file()),
-                      None)  # fmt: skip
+        module = next(
+            (f for f in (base.with_suffix(".py"), base / "__init__.py") if f.is_file()), None
+        )
         if module is None:
             continue
         rest = parts[i:]
@@ -253,8 +260,9 @@ def _sections(doc: str) -> set[str] | None:
 
 REPOSITORY = Context(_sections, _exists, dotted_name_exists)
 # For the checker's own tests: docs/architecture.md with sections 1, 3 and 3.4.
-FAKE = Context(lambda doc: {"1", "3", "3.4"} if doc == ARCHITECTURE else None, _exists,
-               dotted_name_exists)  # fmt: skip
+FAKE = Context(
+    lambda doc: {"1", "3", "3.4"} if doc == ARCHITECTURE else None, _exists, dotted_name_exists
+)
 
 
 def test_architecture_has_numbered_sections():

@@ -20,16 +20,27 @@ def result(landed, pos, yaw, t=10.0):
 
 
 def test_summary_counts_success_within_10_cm_and_5_degrees():
-    rs = [result(True, 0.02, 1.0), result(True, 0.12, 1.0), result(True, 0.05, 6.0),
-          result(False, 3.0, 40.0)]
+    rs = [
+        result(True, 0.02, 1.0),
+        result(True, 0.12, 1.0),
+        result(True, 0.05, 6.0),
+        result(False, 3.0, 40.0),
+    ]
     s = summarise(rs, "static")
     assert s["trials"] == 4 and s["landed"] == 3
     assert s["success_rate"] == pytest.approx(0.25)
     assert s["pos_err_m"]["max"] == pytest.approx(0.12)  # over landed trials only
     assert s["pos_err_m"]["p50"] == pytest.approx(0.05)
     assert s["yaw_err_deg"]["p95"] == pytest.approx(np.percentile([1.0, 1.0, 6.0], 95))
-    assert set(s) >= {"scenario", "trials", "landed", "success_rate", "pos_err_m",
-                      "yaw_err_deg", "time_to_land_s"}
+    assert set(s) >= {
+        "scenario",
+        "trials",
+        "landed",
+        "success_rate",
+        "pos_err_m",
+        "yaw_err_deg",
+        "time_to_land_s",
+    }
 
 
 def test_summary_of_no_landing_has_empty_figures():
@@ -47,8 +58,21 @@ def test_trial_i_uses_seed_s_plus_i():
 
 
 def test_eval_command_prints_the_json_figures_last_and_writes_a_plot(tmp_path, capsys):
-    rc = main(["eval", "--scenario", "static", "--trials", "1", "--seed", "41", "--oracle",
-               "--json", "--plot", str(tmp_path)])
+    rc = main(
+        [
+            "eval",
+            "--scenario",
+            "static",
+            "--trials",
+            "1",
+            "--seed",
+            "41",
+            "--oracle",
+            "--json",
+            "--plot",
+            str(tmp_path),
+        ]
+    )
     assert rc == 0
     captured = capsys.readouterr()
     last = json.loads(captured.out.strip().splitlines()[-1])
@@ -61,8 +85,7 @@ def test_eval_command_prints_the_json_figures_last_and_writes_a_plot(tmp_path, c
 
 
 def test_eval_command_runs_trials_in_worker_processes(capsys):
-    assert main(["eval", "--trials", "2", "--seed", "42", "--oracle", "--jobs", "2",
-                 "--json"]) == 0
+    assert main(["eval", "--trials", "2", "--seed", "42", "--oracle", "--jobs", "2", "--json"]) == 0
     last = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     serial = summarise(run_trials("static", 2, seed=42, perception="oracle"), "static")
     assert last["trials"] == 2 and last["pos_err_m"] == serial["pos_err_m"]
@@ -76,8 +99,14 @@ def test_eval_command_rejects_bad_arguments(capsys):
 
 
 def test_teach_saves_the_features_of_an_image_as_the_reference(tmp_path, capsys):
-    view = render_view(PAPER, BEBOP2, CameraPose(0.0, 0.0, 1.0, 0.1), PadPose(),
-                       np.random.default_rng(0), RenderConditions(noise_sigma=1.0))
+    view = render_view(
+        PAPER,
+        BEBOP2,
+        CameraPose(0.0, 0.0, 1.0, 0.1),
+        PadPose(),
+        np.random.default_rng(0),
+        RenderConditions(noise_sigma=1.0),
+    )
     image = tmp_path / "final.png"
     cv2.imwrite(str(image), view.image)
     out = tmp_path / "ref.yaml"

@@ -29,10 +29,12 @@ def _fly(v: Px4Vehicle, t: float, seconds: float, each=None) -> float:
     return t
 
 
-def _setpoint(vx: float = 0.0, *, frame: int = mav.MAV_FRAME_BODY_NED,
-              mask: int = mp.VELOCITY_YAW_RATE_MASK) -> SimpleNamespace:  # fmt: skip
-    return SimpleNamespace(coordinate_frame=frame, type_mask=mask, vx=vx, vy=0.0, vz=0.0,
-                           yaw_rate=0.0)  # fmt: skip
+def _setpoint(
+    vx: float = 0.0, *, frame: int = mav.MAV_FRAME_BODY_NED, mask: int = mp.VELOCITY_YAW_RATE_MASK
+) -> SimpleNamespace:
+    return SimpleNamespace(
+        coordinate_frame=frame, type_mask=mask, vx=vx, vy=0.0, vz=0.0, yaw_rate=0.0
+    )
 
 
 def _airborne(v: Px4Vehicle) -> float:
@@ -44,8 +46,11 @@ def _airborne(v: Px4Vehicle) -> float:
 
 
 def _set_mode(v: Px4Vehicle, mode: mp.Px4Mode, t: float) -> int:
-    return v.command(mav.MAV_CMD_DO_SET_MODE,
-                     (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub, 0, 0, 0, 0), t)
+    return v.command(
+        mav.MAV_CMD_DO_SET_MODE,
+        (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode.main, mode.sub, 0, 0, 0, 0),
+        t,
+    )
 
 
 def test_px4_custom_mode_round_trips_and_names() -> None:
@@ -58,18 +63,28 @@ def test_body_flu_to_frd_flips_y_z_and_yaw_rate() -> None:
     assert mp.flu_to_frd([1, 2, 3, 0.5]).tolist() == [1, -2, -3, -0.5]
     assert mp.is_velocity_setpoint(mp.VELOCITY_YAW_RATE_MASK)
     assert not mp.is_velocity_setpoint(0)  # a position setpoint too
-    assert not mp.is_velocity_setpoint(mp.VELOCITY_YAW_RATE_MASK
-                                       | mav.POSITION_TARGET_TYPEMASK_VX_IGNORE)
+    assert not mp.is_velocity_setpoint(
+        mp.VELOCITY_YAW_RATE_MASK | mav.POSITION_TARGET_TYPEMASK_VX_IGNORE
+    )
 
 
-@pytest.mark.parametrize("good", ["udp:127.0.0.1:14540", "udpin:0.0.0.0:14550",
-                                  "tcp:10.0.0.2:5760", "/dev/ttyACM0,921600", "/dev/ttyS1"])
+@pytest.mark.parametrize(
+    "good",
+    [
+        "udp:127.0.0.1:14540",
+        "udpin:0.0.0.0:14550",
+        "tcp:10.0.0.2:5760",
+        "/dev/ttyACM0,921600",
+        "/dev/ttyS1",
+    ],
+)
 def test_connect_strings_are_checked(good: str) -> None:
     assert mp.parse_connect(good) == good
 
 
-@pytest.mark.parametrize("bad", ["", "udp:14540", "udp:host:99999", "http://x", "tcp:h:p",
-                                 "/dev/ttyUSB0,fast"])
+@pytest.mark.parametrize(
+    "bad", ["", "udp:14540", "udp:host:99999", "http://x", "tcp:h:p", "/dev/ttyUSB0,fast"]
+)
 def test_bad_connect_strings_are_one_line_errors(bad: str) -> None:
     with pytest.raises(ValueError, match="connect"):
         mp.parse_connect(bad)
@@ -155,8 +170,9 @@ def test_precision_landing_follows_landing_target_to_touchdown() -> None:
     v = _vehicle()
     t = _airborne(v)
     goal = np.array([0.6, -0.4, 0.0])
-    msg = SimpleNamespace(position_valid=1, frame=mav.MAV_FRAME_LOCAL_NED, x=goal[0], y=goal[1],
-                          z=goal[2])  # fmt: skip
+    msg = SimpleNamespace(
+        position_valid=1, frame=mav.MAV_FRAME_LOCAL_NED, x=goal[0], y=goal[1], z=goal[2]
+    )
     assert v.command(mav.MAV_CMD_NAV_LAND, (0, 2, 0, 0, 0, 0, 0), t) == mav.MAV_RESULT_ACCEPTED
     assert v.mode == mp.PX4_PRECLAND
     _fly(v, t, 15.0, each=lambda now: v.on_landing_target(msg, now))

@@ -24,8 +24,9 @@ PAD = scaled_pad(PAPER)  # a 0.60 m ring, as in docs/architecture.md §7.3
 
 @pytest.fixture(scope="module")
 def ground():
-    return make_background(BEBOP2, np.random.default_rng(7), kind="paving", size_m=20.0,
-                           px_per_m=40.0)  # fmt: skip
+    return make_background(
+        BEBOP2, np.random.default_rng(7), kind="paving", size_m=20.0, px_per_m=40.0
+    )
 
 
 def small_view(rng, ring_px, ground, conditions=None, tilt_deg=5.0, pad=PAD):
@@ -53,8 +54,9 @@ def truth(r):
 def test_fit_reads_the_12_corners_of_a_14_to_20_px_pad_in_label_order(ground, pad):
     rng = np.random.default_rng(3)
     for ring_px in np.linspace(14, 20, 4):
-        r = small_view(rng, ring_px, ground, RenderConditions(noise_sigma=2.0, blur_px=1.5),
-                       pad=pad)  # fmt: skip
+        r = small_view(
+            rng, ring_px, ground, RenderConditions(noise_sigma=2.0, blur_px=1.5), pad=pad
+        )
         r_in = ring_px * pad.ring_inner_radius_m / pad.ring_outer_radius_m
         # A rough start, as a Hough circle gives: a pixel off, the radius 10 % off.
         start = r.center_uv + rng.uniform(-1, 1, 2)
@@ -133,15 +135,21 @@ def test_no_detection_on_pad_free_cluttered_views_from_1_to_12_m():
     clutter = make_background(BEBOP2, rng, size_m=30.0, px_per_m=30.0, n_clutter=60)
     for z in (1.0, 3.0, 6.0, 9.0, 12.0):
         pose = CameraPose(rng.uniform(-9, 9), rng.uniform(-9, 9), z, rng.uniform(-np.pi, np.pi))
-        image = render_clutter_only(BEBOP2, pose, rng, RenderConditions.random(rng),
-                                    background=clutter)  # fmt: skip
+        image = render_clutter_only(
+            BEBOP2, pose, rng, RenderConditions.random(rng), background=clutter
+        )
         assert not detect(image, PAD)
 
 
 def test_bench_range_refuses_bad_arguments_with_one_line(capsys):
     good = {"pad": "paper", "views": 1, "negatives": 0, "heights": "12", "seed": 0, "json": False}
-    for bad in ({"views": 0}, {"negatives": -1}, {"heights": "3,x"}, {"heights": "-2"},
-                {"pad": "no-such-pad"}):  # fmt: skip
+    for bad in (
+        {"views": 0},
+        {"negatives": -1},
+        {"heights": "3,x"},
+        {"heights": "-2"},
+        {"pad": "no-such-pad"},
+    ):
         assert bench_range.run(argparse.Namespace(**{**good, **bad})) == 2
         out = capsys.readouterr().out.strip().splitlines()
         assert len(out) == 1 and out[0].startswith("error:")
@@ -150,8 +158,9 @@ def test_bench_range_refuses_bad_arguments_with_one_line(capsys):
 def test_corner_errors_tell_a_half_turn_or_shift_of_the_labels():
     c = PAD.corners_m() * 100 + 200
     assert corner_errors(c, c)[1] == 0
-    turned = np.concatenate([np.roll(c[g], -2, axis=0) for g in (slice(0, 4), slice(4, 8),
-                                                                   slice(8, 12))])  # fmt: skip
+    turned = np.concatenate(
+        [np.roll(c[g], -2, axis=0) for g in (slice(0, 4), slice(4, 8), slice(8, 12))]
+    )
     assert corner_errors(turned, c)[1] == 2
 
 
@@ -163,17 +172,25 @@ def test_fit_measures_the_area_ratio_of_a_13_to_16_px_colour_pad(design):
     from helipad.appearance import pad_gray
 
     pad = scaled_pad(design)
-    ground = make_background(BEBOP2, np.random.default_rng(11), kind="grass", size_m=20.0,
-                             px_per_m=40.0, clutter=False)  # fmt: skip
+    ground = make_background(
+        BEBOP2, np.random.default_rng(11), kind="grass", size_m=20.0, px_per_m=40.0, clutter=False
+    )
     rng = np.random.default_rng(5)
     nominal = pad.h_area_m2 / (np.pi * pad.ring_inner_radius_m**2)
     ratios = []
     for ring_px in (13.4, 14.5, 16.0):
         z = pad.ring_outer_radius_m * BEBOP2.fx_px / ring_px
         pose = CameraPose(0.0, 0.0, z, rng.uniform(-np.pi, np.pi))
-        r = render_view(pad, BEBOP2, pose, PadPose(0.3, -0.2, rng.uniform(-np.pi, np.pi)), rng,
-                        RenderConditions(noise_sigma=2.0, blur_px=1.5), background=ground,
-                        color=True)  # fmt: skip
+        r = render_view(
+            pad,
+            BEBOP2,
+            pose,
+            PadPose(0.3, -0.2, rng.uniform(-np.pi, np.pi)),
+            rng,
+            RenderConditions(noise_sigma=2.0, blur_px=1.5),
+            background=ground,
+            color=True,
+        )
         r_in = ring_px * pad.ring_inner_radius_m / pad.ring_outer_radius_m
         fit = fit_pad(pad_gray(r.image, pad), r.center_uv, r_in, pad)
         assert fit, fit.reason

@@ -142,17 +142,24 @@ def test_static_pad_converges_with_every_option():
 
 
 def test_velocity_bounds_hold_per_component_and_keep_horizontal_direction():
-    params = IbvsParams(gain=Gain.constant(5.0), max_velocity=(0.5, 0.5, 0.3, 0.4),
-                        integral_gain=0.0)
+    params = IbvsParams(
+        gain=Gain.constant(5.0), max_velocity=(0.5, 0.5, 0.3, 0.4), integral_gain=0.0
+    )
     ref = features(CameraPose(0.0, 0.0, 1.0, 0.0))
     cur = features(CameraPose(0.6, 0.3, 2.5, 0.8))
     out = IbvsController(params).step(cur, 2.5, ref, 1.0, 0)
     v = out.v_body
     assert out.saturated
     assert np.all(np.abs(v) <= np.array([0.5, 0.5, 0.3, 0.4]) + 1e-9)
-    free = IbvsController(IbvsParams(gain=Gain.constant(5.0), integral_gain=0.0,
-                                     max_velocity=(100, 100, 100, 100))).step(cur, 2.5, ref,
-                                                                              1.0, 0).v_body
+    free = (
+        IbvsController(
+            IbvsParams(
+                gain=Gain.constant(5.0), integral_gain=0.0, max_velocity=(100, 100, 100, 100)
+            )
+        )
+        .step(cur, 2.5, ref, 1.0, 0)
+        .v_body
+    )
     # The horizontal part is scaled as a whole: same direction as the unbounded command.
     assert np.isclose(np.arctan2(v[1], v[0]), np.arctan2(free[1], free[0]))
 
@@ -258,8 +265,14 @@ def test_derivative_term_damps_the_approach():
     frames = [features(CameraPose(0.10, 0.0, 1.0, 0.0)), features(CameraPose(0.08, 0.0, 1.0, 0.0))]
     out = {}
     for kd in (0.0, 0.2):
-        ctrl = IbvsController(IbvsParams(gain=Gain.constant(1.0), integral_gain=0.0,
-                                         derivative_gain=kd, derivative_filter_s=1e-3))
+        ctrl = IbvsController(
+            IbvsParams(
+                gain=Gain.constant(1.0),
+                integral_gain=0.0,
+                derivative_gain=kd,
+                derivative_filter_s=1e-3,
+            )
+        )
         ctrl.step(frames[0], 1.0, ref, 1.0, 0)
         out[kd] = ctrl.step(frames[1], 1.0, ref, 1.0, 100_000_000).v_body
     # closing at 0.2 m/s: the command back (vx < 0) is smaller by about k_d * 0.2

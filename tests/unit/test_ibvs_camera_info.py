@@ -31,8 +31,9 @@ def _commands(seen_by: CameraIntrinsics, announced: list[CameraIntrinsics]) -> l
     node.feed("altitude", Altitude(0, 0, POSE.z_m, "sim"))
     for k, camera in enumerate(announced):
         node.feed("camera/info", CameraInfo.from_intrinsics(camera, k, "cam"))
-        track = Track((k + 1) * NS // 30, k, "tracking", "", (0.0, 0.0, 1.0, 1.0),
-                      corners_from_array(uv), 0)  # fmt: skip
+        track = Track(
+            (k + 1) * NS // 30, k, "tracking", "", (0.0, 0.0, 1.0, 1.0), corners_from_array(uv), 0
+        )
         node.feed("track", track)
     run(node, IbvsSettings())
     return node.published("cmd/velocity")

@@ -105,8 +105,11 @@ def _servo_drone(ref, mount, yaw0=0.4, seconds=12.0, dt=1 / 30):
     ctrl = IbvsController(IbvsParams(mount=mount))
     x, y, z, yaw = 0.25, -0.15, ref.z_m, yaw0
     for k in range(round(seconds / dt)):
-        cam = np.array([x, y]) + np.array([[np.cos(yaw), -np.sin(yaw)],
-                                           [np.sin(yaw), np.cos(yaw)]]) @ mount.offset_m[:2]
+        cam = (
+            np.array([x, y])
+            + np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+            @ mount.offset_m[:2]
+        )
         cur = view_xy(CameraPose(cam[0], cam[1], z, yaw + mount.yaw_rad))
         v = ctrl.step(cur, z, ref.xy, ref.z_m, round(k * dt * 1e9)).v_body  # at the centre
         c, s = np.cos(yaw), np.sin(yaw)
@@ -123,8 +126,9 @@ def test_a_mount_shifted_reference_puts_the_drones_centre_on_the_pad(asked_yaw):
     x, y, yaw = _servo_drone(ref, BEBOP2_MOUNT, yaw0=asked_yaw + 0.4)
     assert np.hypot(x, y) < 0.003 and abs(yaw - asked_yaw) < 0.003
     # Servoed to the camera-centred view instead, the centre ends a nose-length away.
-    x, y, _ = _servo_drone(reference_from_pose(PAPER, BEBOP2, 1.0, asked_yaw), BEBOP2_MOUNT,
-                           yaw0=asked_yaw + 0.4)
+    x, y, _ = _servo_drone(
+        reference_from_pose(PAPER, BEBOP2, 1.0, asked_yaw), BEBOP2_MOUNT, yaw0=asked_yaw + 0.4
+    )
     assert np.hypot(x, y) == pytest.approx(0.10, abs=0.003)
 
 

@@ -45,9 +45,12 @@ def allowed(acl: dict[str, Any], subject: str, flow: str, message: str, key: str
         if subject not in policy["subjects"]:
             continue
         for rule in (rules[r] for r in policy["rules"]):
-            if rule["permission"] == "allow" and flow in rule["flows"] \
-                    and message in rule["messages"] \
-                    and any(_includes(p, key) for p in rule["key_exprs"]):  # fmt: skip
+            if (
+                rule["permission"] == "allow"
+                and flow in rule["flows"]
+                and message in rule["messages"]
+                and any(_includes(p, key) for p in rule["key_exprs"])
+            ):
                 return True
     return False
 
@@ -60,25 +63,32 @@ def _key(name: str) -> str:
 def test_router_config_files_hold_the_generated_rules_and_mutual_tls(side):
     config = zenoh.Config.from_file(str(CONFIG / f"{side}-router.json5"))
     normalised = zenoh.Config()  # Zenoh's own reading of the generated block (nulls filled)
-    normalised.insert_json5("access_control", json.dumps(air_acl() if side == "air"
-                                                         else ground_acl()))  # fmt: skip
+    normalised.insert_json5(
+        "access_control", json.dumps(air_acl() if side == "air" else ground_acl())
+    )
     generated = json.loads(normalised.get_json("access_control"))
     assert json.loads(config.get_json("access_control")) == generated, (
-        f"regenerate: python -m services.router.acl {side}")
+        f"regenerate: python -m services.router.acl {side}"
+    )
     tls = json.loads(config.get_json("transport/link/tls"))
     assert tls["enable_mtls"] is True and tls["verify_name_on_connect"] is True
     link = "connect/endpoints" if side == "air" else "listen/endpoints"
     endpoints = json.loads(config.get_json(link))
     assert [e for e in endpoints if not e.startswith("tcp/127.0.0.1:")] and all(
-        e.startswith("tls/") for e in endpoints if not e.startswith("tcp/127.0.0.1:"))
+        e.startswith("tls/") for e in endpoints if not e.startswith("tcp/127.0.0.1:")
+    )
 
 
 def test_the_table_roles_keep_the_onboard_keys_on_board_and_the_operator_minimal():
     for role in LINK_ROLES:
         for key in (*role.sends, *role.receives):
             assert key in TABLE and key not in ONBOARD_ONLY, (role.name, key)
-    assert set(link_role("operator").sends) == {"cmd/hover", "cmd/land", "cmd/resume",
-                                                "cmd/emergency"}  # fmt: skip
+    assert set(link_role("operator").sends) == {
+        "cmd/hover",
+        "cmd/land",
+        "cmd/resume",
+        "cmd/emergency",
+    }
     assert set(OPERATOR_COMMANDS) == set(link_role("operator").sends)
     assert set(link_role("operator").receives) == set(STATUS_KEYS)
     assert link_role("viewer").sends == ()
@@ -130,7 +140,8 @@ def test_operators_and_viewers_may_subscribe_only_to_their_keys(role):
     acl, row = ground_acl(), link_role(role)
     for name in TABLE:
         assert allowed(acl, role, "ingress", "declare_subscriber", _key(name)) == (
-            name in row.receives), name
+            name in row.receives
+        ), name
     assert not allowed(acl, role, "ingress", "declare_subscriber", "helipad/bebop1/**")
 
 
@@ -140,8 +151,9 @@ def test_ground_local_services_get_the_ground_row_and_nobody_else_anything():
         assert allowed(acl, "ground-local", "ingress", "put", _key(name)) == (name == "detection")
     subjects = {s["id"]: s for s in acl["subjects"]}
     assert subjects["ground-local"]["link_protocols"] == ["tcp"]
-    assert all(subjects[r]["cert_common_names"] == [r] for r in ("air", "ground", "operator",
-                                                                 "viewer"))  # fmt: skip
+    assert all(
+        subjects[r]["cert_common_names"] == [r] for r in ("air", "ground", "operator", "viewer")
+    )
 
 
 def test_air_router_takes_only_the_air_row_from_the_ground_and_everything_on_board():
@@ -152,8 +164,11 @@ def test_air_router_takes_only_the_air_row_from_the_ground_and_everything_on_boa
         assert allowed(acl, "ground-station", "egress", "put", key) == (name in air.sends)
         assert allowed(acl, "onboard", "ingress", "put", key)
     subjects = {s["id"]: s for s in acl["subjects"]}
-    assert subjects["ground-station"] == {"id": "ground-station", "cert_common_names": ["ground"],
-                                          "link_protocols": ["tls"]}  # fmt: skip
+    assert subjects["ground-station"] == {
+        "id": "ground-station",
+        "cert_common_names": ["ground"],
+        "link_protocols": ["tls"],
+    }
     assert subjects["onboard"]["link_protocols"] == ["tcp"]
 
 

@@ -60,8 +60,9 @@ class RecordingBackend:
 
 def _track(seq: int) -> Track:
     uv = np.tile([[400.0, 240.0]], (12, 1)) + np.arange(24, dtype=np.float64).reshape(12, 2)
-    return Track(seq * 33_000_000, seq, "tracking", "", (0.0, 0.0, 1.0, 1.0),
-                 corners_from_array(uv), 0)  # fmt: skip
+    return Track(
+        seq * 33_000_000, seq, "tracking", "", (0.0, 0.0, 1.0, 1.0), corners_from_array(uv), 0
+    )
 
 
 def test_the_gate_output_goes_to_send_velocity_and_a_hover_is_none() -> None:
@@ -94,13 +95,16 @@ def test_the_gate_output_goes_to_send_velocity_and_a_hover_is_none() -> None:
     assert backend.resumes == 1  # cmd/resume reaches the backend (its override latch)
 
 
-@pytest.mark.parametrize(("field", "value", "match"), [
-    ("mavlink_connect", "udp:nowhere", "connect"),
-    ("mavlink_connect", "http://x:1", "connect"),
-    ("mavlink_mode", "position", "mavlink_mode"),
-    ("camera", "ftp://x", "camera"),
-    ("system_id", 300, "system_id"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("mavlink_connect", "udp:nowhere", "connect"),
+        ("mavlink_connect", "http://x:1", "connect"),
+        ("mavlink_mode", "position", "mavlink_mode"),
+        ("camera", "ftp://x", "camera"),
+        ("system_id", 300, "system_id"),
+    ],
+)
 def test_bad_mavlink_settings_are_one_line_errors(field: str, value: Any, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         BridgeSettings(backend="mavlink", **{field: value})
@@ -113,12 +117,15 @@ def test_camera_sources_are_parsed() -> None:
     assert camera_source("sim") == ("sim", None)
 
 
-@pytest.mark.parametrize(("argv", "word"), [
-    (["--connect", "serial-ish"], "connect"),
-    (["--video-to", "nohost"], "video_to"),
-    (["--takeoff-alt", "99"], "takeoff_alt"),
-    (["--system-id", "0"], "system_id"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    ("argv", "word"),
+    [
+        (["--connect", "serial-ish"], "connect"),
+        (["--video-to", "nohost"], "video_to"),
+        (["--takeoff-alt", "99"], "takeoff_alt"),
+        (["--system-id", "0"], "system_id"),
+    ],
+)
 def test_fake_autopilot_command_refuses_bad_flags_in_one_line(capsys, argv, word) -> None:
     from services.fake_autopilot.__main__ import main
 
@@ -132,8 +139,12 @@ def _centred_track(dx_px: float, dy_px: float) -> Track:
 
     cam = BEBOP2
     model = PAPER.corners_m()  # the pad's 12 corners, metres, seen from 2 m straight above
-    uv = np.column_stack([cam.cx_px + dx_px + model[:, 0] * cam.fx_px / 2.0,
-                          cam.cy_px + dy_px + model[:, 1] * cam.fy_px / 2.0])  # fmt: skip
+    uv = np.column_stack(
+        [
+            cam.cx_px + dx_px + model[:, 0] * cam.fx_px / 2.0,
+            cam.cy_px + dy_px + model[:, 1] * cam.fy_px / 2.0,
+        ]
+    )
     return Track(0, 0, "tracking", "", (0.0, 0.0, 1.0, 1.0), corners_from_array(uv), 0)
 
 

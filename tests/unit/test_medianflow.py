@@ -96,8 +96,9 @@ def test_tracks_a_box_over_sixty_frames_of_combined_motion_without_drift():
     truth = np.eye(3)
     for k in range(1, 61):
         # 1.5 deg/frame (45 deg/s at 30 fps), 0.5 % zoom, drifting shift.
-        inc = np.vstack([similarity((3.0, -1.0 + 0.05 * k), 1.005, np.radians(1.5), (428, 240)),
-                         [0, 0, 1]])  # fmt: skip
+        inc = np.vstack(
+            [similarity((3.0, -1.0 + 0.05 * k), 1.005, np.radians(1.5), (428, 240)), [0, 0, 1]]
+        )
         truth = inc @ truth
         nxt = build_frame(warp(img, truth[:2]), params)
         res = median_flow(prev, nxt, box, params)
@@ -202,7 +203,6 @@ def test_patch_ncc_is_one_for_equal_minus_one_for_inverted_zero_for_flat():
     np.testing.assert_array_equal(patch_ncc(img, pts, flat, pts, 11), 0.0)
 
 
-
 def test_patch_ncc_matches_a_per_patch_reference_and_rejects_unmatched_points():
     # The patches are cut by one strided gather; check it against plain slicing,
     # including patches clamped at the border.
@@ -247,8 +247,11 @@ def test_bad_box_raises_value_error_naming_it(box):
 
 @pytest.mark.parametrize(
     "image",
-    [np.zeros((480, 856), np.float32), np.zeros((480, 856, 3), np.uint8),
-     np.zeros((8, 8), np.uint8)],
+    [
+        np.zeros((480, 856), np.float32),
+        np.zeros((480, 856, 3), np.uint8),
+        np.zeros((8, 8), np.uint8),
+    ],
 )
 def test_bad_frame_raises_value_error_naming_it(image):
     with pytest.raises(ValueError, match="gray"):
@@ -266,10 +269,17 @@ def test_frames_of_different_sizes_or_kinds_are_rejected():
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"grid_points": 2}, {"win_size_px": 1}, {"ncc_patch_px": 10}, {"max_scale_step": 1.0},
-     {"min_points": 1}, {"min_inside_fraction": 0.0}, {"max_level": -1},
-     {"search_margin_px": -1.0}],
-)  # fmt: skip
+    [
+        {"grid_points": 2},
+        {"win_size_px": 1},
+        {"ncc_patch_px": 10},
+        {"max_scale_step": 1.0},
+        {"min_points": 1},
+        {"min_inside_fraction": 0.0},
+        {"max_level": -1},
+        {"search_margin_px": -1.0},
+    ],
+)
 def test_invalid_params_are_rejected(kwargs):
     with pytest.raises(ValueError):
         MedianFlowParams(**kwargs)

@@ -11,16 +11,19 @@ from services.cli import main
 from services.cli.commands.cmd import ACTIONS, _command
 
 
-@pytest.mark.parametrize("argv", [
-    ["cmd"],
-    ["cmd", "hovr"],
-    ["cmd", "hover", "--vehicle", "a/b"],
-    ["cmd", "hover", "--timeout", "0"],
-    ["cmd", "hover", "--timeout", "nan"],
-    ["cmd", "hover", "--connect", "tcp/127.0.0.1"],  # no port
-    ["cmd", "hover", "--mode", "satellite"],
-    ["cmd", "land", "--reason", "x" * 300],  # longer than a reason may be
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["cmd"],
+        ["cmd", "hovr"],
+        ["cmd", "hover", "--vehicle", "a/b"],
+        ["cmd", "hover", "--timeout", "0"],
+        ["cmd", "hover", "--timeout", "nan"],
+        ["cmd", "hover", "--connect", "tcp/127.0.0.1"],  # no port
+        ["cmd", "hover", "--mode", "satellite"],
+        ["cmd", "land", "--reason", "x" * 300],  # longer than a reason may be
+    ],
+)
 def test_usage_errors_exit_2_before_touching_the_network(argv: list[str], capsys) -> None:
     with pytest.raises(SystemExit) as info:
         raise SystemExit(main(argv))
@@ -30,8 +33,19 @@ def test_usage_errors_exit_2_before_touching_the_network(argv: list[str], capsys
 
 def test_no_bridge_exits_1_with_a_json_line_saying_so(capsys) -> None:
     # A lone peer session (no scouting, no endpoint): nobody holds the bridge's token.
-    code = main(["cmd", "hover", "--mode", "peer", "--no-multicast-scouting",
-                 "--vehicle", "nobody", "--timeout", "0.3"])  # fmt: skip
+    code = main(
+        [
+            "cmd",
+            "hover",
+            "--mode",
+            "peer",
+            "--no-multicast-scouting",
+            "--vehicle",
+            "nobody",
+            "--timeout",
+            "0.3",
+        ]
+    )
     out = capsys.readouterr()
     assert code == 1
     result = json.loads(out.out.strip().splitlines()[-1])

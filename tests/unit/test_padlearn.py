@@ -147,15 +147,20 @@ def _colour_photo(pad, kind, seed):
     bg = make_background(SMALL_PHOTO, rng, kind=kind, size_m=4, px_per_m=100, keep_clear=clear)
     cond = RenderConditions(noise_sigma=2.0, jpeg_quality=85, vignetting=0.2, gradient=0.2)
     pose = CameraPose(0.01, -0.02, 1.95 * pad.ground_size_m, 0.4)  # the disc 60 % across
-    return render_view(pad, SMALL_PHOTO, pose, PadPose(), rng, cond, background=bg,
-                       color=True).image  # fmt: skip
+    return render_view(
+        pad, SMALL_PHOTO, pose, PadPose(), rng, cond, background=bg, color=True
+    ).image
 
 
 @pytest.mark.parametrize(
     ("label", "kind"),
-    [("white on orange", "concrete"), ("white on blue", "grass"), ("black on white", "paving"),
-     ("mat", "concrete")],
-)  # fmt: skip
+    [
+        ("white on orange", "concrete"),
+        ("white on blue", "grass"),
+        ("black on white", "paving"),
+        ("mat", "concrete"),
+    ],
+)
 def test_learns_each_design_from_one_colour_photo_and_then_finds_it(label, kind):
     from helipad.camera import BEBOP2
     from helipad.detect import detect
@@ -169,8 +174,13 @@ def test_learns_each_design_from_one_colour_photo_and_then_finds_it(label, kind)
         assert getattr(got, name) == pytest.approx(getattr(pad, name), rel=0.04), name
     assert (got.marking, got.ground_shape) == (pad.marking, pad.ground_shape)
     assert (got.projection_bgr is None) == (pad.projection_bgr is None)
-    assert max(abs(a - b) for a, b in zip(got.color_bgr("ground"), pad.color_bgr("ground"),
-                                          strict=True)) <= 12  # fmt: skip
+    assert (
+        max(
+            abs(a - b)
+            for a, b in zip(got.color_bgr("ground"), pad.color_bgr("ground"), strict=True)
+        )
+        <= 12
+    )
     rng = np.random.default_rng(3)
     bg = make_background(BEBOP2, rng, kind="paving", size_m=8, px_per_m=60)
     for z in (2.0, 3.0):
@@ -186,11 +196,20 @@ def test_learns_an_orange_pad_on_grass_the_grey_only_learner_refused():
 
     pad = designs()["white on orange"]
     rng = np.random.default_rng(0)
-    bg = make_background(PHOTO_CAMERA, rng, kind="grass", size_m=4, px_per_m=150,
-                         keep_clear=((0, 0, 0.5),))  # fmt: skip
+    bg = make_background(
+        PHOTO_CAMERA, rng, kind="grass", size_m=4, px_per_m=150, keep_clear=((0, 0, 0.5),)
+    )
     cond = RenderConditions(noise_sigma=2.0, jpeg_quality=85, vignetting=0.2, gradient=0.2)
-    image = render_view(pad, PHOTO_CAMERA, CameraPose(0.0, 0.0, 1.6, 0.3), PadPose(), rng, cond,
-                        background=bg, color=True).image  # fmt: skip
+    image = render_view(
+        pad,
+        PHOTO_CAMERA,
+        CameraPose(0.0, 0.0, 1.6, 0.3),
+        PadPose(),
+        rng,
+        cond,
+        background=bg,
+        color=True,
+    ).image
     learned = learn_pad(image, size_m=0.68)
     assert learned and learned.pad is not None, learned.reason
     assert learned.pad.h_stroke_m == pytest.approx(pad.h_stroke_m, rel=0.04)

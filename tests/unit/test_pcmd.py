@@ -60,8 +60,7 @@ def test_speed_loop_pushes_against_a_speed_error():
 
 def test_deadband_sends_hover_when_asked_to_stay_still():
     params = VelocityMapParams(deadband_mps=0.02)
-    assert velocity_to_pcmd([0.01, 0.0, 0.2, 0.0], params,
-                            measured_velocity_b=[0.0, 0.0]).flag == 0
+    assert velocity_to_pcmd([0.01, 0.0, 0.2, 0.0], params, measured_velocity_b=[0.0, 0.0]).flag == 0
     assert velocity_to_pcmd([0.1, 0.0, 0.0, 0.0], params, measured_velocity_b=[0, 0]).flag == 1
 
 

@@ -86,7 +86,7 @@ def test_a_value_older_than_the_max_age_becomes_hover():
     sender.set(VALUES, 0.02)  # between two instants: no boundary case
     run_until_wake(sender, wire, 1.0)
     fresh = [v for t, v in zip(wire.instants_s, wire.values, strict=True) if t - 0.02 <= MAX_AGE_S]
-    stale = wire.values[len(fresh):]
+    stale = wire.values[len(fresh) :]
     assert wire.values[0] == ZEROS  # at t=0 nothing was set yet
     assert fresh[1:] == [VALUES] * 10  # 0.05 .. 0.50 s
     assert stale and set(stale) == {ZEROS}

@@ -17,9 +17,11 @@ from services.recorder.service import RecorderService, RecorderSettings, run
 
 def _raw_messages(path: Path) -> list[tuple[str, bytes, int]]:
     with open(path, "rb") as f:
-        return [(c.topic, m.data, m.log_time)
-                for _, c, m in make_reader(f).iter_messages(log_time_order=False)
-                if c.topic.startswith("helipad/")]
+        return [
+            (c.topic, m.data, m.log_time)
+            for _, c, m in make_reader(f).iter_messages(log_time_order=False)
+            if c.topic.startswith("helipad/")
+        ]
 
 
 def test_every_sample_is_written_as_received_at_its_receive_time(tmp_path: Path) -> None:
@@ -34,8 +36,10 @@ def test_every_sample_is_written_as_received_at_its_receive_time(tmp_path: Path)
     assert node.announced
     got = _raw_messages(out)
     assert [(topic, log_ns) for topic, _, log_ns in got] == [
-        ("helipad/rec/altitude", 10_000_000_000), ("helipad/rec/state", 10_250_000_000),
-        ("helipad/rec/not/a/key", 10_250_000_000)]
+        ("helipad/rec/altitude", 10_000_000_000),
+        ("helipad/rec/state", 10_250_000_000),
+        ("helipad/rec/not/a/key", 10_250_000_000),
+    ]
     assert got[0][1] == altitude and got[2][1] == b"\x00garbage"
 
 
@@ -53,8 +57,9 @@ def test_the_open_chunk_is_flushed_when_the_bus_is_quiet(tmp_path: Path) -> None
     out = tmp_path / "run.mcap"
     node = FakeNode("recorder", "rec")
     node.feed("altitude", Altitude(1, 1, 1.0, "sim")).advance(1.5)
-    service = RecorderService(node, RecorderSettings(vehicle="rec", output=str(out),
-                                                     chunk_duration_s=1.0, view=False))
+    service = RecorderService(
+        node, RecorderSettings(vehicle="rec", output=str(out), chunk_duration_s=1.0, view=False)
+    )
     from services.common.runner import serve
 
     serve(node, service, RecorderService.IO)

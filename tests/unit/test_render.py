@@ -176,8 +176,9 @@ def test_presets_span_low_light_to_bright():
 
 def test_bright_light_clips_the_h_but_not_the_ground():
     pose = CameraPose(0, 0, 2.0, 0)
-    result = render_view(PAPER, BEBOP2, pose, PadPose(), np.random.default_rng(0),
-                         RenderConditions(gain=1.6))  # fmt: skip
+    result = render_view(
+        PAPER, BEBOP2, pose, PadPose(), np.random.default_rng(0), RenderConditions(gain=1.6)
+    )
     u, v = np.round(result.center_uv).astype(int)
     assert result.image[v, u] == 255  # the crossbar's centre, saturated
     assert result.image[5, 5] == round(FLAT_GROUND_GRAY * 1.6)
@@ -234,8 +235,7 @@ def test_every_background_kind_renders_with_texture_and_clutter():
         bg = make_background(BEBOP2, rng, kind=kind, size_m=6, px_per_m=64)
         assert bg.kind == kind and len(bg.clutter) >= 4
         gray = render_clutter_only(BEBOP2, CameraPose(0, 0, 4, 0), rng, background=bg)
-        colour = render_clutter_only(BEBOP2, CameraPose(0, 0, 4, 0), rng, background=bg,
-                                     color=True)  # fmt: skip
+        colour = render_clutter_only(BEBOP2, CameraPose(0, 0, 4, 0), rng, background=bg, color=True)
         assert gray.shape == (480, 856) and colour.shape == (480, 856, 3)
         assert gray.std() > 8
 
@@ -250,9 +250,16 @@ def test_fresh_negative_has_clutter_in_view():
 
 def test_keep_clear_leaves_the_disc_untouched_by_clutter():
     def bg(clutter):
-        return make_background(BEBOP2, np.random.default_rng(21), kind="grass", size_m=6,
-                               px_per_m=64, clutter=clutter, keep_clear=((1.0, -0.5, 0.8),),
-                               n_clutter=40)  # fmt: skip
+        return make_background(
+            BEBOP2,
+            np.random.default_rng(21),
+            kind="grass",
+            size_m=6,
+            px_per_m=64,
+            clutter=clutter,
+            keep_clear=((1.0, -0.5, 0.8),),
+            n_clutter=40,
+        )
 
     with_clutter, plain = bg(True), bg(False)
     col, row = with_clutter.world_to_texel(np.array([[1.0, -0.5]]))[0]
@@ -264,8 +271,9 @@ def test_keep_clear_leaves_the_disc_untouched_by_clutter():
 
 
 def test_colour_render_is_bgr_with_a_grey_pad():
-    result = render_view(PAPER, BEBOP2, CameraPose(0, 0, 2, 0), PadPose(), np.random.default_rng(0),
-                         color=True)  # fmt: skip
+    result = render_view(
+        PAPER, BEBOP2, CameraPose(0, 0, 2, 0), PadPose(), np.random.default_rng(0), color=True
+    )
     assert result.image.shape == (480, 856, 3) and result.image.dtype == np.uint8
     u, v = np.round(result.center_uv).astype(int)
     assert np.all(result.image[v, u] == PAPER.h_gray)

@@ -143,13 +143,15 @@ def test_command_line_flags_take_precedence_through_run_service_parser(tmp_path,
 
 
 def _frame(seq: int) -> CameraImage:
-    return CameraImage(stamp_ns=seq * 33_000_000, seq=seq, width_px=4, height_px=2,
-                       encoding="mono8", data=bytes(8))  # fmt: skip
+    return CameraImage(
+        stamp_ns=seq * 33_000_000, seq=seq, width_px=4, height_px=2, encoding="mono8", data=bytes(8)
+    )
 
 
 def _cmd(seq: int) -> VelocityCommand:
-    return VelocityCommand(stamp_ns=seq, seq=seq, vx_mps=0.1, vy_mps=0.0, vz_mps=0.0,
-                           yaw_rate_radps=0.0)  # fmt: skip
+    return VelocityCommand(
+        stamp_ns=seq, seq=seq, vx_mps=0.1, vy_mps=0.0, vz_mps=0.0, yaw_rate_radps=0.0
+    )
 
 
 def test_latest_subscription_keeps_the_newest_and_counts_the_rest():
@@ -232,8 +234,15 @@ def test_liveliness_watch_follows_scripted_tokens():
 
 def test_echo_logic_republishes_every_valid_message_on_the_reply_vehicle():
     node = FakeNode("echo", "v1")
-    track = Track(stamp_ns=1, seq=1, status="lost", reason="", bbox_uv=(0.0, 0.0, 0.0, 0.0),
-                  corners_uv=((0.0, 0.0),) * 12, detection_seq=-1)  # fmt: skip
+    track = Track(
+        stamp_ns=1,
+        seq=1,
+        status="lost",
+        reason="",
+        bbox_uv=(0.0, 0.0, 0.0, 0.0),
+        corners_uv=((0.0, 0.0),) * 12,
+        detection_seq=-1,
+    )
     node.feed("cmd/velocity", _cmd(1)).feed("track", track).feed("cmd/velocity", b"junk")
     node.feed("cmd/velocity", _cmd(2))
     echo_run(node, EchoSettings(vehicle="v1", reply_vehicle="v2"))

@@ -28,8 +28,13 @@ from tests.timing import SteppedClock
 def _bridge(node: FakeNode, **kw: object) -> Bridge:
     settings = BridgeSettings(**kw)  # type: ignore[arg-type]
     # Stamps anchored at 0 on the node's scripted clock: stamp = scripted time.
-    backend = SimBackend(get_profile("paper"), "static", 0,
-                         monotonic_ns=lambda: round(node.now_s() * 1e9), epoch_ns=lambda: 0)
+    backend = SimBackend(
+        get_profile("paper"),
+        "static",
+        0,
+        monotonic_ns=lambda: round(node.now_s() * 1e9),
+        epoch_ns=lambda: 0,
+    )
     return Bridge(node, settings, backend)
 
 
@@ -111,8 +116,9 @@ class _Script:
         """The controller at 30 Hz: commands stamped with the (scripted) frame time."""
         for _ in range(round(seconds * 30)):
             stamp = round(self.t_s * 1e9)
-            self.node.feed("cmd/velocity", VelocityCommand(stamp, stamp // 33_000_000, vx_mps,
-                                                           0.0, 0.0, 0.0))  # fmt: skip
+            self.node.feed(
+                "cmd/velocity", VelocityCommand(stamp, stamp // 33_000_000, vx_mps, 0.0, 0.0, 0.0)
+            )
             self.idle(1 / 30, 1 / 30)
 
     def send(self, name: str, msg: Message) -> int:

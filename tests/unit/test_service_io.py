@@ -76,7 +76,13 @@ def test_every_published_key_has_exactly_one_publisher_among_the_services() -> N
 
 def test_what_the_stepping_services_publish_and_who_reads_it() -> None:
     assert published_by("tracker", "detector", "ibvs") == (
-        "track", "camera/search", "detection", "cmd/velocity", "ibvs/status", "cmd/land")
+        "track",
+        "camera/search",
+        "detection",
+        "cmd/velocity",
+        "ibvs/status",
+        "cmd/land",
+    )
     assert service_io("ibvs").triggers == ("altitude", "track")
     assert service_io("bebop_bridge").triggers == ()
     assert set(consumers_of("track")) == {"ibvs", "bebop_bridge", "recorder", "viz"}
@@ -117,8 +123,9 @@ class _Recorder:
 
 
 def _track(seq: int, stamp_ns: int) -> Track:
-    return Track(stamp_ns, seq, "lost", "", (0.0, 0.0, 0.0, 0.0),
-                 corners_from_array(np.zeros((12, 2))), -1)
+    return Track(
+        stamp_ns, seq, "lost", "", (0.0, 0.0, 0.0, 0.0), corners_from_array(np.zeros((12, 2))), -1
+    )
 
 
 def test_the_runner_hands_what_is_pending_over_in_table_order() -> None:
@@ -127,9 +134,12 @@ def test_the_runner_hands_what_is_pending_over_in_table_order() -> None:
     inputs = Inputs(node, service, service_io("ibvs"))
     # Arrival order: track, altitude, state, info; the table puts state before the track.
     # (The in-memory node delivers what it publishes to its own subscribers, as Zenoh does.)
-    for key, msg in [("track", _track(1, 4)), ("altitude", Altitude(3, 1, 2.0, "sim")),
-                     ("state", VehicleState(2, "flying", 90.0, "sim", True)),
-                     ("camera/info", CameraInfo.from_intrinsics(BEBOP2, 1, "sim"))]:
+    for key, msg in [
+        ("track", _track(1, 4)),
+        ("altitude", Altitude(3, 1, 2.0, "sim")),
+        ("state", VehicleState(2, "flying", 90.0, "sim", True)),
+        ("camera/info", CameraInfo.from_intrinsics(BEBOP2, 1, "sim")),
+    ]:
         node.publisher(key).put(msg)
     assert inputs.handle_pending() == 4
     assert service.calls == [("camera/info", 1), ("state", 2), ("altitude", 3), ("track", 4)]
@@ -142,8 +152,11 @@ def test_serve_announces_once_subscribed_and_contains_handler_errors() -> None:
     assert not node.announced
     serve(node, service, service_io("ibvs"))
     assert node.announced
-    assert [c for c in service.calls if c[0] == "track"] == [("track", 1), ("track", 2),
-                                                             ("track", 3)]
+    assert [c for c in service.calls if c[0] == "track"] == [
+        ("track", 1),
+        ("track", 2),
+        ("track", 3),
+    ]
     assert node.library_errors == 1  # the ValueError is a warning, the bug is counted
 
 
@@ -207,7 +220,10 @@ def test_the_link_rules_let_through_what_the_split_services_exchange() -> None:
     every = _split_flows(defaults_only=False)
     # Raw frames stay on board: a detector reading them (source=image) runs unsplit.
     assert every[("air", "ground")] - flows[("air", "ground")] == {
-        "camera/image", "camera/info", "altitude"}
+        "camera/image",
+        "camera/info",
+        "altitude",
+    }
     assert service_io("detector").input("camera/image").setting
     for key in every[("ground", "air")]:
         assert key in link_role("ground").sends and key in link_role("air").receives, key
@@ -222,8 +238,14 @@ def test_the_launcher_takes_modules_and_sides_from_the_table() -> None:
     from services.launch import AIR_SERVICES, GROUND_SERVICES, RunOptions, is_ground, service_specs
 
     specs = service_specs(RunOptions(record="run.mcap", viz_port=0))
-    assert [s.name for s in specs] == ["recorder", "bebop_bridge", "tracker", "detector",
-                                       "ibvs", "viz"]
+    assert [s.name for s in specs] == [
+        "recorder",
+        "bebop_bridge",
+        "tracker",
+        "detector",
+        "ibvs",
+        "viz",
+    ]
     for spec in specs:
         assert spec.module == service_io(spec.name).module
         assert is_ground(spec) == (service_io(spec.name).side == GROUND)

@@ -18,8 +18,14 @@ PAD = get_profile("paper")
 
 
 def _frame(seq: int) -> CameraImage:
-    r = render_view(PAD, BEBOP2, CameraPose(0.0, 0.0, 2.0, 0.0), PadPose(),
-                    np.random.default_rng(seq), RenderConditions.clean())  # fmt: skip
+    r = render_view(
+        PAD,
+        BEBOP2,
+        CameraPose(0.0, 0.0, 2.0, 0.0),
+        PadPose(),
+        np.random.default_rng(seq),
+        RenderConditions.clean(),
+    )
     return CameraImage.from_array(r.image, seq * 33_000_000, seq)
 
 

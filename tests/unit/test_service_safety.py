@@ -19,8 +19,9 @@ from services.bebop_bridge.safety import (
 )
 
 
-def _cmd(stamp_ns: int = 1_000, vx: float = 0.2, vy: float = 0.0, vz: float = 0.0,
-         wz: float = 0.0) -> VelocityCommand:
+def _cmd(
+    stamp_ns: int = 1_000, vx: float = 0.2, vy: float = 0.0, vz: float = 0.0, wz: float = 0.0
+) -> VelocityCommand:
     return VelocityCommand(stamp_ns, stamp_ns // 1000, vx, vy, vz, wz)
 
 
@@ -149,8 +150,15 @@ def test_every_hover_reason_maps_to_a_wire_safety_state() -> None:
     assert STATE_OF_REASON[""] == "obeying"
 
 
-@pytest.mark.parametrize("kw", [{"watchdog_s": 0.0}, {"max_vz_mps": -1.0},
-                                {"max_speed_xy_mps": float("nan")}, {"reject_factor": 0.5}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"watchdog_s": 0.0},
+        {"max_vz_mps": -1.0},
+        {"max_speed_xy_mps": float("nan")},
+        {"reject_factor": 0.5},
+    ],
+)
 def test_bad_limits_are_a_clear_error(kw: dict[str, float]) -> None:
     with pytest.raises(ValueError):
         SafetyLimits(**kw)  # type: ignore[arg-type]

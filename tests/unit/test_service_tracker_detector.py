@@ -91,8 +91,9 @@ def test_detector_finds_a_dark_marked_pad_in_a_colour_search_frame() -> None:
     # The search JPEG keeps its colour, so a profile's appearance reaches the detector.
     pad = get_profile("print")
     rng = np.random.default_rng(3)
-    r = render_view(pad, BEBOP2, POSE, PadPose(), rng, RenderConditions(noise_sigma=1.0),
-                    color=True)  # fmt: skip
+    r = render_view(
+        pad, BEBOP2, POSE, PadPose(), rng, RenderConditions(noise_sigma=1.0), color=True
+    )
     msg = search_frame(r.image, 9, 456, scale=0.5, quality=90)
     assert msg is not None
     node = FakeNode("detector").feed("camera/search", msg)
@@ -153,11 +154,14 @@ def test_the_tracker_class_answers_each_handler_with_its_messages(frames) -> Non
     assert len(node.published("track")) == 4  # a miss changes nothing
 
 
-@pytest.mark.parametrize(("settings", "wanted"), [
-    (DetectorSettings(), ("camera/search",)),
-    (DetectorSettings(source="image"), ("camera/image",)),
-    (DetectorSettings(altitude_hint=True), ("camera/search", "altitude", "camera/info")),
-])
+@pytest.mark.parametrize(
+    ("settings", "wanted"),
+    [
+        (DetectorSettings(), ("camera/search",)),
+        (DetectorSettings(source="image"), ("camera/image",)),
+        (DetectorSettings(altitude_hint=True), ("camera/search", "altitude", "camera/info")),
+    ],
+)
 def test_the_detector_subscribes_only_what_its_settings_use(settings, wanted) -> None:
     node = FakeNode("detector")
     service = DetectorService(node, settings)

@@ -59,10 +59,16 @@ def test_imposed_vz_feeds_its_known_feature_motion_forward():
     # With vZ imposed, (vX, vY, ωZ) are chosen so that L v is as close to -λe as it can be.
     s, s_star = view(x=0.1, y=-0.05, z=1.5), view(z=1.5)
     task = FeatureTask("current").compute(s, 1.5, s_star, 1.5, vz_camera=0.3)
-    ctrl = PidController(Gain.constant(1.0), integral_gain=0.0,
-                         integral_axes=(True, True, False, True), integral_window=1.0,
-                         integral_yaw_window=1.0, integral_limit=(1.0, 1.0, 0.0, 1.0),
-                         derivative_gain=0.0, derivative_filter_s=0.1)
+    ctrl = PidController(
+        Gain.constant(1.0),
+        integral_gain=0.0,
+        integral_axes=(True, True, False, True),
+        integral_window=1.0,
+        integral_yaw_window=1.0,
+        integral_limit=(1.0, 1.0, 0.0, 1.0),
+        derivative_gain=0.0,
+        derivative_filter_s=0.1,
+    )
     robot = DroneRobot(CameraMount(), (10.0, 10.0, 10.0, 10.0))
     v = ctrl.step(task, 0, robot.saturate).v_camera
     assert v[2] == 0.3

@@ -43,8 +43,13 @@ def test_a_law_is_a_preset_of_the_law_dependent_options(law):
 
 
 def test_options_given_override_the_laws_values():
-    s = ServoSettings(law="paper", integral_gain=0.3, max_speed_xy_mps=0.4,
-                      mount_offset_m=(0.05, 0.0, -0.01), mount_yaw_deg=90.0)
+    s = ServoSettings(
+        law="paper",
+        integral_gain=0.3,
+        max_speed_xy_mps=0.4,
+        mount_offset_m=(0.05, 0.0, -0.01),
+        mount_yaw_deg=90.0,
+    )
     p = s.ibvs_params()
     assert p.integral_gain == 0.3 and p.interaction == "current" and p.gain == Gain.constant(1.0)
     assert p.max_velocity == (0.4, 0.4, 0.5, 0.8)
@@ -53,11 +58,18 @@ def test_options_given_override_the_laws_values():
     assert ServoSettings(gain_at_zero=2.0).gain() == Gain.adaptive(2.0, 0.8, 5.0)
 
 
-@pytest.mark.parametrize(("field", "value"), [
-    ("max_speed_xy_mps", 0.0), ("max_vz_mps", 9.0), ("gain_at_zero", -1.0),
-    ("reference_altitude_m", 0.1), ("mount_yaw_deg", 270.0), ("land_error", -0.1),
-    ("integral_gain", float("nan")),
-])
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("max_speed_xy_mps", 0.0),
+        ("max_vz_mps", 9.0),
+        ("gain_at_zero", -1.0),
+        ("reference_altitude_m", 0.1),
+        ("mount_yaw_deg", 270.0),
+        ("land_error", -0.1),
+        ("integral_gain", float("nan")),
+    ],
+)
 def test_an_out_of_range_setting_is_rejected_by_name(field, value):
     with pytest.raises(ValueError, match=f"^{field}: must be in"):
         ServoSettings(**{field: value})
@@ -83,9 +95,13 @@ def test_inconsistent_and_unknown_settings_are_rejected_by_name(tmp_path):
 def test_each_layer_is_named_as_the_source_of_its_values(tmp_path):
     f = tmp_path / "s.yaml"
     f.write_text("ibvs:\n  law: paper\n  max_vz_mps: 0.3\n")
-    s, src = explain_settings(IbvsSettings, service="ibvs", file=f,
-                              env={"HELIPAD_IBVS_MAX_VZ_MPS": "0.2"},
-                              flags={"land_error": "0.05"})
+    s, src = explain_settings(
+        IbvsSettings,
+        service="ibvs",
+        file=f,
+        env={"HELIPAD_IBVS_MAX_VZ_MPS": "0.2"},
+        flags={"land_error": "0.05"},
+    )
     assert (s.law, s.max_vz_mps, s.land_error) == ("paper", 0.2, 0.05)
     assert src["law"] == f"file {f}" and src["max_vz_mps"] == "env $HELIPAD_IBVS_MAX_VZ_MPS"
     assert src["land_error"] == "flag --land-error" and src["dwell_s"] == "default"
@@ -116,8 +132,9 @@ def test_a_speed_limit_in_config_helipad_yaml_reaches_the_live_service(tmp_path)
     path = tmp_path / "helipad.yaml"
     path.write_text(yaml.safe_dump(doc))
     limited = resolve_settings(IbvsSettings, service="ibvs", env={"HELIPAD_SETTINGS": str(path)})
-    default = resolve_settings(IbvsSettings, service="ibvs", file=ROOT / "config" / "helipad.yaml",
-                               env={})
+    default = resolve_settings(
+        IbvsSettings, service="ibvs", file=ROOT / "config" / "helipad.yaml", env={}
+    )
     assert _fly(default) > 0.5  # a far pad: the default 1 m/s bound is what limits
     assert _fly(limited) == pytest.approx(0.3, abs=1e-6)
 
@@ -125,8 +142,13 @@ def test_a_speed_limit_in_config_helipad_yaml_reaches_the_live_service(tmp_path)
 def test_the_service_process_rejects_a_bad_setting_in_its_file_by_name(tmp_path):
     bad = tmp_path / "helipad.yaml"
     bad.write_text("ibvs:\n  max_speed_xy_mps: 40\n")
-    proc = subprocess.run([sys.executable, "-m", "services.ibvs", "--settings", str(bad)],
-                          capture_output=True, text=True, timeout=60, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-m", "services.ibvs", "--settings", str(bad)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=ROOT,
+    )
     assert proc.returncode == 2
     assert "max_speed_xy_mps: must be in (0, 5]" in proc.stderr
     assert "Traceback" not in proc.stderr

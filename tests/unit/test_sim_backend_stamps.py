@@ -16,8 +16,9 @@ from tests.timing import SteppedClock
 
 def test_no_altitude_published_after_a_frame_predates_it_even_when_the_bridge_runs_late():
     clock = SteppedClock(per_read_s=0.009)  # a render takes time
-    backend = SimBackend(get_profile("paper"), "static", 3, monotonic_ns=clock.ns,
-                         epoch_ns=lambda: 1_000_000_000_000)  # fmt: skip
+    backend = SimBackend(
+        get_profile("paper"), "static", 3, monotonic_ns=clock.ns, epoch_ns=lambda: 1_000_000_000_000
+    )
     backend.start()
     try:
         published: list[tuple[str, int]] = []  # (kind, stamp) in publication order
@@ -42,8 +43,9 @@ def test_no_altitude_published_after_a_frame_predates_it_even_when_the_bridge_ru
 
 
 def _flying_backend(clock: SteppedClock) -> SimBackend:
-    backend = SimBackend(get_profile("paper"), "static", 5, monotonic_ns=clock.ns,
-                         epoch_ns=lambda: 1_000_000_000_000)  # fmt: skip
+    backend = SimBackend(
+        get_profile("paper"), "static", 5, monotonic_ns=clock.ns, epoch_ns=lambda: 1_000_000_000_000
+    )
     backend.start()
     backend.takeoff()
     for _ in range(400):

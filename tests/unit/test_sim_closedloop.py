@@ -92,8 +92,9 @@ def test_each_ablation_law_drops_exactly_its_option_from_ours():
     assert set(LAW_DESCRIPTIONS) == {"ours", "paper", *expected}
     for law, (name, value) in expected.items():
         params = ibvs_params_for_law(law)
-        changed = [f.name for f in fields(IbvsParams)
-                   if getattr(params, f.name) != getattr(ours, f.name)]
+        changed = [
+            f.name for f in fields(IbvsParams) if getattr(params, f.name) != getattr(ours, f.name)
+        ]
         assert changed == [name] and getattr(params, name) == value, law
     assert ibvs_params_for_law("paper") == IbvsParams.paper()
     with pytest.raises(ValueError, match="law must be one of"):

@@ -30,8 +30,9 @@ def test_latency_has_its_mean_and_jitter_and_frames_stay_in_order():
 
 
 def test_losses_come_in_bursts_of_the_asked_mean_length():
-    link = VideoLink(VideoLinkParams(burst_start_p=0.02, burst_mean_frames=5.0),
-                     np.random.default_rng(2))
+    link = VideoLink(
+        VideoLinkParams(burst_start_p=0.02, burst_mean_frames=5.0), np.random.default_rng(2)
+    )
     lost = np.array([link.deliver(k * FRAME_NS) is None for k in range(20_000)])
     edges = np.flatnonzero(np.diff(lost.astype(int)))
     runs = np.diff(edges)[::2] if lost[edges[0] + 1] else np.diff(edges)[1::2]
@@ -45,8 +46,9 @@ def test_a_late_video_reaches_the_servo_late_and_it_still_lands():
     setup = sample_trial(get_scenario("static"), 508, PAPER)
 
     def first_command_s(latency_s: float) -> tuple[float, bool]:
-        r = run_trial(setup, PAPER, oracle_factory,
-                      LoopParams(video=VideoLinkParams(latency_s=latency_s)))
+        r = run_trial(
+            setup, PAPER, oracle_factory, LoopParams(video=VideoLinkParams(latency_s=latency_s))
+        )
         first = next(i for i, v in enumerate(r.series["vx_mps"]) if v != 0.0)
         return r.series["t_s"][first], r.success()
 

@@ -17,8 +17,10 @@ def test_pad_glides_at_its_velocity():
 
 
 def test_wind_gusts_are_capped_and_have_the_asked_spread():
-    wind = Wind(WindParams((1.0, 0.0), gust_sigma_mps=0.5, gust_tau_s=1.0, max_speed_mps=2.0),
-                np.random.default_rng(5))
+    wind = Wind(
+        WindParams((1.0, 0.0), gust_sigma_mps=0.5, gust_tau_s=1.0, max_speed_mps=2.0),
+        np.random.default_rng(5),
+    )
     samples = np.array([wind.advance(0.05) for _ in range(20_000)])
     speeds = np.hypot(samples[:, 0], samples[:, 1])
     assert speeds.max() <= 2.0 + 1e-9
@@ -29,9 +31,13 @@ def test_wind_gusts_are_capped_and_have_the_asked_spread():
 def test_world_camera_follows_the_drone_and_its_mount():
     from helipad.ibvs import CameraMount
 
-    world = World(DroneState(np.array([1.0, 2.0, 3.0]), yaw_rad=np.pi / 2), PadMotion(),
-                  WindParams(), np.random.default_rng(0),
-                  mount=CameraMount(offset_m=(0.1, 0.0, 0.0), yaw_rad=0.1))
+    world = World(
+        DroneState(np.array([1.0, 2.0, 3.0]), yaw_rad=np.pi / 2),
+        PadMotion(),
+        WindParams(),
+        np.random.default_rng(0),
+        mount=CameraMount(offset_m=(0.1, 0.0, 0.0), yaw_rad=0.1),
+    )
     cam = world.camera_pose()
     assert (cam.x_m, cam.y_m, cam.z_m) == pytest.approx((1.0, 2.1, 3.0))  # nose points +y
     assert cam.yaw_rad == pytest.approx(np.pi / 2 + 0.1)
@@ -92,8 +98,12 @@ def test_the_simulated_drone_carries_the_bebops_nose_camera_and_truth_gives_both
     from helipad.ibvs import BEBOP2_MOUNT
     from helipad.sim.world import drone_pose_for_camera
 
-    world = World(DroneState(np.array([1.0, 2.0, 3.0]), yaw_rad=np.pi / 2), PadMotion(),
-                  WindParams(), np.random.default_rng(0))
+    world = World(
+        DroneState(np.array([1.0, 2.0, 3.0]), yaw_rad=np.pi / 2),
+        PadMotion(),
+        WindParams(),
+        np.random.default_rng(0),
+    )
     assert world.mount == BEBOP2_MOUNT
     truth = world.truth()
     assert (truth.drone.x_m, truth.drone.y_m) == pytest.approx((1.0, 2.0))

@@ -23,11 +23,14 @@ def test_rounding_and_no_samples():
     assert list(printed) == ["p50", "p95"] and all(math.isnan(v) for v in printed.values())
 
 
-@pytest.mark.parametrize(("samples", "qs", "word"), [
-    ([[1.0, 2.0]], (50,), "one-dimensional"),
-    ([1.0, float("nan")], (50,), "finite"),
-    ([1.0], (101,), "qs"),
-])
+@pytest.mark.parametrize(
+    ("samples", "qs", "word"),
+    [
+        ([[1.0, 2.0]], (50,), "one-dimensional"),
+        ([1.0, float("nan")], (50,), "finite"),
+        ([1.0], (101,), "qs"),
+    ],
+)
 def test_bad_input_is_named(samples, qs, word):
     with pytest.raises(ValueError, match=word):
         percentiles(samples, qs)

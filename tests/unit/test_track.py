@@ -151,8 +151,11 @@ def test_a_wrong_initial_box_is_handed_back_by_the_checks(sweep):
     res = tracker.on_frame(sweep[1].seq, sweep[1].stamp_ns, sweep[1].image)
     assert res.status == LOST
     assert res.lost_by in LOSS_KINDS
-    counts = (tracker.stats.lost_by_flow, tracker.stats.lost_by_corners,
-              tracker.stats.lost_by_check)
+    counts = (
+        tracker.stats.lost_by_flow,
+        tracker.stats.lost_by_corners,
+        tracker.stats.lost_by_check,
+    )
     assert counts[LOSS_KINDS.index(res.lost_by)] == 1 and sum(counts) == 1
 
 
@@ -255,9 +258,13 @@ def test_bad_detection_and_reference_raise_value_error(sweep):
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"buffer_frames": 0}, {"keep_radius_frac": 0.0}, {"keep_radius_frac": 1.5},
-     {"max_corner_residual_px": 0.0}],
-)  # fmt: skip
+    [
+        {"buffer_frames": 0},
+        {"keep_radius_frac": 0.0},
+        {"keep_radius_frac": 1.5},
+        {"max_corner_residual_px": 0.0},
+    ],
+)
 def test_invalid_track_params_are_rejected(kwargs):
     with pytest.raises(ValueError):
         TrackParams(**kwargs)

@@ -67,9 +67,11 @@ def test_flight_is_tracked_accurately_without_label_jumps(flight, seed):
     errs, jumped = labelled_errors(results, frames)
     corner_err = np.concatenate([e for e in errs if not np.isscalar(e)])
     p95 = float(np.percentile(corner_err, 95))
-    print(f"{flight}: tracked {tracked:.4f} of {len(frames) - first} frames, corner error "
-          f"p50 {np.median(corner_err):.2f} p95 {p95:.2f} max {corner_err.max():.2f} px, "
-          f"{tracker.stats}")  # fmt: skip
+    print(
+        f"{flight}: tracked {tracked:.4f} of {len(frames) - first} frames, corner error "
+        f"p50 {np.median(corner_err):.2f} p95 {p95:.2f} max {corner_err.max():.2f} px, "
+        f"{tracker.stats}"
+    )
     assert tracked >= 0.995
     assert p95 <= 2.0
     assert not jumped

@@ -26,11 +26,20 @@ def test_tracker_follows_a_pad_down_from_14_px_with_a_late_detection():
     frames = []
     for k in range(14):
         t = k / 30
-        pose = CameraPose(0.3 * math.sin(t), 0.2 * math.cos(0.7 * t), z0 - 1.5 * t,
-                          0.3 + math.radians(30) * t)  # fmt: skip
-        frames.append(render_view(PAD, BEBOP2, pose, PadPose(0.0, 0.0, 0.0), rng,
-                                  RenderConditions(noise_sigma=2.0, jpeg_quality=85),
-                                  background=ground).image)  # fmt: skip
+        pose = CameraPose(
+            0.3 * math.sin(t), 0.2 * math.cos(0.7 * t), z0 - 1.5 * t, 0.3 + math.radians(30) * t
+        )
+        frames.append(
+            render_view(
+                PAD,
+                BEBOP2,
+                pose,
+                PadPose(0.0, 0.0, 0.0),
+                rng,
+                RenderConditions(noise_sigma=2.0, jpeg_quality=85),
+                background=ground,
+            ).image
+        )
     det = detect(frames[0], PAD)
     assert det and 13.0 < det.radius_px * PAD.ring_outer_radius_m / PAD.ring_inner_radius_m < 15
     for k, image in enumerate(frames):

@@ -42,14 +42,23 @@ def test_every_viewed_key_gives_the_recorder_s_topic_and_a_valid_foxglove_messag
     samples = {type(m): m for m in sample_messages().values()}
     from schemas import keys
 
-    for name in (views.CAMERA_KEY, views.SEARCH_KEY, views.DETECTION_KEY, views.TRACK_KEY,
-                 *views.PLOT_KEYS):
+    for name in (
+        views.CAMERA_KEY,
+        views.SEARCH_KEY,
+        views.DETECTION_KEY,
+        views.TRACK_KEY,
+        *views.PLOT_KEYS,
+    ):
         assert live.show(name, samples[keys.spec_for(name).msg_type]), name
     assert sink.topics() == {
-        "view/bebop1/camera", "view/bebop1/search", "view/bebop1/detection",
-        "view/bebop1/track", "view/bebop1/plot/ibvs_status", "view/bebop1/plot/cmd_velocity",
+        "view/bebop1/camera",
+        "view/bebop1/search",
+        "view/bebop1/detection",
+        "view/bebop1/track",
+        "view/bebop1/plot/ibvs_status",
+        "view/bebop1/plot/cmd_velocity",
         "view/bebop1/plot/altitude",
-    }  # fmt: skip
+    }
     for topic, schema_name, body, log_time in sink.messages:
         _validate(body, json.loads(foxglove.schema_bytes(schema_name)), topic)
         assert log_time == 42
@@ -112,8 +121,13 @@ def test_serve_shows_valid_messages_and_counts_garbage_without_stopping():
 
 
 def test_the_view_subscribes_to_every_key_it_has_a_view_for():
-    viewed = {views.CAMERA_KEY, views.SEARCH_KEY, views.DETECTION_KEY, views.TRACK_KEY,
-              *views.PLOT_KEYS}
+    viewed = {
+        views.CAMERA_KEY,
+        views.SEARCH_KEY,
+        views.DETECTION_KEY,
+        views.TRACK_KEY,
+        *views.PLOT_KEYS,
+    }
     assert {i.name for i in service_io("viz").inputs} == viewed
 
 

@@ -29,13 +29,17 @@ def _get(config, key: str):
 def test_flags_set_mode_endpoints_and_scouting():
     args = _parse(
         [
-            "--mode", "client",
-            "--connect", "tcp/127.0.0.1:7447",
-            "--connect", "tcp/10.0.0.2:7448",
-            "--listen", "tcp/127.0.0.1:0",
+            "--mode",
+            "client",
+            "--connect",
+            "tcp/127.0.0.1:7447",
+            "--connect",
+            "tcp/10.0.0.2:7448",
+            "--listen",
+            "tcp/127.0.0.1:0",
             "--no-multicast-scouting",
         ]
-    )  # fmt: skip
+    )
     config = config_from_args(args, env={})
     assert _get(config, "mode") == "client"
     assert _get(config, "connect/endpoints") == ["tcp/127.0.0.1:7447", "tcp/10.0.0.2:7448"]
@@ -167,7 +171,7 @@ def test_shipped_config_files_size_the_queue_like_the_default(name):
 
 def test_a_config_file_keeps_its_own_queue_size(tmp_path):
     f = tmp_path / "z.json5"
-    f.write_text('{ transport: { link: { tx: { queue: { size: { data: 4 } } } } } }\n')
+    f.write_text("{ transport: { link: { tx: { queue: { size: { data: 4 } } } } } }\n")
     config = config_from_args(_parse([]), env={"ZENOH_CONFIG": str(f)})
     assert _get(config, "transport/link/tx/queue/size/data") == 4
 
@@ -175,8 +179,18 @@ def test_a_config_file_keeps_its_own_queue_size(tmp_path):
 def test_cert_key_ca_flags_make_a_mutual_tls_config(tmp_path):
     for name in ("c.pem", "k.pem", "ca.pem"):
         (tmp_path / name).write_text("x")
-    args = _parse(["--cert", str(tmp_path / "c.pem"), "--key", str(tmp_path / "k.pem"),
-                   "--ca", str(tmp_path / "ca.pem"), "--connect", "tls/127.0.0.1:7448"])
+    args = _parse(
+        [
+            "--cert",
+            str(tmp_path / "c.pem"),
+            "--key",
+            str(tmp_path / "k.pem"),
+            "--ca",
+            str(tmp_path / "ca.pem"),
+            "--connect",
+            "tls/127.0.0.1:7448",
+        ]
+    )
     tls = _get(config_from_args(args, env={}), "transport/link/tls")
     assert tls["enable_mtls"] is True and tls["verify_name_on_connect"] is True
     assert tls["connect_certificate"] == tls["listen_certificate"] == str(tmp_path / "c.pem")
@@ -185,8 +199,10 @@ def test_cert_key_ca_flags_make_a_mutual_tls_config(tmp_path):
 
 @pytest.mark.parametrize(
     ("argv", "message"),
-    [(["--cert", "{d}/c.pem"], "--key: missing"),
-     (["--cert", "{d}/c.pem", "--key", "{d}/c.pem", "--ca", "{d}/nope.pem"], "--ca: no file")],
+    [
+        (["--cert", "{d}/c.pem"], "--key: missing"),
+        (["--cert", "{d}/c.pem", "--key", "{d}/c.pem", "--ca", "{d}/nope.pem"], "--ca: no file"),
+    ],
 )
 def test_partial_or_missing_tls_files_name_the_flag(tmp_path, argv, message):
     (tmp_path / "c.pem").write_text("x")

@@ -32,23 +32,42 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="camera intrinsics from views of a calibration board")
     p.add_argument("source", metavar="SOURCE", help="a video file or a folder of images")
     p.add_argument("--board", choices=["chessboard", "charuco"], required=True)
-    p.add_argument("--cols", type=int, required=True,
-                   help="squares across the board (inner corners: cols - 1)")
-    p.add_argument("--rows", type=int, required=True,
-                   help="squares down the board (inner corners: rows - 1)")
+    p.add_argument(
+        "--cols", type=int, required=True, help="squares across the board (inner corners: cols - 1)"
+    )
+    p.add_argument(
+        "--rows", type=int, required=True, help="squares down the board (inner corners: rows - 1)"
+    )
     p.add_argument("--square-m", type=float, required=True, help="side of a square, metres")
-    p.add_argument("--marker-m", type=float, default=0.0,
-                   help="charuco: side of a marker, metres (default 0.75 of the square)")
-    p.add_argument("--dict", default="DICT_5X5_100", dest="dictionary",
-                   help="charuco: ArUco dictionary (default DICT_5X5_100)")
-    p.add_argument("--model", choices=["pinhole", "fisheye"], default="pinhole",
-                   help="pinhole (plumb_bob distortion, default) or fisheye (equidistant)")
+    p.add_argument(
+        "--marker-m",
+        type=float,
+        default=0.0,
+        help="charuco: side of a marker, metres (default 0.75 of the square)",
+    )
+    p.add_argument(
+        "--dict",
+        default="DICT_5X5_100",
+        dest="dictionary",
+        help="charuco: ArUco dictionary (default DICT_5X5_100)",
+    )
+    p.add_argument(
+        "--model",
+        choices=["pinhole", "fisheye"],
+        default="pinhole",
+        help="pinhole (plumb_bob distortion, default) or fisheye (equidistant)",
+    )
     p.add_argument("--out", required=True, metavar="FILE", help="camera-info YAML to write")
-    p.add_argument("--name", default=None,
-                   help="camera_name in the file (default: the output file's stem)")
+    p.add_argument(
+        "--name", default=None, help="camera_name in the file (default: the output file's stem)"
+    )
     p.add_argument("--every", type=int, default=1, help="use every N-th video frame (default 1)")
-    p.add_argument("--max-views", type=int, default=40,
-                   help="most views calibrated from, spread over the ones found (default 40)")
+    p.add_argument(
+        "--max-views",
+        type=int,
+        default=40,
+        help="most views calibrated from, spread over the ones found (default 40)",
+    )
     p.add_argument("--json", action="store_true", help="last stdout line is a JSON summary")
     p.set_defaults(func=run)
 
@@ -113,8 +132,9 @@ def run(args: argparse.Namespace) -> int:
     if not out.parent.is_dir():
         return _fail(f"--out: no directory {out.parent}")
     try:
-        board = cal.Board(args.board, args.cols, args.rows, args.square_m, args.marker_m,
-                      args.dictionary)  # fmt: skip
+        board = cal.Board(
+            args.board, args.cols, args.rows, args.square_m, args.marker_m, args.dictionary
+        )
     except ValueError as exc:
         return _fail(f"board: {exc}")
     skipped: dict[str, list[str]] = {"not_found": [], "unreadable": [], "wrong_size": []}
@@ -150,42 +170,63 @@ def run(args: argparse.Namespace) -> int:
     keep = cal.select_views(feats, args.max_views)
     problem = cal.check_views([feats[i] for i in keep])
     if problem:
-        return _fail(f"{problem} ({len(views)} of {total} frames show the board; "
-                     "move and tilt the board more between frames)")  # fmt: skip
+        return _fail(
+            f"{problem} ({len(views)} of {total} frames show the board; "
+            "move and tilt the board more between frames)"
+        )
     result = cal.calibrate([views[i] for i in keep], size[0], size[1], args.model)
     if not result or result.camera is None:
         return _fail(result.reason)
     cam = result.camera
     name = args.name or out.stem
-    comment = (f"helipad calibrate: {args.model} from {result.views_used} views of a "
-               f"{board.cols}x{board.rows} {board.kind} ({board.square_m} m squares), "
-               f"RMS reprojection error {result.rms_px:.4f} px")  # fmt: skip
+    comment = (
+        f"helipad calibrate: {args.model} from {result.views_used} views of a "
+        f"{board.cols}x{board.rows} {board.kind} ({board.square_m} m squares), "
+        f"RMS reprojection error {result.rms_px:.4f} px"
+    )
     try:
         write_camera_info(out, cam, name, comment)
     except OSError as exc:
         return _fail(f"cannot write {out}: {exc}")
     k = cam.intrinsics
     summary = {
-        "out": str(out), "model": args.model, "distortion_model": cam.distortion_model,
-        "width_px": k.width_px, "height_px": k.height_px,
-        "fx_px": k.fx_px, "fy_px": k.fy_px, "cx_px": k.cx_px, "cy_px": k.cy_px,
-        "distortion": list(cam.distortion), "rms_px": result.rms_px,
-        "frames": total, "board_found": len(views), "views_used": result.views_used,
-        "views": [names[i] for i in keep], **skipped,
-    }  # fmt: skip
+        "out": str(out),
+        "model": args.model,
+        "distortion_model": cam.distortion_model,
+        "width_px": k.width_px,
+        "height_px": k.height_px,
+        "fx_px": k.fx_px,
+        "fy_px": k.fy_px,
+        "cx_px": k.cx_px,
+        "cy_px": k.cy_px,
+        "distortion": list(cam.distortion),
+        "rms_px": result.rms_px,
+        "frames": total,
+        "board_found": len(views),
+        "views_used": result.views_used,
+        "views": [names[i] for i in keep],
+        **skipped,
+    }
     _print(summary, args.json)
     return 0
 
 
 def _print(s: dict[str, Any], as_json: bool) -> None:
-    print(f"calibrated ({s['model']}, {s['distortion_model']}) from {s['views_used']} views "
-          f"({s['board_found']} of {s['frames']} frames show the board): "
-          f"RMS reprojection error {s['rms_px']:.4f} px")  # fmt: skip
-    print(f"{s['width_px']}x{s['height_px']}  fx {s['fx_px']:.3f}  fy {s['fy_px']:.3f}  "
-          f"cx {s['cx_px']:.3f}  cy {s['cy_px']:.3f}  distortion "
-          f"[{', '.join(f'{d:.5f}' for d in s['distortion'])}]")  # fmt: skip
-    for kind, label in (("not_found", "board not found in"), ("unreadable", "unreadable:"),
-                        ("wrong_size", "another image size:")):  # fmt: skip
+    print(
+        f"calibrated ({s['model']}, {s['distortion_model']}) from {s['views_used']} views "
+        f"({s['board_found']} of {s['frames']} frames show the board): "
+        f"RMS reprojection error {s['rms_px']:.4f} px"
+    )
+    print(
+        f"{s['width_px']}x{s['height_px']}  fx {s['fx_px']:.3f}  fy {s['fy_px']:.3f}  "
+        f"cx {s['cx_px']:.3f}  cy {s['cy_px']:.3f}  distortion "
+        f"[{', '.join(f'{d:.5f}' for d in s['distortion'])}]"
+    )
+    for kind, label in (
+        ("not_found", "board not found in"),
+        ("unreadable", "unreadable:"),
+        ("wrong_size", "another image size:"),
+    ):
         names = s[kind]
         if names:
             more = f" ... ({len(names) - LISTED} more)" if len(names) > LISTED else ""

@@ -17,8 +17,12 @@ import sys
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("certs", help="make the link's CA and certificates (mutual TLS)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "certs",
+        help="make the link's CA and certificates (mutual TLS)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     actions = p.add_subparsers(dest="certs_action", metavar="ACTION", required=True)
     init = actions.add_parser("init", help="make a CA in DIR")
     init.add_argument("dir", metavar="DIR")
@@ -27,8 +31,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     issue.add_argument("dir", metavar="DIR")
     issue.add_argument("name", metavar="NAME", help="file name (DIR/NAME.pem, DIR/NAME.key)")
     issue.add_argument("--role", required=True, help="air, ground, operator or viewer")
-    issue.add_argument("--host", action="append", default=[], metavar="HOST",
-                       help="IP or DNS name this router is reached at (repeatable)")
+    issue.add_argument(
+        "--host",
+        action="append",
+        default=[],
+        metavar="HOST",
+        help="IP or DNS name this router is reached at (repeatable)",
+    )
     issue.add_argument("--days", type=int, default=365, help="validity (default 365)")
     issue.add_argument("--force", action="store_true", help="replace existing files")
     show = actions.add_parser("show", help="subject, role and expiry of DIR's certificates")
@@ -45,8 +54,14 @@ def run(args: argparse.Namespace) -> int:
             out = certs.init_ca(args.dir, force=args.force)
             print(f"CA {out.cert} (key {out.key}, 0600)")
         elif args.certs_action == "issue":
-            out = certs.issue(args.dir, args.name, args.role, hosts=tuple(args.host),
-                              days=args.days, force=args.force)  # fmt: skip
+            out = certs.issue(
+                args.dir,
+                args.name,
+                args.role,
+                hosts=tuple(args.host),
+                days=args.days,
+                force=args.force,
+            )
             print(f"{args.role} certificate {out.cert} (key {out.key}, 0600)")
         else:
             _show(certs.show(args.dir), args.json)
@@ -57,9 +72,19 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _show(infos: list, as_json: bool) -> None:
-    rows = [{"name": i.name, "subject": i.subject, "role": i.role, "issuer": i.issuer,
-             "not_after": i.not_after.isoformat(), "hosts": list(i.hosts),
-             "signed_by_ca": i.signed_by_ca, "ca": i.is_ca} for i in infos]  # fmt: skip
+    rows = [
+        {
+            "name": i.name,
+            "subject": i.subject,
+            "role": i.role,
+            "issuer": i.issuer,
+            "not_after": i.not_after.isoformat(),
+            "hosts": list(i.hosts),
+            "signed_by_ca": i.signed_by_ca,
+            "ca": i.is_ca,
+        }
+        for i in infos
+    ]
     if as_json:
         print(json.dumps(rows, sort_keys=True))
         return
@@ -71,5 +96,6 @@ def _show(infos: list, as_json: bool) -> None:
         signed = "" if r["signed_by_ca"] else "  NOT SIGNED BY THIS CA"
         signed += "  EXPIRED" if info.not_after <= now else ""
         hosts = f"  hosts {','.join(r['hosts'])}" if r["hosts"] else ""
-        print(f"{r['name']}: {role}  subject {r['subject']}  expires {r['not_after']}"
-              f"{hosts}{signed}")
+        print(
+            f"{r['name']}: {role}  subject {r['subject']}  expires {r['not_after']}{hosts}{signed}"
+        )

@@ -40,14 +40,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     from schemas.keys import DEFAULT_VEHICLE
     from services.common.zenoh_config import add_zenoh_args
 
-    p = sub.add_parser("cmd", help="operator commands to the bridge (hover hold, land, ...)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("action", choices=[*ACTIONS, "status"],
-                   help="hover holds until resume; emergency CUTS THE MOTORS")
+    p = sub.add_parser(
+        "cmd",
+        help="operator commands to the bridge (hover hold, land, ...)",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "action",
+        choices=[*ACTIONS, "status"],
+        help="hover holds until resume; emergency CUTS THE MOTORS",
+    )
     p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help="vehicle name: helipad/<vehicle>/...")
     p.add_argument("--reason", default=None, help="why (logged by the bridge, recorded)")
-    p.add_argument("--timeout", type=float, default=5.0,
-                   help="seconds to wait for the bridge, then for its acknowledgement")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=5.0,
+        help="seconds to wait for the bridge, then for its acknowledgement",
+    )
     add_zenoh_args(p)
     p.set_defaults(func=run)
 
@@ -85,8 +96,13 @@ def _command(action: str, reason: str | None) -> Any:
         TakeoffCommand,
     )
 
-    types = {"takeoff": TakeoffCommand, "land": LandCommand, "hover": HoverCommand,
-             "resume": ResumeCommand, "emergency": EmergencyCommand}  # fmt: skip
+    types = {
+        "takeoff": TakeoffCommand,
+        "land": LandCommand,
+        "hover": HoverCommand,
+        "resume": ResumeCommand,
+        "emergency": EmergencyCommand,
+    }
     return types[action](time.time_ns(), reason or f"operator: helipad cmd {action}")
 
 
@@ -99,8 +115,10 @@ def _talk(node: Any, args: argparse.Namespace, msg: Any) -> int:
     while not bridge.alive and time.monotonic() < deadline:
         node.wait(0.05)
     if not bridge.alive:
-        return _fail(args, f"no bridge on vehicle {args.vehicle!r} "
-                           f"(no liveliness token within {args.timeout} s)")  # fmt: skip
+        return _fail(
+            args,
+            f"no bridge on vehicle {args.vehicle!r} (no liveliness token within {args.timeout} s)",
+        )
     deadline = time.monotonic() + args.timeout
     if msg is None:
         status = statuses.recv(timeout_s=args.timeout)
@@ -115,28 +133,55 @@ def _talk(node: Any, args: argparse.Namespace, msg: Any) -> int:
             pub.put(msg)
             next_send = time.monotonic() + RESEND_S
         status = statuses.recv(timeout_s=0.05)
-        if status is not None and status.last_command_stamp_ns == msg.stamp_ns \
-                and status.last_command == args.action:  # fmt: skip
+        if (
+            status is not None
+            and status.last_command_stamp_ns == msg.stamp_ns
+            and status.last_command == args.action
+        ):
             return _report(args, status)
-    return _fail(args, f"{args.action} sent, not acknowledged by the bridge within "
-                       f"{args.timeout} s")  # fmt: skip
+    return _fail(
+        args, f"{args.action} sent, not acknowledged by the bridge within {args.timeout} s"
+    )
 
 
 def _report(args: argparse.Namespace, status: Any) -> int:
     ok = bool(status.last_command_accepted)
-    print(json.dumps({
-        "ok": ok, "command": args.action, "vehicle": args.vehicle, "acknowledged": True,
-        "accepted": ok, "safety_state": status.safety_state,
-        "flying_state": status.flying_state, "hover_reason": status.hover_reason,
-    }, sort_keys=True))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "ok": ok,
+                "command": args.action,
+                "vehicle": args.vehicle,
+                "acknowledged": True,
+                "accepted": ok,
+                "safety_state": status.safety_state,
+                "flying_state": status.flying_state,
+                "hover_reason": status.hover_reason,
+            },
+            sort_keys=True,
+        )
+    )
     if not ok:
-        print(f"helipad cmd: the bridge refused {args.action} (safety state "
-              f"{status.safety_state}: {status.hover_reason})", file=sys.stderr)  # fmt: skip
+        print(
+            f"helipad cmd: the bridge refused {args.action} (safety state "
+            f"{status.safety_state}: {status.hover_reason})",
+            file=sys.stderr,
+        )
     return 0 if ok else 1
 
 
 def _fail(args: argparse.Namespace, message: str) -> int:
-    print(json.dumps({"ok": False, "command": args.action, "vehicle": args.vehicle,
-                      "acknowledged": False, "error": message}, sort_keys=True))  # fmt: skip
+    print(
+        json.dumps(
+            {
+                "ok": False,
+                "command": args.action,
+                "vehicle": args.vehicle,
+                "acknowledged": False,
+                "error": message,
+            },
+            sort_keys=True,
+        )
+    )
     print(f"helipad cmd: {message}", file=sys.stderr)
     return 1

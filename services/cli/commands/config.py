@@ -32,21 +32,35 @@ SERVICE_SETTINGS = {
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("config", help="show the services' effective settings",
-                       description="Settings as the services resolve them.")
+    p = sub.add_parser(
+        "config",
+        help="show the services' effective settings",
+        description="Settings as the services resolve them.",
+    )
     actions = p.add_subparsers(dest="config_action", metavar="ACTION", required=True)
     show = actions.add_parser(
-        "show", help="print each service's effective settings and where each came from",
+        "show",
+        help="print each service's effective settings and where each came from",
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
     )
-    show.add_argument("--service", choices=sorted(SERVICE_SETTINGS), default=None,
-                      help="only this service (and accept its flags after the options)")
-    show.add_argument("--settings", metavar="FILE", default=None,
-                      help="settings file (yaml/json); replaces $HELIPAD_SETTINGS")
-    show.add_argument("--json", action="store_true",
-                      help="one JSON object: service -> setting -> {value, source}")
-    show.add_argument("service_flags", nargs=argparse.REMAINDER,
-                      help="the service's own flags (with --service)")
+    show.add_argument(
+        "--service",
+        choices=sorted(SERVICE_SETTINGS),
+        default=None,
+        help="only this service (and accept its flags after the options)",
+    )
+    show.add_argument(
+        "--settings",
+        metavar="FILE",
+        default=None,
+        help="settings file (yaml/json); replaces $HELIPAD_SETTINGS",
+    )
+    show.add_argument(
+        "--json", action="store_true", help="one JSON object: service -> setting -> {value, source}"
+    )
+    show.add_argument(
+        "service_flags", nargs=argparse.REMAINDER, help="the service's own flags (with --service)"
+    )
     p.set_defaults(func=run)
 
 
@@ -61,8 +75,9 @@ def explain(service: str, file: str | None, argv: list[str]) -> dict[str, dict[s
     from services.common.settings import add_settings_args, explain_settings
 
     cls = settings_class(service)
-    parser = argparse.ArgumentParser(prog=f"helipad config show --service {service}",
-                                     add_help=False, exit_on_error=False)
+    parser = argparse.ArgumentParser(
+        prog=f"helipad config show --service {service}", add_help=False, exit_on_error=False
+    )
     add_settings_args(parser, cls)
     try:
         ns, unknown = parser.parse_known_args(argv)
@@ -71,9 +86,9 @@ def explain(service: str, file: str | None, argv: list[str]) -> dict[str, dict[s
     if unknown:
         raise ValueError(f"unknown flag(s) for {service}: {' '.join(unknown)}")
     flags = {k: v for k, v in vars(ns).items() if k != "settings"}
-    settings, sources = explain_settings(cls, service=service,
-                                         file=file if ns.settings is None else ns.settings,
-                                         flags=flags)
+    settings, sources = explain_settings(
+        cls, service=service, file=file if ns.settings is None else ns.settings, flags=flags
+    )
     values = asdict(settings)
     return {k: {"value": values[k], "source": sources[k]} for k in sources}
 

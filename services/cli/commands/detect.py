@@ -17,6 +17,7 @@ from typing import Any
 
 def register(sub: argparse._SubParsersAction) -> None:
     from helipad.pad import DEFAULT_PAD
+
     p = sub.add_parser("detect", help="find the helipad in image files (paper section 2)")
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files")
     p.add_argument("--pad", default=DEFAULT_PAD, help="built-in profile name or pad YAML file")
@@ -39,14 +40,28 @@ def annotate(image: Any, det: Any) -> Any:
         return out
     c = det.center_uv
     ring = det.ring
-    cv2.ellipse(out, (round(c[0]), round(c[1])),
-                (round(ring.inner_axes_px[0]), round(ring.inner_axes_px[1])),
-                ring.angle_deg, 0, 360, (0, 255, 0), 2)  # fmt: skip
+    cv2.ellipse(
+        out,
+        (round(c[0]), round(c[1])),
+        (round(ring.inner_axes_px[0]), round(ring.inner_axes_px[1])),
+        ring.angle_deg,
+        0,
+        360,
+        (0, 255, 0),
+        2,
+    )
     colours = [(255, 80, 0), (0, 200, 0), (0, 0, 255)]  # outer, inner, crossbar (BGR)
     for i, (u, v) in enumerate(np.asarray(det.corners_uv)):
         cv2.circle(out, (round(u), round(v)), 3, colours[i // 4], -1)
-        cv2.putText(out, str(i), (round(u) + 4, round(v) - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                    colours[i // 4], 1)  # fmt: skip
+        cv2.putText(
+            out,
+            str(i),
+            (round(u) + 4, round(v) - 4),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.45,
+            colours[i // 4],
+            1,
+        )
     text = "  ".join(f"{k} {v:.3f}" for k, v in det.checks.items())
     cv2.putText(out, text, (10, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 255, 255), 2)
     return out
@@ -81,16 +96,22 @@ def run(args: argparse.Namespace) -> int:
             image = cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)
         if image is None:
             reason = "no such file" if not Path(path).exists() else "not a readable 8-bit image"
-            print(json.dumps({"image": path, "error": reason}) if args.json
-                  else f"{path}: error: {reason}")  # fmt: skip
+            print(
+                json.dumps({"image": path, "error": reason})
+                if args.json
+                else f"{path}: error: {reason}"
+            )
             status = 1
             continue
         t0 = time.perf_counter()
         try:
             det = detect(image, pad)
         except ValueError as exc:
-            print(json.dumps({"image": path, "error": str(exc)}) if args.json
-                  else f"{path}: error: {exc}")  # fmt: skip
+            print(
+                json.dumps({"image": path, "error": str(exc)})
+                if args.json
+                else f"{path}: error: {exc}"
+            )
             status = 1
             continue
         ms = (time.perf_counter() - t0) * 1e3
@@ -99,8 +120,9 @@ def run(args: argparse.Namespace) -> int:
             print(json.dumps(record))
         elif det:
             u, v = record["center_uv"]
-            print(f"{path}: found at ({u:.1f}, {v:.1f}) r {record['radius_px']:.1f} px, "
-                  f"{ms:.1f} ms")  # fmt: skip
+            print(
+                f"{path}: found at ({u:.1f}, {v:.1f}) r {record['radius_px']:.1f} px, {ms:.1f} ms"
+            )
         else:
             print(f"{path}: not found, {ms:.1f} ms")
         if out_dir is not None:

@@ -26,24 +26,45 @@ def register(sub: argparse._SubParsersAction) -> None:
     from helipad.sim.scenarios import SCENARIOS
     from services.common.settings import add_settings_args
 
-    p = sub.add_parser("eval", help="fly simulated closed-loop landings and print statistics",
-                       description="Fly simulated closed-loop landings and print statistics. "
-                                   f"Servo laws (--law): {', '.join(LAWS)}.")
-    p.add_argument("--scenario", default="static", choices=sorted(SCENARIOS),
-                   help="scenario (default static)")
+    p = sub.add_parser(
+        "eval",
+        help="fly simulated closed-loop landings and print statistics",
+        description="Fly simulated closed-loop landings and print statistics. "
+        f"Servo laws (--law): {', '.join(LAWS)}.",
+    )
+    p.add_argument(
+        "--scenario", default="static", choices=sorted(SCENARIOS), help="scenario (default static)"
+    )
     p.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
     p.add_argument("--seed", type=int, default=0, help="trial i uses seed SEED + i (default 0)")
     p.add_argument("--jobs", type=int, default=1, help="worker processes (default 1)")
     p.add_argument("--pad", default=DEFAULT_PAD, help=f"pad profile (default {DEFAULT_PAD})")
-    p.add_argument("--pad-speed", type=float, default=None,
-                   help="fix the pad speed in m/s, 0-0.5 (default: the scenario's)")
-    p.add_argument("--video-latency-ms", type=float, default=None, metavar="N",
-                   help="delay every frame N ms from capture to the servo, 0-2000 "
-                        "(default: the scenario's; none but for bebop, 120-250 ms a flight)")
-    p.add_argument("--oracle", action="store_true",
-                   help="ORACLE features (projected true corners) instead of the vision chain")
-    p.add_argument("--plot", metavar="DIR", type=Path, default=None,
-                   help="write a PNG of error norm against time for the first trial")
+    p.add_argument(
+        "--pad-speed",
+        type=float,
+        default=None,
+        help="fix the pad speed in m/s, 0-0.5 (default: the scenario's)",
+    )
+    p.add_argument(
+        "--video-latency-ms",
+        type=float,
+        default=None,
+        metavar="N",
+        help="delay every frame N ms from capture to the servo, 0-2000 "
+        "(default: the scenario's; none but for bebop, 120-250 ms a flight)",
+    )
+    p.add_argument(
+        "--oracle",
+        action="store_true",
+        help="ORACLE features (projected true corners) instead of the vision chain",
+    )
+    p.add_argument(
+        "--plot",
+        metavar="DIR",
+        type=Path,
+        default=None,
+        help="write a PNG of error norm against time for the first trial",
+    )
     p.add_argument("--json", action="store_true", help="print the figures as one JSON line")
     add_settings_args(p, ServoSettings)  # the ibvs service's servo and landing settings
     p.set_defaults(func=run)
@@ -62,8 +83,15 @@ def _one(job: tuple[str, int, Any, str, str, float | None, float | None]) -> Any
     from helipad.evaluate import run_one
 
     scenario, seed, servo, perception, pad, speed, video_latency_ms = job
-    return run_one(scenario, seed, servo=servo, perception=perception, pad=pad,
-                   pad_speed_mps=speed, video_latency_ms=video_latency_ms)
+    return run_one(
+        scenario,
+        seed,
+        servo=servo,
+        perception=perception,
+        pad=pad,
+        pad_speed_mps=speed,
+        video_latency_ms=video_latency_ms,
+    )
 
 
 def servo_settings_from_args(args: argparse.Namespace) -> Any:
@@ -73,8 +101,13 @@ def servo_settings_from_args(args: argparse.Namespace) -> Any:
     from services.ibvs.service import SERVICE, IbvsSettings
 
     # Resolved as the service's whole settings, so its file section and env apply as is.
-    flags = argparse.Namespace(**{k: v for k, v in vars(args).items()
-                                  if k == "settings" or k in ServoSettings.__dataclass_fields__})
+    flags = argparse.Namespace(
+        **{
+            k: v
+            for k, v in vars(args).items()
+            if k == "settings" or k in ServoSettings.__dataclass_fields__
+        }
+    )
     return settings_from_args(IbvsSettings, flags, service=SERVICE).servo_part()
 
 
@@ -96,8 +129,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"helipad eval: {exc}", file=sys.stderr)
         return 2
     perception = "oracle" if args.oracle else "vision"
-    jobs = [(args.scenario, args.seed + i, servo, perception, args.pad, args.pad_speed,
-             args.video_latency_ms) for i in range(args.trials)]
+    jobs = [
+        (
+            args.scenario,
+            args.seed + i,
+            servo,
+            perception,
+            args.pad,
+            args.pad_speed,
+            args.video_latency_ms,
+        )
+        for i in range(args.trials)
+    ]
     results: list[Any] = []
     ok = 0
     if args.jobs == 1:
@@ -114,9 +157,15 @@ def run(args: argparse.Namespace) -> int:
                 ok += r.success(POS_TOL_M, YAW_TOL_DEG)
                 _progress(len(results), len(jobs), ok)
     summary = summarise(results, args.scenario)
-    summary.update({"law": servo.law, "perception": perception, "seed": args.seed,
-                    "servo_settings": _changed(servo),
-                    "video_latency_ms": args.video_latency_ms})  # None: the scenario's
+    summary.update(
+        {
+            "law": servo.law,
+            "perception": perception,
+            "seed": args.seed,
+            "servo_settings": _changed(servo),
+            "video_latency_ms": args.video_latency_ms,
+        }
+    )  # None: the scenario's
     if args.plot is not None:
         path = write_plot(results[0], args.plot, servo.law)
         summary["plot"] = str(path)
@@ -131,8 +180,11 @@ def _changed(servo: Any) -> dict[str, Any]:
     """The servo settings that differ from their defaults (the law aside)."""
     from dataclasses import fields
 
-    return {f.name: getattr(servo, f.name) for f in fields(servo)
-            if f.name != "law" and getattr(servo, f.name) != f.default}
+    return {
+        f.name: getattr(servo, f.name)
+        for f in fields(servo)
+        if f.name != "law" and getattr(servo, f.name) != f.default
+    }
 
 
 def _fmt(value: float | None, scale: float = 1.0, unit: str = "") -> str:
@@ -140,17 +192,23 @@ def _fmt(value: float | None, scale: float = 1.0, unit: str = "") -> str:
 
 
 def _print_table(s: dict[str, Any]) -> None:
-    print(f"scenario {s['scenario']}  law {s['law']}  perception {s['perception']}  "
-          f"trials {s['trials']}  landed {s['landed']}  success {100 * s['success_rate']:.1f} %")
+    print(
+        f"scenario {s['scenario']}  law {s['law']}  perception {s['perception']}  "
+        f"trials {s['trials']}  landed {s['landed']}  success {100 * s['success_rate']:.1f} %"
+    )
     if s.get("video_latency_ms"):
         print(f"video latency {s['video_latency_ms']:g} ms (capture to servo)")
     if s.get("servo_settings"):
         print("settings " + "  ".join(f"{k} {v}" for k, v in s["servo_settings"].items()))
     pe, ye, tl = s["pos_err_m"], s["yaw_err_deg"], s["time_to_land_s"]
-    print(f"pos_err  p50 {_fmt(pe['p50'], 100, ' cm')}  p95 {_fmt(pe['p95'], 100, ' cm')}  "
-          f"max {_fmt(pe['max'], 100, ' cm')}")
-    print(f"yaw_err  p50 {_fmt(ye['p50'], 1, '°')}  p95 {_fmt(ye['p95'], 1, '°')}  "
-          f"max {_fmt(ye['max'], 1, '°')}")
+    print(
+        f"pos_err  p50 {_fmt(pe['p50'], 100, ' cm')}  p95 {_fmt(pe['p95'], 100, ' cm')}  "
+        f"max {_fmt(pe['max'], 100, ' cm')}"
+    )
+    print(
+        f"yaw_err  p50 {_fmt(ye['p50'], 1, '°')}  p95 {_fmt(ye['p95'], 1, '°')}  "
+        f"max {_fmt(ye['max'], 1, '°')}"
+    )
     print(f"time_to_land  p50 {_fmt(tl['p50'], 1, ' s')}  p95 {_fmt(tl['p95'], 1, ' s')}")
     if "plot" in s:
         print(f"plot {s['plot']}")
@@ -169,9 +227,11 @@ def write_plot(result: Any, out_dir: Path, law: str) -> Path:
     axes[0].plot(s["t_s"], s["error_norm"], lw=1.2)
     axes[0].set_ylabel("‖s - s*‖")
     axes[0].set_yscale("log")
-    axes[0].set_title(f"{result.scenario}, law {law}, {result.perception}, seed {result.seed}: "
-                      f"{'landed' if result.landed else 'not landed'}, "
-                      f"{100 * result.pos_err_m:.1f} cm, {result.yaw_err_deg:.1f}°")
+    axes[0].set_title(
+        f"{result.scenario}, law {law}, {result.perception}, seed {result.seed}: "
+        f"{'landed' if result.landed else 'not landed'}, "
+        f"{100 * result.pos_err_m:.1f} cm, {result.yaw_err_deg:.1f}°"
+    )
     axes[1].plot(s["t_s"], s["z_m"], lw=1.2)
     axes[1].set_ylabel("height (m)")
     axes[2].plot(s["t_s"], [100 * v for v in s["pos_err_m"]], lw=1.2)
@@ -182,8 +242,14 @@ def write_plot(result: Any, out_dir: Path, law: str) -> Path:
         if result.land_issued_s is not None:  # after it: the drone's own land manoeuvre
             ax.axvline(result.land_issued_s, color="0.4", ls="--", lw=0.8)
     if result.land_issued_s is not None:
-        axes[1].annotate("land issued", (result.land_issued_s, axes[1].get_ylim()[1]),
-                         textcoords="offset points", xytext=(4, -12), fontsize=8, color="0.3")
+        axes[1].annotate(
+            "land issued",
+            (result.land_issued_s, axes[1].get_ylim()[1]),
+            textcoords="offset points",
+            xytext=(4, -12),
+            fontsize=8,
+            color="0.3",
+        )
     fig.tight_layout()
     path = out_dir / f"eval_{result.scenario}_{law}_{result.perception}_seed{result.seed}.png"
     fig.savefig(path, dpi=110)

@@ -13,11 +13,14 @@ import importlib
 
 #: Subcommand -> (module with ``add_arguments`` and ``run``, help).
 FAKES = {
-    "fake-autopilot": ("services.fake_autopilot.__main__",
-                       "run a fake PX4 autopilot (MAVLink 2, camera as H.264 RTP) that flies "
-                       "the simulator"),
-    "fake-bebop": ("services.fake_bebop.__main__",
-                   "run a fake Bebop 2 (ARSDK3 + H.264 RTP on loopback) that flies the simulator"),
+    "fake-autopilot": (
+        "services.fake_autopilot.__main__",
+        "run a fake PX4 autopilot (MAVLink 2, camera as H.264 RTP) that flies the simulator",
+    ),
+    "fake-bebop": (
+        "services.fake_bebop.__main__",
+        "run a fake Bebop 2 (ARSDK3 + H.264 RTP on loopback) that flies the simulator",
+    ),
 }
 
 

@@ -29,27 +29,52 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="replay a recorded run through the services")
     p.add_argument("file", metavar="FILE", help="MCAP run file (helipad up --record)")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--processes", action="store_true",
-                       help="start a router and the services, replay through them over Zenoh")
-    where.add_argument("--bus", action="store_true",
-                       help="publish the inputs over Zenoh (the Zenoh flags say where)")
+    where.add_argument(
+        "--processes",
+        action="store_true",
+        help="start a router and the services, replay through them over Zenoh",
+    )
+    where.add_argument(
+        "--bus",
+        action="store_true",
+        help="publish the inputs over Zenoh (the Zenoh flags say where)",
+    )
     pace = p.add_mutually_exclusive_group()
-    pace.add_argument("--speed", type=float, default=None, metavar="X",
-                      help="over a bus: time scale of the recorded times (default 1: real time)")
-    pace.add_argument("--fast", action="store_true",
-                      help="over a bus: as fast as the services keep up, without dropping")
-    p.add_argument("--keys", default=None, metavar="PATTERN",
-                   help="over a bus: restrict the inputs, comma-separated globs over key "
-                        "names, e.g. 'camera/*,altitude'")
-    p.add_argument("--compare", action="store_true",
-                   help="compare the fresh outputs with the recorded ones")
+    pace.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        metavar="X",
+        help="over a bus: time scale of the recorded times (default 1: real time)",
+    )
+    pace.add_argument(
+        "--fast",
+        action="store_true",
+        help="over a bus: as fast as the services keep up, without dropping",
+    )
+    p.add_argument(
+        "--keys",
+        default=None,
+        metavar="PATTERN",
+        help="over a bus: restrict the inputs, comma-separated globs over key "
+        "names, e.g. 'camera/*,altitude'",
+    )
+    p.add_argument(
+        "--compare", action="store_true", help="compare the fresh outputs with the recorded ones"
+    )
     p.add_argument("--vehicle", default=None, help="vehicle to replay if the file holds several")
     p.add_argument("--pad", default=DEFAULT_PAD, help="pad profile of the started services")
-    p.add_argument("--timeout", type=float, default=None, metavar="S",
-                   help="over a bus: longest wait for a frame's track with --fast (default 5)")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="over a bus: longest wait for a frame's track with --fast (default 5)",
+    )
     p.add_argument("--log-dir", default=None, help="keep the started services' logs here")
-    p.add_argument("--list", type=int, default=5, metavar="N",
-                   help="differing messages listed (default 5)")
+    p.add_argument(
+        "--list", type=int, default=5, metavar="N", help="differing messages listed (default 5)"
+    )
     p.add_argument("--json", action="store_true", help="last stdout line is the JSON summary")
     add_zenoh_args(p)
     p.set_defaults(func=run)
@@ -66,14 +91,27 @@ def run(args: argparse.Namespace) -> int:
         if mode != "in-process":
             from services.replay.engine import ReplayOptions
 
-            options = ReplayOptions(speed=1.0 if args.speed is None else args.speed,
-                                    fast=args.fast, frame_timeout_s=args.timeout or 5.0)
+            options = ReplayOptions(
+                speed=1.0 if args.speed is None else args.speed,
+                fast=args.fast,
+                frame_timeout_s=args.timeout or 5.0,
+            )
         elif args.speed is not None or args.fast or args.timeout is not None:
-            raise ValueError("--speed, --fast and --timeout pace a replay over a bus: "
-                             "add --processes or --bus")
+            raise ValueError(
+                "--speed, --fast and --timeout pace a replay over a bus: add --processes or --bus"
+            )
         config = config_from_args(args) if mode == "bus" else None
-        request = ReplayRequest(args.file, options, args.keys, mode, args.compare, args.vehicle,
-                                args.pad, config, args.log_dir)
+        request = ReplayRequest(
+            args.file,
+            options,
+            args.keys,
+            mode,
+            args.compare,
+            args.vehicle,
+            args.pad,
+            config,
+            args.log_dir,
+        )
         summary = replay(request)
     except ReplayError as exc:
         print(f"helipad replay: {exc}", file=sys.stderr)
@@ -98,29 +136,40 @@ def _print(summary: dict[str, Any], n_listed: int) -> None:
     sent = ", ".join(f"{k} {v}" for k, v in summary["sent"].items())
     print(f"replayed {summary['file']} ({summary['vehicle']}, {summary['mode']}): {sent}")
     timeouts = summary["timeouts"]
-    print(f"{summary['frames']} frames, {summary['recorded_s']} s recorded in "
-          f"{summary['wall_s']} s ({summary['x_realtime']} x real time, "
-          f"{summary['frames_per_s']} frames/s)"
-          + ("" if summary["mode"] == "in-process" else
-             f"; timeouts {timeouts['required']} required, {timeouts['optional']} optional"))
+    print(
+        f"{summary['frames']} frames, {summary['recorded_s']} s recorded in "
+        f"{summary['wall_s']} s ({summary['x_realtime']} x real time, "
+        f"{summary['frames_per_s']} frames/s)"
+        + (
+            ""
+            if summary["mode"] == "in-process"
+            else f"; timeouts {timeouts['required']} required, {timeouts['optional']} optional"
+        )
+    )
     if summary["library_errors"]:
         print(f"warning: {summary['library_errors']} library errors in the services' handlers")
     if summary["skipped_live"]:
         print(f"{summary['skipped_live']} frames not fed: the tracker skipped them live")
     if summary["search_skipped_live"]:
-        print(f"{summary['search_skipped_live']} search frames not fed: "
-              "the detector never answered them live")
+        print(
+            f"{summary['search_skipped_live']} search frames not fed: "
+            "the detector never answered them live"
+        )
     if summary["no_subscriber"]:
         print("warning: nobody subscribed to the replayed keys when sending started")
     c = summary["compare"]
     if c is None:
         return
-    print(f"compare: {c['identical']} identical, {c['different']} different "
-          f"(max corner difference {c['max_corner_diff_px']:.4g} px, "
-          f"max velocity difference {c['max_velocity_diff']:.4g})")  # fmt: skip
+    print(
+        f"compare: {c['identical']} identical, {c['different']} different "
+        f"(max corner difference {c['max_corner_diff_px']:.4g} px, "
+        f"max velocity difference {c['max_velocity_diff']:.4g})"
+    )
     for name, k in c["per_key"].items():
-        print(f"  {name:14s} recorded {k['recorded']:5d} fresh {k['fresh']:5d} "
-              f"identical {k['identical']:5d} different {k['different']:4d} "
-              f"missing {k['missing']:4d} extra {k['extra']:4d}")  # fmt: skip
+        print(
+            f"  {name:14s} recorded {k['recorded']:5d} fresh {k['fresh']:5d} "
+            f"identical {k['identical']:5d} different {k['different']:4d} "
+            f"missing {k['missing']:4d} extra {k['extra']:4d}"
+        )
     for line in c["first_differences"][:n_listed]:
         print(f"  {line}")

@@ -26,8 +26,16 @@ def run(args: argparse.Namespace) -> int:
         print(f"helipad report: {exc}", file=sys.stderr)
         return 2
     if args.json:
-        print(json.dumps({"index_html": report.index_html, "figures": report.figures,
-                          "missing": report.missing, "summary": report.summary}))
+        print(
+            json.dumps(
+                {
+                    "index_html": report.index_html,
+                    "figures": report.figures,
+                    "missing": report.missing,
+                    "summary": report.summary,
+                }
+            )
+        )
     else:
         print(f"wrote {report.index_html} ({len(report.figures)} plots)")
         for line in report.missing:

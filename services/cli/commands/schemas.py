@@ -25,8 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", action="store_true", help="compact JSON on one line")
     p.add_argument("--keys", action="store_true", help="print the key-expression table instead")
-    p.add_argument("--vehicle", default=DEFAULT_VEHICLE,
-                   help=f"vehicle for --keys (default {DEFAULT_VEHICLE})")
+    p.add_argument(
+        "--vehicle", default=DEFAULT_VEHICLE, help=f"vehicle for --keys (default {DEFAULT_VEHICLE})"
+    )
     p.set_defaults(func=run)
 
 

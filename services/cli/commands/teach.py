@@ -14,12 +14,17 @@ from pathlib import Path
 
 def register(sub: argparse._SubParsersAction) -> None:
     from helipad.pad import DEFAULT_PAD
+
     p = sub.add_parser("teach", help="save the pad features of an image as the IBVS reference")
     p.add_argument("image", type=Path, help="a frame taken at the final pose")
     p.add_argument("--pad", default=DEFAULT_PAD, help=f"pad profile (default {DEFAULT_PAD})")
     p.add_argument("-o", "--output", type=Path, required=True, help="reference YAML to write")
-    p.add_argument("--altitude", type=float, default=None,
-                   help="altitude at the final pose in metres (default: from the pad's size)")
+    p.add_argument(
+        "--altitude",
+        type=float,
+        default=None,
+        help="altitude at the final pose in metres (default: from the pad's size)",
+    )
     p.set_defaults(func=run)
 
 
@@ -56,13 +61,21 @@ def run(args: argparse.Namespace) -> int:
     doc = {
         "pad": pad.name,
         "image": str(args.image),
-        "camera": {"width_px": w, "height_px": h, "fx_px": camera.fx_px, "fy_px": camera.fy_px,
-                   "cx_px": camera.cx_px, "cy_px": camera.cy_px},
+        "camera": {
+            "width_px": w,
+            "height_px": h,
+            "fx_px": camera.fx_px,
+            "fy_px": camera.fy_px,
+            "cx_px": camera.cx_px,
+            "cy_px": camera.cy_px,
+        },
         "corners_uv": det.corners_uv.tolist(),
         "reference": ref.to_dict(),
     }
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(yaml.safe_dump(doc, sort_keys=False))
-    print(f"{args.output}: 12 features at z {ref.z_m:.3f} m "
-          f"({'given' if args.altitude is not None else 'estimated from the pad size'})")
+    print(
+        f"{args.output}: 12 features at z {ref.z_m:.3f} m "
+        f"({'given' if args.altitude is not None else 'estimated from the pad size'})"
+    )
     return 0

@@ -57,51 +57,95 @@ def register(sub: argparse._SubParsersAction) -> None:
     bridge = BridgeSettings()  # its defaults are the run's
     p = sub.add_parser("up", help="run a landing end to end (router + every service)")
     p.add_argument("--backend", choices=BACKEND_NAMES, default=bridge.backend)
-    p.add_argument("--connect", default=bridge.mavlink_connect,
-                   help="mavlink backend: the autopilot link (udp:/udpin:/tcp:HOST:PORT or a "
-                        f"serial device; default {bridge.mavlink_connect})")
-    p.add_argument("--mavlink-mode", choices=MODES, default=bridge.mavlink_mode,
-                   help="mavlink backend: our IBVS flies velocity setpoints, or LANDING_TARGET "
-                        f"feeds the autopilot's precision landing (default {bridge.mavlink_mode})")
-    p.add_argument("--camera", default=bridge.camera,
-                   help="mavlink backend: camera source, rtp://HOST:PORT or /dev/videoN "
-                        f"(default {bridge.camera})")
-    p.add_argument("--system-id", type=int, default=bridge.system_id,
-                   help="mavlink backend: the vehicle's system id "
-                        f"(default {bridge.system_id}: the first heard)")
-    p.add_argument("--ip", default=bridge.ip,
-                   help=f"bebop backend: the drone's address (default {bridge.ip})")
-    p.add_argument("--discovery-port", type=int, default=bridge.discovery_port,
-                   help="bebop backend: ARSDK3 discovery TCP port "
-                        f"(default {bridge.discovery_port})")
-    p.add_argument("--port", type=int, default=None,
-                   help="loopback port of the router (default: a free one, printed on stderr)")
-    p.add_argument("--scenario", default=bridge.scenario,
-                   help=f"sim scenario (default {bridge.scenario})")
-    p.add_argument("--seed", type=int, default=bridge.seed,
-                   help=f"sim trial seed (default {bridge.seed})")
+    p.add_argument(
+        "--connect",
+        default=bridge.mavlink_connect,
+        help="mavlink backend: the autopilot link (udp:/udpin:/tcp:HOST:PORT or a "
+        f"serial device; default {bridge.mavlink_connect})",
+    )
+    p.add_argument(
+        "--mavlink-mode",
+        choices=MODES,
+        default=bridge.mavlink_mode,
+        help="mavlink backend: our IBVS flies velocity setpoints, or LANDING_TARGET "
+        f"feeds the autopilot's precision landing (default {bridge.mavlink_mode})",
+    )
+    p.add_argument(
+        "--camera",
+        default=bridge.camera,
+        help="mavlink backend: camera source, rtp://HOST:PORT or /dev/videoN "
+        f"(default {bridge.camera})",
+    )
+    p.add_argument(
+        "--system-id",
+        type=int,
+        default=bridge.system_id,
+        help="mavlink backend: the vehicle's system id "
+        f"(default {bridge.system_id}: the first heard)",
+    )
+    p.add_argument(
+        "--ip", default=bridge.ip, help=f"bebop backend: the drone's address (default {bridge.ip})"
+    )
+    p.add_argument(
+        "--discovery-port",
+        type=int,
+        default=bridge.discovery_port,
+        help=f"bebop backend: ARSDK3 discovery TCP port (default {bridge.discovery_port})",
+    )
+    p.add_argument(
+        "--port",
+        type=int,
+        default=None,
+        help="loopback port of the router (default: a free one, printed on stderr)",
+    )
+    p.add_argument(
+        "--scenario", default=bridge.scenario, help=f"sim scenario (default {bridge.scenario})"
+    )
+    p.add_argument(
+        "--seed", type=int, default=bridge.seed, help=f"sim trial seed (default {bridge.seed})"
+    )
     p.add_argument("--pad", default=DEFAULT_PAD, help="pad profile name or YAML file")
     p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help="vehicle name: helipad/<vehicle>/...")
     p.add_argument("--record", default=None, metavar="PATH", help="record the run to MCAP")
     p.add_argument("--timeout", type=float, default=90.0, help="give up after S seconds")
-    p.add_argument("--split", action="store_true",
-                   help="air and ground routers joined over loopback in mutual TLS "
-                        "(config/*-router.json5)")
-    p.add_argument("--insecure", action="store_true",
-                   help="--split only: the link in plain TCP, no authentication (warned)")
-    p.add_argument("--certs", default=None, metavar="DIR",
-                   help="--split: certificates from DIR (helipad certs; ca, air, ground), "
-                        "default a throw-away CA for the run")
+    p.add_argument(
+        "--split",
+        action="store_true",
+        help="air and ground routers joined over loopback in mutual TLS (config/*-router.json5)",
+    )
+    p.add_argument(
+        "--insecure",
+        action="store_true",
+        help="--split only: the link in plain TCP, no authentication (warned)",
+    )
+    p.add_argument(
+        "--certs",
+        default=None,
+        metavar="DIR",
+        help="--split: certificates from DIR (helipad certs; ca, air, ground), "
+        "default a throw-away CA for the run",
+    )
     p.add_argument("--log-dir", default=None, help="keep every process's log here")
     p.add_argument("--json", action="store_true", help="last stdout line is the JSON summary")
-    p.add_argument("--viz", action="store_true",
-                   help="serve the viewing channels live to Foxglove (extra 'viz')")
-    p.add_argument("--camera-info", default=None, metavar="FILE",
-                   help="camera-info YAML (helipad calibrate) the bridge publishes and, with "
-                        "the sim backend, renders through")
-    p.add_argument("--viz-port", type=int, default=None,
-                   help="WebSocket port of --viz (default: the live view's own; Foxglove: "
-                        "ws://localhost:PORT)")
+    p.add_argument(
+        "--viz",
+        action="store_true",
+        help="serve the viewing channels live to Foxglove (extra 'viz')",
+    )
+    p.add_argument(
+        "--camera-info",
+        default=None,
+        metavar="FILE",
+        help="camera-info YAML (helipad calibrate) the bridge publishes and, with "
+        "the sim backend, renders through",
+    )
+    p.add_argument(
+        "--viz-port",
+        type=int,
+        default=None,
+        help="WebSocket port of --viz (default: the live view's own; Foxglove: "
+        "ws://localhost:PORT)",
+    )
     p.set_defaults(func=run)
 
 
@@ -112,8 +156,11 @@ def run(args: argparse.Namespace) -> int:
     if args.timeout <= 0:
         print("helipad up: error: --timeout must be positive", file=sys.stderr)
         return 2
-    ports = (("--discovery-port", args.discovery_port), ("--port", args.port),
-             ("--viz-port", args.viz_port))
+    ports = (
+        ("--discovery-port", args.discovery_port),
+        ("--port", args.port),
+        ("--viz-port", args.viz_port),
+    )
     for flag, port in ports:
         if port is not None and not 1 <= port <= 65535:
             print(f"helipad up: error: {flag} must be in [1, 65535], got {port}", file=sys.stderr)
@@ -128,17 +175,25 @@ def run(args: argparse.Namespace) -> int:
         print(f"helipad up: error: --certs: no directory {args.certs}", file=sys.stderr)
         return 2
     if args.certs:
-        missing = [n for n in ("ca.pem", "air.pem", "air.key", "ground.pem", "ground.key")
-                   if not (Path(args.certs) / n).is_file()]  # fmt: skip
+        missing = [
+            n
+            for n in ("ca.pem", "air.pem", "air.key", "ground.pem", "ground.key")
+            if not (Path(args.certs) / n).is_file()
+        ]
         if missing:
-            print(f"helipad up: error: --certs: {args.certs} lacks {', '.join(missing)} "
-                  "(helipad certs issue DIR air --role air; ... ground --role ground)",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"helipad up: error: --certs: {args.certs} lacks {', '.join(missing)} "
+                "(helipad certs issue DIR air --role air; ... ground --role ground)",
+                file=sys.stderr,
+            )
             return 2
     if args.insecure:
-        print("helipad up: WARNING: --insecure: the air/ground link is plain TCP, "
-              "unauthenticated and unencrypted; anyone on the network can command the drone",
-              file=sys.stderr, flush=True)  # fmt: skip
+        print(
+            "helipad up: WARNING: --insecure: the air/ground link is plain TCP, "
+            "unauthenticated and unencrypted; anyone on the network can command the drone",
+            file=sys.stderr,
+            flush=True,
+        )
     router_port = args.port if args.port is not None else free_tcp_port()
     viz_port = None
     if args.viz:
@@ -149,8 +204,9 @@ def run(args: argparse.Namespace) -> int:
     if args.record:
         record = str(Path(args.record).resolve())
         if not Path(record).parent.is_dir():
-            print(f"helipad up: error: --record: no directory {Path(record).parent}",
-                  file=sys.stderr)  # fmt: skip
+            print(
+                f"helipad up: error: --record: no directory {Path(record).parent}", file=sys.stderr
+            )
             return 2
     camera_info = None
     if args.camera_info:
@@ -170,25 +226,44 @@ def run(args: argparse.Namespace) -> int:
 
             certs = str(make_run_certs(Path(tmp) / "certs"))  # thrown away with tmp
         link_port = free_tcp_port()
-        opts = RunOptions(vehicle=args.vehicle, backend=args.backend, scenario=args.scenario,
-                          seed=args.seed, pad=args.pad, record=record,
-                          stats_file=str(Path(tmp) / "bridge-stats.json"), ip=args.ip,
-                          discovery_port=args.discovery_port, router_port=router_port,
-                          mavlink_connect=args.connect, mavlink_mode=args.mavlink_mode,
-                          camera=args.camera, system_id=args.system_id,
-                          viz_port=viz_port,
-                          insecure=args.insecure, certs_dir=certs, link_port=link_port,
-                          camera_info=camera_info)  # fmt: skip
+        opts = RunOptions(
+            vehicle=args.vehicle,
+            backend=args.backend,
+            scenario=args.scenario,
+            seed=args.seed,
+            pad=args.pad,
+            record=record,
+            stats_file=str(Path(tmp) / "bridge-stats.json"),
+            ip=args.ip,
+            discovery_port=args.discovery_port,
+            router_port=router_port,
+            mavlink_connect=args.connect,
+            mavlink_mode=args.mavlink_mode,
+            camera=args.camera,
+            system_id=args.system_id,
+            viz_port=viz_port,
+            insecure=args.insecure,
+            certs_dir=certs,
+            link_port=link_port,
+            camera_info=camera_info,
+        )
         endpoint = f"tcp/{LOOPBACK}:{router_port}"
-        print(f"helipad up: router at {endpoint}; operator commands: helipad cmd "
-              f"{{hover,resume,land,emergency,status}} --connect {endpoint} "
-              f"--vehicle {args.vehicle}", file=sys.stderr, flush=True)  # fmt: skip
+        print(
+            f"helipad up: router at {endpoint}; operator commands: helipad cmd "
+            f"{{hover,resume,land,emergency,status}} --connect {endpoint} "
+            f"--vehicle {args.vehicle}",
+            file=sys.stderr,
+            flush=True,
+        )
         if args.split and certs is not None:
-            print(f"helipad up: link tls/{LOOPBACK}:{link_port} (mutual TLS, certificates in "
-                  f"{certs}); from the ground: helipad cmd ACTION --connect "
-                  f"tls/{LOOPBACK}:{link_port} --cert {certs}/operator.pem --key "
-                  f"{certs}/operator.key --ca {certs}/ca.pem", file=sys.stderr,
-                  flush=True)  # fmt: skip
+            print(
+                f"helipad up: link tls/{LOOPBACK}:{link_port} (mutual TLS, certificates in "
+                f"{certs}); from the ground: helipad cmd ACTION --connect "
+                f"tls/{LOOPBACK}:{link_port} --cert {certs}/operator.pem --key "
+                f"{certs}/operator.key --ca {certs}/ca.pem",
+                file=sys.stderr,
+                flush=True,
+            )
         try:
             summary = fly(opts, log_dir, timeout_s=args.timeout, split_run=args.split)
         except (RuntimeError, ValueError) as exc:
@@ -202,10 +277,14 @@ def run(args: argparse.Namespace) -> int:
 
 def _print(summary: dict[str, Any], as_json: bool) -> None:
     lat = summary["latency_ms"]
-    print(f"landed: {summary['landed']}  time {summary['time_s']} s  "
-          f"position error {summary['pos_err_m']} m  yaw error {summary['yaw_err_deg']} deg")
-    print(f"frames {summary['frames']}  dropped by the tracker {summary['dropped']}  "
-          f"latency frame->command p50 {lat['p50']} p95 {lat['p95']} p99 {lat['p99']} ms")
+    print(
+        f"landed: {summary['landed']}  time {summary['time_s']} s  "
+        f"position error {summary['pos_err_m']} m  yaw error {summary['yaw_err_deg']} deg"
+    )
+    print(
+        f"frames {summary['frames']}  dropped by the tracker {summary['dropped']}  "
+        f"latency frame->command p50 {lat['p50']} p95 {lat['p95']} p99 {lat['p99']} ms"
+    )
     if summary.get("record"):
         print(f"recorded to {summary['record']}")
     if as_json:
