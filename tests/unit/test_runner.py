@@ -4,7 +4,6 @@ in-memory double, channels, rate-limited logging, signals and exit codes."""
 from __future__ import annotations
 
 import logging
-import os
 import signal
 import threading
 from dataclasses import dataclass, replace
@@ -329,20 +328,18 @@ def test_sigterm_stops_the_node_and_handlers_are_restored():
     node = FakeNode("demo")
     with stop_on_signals() as stopper:
         stopper.attach(node)
-        os.kill(os.getpid(), signal.SIGTERM)
+        signal.raise_signal(signal.SIGTERM)
         assert not node.ok()
         assert node.stop_reason == "SIGTERM"
         with pytest.raises(KeyboardInterrupt):  # a second signal interrupts stuck logic
-            os.kill(os.getpid(), signal.SIGTERM)
-            threading.Event().wait(0.5)
+            signal.raise_signal(signal.SIGTERM)
     assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_signal_before_attach_is_applied_on_attach():
     node = FakeNode("demo")
     with stop_on_signals() as stopper:
-        os.kill(os.getpid(), signal.SIGINT)
-        threading.Event().wait(0.01)
+        signal.raise_signal(signal.SIGINT)  # its handler has run when this returns
         assert node.ok()
         stopper.attach(node)
         assert not node.ok() and node.stop_reason == "SIGINT"
