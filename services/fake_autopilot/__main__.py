@@ -32,17 +32,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"HOST:PORT the H.264/RTP camera stream is sent to (default "
         f"{PEER_VIDEO_TO}; '' for none)",
     )
-    p.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
+    # Unset flags keep the vehicle's own defaults (AutopilotParams), read only when the
+    # fake starts: that module loads pymavlink, which every CLI start would pay for.
+    p.add_argument("--system-id", type=int, default=None, help="MAVLink system id (default 1)")
     p.add_argument(
         "--takeoff-alt",
         type=float,
-        default=2.0,
+        default=None,
         help="take-off altitude, m (PX4's MIS_TAKEOFF_ALT; default 2.0)",
     )
     p.add_argument(
         "--offboard-loss-action",
         choices=["hold", "land"],
-        default="hold",
+        default=None,
         help="failsafe when the OFFBOARD setpoints stop for 0.5 s (default hold)",
     )
     p.add_argument("--no-rangefinder", action="store_true", help="send no DISTANCE_SENSOR")
@@ -65,11 +67,13 @@ def config_from_args(args: argparse.Namespace) -> FakeAutopilotConfig:
     from services.fake_autopilot.server import FakeAutopilotConfig, parse_host_port
     from services.fake_autopilot.vehicle import AutopilotParams
 
+    given = {
+        "system_id": args.system_id,
+        "takeoff_alt_m": args.takeoff_alt,
+        "offboard_loss_action": args.offboard_loss_action,
+    }
     params = AutopilotParams(
-        system_id=args.system_id,
-        takeoff_alt_m=args.takeoff_alt,
-        offboard_loss_action=args.offboard_loss_action,
-        rangefinder=not args.no_rangefinder,
+        **{k: v for k, v in given.items() if v is not None}, rangefinder=not args.no_rangefinder
     )
     parse_connect(args.connect)
     if args.video_to:
