@@ -110,6 +110,8 @@ SCENARIOS: dict[str, Scenario] = {
         ),
     )
 }
+#: The scenario a run or an evaluation flies when none is named.
+DEFAULT_SCENARIO = "static"
 
 
 def get_scenario(name: str, *, pad_speed_mps: float | None = None) -> Scenario:

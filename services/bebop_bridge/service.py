@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from helipad.camera import BEBOP2, CameraModel
 from helipad.pad import DEFAULT_PAD
 from helipad.pcmd import HOVER, VelocityLoop
+from helipad.sim.scenarios import DEFAULT_SCENARIO
 from helipad.stats import percentiles
 from schemas import (
     Altitude,
@@ -122,7 +123,7 @@ class BridgeSettings(ServiceSettings):
     """
 
     backend: str = "sim"
-    scenario: str = "static"
+    scenario: str = DEFAULT_SCENARIO
     seed: int = 0
     pad: str = DEFAULT_PAD
     fps: float = 30.0

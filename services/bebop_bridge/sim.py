@@ -51,7 +51,7 @@ from helipad.pad import PadSpec
 from helipad.pcmd import HOVER, Pcmd
 from helipad.render import make_background, render_view
 from helipad.sim.dynamics import DroneParams, DroneState
-from helipad.sim.scenarios import get_scenario, sample_trial
+from helipad.sim.scenarios import DEFAULT_SCENARIO, get_scenario, sample_trial
 from helipad.sim.sensors import AltitudeSensor, SpeedSensor
 from helipad.sim.world import Truth, World
 from schemas import SimTruth
@@ -98,7 +98,7 @@ class SimBackend:
     def __init__(
         self,
         pad: PadSpec,
-        scenario: str = "static",
+        scenario: str = DEFAULT_SCENARIO,
         seed: int = 0,
         *,
         fps: float = 30.0,

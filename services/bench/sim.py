@@ -16,9 +16,13 @@ from typing import Any
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from helipad.sim.scenarios import DEFAULT_SCENARIO
+
     p = sub.add_parser("sim", help="simulated seconds per wall second of the closed loop")
     p.add_argument("--trials", type=int, default=3, help="trials per perception (default 3)")
-    p.add_argument("--scenario", default="static", help="scenario (default static)")
+    p.add_argument(
+        "--scenario", default=DEFAULT_SCENARIO, help=f"scenario (default {DEFAULT_SCENARIO})"
+    )
     p.add_argument("--json", action="store_true", help="also print a last line of JSON")
     p.set_defaults(func=run)
 

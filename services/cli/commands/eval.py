@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     from helipad.evaluate import LAWS
     from helipad.pad import DEFAULT_PAD
     from helipad.servo_settings import ServoSettings
-    from helipad.sim.scenarios import SCENARIOS
+    from helipad.sim.scenarios import DEFAULT_SCENARIO, SCENARIOS
     from services.common.settings import add_settings_args
 
     p = sub.add_parser(
@@ -33,7 +33,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         f"Servo laws (--law): {', '.join(LAWS)}.",
     )
     p.add_argument(
-        "--scenario", default="static", choices=sorted(SCENARIOS), help="scenario (default static)"
+        "--scenario",
+        default=DEFAULT_SCENARIO,
+        choices=sorted(SCENARIOS),
+        help=f"scenario (default {DEFAULT_SCENARIO})",
     )
     p.add_argument("--trials", type=int, default=20, help="number of trials (default 20)")
     p.add_argument("--seed", type=int, default=0, help="trial i uses seed SEED + i (default 0)")
