@@ -1,5 +1,8 @@
 """End to end: ``helipad up --backend mavlink`` lands ``helipad fake-autopilot``, both modes.
 
+On one machine, and split (``--split``: the detector behind the ground router, the link
+in mutual TLS with a throw-away CA), as a user runs each.
+
 Every part a process, as a user runs it: the fake PX4 vehicle sends MAVLink to the
 bridge's port (as PX4 SITL does) and its camera as H.264/RTP to another; ``helipad up``
 takes off, and either our IBVS flies it down through OFFBOARD velocity setpoints
@@ -23,9 +26,10 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.timeout(180)
+@pytest.mark.parametrize("split", [False, True], ids=["local", "split"])
 @pytest.mark.parametrize("mode", ["velocity", "target"])
 def test_helipad_up_with_the_mavlink_backend_lands_the_fake_autopilot(
-    mode: str, tmp_path: Path, processes: Processes
+    mode: str, split: bool, tmp_path: Path, processes: Processes
 ) -> None:
     mport, vport = free_tcp_port(), free_tcp_port()
     fake = processes.start(
@@ -60,6 +64,7 @@ def test_helipad_up_with_the_mavlink_backend_lands_the_fake_autopilot(
             "80",
             "--log-dir",
             str(tmp_path / "logs"),
+            *(["--split"] if split else []),
         ],
         cwd=REPO,
         capture_output=True,
@@ -77,3 +82,6 @@ def test_helipad_up_with_the_mavlink_backend_lands_the_fake_autopilot(
     assert "vehicle 1 (px4) found" in bridge_log
     if mode == "target":
         assert "precision landing asked" in bridge_log
+    if split:
+        assert "(mutual TLS" in up.stderr, up.stderr[-2000:]
+        assert (tmp_path / "logs" / "ground-router.log").exists()
