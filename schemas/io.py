@@ -194,6 +194,8 @@ SERVICES: tuple[ServiceIO, ...] = (
             Input("ibvs/status", 64),
             Input("cmd/velocity", 64),
             Input("altitude", 64),
+            Input("state", 4),
+            Input("sim/truth", 4),  # the simulated pose; it never crosses a split link
         ),
         (),
         GROUND,  # it shows what crosses the link

@@ -1,30 +1,42 @@
-"""Viewing messages Foxglove decodes: JSON with the Foxglove JSON schemas.
+"""Viewing messages Foxglove decodes: protobuf with the Foxglove schemas, via foxglove-sdk.
 
-Foxglove does not decode msgpack, so the recorder adds JSON channels beside
-the raw ones. The schemas below are the published Foxglove JSON schemas,
-rebuilt from their parts (``Time``, ``Point2``, ``Color``) with the same
-titles, property names and types as
-``github.com/foxglove/schemas/schemas/jsonschema/CompressedImage.json`` and
-``.../ImageAnnotations.json`` (with its ``CircleAnnotation``,
-``PointsAnnotation`` and ``TextAnnotation`` items). Binary fields are base64
-strings in JSON, as those schemas declare (``contentEncoding: base64``).
+Foxglove does not decode msgpack, so the recorder adds viewing channels beside the raw
+ones. Each builder below returns a ``foxglove.messages`` object of the foxglove-sdk
+(the optional extra ``viz``): ``.encode()`` gives its protobuf bytes and
+``get_schema()`` the ``protobuf`` schema (a ``FileDescriptorSet``) that the MCAP
+schema record and a live channel carry. A JPEG is stored as it is (protobuf
+``bytes``), not base64 as in the JSON views of older recordings.
 
-Everything here is pure: functions take decoded messages (``schemas``
-dataclasses) or plain values and return JSON-ready dicts.
+Which message for what:
+
+* camera and search frames: ``foxglove.CompressedImage`` (JPEG);
+* detection and track overlays: ``foxglove.ImageAnnotations``;
+* plot series (error norm, velocities, height): ``foxglove.JointStates``, the one
+  Foxglove schema that is a stamped list of named numbers; each entry's ``name`` is
+  the field and ``position`` its value, so a plot path reads
+  ``.joints[:]{name=="error_norm"}.position``;
+* the simulated vehicle's pose: ``foxglove.FrameTransform`` (``world`` to the vehicle);
+* the landing phase and the vehicle state: ``foxglove.Log`` lines.
+
+Pure: plain values in, messages out.
 """
 
 from __future__ import annotations
 
-import base64
-import json
+import math
 from typing import Any
 
 import cv2
 import numpy as np
 
-#: Foxglove's PointsAnnotationType values (ImageAnnotations.json, ``oneOf``).
-POINTS = 1
-LINE_LOOP = 2
+try:
+    from foxglove import messages as fgm
+except ImportError as exc:  # the optional extra "viz"
+    SDK_ERROR: str | None = (
+        f"the viewing channels need foxglove-sdk (pip install -e '.[viz]'): {exc}"
+    )
+else:
+    SDK_ERROR = None
 
 #: Colours (RGBA in [0, 1]) for the overlays: circle, corners, track box.
 CIRCLE_RGBA = (0.1, 0.9, 0.1, 1.0)
@@ -33,166 +45,25 @@ TRACK_RGBA = (0.2, 0.6, 1.0, 1.0)
 TRANSPARENT = (0.0, 0.0, 0.0, 0.0)
 LABEL_BG_RGBA = (0.0, 0.0, 0.0, 0.5)
 
-
-def _time_schema(description: str) -> dict[str, Any]:
-    return {
-        "type": "object",
-        "title": "time",
-        "properties": {
-            "sec": {"type": "integer", "minimum": 0},
-            "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
-        },
-        "description": description,
-    }
+#: The frame of the simulator's world (helipad.geometry: x forward/north, y left, z up).
+WORLD_FRAME = "world"
 
 
-def _point2_schema(description: str) -> dict[str, Any]:
-    return {
-        "title": "foxglove.Point2",
-        "description": description,
-        "type": "object",
-        "properties": {
-            "x": {"type": "number", "description": "x coordinate position"},
-            "y": {"type": "number", "description": "y coordinate position"},
-        },
-    }
-
-
-def _color_schema(description: str) -> dict[str, Any]:
-    channels = {"r": "Red", "g": "Green", "b": "Blue", "a": "Alpha"}
-    return {
-        "title": "foxglove.Color",
-        "description": description,
-        "type": "object",
-        "properties": {
-            k: {"type": "number", "description": f"{name} value between 0 and 1"}
-            for k, name in channels.items()
-        },
-    }
-
-
-COMPRESSED_IMAGE_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.CompressedImage",
-    "description": "A compressed image",
-    "type": "object",
-    "properties": {
-        "timestamp": _time_schema("Timestamp of image"),
-        "frame_id": {"type": "string", "description": "Frame of reference for the image."},
-        "data": {
-            "type": "string",
-            "contentEncoding": "base64",
-            "description": "Compressed image data",
-        },
-        "format": {"type": "string", "description": "Image format (webp, jpeg, png)"},
-    },
-}
-
-_POINTS_TYPE_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.PointsAnnotationType",
-    "description": "Type of points annotation to draw",
-    "oneOf": [
-        {"title": "UNKNOWN", "const": 0},
-        {"title": "POINTS", "const": 1},
-        {"title": "LINE_LOOP", "const": 2},
-        {"title": "LINE_STRIP", "const": 3},
-        {"title": "LINE_LIST", "const": 4},
-    ],
-}
-
-IMAGE_ANNOTATIONS_SCHEMA: dict[str, Any] = {
-    "title": "foxglove.ImageAnnotations",
-    "description": "Array of annotations for a 2D image",
-    "type": "object",
-    "properties": {
-        "circles": {
-            "type": "array",
-            "description": "Circle annotations",
-            "items": {
-                "title": "foxglove.CircleAnnotation",
-                "type": "object",
-                "properties": {
-                    "timestamp": _time_schema("Timestamp of circle"),
-                    "position": _point2_schema("Center of the circle (pixels)"),
-                    "diameter": {"type": "number"},
-                    "thickness": {"type": "number"},
-                    "fill_color": _color_schema("Fill color"),
-                    "outline_color": _color_schema("Outline color"),
-                },
-            },
-        },
-        "points": {
-            "type": "array",
-            "description": "Points annotations",
-            "items": {
-                "title": "foxglove.PointsAnnotation",
-                "type": "object",
-                "properties": {
-                    "timestamp": _time_schema("Timestamp of annotation"),
-                    "type": _POINTS_TYPE_SCHEMA,
-                    "points": {
-                        "type": "array",
-                        "items": _point2_schema("A point in 2D image coordinates (pixels)"),
-                    },
-                    "outline_color": _color_schema("Outline color"),
-                    "outline_colors": {
-                        "type": "array",
-                        "items": _color_schema("A color in RGBA format"),
-                    },
-                    "fill_color": _color_schema("Fill color"),
-                    "thickness": {"type": "number"},
-                },
-            },
-        },
-        "texts": {
-            "type": "array",
-            "description": "Text annotations",
-            "items": {
-                "title": "foxglove.TextAnnotation",
-                "type": "object",
-                "properties": {
-                    "timestamp": _time_schema("Timestamp of annotation"),
-                    "position": _point2_schema("Bottom-left origin of the text (pixels)"),
-                    "text": {"type": "string"},
-                    "font_size": {"type": "number"},
-                    "text_color": _color_schema("Text color"),
-                    "background_color": _color_schema("Background fill color"),
-                },
-            },
-        },
-    },
-}
-
-#: Plot series (error norm, velocities, altitude): flat JSON numbers plus a
-#: Foxglove-style timestamp, so Foxglove's plot panel reads ``.field`` paths.
-PLOT_SCHEMA: dict[str, Any] = {
-    "title": "helipad.PlotSample",
-    "description": "Numeric fields of one message, for plotting",
-    "type": "object",
-    "properties": {"timestamp": _time_schema("Stamp of the source message")},
-    "additionalProperties": {"type": ["number", "string", "boolean"]},
-}
-
-VIEW_SCHEMAS: dict[str, dict[str, Any]] = {
-    "foxglove.CompressedImage": COMPRESSED_IMAGE_SCHEMA,
-    "foxglove.ImageAnnotations": IMAGE_ANNOTATIONS_SCHEMA,
-    "helipad.PlotSample": PLOT_SCHEMA,
-}
-
-
-def time_of(stamp_ns: int) -> dict[str, int]:
-    """Foxglove ``time`` ``{sec, nsec}`` of a nanosecond stamp (must be >= 0)."""
+def time_of(stamp_ns: int) -> Any:
+    """The ``foxglove.Timestamp`` of a nanosecond stamp (must be >= 0)."""
     if stamp_ns < 0:
         raise ValueError(f"stamp_ns must be >= 0, got {stamp_ns}")
     sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
-    return {"sec": sec, "nsec": nsec}
+    return fgm.Timestamp(sec, nsec)
 
 
-def _color(rgba: tuple[float, float, float, float]) -> dict[str, float]:
-    return dict(zip("rgba", rgba, strict=True))
+def _color(rgba: tuple[float, float, float, float]) -> Any:
+    r, g, b, a = rgba
+    return fgm.Color(r=r, g=g, b=b, a=a)
 
 
-def _point(uv: Any) -> dict[str, float]:
-    return {"x": float(uv[0]), "y": float(uv[1])}
+def _point(uv: Any) -> Any:
+    return fgm.Point2(x=float(uv[0]), y=float(uv[1]))
 
 
 def encode_jpeg(image: np.ndarray, quality: int = 80) -> bytes:
@@ -207,17 +78,16 @@ def encode_jpeg(image: np.ndarray, quality: int = 80) -> bytes:
     return buf.tobytes()
 
 
-def compressed_image(data: bytes, stamp_ns: int, frame_id: str, fmt: str = "jpeg") -> dict:
-    """A ``foxglove.CompressedImage`` message (data base64-encoded for JSON)."""
-    return {
-        "timestamp": time_of(stamp_ns),
-        "frame_id": frame_id,
-        "data": base64.b64encode(data).decode("ascii"),
-        "format": fmt,
-    }
+def compressed_image(data: bytes, stamp_ns: int, frame_id: str, fmt: str = "jpeg") -> Any:
+    """A ``foxglove.CompressedImage`` of already compressed bytes."""
+    if not isinstance(data, bytes | bytearray):
+        raise TypeError(f"data must be bytes, got {type(data).__name__}")
+    return fgm.CompressedImage(
+        timestamp=time_of(stamp_ns), frame_id=frame_id, data=bytes(data), format=fmt
+    )
 
 
-def detection_annotations(center_uv: Any, radius_px: float, corners_uv: Any, stamp_ns: int) -> dict:
+def detection_annotations(center_uv: Any, radius_px: float, corners_uv: Any, stamp_ns: int) -> Any:
     """``foxglove.ImageAnnotations``: the circle, the 12 corners and their labels.
 
     Parameters
@@ -231,103 +101,145 @@ def detection_annotations(center_uv: Any, radius_px: float, corners_uv: Any, sta
     """
     corners = np.asarray(corners_uv, dtype=np.float64).reshape(-1, 2)
     ts = time_of(stamp_ns)
-    circle = {
-        "timestamp": ts,
-        "position": _point(center_uv),
-        "diameter": 2.0 * float(radius_px),
-        "thickness": 2.0,
-        "fill_color": _color(TRANSPARENT),
-        "outline_color": _color(CIRCLE_RGBA),
-    }
-    return {
-        "circles": [circle],
-        "points": [_corner_points(corners, ts)],
-        "texts": _corner_labels(corners, ts),
-    }
+    circle = fgm.CircleAnnotation(
+        timestamp=ts,
+        position=_point(center_uv),
+        diameter=2.0 * float(radius_px),
+        thickness=2.0,
+        fill_color=_color(TRANSPARENT),
+        outline_color=_color(CIRCLE_RGBA),
+    )
+    return fgm.ImageAnnotations(
+        circles=[circle],
+        points=[_corner_points(corners, ts)],
+        texts=_corner_labels(corners, ts),
+    )
 
 
-def track_annotations(bbox_uv: Any, corners_uv: Any, status: str, stamp_ns: int) -> dict:
+def track_annotations(bbox_uv: Any, corners_uv: Any, status: str, stamp_ns: int) -> Any:
     """``foxglove.ImageAnnotations``: the track box, its 12 corners and its status.
 
     ``bbox_uv`` is ``(x, y, w, h)`` in pixels; ``corners_uv`` is ``(12, 2)``.
-    Only the status text is drawn unless ``status`` is ``"tracking"`` (the box
-    and corners are zeros then, see ``schemas.Track``).
+    Only the status text (always ``texts[0]``) is drawn unless ``status`` is
+    ``"tracking"`` (the box and corners are zeros then, see ``schemas.Track``).
     """
     ts = time_of(stamp_ns)
     text_at: tuple[float, float] = (8.0, 20.0)
     points = []
     if status == "tracking":
         x, y, w, h = (float(v) for v in bbox_uv)
+        box = ((x, y), (x + w, y), (x + w, y + h), (x, y + h))
         points.append(
-            {
-                "timestamp": ts,
-                "type": LINE_LOOP,
-                "points": [_point(p) for p in ((x, y), (x + w, y), (x + w, y + h), (x, y + h))],
-                "outline_color": _color(TRACK_RGBA),
-                "outline_colors": [],
-                "fill_color": _color(TRANSPARENT),
-                "thickness": 2.0,
-            }
+            fgm.PointsAnnotation(
+                timestamp=ts,
+                type=fgm.PointsAnnotationType.LineLoop,
+                points=[_point(p) for p in box],
+                outline_color=_color(TRACK_RGBA),
+                fill_color=_color(TRANSPARENT),
+                thickness=2.0,
+            )
         )
         points.append(_corner_points(np.asarray(corners_uv, dtype=np.float64).reshape(-1, 2), ts))
         text_at = (x, max(y - 4.0, 12.0))
-    status_text = {
-        "timestamp": ts,
-        "position": _point(text_at),
-        "text": status,
-        "font_size": 14.0,
-        "text_color": _color(TRACK_RGBA),
-        "background_color": _color(LABEL_BG_RGBA),
-    }
-    return {"circles": [], "points": points, "texts": [status_text]}
+    status_text = fgm.TextAnnotation(
+        timestamp=ts,
+        position=_point(text_at),
+        text=str(status),
+        font_size=14.0,
+        text_color=_color(TRACK_RGBA),
+        background_color=_color(LABEL_BG_RGBA),
+    )
+    return fgm.ImageAnnotations(circles=[], points=points, texts=[status_text])
 
 
-def _corner_points(corners_uv: np.ndarray, ts: dict[str, int]) -> dict:
-    return {
-        "timestamp": ts,
-        "type": POINTS,
-        "points": [_point(p) for p in corners_uv],
-        "outline_color": _color(CORNER_RGBA),
-        "outline_colors": [],
-        "fill_color": _color(CORNER_RGBA),
-        "thickness": 5.0,
-    }
+def _corner_points(corners_uv: np.ndarray, ts: Any) -> Any:
+    return fgm.PointsAnnotation(
+        timestamp=ts,
+        type=fgm.PointsAnnotationType.Points,
+        points=[_point(p) for p in corners_uv],
+        outline_color=_color(CORNER_RGBA),
+        fill_color=_color(CORNER_RGBA),
+        thickness=5.0,
+    )
 
 
-def _corner_labels(corners_uv: np.ndarray, ts: dict[str, int]) -> list[dict]:
+def _corner_labels(corners_uv: np.ndarray, ts: Any) -> list[Any]:
     # The label index is the paper's corner order (section 3); showing it makes a
     # half-turn or mislabelled set visible at a glance.
     return [
-        {
-            "timestamp": ts,
-            "position": _point((p[0] + 4.0, p[1] - 4.0)),
-            "text": str(i),
-            "font_size": 12.0,
-            "text_color": _color(CORNER_RGBA),
-            "background_color": _color(LABEL_BG_RGBA),
-        }
+        fgm.TextAnnotation(
+            timestamp=ts,
+            position=_point((p[0] + 4.0, p[1] - 4.0)),
+            text=str(i),
+            font_size=12.0,
+            text_color=_color(CORNER_RGBA),
+            background_color=_color(LABEL_BG_RGBA),
+        )
         for i, p in enumerate(corners_uv)
     ]
 
 
-def plot_sample(fields: dict[str, Any], stamp_ns: int) -> dict:
-    """A ``helipad.PlotSample``: the numeric, string and bool fields of a message.
+def plot_sample(fields: dict[str, Any], stamp_ns: int) -> Any:
+    """``foxglove.JointStates`` of a message's finite numeric fields, by field name.
 
-    Lists, bytes and nested values are left out (they are not plot series).
+    Strings, bools, lists and the ``seq``/``stamp_ns`` counters are left out (not plot
+    series); the stamp is the message's ``timestamp``.
     """
-    sample: dict[str, Any] = {"timestamp": time_of(stamp_ns)}
-    for name, value in fields.items():
-        plottable = isinstance(value, int | float) and bool(np.isfinite(value))
-        if plottable or isinstance(value, bool | str):
-            sample[name] = value
-    return sample
+    joints = [
+        fgm.JointState(name=name, position=float(value))
+        for name, value in fields.items()
+        if name not in ("seq", "stamp_ns")
+        and isinstance(value, int | float)
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+    ]
+    return fgm.JointStates(timestamp=time_of(stamp_ns), joints=joints)
 
 
-def to_json_bytes(message: dict) -> bytes:
-    """Compact JSON bytes (the ``json`` message encoding)."""
-    return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+def frame_transform(
+    child_frame_id: str,
+    xyz_m: tuple[float, float, float],
+    rpy_rad: tuple[float, float, float],
+    stamp_ns: int,
+) -> Any:
+    """``foxglove.FrameTransform`` of a body in the world frame (roll, pitch, yaw: ZYX)."""
+    x, y, z = (float(v) for v in xyz_m)
+    if not all(math.isfinite(v) for v in (x, y, z, *rpy_rad)):
+        raise ValueError(f"pose must be finite, got {xyz_m} {rpy_rad}")
+    qx, qy, qz, qw = quaternion_of(*rpy_rad)
+    return fgm.FrameTransform(
+        timestamp=time_of(stamp_ns),
+        parent_frame_id=WORLD_FRAME,
+        child_frame_id=child_frame_id,
+        translation=fgm.Vector3(x=x, y=y, z=z),
+        rotation=fgm.Quaternion(x=qx, y=qy, z=qz, w=qw),
+    )
 
 
-def schema_bytes(name: str) -> bytes:
-    """The JSON schema text of a viewing schema, by its title."""
-    return json.dumps(VIEW_SCHEMAS[name]).encode()
+def quaternion_of(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    """``(x, y, z, w)`` of the rotation yaw about z, then pitch about y, then roll about x."""
+    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
+    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
+    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
+    return (
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+        cr * cp * cy + sr * sp * sy,
+    )
+
+
+def log_line(name: str, message: str, stamp_ns: int, *, warning: bool = False) -> Any:
+    """A ``foxglove.Log`` line (level info, or warning) from ``name``."""
+    level = fgm.LogLevel.Warning if warning else fgm.LogLevel.Info
+    return fgm.Log(timestamp=time_of(stamp_ns), level=level, message=message, name=name)
+
+
+def schema_of(name: str) -> Any:
+    """The ``foxglove.Schema`` (protobuf) of the Foxglove message type ``name``."""
+    cls = (
+        getattr(fgm, name.removeprefix("foxglove."), None) if name.startswith("foxglove.") else None
+    )
+    if cls is None or not hasattr(cls, "get_schema"):
+        raise ValueError(f"not a Foxglove message type: {name!r}")
+    return cls.get_schema()

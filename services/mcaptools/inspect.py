@@ -7,7 +7,6 @@ what is wrong with them instead of failing.
 from __future__ import annotations
 
 import itertools
-import json
 import os
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -18,6 +17,7 @@ import schemas
 from schemas import DecodeError
 from schemas import keys as schema_keys
 from services.mcaptools.recover import ScanState, scan
+from services.mcaptools.viewread import ViewFormatError, ViewReader
 
 
 @dataclass
@@ -39,7 +39,9 @@ class ChannelSummary:
     max_gap_at_s : float
         Where that gap starts, seconds from the start of the file.
     decode_errors : int
-        Payloads that fail ``schemas.decode`` (raw) or JSON parsing (view).
+        Payloads that fail ``schemas.decode`` (raw) or, on a view channel, decoding
+        in its format (protobuf or, in older recordings, JSON; an unknown format
+        fails every payload, with the reason as the first error).
     """
 
     topic: str
@@ -81,9 +83,12 @@ class Inspection:
 
 
 class _Accumulator:
-    def __init__(self, summary: ChannelSummary, msg_type: type | None) -> None:
+    def __init__(
+        self, summary: ChannelSummary, msg_type: type | None, view: _ViewChannel | None = None
+    ) -> None:
         self.summary = summary
         self.msg_type = msg_type
+        self.view = view
         self.prev_ns: int | None = None
         self.times: list[int] = []
 
@@ -99,11 +104,11 @@ class _Accumulator:
                 s.first_decode_error = error
 
     def _decode_error(self, data: bytes) -> str | None:
-        if self.summary.kind == "view":
+        if self.view is not None:
             try:
-                json.loads(data)
-            except ValueError as exc:
-                return f"not JSON: {exc}"
+                self.view.reader.decode(self.view.channel, self.view.schema, data)
+            except ViewFormatError as exc:
+                return str(exc)
             return None
         if self.msg_type is None:
             return None
@@ -136,10 +141,11 @@ def inspect_file(path: str | os.PathLike[str]) -> Inspection:
     """
     state = ScanState(os.fspath(path))
     channels: dict[int, _Accumulator] = {}
+    reader = ViewReader()
     orphans = 0
     for record in scan(path, state):
         if isinstance(record, Channel):
-            channels[record.id] = _accumulator(record, state.schemas)
+            channels[record.id] = _accumulator(record, state.schemas, reader)
         elif isinstance(record, Message):
             acc = channels.get(record.channel_id)
             if acc is None:
@@ -176,12 +182,23 @@ def _span_s(start_ns: int | None, end_ns: int | None) -> float:
     return (end_ns - start_ns) / 1e9 if start_ns is not None and end_ns is not None else 0.0
 
 
-def _accumulator(channel: Channel, schemas_by_id: dict[int, Schema]) -> _Accumulator:
+@dataclass(frozen=True)
+class _ViewChannel:
+    reader: ViewReader
+    channel: Channel
+    schema: Schema | None
+
+
+def _accumulator(
+    channel: Channel, schemas_by_id: dict[int, Schema], reader: ViewReader
+) -> _Accumulator:
     schema = schemas_by_id.get(channel.schema_id)
     schema_name = schema.name if schema is not None else ""
     msg_type = None
+    view = None
     if channel.metadata.get("kind") == "view":
         kind = "view"
+        view = _ViewChannel(reader, channel, schema)
     else:
         try:
             msg_type = schema_keys.spec_for_key_expr(channel.topic)[1].msg_type
@@ -189,7 +206,7 @@ def _accumulator(channel: Channel, schemas_by_id: dict[int, Schema]) -> _Accumul
         except ValueError:
             kind = "unknown"
     summary = ChannelSummary(channel.topic, channel.message_encoding, schema_name, kind)
-    return _Accumulator(summary, msg_type)
+    return _Accumulator(summary, msg_type, view)
 
 
 def format_text(ins: Inspection) -> str:
@@ -201,12 +218,13 @@ def format_text(ins: Inspection) -> str:
         f"chunks    {ins.chunks} read, {ins.chunks_bad} unreadable",
         f"messages  {ins.messages} over {ins.duration_s:.2f} s, {ins.decode_errors} decode errors",
         "",
-        f"{'topic':44} {'kind':7} {'count':>7} {'rate Hz':>8} {'max gap s':>10} "
+        f"{'topic':44} {'kind':7} {'format':9} {'count':>7} {'rate Hz':>8} {'max gap s':>10} "
         f"{'MB':>8} {'errors':>6}",
     ]
     for c in ins.channels:
         lines.append(
-            f"{c.topic:44} {c.kind:7} {c.count:7d} {c.rate_hz:8.2f} {c.max_gap_s:10.3f} "
+            f"{c.topic:44} {c.kind:7} {c.message_encoding:9} {c.count:7d} {c.rate_hz:8.2f} "
+            f"{c.max_gap_s:10.3f} "
             f"{c.bytes / 1e6:8.2f} {c.decode_errors:6d}"
         )
     for c in ins.channels:

@@ -22,6 +22,7 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any
 
+import cv2
 import numpy as np
 from mcap.records import Channel, Message
 
@@ -30,6 +31,7 @@ from schemas import DecodeError
 from schemas import keys as schema_keys
 from schemas.messages import IBVS_PHASES, TRACK_STATUSES
 from services.mcaptools.recover import ScanState, scan
+from services.mcaptools.viewshot import view_shot
 
 #: Keys the report reads (schemas.keys names).
 REPORT_KEYS = (
@@ -43,6 +45,9 @@ REPORT_KEYS = (
     "state",
     "cmd/land",
 )
+
+#: The camera view with its overlays, drawn from the viewing channels.
+CAMERA_VIEW_PNG = "camera_view.png"
 
 #: Drone height under which it counts as touched down (sim truth), metres.
 TOUCHDOWN_Z_M = 0.05
@@ -160,10 +165,33 @@ def make_report(
             figures.append((filename, title))
         else:
             missing.append(f"{title}: {why_not}")
+    title = "Camera view with the detection and track overlays (the viewing channels)"
+    why_not = _camera_view(path, data, os.path.join(out_dir, CAMERA_VIEW_PNG), summary)
+    if why_not is None:
+        figures.append((CAMERA_VIEW_PNG, title))
+    else:
+        missing.append(f"{title}: {why_not}")
     index = os.path.join(out_dir, "index.html")
     with open(index, "w", encoding="utf-8") as f:
         f.write(_html(summary, figures, missing))
     return Report(index, [os.path.join(out_dir, f) for f, _ in figures], missing, summary)
+
+
+def _camera_view(
+    path: str | os.PathLike[str], data: RunData, out: str, summary: dict
+) -> str | None:
+    """The last tracked frame as the viewing channels show it (any of their formats)."""
+    tracked = [m.stamp_ns for _, m in data.messages.get("track", []) if m.status == "tracking"]
+    frames = [m.stamp_ns for _, m in data.messages.get("camera/image", [])]
+    if not tracked and not frames:
+        return "no track or camera/image messages to pick a frame by"
+    shot = view_shot(path, data.vehicle, tracked[-1] if tracked else frames[-1])
+    summary["view_formats"] = dict(shot.formats) or None
+    if shot.image is None:
+        return shot.why_not
+    cv2.imwrite(out, shot.image)
+    summary["camera_view_overlays"] = ", ".join(shot.overlays) or "none"
+    return None
 
 
 def _t0_ns(data: RunData) -> int:

@@ -6,10 +6,11 @@ knows nothing of Zenoh, so it is tested on synthetic message sequences.
 Raw channels (one per key expression, encoding ``msgpack``, exact payload
 bytes) never drop: every payload handed to ``write`` is written, including
 payloads on keys the table does not know (schema-less channel) and payloads
-that fail to decode (written raw, counted). Viewing channels (Foxglove JSON,
-see ``foxglove.py``) are derived; the costly one, JPEG-encoding raw camera
-frames, runs on a worker thread behind a bounded queue and is counted and
-skipped when the queue is full, so it can never slow the raw path.
+that fail to decode (written raw, counted). Viewing channels (Foxglove protobuf,
+see ``views.py``; left out, with a warning, without foxglove-sdk) are derived;
+the costly one, JPEG-encoding raw camera frames, runs on a worker thread behind
+a bounded queue and is counted and skipped when the queue is full, so it can
+never slow the raw path.
 
 Chunks are closed after ``chunk_duration_s`` of log time (and flushed to the
 file), so a recorder killed with SIGKILL loses at most the chunk in progress;
@@ -18,6 +19,7 @@ file), so a recorder killed with SIGKILL loses at most the chunk in progress;
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -159,6 +161,9 @@ class RunWriter:
             raise ValueError(
                 f"output must be a path or a binary stream, got {type(output).__name__}"
             )
+        if params.view and foxglove.SDK_ERROR:
+            log.warning("recording raw channels only: %s", foxglove.SDK_ERROR)
+            params = dataclasses.replace(params, view=False)
         self.params = params
         self.stats = WriterStats()
         self._lock = threading.Lock()
@@ -345,33 +350,26 @@ class RunWriter:
                 except queue.Full:
                     self.stats.view_dropped += 1
                 return
-            view = views.light_view(name, msg)
+            shown = views.light_views(name, msg, vehicle)
         except (ValueError, TypeError, AttributeError) as exc:
             self.stats.view_errors += 1
             log.debug("no viewing message for %s: %s", name, exc)
             return
-        if view is not None:
-            self._write_view(
-                views.view_topic(vehicle, view.suffix),
-                view.schema_name,
-                view.body,
-                log_time_ns,
-                msg.stamp_ns,
-            )
+        for view in shown:
+            self._write_view(vehicle, view, log_time_ns, msg.stamp_ns)
 
-    def _write_view(
-        self, topic: str, schema_name: str, body: dict, log_time_ns: int, stamp_ns: int
-    ) -> None:
-        data = foxglove.to_json_bytes(body)
+    def _write_view(self, vehicle: str, view: views.View, log_time_ns: int, stamp_ns: int) -> None:
+        data = view.encode()
+        topic = views.view_topic(vehicle, view.suffix)
         with self._lock:
             if self._closed:
                 return
             channel_id = self._channel_ids.get(topic)
             if channel_id is None:
-                schema = foxglove.schema_bytes(schema_name)
-                schema_id = self._schema(schema_name, "jsonschema", schema)
+                schema = view.schema()
+                schema_id = self._schema(schema.name, schema.encoding, schema.data)
                 channel_id = self._writer.register_channel(
-                    topic, "json", schema_id, {"kind": "view"}
+                    topic, schema.encoding, schema_id, {"kind": "view"}
                 )
                 self._channel_ids[topic] = channel_id
             self._add(channel_id, log_time_ns, data, stamp_ns)
@@ -385,13 +383,7 @@ class RunWriter:
             vehicle, msg, log_time_ns = item
             try:
                 view = views.camera_view(msg, self.params.jpeg_quality)
-                self._write_view(
-                    views.view_topic(vehicle, view.suffix),
-                    view.schema_name,
-                    view.body,
-                    log_time_ns,
-                    msg.stamp_ns,
-                )
+                self._write_view(vehicle, view, log_time_ns, msg.stamp_ns)
             except Exception as exc:  # a bad frame must not kill the viewing thread
                 self.stats.view_errors += 1
                 log.warning("camera frame not JPEG-encoded: %s", exc)

@@ -1,11 +1,12 @@
 """The live view service: viewing messages of the newest samples, to a Foxglove sink.
 
-Reads ``camera/image`` (newest frame only, JPEG-encoded at most ``camera_hz``),
-``camera/search``, ``detection``, ``track``, ``ibvs/status``, ``cmd/velocity`` and
-``altitude`` of one vehicle, turns each into the same viewing message the recorder
-writes (``services.mcaptools.views``: ``view/<vehicle>/camera``, ``.../track``,
-``.../plot/altitude``, ...; Foxglove JSON schemas) and logs it to a sink: the
-foxglove-sdk WebSocket server, or any callable in tests.
+Reads ``camera/image`` (newest frame only, JPEG-encoded at most ``camera_hz``) and
+every other key that has a view (``views.VIEWED_KEYS``) of one vehicle, turns each
+into the same viewing messages the recorder writes (``services.mcaptools.views``:
+``view/<vehicle>/camera``, ``.../track``, ``.../plot/altitude``, ``.../phase``, ...;
+protobuf with the Foxglove schemas) and logs them to a sink: the foxglove-sdk
+WebSocket server, or any callable in tests. The layout in
+``config/foxglove-layout.json`` fits the live view as it fits a recording.
 
 A live view may drop (a slow viewer must never slow the landing): every
 subscription but the plots keeps only the newest few messages (depths in its row of
@@ -32,7 +33,7 @@ SERVICE = "viz"
 
 log = logging.getLogger("helipad.viz")
 
-#: A sink: ``(topic, schema name, JSON bytes, log time ns)``.
+#: A sink: ``(topic, schema name, protobuf bytes, log time ns)``.
 Sink = Callable[[str, str, bytes, int], None]
 
 
@@ -102,31 +103,30 @@ class LiveView:
         self._camera_due_ns: int | None = None
 
     def show(self, name: str, msg: Any) -> bool:
-        """Send the view of ``msg`` (arrived on key ``name``); True if one was sent."""
+        """Send the views of ``msg`` (arrived on key ``name``); True if any was sent."""
         try:
-            view = self._view(name, msg)
+            shown = self._views(name, msg)
+            encoded = [(v.suffix, v.schema_name, v.encode()) for v in shown]
         except (ValueError, TypeError, AttributeError) as exc:
             self.errors += 1
             log.debug("no viewing message for %s: %s", name, exc)
             return False
-        if view is None:
-            return False
-        topic = views.view_topic(self.vehicle, view.suffix)
-        self.sink(topic, view.schema_name, foxglove.to_json_bytes(view.body), self.clock_ns())
-        self.sent += 1
-        return True
+        for suffix, schema_name, data in encoded:
+            self.sink(views.view_topic(self.vehicle, suffix), schema_name, data, self.clock_ns())
+            self.sent += 1
+        return bool(encoded)
 
-    def _view(self, name: str, msg: Any) -> views.View | None:
+    def _views(self, name: str, msg: Any) -> list[views.View]:
         if name != views.CAMERA_KEY:
-            return views.light_view(name, msg)
+            return views.light_views(name, msg, self.vehicle)
         # A schedule of due times one period apart (a frame within a tenth of a period of
         # its due time counts), restarted by a gap or a jump back (a replay restarting).
         period, due, stamp = self.camera_period_ns, self._camera_due_ns, msg.stamp_ns
         if due is not None and due - 2 * period <= stamp < due - period // 10:
-            return None  # over the camera rate: this frame is not encoded
+            return []  # over the camera rate: this frame is not encoded
         base = due if due is not None and abs(stamp - due) < period else stamp
         self._camera_due_ns = base + period
-        return views.camera_view(msg, self.jpeg_quality)
+        return [views.camera_view(msg, self.jpeg_quality)]
 
 
 class FoxgloveSink:
@@ -157,10 +157,8 @@ class FoxgloveSink:
         """The channel of ``topic``, made (and advertised to every client) on first use."""
         channel = self._channels.get(topic)
         if channel is None:
-            schema = self._fg.Schema(
-                name=schema_name, encoding="jsonschema", data=foxglove.schema_bytes(schema_name)
-            )
-            channel = self._fg.Channel(topic, schema=schema, message_encoding="json")
+            schema = foxglove.schema_of(schema_name)
+            channel = self._fg.Channel(topic, schema=schema, message_encoding=schema.encoding)
             self._channels[topic] = channel
         return channel
 
@@ -218,9 +216,11 @@ class VizService:
     on_camera_search = _shows(views.SEARCH_KEY)
     on_detection = _shows(views.DETECTION_KEY)
     on_track = _shows(views.TRACK_KEY)
-    on_ibvs_status = _shows("ibvs/status")
+    on_ibvs_status = _shows(views.STATUS_KEY)
     on_cmd_velocity = _shows("cmd/velocity")
     on_altitude = _shows("altitude")
+    on_state = _shows(views.STATE_KEY)
+    on_sim_truth = _shows(views.TRUTH_KEY)
 
     def close(self) -> None:
         """Stop the server (if this service started it) and log what was shown."""

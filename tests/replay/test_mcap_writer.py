@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import base64
 import io
 import json
 from collections import defaultdict
@@ -20,7 +19,13 @@ from schemas import keys
 from services.mcaptools import foxglove
 from services.mcaptools.recover import scan
 from services.mcaptools.synthetic import SyntheticRun, synthetic_run
+from services.mcaptools.viewread import ViewReader
+from services.mcaptools.viewshot import LINE_LOOP, POINTS
 from services.mcaptools.writer import RunWriter, WriterParams
+
+pytest.importorskip("foxglove", reason="the viz extra (foxglove-sdk) is part of make test")
+
+fgm_schema = foxglove.schema_of
 
 #: Two seconds that include a touchdown (every key of the table but takeoff/hover).
 RUN = SyntheticRun(duration_s=2.0, tau_s=0.5)
@@ -83,119 +88,143 @@ def test_raw_channels_are_msgpack_with_the_table_jsonschema_and_decode(run_file)
             assert message.publish_time == msg.stamp_ns
 
 
-def _validate(instance: Any, schema: dict[str, Any], where: str = "$") -> None:
-    """Enough of JSON Schema for the Foxglove schemas: types, properties, items, enums, ranges."""
-    if "oneOf" in schema:
-        matches = [s for s in schema["oneOf"] if "const" in s and s["const"] == instance]
-        assert len(matches) == 1, f"{where}: {instance!r} matches none of oneOf"
-        return
-    types = schema.get("type")
-    if types is not None:
-        types = types if isinstance(types, list) else [types]
-        py: dict[str, Any] = {
-            "object": dict,
-            "array": list,
-            "string": str,
-            "boolean": bool,
-            "integer": int,
-            "number": (int, float),
-        }
-        ok = any(
-            isinstance(instance, py[t])
-            and not (t in ("integer", "number") and isinstance(instance, bool))
-            for t in types
-        )
-        assert ok, f"{where}: {instance!r} is not of type {types}"
-    if "minimum" in schema:
-        assert instance >= schema["minimum"], f"{where}: below minimum"
-    if "maximum" in schema:
-        assert instance <= schema["maximum"], f"{where}: above maximum"
-    if schema.get("contentEncoding") == "base64":
-        base64.b64decode(instance, validate=True)
-    if isinstance(instance, dict):
-        props = schema.get("properties", {})
-        for name, value in instance.items():
-            if name in props:
-                _validate(value, props[name], f"{where}.{name}")
-            else:
-                extra = schema.get("additionalProperties", True)
-                assert extra is not False, f"{where}: unexpected property {name}"
-                if isinstance(extra, dict):
-                    _validate(value, extra, f"{where}.{name}")
-        for name in schema.get("required", []):
-            assert name in instance, f"{where}: missing {name}"
-    if isinstance(instance, list) and "items" in schema:
-        for i, item in enumerate(instance):
-            _validate(item, schema["items"], f"{where}[{i}]")
+def _stamp(timestamp: dict[str, int]) -> int:
+    """Nanoseconds of a decoded ``google.protobuf.Timestamp``."""
+    return timestamp["seconds"] * 1_000_000_000 + timestamp["nanos"]
 
 
-def test_viewing_channels_are_json_valid_against_their_foxglove_schemas(run_file):
-    path, _, stats = run_file
+def _views(path: Path) -> dict[str, list[tuple[Any, Any, Any, dict[str, Any]]]]:
+    """The viewing channels of a file, every message decoded from its protobuf schema."""
+    reader = ViewReader()
     _, by_topic = _read(path)
-    view = {t: v for t, v in by_topic.items() if t.startswith("view/")}
+    return {
+        topic: [(sc, ch, m, reader.decode(ch, sc, m.data)) for sc, ch, m in records]
+        for topic, records in by_topic.items()
+        if topic.startswith("view/")
+    }
+
+
+def test_viewing_channels_are_protobuf_of_their_foxglove_schemas(run_file):
+    path, _, stats = run_file
+    view = _views(path)
     vehicle = keys.DEFAULT_VEHICLE
     expected = {
         f"view/{vehicle}/camera": "foxglove.CompressedImage",
         f"view/{vehicle}/search": "foxglove.CompressedImage",
         f"view/{vehicle}/detection": "foxglove.ImageAnnotations",
         f"view/{vehicle}/track": "foxglove.ImageAnnotations",
-        f"view/{vehicle}/plot/ibvs_status": "helipad.PlotSample",
-        f"view/{vehicle}/plot/cmd_velocity": "helipad.PlotSample",
-        f"view/{vehicle}/plot/altitude": "helipad.PlotSample",
+        f"view/{vehicle}/plot/ibvs_status": "foxglove.JointStates",
+        f"view/{vehicle}/plot/cmd_velocity": "foxglove.JointStates",
+        f"view/{vehicle}/plot/altitude": "foxglove.JointStates",
+        f"view/{vehicle}/plot/state": "foxglove.JointStates",
+        f"view/{vehicle}/phase": "foxglove.Log",
+        f"view/{vehicle}/state": "foxglove.Log",
+        f"view/{vehicle}/pose": "foxglove.FrameTransform",
     }
     assert {t: v[0][0].name for t, v in view.items()} == expected
-    count = 0
     for topic, records in view.items():
-        schema, channel, _ = records[0]
-        assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
-        schema_dict = json.loads(schema.data)
-        assert schema_dict["title"] == expected[topic]
-        for _, _, message in records:
-            body = json.loads(message.data)
-            _validate(body, schema_dict, topic)
-            count += 1
-    assert count == stats.view_messages
+        schema, channel, _, _ = records[0]
+        assert channel.message_encoding == "protobuf" and schema.encoding == "protobuf"
+        # the schema record is the SDK's own FileDescriptorSet, byte for byte
+        assert schema.data == fgm_schema(expected[topic]).data
+        for _, _, message, body in records:
+            stamp = (
+                body.get("timestamp")
+                or next(iter(body.get("circles", []) + body.get("texts", [])))["timestamp"]
+            )
+            assert message.publish_time == _stamp(stamp), topic
+    assert sum(map(len, view.values())) == stats.view_messages
+
+
+def test_plot_channels_carry_every_numeric_field_by_name(run_file):
+    path, items, _ = run_file
+    status = [
+        schemas.decode(p, schemas.IbvsStatus) for k, p, _ in items if k.endswith("/ibvs/status")
+    ]
+    (*_, body) = _views(path)[f"view/{keys.DEFAULT_VEHICLE}/plot/ibvs_status"][-1]
+    last = status[-1]
+    values = {j["name"]: j["position"] for j in body["joints"]}
+    assert set(values) == {
+        "error_norm",
+        "vx_mps",
+        "vy_mps",
+        "vz_mps",
+        "yaw_rate_radps",
+        "gain",
+        "z_m",
+        "altitude_seq",
+    }
+    assert values["error_norm"] == pytest.approx(last.error_norm)
+    assert values["z_m"] == pytest.approx(last.z_m)
+    (*_, phase) = _views(path)[f"view/{keys.DEFAULT_VEHICLE}/phase"][-1]
+    assert phase["message"] == last.phase and phase["name"] == "ibvs"
+
+
+def test_the_simulated_pose_is_a_frame_transform_from_the_world(run_file):
+    path, items, _ = run_file
+    truth = {
+        m.stamp_ns: m
+        for m in (
+            schemas.decode(p, schemas.SimTruth) for k, p, _ in items if k.endswith("/sim/truth")
+        )
+    }
+    poses = _views(path)[f"view/{keys.DEFAULT_VEHICLE}/pose"]
+    assert len(poses) == len(truth)
+    for *_, body in poses:
+        t = truth[_stamp(body["timestamp"])]
+        assert (body["parent_frame_id"], body["child_frame_id"]) == ("world", keys.DEFAULT_VEHICLE)
+        tr, q = body["translation"], body["rotation"]
+        assert (tr["x"], tr["y"], tr["z"]) == pytest.approx((t.drone_x_m, t.drone_y_m, t.drone_z_m))
+        # the quaternion's yaw (this run flies level) is the drone's
+        yaw = 2 * np.arctan2(q["z"], q["w"])
+        assert np.angle(np.exp(1j * (yaw - t.drone_yaw_rad))) == pytest.approx(0.0, abs=1e-6)
 
 
 def test_camera_view_is_the_frame_as_jpeg_at_the_frame_stamp(run_file):
-    path, items, _ = run_file
-    _, by_topic = _read(path)
+    path, items, stats = run_file
     frames = {
         schemas.decode(p, schemas.CameraImage).stamp_ns: p
         for k, p, _ in items
         if k.endswith("/camera/image")
     }
-    views = by_topic[f"view/{keys.DEFAULT_VEHICLE}/camera"]
-    assert views
-    for _, _, message in views[:5]:
-        body = json.loads(message.data)
-        stamp = body["timestamp"]["sec"] * 1_000_000_000 + body["timestamp"]["nsec"]
+    views = _views(path)[f"view/{keys.DEFAULT_VEHICLE}/camera"]
+    assert views and len(views) + stats.view_dropped == len(frames)  # an unpaced test run
+    for _, _, message, body in views[:5]:
+        stamp = _stamp(body["timestamp"])
         assert stamp in frames and message.publish_time == stamp
-        jpeg: Any = cv2.imdecode(
-            np.frombuffer(base64.b64decode(body["data"]), np.uint8), cv2.IMREAD_GRAYSCALE
-        )
+        assert body["format"] == "jpeg" and body["frame_id"] == "camera"
+        assert body["data"][:2] == b"\xff\xd8", "raw JPEG bytes, not base64"
+        jpeg: Any = cv2.imdecode(np.frombuffer(body["data"], np.uint8), cv2.IMREAD_GRAYSCALE)
         original = schemas.decode(frames[stamp], schemas.CameraImage).to_array()
         assert jpeg.shape == original.shape
         assert np.abs(jpeg.astype(int) - original).mean() < 4.0, "JPEG is not this frame"
+        assert len(message.data) < len(body["data"]) + 64  # no base64 third
 
 
 def test_detection_annotation_draws_the_circle_and_the_12_labelled_corners(run_file):
     path, items, _ = run_file
-    _, by_topic = _read(path)
     det = next(
         schemas.decode(p, schemas.Detection) for k, p, _ in items if k.endswith("/detection")
     )
-    ((_, _, message),) = by_topic[f"view/{keys.DEFAULT_VEHICLE}/detection"]
-    body = json.loads(message.data)
+    ((*_, body),) = _views(path)[f"view/{keys.DEFAULT_VEHICLE}/detection"]
     (circle,) = body["circles"]
     assert (circle["position"]["x"], circle["position"]["y"]) == pytest.approx(det.center_uv)
     assert circle["diameter"] == pytest.approx(2 * det.radius_px)
     (points,) = body["points"]
-    assert points["type"] == foxglove.POINTS
+    assert points["type"] == POINTS
     drawn = np.array([(p["x"], p["y"]) for p in points["points"]])
     np.testing.assert_allclose(drawn, det.corners_array())
     assert [t["text"] for t in body["texts"]] == [str(i) for i in range(12)]
-    assert foxglove.time_of(det.stamp_ns) == circle["timestamp"]
+    assert _stamp(circle["timestamp"]) == det.stamp_ns
+
+
+def test_without_foxglove_sdk_only_the_raw_channels_are_written(tmp_path, monkeypatch):
+    monkeypatch.setattr(foxglove, "SDK_ERROR", "the viewing channels need foxglove-sdk")
+    items = list(synthetic_run(SyntheticRun(duration_s=0.3), seed=4))
+    stats = _write(tmp_path / "raw.mcap", items)
+    _, by_topic = _read(tmp_path / "raw.mcap")
+    assert stats.view_messages == 0 and sum(stats.raw_messages.values()) == len(items)
+    assert not [t for t in by_topic if t.startswith("view/")]
 
 
 def test_unknown_keys_and_undecodable_payloads_are_recorded_raw_and_counted(tmp_path):
@@ -292,24 +321,21 @@ def test_write_after_close_and_bad_params_are_clear_errors():
 
 def test_track_annotation_draws_the_box_only_while_tracking(run_file):
     path, items, _ = run_file
-    _, by_topic = _read(path)
     tracks = {
         schemas.decode(p, schemas.Track).stamp_ns: schemas.decode(p, schemas.Track)
         for k, p, _ in items
         if k.endswith("/track")
     }
-    views = by_topic[f"view/{keys.DEFAULT_VEHICLE}/track"]
+    views = _views(path)[f"view/{keys.DEFAULT_VEHICLE}/track"]
     assert len(views) == len(tracks)
     statuses = set()
-    for _, _, message in views:
-        body = json.loads(message.data)
-        stamp = body["texts"][0]["timestamp"]
-        track = tracks[stamp["sec"] * 1_000_000_000 + stamp["nsec"]]
+    for *_, body in views:
+        track = tracks[_stamp(body["texts"][0]["timestamp"])]
         statuses.add(track.status)
         assert body["texts"][0]["text"] == track.status
         if track.status == "tracking":
             box, corners = body["points"]
-            assert box["type"] == foxglove.LINE_LOOP
+            assert box["type"] == LINE_LOOP
             x, y, w, h = track.bbox_uv
             assert (box["points"][2]["x"], box["points"][2]["y"]) == pytest.approx((x + w, y + h))
             assert len(corners["points"]) == 12

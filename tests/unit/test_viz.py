@@ -13,19 +13,24 @@ from schemas.io import service_io
 from services.common.runner import ServiceStartError, serve
 from services.common.testing import FakeNode
 from services.mcaptools import foxglove, views
+from services.mcaptools.protodecode import Descriptors
 from services.viz.service import FoxgloveSink, LiveView, VizService, VizSettings
 from tests.integration.conftest import sample_messages
-from tests.replay.test_mcap_writer import _validate
 
 pytest.importorskip("foxglove", reason="the viz extra (foxglove-sdk) is part of make test")
 
 
 class ListSink:
+    """Decodes what it is handed from the protobuf schema a live channel advertises."""
+
     def __init__(self) -> None:
         self.messages: list[tuple[str, str, dict, int]] = []
 
     def __call__(self, topic: str, schema_name: str, data: bytes, log_time_ns: int) -> None:
-        self.messages.append((topic, schema_name, json.loads(data), log_time_ns))
+        schema = foxglove.schema_of(schema_name)
+        assert schema.encoding == "protobuf"
+        body = Descriptors(schema.data).decode(schema_name, data)
+        self.messages.append((topic, schema_name, body, log_time_ns))
 
     def topics(self) -> set[str]:
         return {m[0] for m in self.messages}
@@ -42,13 +47,7 @@ def test_every_viewed_key_gives_the_recorder_s_topic_and_a_valid_foxglove_messag
     samples = {type(m): m for m in sample_messages().values()}
     from schemas import keys
 
-    for name in (
-        views.CAMERA_KEY,
-        views.SEARCH_KEY,
-        views.DETECTION_KEY,
-        views.TRACK_KEY,
-        *views.PLOT_KEYS,
-    ):
+    for name in views.VIEWED_KEYS:
         assert live.show(name, samples[keys.spec_for(name).msg_type]), name
     assert sink.topics() == {
         "view/bebop1/camera",
@@ -58,9 +57,13 @@ def test_every_viewed_key_gives_the_recorder_s_topic_and_a_valid_foxglove_messag
         "view/bebop1/plot/ibvs_status",
         "view/bebop1/plot/cmd_velocity",
         "view/bebop1/plot/altitude",
+        "view/bebop1/plot/state",
+        "view/bebop1/phase",
+        "view/bebop1/state",
+        "view/bebop1/pose",
     }
     for topic, schema_name, body, log_time in sink.messages:
-        _validate(body, json.loads(foxglove.schema_bytes(schema_name)), topic)
+        assert body, topic
         assert log_time == 42
         # what a live server advertises up front is exactly what is sent
         assert views.VIEW_SCHEMAS[topic.removeprefix("view/bebop1/")] == schema_name
@@ -101,7 +104,7 @@ def test_the_camera_channel_is_rate_limited_by_message_time():
 def test_keys_without_a_view_and_messages_that_cannot_be_shown_send_nothing():
     sink = ListSink()
     live = LiveView("v", sink)
-    assert not live.show("state", sample_messages()[type(Altitude(0, 0, 1.0, "sim"))])
+    assert not live.show("bridge/status", sample_messages()[type(Altitude(0, 0, 1.0, "sim"))])
     assert not live.show(views.TRACK_KEY, object())  # no fields: counted, not raised
     assert live.errors == 1 and sink.messages == []
 
@@ -127,8 +130,10 @@ def test_the_view_subscribes_to_every_key_it_has_a_view_for():
         views.DETECTION_KEY,
         views.TRACK_KEY,
         *views.PLOT_KEYS,
+        views.STATE_KEY,
+        views.TRUTH_KEY,
     }
-    assert {i.name for i in service_io("viz").inputs} == viewed
+    assert {i.name for i in service_io("viz").inputs} == viewed == set(views.VIEWED_KEYS)
 
 
 @pytest.mark.parametrize(
