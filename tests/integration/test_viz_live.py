@@ -2,13 +2,15 @@
 
 The client speaks the protocol as Foxglove does (subprotocol ``foxglove.sdk.v1``:
 ``serverInfo``, ``advertise``, ``subscribe``, binary ``messageData`` frames) and checks
-that the camera, the track overlay and the plots arrive and decode as their schemas.
+that the camera, the track overlay, the plots, the phase and the pose arrive and decode
+from the protobuf schemas the server advertises.
 The landing under the live view (seed 3) must land on the pad like any other.
 """
 
 from __future__ import annotations
 
 import asyncio
+import base64
 import json
 import socket
 import struct
@@ -20,8 +22,8 @@ from pathlib import Path
 import pytest
 
 from services.common.procs import free_tcp_port
+from services.mcaptools.protodecode import Descriptors
 from tests.integration.test_landing_up import check_landed_on_the_pad
-from tests.replay.test_mcap_writer import _validate
 
 pytestmark = pytest.mark.integration
 websockets = pytest.importorskip("websockets")
@@ -34,6 +36,8 @@ WANTED = {
     "view/bebop1/plot/altitude",
     "view/bebop1/plot/ibvs_status",
     "view/bebop1/plot/cmd_velocity",
+    "view/bebop1/phase",
+    "view/bebop1/pose",
 }
 
 
@@ -65,6 +69,8 @@ async def _watch(port: int, deadline: float) -> dict[str, list[dict]]:
                 if msg["op"] == "advertise":
                     new = []
                     for ch in msg["channels"]:
+                        assert ch["encoding"] == "protobuf" and ch["schemaEncoding"] == "protobuf"
+                        ch["descriptors"] = Descriptors(base64.b64decode(ch["schema"]))
                         channels[ch["id"]] = ch
                         subs[len(subs) + 1] = ch["id"]
                         new.append({"id": len(subs), "channelId": ch["id"]})
@@ -73,8 +79,7 @@ async def _watch(port: int, deadline: float) -> dict[str, list[dict]]:
             assert frame[0] == 1  # messageData
             sub_id, _log_time = struct.unpack_from("<IQ", frame, 1)
             ch = channels[subs[sub_id]]
-            body = json.loads(frame[13:])
-            _validate(body, json.loads(ch["schema"]), ch["topic"])
+            body = ch["descriptors"].decode(ch["schemaName"], frame[13:])
             got.setdefault(ch["topic"], []).append(body)
     return got
 
@@ -117,7 +122,7 @@ def test_a_landing_is_seen_live_in_foxglove_s_protocol(tmp_path: Path) -> None:
     missing = WANTED - set(got)
     assert not missing, f"never seen live: {missing}; seen {sorted(got)}"
     image = got["view/bebop1/camera"][0]
-    assert image["format"] == "jpeg" and image["data"]
+    assert image["format"] == "jpeg" and image["data"][:2] == b"\xff\xd8"
     assert any(ann["points"] for ann in got["view/bebop1/track"])
     # The landing itself is checked as test_landing_up.py checks seed 0's.
     check_landed_on_the_pad(json.loads(out.strip().splitlines()[-1]))

@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import json
 from collections import Counter
+from pathlib import Path
+from typing import Any
 
 import pytest
+from mcap.writer import Writer
 
 from schemas import keys
 from services.cli import main as cli
@@ -107,3 +110,86 @@ def test_garbage_after_the_magic_is_a_problem_not_a_crash(tmp_path):
     path.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 8)
     ins = inspect_file(path)
     assert not ins.complete and ins.problem and ins.messages == 0
+
+
+#: A recording made with the writer of JSON views (before the views went protobuf).
+OLD_FORMAT = Path(__file__).parent.parent / "data" / "json-views-v1.mcap"
+OLD_VIEWS = {"camera", "search", "detection", "track", "plot/ibvs_status", "plot/cmd_velocity"}
+
+
+def _views(ins) -> dict[str, Any]:
+    return {c.topic.removeprefix("view/bebop1/"): c for c in ins.channels if c.kind == "view"}
+
+
+def test_an_old_recording_with_json_views_reads_whole_and_clean():
+    ins = inspect_file(OLD_FORMAT)
+    assert ins.complete and ins.problem is None and ins.decode_errors == 0
+    views = _views(ins)
+    assert set(views) >= OLD_VIEWS
+    assert {c.message_encoding for c in views.values()} == {"json"}
+    assert views["camera"].count == 45 and views["camera"].bytes > 0
+
+
+def test_a_new_recording_has_protobuf_views_that_all_decode(run):
+    path, _, _ = run
+    ins = inspect_file(path)
+    views = _views(ins)
+    assert set(views) >= OLD_VIEWS | {"phase", "state", "pose", "plot/state"}
+    assert {c.message_encoding for c in views.values()} == {"protobuf"}
+    assert all(c.decode_errors == 0 and c.count > 0 for c in views.values())
+
+
+def _with_view_channel(path: Path, schema: tuple[str, str, bytes], encoding: str, data: bytes):
+    """A small file with one viewing channel of the given format and three messages."""
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start()
+        schema_id = writer.register_schema(*schema)
+        view = writer.register_channel("view/bebop1/odd", encoding, schema_id, {"kind": "view"})
+        for i in range(3):
+            writer.add_message(view, 1_000 + i, data, 1_000 + i)
+        writer.finish()
+
+
+def test_a_view_channel_in_a_format_it_does_not_know_is_named_not_a_crash(tmp_path, capsys):
+    path = tmp_path / "odd.mcap"
+    _with_view_channel(path, ("my.Image", "ros2msg", b"uint8[] data"), "cdr", b"\x00\x01")
+    ins = inspect_file(path)
+    (odd,) = ins.channels
+    assert ins.complete and odd.count == 3 and odd.decode_errors == 3
+    assert "'cdr'" in str(odd.first_decode_error) and "ros2msg" in str(odd.first_decode_error)
+    assert cli(["inspect", str(path)]) == 0  # the file is whole; the channel says what is odd
+    assert "first decode error on view/bebop1/odd" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("schema", "payload", "match"),
+    [
+        (("foxglove.Log", "protobuf", b"\x0a\x05short"), b"", "descriptor"),
+        (("foxglove.Nope", "protobuf", None), b"", "not in its descriptor set"),
+        (("foxglove.Log", "protobuf", None), b"\x22\x10cut", "claims 16 bytes"),
+        (("foxglove.Log", "jsonschema", b"{}"), b"{not json", "not JSON"),
+    ],
+)
+def test_broken_view_schemas_and_payloads_are_decode_errors(tmp_path, schema, payload, match):
+    pytest.importorskip("foxglove", reason="the viz extra (foxglove-sdk) is part of make test")
+    from services.mcaptools.foxglove import schema_of
+
+    name, encoding, data = schema
+    data = schema_of("foxglove.Log").data if data is None else data
+    path = tmp_path / "broken.mcap"
+    _with_view_channel(
+        path, (name, encoding, data), "json" if encoding != "protobuf" else encoding, payload
+    )
+    (channel,) = inspect_file(path).channels
+    assert channel.decode_errors == 3 and match in str(channel.first_decode_error)
+
+
+def test_a_truncated_new_recording_still_decodes_the_views_it_reads(run, tmp_path):
+    path, _, _ = run
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    ins = inspect_file(cut)
+    assert not ins.complete
+    views = _views(ins)
+    assert views and all(c.decode_errors == 0 for c in views.values())

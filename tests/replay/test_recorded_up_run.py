@@ -2,7 +2,8 @@
 
 Every key the landing publishes is there, the raw frames are exactly as many as the
 bridge published (no drops at 30 fps), every msgpack payload decodes with ``schemas``,
-and the viewing channels are valid against their Foxglove JSON schemas.
+the viewing channels decode from their Foxglove protobuf schemas, and the layout
+kept in config/ finds every topic and path it names.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ import pytest
 from mcap.reader import make_reader
 
 from schemas import decode_any, keys
-from tests.replay.test_mcap_writer import _validate
+from services.mcaptools.layout import LAYOUT_PATH, check_layout
+from services.mcaptools.viewread import ViewReader
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
@@ -95,14 +97,23 @@ def test_every_key_is_recorded_and_no_frame_is_dropped(recorded):
 
 def test_viewing_channels_decode_as_their_foxglove_schemas(recorded):
     path, _ = recorded
+    reader = ViewReader()
     checked: Counter[str] = Counter()
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages():
             if not channel.topic.startswith("view/"):
                 continue
-            assert channel.message_encoding == "json" and schema.encoding == "jsonschema"
-            _validate(json.loads(message.data), json.loads(schema.data), channel.topic)
+            assert channel.message_encoding == "protobuf" and schema.encoding == "protobuf"
+            assert reader.decode(channel, schema, message.data)
             checked[schema.name] += 1
     assert checked["foxglove.CompressedImage"] > 100
     assert checked["foxglove.ImageAnnotations"] > 100
-    assert checked["helipad.PlotSample"] > 100
+    assert checked["foxglove.JointStates"] > 100
+    assert checked["foxglove.FrameTransform"] > 100
+    assert checked["foxglove.Log"] > 100
+
+
+def test_the_kept_layout_matches_a_real_landing(recorded):
+    path, _ = recorded
+    with open(LAYOUT_PATH, encoding="utf-8") as f:
+        assert check_layout(json.load(f)["content"], path) == []

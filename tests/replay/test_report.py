@@ -5,16 +5,22 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import cv2
+import numpy as np
 import pytest
 
 import schemas
+from helipad.camera import BEBOP2
 from schemas import keys
 from services.cli import main as cli
 from services.mcaptools.report import TOUCHDOWN_Z_M, make_report
 from services.mcaptools.synthetic import SyntheticRun, synthetic_run
 from services.mcaptools.writer import RunWriter, WriterParams
+
+#: The run of tests/data/json-views-v1.mcap (214x120 frames, seed 5).
+OLD_RUN = SyntheticRun(duration_s=1.5, tau_s=0.4, search_s=0.2)
 
 PLOTS = (
     "error_norm.png",
@@ -23,11 +29,17 @@ PLOTS = (
     "states.png",
     "latency.png",
     "trajectory.png",
+    "camera_view.png",
 )
 
+#: A recording made with the writer of JSON views (before the views went protobuf).
+OLD_FORMAT = Path(__file__).parent.parent / "data" / "json-views-v1.mcap"
 
-def _record(path: Path, items: list[tuple[str, bytes, int]]) -> Path:
-    with RunWriter(path, WriterParams(chunk_duration_s=0.5, view=False)) as writer:
+
+def _record(path: Path, items: list[tuple[str, bytes, int]], view: bool = True) -> Path:
+    # an unpaced test run: a queue as deep as the run, so no camera view is dropped
+    params = WriterParams(chunk_duration_s=0.5, view=view, view_queue_size=len(items))
+    with RunWriter(path, params) as writer:
         for key, payload, log_ns in items:
             writer.write(key, payload, log_ns)
     return path
@@ -81,11 +93,11 @@ def test_a_run_without_controller_or_truth_says_what_is_missing(tmp_path):
         for it in synthetic_run(SyntheticRun(duration_s=0.5), seed=1)
         if it[0] in (keys.key_expr("camera/image"), keys.key_expr("track"))
     ]
-    path = _record(tmp_path / "frames.mcap", items)
+    path = _record(tmp_path / "frames.mcap", items, view=False)
     report = make_report(path, tmp_path / "out")
     assert [Path(f).name for f in report.figures] == ["states.png"]
     text = " ".join(report.missing)
-    for what in ("ibvs/status", "cmd/velocity", "altitude", "sim/truth"):
+    for what in ("ibvs/status", "cmd/velocity", "altitude", "sim/truth", "no camera view"):
         assert what in text
     page = Path(report.index_html).read_text()
     assert "Missing" in page and "sim/truth" in page
@@ -113,3 +125,33 @@ def test_cli_report_on_good_and_foreign_files(landing, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "not an MCAP file" in err and "Traceback" not in err
     assert not (tmp_path / "r2").exists()
+
+
+def _drawn(report: Any) -> Any:
+    image = cv2.imread(str(Path(report.index_html).parent / "camera_view.png"))
+    assert image is not None
+    return image
+
+
+def test_the_camera_view_is_the_last_tracked_frame_with_its_overlays(landing, tmp_path):
+    path, _ = landing
+    report = make_report(path, tmp_path / "out")
+    assert report.summary["view_formats"] == {"protobuf": 11}
+    assert report.summary["camera_view_overlays"] == "track"
+    image = _drawn(report)
+    assert image.shape == (480, 856, 3)
+    # the track box is drawn in its colour (blue-ish BGR), which a grey frame has nowhere
+    blue = (image[:, :, 0] > 200) & (image[:, :, 2] < 120)
+    assert blue.sum() > 200
+
+
+def test_an_old_recording_with_json_views_gets_the_same_report(tmp_path):
+    report = make_report(OLD_FORMAT, tmp_path / "old")
+    assert report.summary["view_formats"] == {"json": 7}
+    assert report.summary["complete"] and report.missing == []
+    assert [Path(f).name for f in report.figures] == list(PLOTS)
+    # the same run recorded with protobuf views draws the very same camera view
+    items = list(synthetic_run(OLD_RUN, seed=5, camera=BEBOP2.scaled(214, 120)))
+    new = make_report(_record(tmp_path / "new.mcap", items), tmp_path / "new")
+    assert new.summary["view_formats"] == {"protobuf": 11}
+    assert np.array_equal(_drawn(report), _drawn(new))
