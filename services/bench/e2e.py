@@ -8,7 +8,9 @@ stays on board, so the link's cost shows mostly there). Latency is the
 bridge's own measurement (frame capture stamp -> velocity command received by the
 bridge, one clock); drops are frames the tracker never processed (gaps in its ``track``
 seqs); CPU is each service process's user+system time over the window, in percent of
-one core (psutil). Printed, never asserted.
+one core (psutil), and per frame the tracker tracked in the window (its ``track``
+messages): a loaded machine delivers fewer than 30 frames a second, so the per-frame
+cost, times 30, is the figure at 30 fps. Printed, never asserted.
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="split only, over mutual TLS and over plain TCP (--insecure) in the "
         "same run, plus the link's own round trip (64 B and 20 kB)",
+    )
+    p.add_argument(
+        "--one-router", action="store_true", help="only the one-router run (not the split one)"
     )
     p.add_argument("--pings", type=int, default=200, help="--split: link round trips per size")
     p.add_argument(
@@ -127,13 +132,14 @@ def _measure(
             observer.take_off(stack)
             procs = {p.name: psutil.Process(p.popen.pid) for p in stack.services}
             cpu0 = {n: sum(p.cpu_times()[:2]) for n, p in procs.items()}
+            tracks0 = len(observer.poll().track_seqs)
             t0 = time.monotonic()
             observer.until_landed(stack, seconds)
             wall = time.monotonic() - t0
-            cpu = {
-                n: round(100.0 * (sum(p.cpu_times()[:2]) - cpu0[n]) / wall, 1)
-                for n, p in procs.items()
-            }
+            used_s = {n: sum(p.cpu_times()[:2]) - cpu0[n] for n, p in procs.items()}
+            tracks = len(observer.poll().track_seqs) - tracks0
+            cpu = {n: round(100.0 * used / wall, 1) for n, used in used_s.items()}
+            per_frame = {n: round(1e3 * used / max(tracks, 1), 3) for n, used in used_s.items()}
             dropped = observer.obs.dropped()
     stats = json.loads(Path(opts.stats_file or "").read_text(encoding="utf-8"))
     lat = stats["latency_ms"]
@@ -142,6 +148,9 @@ def _measure(
         "n": lat["n"],
         "dropped": dropped,
         "cpu_pct": cpu,
+        "cpu_ms_per_frame": per_frame,
+        "cpu_pct_at_30fps": {n: round(3.0 * ms, 1) for n, ms in per_frame.items()},
+        "tracks": tracks,
         "window_s": round(wall, 1),
         "frames": stats["frames_published"],
         "link_rtt_ms": link_ms,
@@ -158,9 +167,10 @@ def run(args: argparse.Namespace) -> int:
         return _run_split(args, machine_line())
     with tempfile.TemporaryDirectory(prefix="helipad-e2e-") as tmp:
         one = _measure(False, args.seconds, args.seed, Path(tmp))
-        two = _measure(True, args.seconds, args.seed, Path(tmp))
+        two = None if args.one_router else _measure(True, args.seconds, args.seed, Path(tmp))
     print(f"machine: {machine_line()}")
-    for label, r in (("one router", one), ("split air/ground", two)):
+    shown = [("one router", one)] + ([] if two is None else [("split air/ground", two)])
+    for label, r in shown:
         lat = r["latency_ms"]
         print(
             f"{label}: latency frame->command p50 {lat['p50']} ms  p95 {lat['p95']} ms  "
@@ -168,20 +178,23 @@ def run(args: argparse.Namespace) -> int:
         )
         print(f"  frames dropped by the tracker: {r['dropped']}")
         print("  cpu % of one core: " + ", ".join(f"{k} {v}" for k, v in r["cpu_pct"].items()))
-    if args.json:
         print(
-            json.dumps(
-                {
-                    "seconds": args.seconds,
-                    "latency_ms": one["latency_ms"],
-                    "split_latency_ms": two["latency_ms"],
-                    "dropped": one["dropped"],
-                    "split_dropped": two["dropped"],
-                    "cpu_pct": one["cpu_pct"],
-                    "split_cpu_pct": two["cpu_pct"],
-                }
-            )
+            f"  cpu ms per tracked frame ({r['tracks']} tracks): "
+            + ", ".join(f"{k} {v}" for k, v in r["cpu_ms_per_frame"].items())
         )
+        at30 = r["cpu_pct_at_30fps"]
+        print(
+            "  cpu % of one core at 30 fps: "
+            + ", ".join(f"{k} {v}" for k, v in at30.items())
+            + f"; tracker + ibvs {round(at30.get('tracker', 0.0) + at30.get('ibvs', 0.0), 1)}"
+        )
+    if args.json:
+        out: dict[str, Any] = {"seconds": args.seconds}
+        for prefix, run in (("", one), ("split_", two)):
+            if run is not None:
+                for field in ("latency_ms", "dropped", "cpu_pct", "cpu_pct_at_30fps"):
+                    out[prefix + field] = run[field]
+        print(json.dumps(out))
     return 0
 
 

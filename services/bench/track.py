@@ -5,8 +5,11 @@ pad ``helipad.pad.DEFAULT_PAD_SPEC``) that the tracker's tests use too, so the b
 the same work the tests check: a descent from 5 m to 1 m while yawing at
 45 deg/s and drifting, a sideways sweep at 1 m/s, a slow low pass, a fast
 pass at 1.5 m, and a flight that loses the pad, under changing light, noise,
-vignetting, blur and JPEG. ``track_real_frames`` runs detector and tracker
-over a folder of real frames (``--real DIR`` prints its report).
+vignetting, blur and JPEG. The reference is ArUco ``detectMarkers`` (DICT_4X4_50,
+default parameters, as ``helipad bench range``) on the same frames, interleaved with
+the tracker so a loaded machine slows both alike; both are timed in thread CPU.
+``track_real_frames`` runs detector and tracker over a folder of real frames
+(``--real DIR`` prints its report).
 """
 
 from __future__ import annotations
@@ -245,20 +248,25 @@ def _run(args: argparse.Namespace) -> int:
     from helipad.corners import half_turn_relabel
     from helipad.detect import detect
     from helipad.track import SEARCHING, TRACKING, Tracker
-    from services.benchutil import percentiles
+    from services.benchutil import percentiles, timed_ms
     from services.cli.commands.bench import machine_line
 
     cv2.setNumThreads(1)
     pad = DEFAULT_PAD_SPEC  # the pad render_flight draws
     frames = list(render_flight(args.flight, args.seed, pad=pad))
+    aruco = cv2.aruco.ArucoDetector(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50), cv2.aruco.DetectorParameters()
+    )
+    aruco.detectMarkers(frames[0].image)  # warm-up
     tracker = Tracker(pad)
     step_ms: list[float] = []
     step_cpu_ms: list[float] = []
+    aruco_cpu_ms: list[float] = []
     tracked = 0
     for f in frames:
-        t0, c0 = time.perf_counter(), time.process_time()
-        res = tracker.on_frame(f.seq, f.stamp_ns, f.image)
-        dt, dc = (time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3
+        _, _, ms = timed_ms(aruco.detectMarkers, f.image)
+        aruco_cpu_ms.append(ms)
+        res, dt, dc = timed_ms(tracker.on_frame, f.seq, f.stamp_ns, f.image)
         if res.status == TRACKING:
             step_ms.append(dt)  # only frames that ran the full step
             step_cpu_ms.append(dc)
@@ -298,10 +306,15 @@ def _run(args: argparse.Namespace) -> int:
         f"tracked {fraction:.4f}"
     )
     cpu50, cpu95 = percentiles(step_cpu_ms).values()
+    a50, a95 = percentiles(aruco_cpu_ms).values()
     print(
         f"tracking step (pyramid + Median Flow + area check + 12 corners): "
         f"median {p50:.2f} ms, p95 {p95:.2f} ms wall over {len(step_ms)} steps "
-        f"(process CPU: median {cpu50:.2f} ms, p95 {cpu95:.2f} ms)"
+        f"(CPU: median {cpu50:.2f} ms, p95 {cpu95:.2f} ms)"
+    )
+    print(
+        f"ArUco detectMarkers on the same frames: CPU median {a50:.2f} ms, p95 {a95:.2f} ms; "
+        f"tracking step / ArUco at the median {cpu50 / a50:.3f}x, at p95 {cpu95 / a95:.3f}x"
     )
     print(
         f"catch-up of {late} frames: median {c50:.2f} ms, p95 {c95:.2f} ms; "
@@ -320,6 +333,8 @@ def _run(args: argparse.Namespace) -> int:
                     "track_ms": {"p50": round(p50, 3), "p95": round(p95, 3)},
                     "tracked_fraction": round(fraction, 4),
                     "track_cpu_ms": {"p50": round(cpu50, 3), "p95": round(cpu95, 3)},
+                    "aruco_cpu_ms": {"p50": round(a50, 3), "p95": round(a95, 3)},
+                    "track_over_aruco": round(cpu50 / a50, 4),
                     "catchup_ms": {"p50": round(c50, 3), "p95": round(c95, 3), "frames": late},
                 }
             )
