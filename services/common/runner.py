@@ -39,7 +39,7 @@ import zenoh
 
 from schemas.io import ALL_KEYS, UNBOUNDED, Input, ServiceIO
 from schemas.keys import spec_for_key_expr, vehicle_wildcard
-from services.common.channels import Channel
+from services.common.channels import WAIT_SLICE_S, Channel
 from services.common.node import AliveWatch, Node, RawSample, _Receiver
 from services.common.settings import ServiceSettings, add_settings_args, settings_from_args
 from services.common.zenoh_config import add_zenoh_args, config_from_args
@@ -77,6 +77,7 @@ class ZenohNode(Node):
         self._declared: list[Any] = []  # publishers, subscribers, token: undeclared on close
         self._channels: list[Channel[RawSample]] = []
         self._status_thread: threading.Thread | None = None
+        self._status_wake = threading.Event()  # set on close: the status thread ends
         self._closed = False
 
     @classmethod
@@ -127,6 +128,7 @@ class ZenohNode(Node):
         except Exception as exc:
             self.log.warning("closing the Zenoh session failed: %s", exc)
         if self._status_thread is not None:
+            self._status_wake.set()
             self._status_thread.join(timeout=1.0)
 
     # -- transport --------------------------------------------------------------
@@ -173,7 +175,11 @@ class ZenohNode(Node):
     def _start_status_log(self, period_s: float) -> None:
         def loop() -> None:
             while True:
-                self.inbox.wait_for(lambda: False, period_s)  # returns early on stop
+                # Its own wait, not the inbox's: the inbox wakes every waiter on every
+                # message, which cost this thread a wake-up (and the GIL) per sample.
+                deadline = time.monotonic() + period_s
+                while self.ok() and (remaining := deadline - time.monotonic()) > 0:
+                    self._status_wake.wait(min(remaining, WAIT_SLICE_S))  # early on stop
                 if not self.ok():
                     return
                 self.log.info("%s", self.status_line())

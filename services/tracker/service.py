@@ -50,6 +50,10 @@ class TrackerSettings(ServiceSettings):
         JPEG quality of search frames.
     buffer_frames : int
         Frames kept for catch-up (``TrackParams.buffer_frames``).
+    opencv_threads : int
+        OpenCV's worker threads in this process (``cv2.setNumThreads``; 0: OpenCV's
+        own choice). One by default: on board the budget is CPU, and a tracking step
+        split over two threads costs more CPU than on one (their hand-offs).
     """
 
     pad: str = DEFAULT_PAD
@@ -57,6 +61,7 @@ class TrackerSettings(ServiceSettings):
     search_scale: float = 1.0
     jpeg_quality: int = 85
     buffer_frames: int = 30
+    opencv_threads: int = 1
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -68,6 +73,8 @@ class TrackerSettings(ServiceSettings):
             raise ValueError(f"jpeg_quality: must be in [10, 100], got {self.jpeg_quality}")
         if self.buffer_frames < 1:
             raise ValueError(f"buffer_frames: must be >= 1, got {self.buffer_frames}")
+        if not 0 <= self.opencv_threads <= 64:
+            raise ValueError(f"opencv_threads: must be in [0, 64], got {self.opencv_threads}")
 
 
 @dataclass(frozen=True)
@@ -176,4 +183,6 @@ class TrackerService:
 
 def run(node: Node, settings: TrackerSettings) -> None:
     """The tracker process's logic: the service class under the shared runner."""
+    if settings.opencv_threads > 0:  # process-wide, so here and not in the class
+        cv2.setNumThreads(settings.opencv_threads)
     serve(node, TrackerService(node, settings), TrackerService.IO)
