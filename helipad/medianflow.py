@@ -337,31 +337,36 @@ def patch_ncc(
     if len(pts_a) == 0:
         return np.zeros(0)
     r = patch_px // 2
+    offsets = _patch_offsets(patch_px)
 
     def gather(img: NDArray[np.uint8], pts: NDArray[np.floating]) -> NDArray[np.uint8]:
         h, w = img.shape
         c = np.rint(pts).astype(np.intp)
         # Top-left corners of the patches, clamped inside the image; one fancy
-        # index into the view of all patch_px x patch_px windows copies them out.
+        # index into the flat image copies all patches out, row by row.
         u0 = np.minimum(np.maximum(c[:, 0], r), w - 1 - r) - r
         v0 = np.minimum(np.maximum(c[:, 1], r), h - 1 - r) - r
-        # As np.lib.stride_tricks.sliding_window_view, without its checks (read only).
-        windows = np.lib.stride_tricks.as_strided(
-            img,
-            (h - patch_px + 1, w - patch_px + 1, patch_px, patch_px),
-            img.strides * 2,
-            writeable=False,
-        )
-        return windows[v0, u0].reshape(len(pts), -1)  # (N, P * P)
+        rows, cols = offsets
+        return np.ravel(img)[(v0 * w + u0)[:, None] + (rows * w + cols)]  # (N, P * P)
 
     n = len(pts_a)
-    # Both sets of patches in one array: one conversion and one mean removal.
-    p = np.concatenate((gather(img_a, pts_a), gather(img_b, pts_b))).astype(np.float64)
-    p -= p.mean(axis=1, keepdims=True)
-    a, b = p[:n], p[n:]
-    den = np.sqrt((a * a).sum(axis=1) * (b * b).sum(axis=1))
-    num = (a * b).sum(axis=1)
+    # Both sets of patches in one array (uint8 -> float64 on assignment): one mean
+    # removal and one sum of squares; a row's sums do not depend on its neighbours.
+    p = np.empty((2 * n, patch_px * patch_px))
+    p[:n] = gather(img_a, pts_a)
+    p[n:] = gather(img_b, pts_b)
+    p -= p.sum(axis=1, keepdims=True) / p.shape[1]  # np.mean's own arithmetic
+    sq = (p * p).sum(axis=1)
+    den = np.sqrt(sq[:n] * sq[n:])
+    num = (p[:n] * p[n:]).sum(axis=1)
     return np.divide(num, den, out=np.zeros_like(num), where=den > 1e-9)
+
+
+@lru_cache(maxsize=8)
+def _patch_offsets(patch_px: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """Row and column offsets of a ``patch_px`` square's pixels, row-major, shape (P * P,)."""
+    k = np.arange(patch_px, dtype=np.intp)
+    return np.repeat(k, patch_px), np.tile(k, patch_px)
 
 
 @lru_cache(maxsize=128)
@@ -466,18 +471,21 @@ def _lk(
             flags=cv2.OPTFLOW_USE_INITIAL_FLOW,
             minEigThreshold=params.min_eig_threshold,
         )
-        guess = np.asarray(g_out, dtype=np.float32) + off
+        guess = np.asarray(g_out, dtype=np.float32)  # a new array of LK's: ours to update
+        guess += off
         # A point that ran off beyond the search region is not followed further
         # (np.clip's result, without its overhead).
         reach = np.float32(search_px / s + win)
         np.maximum(guess, p - reach, out=guess)
         np.minimum(guess, p + reach, out=guess)
         if level > finest:
-            guess = guess * np.float32(2.0)
+            guess *= np.float32(2.0)
         else:
             status = st.ravel() == 1
     assert guess is not None
-    return (guess * np.float32(2**finest)).astype(np.float32), status
+    if finest:
+        guess *= np.float32(2**finest)
+    return guess, status
 
 
 def flow_level(box_xywh: ArrayLike, params: MedianFlowParams, max_level: int) -> int:
@@ -541,7 +549,8 @@ def median_flow(
         return fail(f"too few points tracked back ({n_ok})")
     a = p0[ok].astype(np.float64)
     b = p1[ok].astype(np.float64)
-    fb = np.linalg.norm(a - p0b[ok], axis=1)
+    d = a - p0b[ok]
+    fb = np.sqrt(np.add.reduce(d * d, axis=1))  # np.linalg.norm(d, axis=1)'s arithmetic
     s = 2.0**-finest
     ncc = patch_ncc(prev.levels[finest], a * s, nxt.levels[finest], b * s, params.ncc_patch_px)
     # Kalal 2010: keep the better half by FB error and the better half by NCC.
@@ -574,7 +583,8 @@ def median_flow(
     A = _scaled_rotation(scale, rotation)
     votes = b - (a - c) @ A.T
     shift = np.array([_median(votes[:, 0]), _median(votes[:, 1])]) - c
-    residual = _median(np.linalg.norm(votes - c - shift, axis=1))
+    d = votes - c - shift
+    residual = _median(np.sqrt(np.add.reduce(d * d, axis=1)))  # np.linalg.norm(d, axis=1)
     if residual > params.max_median_residual_px:
         return fail(f"displacements disagree ({residual:.1f} px)", median_fb_px=med_fb, n_points=n)
     nw, nh = box[2] * scale, box[3] * scale
