@@ -45,7 +45,15 @@ from schemas.keys import DEFAULT_VEHICLE
 from services.bebop_bridge.service import BridgeSettings
 from services.common.certs import files as cert_files
 from services.common.certs import make_run_certs
-from services.common.procs import LOOPBACK, client_args, free_tcp_port, start_module, stop_process
+from services.common.procs import (
+    LOOPBACK,
+    client_args,
+    free_tcp_port,
+    release_standby,
+    start_module,
+    start_standby,
+    stop_process,
+)
 from services.common.procs import start_router as _start_router
 from services.common.runner import ZenohNode, stop_on_signals
 from services.common.zenoh_config import TlsFiles, build_config
@@ -174,6 +182,8 @@ class Launched:
     log_path: Path
     argv: list[str] = field(default_factory=list)
     port: int | None = None
+    #: The ``python -m`` module of a service (what a restart or a standby runs).
+    module: str | None = None
 
     def log(self) -> str:
         return self.log_path.read_text(encoding="utf-8", errors="replace")
@@ -201,6 +211,8 @@ class Stack:
         self.env = base
         self.routers: list[Launched] = []
         self.services: list[Launched] = []
+        #: Warm standbys by service name (``keep_warm``): not services until released.
+        self.standbys: dict[str, Launched] = {}
         #: Split: the link endpoint (the ground router's TLS, or --insecure TCP, listener).
         self.link: str | None = None
         #: Split over TLS: the directory of the run's certificates.
@@ -245,7 +257,7 @@ class Stack:
         argv = [*client_args(endpoint), *spec.args]
         path, log = self._log_file(spec.name)
         proc = start_module(spec.module, argv, stderr=log, env=self.env, cwd=str(REPO))
-        launched = Launched(spec.name, proc, path, argv)
+        launched = Launched(spec.name, proc, path, argv, module=spec.module)
         self.services.append(launched)
         return launched
 
@@ -260,16 +272,47 @@ class Stack:
         """Services that are no longer running."""
         return [p for p in self.services if p.popen.poll() is not None]
 
-    def restart(self, old: Launched) -> Launched:
-        """Start ``old`` again with the same command line; it replaces ``old`` in the stack."""
-        path, log = self._log_file(old.name)
-        module = old.popen.args[2] if isinstance(old.popen.args, list) else None
-        if not isinstance(module, str):
+    def keep_warm(self, name: str) -> Launched:
+        """Start a warm standby of service ``name`` (``services.common.standby``).
+
+        It has the running service's command line, is imported and idle, holds no
+        session; ``restart`` releases it. One per service: a live one is kept.
+        """
+        current = self.standbys.get(name)
+        if current is not None and current.popen.poll() is None:
+            return current
+        running = self.find(name)
+        if running.module is None:
+            raise RuntimeError(f"cannot keep {name} warm: unknown command line")
+        path, log = self._log_file(name)
+        proc = start_standby(running.module, running.argv, stderr=log, env=self.env, cwd=str(REPO))
+        standby = Launched(name, proc, path, running.argv, module=running.module)
+        self.standbys[name] = standby
+        return standby
+
+    def restart(self, old: Launched) -> tuple[Launched, bool]:
+        """Start ``old`` again with the same command line; it replaces ``old`` in the stack.
+
+        Its warm standby is released when there is a live one (then a new standby is
+        started for the next crash); otherwise a new process is started cold. Returns the
+        new process and whether it was a standby.
+        """
+        if old.module is None:
             raise RuntimeError(f"cannot restart {old.name}: unknown command line")
-        proc = start_module(module, old.argv, stderr=log, env=self.env, cwd=str(REPO))
-        new = Launched(old.name, proc, path, old.argv)
+        standby = self.standbys.pop(old.name, None)
+        warm = standby is not None and release_standby(standby.popen)
+        if standby is not None and warm:
+            new = standby
+        else:
+            if standby is not None:
+                stop_process(standby.popen, 1.0)  # died idle: reaped, replaced below
+            path, log = self._log_file(old.name)
+            proc = start_module(old.module, old.argv, stderr=log, env=self.env, cwd=str(REPO))
+            new = Launched(old.name, proc, path, old.argv, module=old.module)
         self.services[self.services.index(old)] = new
-        return new
+        if standby is not None:
+            self.keep_warm(old.name)
+        return new, warm
 
     def forget(self, old: Launched) -> None:
         """Stop counting a dead service as part of the stack (it is reported elsewhere)."""
@@ -278,6 +321,10 @@ class Stack:
     def stop(self, timeout_s: float = 5.0) -> list[str]:
         """SIGTERM every service, then every router; returns the names that had to be killed."""
         killed = []
+        for p in self.standbys.values():  # their pipe closed, they exit by themselves
+            if stop_process(p.popen, timeout_s)[1]:
+                killed.append(f"{p.name} (standby)")
+        self.standbys.clear()
         for p in reversed(self.services):
             if stop_process(p.popen, timeout_s)[1]:
                 killed.append(p.name)
@@ -450,23 +497,29 @@ class CrashLoop:
 
 @dataclass
 class Restart:
-    """One restart: which service, how it had ended, when (seconds on ``fly``'s clock)."""
+    """One restart: which service, how it had ended, when (seconds on ``fly``'s clock), and
+    whether a warm standby took over (False: started cold, seconds slower)."""
 
     service: str
     exit_code: int
     exited_at_s: float
     restarted_at_s: float
+    warm: bool = False
 
 
 class Supervisor:
     """Restarts a crashed tracker, ibvs or detector at once; lands in place on a crash loop.
 
     ``tick`` is called by ``Observer.until_landed`` every 50 ms, so a crash is seen and
-    the service started again within one tick. Meanwhile the drone holds by itself:
-    the bridge hovers when its velocity commands stop (its watchdog), and the ibvs
-    holds without a track. A crash loop (``CRASH_LOOP_COUNT`` exits of one service in
-    ``CRASH_LOOP_WINDOW_S``) sends ``cmd/land`` with the reason, and ``crash_loop``
-    says it; the stack then forgets the dead service so the touchdown is awaited.
+    the service started again within one tick. With ``warm`` (the default) each of those
+    services has a standby kept by the stack (imported and idle, no session: see
+    ``services.common.standby``), and a restart releases it: the service is back in a
+    fraction of a second instead of a Python start-up's seconds; a new standby is then
+    started for the next crash. Meanwhile the drone holds by itself: the bridge hovers
+    when its velocity commands stop (its watchdog), and the ibvs holds without a track.
+    A crash loop (``CRASH_LOOP_COUNT`` exits of one service in ``CRASH_LOOP_WINDOW_S``)
+    sends ``cmd/land`` with the reason, and ``crash_loop`` says it; the stack then
+    forgets the dead service so the touchdown is awaited.
     """
 
     def __init__(
@@ -475,6 +528,8 @@ class Supervisor:
         restartable: Sequence[str] = RESTARTABLE,
         loop: CrashLoop | None = None,
         clock: Callable[[], float] = time.monotonic,
+        *,
+        warm: bool = True,
     ) -> None:
         self.stack = stack
         self.restartable = tuple(restartable)
@@ -482,6 +537,11 @@ class Supervisor:
         self.clock = clock
         self.restarts: list[Restart] = []
         self.crash_loop: str | None = None
+        if warm:
+            running = {p.name for p in stack.services}
+            for name in self.restartable:
+                if name in running:
+                    stack.keep_warm(name)
 
     def tick(self, observer: Observer) -> None:
         for dead in self.stack.exited():
@@ -501,9 +561,14 @@ class Supervisor:
                         LandCommand(time.time_ns(), self.crash_loop)
                     )
                 continue
-            observer.node.log.warning("%s exited (%s) mid-flight: restarting it", dead.name, code)
-            self.stack.restart(dead)
-            self.restarts.append(Restart(dead.name, code, now, self.clock()))
+            _, warm = self.stack.restart(dead)
+            observer.node.log.warning(
+                "%s exited (%s) mid-flight: restarted (%s)",
+                dead.name,
+                code,
+                "standby released" if warm else "cold start",
+            )
+            self.restarts.append(Restart(dead.name, code, now, self.clock(), warm))
 
 
 # -- one landing, observed ------------------------------------------------------------
@@ -689,9 +754,9 @@ def fly(
             with client_node(endpoint, "up", opts.vehicle) as node:
                 signals.attach(node)
                 observer = Observer(node)
+                supervisor = Supervisor(stack)  # its standbys warm up meanwhile
                 wait_alive(node, names, stack)
                 observer.take_off(stack)
-                supervisor = Supervisor(stack)
                 landed = observer.until_landed(stack, timeout_s, on_tick=supervisor.tick)
                 interrupted = not node.ok()
                 if not landed:
@@ -737,6 +802,7 @@ def fly(
                 "service": r.service,
                 "exit": r.exit_code,
                 "restart_s": round(r.restarted_at_s - r.exited_at_s, 3),
+                "warm": r.warm,
             }
             for r in supervisor.restarts
         ],

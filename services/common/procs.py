@@ -6,6 +6,7 @@ of them starts a router the same way and never leaves a process behind.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -16,6 +17,9 @@ from collections.abc import Mapping, Sequence
 from typing import IO
 
 LOOPBACK = "127.0.0.1"
+STANDBY_MODULE = "services.common.standby"
+#: The line that releases a standby (``services.common.standby.GO``).
+STANDBY_GO = b"go\n"
 
 
 def free_tcp_port(host: str = LOOPBACK) -> int:
@@ -56,18 +60,48 @@ def start_module(
     *,
     stderr: IO[bytes] | int | None = None,
     stdout: IO[bytes] | int | None = subprocess.DEVNULL,
+    stdin: int | None = subprocess.DEVNULL,
     env: Mapping[str, str] | None = None,
     cwd: str | None = None,
 ) -> subprocess.Popen[bytes]:
     """Start ``python -m module args...`` with this interpreter."""
     return subprocess.Popen(
         [sys.executable, "-m", module, *args],
-        stdin=subprocess.DEVNULL,
+        stdin=stdin,
         stdout=stdout,
         stderr=stderr,
         env=dict(os.environ if env is None else env),
         cwd=cwd,
     )
+
+
+def start_standby(
+    module: str,
+    args: Sequence[str] = (),
+    *,
+    stderr: IO[bytes] | int | None = None,
+    env: Mapping[str, str] | None = None,
+    cwd: str | None = None,
+) -> subprocess.Popen[bytes]:
+    """Start a warm standby of ``python -m module args...`` (``services.common.standby``).
+
+    It imports everything and waits on a pipe; :func:`release_standby` makes it run.
+    """
+    return start_module(
+        STANDBY_MODULE, [module, *args], stderr=stderr, stdin=subprocess.PIPE, env=env, cwd=cwd
+    )
+
+
+def release_standby(proc: subprocess.Popen[bytes]) -> bool:
+    """Tell a standby to run its service; False if it had already exited (start one cold)."""
+    if proc.poll() is not None or proc.stdin is None:
+        return False
+    try:
+        proc.stdin.write(STANDBY_GO)
+        proc.stdin.close()
+    except OSError:  # it died between the poll and the write
+        return False
+    return True
 
 
 def start_router(
@@ -105,7 +139,11 @@ def stop_process(proc: subprocess.Popen[bytes], timeout_s: float = 3.0) -> tuple
     """SIGTERM, wait ``timeout_s``, SIGKILL if needed.
 
     Returns ``(exit code, was_killed)``.
+    A standby's pipe is closed first: it then exits by itself.
     """
+    if proc.stdin is not None:
+        with contextlib.suppress(OSError):
+            proc.stdin.close()
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
         try:

@@ -1,7 +1,8 @@
 """Process faults under ``helipad up``'s supervisor: restarts, and a crash loop.
 
 Real processes on one router: the tracker and then the ibvs are SIGKILLed mid-landing
-and restarted; the drone holds meanwhile (the bridge hovers) and the landing completes
+and restarted, each by releasing its warm standby (then a new standby is started for
+the next crash); the drone holds meanwhile (the bridge hovers) and the landing completes
 on the pad. A detector that keeps dying (three exits within 30 s) lands the drone in
 place, and the supervisor says why.
 """
@@ -71,9 +72,12 @@ def test_a_killed_tracker_and_ibvs_are_restarted_and_the_landing_completes(tmp_p
 
         landed = observer.until_landed(stack, 90, on_tick=fault)
         pos_err, _ = truth_errors(observer.obs.truth)
+        standbys = list(stack.standbys.values())  # the new ones, for the next crash
     assert [r.service for r in supervisor.restarts] == ["tracker", "ibvs"]
     assert all(r.exit_code == -signal.SIGKILL for r in supervisor.restarts)
-    assert all(r.restarted_at_s - r.exited_at_s < 1.0 for r in supervisor.restarts)
+    assert all(r.warm for r in supervisor.restarts), "a restart was not from a standby"
+    assert sorted(p.name for p in standbys) == ["detector", "ibvs", "tracker"]
+    assert all(p.popen.poll() is not None for p in standbys), "a standby outlived the stack"
     assert set(back_s) == {"tracker", "ibvs"}, back_s
     assert hover_seen == {"tracker": True, "ibvs": True}, "the drone did not hold meanwhile"
     assert supervisor.crash_loop is None

@@ -45,15 +45,20 @@ class FakeStack:
     def __init__(self, names: list[str]) -> None:
         self.services = [FakeLaunched(n) for n in names]
         self.restarted: list[str] = []
+        self.warm: set[str] = set()
+
+    def keep_warm(self, name: str) -> Any:
+        self.warm.add(name)
+        return FakeLaunched(name)
 
     def exited(self) -> list[Any]:
         return [p for p in self.services if p.popen.poll() is not None]
 
-    def restart(self, old: Any) -> Any:
+    def restart(self, old: Any) -> tuple[Any, bool]:
         new = FakeLaunched(old.name)
         self.services[self.services.index(old)] = new
         self.restarted.append(old.name)
-        return new
+        return new, old.name in self.warm
 
     def forget(self, old: Any) -> None:
         self.services.remove(old)
@@ -80,7 +85,7 @@ def test_a_crashed_tracker_is_restarted_and_the_bridge_is_left_alone():
     _crash(stack, "tracker")
     sup.tick(obs)  # type: ignore[arg-type]
     assert stack.restarted == ["tracker"] and stack.exited() == []
-    assert [(r.service, r.exit_code) for r in sup.restarts] == [("tracker", -9)]
+    assert [(r.service, r.exit_code, r.warm) for r in sup.restarts] == [("tracker", -9, True)]
     _crash(stack, "bebop_bridge", 1)
     sup.tick(obs)  # type: ignore[arg-type]
     assert stack.restarted == ["tracker"]  # not the bridge: until_landed reports it
@@ -100,3 +105,15 @@ def test_the_third_crash_in_30_s_lands_in_place_with_the_reason():
     assert len(obs.sent) == 1 and type(obs.sent[0]).__name__ == "LandCommand"
     assert obs.sent[0].reason == sup.crash_loop
     assert [p.name for p in stack.services] == ["bebop_bridge"]  # forgotten, not restarted
+
+
+def test_standbys_are_kept_for_the_restartable_services_that_run_only():
+    stack = FakeStack(["bebop_bridge", "tracker", "ibvs"])
+    Supervisor(stack)  # type: ignore[arg-type]
+    assert stack.warm == {"tracker", "ibvs"}  # no detector in this stack, never the bridge
+    cold = FakeStack(["bebop_bridge", "tracker"])
+    sup = Supervisor(cold, warm=False)  # type: ignore[arg-type]
+    assert cold.warm == set()
+    _crash(cold, "tracker")
+    sup.tick(FakeObserver())  # type: ignore[arg-type]
+    assert [(r.service, r.warm) for r in sup.restarts] == [("tracker", False)]
