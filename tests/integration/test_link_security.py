@@ -53,7 +53,7 @@ from services.launch import (
     truth_errors,
     wait_alive,
 )
-from tests.integration.linkrelay import LinkRelay, find_in_clear
+from services.bench.linkrelay import LinkRelay, find_in_clear
 
 pytestmark = pytest.mark.integration
 

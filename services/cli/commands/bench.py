@@ -40,6 +40,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     modules = []
     for info in sorted(pkgutil.iter_modules(bench_pkg.__path__), key=lambda m: m.name):
         module = importlib.import_module(f"{bench_pkg.__name__}.{info.name}")
+        if not hasattr(module, "register"):
+            continue  # a helper of the benchmarks (the link relay), not one itself
         module.register(bsub)
         modules.append(module)
     pa = bsub.add_parser("all", help="run every benchmark with its defaults")

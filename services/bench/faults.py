@@ -1,0 +1,300 @@
+"""``helipad bench faults``: one simulated landing per fault, and the table of what it did.
+
+Link rows fly split over mutual TLS, the link through ``LinkRelay``: 200 ms delay,
+200 ms delay with 0-100 ms jitter, a 2 Mbit/s cap (all three for the whole flight), a
+3 s stall and a connection reset (both 1 s after take-off, while searching: the link
+carries search frames then). Process rows fly on one machine under ``helipad up``'s
+supervisor (warm standbys) and SIGKILL the tracker, ibvs or detector during the
+search (1 s after take-off, nothing tracked yet), servoing (10 frames tracked, above
+1.5 m) and the final approach (tracking, below 1.0 m).
+
+Per row: landed or not, touchdown error (sim truth), the longest gap between velocity
+commands reaching the bridge's key after the first one (the bridge's watchdog hovers
+after 300 ms), hover trips of the watchdog, commands the bridge rejected, frames the
+tracker lost (gaps in its seqs), and for kills the time from the SIGKILL until the
+service's liveliness token is back. Printed, never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+LINK_FAULTS = (
+    "delay 200 ms",
+    "delay 200 ms + jitter 0-100 ms",
+    "cap 2 Mbit/s",
+    "stall 3 s",
+    "reset",
+)
+KILL_PHASES = ("search", "servoing", "approach")
+KILLED = ("tracker", "ibvs", "detector")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("faults", help="one landing per link fault and per SIGKILL: the table")
+    p.add_argument("--only", choices=("link", "kill"), help="only the link or the kill rows")
+    p.add_argument("--seed", type=int, default=10, help="sim seed of the first row (+1 per row)")
+    p.add_argument("--timeout", type=float, default=120.0, help="longest flight, s")
+    p.add_argument("--json", action="store_true", help="also print a last line of JSON")
+    p.set_defaults(func=run)
+
+
+@dataclass
+class Row:
+    """What one faulted landing did."""
+
+    fault: str
+    when: str
+    landed: bool
+    pos_err_cm: float | None
+    longest_gap_s: float | None
+    watchdog_trips: int | None
+    rejected: int | None
+    frames_lost: int
+    back_s: float | None = None
+    z_m: float | None = None
+
+
+def run(args: argparse.Namespace) -> int:
+    from services.cli.commands.bench import machine_line
+
+    rows: list[Row] = []
+    seed = args.seed
+    plan: list[tuple[str, str]] = []
+    if args.only in (None, "link"):
+        plan += [("link", f) for f in LINK_FAULTS]
+    if args.only in (None, "kill"):
+        plan += [(name, phase) for phase in KILL_PHASES for name in KILLED]
+    print(f"machine: {machine_line()}", flush=True)
+    for kind, what in plan:
+        with tempfile.TemporaryDirectory(prefix="helipad-faults-") as tmp:
+            if kind == "link":
+                row = fly_link_fault(what, seed, Path(tmp), args.timeout)
+            else:
+                row = fly_kill(kind, what, seed, Path(tmp), args.timeout)
+        rows.append(row)
+        print(f"  {format_row(row)}", flush=True)
+        seed += 1
+    print()
+    print(format_table(rows))
+    if args.json:
+        print(json.dumps([asdict(r) for r in rows]))
+    return 0
+
+
+def format_row(r: Row) -> str:
+    return " | ".join(_cells(r))
+
+
+def _cells(r: Row) -> list[str]:
+    def num(v: float | None, fmt: str) -> str:
+        return "-" if v is None else format(v, fmt)
+
+    when = r.when if r.z_m is None else f"{r.when} (z {r.z_m:.2f} m)"
+    return [
+        r.fault,
+        when,
+        "landed" if r.landed else "not landed",
+        num(r.pos_err_cm, ".1f") + " cm",
+        num(r.longest_gap_s, ".2f") + " s",
+        "-" if r.watchdog_trips is None else str(r.watchdog_trips),
+        "-" if r.rejected is None else str(r.rejected),
+        str(r.frames_lost),
+        num(r.back_s, ".3f") + (" s" if r.back_s is not None else ""),
+    ]
+
+
+HEADER = (
+    "fault",
+    "when",
+    "outcome",
+    "touchdown error",
+    "longest gap without a command",
+    "watchdog hovers",
+    "rejected",
+    "frames lost",
+    "back alive after",
+)
+
+
+def format_table(rows: list[Row]) -> str:
+    """A Markdown table of the rows."""
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
+    lines += ["| " + " | ".join(_cells(r)) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+class _Watch:
+    """Velocity-command gaps and the watchdog's trips, from an in-process node."""
+
+    def __init__(self, node: Any) -> None:
+        from schemas.keys import key_expr
+
+        self.node = node
+        self._cmds = node.subscribe_raw(key_expr("cmd/velocity", node.vehicle), depth=4096)
+        self.last_ns: int | None = None
+        self.longest_gap_s = 0.0
+
+    def poll(self) -> None:
+        for sample in self._cmds.drain():
+            if self.last_ns is not None:
+                gap = (sample.received_ns - self.last_ns) / 1e9
+                self.longest_gap_s = max(self.longest_gap_s, gap)
+            self.last_ns = sample.received_ns
+
+
+def _fly(
+    stack: Any,
+    endpoint: str,
+    vehicle: str,
+    names: tuple[str, ...],
+    timeout_s: float,
+    on_tick: Callable[[Any, _Watch], None],
+    supervisor: Any = None,
+) -> tuple[bool, Any, _Watch]:
+    from services.launch import Observer, client_node, wait_alive
+
+    with client_node(endpoint, "bench-faults", vehicle) as node:
+        observer = Observer(node)
+        watch = _Watch(node)
+        wait_alive(node, names, stack)
+        if supervisor is not None:
+            _wait_standbys(stack)
+        observer.take_off(stack)
+
+        def tick(obs: Any) -> None:
+            watch.poll()
+            on_tick(obs, watch)
+            if supervisor is not None:
+                supervisor.tick(obs)
+
+        landed = observer.until_landed(stack, timeout_s, on_tick=tick)
+        observer.wait_status(lambda s: s.flying_state == "landed", 2.0)
+        watch.poll()
+    return landed, observer, watch
+
+
+def _wait_standbys(stack: Any, timeout_s: float = 60.0) -> None:
+    """Until every standby has logged that it is imported and waiting."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if all("standby" in p.log() and ": ready" in p.log() for p in stack.standbys.values()):
+            return
+        time.sleep(0.2)
+
+
+def _row(fault: str, when: str, landed: bool, observer: Any, watch: _Watch) -> Row:
+    from services.launch import truth_errors
+
+    pos_err, _ = truth_errors(observer.obs.truth)
+    status = observer.last_status
+    return Row(
+        fault=fault,
+        when=when,
+        landed=landed,
+        pos_err_cm=None if pos_err is None else round(100 * pos_err, 1),
+        longest_gap_s=round(watch.longest_gap_s, 3) if watch.last_ns else None,
+        watchdog_trips=None if status is None else status.watchdog_trips,
+        rejected=None if status is None else status.commands_rejected,
+        frames_lost=observer.obs.dropped(),
+    )
+
+
+def fly_link_fault(fault: str, seed: int, tmp: Path, timeout_s: float) -> Row:
+    """One split landing over mutual TLS through the relay, under ``fault``."""
+    from services.bench.linkrelay import LinkRelay
+    from services.common.procs import free_tcp_port
+    from services.launch import AIR_SERVICES, RunOptions, split
+
+    link_port = free_tcp_port()
+    opts = RunOptions(seed=seed, link_port=link_port)
+    with (
+        LinkRelay(link_port, seed=seed) as relay,
+        split(opts, tmp / "logs", link_connect=f"tls/127.0.0.1:{relay.port}") as (stack, air, _),
+    ):
+        f = relay.faults
+        if fault.startswith("delay 200 ms"):
+            f.delay_s = 0.2
+            f.jitter_s = 0.1 if "jitter" in fault else 0.0
+        elif fault.startswith("cap"):
+            f.rate_bps = 2e6
+        state: dict[str, float] = {}
+
+        def on_tick(obs: Any, watch: _Watch) -> None:
+            t0 = state.setdefault("t0", time.monotonic())
+            if time.monotonic() - t0 < 1.0 or "done" in state:
+                return
+            state["done"] = 1.0
+            if fault == "stall 3 s":
+                f.stall_until = time.monotonic() + 3.0
+            elif fault == "reset":
+                relay.reset()
+
+        landed, observer, watch = _fly(
+            stack, air, opts.vehicle, (*AIR_SERVICES, "detector"), timeout_s, on_tick
+        )
+        when = "whole flight" if fault[0] in "dc" else "1 s after take-off (searching)"
+    return _row(f"link: {fault}", when, landed, observer, watch)
+
+
+def fly_kill(service: str, phase: str, seed: int, tmp: Path, timeout_s: float) -> Row:
+    """One landing on one machine; ``service`` SIGKILLed once in ``phase``."""
+    from services.launch import SERVICES, RunOptions, Supervisor, one_machine
+
+    opts = RunOptions(seed=seed)
+    with one_machine(opts, tmp / "logs") as (stack, endpoint):
+        supervisor = Supervisor(stack)
+        state: dict[str, Any] = {"tracked": 0}
+
+        def due(obs: Any) -> bool:
+            truth, track = obs.obs.truth, obs.last_track
+            tracking = track is not None and track.status == "tracking"
+            state["tracked"] = state["tracked"] + 1 if tracking else 0
+            z = None if truth is None else truth.drone_z_m
+            if phase == "search":
+                t0 = state.setdefault("t0", time.monotonic())
+                state["ever"] = state.get("ever") or tracking
+                return time.monotonic() - t0 >= 1.0 and not state["ever"]
+            if z is None:
+                return False
+            if phase == "servoing":
+                return state["tracked"] >= 10 and z > 1.5
+            return state["tracked"] >= 3 and z < 1.0
+
+        def on_tick(obs: Any, watch: _Watch) -> None:
+            # Declared at the first tick, so its current state is known by the kill.
+            state.setdefault("alive", obs.node.watch_alive(service))
+            if "killed_at" in state:
+                if "back_s" not in state:
+                    alive = state["alive"].alive
+                    if not alive:
+                        state["gone"] = True
+                    elif state.get("gone"):
+                        state["back_s"] = time.monotonic() - state["killed_at"]
+                return
+            if not due(obs):
+                return
+            truth = obs.obs.truth
+            state["z"] = None if truth is None else truth.drone_z_m
+            proc = stack.find(service).popen
+            state["killed_at"] = time.monotonic()
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(5)
+
+        landed, observer, watch = _fly(
+            stack, endpoint, opts.vehicle, SERVICES, timeout_s, on_tick, supervisor
+        )
+    row = _row(f"SIGKILL {service}", phase, landed, observer, watch)
+    row.back_s = None if "back_s" not in state else round(state["back_s"], 3)
+    row.z_m = state.get("z")
+    if "killed_at" not in state:
+        row.when = f"{phase} (never reached: not killed)"
+    return row
