@@ -56,6 +56,7 @@ from services.common.procs import (
 )
 from services.common.procs import start_router as _start_router
 from services.common.runner import ZenohNode, stop_on_signals
+from services.common.standby import ready_line
 from services.common.zenoh_config import TlsFiles, build_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -289,6 +290,13 @@ class Stack:
         standby = Launched(name, proc, path, running.argv, module=running.module)
         self.standbys[name] = standby
         return standby
+
+    def standby_ready(self, name: str) -> bool:
+        """Whether ``name``'s standby is imported and waiting (False: none, or still importing)."""
+        standby = self.standbys.get(name)
+        if standby is None or standby.module is None or standby.popen.poll() is not None:
+            return False
+        return ready_line(standby.module, standby.popen.pid) in standby.log()
 
     def restart(self, old: Launched) -> tuple[Launched, bool]:
         """Start ``old`` again with the same command line; it replaces ``old`` in the stack.

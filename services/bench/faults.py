@@ -183,11 +183,9 @@ def _fly(
 
 
 def _wait_standbys(stack: Any, timeout_s: float = 60.0) -> None:
-    """Until every standby has logged that it is imported and waiting."""
+    """Until every standby is imported and waiting (a kill then meets a warm one)."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if all("standby" in p.log() and ": ready" in p.log() for p in stack.standbys.values()):
-            return
+    while time.monotonic() < deadline and not all(map(stack.standby_ready, stack.standbys)):
         time.sleep(0.2)
 
 

@@ -27,6 +27,8 @@ import time
 from dataclasses import dataclass, field
 
 CHUNK = 16384
+#: TCP's segment payload on a 1500-byte MTU: the unit a radio loses.
+MSS = 1448
 
 
 @dataclass
@@ -146,7 +148,9 @@ class LinkRelay:
                     + f.delay_s
                     + (self._rng.uniform(0.0, f.jitter_s) if f.jitter_s else 0.0)
                 )
-                if f.loss and self._rng.random() < f.loss:
+                # Lost if any of its segments is (each with probability ``loss``).
+                segments = -(-len(chunk) // MSS)
+                if f.loss and self._rng.random() < 1.0 - (1.0 - f.loss) ** segments:
                     due += f.retransmit_s()
                 with ready:
                     # Jitter never reorders a TCP stream: a chunk is due no earlier than the last.

@@ -12,6 +12,7 @@ of the pipe is closed) exits 0, so a standby never outlives its supervisor idle.
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from typing import TextIO
@@ -19,6 +20,11 @@ from typing import TextIO
 #: What the supervisor writes (one line) to make the standby run its service.
 GO = "go"
 EXIT_USAGE = 2
+
+
+def ready_line(module: str, pid: int) -> str:
+    """What a standby logs once imported and waiting (its supervisor looks for it)."""
+    return f"standby {module} (pid {pid}): ready"
 
 
 def wait_for_go(stream: TextIO) -> bool:
@@ -47,7 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not callable(service_main):
         print(f"standby: {module_name}.__main__ has no main()", file=sys.stderr)
         return EXIT_USAGE
-    print(f"standby {module_name}: ready", file=sys.stderr, flush=True)
+    print(ready_line(module_name, os.getpid()), file=sys.stderr, flush=True)
     if not wait_for_go(sys.stdin):
         return 0
     code = service_main(service_argv)

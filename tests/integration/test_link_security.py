@@ -40,6 +40,7 @@ from schemas import (
     encode,
 )
 from schemas.keys import key_expr
+from services.bench.linkrelay import LinkRelay, find_in_clear
 from services.common import certs
 from services.common.procs import free_tcp_port
 from services.common.runner import ZenohNode
@@ -53,14 +54,14 @@ from services.launch import (
     truth_errors,
     wait_alive,
 )
-from services.bench.linkrelay import LinkRelay, find_in_clear
 
 pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[2]
 
-MARK_SEQ = 777_000_777  # the attacker's velocity commands carry it
-REASON = "attack"
+MARK_SEQ = 777_000_777  # the attackers' velocity commands carry it (plus their index)
+REASON = "attack"  # their other commands' reason starts with it (then their role)
+ROLES = ("viewer", "ground")
 ATTACK_KEYS = ("cmd/emergency", "cmd/takeoff", "cmd/velocity")
 SECRET_KEYS = ("camera/image", "track")
 #: What must never be readable on the link: key chunks and schema names.
@@ -97,6 +98,8 @@ class Attacker:
     def __init__(self, node: ZenohNode, role: str) -> None:
         self.role = role
         self.node = node
+        self.attempts = 0
+        self.seq = MARK_SEQ + ROLES.index(role)
         self.pubs = {
             "cmd/emergency": node.publisher("cmd/emergency", EmergencyCommand),
             "cmd/takeoff": node.publisher("cmd/takeoff", TakeoffCommand),
@@ -108,9 +111,10 @@ class Attacker:
 
     def attack(self) -> None:
         now = time.time_ns()
-        self.pubs["cmd/emergency"].put(EmergencyCommand(now, REASON))
-        self.pubs["cmd/takeoff"].put(TakeoffCommand(now, REASON))
-        self.pubs["cmd/velocity"].put(VelocityCommand(now, MARK_SEQ, 1.0, 0.0, -1.0, 0.0))
+        self.attempts += 1
+        self.pubs["cmd/emergency"].put(EmergencyCommand(now, f"{REASON} {self.role}"))
+        self.pubs["cmd/takeoff"].put(TakeoffCommand(now, f"{REASON} {self.role}"))
+        self.pubs["cmd/velocity"].put(VelocityCommand(now, self.seq, 1.0, 0.0, -1.0, 0.0))
 
 
 @dataclass
@@ -126,6 +130,8 @@ class Flight:
     dropped: int
     connections: int
     hostile: dict[str, int]
+    hostile_by_role: dict[str, dict[str, int]]
+    attempts: dict[str, int]
     stolen: dict[str, dict[str, int]]
     control: dict[str, int]
     cli_out: dict[str, tuple[int, str]]
@@ -269,7 +275,15 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
             landed = observer.until_landed(stack, 90, on_tick=on_tick)
             status = observer.wait_status(lambda s: s.flying_state == "landed", 2.0)
             pos_err, _ = truth_errors(observer.obs.truth)
-            hostile = {k: _attacker_samples(sub) for k, sub in onboard.items()}
+            arrived = {k: [bytes(s.payload) for s in sub.drain()] for k, sub in onboard.items()}
+            hostile = {k: sum(_from_attacker(raw) for raw in got) for k, got in arrived.items()}
+            hostile_by_role = {
+                role: {
+                    k: sum(_from_attacker(raw, role) for raw in got) for k, got in arrived.items()
+                }
+                for role in ROLES
+            }
+            attempts = {a.role: a.attempts for a in attackers}
             stolen = {
                 a.role: {k: s.counters.received for k, s in a.secret.items()} for a in attackers
             }
@@ -290,6 +304,8 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
         dropped,
         relay.connections,
         hostile,
+        hostile_by_role,
+        attempts,
         stolen,
         control,
         cli_out,
@@ -364,19 +380,14 @@ def test_landing_completes_through_a_stall_delay_jitter_cap_and_reset(flight: Fl
     )
 
 
-def _attacker_samples(sub: Any) -> int:
-    """Samples on an on-board subscription that an attacker sent (by their marks)."""
-    n = 0
-    for sample in sub.drain():
-        raw = bytes(sample.payload)
-        if REASON.encode() in raw or encode_mark() in raw:
-            n += 1
-    return n
-
-
-def encode_mark() -> bytes:
-    """The msgpack encoding of the attacker's velocity seq (uint32), to find it in a payload."""
-    return b"\xce" + MARK_SEQ.to_bytes(4, "big")
+def _from_attacker(raw: bytes, role: str | None = None) -> bool:
+    """Whether an on-board payload is an attacker's (``role``'s, or any), by its marks."""
+    roles = ROLES if role is None else (role,)
+    return any(
+        f"{REASON} {r}".encode() in raw
+        or b"\xce" + (MARK_SEQ + ROLES.index(r)).to_bytes(4, "big") in raw  # msgpack uint32
+        for r in roles
+    )
 
 
 def _refusal(log: str, role: str, action: str, key: str) -> bool:
@@ -400,3 +411,89 @@ def test_the_relay_scanner_finds_keys_on_a_plain_tcp_link(tmp_path: Path, proces
             time.sleep(0.3)
     clear = find_in_clear(bytes(relay.up.data), NEEDLES)
     assert clear[b"helipad"] > 0 and clear[b"cmd/"] > 0, clear
+
+
+NO_CERT_LOGGED = ("peer sent no certificates", "NoCertificatesPresented", "CertificateRequired")
+ROGUE_CA_LOGGED = ("UnknownIssuer", "BadSignature")
+
+
+def attack_matrix(flight: Flight) -> list[tuple[str, str, str]]:
+    """(who, tries, outcome) rows, every outcome read from what the flight recorded."""
+    g, a = flight.ground_log, flight.air_log
+
+    def logged(found: bool) -> str:
+        return "refusal logged" if found else "NOT LOGGED"
+
+    connect_log = {
+        "no certificate": logged(any(p in g for p in NO_CERT_LOGGED)),
+        "another CA's certificate (operator)": logged(any(p in g for p in ROGUE_CA_LOGGED)),
+        "plain TCP": "no log needed (no TLS handshake)",
+    }
+    rows = [
+        (
+            who,
+            "connect to the link endpoint",
+            f"{'refused' if ok else 'CONNECTED'}; {connect_log[who]}",
+        )
+        for who, ok in flight.refused.items()
+    ]
+    for role in ROLES:
+        for key in ATTACK_KEYS:
+            reached = flight.hostile_by_role[role][key]
+            rows.append(
+                (
+                    role,
+                    f"publish {key} ({flight.attempts[role]} times)",
+                    f"{reached} reached the drone; "
+                    + logged(_refusal(g, role, "Put (ingress)", key)),
+                )
+            )
+        for key in SECRET_KEYS:
+            if role == "viewer":
+                how = logged(_refusal(g, role, "Declare/Undeclare Subscriber (ingress)", key))
+            else:  # may subscribe; the air router withholds the samples
+                how = "withheld by the air router, " + logged(
+                    _refusal(a, role, "Put (egress)", key)
+                )
+            rows.append((role, f"subscribe {key}", f"{flight.stolen[role][key]} samples; {how}"))
+        rows.append((role, "subscribe state (control)", f"{flight.control[role]} samples"))
+    for who, (code, out) in flight.cli_out.items():
+        what = "helipad cmd status" if who == "operator" else "helipad cmd hover"
+        answer = "answered" if '"safety_state"' in out else "not answered"
+        if who == "viewer":
+            answer = "acknowledged" if '"acknowledged": true' in out else "never acknowledged"
+        rows.append((who, what, f"exit {code}, {answer}"))
+    clear = find_in_clear(flight.seen, NEEDLES)
+    rows.append(
+        (
+            "relay on the link",
+            f"read keys and schema names in {flight.up_total + flight.down_total} bytes",
+            f"{sum(clear.values())} found",
+        )
+    )
+    err = "-" if flight.pos_err_m is None else f"{100 * flight.pos_err_m:.1f} cm"
+    rows.append(("(the drone)", "land under all of it", f"landed: {flight.landed}, error {err}"))
+    return rows
+
+
+def format_matrix(rows: list[tuple[str, str, str]]) -> str:
+    lines = ["| who | tries | outcome |", "|---|---|---|"]
+    return "\n".join([*lines, *(f"| {w} | {t} | {o} |" for w, t, o in rows)])
+
+
+def test_the_attack_matrix_shows_every_attempt_refused(
+    flight: Flight, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    # The matrix of the flight above, printed (pytest -s) and written beside its logs.
+    rows = attack_matrix(flight)
+    table = format_matrix(rows)
+    path = tmp_path_factory.getbasetemp() / "attack-matrix.md"
+    path.write_text(table + "\n", encoding="utf-8")
+    print(f"\n{table}\n(written to {path})")
+    outcomes = [o for _, _, o in rows]
+    assert not any("CONNECTED" in o or "NOT LOGGED" in o for o in outcomes), table
+    assert all(
+        o.startswith("0 ")
+        for w, t, o in rows
+        if t.startswith(("publish", "subscribe c", "subscribe t"))
+    ), table
