@@ -11,8 +11,9 @@ search (1 s after take-off, nothing tracked yet), servoing (10 frames tracked, a
 Per row: landed or not, touchdown error (sim truth), the longest gap between velocity
 commands reaching the bridge's key after the first one (the bridge's watchdog hovers
 after 300 ms), hover trips of the watchdog, commands the bridge rejected, frames the
-tracker lost (gaps in its seqs), and for kills the time from the SIGKILL until the
-service's liveliness token is back. Printed, never asserted.
+tracker lost (gaps in its seqs), the bridge's frame -> command latency over the flight,
+and for kills the time from the SIGKILL until the service's liveliness token is back.
+Printed, never asserted.
 """
 
 from __future__ import annotations
@@ -59,6 +60,7 @@ class Row:
     watchdog_trips: int | None
     rejected: int | None
     frames_lost: int
+    latency_ms: tuple[float, float] | None = None  # the bridge's frame -> command p50, p95
     back_s: float | None = None
     z_m: float | None = None
 
@@ -99,6 +101,9 @@ def _cells(r: Row) -> list[str]:
         return "-" if v is None else format(v, fmt)
 
     when = r.when if r.z_m is None else f"{r.when} (z {r.z_m:.2f} m)"
+    back = "-" if r.back_s is None else f"{r.back_s:.3f} s"
+    if r.z_m is not None and r.back_s is None:
+        back = "after the touchdown"
     return [
         r.fault,
         when,
@@ -108,7 +113,8 @@ def _cells(r: Row) -> list[str]:
         "-" if r.watchdog_trips is None else str(r.watchdog_trips),
         "-" if r.rejected is None else str(r.rejected),
         str(r.frames_lost),
-        num(r.back_s, ".3f") + (" s" if r.back_s is not None else ""),
+        "-" if r.latency_ms is None else f"{r.latency_ms[0]:.0f} / {r.latency_ms[1]:.0f} ms",
+        back,
     ]
 
 
@@ -118,9 +124,10 @@ HEADER = (
     "outcome",
     "touchdown error",
     "longest gap without a command",
-    "watchdog hovers",
+    "watchdog hovers (flight)",
     "rejected",
     "frames lost",
+    "loop latency p50 / p95",
     "back alive after",
 )
 
@@ -203,6 +210,9 @@ def _row(fault: str, when: str, landed: bool, observer: Any, watch: _Watch) -> R
         watchdog_trips=None if status is None else status.watchdog_trips,
         rejected=None if status is None else status.commands_rejected,
         frames_lost=observer.obs.dropped(),
+        latency_ms=None
+        if status is None or status.latency_count == 0
+        else (status.latency_p50_ms, status.latency_p95_ms),
     )
 
 
