@@ -2,8 +2,9 @@
 
 Real processes on one router: the tracker and then the ibvs are SIGKILLed mid-landing
 and restarted, each by releasing its warm standby (then a new standby is started for
-the next crash); the drone holds meanwhile if the outage outlasts a hold's threshold (the bridge hovers) and the landing completes
-on the pad. A detector that keeps dying (three exits within 30 s) lands the drone in
+the next crash); the drone holds meanwhile if the outage outlasts a hold's threshold
+(the ibvs holds on old features, the bridge hovers without commands), and the landing
+completes on the pad. A detector that keeps dying (three exits within 30 s) lands the drone in
 place, and the supervisor says why.
 """
 
