@@ -1,6 +1,7 @@
 """``helipad bench faults``: one simulated landing per fault, and the table of what it did.
 
-Link rows fly split over mutual TLS, the link through ``LinkRelay``: 200 ms delay,
+Link rows fly split over mutual TLS, the link through ``LinkRelay``: none (the
+reference, the same relay without a fault), 200 ms delay,
 200 ms delay with 0-100 ms jitter, a 2 Mbit/s cap (all three for the whole flight), a
 3 s stall and a connection reset (both 1 s after take-off, while searching: the link
 carries search frames then). Process rows fly on one machine under ``helipad up``'s
@@ -29,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 LINK_FAULTS = (
+    "none (reference)",
     "delay 200 ms",
     "delay 200 ms + jitter 0-100 ms",
     "cap 2 Mbit/s",
@@ -249,7 +251,7 @@ def fly_link_fault(fault: str, seed: int, tmp: Path, timeout_s: float) -> Row:
         landed, observer, watch = _fly(
             stack, air, opts.vehicle, (*AIR_SERVICES, "detector"), timeout_s, on_tick
         )
-        when = "whole flight" if fault[0] in "dc" else "1 s after take-off (searching)"
+        when = "whole flight" if fault[0] in "dcn" else "1 s after take-off (searching)"
     return _row(f"link: {fault}", when, landed, observer, watch)
 
 
