@@ -5,7 +5,8 @@ reference, the same relay without a fault), 200 ms delay,
 200 ms delay with 0-100 ms jitter, a 2 Mbit/s cap (all three for the whole flight), a
 3 s stall and a connection reset (both 1 s after take-off, while searching: the link
 carries search frames then). Process rows fly on one machine under ``helipad up``'s
-supervisor (warm standbys) and SIGKILL the tracker, ibvs or detector during the
+supervisor (warm standbys), first with nothing killed (their reference), then SIGKILL
+the tracker, ibvs or detector during the
 search (1 s after take-off, nothing tracked yet), servoing (10 frames tracked, above
 1.5 m) and the final approach (tracking, below 1.0 m).
 
@@ -39,6 +40,8 @@ LINK_FAULTS = (
 )
 KILL_PHASES = ("search", "servoing", "approach")
 KILLED = ("tracker", "ibvs", "detector")
+#: The kill rows' reference: the same landing under the supervisor, nothing killed.
+NO_KILL = "nothing"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -76,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
     if args.only in (None, "link"):
         plan += [("link", f) for f in LINK_FAULTS]
     if args.only in (None, "kill"):
+        plan += [(NO_KILL, "reference")]
         plan += [(name, phase) for phase in KILL_PHASES for name in KILLED]
     print(f"machine: {machine_line()}", flush=True)
     for kind, what in plan:
@@ -281,7 +285,9 @@ def fly_kill(service: str, phase: str, seed: int, tmp: Path, timeout_s: float) -
 
         def on_tick(obs: Any, watch: _Watch) -> None:
             # Declared at the first tick, so its current state is known by the kill.
-            state.setdefault("alive", obs.node.watch_alive(service))
+            state.setdefault(
+                "alive", obs.node.watch_alive(KILLED[0] if service == NO_KILL else service)
+            )
             if "killed_at" in state:
                 if "back_s" not in state:
                     alive = state["alive"].alive
@@ -290,7 +296,7 @@ def fly_kill(service: str, phase: str, seed: int, tmp: Path, timeout_s: float) -
                     elif state.get("gone"):
                         state["back_s"] = time.monotonic() - state["killed_at"]
                 return
-            if not due(obs):
+            if service == NO_KILL or not due(obs):
                 return
             truth = obs.obs.truth
             state["z"] = None if truth is None else truth.drone_z_m
@@ -302,9 +308,10 @@ def fly_kill(service: str, phase: str, seed: int, tmp: Path, timeout_s: float) -
         landed, observer, watch = _fly(
             stack, endpoint, opts.vehicle, SERVICES, timeout_s, on_tick, supervisor
         )
-    row = _row(f"SIGKILL {service}", phase, landed, observer, watch)
+    fault = "no kill (supervised)" if service == NO_KILL else f"SIGKILL {service}"
+    row = _row(fault, phase, landed, observer, watch)
     row.back_s = None if "back_s" not in state else round(state["back_s"], 3)
     row.z_m = state.get("z")
-    if "killed_at" not in state:
+    if "killed_at" not in state and service != NO_KILL:
         row.when = f"{phase} (never reached: not killed)"
     return row
