@@ -11,11 +11,12 @@ search (1 s after take-off, nothing tracked yet), servoing (10 frames tracked, a
 1.5 m) and the final approach (tracking, below 1.0 m).
 
 Per row: landed or not, touchdown error (sim truth), the longest gap between velocity
-commands reaching the bridge's key after the first one (the bridge's watchdog hovers
-after 300 ms), hover trips of the watchdog, commands the bridge rejected, frames the
-tracker lost (gaps in its seqs), the bridge's frame -> command latency over the flight,
-and for kills the time from the SIGKILL until the service's liveliness token is back.
-Printed, never asserted.
+commands reaching the bridge's key, from the first to ``cmd/land`` (the bridge's
+watchdog hovers after 300 ms; after ``cmd/land`` it descends without them), hover
+trips of the watchdog, commands the bridge rejected, frames the tracker lost (gaps in
+its seqs), the bridge's frame -> command latency over the flight, and for kills the
+time from the SIGKILL until the service's liveliness token is back. Printed, never
+asserted.
 """
 
 from __future__ import annotations
@@ -153,11 +154,17 @@ class _Watch:
 
         self.node = node
         self._cmds = node.subscribe_raw(key_expr("cmd/velocity", node.vehicle), depth=4096)
+        self._land = node.subscribe_raw(key_expr("cmd/land", node.vehicle), depth=16)
         self.last_ns: int | None = None
+        self.land_ns: int | None = None
         self.longest_gap_s = 0.0
 
     def poll(self) -> None:
+        for sample in self._land.drain():
+            self.land_ns = self.land_ns or sample.received_ns
         for sample in self._cmds.drain():
+            if self.land_ns is not None and sample.received_ns > self.land_ns:
+                continue  # landing: the bridge descends without velocity commands
             if self.last_ns is not None:
                 gap = (sample.received_ns - self.last_ns) / 1e9
                 self.longest_gap_s = max(self.longest_gap_s, gap)
