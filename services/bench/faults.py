@@ -7,7 +7,7 @@ reference, the same relay without a fault), 200 ms delay,
 carries search frames then). Process rows fly on one machine under ``helipad up``'s
 supervisor (warm standbys), first with nothing killed (their reference), then SIGKILL
 the tracker, ibvs or detector during the
-search (1 s after take-off, nothing tracked yet), servoing (10 frames tracked, above
+search (0.3 s after take-off, nothing tracked yet), servoing (10 frames tracked, above
 1.5 m) and the final approach (tracking, below 1.0 m).
 
 Per row: landed or not, touchdown error (sim truth), the longest gap between velocity
@@ -41,6 +41,8 @@ LINK_FAULTS = (
 )
 KILL_PHASES = ("search", "servoing", "approach")
 KILLED = ("tracker", "ibvs", "detector")
+#: A search kill comes this long after take-off (a pad in view is tracked within ~1 s).
+SEARCH_KILL_S = 0.3
 #: The kill rows' reference: the same landing under the supervisor, nothing killed.
 NO_KILL = "nothing"
 
@@ -283,7 +285,7 @@ def fly_kill(service: str, phase: str, seed: int, tmp: Path, timeout_s: float) -
             if phase == "search":
                 t0 = state.setdefault("t0", time.monotonic())
                 state["ever"] = state.get("ever") or tracking
-                return time.monotonic() - t0 >= 1.0 and not state["ever"]
+                return time.monotonic() - t0 >= SEARCH_KILL_S and not state["ever"]
             if z is None:
                 return False
             if phase == "servoing":
