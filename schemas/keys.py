@@ -6,7 +6,7 @@ never from string literals, so renaming a key is a one-line change here.
 
 ``crosses_link`` marks the keys that may travel between the drone and the
 ground station: small or rate-limited status, the search frames and the
-detections. Raw frames, tracks, velocity commands and simulator truth stay on
+detections. Raw frames, the camera's video, tracks, velocity commands and simulator truth stay on
 board. ``rate_hz`` is nominal (0 means event-driven).
 """
 
@@ -20,6 +20,7 @@ from schemas.messages import (
     BridgeStatus,
     CameraImage,
     CameraInfo,
+    CameraVideo,
     Detection,
     EmergencyCommand,
     HoverCommand,
@@ -74,6 +75,14 @@ class KeySpec:
 
 KEYS: tuple[KeySpec, ...] = (
     KeySpec("camera/image", CameraImage, 30.0, True, False, "raw frame from the bridge"),
+    KeySpec(
+        "camera/video",
+        CameraVideo,
+        30.0,
+        True,
+        False,
+        "the camera's H.264 access units as the bridge decoded them (bebop backend)",
+    ),
     KeySpec("camera/info", CameraInfo, 1.0, True, True, "image size and intrinsics"),
     KeySpec(
         "camera/search",

@@ -195,6 +195,36 @@ class CameraInfo(Message):
         )
 
 
+VIDEO_FORMATS = ("h264",)
+_ANNEXB_STARTS = (b"\x00\x00\x01", b"\x00\x00\x00\x01")
+
+
+@dataclass(frozen=True)
+class CameraVideo(Message):
+    """One coded picture of the camera's H.264 stream, as the bridge decoded it.
+
+    The bridge publishes every access unit it hands its decoder, in decoding order,
+    before the frame decoded from it: ``camera/image`` number ``seq`` is exactly what
+    decoding these units in order, to ``encoding``, gives (a unit the decoder makes
+    no frame of leaves its ``seq`` unused). A recording keeps these instead of the
+    raw frames, and a replay decodes them back into the same frames.
+    """
+
+    SCHEMA: ClassVar[str] = "helipad.CameraVideo"
+    MAX_BYTES: ClassVar[int] = 8 * _MIB
+
+    stamp_ns: int = _stamp()
+    seq: int = int_field("seq of the camera/image decoded from it", ge=0)
+    format: str = enum_field("codec of the bitstream", VIDEO_FORMATS)
+    keyframe: bool = bool_field("whether it holds an IDR picture (decoding can start here)")
+    encoding: str = enum_field("pixel layout the bridge decodes it to", IMAGE_ENCODINGS)
+    data: bytes = bytes_field("the access unit, Annex-B (start codes before every NAL unit)")
+
+    def _check_consistency(self) -> None:
+        if not self.data.startswith(_ANNEXB_STARTS):
+            raise InvalidMessage("data", "does not start with an Annex-B start code")
+
+
 SEARCH_FORMATS = ("jpeg",)
 _JPEG_SOI = b"\xff\xd8"
 
@@ -572,6 +602,7 @@ class SimTruth(Message):
 #: Every message type, in the order of the key table (``schemas.keys.KEYS``).
 MESSAGE_TYPES: tuple[type[Message], ...] = (
     CameraImage,
+    CameraVideo,
     CameraInfo,
     SearchFrame,
     Altitude,

@@ -91,6 +91,8 @@ class RunOptions:
     seed: int = _BRIDGE.seed
     pad: str = DEFAULT_PAD
     record: str | None = None
+    #: The recorder's ``record_video`` (``raw`` or ``h264``).
+    record_video: str = "raw"
     stats_file: str | None = None
     log_level: str = _BRIDGE.log_level
     #: The Bebop's address and discovery port (``--backend bebop`` only).
@@ -153,7 +155,7 @@ def service_specs(opts: RunOptions) -> list[ServiceSpec]:
     names = list(START_ORDER)
     if opts.record:
         names.insert(0, "recorder")
-        args["recorder"] = (*common, "--output", opts.record)
+        args["recorder"] = (*common, "--output", opts.record, "--record-video", opts.record_video)
     if opts.viz_port is not None:
         names.append("viz")
         args["viz"] = (*common, "--port", str(opts.viz_port))

@@ -45,6 +45,21 @@ class Frame:
 
 
 @dataclass(frozen=True)
+class VideoUnit:
+    """One H.264 access unit (Annex-B) the backend decoded, in decoding order.
+
+    ``seq`` and ``stamp_ns`` are those of the frame decoded from it; ``encoding``
+    (``mono8``/``bgr8``) is what it was decoded to (``schemas.messages.CameraVideo``).
+    """
+
+    seq: int
+    stamp_ns: int
+    data: bytes
+    keyframe: bool
+    encoding: str
+
+
+@dataclass(frozen=True)
 class AltitudeReading:
     """Height above take-off, metres, at ``stamp_ns`` (backend clock)."""
 
@@ -72,6 +87,9 @@ class Telemetry:
     connected : bool
     truth : list of SimTruth
         Ground truth at each new frame (simulator only).
+    video : list of VideoUnit
+        The coded pictures the new frames were decoded from, every one handed to the
+        decoder (also those whose frame was skipped), oldest first (bebop only).
     """
 
     frames: list[Frame] = field(default_factory=list)
@@ -81,6 +99,7 @@ class Telemetry:
     battery_pct: float = 100.0
     connected: bool = False
     truth: list[SimTruth] = field(default_factory=list)
+    video: list[VideoUnit] = field(default_factory=list)
 
 
 class Backend(Protocol):

@@ -15,7 +15,10 @@ H.264/RTP stream) to the bridge's ``Backend`` interface, with the same semantics
   with the latest ``AttitudeChanged`` yaw, ``FlyingStateChanged`` -> the schema's
   flying states, ``BatteryStateChanged`` -> percent; camera frames as decoded, stamped
   at the arrival of their first RTP packet (the nearest thing to capture time the
-  stream gives).
+  stream gives), and every access unit the decoder was handed (``Telemetry.video``),
+  so a recording can keep the H.264 stream and replay decode the same frames: one
+  decoder for the backend's life (a reconnection's stream starts at an IDR), a frame
+  numbered by the unit it came from (a unit that makes no frame leaves a gap).
 * ``send_pcmd(p)``: hands the value to the client. The client's link thread is the one
   pacer on the wire (a fixed 20 Hz schedule that sends the latest value, hover once it
   is 0.5 s old), so the bridge's own 20 Hz loop does not add its scheduling jitter to
@@ -74,8 +77,8 @@ from services.bebop_bridge.arsdk.discovery import (
     DiscoveryError,
 )
 from services.bebop_bridge.arsdk.frames import Delivery
-from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry
-from services.bebop_bridge.video import VideoFrame, VideoReceiver
+from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry, VideoUnit
+from services.bebop_bridge.video import AccessUnit, H264Decoder, VideoFrame, VideoReceiver
 
 log = logging.getLogger(__name__)
 
@@ -98,6 +101,9 @@ ALTITUDE_SOURCE = "fused"
 STREAM_FPS = 30
 #: Frames kept between two polls; an older one is dropped (counted in ``frames_skipped``).
 FRAME_QUEUE = 4
+#: Access units kept between two polls (10 s of stream); beyond, the oldest is dropped
+#: (counted in ``video_units_dropped``: a recording then lacks it).
+UNIT_QUEUE = 300
 #: Times each setup command is sent at start before giving up (each with retransmissions).
 SETUP_ATTEMPTS = 3
 #: ``Camera.OrientationV2`` tilt of a nadir camera (what ``BebopClient.camera_down`` asks).
@@ -221,9 +227,12 @@ class BebopBackend:
         self._bind_host = _local_bind_host(opts.ip)
         self._client: BebopClient | None = None
         self._video: VideoReceiver | None = None
-        self._frames: collections.deque[VideoFrame] = collections.deque()
+        self._frames: collections.deque[tuple[int, VideoFrame]] = collections.deque()
+        self._units: collections.deque[VideoUnit] = collections.deque()
         self._frames_lock = threading.Lock()
-        self._frame_seq = 0
+        self._unit_seq = 0
+        self._decoder: H264Decoder | None = None
+        self._encoding = "bgr8" if opts.color else "mono8"
         self._alt_seq = 0
         self._flying_state = "unknown"
         self._battery_pct = 100.0
@@ -235,6 +244,7 @@ class BebopBackend:
         #: The camera tilt the drone reports (degrees, -90 = straight down), None before.
         self.camera_tilt_deg: float | None = None
         self.frames_skipped = 0
+        self.video_units_dropped = 0
         self.pcmd_refused = 0
         self.pcmd_held = 0
         self.reconnects = 0
@@ -252,6 +262,7 @@ class BebopBackend:
             command (nothing is left open).
         """
         opts = self.options
+        self._decoder = H264Decoder(color=opts.color)
         self._video = self._open_video(0)
         self._client = BebopClient(
             ClientConfig(
@@ -306,13 +317,14 @@ class BebopBackend:
         with self._frames_lock:
             frames = list(self._frames)
             self._frames.clear()
-        for vf in frames:
+            out.video = list(self._units)
+            self._units.clear()
+        for seq, vf in frames:
             stamp_ns = vf.first_arrival_ns
             if self._hold_since_ns is not None and stamp_ns > self._hold_since_ns:
                 log.info("bebop: first frame since the reconnection; PCMDs pass again")
                 self._hold_since_ns = None
-            out.frames.append(Frame(self._frame_seq, stamp_ns, vf.image))
-            self._frame_seq += 1
+            out.frames.append(Frame(seq, stamp_ns, vf.image))
         out.flying_state = self._flying_state
         out.battery_pct = self._battery_pct
         out.connected = client.connected
@@ -376,17 +388,27 @@ class BebopBackend:
             port,
             host=self._bind_host,
             clock_ns=self.clock_ns,
-            on_frame=self._on_frame,
-            color=self.options.color,
+            on_unit=self._on_unit,
+            decoder=self._decoder,
         )
 
-    def _on_frame(self, frame: VideoFrame) -> None:
-        # Video thread: queue only (never block it).
+    def _on_unit(self, unit: AccessUnit, frame: VideoFrame | None) -> None:
+        # Video thread: queue only (never block it). The frame takes its unit's number.
         with self._frames_lock:
+            seq = self._unit_seq
+            self._unit_seq += 1
+            if len(self._units) >= UNIT_QUEUE:
+                self._units.popleft()
+                self.video_units_dropped += 1
+            self._units.append(
+                VideoUnit(seq, unit.first_arrival_ns, unit.annexb, unit.has_idr, self._encoding)
+            )
+            if frame is None:
+                return
             if len(self._frames) >= FRAME_QUEUE:
                 self._frames.popleft()
                 self.frames_skipped += 1
-            self._frames.append(frame)
+            self._frames.append((seq, frame))
             self._last_frame_ns = frame.decoded_ns
 
     def _setup(self, *, wait: bool) -> list[str]:

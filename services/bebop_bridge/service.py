@@ -1,6 +1,9 @@
 """The bridge service: owns the vehicle, publishes its sensors, obeys commands safely.
 
-Publishes ``camera/image`` (every frame the backend delivers, 30 Hz), ``camera/info``
+Publishes ``camera/image`` (every frame the backend delivers, 30 Hz), ``camera/video``
+(with the bebop backend: every H.264 access unit its frames were decoded from, each
+before its frame; not when the frames are rectified, since then they are not what the
+units decode to), ``camera/info``
 (at start and every second), ``altitude`` (5 Hz), ``state`` (on change and twice a
 second), ``bridge/status`` (``BridgeStatus``: once a second, on a flying-state change
 and right after every operator command, so the sender sees it acknowledged) and,
@@ -55,7 +58,7 @@ from schemas import (
     VelocityCommand,
 )
 from schemas.io import service_io
-from schemas.messages import AIRBORNE
+from schemas.messages import AIRBORNE, CameraVideo
 from services.bebop_bridge.arsdk.discovery import BEBOP_DEFAULT_IP, DEFAULT_DISCOVERY_PORT
 from services.bebop_bridge.backend import Backend, Telemetry
 from services.bebop_bridge.mavlink_defaults import (
@@ -264,6 +267,7 @@ class Bridge:
         self.last_command = ("none", 0, False)  # (name, sender's stamp_ns, carried out)
         self._speed_b: NDArray[np.float64] | None = None
         self._ibvs_changed = False
+        self._pub_video = node.publisher("camera/video", CameraVideo)
         self._pub_image = node.publisher("camera/image", CameraImage)
         self._pub_info = node.publisher("camera/info", CameraInfo)
         self._pub_alt = node.publisher("altitude", Altitude)
@@ -445,6 +449,12 @@ class Bridge:
             self._speed_b = tel.speed_body_mps
         for alt in tel.altitudes:
             self._pub_alt.put(Altitude(alt.stamp_ns, alt.seq, alt.z_m, alt.source))
+        for unit in tel.video if self.rectifier is None else ():
+            self._pub_video.put(
+                CameraVideo(
+                    unit.stamp_ns, unit.seq, "h264", unit.keyframe, unit.encoding, unit.data
+                )
+            )
         for frame in tel.frames:
             image = self._camera_frame(frame.image)
             if image is None:

@@ -308,14 +308,29 @@ class H264Packetizer:
         return packets
 
 
+#: The Bebop 2's stream bit rate cap, bits/s (``arstream2_max_bitrate`` of its handshake).
+BEBOP_MAX_BITRATE_BPS = 2_500_000
+
+
 class H264Encoder:
     """libx264 for a live stream: ultrafast, zerolatency (no B-frames, no lookahead).
 
     SPS/PPS are repeated on every IDR (one per ``keyint`` frames), so a
-    receiver that joins late starts within a second.
+    receiver that joins late starts within a second. ``max_bitrate_bps`` caps the
+    stream as the drone caps its own (VBV, one second of buffer); 0 leaves libx264's
+    constant quality alone.
     """
 
-    def __init__(self, width_px: int = 856, height_px: int = 480, fps: int = 30, keyint: int = 30):
+    def __init__(
+        self,
+        width_px: int = 856,
+        height_px: int = 480,
+        fps: int = 30,
+        keyint: int = 30,
+        max_bitrate_bps: int = BEBOP_MAX_BITRATE_BPS,
+    ):
+        if max_bitrate_bps < 0:
+            raise ValueError(f"max_bitrate_bps must be >= 0, got {max_bitrate_bps}")
         self.width_px, self.height_px = width_px, height_px
         ctx = av.CodecContext.create("libx264", "w")
         ctx.width, ctx.height = width_px, height_px
@@ -325,7 +340,12 @@ class H264Encoder:
         ctx.options = {
             "preset": "ultrafast",
             "tune": "zerolatency",
-            "x264-params": f"repeat-headers=1:keyint={keyint}:min-keyint={keyint}",
+            "x264-params": f"repeat-headers=1:keyint={keyint}:min-keyint={keyint}"
+            + (
+                f":vbv-maxrate={kbps}:vbv-bufsize={kbps}"
+                if (kbps := max_bitrate_bps // 1000)
+                else ""
+            ),
         }
         self._ctx = ctx
         self._pts = 0
@@ -386,7 +406,12 @@ def stream_video(
 
 
 class H264Decoder:
-    """PyAV's h264 decoder set up for latency: no frame threads, low-delay flag."""
+    """PyAV's h264 decoder set up for latency: no frame threads, low-delay flag.
+
+    The bridge's frames are what this decoder makes of the access units it publishes on
+    ``camera/video``; replay decodes a recording's units with it again, so the same
+    settings (``color``) give the same pixels.
+    """
 
     LOW_DELAY_FLAG = 1 << 19  # AV_CODEC_FLAG_LOW_DELAY
 
@@ -442,7 +467,13 @@ class VideoReceiver:
         Called in the receiver thread with each ``VideoFrame``; must not block.
         Frames also go to a one-slot queue (newest wins) read by ``get_frame``.
     color : bool
-        Decode to BGR instead of mono8.
+        Decode to BGR instead of mono8 (ignored when ``decoder`` is given).
+    on_unit : callable, optional
+        Called in the receiver thread with every access unit handed to the decoder, in
+        decoding order, and the newest frame decoded from it (None: none); must not
+        block. What the frames are made of, for a consumer that keeps the stream.
+    decoder : H264Decoder, optional
+        The decoder to feed (one outlives a receiver when a stream restarts).
     """
 
     def __init__(
@@ -453,16 +484,19 @@ class VideoReceiver:
         clock_ns: Callable[[], int] = time.monotonic_ns,
         on_frame: Callable[[VideoFrame], None] | None = None,
         color: bool = False,
+        on_unit: Callable[[AccessUnit, VideoFrame | None], None] | None = None,
+        decoder: H264Decoder | None = None,
     ) -> None:
         self._clock_ns = clock_ns
         self._on_frame = on_frame
+        self._on_unit = on_unit
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
         self._sock.bind((host, port))
         self._sock.settimeout(0.1)
         self.port: int = self._sock.getsockname()[1]
         self.depacketizer = H264Depacketizer()
-        self.decoder = H264Decoder(color=color)
+        self.decoder = H264Decoder(color=color) if decoder is None else decoder
         self.frames_decoded = 0
         self._latest: queue.Queue[VideoFrame] = queue.Queue(1)
         self._stop = threading.Event()
@@ -480,6 +514,7 @@ class VideoReceiver:
                     return
                 continue
             for unit in self.depacketizer.push(data, self._clock_ns()):
+                frame = None
                 for image in self.decoder.decode(unit.annexb):
                     frame = VideoFrame(
                         image,
@@ -491,6 +526,11 @@ class VideoReceiver:
                     )
                     self.frames_decoded += 1
                     self._deliver(frame)
+                if self._on_unit is not None:
+                    try:
+                        self._on_unit(unit, frame)
+                    except Exception:
+                        log.exception("on_unit callback failed")
 
     def _deliver(self, frame: VideoFrame) -> None:
         with contextlib.suppress(queue.Empty):

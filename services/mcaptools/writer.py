@@ -11,6 +11,12 @@ see ``foxglove.py``) are derived; the costly one, JPEG-encoding raw camera
 frames, runs on a worker thread behind a bounded queue and is counted and
 skipped when the queue is full, so it can never slow the raw path.
 
+The camera can be kept as H.264 instead of raw frames (``video.py``): the bridge's
+``camera/video`` units always go to one ``foxglove.CompressedVideo`` channel, and the
+raw frames they decode to are then not written; with ``record_video="h264"`` the
+writer encodes the other raw frames itself. A frame kept as video gets no JPEG view
+(the video channel is the camera's view).
+
 Chunks are closed after ``chunk_duration_s`` of log time (and flushed to the
 file), so a recorder killed with SIGKILL loses at most the chunk in progress;
 ``recover.py`` rebuilds a valid file from the rest.
@@ -32,7 +38,7 @@ from mcap.writer import CompressionType, Writer
 import schemas
 from schemas import DecodeError
 from schemas import keys as schema_keys
-from services.mcaptools import foxglove, views
+from services.mcaptools import foxglove, video, views
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +75,11 @@ class WriterParams:
         dropped (counted), raw frames never.
     honour_recorded_flag : bool
         Skip keys whose ``KeySpec.recorded`` is false (counted).
+    record_video : str
+        ``"raw"``: raw frames not carried by the bridge's video are written raw (exact
+        sim replay); ``"h264"``: the writer encodes them (``video.py``).
+    video_bitrate_bps : int or None
+        Bit rate cap of the writer's own encoding (None: the Bebop 2's).
     """
 
     compression: str = "zstd"
@@ -78,6 +89,8 @@ class WriterParams:
     jpeg_quality: int = 80
     view_queue_size: int = 8
     honour_recorded_flag: bool = True
+    record_video: str = "raw"
+    video_bitrate_bps: int | None = None
 
     def __post_init__(self) -> None:
         if self.compression not in _COMPRESSION:
@@ -92,6 +105,12 @@ class WriterParams:
             raise ValueError(f"jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
         if self.view_queue_size < 1:
             raise ValueError(f"view_queue_size must be >= 1, got {self.view_queue_size}")
+        if self.record_video not in video.RECORD_VIDEO_MODES:
+            raise ValueError(
+                f"record_video must be one of {video.RECORD_VIDEO_MODES}, got {self.record_video!r}"
+            )
+        if self.video_bitrate_bps is not None and self.video_bitrate_bps <= 0:
+            raise ValueError(f"video_bitrate_bps must be > 0, got {self.video_bitrate_bps}")
 
 
 @dataclass
@@ -107,6 +126,9 @@ class WriterStats:
     view_dropped: int = 0
     view_errors: int = 0
     chunks_flushed: int = 0
+    video_messages: int = 0
+    frames_as_video: int = 0
+    video_fallbacks: int = 0
 
     def as_metadata(self) -> dict[str, str]:
         return {
@@ -118,6 +140,9 @@ class WriterStats:
             "view_messages": str(self.view_messages),
             "view_dropped": str(self.view_dropped),
             "view_errors": str(self.view_errors),
+            "video_messages": str(self.video_messages),
+            "frames_as_video": str(self.frames_as_video),
+            "video_fallbacks": str(self.video_fallbacks),
             "per_topic": json.dumps(dict(self.raw_messages), sort_keys=True),
         }
 
@@ -180,6 +205,12 @@ class RunWriter:
             maxsize=params.view_queue_size
         )
         self._jpeg_thread: threading.Thread | None = None
+        self._camera = video.CameraRecorder(
+            params.record_video,
+            self._add_video,
+            self._write_fallback,
+            max_bitrate_bps=params.video_bitrate_bps,
+        )
         if params.view:
             self._jpeg_thread = threading.Thread(
                 target=self._jpeg_worker, name="mcap-jpeg", daemon=True
@@ -223,14 +254,10 @@ class RunWriter:
             self.stats.not_recorded += 1
             return
         msg = self._decode(info, payload)
-        if publish_time_ns is None:
-            stamp = getattr(msg, "stamp_ns", None)
-            publish_time_ns = stamp if isinstance(stamp, int) and stamp >= 0 else log_time_ns
-        with self._lock:
-            channel_id = self._raw_channel(key_expr, info)
-            self._add(channel_id, log_time_ns, payload, publish_time_ns)
-            self.stats.raw_messages[key_expr] += 1
-            self.stats.raw_bytes += len(payload)
+        if msg is not None and self._as_video(info, key_expr, msg, payload, log_time_ns):
+            self.flush_if_due(log_time_ns)
+            return
+        self._write_raw(key_expr, info, msg, payload, log_time_ns, publish_time_ns)
         if msg is not None and self.params.view:
             self._view(info, msg, log_time_ns)
         self.flush_if_due(log_time_ns)
@@ -256,6 +283,7 @@ class RunWriter:
         """Finish the file: drain the viewing queue, write summary, index and footer."""
         if self._closed:
             return self.stats
+        self._camera.close()  # its fallbacks are raw messages: before the file closes
         if self._jpeg_thread is not None:
             self._jpeg_queue.put(None)
             self._jpeg_thread.join()
@@ -275,6 +303,75 @@ class RunWriter:
         self.close()
 
     # -- raw ------------------------------------------------------------------
+
+    def _write_raw(
+        self,
+        key_expr: str,
+        info: _Classified,
+        msg: Any,
+        payload: bytes,
+        log_time_ns: int,
+        publish_time_ns: int | None,
+    ) -> None:
+        if publish_time_ns is None:
+            stamp = getattr(msg, "stamp_ns", None)
+            publish_time_ns = stamp if isinstance(stamp, int) and stamp >= 0 else log_time_ns
+        with self._lock:
+            if self._closed:
+                return
+            channel_id = self._raw_channel(key_expr, info)
+            self._add(channel_id, log_time_ns, payload, publish_time_ns)
+            self.stats.raw_messages[key_expr] += 1
+            self.stats.raw_bytes += len(payload)
+
+    def _write_fallback(self, key_expr: str, payload: bytes, log_time_ns: int) -> None:
+        """A frame the encoder could not take: written raw after all."""
+        info = self._classify(key_expr)
+        self._write_raw(key_expr, info, self._decode(info, payload), payload, log_time_ns, None)
+        self.stats.video_fallbacks += 1
+
+    # -- camera as video --------------------------------------------------------
+
+    def _as_video(
+        self, info: _Classified, key_expr: str, msg: Any, payload: bytes, log_time_ns: int
+    ) -> bool:
+        """True when the camera message is kept as video (then nothing raw is written)."""
+        vehicle = info.vehicle or "unknown"
+        name = info.spec.name
+        if name == "camera/video":
+            return self._camera.on_video(vehicle, key_expr, msg, log_time_ns)
+        if name == CAMERA_KEY and self._camera.on_image(
+            vehicle, key_expr, msg, payload, log_time_ns
+        ):
+            with self._lock:
+                self.stats.frames_as_video += 1
+            return True
+        return False
+
+    def _add_video(
+        self,
+        topic: str,
+        metadata: dict[str, str],
+        log_time_ns: int,
+        data: bytes,
+        publish_time_ns: int,
+        sequence: int,
+    ) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            # One channel per stream: its source and pixel layout are in its metadata.
+            handle = f"{topic}\n{metadata['source']}\n{metadata['image_encoding']}"
+            channel_id = self._channel_ids.get(handle)
+            if channel_id is None:
+                name, encoding, schema = video.video_schema()
+                schema_id = self._schema(name, encoding, schema)
+                channel_id = self._writer.register_channel(
+                    topic, video.VIDEO_ENCODING, schema_id, metadata
+                )
+                self._channel_ids[handle] = channel_id
+            self._add(channel_id, log_time_ns, data, publish_time_ns, sequence)
+            self.stats.video_messages += 1
 
     def _classify(self, key_expr: str) -> _Classified:
         info = self._classified.get(key_expr)
@@ -324,11 +421,22 @@ class RunWriter:
             self._schema_ids[name] = schema_id
         return schema_id
 
-    def _add(self, channel_id: int, log_time_ns: int, data: bytes, publish_time_ns: int) -> None:
-        # Caller holds the lock.
+    def _add(
+        self,
+        channel_id: int,
+        log_time_ns: int,
+        data: bytes,
+        publish_time_ns: int,
+        sequence: int | None = None,
+    ) -> None:
+        # Caller holds the lock. ``sequence``: the publisher's own number (a video's seq).
         self._sequence[channel_id] += 1
         self._writer.add_message(
-            channel_id, log_time_ns, data, publish_time_ns, sequence=self._sequence[channel_id]
+            channel_id,
+            log_time_ns,
+            data,
+            publish_time_ns,
+            sequence=self._sequence[channel_id] if sequence is None else sequence,
         )
         if self._chunk_start_ns is None:
             self._chunk_start_ns = log_time_ns

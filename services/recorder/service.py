@@ -7,6 +7,13 @@ the exact bytes to :class:`services.mcaptools.writer.RunWriter`; ``tick`` flushe
 open chunk when the bus is quiet, so a SIGKILL loses at most about a chunk, and logs
 the writer's counts. On stop the runner hands over what is still queued, then
 ``close`` finishes the file.
+
+The camera: the bebop backend's H.264 units (``camera/video``) are kept as one
+``foxglove.CompressedVideo`` channel in place of the raw frames they decode to; with
+``record_video=h264`` the writer encodes the simulator's raw frames too
+(``services.mcaptools.video``). The recorder runs ``nice``: on a small companion
+computer the landing loop comes first, and the recorder only lags (its input queue
+never drops) when the CPU is short.
 """
 
 from __future__ import annotations
@@ -48,6 +55,12 @@ class RecorderSettings(ServiceSettings):
         Quality of the Foxglove camera channel.
     view : bool
         Write the Foxglove viewing channels.
+    record_video : str
+        Raw frames the bridge's video does not carry: ``raw`` (written as they are: an
+        exact sim replay) or ``h264`` (encoded by the recorder at the Bebop's bit rate;
+        lossy).
+    nice : int
+        Added to the recorder process's nice value at start (0: unchanged).
     """
 
     output: str = ""
@@ -56,10 +69,14 @@ class RecorderSettings(ServiceSettings):
     chunk_duration_s: float = 1.0
     jpeg_quality: int = 80
     view: bool = True
+    record_video: str = "raw"
+    nice: int = 10
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        self.writer_params()  # validates compression, chunk duration and quality
+        self.writer_params()  # validates compression, chunk duration, quality, video
+        if not 0 <= self.nice <= 19:
+            raise ValueError(f"nice: must be in [0, 19], got {self.nice}")
         if self.output:
             out_dir = os.path.dirname(os.path.abspath(self.output))
             if not os.path.isdir(out_dir):
@@ -71,6 +88,7 @@ class RecorderSettings(ServiceSettings):
             chunk_duration_s=self.chunk_duration_s,
             jpeg_quality=self.jpeg_quality,
             view=self.view,
+            record_video=self.record_video,
         )
 
     def key_pattern(self) -> str:
@@ -102,6 +120,7 @@ class RecorderService:
                 "key_pattern": self.key_pattern,
                 "vehicle": settings.vehicle,
                 "started_unix_ns": str(node.time_ns()),
+                "record_video": settings.record_video,
             },
         )
         self._status_period_ns = int(settings.status_period_s * 1e9)
@@ -141,15 +160,38 @@ class RecorderService:
         stats = self.writer.close()
         log.info(
             "finished %s: %d messages, %d decode errors, %d unknown-key messages, "
-            "%d view frames dropped",
+            "%d view frames dropped; camera: %d video messages, %d frames kept as video, "
+            "%d written raw by the encoder's fallback",
             self.settings.output,
             sum(stats.raw_messages.values()),
             stats.decode_errors,
             stats.unknown_key_messages,
             stats.view_dropped,
+            stats.video_messages,
+            stats.frames_as_video,
+            stats.video_fallbacks,
         )
 
 
 def run(node: Node, settings: RecorderSettings) -> None:
-    """The recorder process's logic: the service class under the shared runner."""
+    """The recorder process's logic: niced, the service class under the shared runner."""
+    if settings.nice:
+        renice_process(settings.nice)
     serve(node, RecorderService(node, settings), RecorderService.IO)
+
+
+def renice_process(increment: int) -> None:
+    """Lower the priority of every thread of this process by ``increment``.
+
+    Linux applies a nice value per thread, and the Zenoh session's threads exist
+    already, so each one is reniced (threads started later inherit it). A refusal is
+    logged, not fatal: the recording is the same, only its priority is not.
+    """
+    task_dir = "/proc/self/task"
+    tids = [int(t) for t in os.listdir(task_dir)] if os.path.isdir(task_dir) else [0]
+    for tid in tids:
+        try:
+            value = os.getpriority(os.PRIO_PROCESS, tid)
+            os.setpriority(os.PRIO_PROCESS, tid, min(19, value + increment))
+        except OSError as exc:  # a thread that ended meanwhile, or not allowed
+            log.debug("renice of thread %d: %s", tid, exc)

@@ -7,6 +7,10 @@ channels under ``view/...``. Only raw channels of keys in the table
 republished. Messages are ordered by log time (the recorder's receive time),
 file order breaking ties, which is the order the services heard them in.
 
+The camera kept as H.264 (``foxglove.CompressedVideo`` channels) is decoded back into
+``camera/image`` messages at the log times of their units (``services.replay.video``);
+the ``camera/video`` units themselves are read by no replayed service.
+
 An unfinished file (a recorder killed with SIGKILL) is refused: what it lost
 is unknown, so a replay of it could not be compared with anything.
 ``helipad mcap recover IN OUT`` turns it into a finished file that can be replayed.
@@ -17,12 +21,19 @@ from __future__ import annotations
 import fnmatch
 import os
 from dataclasses import dataclass, field
+from typing import Any
 
 from mcap.records import Channel, Message
 
 from schemas import keys
 from schemas.io import SERVICES, published_by, service_io
 from services.mcaptools.recover import NotMcapError, ScanState, scan
+from services.replay.video import (
+    VideoReadStats,
+    VideoUnitRecord,
+    decode_units,
+    video_channel,
+)
 
 #: The services a recording is replayed through: those that publish on input only
 #: (the bridge acts on its own clock, the recorder and viz publish nothing).
@@ -80,6 +91,8 @@ class Recording:
     messages: list[Recorded] = field(default_factory=list)
     skipped_view: int = 0
     skipped_unknown: int = 0
+    #: What decoding the camera's video gave (None: the file has no video channel).
+    video: VideoReadStats | None = None
 
     def by_name(self, name: str) -> list[Recorded]:
         """The messages of one key, in log-time order."""
@@ -131,13 +144,29 @@ def load_recording(path: str | os.PathLike[str], vehicle: str | None = None) -> 
     path = os.fspath(path)
     state = ScanState(path)
     channels: dict[int, tuple[str, str, str] | None] = {}
+    videos: dict[int, Any] = {}
+    units: list[VideoUnitRecord] = []
     raw: list[Recorded] = []
     skipped_view = skipped_unknown = 0
     try:
         for record in scan(path, state):
             if isinstance(record, Channel):
-                channels[record.id] = _classify(record)
+                videos[record.id] = video_channel(record)
+                channels[record.id] = None if videos[record.id] else _classify(record)
             elif isinstance(record, Message):
+                vch = videos.get(record.channel_id)
+                if vch is not None:
+                    units.append(
+                        VideoUnitRecord(
+                            vch,
+                            bytes(record.data),
+                            int(record.log_time),
+                            int(record.publish_time),
+                            int(record.sequence),
+                            len(raw) + len(units),
+                        )
+                    )
+                    continue
                 info = channels.get(record.channel_id)
                 if info is None:
                     channel = state.channels.get(record.channel_id)
@@ -155,7 +184,7 @@ def load_recording(path: str | os.PathLike[str], vehicle: str | None = None) -> 
                         bytes(record.data),
                         int(record.log_time),
                         int(record.publish_time),
-                        len(raw),
+                        len(raw) + len(units),
                     )
                 )
     except NotMcapError as exc:
@@ -168,6 +197,10 @@ def load_recording(path: str | os.PathLike[str], vehicle: str | None = None) -> 
             f"{path}: not a finished recording ({reason}); "
             f"run 'helipad mcap recover {path} OUT.mcap' and replay OUT.mcap"
         )
+    video_stats = None
+    if units and state.complete and not state.chunks_bad:
+        video_stats = VideoReadStats()
+        raw += _decoded_frames(units, raw, video_stats)
     vehicles = sorted({m.vehicle for m in raw})
     if not vehicles:
         raise ReplayError(f"{path}: no raw helipad channels to replay (only viewing or unknown)")
@@ -178,7 +211,35 @@ def load_recording(path: str | os.PathLike[str], vehicle: str | None = None) -> 
     elif vehicle not in vehicles:
         raise ReplayError(f"{path}: no messages of vehicle {vehicle!r} (it holds {vehicles})")
     mine = sorted((m for m in raw if m.vehicle == vehicle), key=lambda m: (m.log_time_ns, m.index))
-    return Recording(path, vehicle, mine, skipped_view, skipped_unknown)
+    return Recording(path, vehicle, mine, skipped_view, skipped_unknown, video_stats)
+
+
+def _decoded_frames(
+    units: list[VideoUnitRecord], raw: list[Recorded], stats: VideoReadStats
+) -> list[Recorded]:
+    """The ``camera/image`` messages the video channels decode to, at their units' log
+    times (a frame the file also holds raw is kept once, raw)."""
+    from services.replay.consumed import decode_recorded
+
+    raw_frames = set()
+    for m in raw:
+        if m.name == "camera/image" and (msg := decode_recorded(m)) is not None:
+            raw_frames.add((msg.seq, msg.stamp_ns))
+    out = []
+    for unit, payload in decode_units(units, raw_frames, stats):
+        vehicle = unit.channel.vehicle
+        out.append(
+            Recorded(
+                keys.key_expr("camera/image", vehicle),
+                "camera/image",
+                vehicle,
+                payload,
+                unit.log_time_ns,
+                unit.publish_time_ns,
+                unit.index,
+            )
+        )
+    return out
 
 
 def _is_view(channel: Channel) -> bool:

@@ -13,7 +13,10 @@ Returns the summary dict the command prints (``--json``: its last line)::
     {"file", "vehicle", "mode", "speed", "sent": {key: n}, "received": {key: n}, "frames",
      "skipped_live", "search_skipped_live", "recorded_s", "wall_s", "x_realtime",
      "frames_per_s", "timeouts": {"required", "optional"}, "no_subscriber",
-     "library_errors", "compare": {...} | null}
+     "library_errors", "video": {...} | null, "compare": {...} | null}
+
+``video`` (files that keep the camera as H.264): what decoding it gave, and ``exact``
+(the frames are the live ones: the bridge's own units, none lost or unreadable).
 
 ``compare`` is :meth:`services.replay.compare.Comparison.to_dict`: identical count,
 max corner difference (px), max velocity difference, per-key counts and the first
@@ -190,6 +193,7 @@ def base_summary(
         "timeouts": {"required": 0, "optional": 0},
         "no_subscriber": False,
         "library_errors": 0,
+        "video": None if recording.video is None else recording.video.to_dict(),
         "compare": None,
     }
 

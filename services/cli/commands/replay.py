@@ -157,6 +157,19 @@ def _print(summary: dict[str, Any], n_listed: int) -> None:
         )
     if summary["no_subscriber"]:
         print("warning: nobody subscribed to the replayed keys when sending started")
+    v = summary.get("video")
+    if v is not None:
+        lost = v["bad_messages"] + v["units_lost"] + v["skipped_to_idr"] + v["decode_errors"]
+        print(
+            f"camera from H.264 ({', '.join(v['sources'])}): {v['units']} units -> "
+            f"{v['frames']} frames, {'exact' if v['exact'] else 'NOT the live frames'}"
+            + (
+                f"; {v['bad_messages']} unreadable, {v['units_lost']} lost, "
+                f"{v['skipped_to_idr']} skipped to an IDR, {v['decode_errors']} decode errors"
+                if lost
+                else ""
+            )
+        )
     c = summary["compare"]
     if c is None:
         return

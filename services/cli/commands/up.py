@@ -107,6 +107,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pad", default=DEFAULT_PAD, help="pad profile name or YAML file")
     p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help="vehicle name: helipad/<vehicle>/...")
     p.add_argument("--record", default=None, metavar="PATH", help="record the run to MCAP")
+    p.add_argument(
+        "--record-video",
+        choices=("raw", "h264"),
+        default="raw",
+        help="--record: the simulator's frames raw (default: an exact replay) or H.264 "
+        "encoded by the recorder at the Bebop's bit rate; the bebop backend's own H.264 "
+        "is always kept as it arrived",
+    )
     p.add_argument("--timeout", type=float, default=90.0, help="give up after S seconds")
     p.add_argument(
         "--split",
@@ -233,6 +241,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             pad=args.pad,
             record=record,
+            record_video=args.record_video,
             stats_file=str(Path(tmp) / "bridge-stats.json"),
             ip=args.ip,
             discovery_port=args.discovery_port,
