@@ -26,7 +26,7 @@ from schemas.fields import (
     StrSpec,
     VecSpec,
 )
-from schemas.messages import Message
+from schemas.messages import CameraVideo, Message
 
 M = TypeVar("M", bound=Message)
 
@@ -93,10 +93,25 @@ def _search_frames(draw: st.DrawFn) -> SearchFrame:
     )
 
 
+@st.composite
+def _camera_videos(draw: st.DrawFn) -> CameraVideo:
+    start = draw(st.sampled_from((b"\x00\x00\x01", b"\x00\x00\x00\x01")))
+    return CameraVideo(
+        draw(st.integers(0, 2**63 - 1)),
+        draw(st.integers(0, 2**40)),
+        "h264",
+        draw(st.booleans()),
+        draw(st.sampled_from(("mono8", "bgr8"))),
+        start + draw(st.binary(max_size=200)),
+    )
+
+
 def message_strategy(msg_type: type[Message]) -> st.SearchStrategy[Message]:
     """Valid messages of one type."""
     if msg_type is CameraImage:
         return _camera_images()
+    if msg_type is CameraVideo:
+        return _camera_videos()
     if msg_type is SearchFrame:
         return _search_frames()
     return st.builds(
@@ -143,6 +158,9 @@ def example(msg_type: type[M]) -> M:
     corners = tuple((float(u), float(v)) for u, v in rng.uniform(300, 500, (12, 2)))
     examples: dict[type[Message], Message] = {
         CameraImage: CameraImage.from_array(rng.integers(0, 256, (48, 64), np.uint8), stamp, seq),
+        CameraVideo: CameraVideo(
+            stamp, seq, "h264", True, "mono8", b"\x00\x00\x00\x01\x65\x88\x84\x00\x33"
+        ),
         CameraInfo: CameraInfo(
             stamp, 856, 480, 537.292878, 527.000348, 427.331854, 240.226888, "bebop2"
         ),

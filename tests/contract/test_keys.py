@@ -24,6 +24,7 @@ def test_key_names_are_unique():
 def test_design_keys_are_all_present_with_separate_commands():
     assert set(NAMES) == {
         "camera/image",
+        "camera/video",
         "camera/info",
         "camera/search",
         "altitude",
@@ -121,7 +122,7 @@ def test_malformed_full_keys_are_rejected(key):
 def test_raw_frames_stay_on_board_and_search_and_detection_cross():
     crossing = {spec.name for spec in keys.KEYS if spec.crosses_link}
     assert {"camera/search", "detection"} <= crossing
-    assert not {"camera/image", "cmd/velocity", "sim/truth"} & crossing
+    assert not {"camera/image", "camera/video", "cmd/velocity", "sim/truth"} & crossing
 
 
 def test_rates_are_non_negative_and_streams_have_a_rate():

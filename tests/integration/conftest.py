@@ -40,6 +40,7 @@ from schemas import (
     VehicleState,
     VelocityCommand,
 )
+from schemas.messages import CameraVideo
 from services.common.procs import (
     client_args,
     free_tcp_port,
@@ -181,6 +182,14 @@ def sample_messages() -> dict[type[Message], Message]:
             height_px=480,
             encoding="mono8",
             data=pixels,
+        ),
+        CameraVideo(
+            stamp_ns=1_700_000_000_123_456_789,
+            seq=42,
+            format="h264",
+            keyframe=True,
+            encoding="mono8",
+            data=b"\x00\x00\x00\x01\x67\x42\x00\x1e" + bytes(range(64)),
         ),
         CameraInfo(
             stamp_ns=5,

@@ -174,9 +174,7 @@ def test_a_corrupt_video_message_is_counted_and_the_stream_resumes_at_an_idr(
     assert video is not None and video.bad_messages == 1 and video.skipped_to_idr == 2
     seqs = [schemas.decode(m.payload, CameraImage).seq for m in recording.messages]
     assert seqs == [0, 1, *range(5, 15)]
-    assert [m.payload for m in recording.messages] == [
-        stream[k][1] for k in (0, 1, *range(5, 15))
-    ]
+    assert [m.payload for m in recording.messages] == [stream[k][1] for k in (0, 1, *range(5, 15))]
 
 
 def test_a_truncated_access_unit_is_a_counted_decode_error_as_live_never_a_crash(

@@ -277,3 +277,29 @@ def test_options_come_from_the_bridge_settings() -> None:
     settings = BridgeSettings(backend="bebop", color=True, ip="127.0.0.2", discovery_port=45555)
     opts = options_from_settings(settings)
     assert (opts.ip, opts.discovery_port, opts.color) == ("127.0.0.2", 45555, True)
+
+
+def test_every_unit_decoded_is_handed_over_and_decodes_again_to_the_same_frames(
+    backend: BebopBackend,
+) -> None:
+    from services.bebop_bridge.video import H264Decoder
+
+    frames: list = []
+    units: list = []
+
+    def thirty_frames() -> bool:
+        tel = backend.poll()
+        frames.extend(tel.frames)
+        units.extend(tel.video)
+        return len(frames) >= 30
+
+    wait_for(thirty_frames, "30 decoded frames")
+    # Numbered in decoding order, from the first unit on; a frame takes its unit's seq.
+    assert [u.seq for u in units] == list(range(len(units)))
+    assert units[0].keyframe and all(u.encoding == "mono8" for u in units)
+    by_seq = {u.seq: u for u in units}
+    assert all(by_seq[f.seq].stamp_ns == f.stamp_ns for f in frames)
+    # What replay does: a fresh decoder fed the same units gives the same pixels.
+    decoder = H264Decoder()
+    again = {u.seq: decoder.decode(u.data)[-1] for u in units}
+    assert all(np.array_equal(again[f.seq], f.image) for f in frames)
