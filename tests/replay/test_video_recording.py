@@ -137,9 +137,9 @@ def test_units_lost_from_the_file_skip_frames_to_the_next_idr_and_are_counted(
     path = tmp_path / "run.mcap"
     write(path, [(VIDEO_KEY, schemas.encode(v)) for v, _ in kept])
     recording = load_recording(path)
-    video = recording.video
-    assert video is not None and not video.exact
-    assert video.units_lost == 1 and video.skipped_to_idr == 5  # units 5..9, IDR at 10
+    stats = recording.video
+    assert stats is not None and not stats.exact
+    assert stats.units_lost == 1 and stats.skipped_to_idr == 5  # units 5..9, IDR at 10
     frames = {schemas.decode(m.payload, CameraImage).seq: m.payload for m in recording.messages}
     assert sorted(frames) == [0, 1, 2, 3, *range(10, 25)]
     assert all(frames[k] == stream[k][1] for k in frames)  # what is decoded is exact
@@ -170,8 +170,8 @@ def test_a_corrupt_video_message_is_counted_and_the_stream_resumes_at_an_idr(
             }
             writer._add_video(VIDEO_KEY, meta, T0 + i * 1_000_000, data, video.stamp_ns, i)
     recording = load_recording(corrupt)
-    video = recording.video
-    assert video is not None and video.bad_messages == 1 and video.skipped_to_idr == 2
+    stats = recording.video
+    assert stats is not None and stats.bad_messages == 1 and stats.skipped_to_idr == 2
     seqs = [schemas.decode(m.payload, CameraImage).seq for m in recording.messages]
     assert seqs == [0, 1, *range(5, 15)]
     assert [m.payload for m in recording.messages] == [stream[k][1] for k in (0, 1, *range(5, 15))]
@@ -197,9 +197,9 @@ def test_a_truncated_access_unit_is_a_counted_decode_error_as_live_never_a_crash
     write(path, items)
     recording = load_recording(path)
     assert [m.payload for m in recording.messages] == published
-    video = recording.video
-    assert video is not None
-    assert video.decode_errors + video.no_frame + video.frames == video.units == 12
+    stats = recording.video
+    assert stats is not None
+    assert stats.decode_errors + stats.no_frame + stats.frames == stats.units == 12
 
 
 def test_a_video_unit_without_a_start_code_is_refused_by_its_message() -> None:
