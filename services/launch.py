@@ -70,6 +70,9 @@ RESTARTABLE = ("tracker", "ibvs", "detector")
 #: A crash loop: this many exits of one service within the window lands the drone in place.
 CRASH_LOOP_COUNT = 3
 CRASH_LOOP_WINDOW_S = 30.0
+#: How long a stopping recorder may take to write what it has received (its input never
+#: drops; niced on a busy machine it can lag the run by many seconds).
+RECORDER_STOP_S = 120.0
 
 
 @dataclass(frozen=True)
@@ -278,10 +281,15 @@ class Stack:
         self.services.remove(old)
 
     def stop(self, timeout_s: float = 5.0) -> list[str]:
-        """SIGTERM every service, then every router; returns the names that had to be killed."""
+        """SIGTERM every service, then every router; returns the names that had to be killed.
+
+        The recorder gets ``RECORDER_STOP_S``: it runs niced and may be behind, and what
+        it has received but not written would be lost to a SIGKILL.
+        """
         killed = []
         for p in reversed(self.services):
-            if stop_process(p.popen, timeout_s)[1]:
+            wait_s = max(timeout_s, RECORDER_STOP_S) if p.name == "recorder" else timeout_s
+            if stop_process(p.popen, wait_s)[1]:
                 killed.append(p.name)
         for p in reversed(self.routers):
             if stop_process(p.popen, timeout_s)[1]:

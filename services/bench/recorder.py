@@ -8,6 +8,12 @@ plus every other key). Two passes:
   ``write()`` of a camera frame (the receive path), median and p95;
 * paced at the real 30 fps: viewing frames dropped (JPEG queue full) and the
   writer's lag behind the stream, which must stay near zero.
+
+``--camera`` says how the camera is kept (docs/recording.md): ``raw`` frames,
+``h264`` encoded by the writer, or ``bridge``: the frames first encoded to H.264
+and decoded as the bebop backend does (not timed), the units sent on
+``camera/video`` before each frame, as the bridge publishes them. The file's
+size is also given per minute of stream.
 """
 
 from __future__ import annotations
@@ -30,6 +36,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--paced-seconds", type=float, default=3.0, help="real-time pass length")
     p.add_argument("--encoding", choices=["mono8", "bgr8"], default="mono8")
     p.add_argument("--compression", choices=["zstd", "lz4", "none"], default="zstd")
+    p.add_argument(
+        "--camera",
+        choices=["raw", "h264", "bridge"],
+        default="raw",
+        help="how the camera is kept: raw frames, H.264 by the writer, the bridge's units",
+    )
     p.add_argument("--json", action="store_true", help="end with one JSON line")
     p.set_defaults(func=run)
 
@@ -40,9 +52,14 @@ def run(args: argparse.Namespace) -> int:
 
     camera_key_suffix = "/camera/image"
     items = list(synthetic_run(SyntheticRun(duration_s=args.seconds, encoding=args.encoding)))
+    if args.camera == "bridge":
+        items = _as_bridge(items, camera_key_suffix)
     n_frames = sum(1 for k, _, _ in items if k.endswith(camera_key_suffix))
     raw_bytes = sum(len(p) for _, p, _ in items)
-    params = WriterParams(compression=args.compression)
+    span_s = (items[-1][2] - items[0][2]) / 1e9
+    params = WriterParams(
+        compression=args.compression, record_video="h264" if args.camera == "h264" else "raw"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "bench.mcap")
         write_ms = []
@@ -76,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
         "machine": machine_line(),
         "encoding": args.encoding,
         "compression": args.compression,
+        "camera": args.camera,
+        "file_mb_per_min": file_mb / span_s * 60 if span_s > 0 else None,
         "frames": n_frames,
         "raw_mb": raw_bytes / 1e6,
         "file_mb": file_mb,
@@ -92,8 +111,9 @@ def run(args: argparse.Namespace) -> int:
     }
     print(f"machine: {result['machine']}")
     print(
-        f"unpaced: {n_frames} {args.encoding} 856x480 frames + other keys, "
-        f"{result['raw_mb']:.1f} MB raw -> {file_mb:.1f} MB file ({args.compression})"
+        f"unpaced: {n_frames} {args.encoding} 856x480 frames + other keys, camera "
+        f"{args.camera}, {result['raw_mb']:.1f} MB offered -> {file_mb:.1f} MB file "
+        f"({args.compression}; {result['file_mb_per_min']:.1f} MB per minute of stream)"
     )
     print(
         f"  throughput {result['mb_per_s']:.1f} MB/s, {result['frames_per_s']:.1f} frames/s; "
@@ -111,3 +131,31 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
     return 0
+
+
+def _as_bridge(items: list[tuple[str, bytes, int]], suffix: str) -> list[tuple[str, bytes, int]]:
+    """The run as the bebop bridge publishes it: each frame's H.264 unit on ``camera/video``,
+    then the frame the bridge's decoder made of it."""
+    import schemas
+    from schemas import CameraImage
+    from schemas.messages import CameraVideo
+    from services.bebop_bridge.video import H264Decoder, H264Encoder, split_annexb
+
+    encoder, decoder, out = None, H264Decoder(), []
+    for key, payload, log_ns in items:
+        if not key.endswith(suffix):
+            out.append((key, payload, log_ns))
+            continue
+        frame = schemas.decode(payload, CameraImage)
+        if encoder is None:
+            encoder = H264Encoder(frame.width_px, frame.height_px)
+            decoder = H264Decoder(color=frame.encoding == "bgr8")
+        unit = encoder.encode(frame.to_array())
+        images = decoder.decode(unit)
+        keyframe = any(n[0] & 0x1F == 5 for n in split_annexb(unit))
+        video = CameraVideo(frame.stamp_ns, frame.seq, "h264", keyframe, frame.encoding, unit)
+        out.append((key.replace(suffix, "/camera/video"), schemas.encode(video), log_ns))
+        if images:
+            image = CameraImage.from_array(images[-1], frame.stamp_ns, frame.seq)
+            out.append((key, schemas.encode(image), log_ns))
+    return out

@@ -17,6 +17,7 @@ from mcap.records import Channel, Message, Schema
 import schemas
 from schemas import DecodeError
 from schemas import keys as schema_keys
+from services.mcaptools import video
 from services.mcaptools.recover import ScanState, scan
 
 
@@ -99,6 +100,12 @@ class _Accumulator:
                 s.first_decode_error = error
 
     def _decode_error(self, data: bytes) -> str | None:
+        if self.summary.kind == video.VIDEO_KIND:
+            try:
+                video.decode_video(data)
+            except ValueError as exc:
+                return f"not a foxglove.CompressedVideo: {exc}"
+            return None
         if self.summary.kind == "view":
             try:
                 json.loads(data)
@@ -182,6 +189,8 @@ def _accumulator(channel: Channel, schemas_by_id: dict[int, Schema]) -> _Accumul
     msg_type = None
     if channel.metadata.get("kind") == "view":
         kind = "view"
+    elif channel.metadata.get("kind") == video.VIDEO_KIND:
+        kind = video.VIDEO_KIND  # the camera as H.264 (services/mcaptools/video.py)
     else:
         try:
             msg_type = schema_keys.spec_for_key_expr(channel.topic)[1].msg_type
