@@ -58,7 +58,8 @@ def test_every_key_is_recorded_byte_identical_with_equal_counts(run_file):
     for key, payload, log_ns in items:
         sent[key].append((payload, log_ns))
     operator_only = {"cmd/takeoff", "cmd/hover", "cmd/resume", "cmd/emergency"}
-    assert {spec.name for spec in keys.KEYS} - operator_only <= {
+    bebop_only = {"camera/video"}  # tests/replay/test_video_recording.py
+    assert {spec.name for spec in keys.KEYS} - operator_only - bebop_only <= {
         keys.spec_for_key_expr(k)[1].name for k in sent
     }, "the synthetic run must exercise (almost) every key"
     for key, expected in sent.items():

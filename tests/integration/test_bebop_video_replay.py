@@ -1,0 +1,79 @@
+"""A fake-Bebop landing recorded as H.264 replays exactly.
+
+``helipad up --backend bebop --record FILE`` against ``python -m services.fake_bebop``
+(every part a process, as a user runs it), then ``helipad replay FILE --compare``: the
+camera is one ``foxglove.CompressedVideo`` channel and no raw frame, and the replay
+decodes it into the frames the live tracker saw, so every output is identical.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from services.common.procs import free_tcp_port, wait_for_tcp
+from tests.integration.conftest import Processes
+
+pytestmark = pytest.mark.integration
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _helipad(*args: str, timeout_s: float) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "services.cli", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+    )
+
+
+@pytest.mark.timeout(400)
+def test_a_fake_bebop_recording_keeps_the_h264_stream_and_replays_identical(
+    tmp_path: Path, processes: Processes
+) -> None:
+    port = free_tcp_port()
+    fake = processes.start(
+        "fake-bebop", ["-m", "services.fake_bebop", "--discovery-port", str(port)]
+    )
+    wait_for_tcp(port, fake.popen, 20.0)
+    record = tmp_path / "bebop.mcap"
+    up = _helipad(
+        "up",
+        "--backend",
+        "bebop",
+        "--ip",
+        "127.0.0.1",
+        "--discovery-port",
+        str(port),
+        "--record",
+        str(record),
+        "--json",
+        "--timeout",
+        "60",
+        "--log-dir",
+        str(tmp_path / "logs"),
+        timeout_s=300,
+    )
+    assert record.is_file(), f"exit {up.returncode}\n{up.stderr[-3000:]}"
+    with open(record, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    counts = summary.statistics.channel_message_counts
+    by_topic = {c.topic: (c, counts.get(i, 0)) for i, c in summary.channels.items()}
+    video, n_units = by_topic["helipad/bebop1/camera/video"]
+    assert video.message_encoding == "protobuf" and n_units > 100
+    assert summary.schemas[video.schema_id].name == "foxglove.CompressedVideo"
+    assert "helipad/bebop1/camera/image" not in by_topic  # no raw frame at all
+
+    replay = _helipad("replay", str(record), "--compare", "--json", timeout_s=300)
+    assert replay.returncode == 0, f"{replay.stdout[-3000:]}\n{replay.stderr[-2000:]}"
+    result = json.loads(replay.stdout.strip().splitlines()[-1])
+    assert result["video"]["exact"] and result["video"]["frames"] == n_units
+    assert result["compare"]["all_identical"], result["compare"]["first_differences"]
+    assert result["compare"]["per_key"]["track"]["identical"] > 100
