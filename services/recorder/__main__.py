@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from services.common.runner import run_service
-from services.recorder.service import SERVICE, RecorderSettings, run
+from services.recorder.service import SERVICE, RecorderSettings, run_niced
 
 __all__ = ["RecorderSettings", "main"]
 
@@ -27,7 +27,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``python -m services.recorder``."""
     return run_service(
         SERVICE,
-        run,
+        run_niced,
         RecorderSettings,
         argv,
         description="Record helipad/** to an MCAP file.",

@@ -174,10 +174,15 @@ class RecorderService:
 
 
 def run(node: Node, settings: RecorderSettings) -> None:
-    """The recorder process's logic: niced, the service class under the shared runner."""
+    """The recorder's logic: the service class under the shared runner."""
+    serve(node, RecorderService(node, settings), RecorderService.IO)
+
+
+def run_niced(node: Node, settings: RecorderSettings) -> None:
+    """The recorder process's logic (``python -m services.recorder``): reniced, then ``run``."""
     if settings.nice:
         renice_process(settings.nice)
-    serve(node, RecorderService(node, settings), RecorderService.IO)
+    run(node, settings)
 
 
 def renice_process(increment: int) -> None:

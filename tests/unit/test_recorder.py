@@ -74,3 +74,30 @@ def test_no_output_or_a_missing_directory_is_a_clear_error(tmp_path: Path, capsy
         RecorderSettings(output=str(tmp_path / "nowhere" / "run.mcap"))
     assert main(["-o", str(tmp_path / "nowhere" / "run.mcap")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_renice_lowers_every_thread_of_the_process_already_running_ones_too() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import os, threading, time\n"
+        "from services.recorder.service import renice_process\n"
+        "stop = threading.Event()\n"
+        "t = threading.Thread(target=stop.wait); t.start()\n"
+        "before = {int(x): os.getpriority(os.PRIO_PROCESS, int(x)) "
+        "for x in os.listdir('/proc/self/task')}\n"
+        "renice_process(3)\n"
+        "after = {x: os.getpriority(os.PRIO_PROCESS, x) for x in before}\n"
+        "stop.set(); t.join()\n"
+        "print(len(before), all(after[x] == min(19, before[x] + 3) for x in before))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    threads, lowered = out.stdout.split()
+    assert int(threads) >= 2 and lowered == "True"
+
+
+@pytest.mark.parametrize("bad", [{"record_video": "mjpeg"}, {"nice": -1}, {"nice": 20}])
+def test_bad_camera_mode_or_nice_is_a_settings_error(bad: dict, tmp_path) -> None:
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        RecorderSettings(output=str(tmp_path / "x.mcap"), **bad)
