@@ -27,7 +27,9 @@ operator can step in from another terminal: ``helipad cmd hover --connect
 tcp/127.0.0.1:PORT`` (then ``resume``, ``land``, ``emergency``, ``status``). With
 ``--backend bebop``, ``--ip`` and ``--discovery-port`` say where the drone is (a real
 Bebop 2 on its own Wi-Fi by default, or ``helipad fake-bebop``). With ``--record``,
-the run waits for the recorder's liveliness too. With ``--viz`` the live view serves
+the run waits for the recorder's liveliness too; ``--record-video h264`` keeps the
+simulator's frames as H.264 instead of raw (docs/recording.md; the bebop backend's
+own H.264 is always kept as it arrived). With ``--viz`` the live view serves
 the recorder's Foxglove channels over WebSocket (``ws://localhost:8765``, or
 ``--viz-port``) for the length of the run.
 
