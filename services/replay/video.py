@@ -86,9 +86,10 @@ class VideoReadStats:
 
     @property
     def exact(self) -> bool:
-        """The frames are the live ones (bridge video, nothing lost or undecodable)."""
+        """The frames are the live ones: bridge video, nothing missing or unreadable (a
+        unit the decoder rejects is not counted against it: the live decoder did too)."""
         return SOURCE_RECORDER not in self.sources and not (
-            self.bad_messages or self.decode_errors or self.units_lost or self.skipped_to_idr
+            self.bad_messages or self.units_lost or self.skipped_to_idr
         )
 
     def to_dict(self) -> dict[str, Any]:

@@ -60,7 +60,9 @@ def test_a_fake_bebop_recording_keeps_the_h264_stream_and_replays_identical(
         str(tmp_path / "logs"),
         timeout_s=300,
     )
-    assert record.is_file(), f"exit {up.returncode}\n{up.stderr[-3000:]}"
+    lines = up.stdout.strip().splitlines()
+    assert lines and lines[-1].startswith("{"), f"exit {up.returncode}\n{up.stderr[-3000:]}"
+    assert json.loads(lines[-1])["frames"] > 100, up.stderr[-3000:]
     with open(record, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None
@@ -74,6 +76,9 @@ def test_a_fake_bebop_recording_keeps_the_h264_stream_and_replays_identical(
     replay = _helipad("replay", str(record), "--compare", "--json", timeout_s=300)
     assert replay.returncode == 0, f"{replay.stdout[-3000:]}\n{replay.stderr[-2000:]}"
     result = json.loads(replay.stdout.strip().splitlines()[-1])
-    assert result["video"]["exact"] and result["video"]["frames"] == n_units
+    video_read = result["video"]
+    assert video_read["exact"] and video_read["units"] == n_units, video_read
+    # Every unit decoded to a frame, or was rejected by the decoder as it was live.
+    assert video_read["frames"] + video_read["decode_errors"] == n_units, video_read
     assert result["compare"]["all_identical"], result["compare"]["first_differences"]
     assert result["compare"]["per_key"]["track"]["identical"] > 100

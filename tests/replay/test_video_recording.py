@@ -198,7 +198,7 @@ def test_a_truncated_access_unit_is_a_counted_decode_error_as_live_never_a_crash
     recording = load_recording(path)
     assert [m.payload for m in recording.messages] == published
     stats = recording.video
-    assert stats is not None
+    assert stats is not None and stats.exact  # the live decoder saw the same units
     assert stats.decode_errors + stats.no_frame + stats.frames == stats.units == 12
 
 
