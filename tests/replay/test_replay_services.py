@@ -56,7 +56,8 @@ def test_inputs_are_republished_byte_identical_in_recorded_order(tmp_path):
     router, endpoint = start_router()
     recorder = start_module(
         "services.recorder",
-        [*client_args(endpoint), "-o", str(tmp_path / "heard.mcap")],
+        # Not niced: it must finish within stop_process's wait on a busy machine.
+        [*client_args(endpoint), "-o", str(tmp_path / "heard.mcap"), "--nice", "0"],
         stderr=subprocess.DEVNULL,
     )
     try:
