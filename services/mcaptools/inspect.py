@@ -16,6 +16,7 @@ from mcap.records import Channel, Message, Schema
 import schemas
 from schemas import DecodeError
 from schemas import keys as schema_keys
+from services.mcaptools import video
 from services.mcaptools.recover import ScanState, scan
 from services.mcaptools.viewread import ViewFormatError, ViewReader
 
@@ -104,6 +105,12 @@ class _Accumulator:
                 s.first_decode_error = error
 
     def _decode_error(self, data: bytes) -> str | None:
+        if self.summary.kind == video.VIDEO_KIND:
+            try:
+                video.decode_video(data)
+            except ValueError as exc:
+                return f"not a foxglove.CompressedVideo: {exc}"
+            return None
         if self.view is not None:
             try:
                 self.view.reader.decode(self.view.channel, self.view.schema, data)
@@ -199,6 +206,8 @@ def _accumulator(
     if channel.metadata.get("kind") == "view":
         kind = "view"
         view = _ViewChannel(reader, channel, schema)
+    elif channel.metadata.get("kind") == video.VIDEO_KIND:
+        kind = video.VIDEO_KIND  # the camera as H.264 (services/mcaptools/video.py)
     else:
         try:
             msg_type = schema_keys.spec_for_key_expr(channel.topic)[1].msg_type

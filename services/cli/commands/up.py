@@ -27,7 +27,9 @@ operator can step in from another terminal: ``helipad cmd hover --connect
 tcp/127.0.0.1:PORT`` (then ``resume``, ``land``, ``emergency``, ``status``). With
 ``--backend bebop``, ``--ip`` and ``--discovery-port`` say where the drone is (a real
 Bebop 2 on its own Wi-Fi by default, or ``helipad fake-bebop``). With ``--record``,
-the run waits for the recorder's liveliness too. With ``--viz`` the live view serves
+the run waits for the recorder's liveliness too; ``--record-video h264`` keeps the
+simulator's frames as H.264 instead of raw (docs/recording.md; the bebop backend's
+own H.264 is always kept as it arrived). With ``--viz`` the live view serves
 the recorder's Foxglove channels over WebSocket (``ws://localhost:8765``, or
 ``--viz-port``) for the length of the run.
 
@@ -107,6 +109,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--pad", default=DEFAULT_PAD, help="pad profile name or YAML file")
     p.add_argument("--vehicle", default=DEFAULT_VEHICLE, help="vehicle name: helipad/<vehicle>/...")
     p.add_argument("--record", default=None, metavar="PATH", help="record the run to MCAP")
+    p.add_argument(
+        "--record-video",
+        choices=("raw", "h264"),
+        default="raw",
+        help="--record: the simulator's frames raw (default: an exact replay) or H.264 "
+        "encoded by the recorder at the Bebop's bit rate; the bebop backend's own H.264 "
+        "is always kept as it arrived",
+    )
     p.add_argument("--timeout", type=float, default=90.0, help="give up after S seconds")
     p.add_argument(
         "--split",
@@ -233,6 +243,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             pad=args.pad,
             record=record,
+            record_video=args.record_video,
             stats_file=str(Path(tmp) / "bridge-stats.json"),
             ip=args.ip,
             discovery_port=args.discovery_port,
