@@ -29,7 +29,6 @@ Per frame (``detect``; docs/detection.md has the reasons and measurements):
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -703,22 +702,27 @@ def fit_ring(
     lab = labels[ys, xs]
     best = -1
     for _ in range(2):
-        dist = np.hypot(xs - c[0], ys - c[1])
+        du, dv = xs - c[0], ys - c[1]
+        dist = np.hypot(du, dv)
         bins = _N_RAYS
-        ray = ((np.arctan2(ys - c[1], xs - c[0]) + np.pi) * (bins / (2 * np.pi))).astype(int) % bins
+        ray = ((np.arctan2(dv, du) + np.pi) * (bins / (2 * np.pi))).astype(int) % bins
         key = lab * bins + ray
         # Sort by (component, ray), then distance, in one float key: far cheaper than
         # lexsort (the distance stays below the 1024 a key step is worth).
         order = np.argsort(key * 1024.0 + dist)
-        first = order[np.r_[True, key[order][1:] != key[order][:-1]]]  # nearest pixel per ray
+        sorted_key = key[order]
+        new_ray = np.empty(len(order), bool)
+        new_ray[0] = True
+        np.not_equal(sorted_key[1:], sorted_key[:-1], out=new_ray[1:])
+        first = order[new_ray]  # nearest pixel per ray
         if best < 0:
-            nearest = np.full((n, bins), np.nan)
-            nearest[lab[first], ray[first]] = dist[first]
-            covered = np.sum(np.isfinite(nearest), axis=1) / bins
-            hit = np.isfinite(nearest)
-            filled = np.where(hit, nearest, 0.0)
-            mean = filled.sum(axis=1) / np.maximum(hit.sum(axis=1), 1)
-            var = (filled**2).sum(axis=1) / np.maximum(hit.sum(axis=1), 1) - mean**2
+            # Per component: the rays it covers, and the mean and spread of its nearest
+            # pixel's distance over them.
+            lab_first, dist_first = lab[first], dist[first]
+            hits = np.bincount(lab_first, minlength=n)
+            covered = hits / bins
+            mean = np.bincount(lab_first, dist_first, n) / np.maximum(hits, 1)
+            var = np.bincount(lab_first, dist_first**2, n) / np.maximum(hits, 1) - mean**2
             spread = np.sqrt(np.maximum(var, 0)) / np.maximum(mean, 1e-9)
             ok = (
                 (covered >= params.ring_min_coverage)
@@ -824,7 +828,13 @@ def _examine_with(
         return Candidate((u, v), r, None, reason="no ring in the flattened crop"), None
     if ring is None:
         return _fitted(gray, cand, None, pad, params, "no ring")
-    ring_frame = dataclasses.replace(ring, center_uv=ring.center_uv + origin)
+    ring_frame = Ring(
+        ring.center_uv + origin,
+        ring.inner_axes_px,
+        ring.angle_deg,
+        ring.outer_radius_px,
+        ring.edge_residual,
+    )
     if ring.inner_radius_px < params.corner_min_radius_px:
         return _fitted(gray, cand, ring_frame, pad, params, "ring too small for corners")
     # Re-crop around the refined ring so the H sits at the centre of a 228 px crop.
