@@ -541,12 +541,12 @@ def _work_crop(
     x1, y1 = math.ceil(center[0] + half) + 1, math.ceil(center[1] + half) + 1
     xa, ya, xb, yb = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
     if (xa, ya, xb, yb) == (x0, y0, x1, y1):  # wholly in the frame: no copy, all valid
-        patch = img[y0:y1, x0:x1]
+        inside: NDArray[Any] = img[y0:y1, x0:x1]
         if s < 1:
-            size = (max(8, round(patch.shape[1] * s)), max(8, round(patch.shape[0] * s)))
-            patch = cv2.resize(patch, size, interpolation=cv2.INTER_AREA)
-        valid = np.full(patch.shape, 255, np.uint8)
-        return patch.astype(np.float32), valid, np.array([x0, y0], np.float64)
+            size = (max(8, round(inside.shape[1] * s)), max(8, round(inside.shape[0] * s)))
+            inside = cv2.resize(inside, size, interpolation=cv2.INTER_AREA)
+        all_valid = np.full(inside.shape, 255, np.uint8)
+        return inside.astype(np.float32), all_valid, np.array([x0, y0], np.float64)
     patch = np.zeros((y1 - y0, x1 - x0), np.uint8)
     valid = np.zeros_like(patch)
     if xb > xa and yb > ya:
