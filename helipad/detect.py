@@ -770,12 +770,21 @@ def _ellipse_residual(
     equivalent radius; the radial distance, which is close to the true one when the
     ellipse is near round (the ring's axis ratio is above 0.6)."""
     t = np.deg2rad(angle_deg)
+    cos_t, sin_t = np.cos(t), np.sin(t)
     d = pts - center
-    x = d[:, 0] * np.cos(t) + d[:, 1] * np.sin(t)
-    y = -d[:, 0] * np.sin(t) + d[:, 1] * np.cos(t)
+    du, dv = d[:, 0], d[:, 1]
+    x = du * cos_t + dv * sin_t
+    y = -du * sin_t + dv * cos_t
     rho = np.hypot(x / axes[0], y / axes[1])  # 1 on the ellipse
     dist = np.abs(rho - 1) * np.hypot(x, y) / np.maximum(rho, 1e-9)
-    return float(np.median(dist) / np.sqrt(axes[0] * axes[1]))
+    # np.median's value (the points are finite), by one partition.
+    k = len(dist) // 2
+    if len(dist) % 2:
+        median = np.partition(dist, k)[k]
+    else:
+        part = np.partition(dist, (k - 1, k))
+        median = (part[k - 1] + part[k]) / 2
+    return float(median / np.sqrt(axes[0] * axes[1]))
 
 
 def _keep_mask(shape: tuple[int, int], ring: Ring, shrink: float) -> NDArray[np.uint8]:
