@@ -457,12 +457,15 @@ def _octave_circles(
     border = int(radii[-1]) + 1
     wp = w + 2 * border
     size = (h + 2 * border) * wp
-    base = ((ys + border) * wp + (xs + border)).astype(np.int32)
-    offset = (np.rint(radii[:, None] * dy) * wp + np.rint(radii[:, None] * dx)).astype(np.int32)
+    base = (ys + border) * wp + (xs + border)  # intp: what bincount takes without a copy
+    offset = (np.rint(radii[:, None] * dy) * wp + np.rint(radii[:, None] * dx)).astype(np.intp)
     # All radii in one weighted bincount: a vote weighs 1 / (2 pi r). Measured 1.7 to 3
     # times cheaper than integer counts per radius, summed (fewer, larger calls).
-    votes = np.concatenate([base + offset, base - offset], axis=1)
-    weights = np.repeat(1.0 / (2 * np.pi * radii.astype(np.float64)), 2 * len(base))
+    n_edges = len(base)
+    votes = np.empty((len(radii), 2 * n_edges), np.intp)  # row r: along, then against
+    np.add(base, offset, out=votes[:, :n_edges])
+    np.subtract(base, offset, out=votes[:, n_edges:])
+    weights = np.repeat(1.0 / (2 * np.pi * radii.astype(np.float64)), 2 * n_edges)
     acc = np.bincount(votes.ravel(), weights=weights, minlength=size)
     acc_img = acc.reshape(h + 2 * border, wp)[border : border + h, border : border + w]
     score = cv2.boxFilter(acc_img.astype(np.float32), -1, (3, 3), normalize=False)
