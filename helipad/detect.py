@@ -459,8 +459,8 @@ def _octave_circles(
     size = (h + 2 * border) * wp
     base = (ys + border) * wp + (xs + border)  # intp: what bincount takes without a copy
     offset = (np.rint(radii[:, None] * dy) * wp + np.rint(radii[:, None] * dx)).astype(np.intp)
-    # All radii in one weighted bincount: a vote weighs 1 / (2 pi r). Measured 1.7 to 3
-    # times cheaper than integer counts per radius, summed (fewer, larger calls).
+    # All radii in one weighted bincount, a vote weighing 1 / (2 pi r): cheaper than
+    # integer counts per radius summed one by one (docs/detection.md, step 2).
     n_edges = len(base)
     votes = np.empty((len(radii), 2 * n_edges), np.intp)  # row r: along, then against
     np.add(base, offset, out=votes[:, :n_edges])
