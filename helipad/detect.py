@@ -29,6 +29,7 @@ Per frame (``detect``; docs/detection.md has the reasons and measurements):
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -425,10 +426,11 @@ def _contrast(small: NDArray[np.uint8]) -> float:
     return float(max(hi - lo, 1))
 
 
-def _octave_circles(
+def _octave_peaks(
     small: NDArray[np.uint8], r_lo: float, r_hi: float, params: DetectParams
-) -> list[tuple[float, float, float, float]]:
-    """Gradient Hough on one octave: ``(u, v, r, support)`` in octave pixels, best first.
+) -> tuple[list[tuple[int, int, float]], NDArray[np.uint8]]:
+    """Gradient Hough on one octave: its peaks ``(u, v, support)`` in octave pixels, best
+    first, and the edge image (for ``_peak_radius``).
 
     Every Canny edge pixel votes for the centres at distance ``r`` along and
     against its gradient, for each integer ``r`` in the band (a bright ring has
@@ -445,7 +447,7 @@ def _octave_circles(
     edges = cv2.Canny(gx_img, gy_img, 0.5 * high, high, L2gradient=True)
     ys, xs = np.nonzero(edges)
     if len(xs) < 8:
-        return []
+        return [], edges
     gx = gx_img[ys, xs].astype(np.float32)
     gy = gy_img[ys, xs].astype(np.float32)
     norm = np.maximum(np.hypot(gx, gy), 1e-6)
@@ -473,19 +475,36 @@ def _octave_circles(
     peaks = (score >= cv2.dilate(score, np.ones((k, k), np.uint8))) & (score >= params.hough_votes)
     pv, pu = np.nonzero(peaks)
     order = np.argsort(-score[pv, pu])[: params.max_candidates_per_octave]
-    out = []
+    return [(int(pu[i]), int(pv[i]), float(score[pv[i], pu[i]])) for i in order], edges
+
+
+def _peak_radius(
+    edges: NDArray[np.uint8], pu: int, pv: int, r_lo: float, r_hi: float
+) -> float | None:
+    """A Hough peak's radius: the most supported distance of the edge pixels from it, per
+    unit of circumference (only the edges within reach can be in the band); None when no
+    edge is in the band."""
     reach = int(np.ceil(r_hi)) + 1
-    for i in order:
-        # Radius: the most supported distance of the edge pixels from this centre
-        # (only the edges within reach of the centre can be in the band).
-        u0, v0 = max(int(pu[i]) - reach, 0), max(int(pv[i]) - reach, 0)
-        ey, ex = np.nonzero(edges[v0 : pv[i] + reach + 1, u0 : pu[i] + reach + 1])
-        d = np.hypot(ex + (u0 - pu[i]), ey + (v0 - pv[i]))
-        hist = np.bincount(np.rint(d[(d >= r_lo) & (d <= r_hi)]).astype(np.intp))
-        if hist.size == 0:
-            continue
-        r_best = float(np.argmax(hist / np.maximum(np.arange(hist.size), 1)))
-        out.append((float(pu[i]), float(pv[i]), r_best, float(score[pv[i], pu[i]])))
+    u0, v0 = max(pu - reach, 0), max(pv - reach, 0)
+    ey, ex = np.nonzero(edges[v0 : pv + reach + 1, u0 : pu + reach + 1])
+    d = np.hypot(ex + (u0 - pu), ey + (v0 - pv))
+    hist = np.bincount(np.rint(d[(d >= r_lo) & (d <= r_hi)]).astype(np.intp))
+    if hist.size == 0:
+        return None
+    return float(np.argmax(hist / np.maximum(np.arange(hist.size), 1)))
+
+
+def _octave_circles(
+    small: NDArray[np.uint8], r_lo: float, r_hi: float, params: DetectParams
+) -> list[tuple[float, float, float, float]]:
+    """Gradient Hough on one octave: ``(u, v, r, support)`` in octave pixels, best first
+    (``_octave_peaks``, each with its ``_peak_radius``)."""
+    peaks, edges = _octave_peaks(small, r_lo, r_hi, params)
+    out = []
+    for pu, pv, support in peaks:
+        r = _peak_radius(edges, pu, pv, r_lo, r_hi)
+        if r is not None:
+            out.append((float(pu), float(pv), r, support))
     return out
 
 
@@ -596,6 +615,29 @@ def _circles(octaves: list[_Octave], params: DetectParams) -> list[_Circle]:
             # Octave pixel centres back to frame pixels.
             found.append(((u + 0.5) / o.sx - 0.5, (v + 0.5) / o.sy - 0.5, r / o.sx, support))
     return found
+
+
+def _strongest_circles(
+    octaves: list[_Octave], params: DetectParams
+) -> Iterator[tuple[float, float, float]]:
+    """The ``params.max_candidates`` strongest circles ``(u, v, r)`` of some octaves in
+    frame pixels, strongest first: those of ``_circles``, each radius measured only when
+    the search reaches its circle (most frames stop at the first)."""
+    peaks = []
+    for o in octaves:
+        found, edges = _octave_peaks(o.image, o.r_lo_px, o.r_hi_px, params)
+        peaks.extend((support, o, pu, pv, edges) for pu, pv, support in found)
+    peaks.sort(key=lambda p: -p[0])  # stable: ties keep their octave order, as in _circles
+    n = 0
+    for _, o, pu, pv, edges in peaks:
+        if n >= params.max_candidates:
+            return
+        r = _peak_radius(edges, pu, pv, o.r_lo_px, o.r_hi_px)
+        if r is None:
+            continue
+        n += 1
+        # Octave pixel centres back to frame pixels.
+        yield ((pu + 0.5) / o.sx - 0.5, (pv + 0.5) / o.sy - 0.5, r / o.sx)
 
 
 def hough_candidates(
@@ -983,12 +1025,8 @@ def detect(
         # Each stage examines its own strongest circles (a small pad's ring votes
         # less than a large clutter disc's, so one ranking over all stages would
         # never reach it).
-        circles = sorted(
-            _circles(_pyramid(gray, bands, params, cache), params), key=lambda c: -c[3]
-        )[: params.max_candidates]
         clear_pass = False
-        for circle in circles:
-            cand = (circle[0], circle[1], circle[2])
+        for cand in _strongest_circles(_pyramid(gray, bands, params, cache), params):
             if any(
                 np.hypot(cand[0] - d.center_uv[0], cand[1] - d.center_uv[1]) < 0.3 * d.radius_px
                 for d in found
