@@ -428,7 +428,7 @@ def _contrast(small: NDArray[np.uint8]) -> float:
 
 def _octave_peaks(
     small: NDArray[np.uint8], r_lo: float, r_hi: float, params: DetectParams
-) -> tuple[list[tuple[int, int, float]], NDArray[np.uint8]]:
+) -> tuple[list[tuple[int, int, float]], NDArray[Any]]:
     """Gradient Hough on one octave: its peaks ``(u, v, support)`` in octave pixels, best
     first, and the edge image (for ``_peak_radius``).
 
@@ -478,9 +478,7 @@ def _octave_peaks(
     return [(int(pu[i]), int(pv[i]), float(score[pv[i], pu[i]])) for i in order], edges
 
 
-def _peak_radius(
-    edges: NDArray[np.uint8], pu: int, pv: int, r_lo: float, r_hi: float
-) -> float | None:
+def _peak_radius(edges: NDArray[Any], pu: int, pv: int, r_lo: float, r_hi: float) -> float | None:
     """A Hough peak's radius: the most supported distance of the edge pixels from it, per
     unit of circumference (only the edges within reach can be in the band); None when no
     edge is in the band."""
@@ -623,7 +621,7 @@ def _strongest_circles(
     """The ``params.max_candidates`` strongest circles ``(u, v, r)`` of some octaves in
     frame pixels, strongest first: those of ``_circles``, each radius measured only when
     the search reaches its circle (most frames stop at the first)."""
-    peaks = []
+    peaks: list[tuple[float, _Octave, int, int, NDArray[Any]]] = []
     for o in octaves:
         found, edges = _octave_peaks(o.image, o.r_lo_px, o.r_hi_px, params)
         peaks.extend((support, o, pu, pv, edges) for pu, pv, support in found)
