@@ -29,7 +29,7 @@ Per frame (``detect``; docs/detection.md has the reasons and measurements):
 
 from __future__ import annotations
 
-import dataclasses
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -426,10 +426,11 @@ def _contrast(small: NDArray[np.uint8]) -> float:
     return float(max(hi - lo, 1))
 
 
-def _octave_circles(
+def _octave_peaks(
     small: NDArray[np.uint8], r_lo: float, r_hi: float, params: DetectParams
-) -> list[tuple[float, float, float, float]]:
-    """Gradient Hough on one octave: ``(u, v, r, support)`` in octave pixels, best first.
+) -> tuple[list[tuple[int, int, float]], NDArray[Any]]:
+    """Gradient Hough on one octave: its peaks ``(u, v, support)`` in octave pixels, best
+    first, and the edge image (for ``_peak_radius``).
 
     Every Canny edge pixel votes for the centres at distance ``r`` along and
     against its gradient, for each integer ``r`` in the band (a bright ring has
@@ -446,7 +447,7 @@ def _octave_circles(
     edges = cv2.Canny(gx_img, gy_img, 0.5 * high, high, L2gradient=True)
     ys, xs = np.nonzero(edges)
     if len(xs) < 8:
-        return []
+        return [], edges
     gx = gx_img[ys, xs].astype(np.float32)
     gy = gy_img[ys, xs].astype(np.float32)
     norm = np.maximum(np.hypot(gx, gy), 1e-6)
@@ -458,31 +459,50 @@ def _octave_circles(
     border = int(radii[-1]) + 1
     wp = w + 2 * border
     size = (h + 2 * border) * wp
-    base = ((ys + border) * wp + (xs + border)).astype(np.int32)
-    offset = (np.rint(radii[:, None] * dy) * wp + np.rint(radii[:, None] * dx)).astype(np.int32)
-    acc = np.zeros(size)
-    for k, r in enumerate(radii):  # integer counts per radius: far cheaper than weighted votes
-        votes = np.bincount(np.concatenate([base + offset[k], base - offset[k]]), minlength=size)
-        acc += votes * (1.0 / (2 * np.pi * float(r)))
+    base = (ys + border) * wp + (xs + border)  # intp: what bincount takes without a copy
+    offset = (np.rint(radii[:, None] * dy) * wp + np.rint(radii[:, None] * dx)).astype(np.intp)
+    # All radii in one weighted bincount, a vote weighing 1 / (2 pi r): cheaper than
+    # integer counts per radius summed one by one (docs/detection.md, step 2).
+    n_edges = len(base)
+    votes = np.empty((len(radii), 2 * n_edges), np.intp)  # row r: along, then against
+    np.add(base, offset, out=votes[:, :n_edges])
+    np.subtract(base, offset, out=votes[:, n_edges:])
+    weights = np.repeat(1.0 / (2 * np.pi * radii.astype(np.float64)), 2 * n_edges)
+    acc = np.bincount(votes.ravel(), weights=weights, minlength=size)
     acc_img = acc.reshape(h + 2 * border, wp)[border : border + h, border : border + w]
     score = cv2.boxFilter(acc_img.astype(np.float32), -1, (3, 3), normalize=False)
     k = max(3, int(2 * r_lo) | 1)
     peaks = (score >= cv2.dilate(score, np.ones((k, k), np.uint8))) & (score >= params.hough_votes)
     pv, pu = np.nonzero(peaks)
     order = np.argsort(-score[pv, pu])[: params.max_candidates_per_octave]
-    out = []
+    return [(int(pu[i]), int(pv[i]), float(score[pv[i], pu[i]])) for i in order], edges
+
+
+def _peak_radius(edges: NDArray[Any], pu: int, pv: int, r_lo: float, r_hi: float) -> float | None:
+    """A Hough peak's radius: the most supported distance of the edge pixels from it, per
+    unit of circumference (only the edges within reach can be in the band); None when no
+    edge is in the band."""
     reach = int(np.ceil(r_hi)) + 1
-    for i in order:
-        # Radius: the most supported distance of the edge pixels from this centre
-        # (only the edges within reach of the centre can be in the band).
-        u0, v0 = max(int(pu[i]) - reach, 0), max(int(pv[i]) - reach, 0)
-        ey, ex = np.nonzero(edges[v0 : pv[i] + reach + 1, u0 : pu[i] + reach + 1])
-        d = np.hypot(ex + (u0 - pu[i]), ey + (v0 - pv[i]))
-        hist = np.bincount(np.rint(d[(d >= r_lo) & (d <= r_hi)]).astype(np.intp))
-        if hist.size == 0:
-            continue
-        r_best = float(np.argmax(hist / np.maximum(np.arange(hist.size), 1)))
-        out.append((float(pu[i]), float(pv[i]), r_best, float(score[pv[i], pu[i]])))
+    u0, v0 = max(pu - reach, 0), max(pv - reach, 0)
+    ey, ex = np.nonzero(edges[v0 : pv + reach + 1, u0 : pu + reach + 1])
+    d = np.hypot(ex + (u0 - pu), ey + (v0 - pv))
+    hist = np.bincount(np.rint(d[(d >= r_lo) & (d <= r_hi)]).astype(np.intp))
+    if hist.size == 0:
+        return None
+    return float(np.argmax(hist / np.maximum(np.arange(hist.size), 1)))
+
+
+def _octave_circles(
+    small: NDArray[np.uint8], r_lo: float, r_hi: float, params: DetectParams
+) -> list[tuple[float, float, float, float]]:
+    """Gradient Hough on one octave: ``(u, v, r, support)`` in octave pixels, best first
+    (``_octave_peaks``, each with its ``_peak_radius``)."""
+    peaks, edges = _octave_peaks(small, r_lo, r_hi, params)
+    out = []
+    for pu, pv, support in peaks:
+        r = _peak_radius(edges, pu, pv, r_lo, r_hi)
+        if r is not None:
+            out.append((float(pu), float(pv), r, support))
     return out
 
 
@@ -595,6 +615,29 @@ def _circles(octaves: list[_Octave], params: DetectParams) -> list[_Circle]:
     return found
 
 
+def _strongest_circles(
+    octaves: list[_Octave], params: DetectParams
+) -> Iterator[tuple[float, float, float]]:
+    """The ``params.max_candidates`` strongest circles ``(u, v, r)`` of some octaves in
+    frame pixels, strongest first: those of ``_circles``, each radius measured only when
+    the search reaches its circle (most frames stop at the first)."""
+    peaks: list[tuple[float, _Octave, int, int, NDArray[Any]]] = []
+    for o in octaves:
+        found, edges = _octave_peaks(o.image, o.r_lo_px, o.r_hi_px, params)
+        peaks.extend((support, o, pu, pv, edges) for pu, pv, support in found)
+    peaks.sort(key=lambda p: -p[0])  # stable: ties keep their octave order, as in _circles
+    n = 0
+    for _, o, pu, pv, edges in peaks:
+        if n >= params.max_candidates:
+            return
+        r = _peak_radius(edges, pu, pv, o.r_lo_px, o.r_hi_px)
+        if r is None:
+            continue
+        n += 1
+        # Octave pixel centres back to frame pixels.
+        yield ((pu + 0.5) / o.sx - 0.5, (pv + 0.5) / o.sy - 0.5, r / o.sx)
+
+
 def hough_candidates(
     gray: NDArray[np.uint8],
     params: DetectParams = DetectParams(),
@@ -702,22 +745,27 @@ def fit_ring(
     lab = labels[ys, xs]
     best = -1
     for _ in range(2):
-        dist = np.hypot(xs - c[0], ys - c[1])
+        du, dv = xs - c[0], ys - c[1]
+        dist = np.hypot(du, dv)
         bins = _N_RAYS
-        ray = ((np.arctan2(ys - c[1], xs - c[0]) + np.pi) * (bins / (2 * np.pi))).astype(int) % bins
+        ray = ((np.arctan2(dv, du) + np.pi) * (bins / (2 * np.pi))).astype(int) % bins
         key = lab * bins + ray
         # Sort by (component, ray), then distance, in one float key: far cheaper than
         # lexsort (the distance stays below the 1024 a key step is worth).
         order = np.argsort(key * 1024.0 + dist)
-        first = order[np.r_[True, key[order][1:] != key[order][:-1]]]  # nearest pixel per ray
-        nearest = np.full((n, bins), np.nan)
-        nearest[lab[first], ray[first]] = dist[first]
+        sorted_key = key[order]
+        new_ray = np.empty(len(order), bool)
+        new_ray[0] = True
+        np.not_equal(sorted_key[1:], sorted_key[:-1], out=new_ray[1:])
+        first = order[new_ray]  # nearest pixel per ray
         if best < 0:
-            covered = np.sum(np.isfinite(nearest), axis=1) / bins
-            hit = np.isfinite(nearest)
-            filled = np.where(hit, nearest, 0.0)
-            mean = filled.sum(axis=1) / np.maximum(hit.sum(axis=1), 1)
-            var = (filled**2).sum(axis=1) / np.maximum(hit.sum(axis=1), 1) - mean**2
+            # Per component: the rays it covers, and the mean and spread of its nearest
+            # pixel's distance over them.
+            lab_first, dist_first = lab[first], dist[first]
+            hits = np.bincount(lab_first, minlength=n)
+            covered = hits / bins
+            mean = np.bincount(lab_first, dist_first, n) / np.maximum(hits, 1)
+            var = np.bincount(lab_first, dist_first**2, n) / np.maximum(hits, 1) - mean**2
             spread = np.sqrt(np.maximum(var, 0)) / np.maximum(mean, 1e-9)
             ok = (
                 (covered >= params.ring_min_coverage)
@@ -731,6 +779,11 @@ def fit_ring(
             # The innermost qualifying component: bright ground around a mat also
             # surrounds the centre at a near-constant distance, further out.
             best = int(np.argmin(np.where(ok, mean, np.inf)))
+            # The second pass (from the refined centre) needs the ring's pixels alone.
+            on_ring = lab == best
+            xs, ys, lab = xs[on_ring], ys[on_ring], lab[on_ring]
+            first = first[on_ring[first]]
+            first = np.cumsum(on_ring)[first] - 1  # the same pixels, as indices of the ring's
         sel = first[lab[first] == best]
         pts = np.column_stack([xs[sel], ys[sel]]).astype(np.float64)
         # The edge lies half a pixel before the first bright pixel along each ray.
@@ -760,12 +813,21 @@ def _ellipse_residual(
     equivalent radius; the radial distance, which is close to the true one when the
     ellipse is near round (the ring's axis ratio is above 0.6)."""
     t = np.deg2rad(angle_deg)
+    cos_t, sin_t = np.cos(t), np.sin(t)
     d = pts - center
-    x = d[:, 0] * np.cos(t) + d[:, 1] * np.sin(t)
-    y = -d[:, 0] * np.sin(t) + d[:, 1] * np.cos(t)
+    du, dv = d[:, 0], d[:, 1]
+    x = du * cos_t + dv * sin_t
+    y = -du * sin_t + dv * cos_t
     rho = np.hypot(x / axes[0], y / axes[1])  # 1 on the ellipse
     dist = np.abs(rho - 1) * np.hypot(x, y) / np.maximum(rho, 1e-9)
-    return float(np.median(dist) / np.sqrt(axes[0] * axes[1]))
+    # np.median's value (the points are finite), by one partition.
+    k = len(dist) // 2
+    if len(dist) % 2:
+        median = np.partition(dist, k)[k]
+    else:
+        part = np.partition(dist, (k - 1, k))
+        median = (part[k - 1] + part[k]) / 2
+    return float(median / np.sqrt(axes[0] * axes[1]))
 
 
 def _keep_mask(shape: tuple[int, int], ring: Ring, shrink: float) -> NDArray[np.uint8]:
@@ -818,7 +880,13 @@ def _examine_with(
         return Candidate((u, v), r, None, reason="no ring in the flattened crop"), None
     if ring is None:
         return _fitted(gray, cand, None, pad, params, "no ring")
-    ring_frame = dataclasses.replace(ring, center_uv=ring.center_uv + origin)
+    ring_frame = Ring(
+        ring.center_uv + origin,
+        ring.inner_axes_px,
+        ring.angle_deg,
+        ring.outer_radius_px,
+        ring.edge_residual,
+    )
     if ring.inner_radius_px < params.corner_min_radius_px:
         return _fitted(gray, cand, ring_frame, pad, params, "ring too small for corners")
     # Re-crop around the refined ring so the H sits at the centre of a 228 px crop.
@@ -955,12 +1023,8 @@ def detect(
         # Each stage examines its own strongest circles (a small pad's ring votes
         # less than a large clutter disc's, so one ranking over all stages would
         # never reach it).
-        circles = sorted(
-            _circles(_pyramid(gray, bands, params, cache), params), key=lambda c: -c[3]
-        )[: params.max_candidates]
         clear_pass = False
-        for circle in circles:
-            cand = (circle[0], circle[1], circle[2])
+        for cand in _strongest_circles(_pyramid(gray, bands, params, cache), params):
             if any(
                 np.hypot(cand[0] - d.center_uv[0], cand[1] - d.center_uv[1]) < 0.3 * d.radius_px
                 for d in found
