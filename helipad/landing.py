@@ -2,10 +2,12 @@
 
 A phase machine (``schemas.phases.Phase``) around an ``IbvsController``: one
 method per phase, each saying what that phase does with a track message (or
-with none). The logic keeps its own estimate of the pad's motion
-(``PadEstimate``), fed by each servo step. All durations are measured in
-message time (``stamp_ns``, through ``DwellTimer``); nothing reads a clock.
-How the thresholds were chosen is in docs/servo.md.
+with none). The logic keeps its own estimate of the pad (``PadEstimate``): the
+servo's offset from its goal, and the pad's velocity from its own filter
+(``helipad.pad_estimate``: each look at the pad against the commands flown).
+All durations are measured in message time (``stamp_ns``, through
+``DwellTimer``); nothing reads a clock. How the thresholds were chosen is in
+docs/servo.md.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.delay import CommandHistory, predict_features
 from helipad.ibvs import ERROR_METRIC, IbvsController, IbvsOutput, IbvsParams
+from helipad.pad_estimate import OwnMotion, PadFilterParams, PadVelocityFilter, look_at_pad
 from helipad.reference import Reference
 from schemas.phases import Phase
 
@@ -70,7 +73,7 @@ class LandingParams:
         "On target": that predicted touchdown offset and the yaw error below these.
     blind_min_speed_mps : float
         A pad-velocity estimate slower than this means a still pad (the
-        estimate holds a few cm/s of leftover from the approach).
+        estimate's own noise is a few cm/s).
     search_hold_s, search_climb_mps, search_max_altitude_m : float
         The search pattern: hold, then climb slowly, bounded.
     search_follow_s : float
@@ -228,17 +231,18 @@ class DwellTimer:
 
 @dataclass
 class PadEstimate:
-    """What the servo last measured about the pad, kept by the landing logic.
+    """What the landing logic knows of the pad.
 
     Attributes
     ----------
     offset_camera : (4,) ndarray
-        The camera's pose error ``L⁺e`` (m, m, m, rad, camera frame).
+        The camera's pose error ``L⁺e`` at the last servo step (m, m, m, rad,
+        camera frame).
     rate_camera : (4,) ndarray
         Its rate: the camera's velocity relative to the pad.
     velocity_camera : (4,) ndarray
-        The pad's estimated velocity as a camera twist: the servo's integral
-        feed-forward, which a PI law drives to the pad's velocity.
+        The pad's velocity as a camera twist ``(vX, vY, 0, 0)``, from the landing's
+        own filter (``PadVelocityFilter``); zero before it has a track.
     """
 
     offset_camera: NDArray[np.float64] = field(default_factory=lambda: np.zeros(4))
@@ -246,10 +250,9 @@ class PadEstimate:
     velocity_camera: NDArray[np.float64] = field(default_factory=lambda: np.zeros(4))
 
     def update(self, out: IbvsOutput) -> None:
-        """Take one servo step's measurements."""
+        """Take one servo step's measurements of the offset."""
         self.offset_camera = out.pose_error
         self.rate_camera = out.pose_error_rate
-        self.velocity_camera = out.feedforward_camera
 
 
 class _LowPass:
@@ -298,6 +301,7 @@ class LandingController:
         ibvs: IbvsParams | None = None,
         params: LandingParams | None = None,
         camera: CameraIntrinsics = BEBOP2,
+        pad_filter: PadFilterParams | None = None,
     ) -> None:
         self.reference = reference
         lo = camera.normalise([0.0, 0.0])
@@ -306,6 +310,12 @@ class LandingController:
         self.params = params or LandingParams()
         self.servo = IbvsController(ibvs)
         self._commands = CommandHistory()
+        self._pad_filter = PadVelocityFilter(pad_filter)
+        self._own_motion = OwnMotion(
+            self._pad_filter.params.drone_lag_s,
+            self.params.command_delay_s,
+            self.servo.robot.to_camera,
+        )
         self._events: list[str] = []
         self._phase = Phase.SEARCHING
         self._phase_timer = DwellTimer()
@@ -368,6 +378,8 @@ class LandingController:
             self._features_ns = None
             return self._sent(now, self._decide(stamp_ns, None, z))
         self._features_ns = stamp_ns
+        if self._phase in _SERVOED and self._reference is not None:
+            self._look(stamp_ns, pts, z)
         if not self.params.compensate_delay or now_ns is None:
             return self._sent(now, self._decide(stamp_ns, pts, z))
         age_s = (now - stamp_ns) * 1e-9
@@ -502,7 +514,6 @@ class LandingController:
         if z <= p.blind_altitude_m and not (still and not (a.settled or self._on_target())):
             a.blind.start(stamp_ns)
             if a.blind.elapsed_s(stamp_ns) <= p.blind_timeout_s:
-                ff = self._pad_velocity_body()
                 if still:
                     self._enter(Phase.LANDED, stamp_ns)
                     return Decision(
@@ -511,13 +522,29 @@ class LandingController:
                         land=True,
                         reason="blind over a still pad: land issued",
                     )
-                v = np.array([ff[0], ff[1], -p.descent_speed_mps, ff[3]])
+                v = self._blind_velocity(stamp_ns)
                 return self._maybe_land(
                     stamp_ns, z, v, float("nan"), float("nan"), "blind final descent"
                 )
         self._lose_track()
         self._enter(Phase.ABORTED, stamp_ns)
         return self._aborted(stamp_ns, None, z)
+
+    def _blind_velocity(self, stamp_ns: int) -> NDArray[np.float64]:
+        """The blind descent's command: the pad's velocity, plus the servo's gain on the
+        offset from the goal that the filter carries forward over the commands flown."""
+        f, ref = self._pad_filter, self._reference
+        moved = self._own_motion.advance(self._commands, stamp_ns)
+        f.coast(stamp_ns, moved)
+        v_cam = f.velocity_camera()
+        if f.ready and ref is not None:
+            # Where the pad is seen from the goal pose (s*'s centroid, in metres).
+            goal_c = f.to_camera(ref.z_m * ref.xy.mean(axis=0))
+            v_cam = v_cam + self.servo.params.gain.c * (f.offset_camera() - goal_c)
+        v, _ = self.servo.robot.saturate(np.array([v_cam[0], v_cam[1], 0.0, 0.0]))
+        out = self.servo.robot.to_body(v)
+        out[2] = -self.params.descent_speed_mps
+        return out
 
     def _aborted(self, stamp_ns: int, pts: Track, z: float) -> Decision:
         """Stop, climb at ``abort_climb_mps`` for ``abort_climb_s``, then search.
@@ -554,6 +581,8 @@ class LandingController:
         self._reset_servo()
         self._follow_v = None
         self._reference = self.reference.nearest(pts)
+        if self._features_ns is not None:  # a look at the frame's capture time
+            self._look(self._features_ns, pts, z)
         self._enter(Phase.SERVOING, stamp_ns)
         return self._servoing(stamp_ns, pts, z)
 
@@ -573,7 +602,19 @@ class LandingController:
 
     def _reset_servo(self) -> None:
         self.servo.reset()
+        self._pad_filter.reset()
         self._pad = PadEstimate()
+
+    def _look(self, stamp_ns: int, pts: NDArray[np.float64], z: float) -> None:
+        """One look at the pad (features as captured, at their capture stamp) for the filter."""
+        ref = self._reference
+        if ref is None:
+            return
+        moved = self._own_motion.advance(self._commands, stamp_ns)
+        look = look_at_pad(pts, max(z, 1e-3), ref.xy, self._pad_filter.params)
+        self._pad_filter.update(stamp_ns, look, moved)
+        v = self._pad_filter.velocity_camera()
+        self._pad.velocity_camera = np.array([v[0], v[1], 0.0, 0.0])
 
     def _lose_track(self) -> None:
         """Forget the servo state; keep a moving pad's velocity to follow while searching."""

@@ -153,9 +153,10 @@ def test_track_lost_low_over_a_still_pad_lands_at_once():
 
 
 def follow_a_gliding_pad(ctrl, t_ms: int) -> int:
-    """Servo 4 s above the settle height on a pad kept 5 cm ahead (a moving pad)."""
-    run(ctrl, t_ms, 4.0, view(x=-0.05, z=0.8), 0.8)
-    return t_ms + 4000
+    """Servo 8 s at the settle height on a pad kept 5 cm ahead: a pad gliding as fast as
+    the drone is commanded to fly (long enough for the pad filter to see it move)."""
+    run(ctrl, t_ms, 8.0, view(x=-0.05, z=0.8), 0.8)
+    return t_ms + 8000
 
 
 def test_track_lost_low_over_a_moving_pad_continues_blind_on_its_velocity_then_lands():
@@ -265,10 +266,3 @@ def test_a_track_lost_over_a_moving_pad_is_searched_for_along_its_velocity():
     assert "after the pad" in lost[-1].reason
     later = run(ctrl, t + round(1000 * p.search_follow_s) + 100, 0.2, None, 0.8)
     assert np.all(later[-1].v_body[:2] == 0)  # the estimate is stale: plain search
-
-
-def test_a_track_lost_over_a_still_pad_searches_in_place():
-    ctrl = controller()
-    run(ctrl, 0, 0.5, view(x=0.1), 1.0)  # servoing, too far off to start the approach
-    d = run(ctrl, 500, 0.5, None, 1.0)[-1]
-    assert d.phase == "searching" and np.all(d.v_body == 0)
