@@ -506,8 +506,8 @@ class LandingController:
         Below ``blind_altitude_m`` the H may no longer fit in the image: over a
         still pad the land command is issued at once if the last look was on
         target or the settle is over; over a moving one the drone descends on the
-        pad's estimated velocity alone, for at most ``blind_timeout_s``. Otherwise
-        it is an abort.
+        pad filter's velocity and carried-forward offset (``_blind_velocity``), for at
+        most ``blind_timeout_s``. Otherwise it is an abort.
         """
         p, a = self.params, self._approach
         still = self._pad_still()
