@@ -442,7 +442,7 @@ class LandingController:
             return self._acquire(stamp_ns, pts, z)
         p = self.params
         out = self._servo_step(pts, max(z, 1e-3), ref.xy, ref.z_m, stamp_ns)
-        v = out.v_body.copy()
+        v = self._fed_forward(out)
         if v[2] < 0:
             v[2] *= self._descent_scale(pts)
         close = self._error.update(stamp_ns, out.error_norm) < p.land_error
@@ -498,7 +498,8 @@ class LandingController:
             if not a.settled:
                 vz_body = 0.0  # last look before the blind part: settle first
         out = self._servo_step(pts, depth, ref.at_depth(depth), depth, stamp_ns, vz_body=vz_body)
-        return self._maybe_land(stamp_ns, z, out.v_body, out.error_norm, out.gain, "final approach")
+        v = self._fed_forward(out)
+        return self._maybe_land(stamp_ns, z, v, out.error_norm, out.gain, "final approach")
 
     def _landing_blind(self, stamp_ns: int, z: float) -> Decision:
         """The track lost in the final approach.
@@ -529,6 +530,22 @@ class LandingController:
         self._lose_track()
         self._enter(Phase.ABORTED, stamp_ns)
         return self._aborted(stamp_ns, None, z)
+
+    def _fed_forward(self, out: IbvsOutput) -> NDArray[np.float64]:
+        """The servo's command plus the pad's estimated velocity, over a pad seen moving.
+
+        The servo's integral is then left only the estimate's residual to take up, so a
+        fast pad is caught up without the proportional lag that can keep the integral
+        from ever starting (its window is on ``‖e‖·Z``).
+        """
+        slow = self._pad_filter.params.feed_forward_min_speed_mps
+        if float(np.hypot(*self._pad.velocity_camera[:2])) < slow:
+            return out.v_body.copy()
+        v_cam = out.v_camera + self._pad.velocity_camera
+        v_cam, _ = self.servo.robot.saturate(v_cam)
+        v = self.servo.robot.to_body(v_cam)
+        v[2] = out.v_body[2]
+        return v
 
     def _blind_velocity(self, stamp_ns: int) -> NDArray[np.float64]:
         """The blind descent's command: the pad's velocity, plus the servo's gain on the

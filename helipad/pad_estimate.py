@@ -55,6 +55,9 @@ class PadFilterParams:
     drone_lag_s : float
         Time constant with which the drone's velocity follows its command (its velocity
         loop, closed on a 5 Hz speed report).
+    feed_forward_min_speed_mps : float
+        The landing adds the estimate to the servo's command only above this speed: in
+        gusts a still pad's estimate wanders by up to about 0.1 m/s.
     """
 
     accel_noise_mps2: float = 0.01
@@ -66,6 +69,7 @@ class PadFilterParams:
     max_outliers: int = 5
     max_gap_s: float = 1.0
     drone_lag_s: float = 0.15
+    feed_forward_min_speed_mps: float = 0.15
 
     def __post_init__(self) -> None:
         positive = (
@@ -77,10 +81,11 @@ class PadFilterParams:
             self.max_gap_s,
             self.drone_lag_s,
         )
-        if min(positive) <= 0 or self.altitude_noise_m < 0:
+        if min(positive) <= 0 or min(self.altitude_noise_m, self.feed_forward_min_speed_mps) < 0:
             raise ValueError(
-                "accel_noise_mps2, position_noise, initial_speed_mps, gate, max_gap_s and "
-                "drone_lag_s must be > 0, altitude_noise_m >= 0"
+                "accel_noise_mps2, own_motion_noise, position_noise, initial_speed_mps, gate, "
+                "max_gap_s and drone_lag_s must be > 0, altitude_noise_m and "
+                "feed_forward_min_speed_mps >= 0"
             )
         if self.max_outliers < 1:
             raise ValueError(f"max_outliers must be >= 1, got {self.max_outliers!r}")

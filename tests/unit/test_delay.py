@@ -9,6 +9,7 @@ from helipad.geometry import rot_z
 from helipad.ibvs import Gain, IbvsParams
 from helipad.landing import LandingController, LandingParams
 from helipad.pad import PAPER
+from helipad.pad_estimate import PadFilterParams
 from helipad.reference import reference_from_pose
 
 MS = 1_000_000
@@ -60,7 +61,8 @@ def _fly(latency_ms: int, compensate: bool, seconds: float = 2.5) -> np.ndarray:
     ``latency_ms`` old; returns the camera's lateral offset (m) at every step."""
     params = LandingParams(land_error=1e-6, compensate_delay=compensate, command_delay_s=0.0)
     law = IbvsParams(gain=Gain.constant(3.0), integral_gain=0.0, derivative_gain=0.0)
-    ctrl = LandingController(REF, law, params)
+    # The drone flies its command at once: the pad filter is told so (no lag to model).
+    ctrl = LandingController(REF, law, params, pad_filter=PadFilterParams(drone_lag_s=1e-3))
     mount = ctrl.servo.params.mount
     pts = np.column_stack([REF.xy, np.ones(12)]) + np.array([0.4, 0.0, 0.0])  # pad 0.4 m right
     seen: list[tuple[int, np.ndarray, float]] = []

@@ -120,13 +120,23 @@ def test_own_motion_follows_the_command_late_and_lagged():
 
 @pytest.mark.parametrize("pad_velocity", [(0.3, 0.0), (-0.15, 0.25)])
 def test_the_filter_finds_a_gliding_pads_velocity_while_the_drone_follows_it(pad_velocity):
-    ctrl, out = fly_landing(pad_velocity, 8.0)
-    assert ctrl.phase in (Phase.SERVOING, Phase.LANDING)
+    ctrl, out = fly_landing(pad_velocity, 6.0)
+    assert ctrl.phase in (Phase.SERVOING, Phase.LANDING, Phase.LANDED)
     _, _, cam_yaw = out[-1]
     truth_c = in_camera_axes(pad_velocity, cam_yaw)
     got = ctrl.pad.velocity_camera
     assert np.all(got[2:] == 0)
     assert np.hypot(*(got[:2] - truth_c)) < 0.02, (got, truth_c)
+
+
+def test_a_fast_pad_is_caught_up_with_its_estimated_velocity_fed_forward():
+    ctrl, out = fly_landing((0.5, 0.0), 6.0, drone_yaw_rad=0.0)
+    assert "servoing->landing" in ctrl.events
+    t_s, d, yaw = next((t, d, y) for t, d, y in out if d.phase is Phase.LANDING)
+    assert t_s < 4.0  # the integral alone takes about 7 s to catch this pad up
+    # Flying with the pad: the command is its velocity (body axes), not a lagging chase.
+    truth_b = rot_z(-yaw)[:2, :2] @ np.array([0.5, 0.0])
+    assert np.hypot(*(d.v_body[:2] - truth_b)) < 0.1, (t_s, d.v_body)
 
 
 def test_over_a_still_pad_the_estimate_stays_below_the_still_threshold():
