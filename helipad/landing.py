@@ -464,13 +464,13 @@ class LandingController:
 
         ``vz`` is imposed by a descent law (``descent_speed_mps``, paused while the
         lateral pose error exceeds ``descent_offset_m``); x, y and yaw keep servoing
-        towards ``s*`` rescaled to the current depth, with the integral term still
-        feeding forward the pad's velocity (the drone's own land manoeuvre would
-        let a moving pad slide away). At ``settle_altitude_m`` the descent pauses
-        until the drone is on target for ``settle_dwell_s``; over a still pad the
-        land command is issued there, else (or after ``settle_timeout_s``) the
-        servoed descent goes on, to ``land_altitude_m``. A lost track: see
-        ``_landing_blind``.
+        towards ``s*`` rescaled to the current depth, with the pad's estimated velocity
+        fed forward (``_fed_forward``) and the servo's integral taking up the rest (the
+        drone's own land manoeuvre would let a moving pad slide away). At
+        ``settle_altitude_m`` the descent pauses until the drone is on target for
+        ``settle_dwell_s``; over a still pad the land command is issued there, else
+        (or after ``settle_timeout_s``) the servoed descent goes on, to
+        ``land_altitude_m``. A lost track: see ``_landing_blind``.
         """
         ref = self._reference
         if pts is None:
