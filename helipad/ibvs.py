@@ -142,9 +142,6 @@ class IbvsOutput:
         ``L⁺e``: the camera's offset from its goal (camera frame, m and rad).
     pose_error_rate : (4,) ndarray
         Its filtered rate: the camera's velocity relative to the pad.
-    feedforward_camera : (4,) ndarray
-        The integral term after this step (camera twist): what the next step
-        feeds forward, at steady state the pad's velocity.
     """
 
     v_camera: NDArray[np.float64]
@@ -155,7 +152,6 @@ class IbvsOutput:
     saturated: bool
     pose_error: NDArray[np.float64] = field(default_factory=lambda: np.zeros(4))
     pose_error_rate: NDArray[np.float64] = field(default_factory=lambda: np.zeros(4))
-    feedforward_camera: NDArray[np.float64] = field(default_factory=lambda: np.zeros(4))
     metric: str = ERROR_METRIC
 
 
@@ -246,5 +242,4 @@ class IbvsController:
             saturated=bool(cmd.limited.any()),
             pose_error=task.pose_error.copy(),
             pose_error_rate=self.controller.pose_error_rate,
-            feedforward_camera=self.controller.integral_twist,
         )

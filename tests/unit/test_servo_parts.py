@@ -110,8 +110,7 @@ def test_servo_output_carries_what_the_landing_logic_reads():
         out = ctrl.step(s, 1.0, s_star, 1.0, k * 33 * MS)
     np.testing.assert_array_equal(out.pose_error, ctrl.pose_error)
     np.testing.assert_array_equal(out.pose_error_rate, ctrl.pose_error_rate)
-    np.testing.assert_array_equal(out.feedforward_camera, ctrl.integral_twist)
-    assert np.any(out.feedforward_camera != 0)
+    assert np.any(out.pose_error != 0)
 
 
 def test_dwell_timer_measures_message_time_and_restarts_on_a_false_condition():
