@@ -85,9 +85,8 @@ class LandingParams:
         Bring each feature set forward from its capture to the time of the step
         (``helipad.delay``), and hold (the pad's estimated velocity, no descent)
         when the newest features are older than ``max_feature_age_s``. Needs
-        ``step(..., now_ns=)``. Off by default: the live service's step time is
-        the newest stamp of any input, which depends on arrival order, so a
-        replay would not reproduce the commands.
+        ``step(..., now_ns=)``. On by default (docs/evaluation.md has what it is
+        worth on the ``bebop`` scenario).
     max_feature_age_s : float
         Features older than this are not predicted forward (too far) but held on.
     command_delay_s : float
@@ -123,7 +122,7 @@ class LandingParams:
     abort_climb_mps: float = 0.4
     abort_climb_s: float = 2.0
     altitude_timeout_s: float = 1.0
-    compensate_delay: bool = False
+    compensate_delay: bool = True
     max_feature_age_s: float = 0.5
     command_delay_s: float = 0.05
     view_margin: tuple[float, float] = (0.05, 0.15)

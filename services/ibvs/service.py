@@ -10,12 +10,15 @@ names the newest altitude handled before the step, so a replay can feed the alti
 tracks in the order they were handled (log times race with the runner's order).
 
 A track's frame is older than the moment it is served (video link, tracking). The
-service's "now" is the newest stamp it has seen on any input (track, altitude, state),
-passed to the controller as the step's time: with ``compensate_delay`` the features are
+service's "now" is the newest stamp of the tracks and altitudes it has handled, passed
+to the controller as the step's time: with ``compensate_delay`` the features are
 predicted forward over that age along the commands already sent, and an altitude reading
 that finds the newest features older than ``max_feature_age_s`` sends a hold
 (``LandingController.idle``). The altitude comes at 5 Hz, so that "now" can lag the true
-one by up to 0.2 s and the age is under-estimated by as much (a lower bound).
+one by up to 0.2 s and the age is under-estimated by as much (a lower bound). A
+``state``'s stamp is left out: which tracks it was handed over before is not recorded
+(the status names the altitudes and tracks handled, not the states), so with it "now"
+would depend on arrival order and a replay could not reproduce the commands.
 
 Only message stamps are used, never the wall clock, so a replay behaves like the live
 run. The controller runs only while ``state`` says the vehicle is airborne; a new
@@ -113,7 +116,7 @@ class IbvsService:
         self.controller: LandingController | None = None
         self.flying_state = "unknown"
         self.land_sent = False
-        self.now_ns: int | None = None  # the newest stamp seen on any input
+        self.now_ns: int | None = None  # the newest track or altitude stamp handled
         self._last_seq = 0
         self._altitude_seq = -1  # the newest altitude handled, echoed in ibvs/status
         self._pub_vel = node.publisher("cmd/velocity", VelocityCommand)
@@ -131,7 +134,6 @@ class IbvsService:
         if state.flying_state == "takingoff" and self.flying_state != "takingoff":
             self.controller, self.land_sent = None, False  # a new flight, a fresh controller
         self.flying_state = state.flying_state
-        self._saw(state.stamp_ns)
 
     def on_altitude(self, alt: Altitude) -> Decision | None:
         """Keep the reading; if the newest features are now too old, send a hold (else None)."""

@@ -23,9 +23,9 @@ tells nothing of it: every input is fed, in log-time order; an altitude no statu
 (after the last step, or a recording older than ``altitude_seq``) keeps its log-time place.
 What no output says: whether a ``state`` that does not change "airborne", or a
 ``camera/info``, logged between a track and its answer was handed over before that track,
-and likewise for the detector's altitude hint. A repeated camera/info changes nothing; a
-state moves the ibvs's "now" (the newest stamp seen), which only the ``compensate_delay``
-prediction and the idle hold use, so with them replay may differ there.
+and likewise for the detector's altitude hint. A repeated camera/info changes nothing,
+and neither does such a state: the ibvs's "now" (the step time of the delay compensation
+and the idle hold) is the newest track or altitude stamp handled, never a state's.
 """
 
 from __future__ import annotations

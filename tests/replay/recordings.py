@@ -57,6 +57,13 @@ class LiveRun:
         Service -> how long handling one message keeps it busy: what arrives meanwhile
         waits in its subscriptions (a latest-value one keeps the newest only), and its
         outputs are heard when the handling ends.
+    video_latency_ms : float
+        Capture to publication of each frame (its stamp stays the capture time); the
+        altitude and ``state`` are stamped when published, as the bridges do, so they
+        are newer than the frames in flight and the ibvs steps late features.
+    state_every : int
+        Also publish the current flying state every this many frames (0: never), as the
+        bridge does at 2 Hz; its order against a late track is not recorded.
     """
 
     frames: int
@@ -66,6 +73,8 @@ class LiveRun:
     seed: int = 0
     states: tuple[tuple[int, str], ...] = ((0, "hovering"),)
     busy_ms: tuple[tuple[str, float], ...] = (("tracker", 8.0), ("detector", 95.0), ("ibvs", 1.0))
+    video_latency_ms: float = 0.0
+    state_every: int = 0
 
 
 class _Live:
@@ -137,8 +146,11 @@ def _bridge(spec: LiveRun) -> Iterator[tuple[int, str, schemas.Message]]:
     """What the bridge publishes, with the log times the recorder hears it at."""
     states = dict(spec.states)
     x0, y0, z0, yaw0 = spec.start
+    late_ns = int(spec.video_latency_ms * 1e6)
+    state = "landed"
     for i in range(spec.frames):
         stamp = T0_NS + i * FRAME_NS
+        state = states.get(i, state)
         decay = float(np.exp(-i * FRAME_NS / 1e9 / spec.tau_s))
         z_m = max(0.4, z0 * decay)
         pose = CameraPose(x0 * decay, y0 * decay, z_m, yaw0 * decay)
@@ -146,7 +158,7 @@ def _bridge(spec: LiveRun) -> Iterator[tuple[int, str, schemas.Message]]:
             PAPER, CAMERA, pose, PadPose(), np.random.default_rng(spec.seed + i), color=spec.color
         )
         yield (
-            stamp + 2_000_000,
+            stamp + late_ns + 2_000_000,
             "camera/image",
             schemas.CameraImage.from_array(view.image, stamp, i),
         )
@@ -156,14 +168,16 @@ def _bridge(spec: LiveRun) -> Iterator[tuple[int, str, schemas.Message]]:
                 "camera/info",
                 schemas.CameraInfo.from_intrinsics(CAMERA, stamp, "sim"),
             )
+        published = late_ns > 0  # late video: altitude and state stamped when published
         if i in states:
-            yield (
-                stamp + 500_000,
-                "state",
-                schemas.VehicleState(stamp, states[i], 80.0, "sim", True),
-            )
+            at = stamp + 500_000 if published else stamp
+            yield stamp + 500_000, "state", schemas.VehicleState(at, state, 80.0, "sim", True)
+        elif spec.state_every and i % spec.state_every == 0:  # the bridge's own 2 Hz tick
+            at = stamp + 20_000_000
+            yield at, "state", schemas.VehicleState(at, state, 80.0, "sim", True)
         if i % 6 == 3:
-            yield stamp + 1_500_000, "altitude", schemas.Altitude(stamp, i // 6, z_m, "sim")
+            at = stamp + 1_500_000 if published else stamp
+            yield stamp + 1_500_000, "altitude", schemas.Altitude(at, i // 6, z_m, "sim")
 
 
 #: The runs whose outputs are kept as references (``tests/data/replay``).
@@ -181,5 +195,17 @@ REFERENCE_RUNS: dict[str, LiveRun] = {
         seed=11,
         states=((0, "hovering"), (30, "landing")),
         busy_ms=(("tracker", 45.0), ("detector", 60.0), ("ibvs", 1.0)),
+    ),
+    # Frames 150 ms late (features stepped ~0.15 s old, brought forward by the delay
+    # compensation), states at 2 Hz newer than every frame in flight, and an ibvs busy
+    # long enough that a state and a track wait together (handed over in table order).
+    "late_video": LiveRun(
+        60,
+        (0.35, 0.25, 1.8, 0.3),
+        seed=5,
+        states=((0, "hovering"),),
+        busy_ms=(("tracker", 8.0), ("detector", 95.0), ("ibvs", 20.0)),
+        video_latency_ms=140.0,
+        state_every=15,
     ),
 }

@@ -119,6 +119,23 @@ def test_a_track_older_than_the_bound_by_the_newest_input_stamp_is_held_not_serv
     assert node.published("cmd/velocity")[-1].vz_mps == 0.0
 
 
+def test_a_state_handed_over_before_a_late_track_does_not_change_its_command() -> None:
+    # The replay does not know whether a state came before or after a track: its stamp
+    # must not move the step time (with it, this late frame would be held as too old).
+    commands = []
+    for state_first in (False, True):
+        node, service = _service(compensate_delay=True)
+        late = _track(10, 9 * NS // 30 + NS // 30, 2.0, x_m=0.3)
+        if state_first:
+            service.on_state(
+                VehicleState(late.stamp_ns + 6 * NS // 10, "hovering", 90.0, "sim", True)
+            )
+        d = service.on_track(late)
+        assert d is not None and "old" not in d.reason
+        commands.append(node.published("cmd/velocity")[-1])
+    assert commands[0] == commands[1]
+
+
 def test_altitude_after_frames_stopped_sends_a_hold_unless_compensation_is_off() -> None:
     for compensate, holds in ((True, 1), (False, 0)):
         node, service = _service(compensate_delay=compensate)

@@ -157,7 +157,7 @@ def test_the_service_process_rejects_a_bad_setting_in_its_file_by_name(tmp_path)
 def test_the_delay_compensation_settings_reach_the_landing_logic_and_are_checked_by_name():
     lp = ServoSettings(compensate_delay=False, max_feature_age_s=0.3).landing_params()
     assert lp.compensate_delay is False and lp.max_feature_age_s == 0.3
-    assert ServoSettings().landing_params().compensate_delay is False  # off: replay (landing.py)
+    assert ServoSettings().landing_params().compensate_delay is True  # on by default
     with pytest.raises(ValueError, match="max_feature_age_s"):
         ServoSettings(max_feature_age_s=0.0)
     with pytest.raises(ValueError, match="command_delay_s"):
