@@ -89,6 +89,8 @@ class RunOptions:
     backend: str = _BRIDGE.backend
     scenario: str = _BRIDGE.scenario
     seed: int = _BRIDGE.seed
+    #: Sim backend: the video's mean latency in place of the scenario's (None: its own).
+    video_latency_ms: float | None = None
     pad: str = DEFAULT_PAD
     record: str | None = None
     stats_file: str | None = None
@@ -132,6 +134,8 @@ def service_specs(opts: RunOptions) -> list[ServiceSpec]:
     ]
     if opts.stats_file:
         bridge += ["--stats-file", opts.stats_file]
+    if opts.video_latency_ms is not None:
+        bridge += ["--video-latency-ms", f"{opts.video_latency_ms:g}"]
     if opts.backend == "bebop":
         bridge += ["--ip", opts.ip, "--discovery-port", str(opts.discovery_port)]
     if opts.camera_info:

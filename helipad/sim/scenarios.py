@@ -54,6 +54,12 @@ class Scenario:
         Its standard deviation frame to frame.
     video_burst_start_p, video_burst_mean_frames : float
         Burst losses of the video (``helipad.sim.video.VideoLinkParams``).
+    command_latency_ms, command_jitter_ms : float
+        The Wi-Fi hop of each velocity command from the bridge to the vehicle: mean and
+        standard deviation of its latency (the live ``sim`` backend; ``helipad eval``'s
+        closed loop keeps its own fixed command delay, ``LoopParams.latency_s``).
+    command_burst_start_p, command_burst_mean : float
+        Burst losses of the commands (per command sent, mean burst length in commands).
     """
 
     name: str
@@ -71,6 +77,10 @@ class Scenario:
     video_jitter_ms: float = 0.0
     video_burst_start_p: float = 0.0
     video_burst_mean_frames: float = 1.0
+    command_latency_ms: float = 0.0
+    command_jitter_ms: float = 0.0
+    command_burst_start_p: float = 0.0
+    command_burst_mean: float = 1.0
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -95,9 +105,10 @@ SCENARIOS: dict[str, Scenario] = {
         Scenario("high", start_altitude_m=(8.0, 12.0), yaw_offset_rad=float(np.pi)),
         # A Bebop 2 as it is (still pad, calm air): the video 120-250 ms late per flight,
         # 20 ms of jitter, a burst of ~3 lost frames about every 3 s (Wi-Fi); the altitude
-        # at 5 Hz with 2-5 cm of noise and a bias of up to ±5 cm drifting ~1 cm per 10 s.
-        # The nose camera is every scenario's (``BEBOP2_MOUNT``). Not modelled: H.264
-        # artefacts in the loop, the Wi-Fi command path (commands keep their 50 ms).
+        # at 5 Hz with 2-5 cm of noise and a bias of up to ±5 cm drifting ~1 cm per 10 s;
+        # in the live sim backend the commands cross the same Wi-Fi, 20 ± 10 ms, a burst of
+        # ~2 lost commands (of 20 a second) about every 5 s. The nose camera is every
+        # scenario's (``BEBOP2_MOUNT``). Not modelled: H.264 artefacts in the loop.
         Scenario(
             "bebop",
             altitude_noise_m=(0.02, 0.05),
@@ -107,6 +118,10 @@ SCENARIOS: dict[str, Scenario] = {
             video_jitter_ms=20.0,
             video_burst_start_p=0.01,
             video_burst_mean_frames=3.0,
+            command_latency_ms=20.0,
+            command_jitter_ms=10.0,
+            command_burst_start_p=0.01,
+            command_burst_mean=2.0,
         ),
     )
 }
@@ -147,6 +162,8 @@ class TrialSetup:
     frame_seed: int = 0
     extra: dict[str, float] = field(default_factory=dict)
     video: VideoLinkParams = field(default_factory=VideoLinkParams)
+    #: The command path's Wi-Fi hop (the same link model as the video's).
+    command_link: VideoLinkParams = field(default_factory=VideoLinkParams)
 
 
 def _conditions(kind: str, rng: np.random.Generator) -> RenderConditions:
@@ -225,14 +242,7 @@ def sample_trial(
         bias=float(rng.uniform(-scenario.altitude_bias_m, scenario.altitude_bias_m)),
         bias_drift_sigma=scenario.altitude_drift_mps,
     )
-    # The video link from its own stream, so the other scenarios' draws are unchanged.
-    latency_ms = float(np.random.default_rng([int(seed), 0x7E]).uniform(*scenario.video_latency_ms))
-    video = VideoLinkParams(
-        latency_ms / 1e3,
-        scenario.video_jitter_ms / 1e3,
-        scenario.video_burst_start_p,
-        scenario.video_burst_mean_frames,
-    )
+    video, command_link = wifi_links(scenario, seed)
     return TrialSetup(
         scenario=scenario.name,
         seed=int(seed),
@@ -244,6 +254,33 @@ def sample_trial(
         asked_yaw_rad=asked_yaw_rad,
         background_seed=int(rng.integers(0, 2**31)),
         frame_seed=int(rng.integers(0, 2**31)),
-        extra={"pad_speed_mps": speed, "wind_mean_mps": wind_speed, "video_latency_ms": latency_ms},
+        extra={
+            "pad_speed_mps": speed,
+            "wind_mean_mps": wind_speed,
+            "video_latency_ms": video.latency_s * 1e3,
+        },
         video=video,
+        command_link=command_link,
     )
+
+
+def wifi_links(scenario: Scenario, seed: int) -> tuple[VideoLinkParams, VideoLinkParams]:
+    """The video link and the command link of flight ``seed`` of ``scenario``.
+
+    The video's mean latency is drawn from its own stream, so the other draws of a trial
+    do not depend on it (the fake Bebop draws its links here too).
+    """
+    latency_ms = float(np.random.default_rng([int(seed), 0x7E]).uniform(*scenario.video_latency_ms))
+    video = VideoLinkParams(
+        latency_ms / 1e3,
+        scenario.video_jitter_ms / 1e3,
+        scenario.video_burst_start_p,
+        scenario.video_burst_mean_frames,
+    )
+    command = VideoLinkParams(
+        scenario.command_latency_ms / 1e3,
+        scenario.command_jitter_ms / 1e3,
+        scenario.command_burst_start_p,
+        scenario.command_burst_mean,
+    )
+    return video, command

@@ -5,6 +5,10 @@ encode, Wi-Fi, decode), never before the frame ahead of it (the stream is in ord
 its stamp stays the capture time, so whoever uses it knows its age. Losses come in
 bursts (a Gilbert two-state chain: a burst starts with ``burst_start_p`` per frame and
 lasts ``burst_mean_frames`` on average), as Wi-Fi drops them.
+
+The same model carries the velocity commands over the Wi-Fi (a "frame" is then one
+command): ``helipad.sim.scenarios.TrialSetup.command_link``, flown by the live ``sim``
+backend and the fake Bebop, so video and commands share one implementation.
 """
 
 from __future__ import annotations

@@ -16,9 +16,11 @@ land, an emergency) received together with velocity commands takes effect before
 next PCMD, and a hover sent after a resume is not undone by it.
 
 Latency: for every accepted velocity command the bridge records
-``backend.clock_ns() - cmd.stamp_ns``: frame available to the bridge -> command
-received here, on the backend's clock (a frame is stamped when it becomes available:
-on arrival from a Bebop, after rendering in the simulator). Its p50/p95/p99 travel on
+``backend.clock_ns() - cmd.stamp_ns``: the command's frame stamp -> command received
+here, on the backend's clock. The simulator stamps a frame at its capture, so there
+it is frame capture -> command (the video link's latency in it); the Bebop backend
+stamps one at the arrival of its first packet, so there it is frame arrival -> command
+(``FRAME_STAMPS`` names which, per backend). Its p50/p95/p99 travel on
 ``bridge/status`` (the source ``helipad up`` reads), are logged at exit and, with
 ``--stats-file``, written there as JSON.
 """
@@ -81,6 +83,9 @@ DUE_TOLERANCE_S = 1e-6
 #: Period of ``bridge/status``, seconds.
 STATUS_PERIOD_S = 1.0
 BACKEND_NAMES = ("sim", "bebop", "mavlink")
+#: What each backend's frame stamp is, so what the bridge's frame -> command latency
+#: measures from: the simulator's capture, the first packet's arrival of a real stream.
+FRAME_STAMPS = {"sim": "capture", "bebop": "arrival", "mavlink": "arrival"}
 #: The safety gate's own defaults, which the bridge's settings start from.
 _LIMITS = SafetyLimits()
 
@@ -95,6 +100,9 @@ class BridgeSettings(ServiceSettings):
         ``sim`` (default), ``bebop`` or ``mavlink`` (``BACKEND_NAMES``).
     scenario, seed : str, int
         The simulated trial (sim backend).
+    video_latency_ms : float or None
+        Sim backend: the video's mean capture-to-availability latency in place of the
+        scenario's, its jitter and losses kept (None: the scenario's).
     pad : str
         Pad profile name or YAML file drawn by the simulator.
     fps : float
@@ -125,6 +133,7 @@ class BridgeSettings(ServiceSettings):
     backend: str = "sim"
     scenario: str = DEFAULT_SCENARIO
     seed: int = 0
+    video_latency_ms: float | None = None
     pad: str = DEFAULT_PAD
     fps: float = 30.0
     color: bool = False
@@ -153,6 +162,8 @@ class BridgeSettings(ServiceSettings):
             raise ValueError(f"ip: must be a host name or address, got {self.ip!r}")
         if not 1 <= self.discovery_port <= 65535:
             raise ValueError(f"discovery_port: must be in [1, 65535], got {self.discovery_port}")
+        if self.video_latency_ms is not None and not 0 <= self.video_latency_ms <= 2000:
+            raise ValueError(f"video_latency_ms: must be in [0, 2000], got {self.video_latency_ms}")
         if not 1 <= self.pcmd_hz <= 100:
             raise ValueError(f"pcmd_hz: must be in [1, 100], got {self.pcmd_hz}")
         self.limits()  # validates the safety values
@@ -202,6 +213,7 @@ def make_backend(settings: BridgeSettings, camera: CameraModel | None = None) ->
             fps=settings.fps,
             color=settings.color,
             camera=BEBOP2 if camera is None else camera.stream,
+            video_latency_ms=settings.video_latency_ms,
         )
     if settings.backend == "mavlink":
         from services.bebop_bridge.mavlink import MavlinkBackend
@@ -535,6 +547,8 @@ class Bridge:
             "render_ms": {"p50": render[0], "p95": render[1]},
             "frames_published": self.frames_published,
             "frames_skipped": int(getattr(self.backend, "frames_skipped", 0)),
+            "frames_lost": int(getattr(self.backend, "frames_lost", 0)),  # the video link's
+            "pcmds_lost": int(getattr(self.backend, "pcmds_lost", 0)),  # the command link's
             "frames_wrong_size": self.frames_wrong_size,
             "commands_accepted": c.accepted,
             "commands_clamped": c.clamped,

@@ -6,25 +6,29 @@ intrinsics) and the altitude and speed sensors sample at 5 Hz. If rendering fall
 behind, frames whose instant has passed are skipped (counted in ``frames_skipped``),
 never queued: a real camera does not wait either.
 
-Frame stamps (the latency definition): a frame's ``stamp_ns`` is when it becomes
-available to the bridge, i.e. right AFTER it is rendered, as the Bebop backend stamps
-a frame when its decoded image arrives. The picture shows the world at the frame's
-due instant (a few milliseconds earlier: the render time plus the poll's lag), the
-way a real frame shows the scene at exposure, before encoding, Wi-Fi and decoding.
-So the bridge's frame -> command latency does not contain the simulator's render
-time (about 9 ms at 856x480, an artefact of simulating); that is measured on its own
-(``render_ms``: wall milliseconds of the last renders, reported on ``bridge/status``
-as ``render_p50_ms`` / ``render_p95_ms``). ``sim/truth`` for a frame carries the
-frame's seq and stamp and the world state at the rendered instant.
+Frame stamps (the latency definition): a frame's ``stamp_ns`` is its capture, the due
+instant whose world it shows, as on a real drone the exposure. It reaches the bridge
+later, through the video link of the trial (``helipad.sim.video``: latency with jitter,
+burst losses; ideal but for the ``bebop`` scenario or a ``video_latency_ms``), and never
+before its render is done: the bridge's frame -> command latency is capture -> command,
+and with an ideal link it holds the simulator's render time (about 9 ms at 856x480, an
+artefact of simulating; ``render_ms``: wall milliseconds of the last renders, reported on
+``bridge/status`` as ``render_p50_ms`` / ``render_p95_ms``). A lost frame is neither
+rendered nor numbered, as the Bebop backend numbers only the frames it decodes.
+``sim/truth`` for a frame carries the frame's seq and stamp and the world state at its
+capture; it is published when the frame is captured (ground truth crosses no Wi-Fi).
 
-Altitude stamps follow the same rule: a reading is stamped when it becomes available
-(the poll that produced it, before that poll's frame is rendered), as the Bebop
-backend stamps ``AltitudeChanged`` at arrival. So every reading stamped at or before a
-frame is published before that frame, and the ibvs's "latest altitude at or before
-the frame's stamp" never depends on which of two messages won a race: a replay
-reproduces it exactly, even when the live bridge ran late. (Stamped at its sampling
-instant instead, a reading sampled between a late frame's due instant and its render
-could be published after the frame yet predate it.)
+Altitude stamps follow the same rule: a reading is stamped at its sampling instant, a
+due frame instant. Readings are sampled in the poll that captures the frame of their
+instant, and a frame is published in that poll or a later one, after the readings
+(``Telemetry`` lists altitudes first). So every reading stamped at or before a frame is
+published before that frame, and the ibvs's "latest altitude at or before the frame's
+stamp" never depends on which of two messages won a race: a replay reproduces it
+exactly, even when the live bridge ran late.
+
+Commands: ``send_pcmd`` hands the PCMD to the trial's command link (``command_link``:
+the Wi-Fi hop to the vehicle, latency with jitter, burst losses; ideal but for
+``bebop``); the simulated drone flies it from its arrival, and a lost one never arrives.
 
 Clock: ``clock_ns()`` is a sim clock anchored at ``start()`` on the wall clock
 (``time.time_ns()`` then) and advanced by ``time.monotonic_ns()``, so every stamp is
@@ -53,6 +57,7 @@ from helipad.render import make_background, render_view
 from helipad.sim.dynamics import DroneParams, DroneState
 from helipad.sim.scenarios import DEFAULT_SCENARIO, get_scenario, sample_trial
 from helipad.sim.sensors import AltitudeSensor, SpeedSensor
+from helipad.sim.video import VideoLink
 from helipad.sim.world import Truth, World
 from schemas import SimTruth
 from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry
@@ -90,6 +95,9 @@ class SimBackend:
         Intrinsics of the simulated camera.
     color : bool
         Render BGR frames instead of grey.
+    video_latency_ms : float or None
+        Mean capture-to-availability latency of the video, in place of the scenario's
+        (its jitter and losses kept), as ``helipad eval --video-latency-ms``.
     """
 
     name = "sim"
@@ -104,20 +112,29 @@ class SimBackend:
         fps: float = 30.0,
         camera: CameraIntrinsics = BEBOP2,
         color: bool = False,
+        video_latency_ms: float | None = None,
         monotonic_ns: Callable[[], int] = time.monotonic_ns,
         epoch_ns: Callable[[], int] = time.time_ns,
     ) -> None:
         if not 1 <= fps <= 120:
             raise ValueError(f"fps: must be in [1, 120], got {fps}")
+        if video_latency_ms is not None and not 0 <= video_latency_ms <= 2000:
+            raise ValueError(f"video_latency_ms: must be in [0, 2000], got {video_latency_ms}")
         self.pad = pad
         self.camera = camera
         self.color = color
         self._monotonic_ns = monotonic_ns
         self._epoch_ns = epoch_ns
         self.setup = sample_trial(get_scenario(scenario), seed, pad, camera)
+        if video_latency_ms is not None:
+            video = replace(self.setup.video, latency_s=video_latency_ms / 1e3)
+            self.setup = replace(self.setup, video=video)
         self.frame_period_s = 1.0 / fps
         self.frames_rendered = 0
         self.frames_skipped = 0
+        #: Frames the video link lost, and commands the command link lost.
+        self.frames_lost = 0
+        self.pcmds_lost = 0
         #: Wall milliseconds each of the last ``RENDER_SAMPLES`` renders took.
         self.render_ms: collections.deque[float] = collections.deque(maxlen=RENDER_SAMPLES)
         self._world: World | None = None
@@ -161,6 +178,13 @@ class SimBackend:
         self._next_frame_s = 0.0
         self._pcmd_at_s: float | None = None  # world time of the last fresh PCMD
         self.stale_pcmd_hovers = 0
+        seed = self.setup.seed
+        self._video = VideoLink(self.setup.video, np.random.default_rng([seed, 0x71]))
+        self._command_link = VideoLink(self.setup.command_link, np.random.default_rng([seed, 0xC0]))
+        # Rendered frames on their way to the bridge, and commands on their way to the
+        # drone: (availability in ns since start, item), in availability order.
+        self._in_flight: collections.deque[tuple[int, Frame]] = collections.deque()
+        self._commands: collections.deque[tuple[int, Pcmd]] = collections.deque()
 
     def stop(self) -> None:
         self._world = None
@@ -173,9 +197,12 @@ class SimBackend:
         return 0.0 if self._world is None else self._world.t_s
 
     def next_frame_in_s(self) -> float:
-        """Wall seconds until the next frame is due (<= 0: due now)."""
+        """Wall seconds until the next frame is due or reaches the bridge (<= 0: now)."""
         now_s = (self._monotonic_ns() - self._mono0_ns) * 1e-9
-        return self._next_frame_s - now_s
+        next_s = self._next_frame_s
+        if self._in_flight:
+            next_s = min(next_s, self._in_flight[0][0] * 1e-9)
+        return next_s - now_s
 
     def poll(self) -> Telemetry:
         world = self._require_world()
@@ -189,25 +216,41 @@ class SimBackend:
             due.append((self._next_frame_s, world.truth()))
             self._next_frame_s += self.frame_period_s
         self._advance_to(now_s)
-        if out.altitudes:  # stamped at availability (module docstring), before the frame
-            available_ns = max(self.clock_ns(), max(a.stamp_ns for a in out.altitudes))
-            out.altitudes = [replace(a, stamp_ns=available_ns) for a in out.altitudes]
-        if due:
-            # Only the newest due instant is rendered: older ones are already late.
-            self.frames_skipped += len(due) - 1
-            truth = due[-1][1]
-            frame = self._render(truth)
-            out.frames.append(frame)
+        # Each captured frame crosses the video link; of those it delivers, only the newest
+        # due instant is rendered (older ones are already late).
+        delivered = []
+        for due_s, truth in due:
+            avail_ns = self._video.deliver(round(due_s * 1e9))
+            if avail_ns is None:
+                self.frames_lost += 1
+            else:
+                delivered.append((avail_ns, due_s, truth))
+        if delivered:
+            self.frames_skipped += len(delivered) - 1
+            avail_ns, due_s, truth = delivered[-1]
+            frame = self._render(self._anchor_ns + round(due_s * 1e9), truth)
+            done_ns = self._monotonic_ns() - self._mono0_ns  # not available before rendered
+            self._in_flight.append((max(avail_ns, done_ns), frame))
             out.truth.append(self._truth_msg(frame, truth))
+        arrived_ns = self._monotonic_ns() - self._mono0_ns
+        while self._in_flight and self._in_flight[0][0] <= arrived_ns:
+            out.frames.append(self._in_flight.popleft()[1])
         drone = world.drone.state
         out.flying_state = drone.flying_state
         out.battery_pct = max(0.0, 100.0 - 0.05 * world.t_s)
         return out
 
     def send_pcmd(self, pcmd: Pcmd) -> None:
-        world = self._require_world()
-        world.drone.command(pcmd)
-        self._pcmd_at_s = world.t_s if pcmd.flag == 1 else None
+        """Send ``pcmd`` over the command link: flown from its arrival (if it arrives)."""
+        self._require_world()
+        sent_ns = self._monotonic_ns() - self._mono0_ns
+        arrive_ns = self._command_link.deliver(sent_ns)
+        if arrive_ns is None:
+            self.pcmds_lost += 1
+        elif self.setup.command_link.ideal:  # at once, at the world's time
+            self._apply(pcmd)
+        else:
+            self._commands.append((arrive_ns, pcmd))
 
     def takeoff(self) -> None:
         self._require_world().drone.takeoff()
@@ -234,10 +277,17 @@ class SimBackend:
             raise RuntimeError("the sim backend is not started")
         return self._world
 
+    def _apply(self, pcmd: Pcmd) -> None:
+        world = self._require_world()
+        world.drone.command(pcmd)
+        self._pcmd_at_s = world.t_s if pcmd.flag == 1 else None
+
     def _advance_to(self, t_s: float) -> None:
         world = self._require_world()
         dt = 1.0 / PHYSICS_HZ
         while world.t_s + dt <= t_s + 1e-12:
+            while self._commands and self._commands[0][0] <= round(world.t_s * 1e9):
+                self._apply(self._commands.popleft()[1])
             if self._pcmd_at_s is not None and world.t_s - self._pcmd_at_s > PCMD_MAX_AGE_S:
                 world.drone.command(HOVER)  # the bridge went quiet: hover (see PCMD_MAX_AGE_S)
                 self._pcmd_at_s = None
@@ -254,8 +304,8 @@ class SimBackend:
         if speed is not None:
             out.speed_body_mps = speed
 
-    def _render(self, truth: Truth) -> Frame:
-        """Render the world as ``truth`` has it; stamped when the image is ready."""
+    def _render(self, stamp_ns: int, truth: Truth) -> Frame:
+        """Render the world as ``truth`` has it; stamped ``stamp_ns``, its capture."""
         start_ns = self._monotonic_ns()
         result = render_view(
             self.pad,
@@ -267,7 +317,6 @@ class SimBackend:
             background=self._background,
             color=self.color,
         )
-        stamp_ns = self.clock_ns()  # available now: after rendering (module docstring)
         self.render_ms.append((self._monotonic_ns() - start_ns) * 1e-6)
         seq = self._frame_seq
         self._frame_seq += 1

@@ -212,7 +212,7 @@ def test_bridge_status_comes_once_a_second_and_at_once_after_a_command() -> None
     assert statuses[-1].frames_published == len(node.published("camera/image"))
 
 
-def test_sim_frames_are_stamped_when_rendered_so_latency_excludes_the_render() -> None:
+def test_sim_frames_are_stamped_at_capture_so_latency_is_capture_to_command() -> None:
     # Every read of the clock moves it on by 4 ms: the render, between two reads, takes time.
     clock = SteppedClock(per_read_s=0.004)
     backend = SimBackend(
@@ -225,15 +225,17 @@ def test_sim_frames_are_stamped_when_rendered_so_latency_excludes_the_render() -
         for k in range(5):
             clock.t_s = mono0_s + k * backend.frame_period_s  # frame k is due now
             tel = backend.poll()
-            frames += [(k, f) for f in tel.frames]
+            frames += [(k, f, backend.clock_ns()) for f in tel.frames]
             assert [t.stamp_ns for t in tel.truth] == [f.stamp_ns for f in tel.frames]
     finally:
         backend.stop()
-    assert [k for k, _ in frames] == [0, 1, 2, 3, 4] and len(backend.render_ms) == 5
-    for (k, frame), render_ms in zip(frames, backend.render_ms, strict=True):
+    assert [k for k, _, _ in frames] == [0, 1, 2, 3, 4] and len(backend.render_ms) == 5
+    for (k, frame, out_ns), render_ms in zip(frames, backend.render_ms, strict=True):
         due_ns = round(k * backend.frame_period_s * 1e9)
-        # Stamped after the render, not at the instant the picture shows.
-        assert render_ms > 0 and frame.stamp_ns - due_ns >= render_ms * 1e6
+        # Stamped at the instant the picture shows; out once rendered, so a latency
+        # measured from the stamp holds the render time.
+        assert frame.stamp_ns == due_ns
+        assert render_ms > 0 and out_ns - frame.stamp_ns >= render_ms * 1e6
 
 
 def test_bridge_settings_carry_the_bebop_address_and_reject_bad_ones() -> None:

@@ -7,13 +7,15 @@ landing logic then drives the drone down. When it has landed (or ``--timeout`` p
 everything is stopped and a summary printed; with ``--json`` the last stdout line is::
 
     {"landed", "pos_err_m", "yaw_err_deg", "time_s", "frames",
-     "latency_ms": {"p50", "p95", "p99"}, "dropped", "record"}
+     "latency_ms": {"p50", "p95", "p99"}, "latency_from", "dropped", "record"}
 
 ``frames`` and ``latency_ms`` come from the bridge's last ``bridge/status`` (published
-at touchdown; the bridge's stats file is the fallback). ``latency_ms`` is frame available
-to the bridge -> velocity command received by it (the bridge's own measurement; the
-simulator stamps a frame after rendering it, as the Bebop backend stamps one on
-arrival, so the render time is not in it); ``dropped`` counts frames the tracker
+at touchdown; the bridge's stats file is the fallback). ``latency_ms`` is the frame's
+stamp -> velocity command received by the bridge (its own measurement); ``latency_from``
+says what that stamp is: ``capture`` with the sim backend (the video link's latency,
+``--scenario bebop`` or ``--video-latency-ms``, and the render time are in it),
+``arrival`` (of its first packet) with the bebop and mavlink backends, whose streams
+carry no capture time the bridge could use; ``dropped`` counts frames the tracker
 never processed (gaps in the seqs of its ``track`` messages); ``pos_err_m`` and
 ``yaw_err_deg`` come from ``sim/truth`` at touchdown (null with the bebop backend).
 A tracker, ibvs or detector that crashes mid-flight is restarted at once (the drone
@@ -50,6 +52,7 @@ from typing import Any
 
 def register(sub: argparse._SubParsersAction) -> None:
     from helipad.pad import DEFAULT_PAD
+    from helipad.sim.scenarios import SCENARIOS
     from schemas.keys import DEFAULT_VEHICLE
     from services.bebop_bridge.mavlink_defaults import MODES
     from services.bebop_bridge.service import BACKEND_NAMES, BridgeSettings
@@ -99,7 +102,19 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="loopback port of the router (default: a free one, printed on stderr)",
     )
     p.add_argument(
-        "--scenario", default=bridge.scenario, help=f"sim scenario (default {bridge.scenario})"
+        "--scenario",
+        default=bridge.scenario,
+        choices=sorted(SCENARIOS),
+        help=f"sim scenario (default {bridge.scenario}; bebop: the Bebop's video and "
+        "command Wi-Fi)",
+    )
+    p.add_argument(
+        "--video-latency-ms",
+        type=float,
+        default=None,
+        metavar="N",
+        help="sim backend: frames reach the bridge N ms after capture, 0-2000, the "
+        "scenario's jitter and losses kept (default: the scenario's)",
     )
     p.add_argument(
         "--seed", type=int, default=bridge.seed, help=f"sim trial seed (default {bridge.seed})"
@@ -165,6 +180,12 @@ def run(args: argparse.Namespace) -> int:
         if port is not None and not 1 <= port <= 65535:
             print(f"helipad up: error: {flag} must be in [1, 65535], got {port}", file=sys.stderr)
             return 2
+    if args.video_latency_ms is not None and not 0 <= args.video_latency_ms <= 2000:
+        print("helipad up: error: --video-latency-ms must be in [0, 2000]", file=sys.stderr)
+        return 2
+    if args.video_latency_ms is not None and args.backend != "sim":
+        print("helipad up: error: --video-latency-ms goes with --backend sim", file=sys.stderr)
+        return 2
     if (args.insecure or args.certs) and not args.split:
         print("helipad up: error: --insecure and --certs go with --split", file=sys.stderr)
         return 2
@@ -231,6 +252,7 @@ def run(args: argparse.Namespace) -> int:
             backend=args.backend,
             scenario=args.scenario,
             seed=args.seed,
+            video_latency_ms=args.video_latency_ms,
             pad=args.pad,
             record=record,
             stats_file=str(Path(tmp) / "bridge-stats.json"),
@@ -269,6 +291,9 @@ def run(args: argparse.Namespace) -> int:
         except (RuntimeError, ValueError) as exc:
             print(f"helipad up: {exc}", file=sys.stderr)
             return 1
+    from services.bebop_bridge.service import FRAME_STAMPS
+
+    summary["latency_from"] = FRAME_STAMPS[args.backend]
     _print(summary, args.json)
     if summary.get("interrupted"):
         return 130
@@ -283,7 +308,8 @@ def _print(summary: dict[str, Any], as_json: bool) -> None:
     )
     print(
         f"frames {summary['frames']}  dropped by the tracker {summary['dropped']}  "
-        f"latency frame->command p50 {lat['p50']} p95 {lat['p95']} p99 {lat['p99']} ms"
+        f"latency frame {summary['latency_from']}->command p50 {lat['p50']} "
+        f"p95 {lat['p95']} p99 {lat['p99']} ms"
     )
     if summary.get("record"):
         print(f"recorded to {summary['record']}")
