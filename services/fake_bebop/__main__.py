@@ -40,31 +40,69 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="stream a cheap test pattern instead of rendering the scene",
     )
     p.add_argument("--no-video", action="store_true", help="never stream video")
+    p.add_argument(
+        "--link",
+        choices=("ideal", "bebop"),
+        default="ideal",
+        help="the Wi-Fi: ideal (default), or bebop: the video 120-250 ms late (drawn from "
+        "the seed) with jitter and burst losses, PCMDs 20 ± 10 ms with burst losses "
+        "(helipad's scenario bebop)",
+    )
+    p.add_argument(
+        "--video-latency-ms",
+        type=float,
+        default=None,
+        metavar="N",
+        help="the video's mean capture-to-send latency, 0-2000 ms (the link's jitter and "
+        "losses kept)",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> FakeConfig:
+    """The fake's configuration; ValueError for a bad latency."""
+    from dataclasses import replace
+
+    from helipad.sim.scenarios import get_scenario, wifi_links
+    from helipad.sim.video import VideoLinkParams
     from services.fake_bebop.server import FakeConfig
 
     scene = fakes.scene_from_args(args, background=args.background, clutter=not args.no_clutter)
+    video = command = VideoLinkParams()
+    if args.link == "bebop":
+        video, command = wifi_links(get_scenario("bebop"), scene.seed)
+    if args.video_latency_ms is not None:
+        if not 0 <= args.video_latency_ms <= 2000:
+            raise ValueError(
+                f"--video-latency-ms must be in [0, 2000], got {args.video_latency_ms}"
+            )
+        video = replace(video, latency_s=args.video_latency_ms / 1e3)
     return FakeConfig(
         host=args.host,
         discovery_port=args.discovery_port,
         render=not args.test_pattern,
         video=not args.no_video,
         scene=scene,
+        video_link=video,
+        command_link=command,
     )
 
 
 def run(args: argparse.Namespace) -> int:
-    """Serve until SIGINT/SIGTERM; prints one JSON line with the ports when ready."""
+    """Serve until SIGINT/SIGTERM. Prints one JSON line with the ports when ready, and one
+    at exit with where the drone is (``FakeBebop.report``)."""
     from services.fake_bebop.server import FakeBebop
 
     if not 0 <= args.discovery_port < 65536:
         print(f"--discovery-port must be in [0, 65535], got {args.discovery_port}", file=sys.stderr)
         return 2
+    try:
+        config = config_from_args(args)
+    except ValueError as exc:
+        print(f"fake-bebop: {exc}", file=sys.stderr)
+        return 2
     stop = fakes.stop_event()
     try:
-        fake = FakeBebop(config_from_args(args))
+        fake = FakeBebop(config)
     except OSError as exc:
         print(
             f"fake-bebop: cannot listen on {args.host}:{args.discovery_port}: {exc}",
@@ -82,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
         fakes.wait_for(stop)
     finally:
         fake.close()
+        print(json.dumps(fake.report()), flush=True)
     return 0
 
 

@@ -10,7 +10,13 @@ Threads (all stop on ``close()``):
   buffer, FlyingState on change on the ack buffer, Battery on change, a ping
   every second; hovers the drone when the controller goes silent;
 * video: renders the nadir camera at 30 fps, H.264 (libx264 ultrafast,
-  zerolatency), RTP to the controller's stream port, once VideoEnable(1).
+  zerolatency), RTP to the controller's stream port, once VideoEnable(1);
+* Wi-Fi (only when ``video_link`` or ``command_link`` is not ideal): the links of
+  ``helipad.sim.video`` decide when each frame's packets leave (capture + latency with
+  jitter, never before encoded) and which frames are lost in bursts (not encoded, so
+  the stream stays decodable: no codec artefacts), and when each PCMD reaches the
+  vehicle (or is lost); ``DelayLine`` carries them out. The RTP timestamp stays the
+  capture time.
 
 Fault hooks for tests: ``drop_c2d(frame)`` / ``drop_d2c(frame)`` return True
 to lose a frame; ``inject(datagram)`` sends raw bytes to the controller.
@@ -34,12 +40,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from helipad.sim.video import VideoLink, VideoLinkParams
 from services.bebop_bridge.arsdk import commands as cmds
 from services.bebop_bridge.arsdk import frames as fr
 from services.bebop_bridge.arsdk.discovery import DiscoveryServer
 from services.bebop_bridge.pacing import FixedRate
 from services.bebop_bridge.video import stream_video
 from services.fake_bebop.drone import Scene, SimulatedBebop
+from services.fake_bebop.wifi import DelayLine
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +78,9 @@ class FakeConfig:
         Controller silent this long -> hover, as the drone does.
     ack_timeout_s, max_retries : float, int
         Retransmission of the fake's own acknowledged events.
+    video_link, command_link : VideoLinkParams
+        The Wi-Fi of the video (capture to the packets leaving) and of the PCMDs (their
+        arrival to the vehicle flying them); ideal by default.
     """
 
     host: str = "127.0.0.1"
@@ -83,6 +94,8 @@ class FakeConfig:
     ack_timeout_s: float = 0.15
     max_retries: int = 5
     scene: Scene = field(default_factory=Scene)
+    video_link: VideoLinkParams = field(default_factory=VideoLinkParams)
+    command_link: VideoLinkParams = field(default_factory=VideoLinkParams)
 
 
 @dataclass(frozen=True)
@@ -128,8 +141,17 @@ class FakeBebop:
             "pongs_rx": 0,
             "video_frames": 0,
             "video_packets": 0,
+            "video_frames_lost": 0,
+            "pcmds_lost": 0,
             "sessions": 0,
         }
+        seed = cfg.scene.seed
+        self._video_link = VideoLink(cfg.video_link, np.random.default_rng([seed, 0x71]))
+        self._command_link = VideoLink(cfg.command_link, np.random.default_rng([seed, 0xC0]))
+        self._wifi: DelayLine | None = None
+        if not (cfg.video_link.ideal and cfg.command_link.ideal):
+            self._wifi = DelayLine(clock)
+        self._frame_leaves_s = 0.0  # when the packets of the frame being encoded leave
         self._udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._udp.bind((cfg.host, 0))
         self._udp.settimeout(0.1)
@@ -162,6 +184,8 @@ class FakeBebop:
         self._discovery.close()
         for t in self._threads:
             t.join(timeout=3.0)
+        if self._wifi is not None:
+            self._wifi.close()
         self._acked.reset()
         self._udp.close()
 
@@ -179,6 +203,25 @@ class FakeBebop:
     @property
     def video_enabled(self) -> bool:
         return self._video_on
+
+    def report(self) -> dict[str, Any]:
+        """Where the drone is against the pad (its centre; yaw modulo 180°, the H's
+        symmetry) and what the Wi-Fi lost: the fake's side of a landing."""
+        from helipad.sim.closedloop import position_error_m, yaw_error_deg
+
+        with self._lock:
+            truth = self.vehicle.world.truth()
+            state = self.vehicle.flying_state
+        return {
+            "flying_state": state.name.lower(),
+            "pos_err_m": round(position_error_m(truth), 4),
+            "yaw_err_deg": round(yaw_error_deg(truth, 0.0), 3),
+            "video_latency_ms": round(self.config.video_link.latency_s * 1e3, 1),
+            "video_frames": self.counters["video_frames"],
+            "video_frames_lost": self.counters["video_frames_lost"],
+            "pcmds": self.vehicle.pcmd_received,
+            "pcmds_lost": self.counters["pcmds_lost"],
+        }
 
     # --- handshake ------------------------------------------------------------------------
 
@@ -298,18 +341,7 @@ class FakeBebop:
         v = self.vehicle
         with self._lock:
             if key == cmds.PCMD.key:
-                self.pcmds.append(
-                    ReceivedPcmd(
-                        self._clock(),
-                        a["flag"],
-                        a["roll"],
-                        a["pitch"],
-                        a["yaw"],
-                        a["gaz"],
-                        self._session,
-                    )
-                )
-                v.pcmd(a["flag"], a["roll"], a["pitch"], a["yaw"], a["gaz"])
+                self._pcmd_over_wifi(a)
             elif key == cmds.TAKE_OFF.key:
                 v.takeoff()
             elif key == cmds.LANDING.key:
@@ -340,6 +372,31 @@ class FakeBebop:
             elif key == cmds.ALL_SETTINGS.key:
                 self._send_settings()
                 self._send_event(cmds.encode(cmds.ALL_SETTINGS_CHANGED), acked=True)
+
+    def _pcmd_over_wifi(self, a: dict[str, Any]) -> None:
+        """A PCMD crosses the command link: flown at its arrival, or lost."""
+        arrive_ns = self._command_link.deliver(round(self._clock() * 1e9))
+        if arrive_ns is None:
+            self.counters["pcmds_lost"] += 1
+        elif self._wifi is None or self.config.command_link.ideal:
+            self._fly_pcmd(a)
+        else:
+            self._wifi.put(arrive_ns * 1e-9, lambda: self._fly_pcmd(a))
+
+    def _fly_pcmd(self, a: dict[str, Any]) -> None:
+        with self._lock:
+            self.pcmds.append(
+                ReceivedPcmd(
+                    self._clock(),
+                    a["flag"],
+                    a["roll"],
+                    a["pitch"],
+                    a["yaw"],
+                    a["gaz"],
+                    self._session,
+                )
+            )
+            self.vehicle.pcmd(a["flag"], a["roll"], a["pitch"], a["yaw"], a["gaz"])
 
     def _send_settings(self) -> None:
         lim = self.vehicle.limits()
@@ -422,12 +479,25 @@ class FakeBebop:
             if not self._video_on or self._stream_to is None:
                 return None
             with self._lock:
-                return self.vehicle.camera_image(index), self._clock()
+                t_s = self._clock()
+                leaves_ns = self._video_link.deliver(round(t_s * 1e9))
+                if leaves_ns is None:  # lost on the Wi-Fi: never encoded (module docstring)
+                    self.counters["video_frames_lost"] += 1
+                    return None
+                self._frame_leaves_s = leaves_ns * 1e-9
+                return self.vehicle.camera_image(index), t_s
 
-        def send(packet: bytes) -> None:
+        def send_now(packet: bytes) -> None:
             target = self._stream_to
             if target is not None:
-                self._udp.sendto(packet, target)
+                with contextlib.suppress(OSError):  # as UDP would
+                    self._udp.sendto(packet, target)
+
+        def send(packet: bytes) -> None:
+            if self._wifi is None or self.config.video_link.ideal:
+                send_now(packet)
+            else:
+                self._wifi.put(self._frame_leaves_s, lambda: send_now(packet))
 
         stream_video(
             grab,
