@@ -14,11 +14,12 @@ service's "now" is the newest stamp of the tracks and altitudes it has handled, 
 to the controller as the step's time: with ``compensate_delay`` the features are
 predicted forward over that age along the commands already sent, and an altitude reading
 that finds the newest features older than ``max_feature_age_s`` sends a hold
-(``LandingController.idle``). The altitude comes at 5 Hz, so that "now" can lag the true
-one by up to 0.2 s and the age is under-estimated by as much (a lower bound). A
-``state``'s stamp is left out: which tracks it was handed over before is not recorded
-(the status names the altitudes and tracks handled, not the states), so with it "now"
-would depend on arrival order and a replay could not reproduce the commands.
+(``LandingController.idle``), stamped with those features' frame. The altitude comes at
+5 Hz, so that "now" can lag the true one by up to 0.2 s and the age is under-estimated
+by as much (a lower bound). A ``state``'s stamp is left out: which tracks it was
+handed over before is not recorded (the status names the altitudes and tracks handled,
+not the states), so with it "now" would depend on arrival order and a replay could not
+reproduce the commands.
 
 Only message stamps are used, never the wall clock, so a replay behaves like the live
 run. The controller runs only while ``state`` says the vehicle is airborne; a new
@@ -117,7 +118,7 @@ class IbvsService:
         self.flying_state = "unknown"
         self.land_sent = False
         self.now_ns: int | None = None  # the newest track or altitude stamp handled
-        self._last_seq = 0
+        self._last_seq, self._last_stamp_ns = 0, 0  # the frame of the newest track stepped
         self._altitude_seq = -1  # the newest altitude handled, echoed in ibvs/status
         self._pub_vel = node.publisher("cmd/velocity", VelocityCommand)
         self._pub_status = node.publisher("ibvs/status", IbvsStatus)
@@ -150,7 +151,11 @@ class IbvsService:
         held = self.controller.idle(self.now_ns)
         if held is not None:
             vx, vy, vz, wz = (float(x) for x in np.asarray(held.v_body, dtype=np.float64))
-            self._pub_vel.put(VelocityCommand(self.now_ns, self._last_seq, vx, vy, vz, wz))
+            # It derives from the newest features: their frame's stamp and seq. (The step
+            # time would be newer than the frames still in flight, and the bridge obeys
+            # no command older than the last it obeyed.)
+            hold = VelocityCommand(self._last_stamp_ns, self._last_seq, vx, vy, vz, wz)
+            self._pub_vel.put(hold)
         return held
 
     def _saw(self, stamp_ns: int) -> None:
@@ -168,7 +173,7 @@ class IbvsService:
         if track.status == "tracking":
             xy = self.camera.normalise(track.corners_array())
         self._saw(track.stamp_ns)
-        self._last_seq = track.seq
+        self._last_seq, self._last_stamp_ns = track.seq, track.stamp_ns
         decision = ctrl.step(track.stamp_ns, xy, now_ns=self.now_ns)
         vx, vy, vz, wz = (float(x) for x in np.asarray(decision.v_body, dtype=np.float64))
         self._pub_vel.put(VelocityCommand(track.stamp_ns, track.seq, vx, vy, vz, wz))

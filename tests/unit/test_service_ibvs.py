@@ -146,6 +146,9 @@ def test_altitude_after_frames_stopped_sends_a_hold_unless_compensation_is_off()
         assert len(cmds) == holds
         if holds:
             assert cmds[0].vz_mps == 0.0 and np.hypot(cmds[0].vx_mps, cmds[0].vy_mps) < 0.1
+            # stamped with the newest features' frame, so the next track's command is not
+            # older than it (the bridge obeys none older than the last it obeyed)
+            assert (cmds[0].seq, cmds[0].stamp_ns) == (9, 9 * NS // 30)
 
 
 def test_the_status_names_the_newest_altitude_handled_before_the_step() -> None:
