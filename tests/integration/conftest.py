@@ -154,6 +154,16 @@ def open_node(router: Router) -> Iterator[Callable[..., ZenohNode]]:
         yield open_
 
 
+def start_fake_bebop(processes: Processes, *extra: str) -> tuple[Proc, int]:
+    """``python -m services.fake_bebop`` on a free discovery port, listening on return."""
+    port = free_tcp_port()
+    fake = processes.start(
+        "fake-bebop", ["-m", "services.fake_bebop", "--discovery-port", str(port), *extra]
+    )
+    wait_for_tcp(port, fake.popen, 20.0)  # the drone is on before the bridge connects
+    return fake, port
+
+
 def start_echo(processes: Processes, router: Router, vehicle: str, *extra: str) -> Proc:
     """Start ``python -m services.common.echo`` as a client of ``router``."""
     args = ["-m", "services.common.echo", *router.client_args(), "--vehicle", vehicle, *extra]

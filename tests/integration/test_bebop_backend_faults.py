@@ -27,7 +27,7 @@ from services.common.procs import free_tcp_port
 from services.common.runner import ZenohNode
 from services.common.zenoh_config import build_config
 from services.fake_bebop import FakeBebop, FakeConfig
-from tests.integration.conftest import Processes, Router, wait_until
+from tests.integration.conftest import Processes, Router, start_fake_bebop, wait_until
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 VEHICLE = "bebopfault"
@@ -79,23 +79,6 @@ def backend_for(port: int) -> BebopBackend:
     return BebopBackend(opts)
 
 
-def start_fake_process(processes: Processes, port: int) -> None:
-    processes.start(
-        "fake-bebop", ["-m", "services.fake_bebop", "--discovery-port", str(port), "--test-pattern"]
-    )
-    wait_until(lambda: _listening(port), 10.0, 0.05)
-
-
-def _listening(port: int) -> bool:
-    import socket
-
-    try:
-        socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-        return True
-    except OSError:
-        return False
-
-
 def latest(states: list[VehicleState], pred: Callable[[VehicleState], bool]) -> bool:
     return bool(states) and pred(states[-1])
 
@@ -103,9 +86,7 @@ def latest(states: list[VehicleState], pred: Callable[[VehicleState], bool]) -> 
 def test_fake_killed_mid_flight_is_reported_then_reconnected_without_a_stale_command(
     processes: Processes, router: Router, open_node: Callable[..., ZenohNode]
 ) -> None:
-    port = free_tcp_port()
-    start_fake_process(processes, port)
-    fake_proc = processes.procs[-1]
+    fake_proc, port = start_fake_bebop(processes, "--test-pattern")
     observer = open_node("tester", VEHICLE)
     states_sub = observer.subscribe("state", VehicleState, depth=256)
     takeoff = observer.publisher("cmd/takeoff", TakeoffCommand)

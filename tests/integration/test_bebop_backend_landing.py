@@ -24,10 +24,9 @@ import pytest
 
 from services.bebop_bridge.bebop import BebopBackend, BebopOptions
 from services.bebop_bridge.service import Bridge, BridgeSettings
-from services.common.procs import free_tcp_port, wait_for_tcp
 from services.fake_bebop import FakeBebop, FakeConfig
 from services.launch import Observer, RunOptions, Stack, client_node, service_specs, wait_alive
-from tests.integration.conftest import Processes
+from tests.integration.conftest import Processes, start_fake_bebop
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
@@ -38,11 +37,7 @@ VEHICLE = "bebopland"
 def test_helipad_up_with_the_bebop_backend_lands_the_fake_bebop(
     tmp_path: Path, processes: Processes
 ) -> None:
-    port = free_tcp_port()
-    fake = processes.start(
-        "fake-bebop", ["-m", "services.fake_bebop", "--discovery-port", str(port)]
-    )
-    wait_for_tcp(port, fake.popen, 20.0)  # the drone is on before the bridge connects
+    fake, port = start_fake_bebop(processes)
     up = subprocess.run(
         [
             sys.executable,

@@ -16,8 +16,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from services.common.procs import free_tcp_port, wait_for_tcp
-from tests.integration.conftest import Processes
+from tests.integration.conftest import Processes, start_fake_bebop
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
@@ -37,11 +36,7 @@ def _helipad(*args: str, timeout_s: float) -> subprocess.CompletedProcess[str]:
 def test_a_fake_bebop_recording_keeps_the_h264_stream_and_replays_identical(
     tmp_path: Path, processes: Processes
 ) -> None:
-    port = free_tcp_port()
-    fake = processes.start(
-        "fake-bebop", ["-m", "services.fake_bebop", "--discovery-port", str(port)]
-    )
-    wait_for_tcp(port, fake.popen, 20.0)
+    _fake, port = start_fake_bebop(processes)
     record = tmp_path / "bebop.mcap"
     up = _helipad(
         "up",
