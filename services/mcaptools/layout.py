@@ -34,8 +34,17 @@ from services.mcaptools.protodecode import Descriptors
 from services.mcaptools.recover import ScanState, scan
 from services.mcaptools.viewread import ViewFormatError, ViewReader
 
-#: Where the repository keeps the layout (for the default vehicle).
-LAYOUT_PATH = os.path.join(os.path.dirname(__file__), "..", "..", "config", "foxglove-layout.json")
+_CONFIG = os.path.join(os.path.dirname(__file__), "..", "..", "config")
+#: Where the repository keeps the layouts (for the default vehicle), by camera channel:
+#: ``jpeg`` the JPEG viewing frames (sim recordings, the live view), ``video`` the
+#: drone's own H.264 (recordings of the bebop backend, ``services/mcaptools/video.py``).
+LAYOUT_PATHS = {
+    "jpeg": os.path.join(_CONFIG, "foxglove-layout.json"),
+    "video": os.path.join(_CONFIG, "foxglove-layout-video.json"),
+}
+LAYOUT_PATH = LAYOUT_PATHS["jpeg"]
+#: The schemas Foxglove's Image panel shows.
+IMAGE_SCHEMAS = ("foxglove.CompressedImage", "foxglove.CompressedVideo")
 
 #: Recorded messages per topic a path is evaluated on (enough to meet every phase).
 MAX_MESSAGES_PER_TOPIC = 5000
@@ -45,9 +54,19 @@ def _joint(topic: str, name: str) -> str:
     return f'{topic}.joints[:]{{name=="{name}"}}.position'
 
 
-def layout(vehicle: str = keys.DEFAULT_VEHICLE) -> Any:
-    """The ``foxglove.layouts.Layout`` of ``vehicle``'s viewing channels."""
+def layout(vehicle: str = keys.DEFAULT_VEHICLE, camera: str = "jpeg") -> Any:
+    """The ``foxglove.layouts.Layout`` of ``vehicle``'s viewing channels, the camera
+    panel on the JPEG viewing frames (``jpeg``: sim runs, the live view) or on the
+    drone's H.264 (``video``: bebop recordings, which have no simulated pose)."""
     import foxglove.layouts as fl
+
+    if camera not in LAYOUT_PATHS:
+        raise ValueError(f"camera must be one of {sorted(LAYOUT_PATHS)}, got {camera!r}")
+    # A real drone's recording (its H.264) has no simulated pose: no 3D view, no true z.
+    flown = camera == "video"
+    image_topic = (
+        keys.key_expr("camera/video", vehicle) if flown else views.view_topic(vehicle, "camera")
+    )
 
     def topic(suffix: str) -> str:
         return views.view_topic(vehicle, suffix)
@@ -61,7 +80,7 @@ def layout(vehicle: str = keys.DEFAULT_VEHICLE) -> Any:
         title="camera, detection and track",
         config=fl.ImageConfig(
             image_mode=fl.ImageModeConfig(
-                image_topic=topic("camera"),
+                image_topic=image_topic,
                 annotations={
                     topic("detection"): fl.ImageAnnotationSettings(visible=True),
                     topic("track"): fl.ImageAnnotationSettings(visible=True),
@@ -80,15 +99,13 @@ def layout(vehicle: str = keys.DEFAULT_VEHICLE) -> Any:
         ),
     )
     error = plot("IBVS error norm", [("error norm", _joint(status, "error_norm"))], "||e||")
-    height = plot(
-        "height",
-        [
-            ("altitude", _joint(topic("plot/altitude"), "z_m")),
-            ("IBVS depth Z", _joint(status, "z_m")),
-            ("sim truth z", f"{topic('pose')}.translation.z"),
-        ],
-        "m",
-    )
+    heights = [
+        ("altitude", _joint(topic("plot/altitude"), "z_m")),
+        ("IBVS depth Z", _joint(status, "z_m")),
+    ]
+    if not flown:
+        heights.append(("sim truth z", f"{topic('pose')}.translation.z"))
+    height = plot("height", heights, "m")
     velocity = plot(
         "velocity commands (body FLU)",
         [
@@ -111,7 +128,8 @@ def layout(vehicle: str = keys.DEFAULT_VEHICLE) -> Any:
         )
 
     left = column((3, camera), (1, states), (1, log))
-    right = column((1, error), (1, height), (1, velocity), (1, scene))
+    plots: list[tuple[float, Any]] = [(1, error), (1, height), (1, velocity)]
+    right = column(*plots) if flown else column(*plots, (1, scene))
     return fl.Layout(
         content=fl.SplitContainer(
             direction="row",
@@ -123,9 +141,9 @@ def layout(vehicle: str = keys.DEFAULT_VEHICLE) -> Any:
     )
 
 
-def layout_json(vehicle: str = keys.DEFAULT_VEHICLE) -> str:
+def layout_json(vehicle: str = keys.DEFAULT_VEHICLE, camera: str = "jpeg") -> str:
     """The layout as the indented JSON kept in the repository."""
-    return json.dumps(json.loads(layout(vehicle).to_json()), indent=2) + "\n"
+    return json.dumps(json.loads(layout(vehicle, camera).to_json()), indent=2) + "\n"
 
 
 # -- the check ------------------------------------------------------------------
@@ -138,7 +156,7 @@ class Reference:
     panel: str
     topic: str
     path: str
-    schema: str | None  # the schema the panel needs, None: any
+    schema: tuple[str, ...] | None  # the schemas the panel shows, None: any
     numeric: bool = False
 
 
@@ -155,19 +173,19 @@ def references(content: dict[str, Any]) -> Iterator[Reference]:
     title = str(content.get("title") or kind)
     if kind == "Image":
         mode = config.get("imageMode", {})
-        yield Reference(title, mode.get("imageTopic", ""), "", "foxglove.CompressedImage")
+        yield Reference(title, mode.get("imageTopic", ""), "", IMAGE_SCHEMAS)
         for annotated in mode.get("annotations", {}):
-            yield Reference(title, annotated, "", "foxglove.ImageAnnotations")
+            yield Reference(title, annotated, "", ("foxglove.ImageAnnotations",))
     elif kind in ("Plot", "StateTransitions"):
         for series in config.get("paths", []):
             topic, path = split_path(series.get("value", ""))
             yield Reference(title, topic, path, None, numeric=kind == "Plot")
     elif kind == "Log":
-        yield Reference(title, config.get("topicToRender", ""), "", "foxglove.Log")
+        yield Reference(title, config.get("topicToRender", ""), "", ("foxglove.Log",))
     elif kind == "ThreeDee":
         frame = config.get("followTf")
         if frame:
-            yield Reference(title, "", f"frame {frame}", "foxglove.FrameTransform")
+            yield Reference(title, "", f"frame {frame}", ("foxglove.FrameTransform",))
     else:
         raise ValueError(f"layout: panel type {kind!r} is not one the check knows")
 
@@ -266,9 +284,10 @@ def check_layout(content: dict[str, Any], recording: str | os.PathLike[str]) -> 
             problems.append(f"{where}: no such channel in the recording")
             continue
         channel, schema = found
-        if ref.schema is not None and (schema is None or schema.name != ref.schema):
+        if ref.schema is not None and (schema is None or schema.name not in ref.schema):
             problems.append(
-                f"{where}: schema is {schema and schema.name}, the panel needs {ref.schema}"
+                f"{where}: schema is {schema and schema.name}, the panel needs "
+                + " or ".join(ref.schema)
             )
             continue
         if not messages[ref.topic]:
@@ -314,7 +333,7 @@ def _read(
     messages: dict[str, list[dict[str, Any]]] = defaultdict(list)
     frames: set[str] = set()
     for record in scan(recording, state):
-        if isinstance(record, Channel) and record.metadata.get("kind") == "view":
+        if isinstance(record, Channel) and record.metadata.get("kind") in ("view", "video"):
             found = (record, state.schemas.get(record.schema_id))
             by_id[record.id] = channels[record.topic] = found
         elif isinstance(record, Message) and record.channel_id in by_id:
@@ -342,14 +361,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="Print the Foxglove layout of the viewing channels, or check one.",
     )
     parser.add_argument("--vehicle", default=keys.DEFAULT_VEHICLE)
+    parser.add_argument(
+        "--camera",
+        choices=sorted(LAYOUT_PATHS),
+        default="jpeg",
+        help="the camera panel's channel: JPEG viewing frames, or the drone's H.264",
+    )
     parser.add_argument("--check", metavar="RUN.mcap", help="check LAYOUT against a recording")
-    parser.add_argument("--layout", default=LAYOUT_PATH, help="the layout file --check reads")
+    parser.add_argument("--layout", default=None, help="the layout file --check reads")
     args = parser.parse_args(argv)
     if not args.check:
-        sys.stdout.write(layout_json(args.vehicle))
+        sys.stdout.write(layout_json(args.vehicle, args.camera))
         return 0
     try:
-        with open(args.layout, encoding="utf-8") as f:
+        with open(args.layout or LAYOUT_PATHS[args.camera], encoding="utf-8") as f:
             content = json.load(f)["content"]
         problems = check_layout(content, args.check)
     except (OSError, ValueError, KeyError) as exc:

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from services.mcaptools.layout import LAYOUT_PATHS, check_layout
 from tests.integration.conftest import Processes, start_fake_bebop
 
 pytestmark = pytest.mark.integration
@@ -67,6 +68,8 @@ def test_a_fake_bebop_recording_keeps_the_h264_stream_and_replays_identical(
     assert video.message_encoding == "protobuf" and n_units > 100
     assert summary.schemas[video.schema_id].name == "foxglove.CompressedVideo"
     assert "helipad/bebop1/camera/image" not in by_topic  # no raw frame at all
+    with open(LAYOUT_PATHS["video"], encoding="utf-8") as f:  # the layout kept for such runs
+        assert check_layout(json.load(f)["content"], record) == []
 
     replay = _helipad("replay", str(record), "--compare", "--json", timeout_s=300)
     assert replay.returncode == 0, f"{replay.stdout[-3000:]}\n{replay.stderr[-2000:]}"

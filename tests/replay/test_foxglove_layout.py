@@ -11,7 +11,14 @@ import pytest
 
 from schemas import keys
 from services.mcaptools import views
-from services.mcaptools.layout import LAYOUT_PATH, check_layout, layout_json, main, references
+from services.mcaptools.layout import (
+    LAYOUT_PATH,
+    LAYOUT_PATHS,
+    check_layout,
+    layout_json,
+    main,
+    references,
+)
 from services.mcaptools.synthetic import SyntheticRun, synthetic_run
 from services.mcaptools.writer import RunWriter
 
@@ -42,8 +49,19 @@ def _panels(content: dict[str, Any]) -> list[dict[str, Any]]:
     return [content]
 
 
-def test_the_kept_layout_is_the_one_the_code_generates():
-    assert Path(LAYOUT_PATH).read_text(encoding="utf-8") == layout_json(keys.DEFAULT_VEHICLE)
+@pytest.mark.parametrize("camera", sorted(LAYOUT_PATHS))
+def test_the_kept_layouts_are_the_ones_the_code_generates(camera: str):
+    kept = Path(LAYOUT_PATHS[camera]).read_text(encoding="utf-8")
+    assert kept == layout_json(keys.DEFAULT_VEHICLE, camera)
+
+
+def test_the_video_layout_shows_the_drones_h264_and_no_simulated_pose():
+    with open(LAYOUT_PATHS["video"], encoding="utf-8") as f:
+        panels = _panels(json.load(f)["content"])
+    (image,) = [p for p in panels if p["panelType"] == "Image"]
+    assert image["config"]["imageMode"]["imageTopic"] == "helipad/bebop1/camera/video"
+    assert not [p for p in panels if p["panelType"] == "ThreeDee"]
+    assert "pose" not in json.dumps(panels)
 
 
 def test_every_topic_and_path_of_the_layout_is_in_a_recording(content, recording):
