@@ -76,7 +76,7 @@ def layout(vehicle: str = keys.DEFAULT_VEHICLE, camera: str = "jpeg") -> Any:
         return fl.PlotPanel(title=title, config=fl.PlotConfig(paths=paths, y_axis_label=y_label))
 
     status, command = topic("plot/ibvs_status"), topic("plot/cmd_velocity")
-    camera = fl.ImagePanel(
+    image = fl.ImagePanel(
         title="camera, detection and track",
         config=fl.ImageConfig(
             image_mode=fl.ImageModeConfig(
@@ -127,7 +127,7 @@ def layout(vehicle: str = keys.DEFAULT_VEHICLE, camera: str = "jpeg") -> Any:
             items=[fl.SplitItem(proportion=p, content=c) for p, c in items],
         )
 
-    left = column((3, camera), (1, states), (1, log))
+    left = column((3, image), (1, states), (1, log))
     plots: list[tuple[float, Any]] = [(1, error), (1, height), (1, velocity)]
     right = column(*plots) if flown else column(*plots, (1, scene))
     return fl.Layout(

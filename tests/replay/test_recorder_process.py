@@ -44,7 +44,8 @@ def _start_recorder(processes: Processes, router: Router, out: Path):  # noqa: F
             "--status-period-s",
             "1",
             # Not niced: these tests time the writer against a 30 fps stream on a shared
-            # machine; a niced recorder lags there by design (docs/recording.md, "What recording costs the loop").
+            # machine; a niced recorder lags there by design (docs/recording.md, "What
+            # recording costs the loop").
             "--nice",
             "0",
         ],
