@@ -164,6 +164,11 @@ def start_fake_bebop(processes: Processes, *extra: str) -> tuple[Proc, int]:
     return fake, port
 
 
+def up_bebop_args(port: int) -> list[str]:
+    """``helipad up`` arguments that fly the fake Bebop listening on ``port``."""
+    return ["up", "--backend", "bebop", "--ip", "127.0.0.1", "--discovery-port", str(port)]
+
+
 def start_echo(processes: Processes, router: Router, vehicle: str, *extra: str) -> Proc:
     """Start ``python -m services.common.echo`` as a client of ``router``."""
     args = ["-m", "services.common.echo", *router.client_args(), "--vehicle", vehicle, *extra]

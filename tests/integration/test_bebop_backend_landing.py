@@ -26,7 +26,7 @@ from services.bebop_bridge.bebop import BebopBackend, BebopOptions
 from services.bebop_bridge.service import Bridge, BridgeSettings
 from services.fake_bebop import FakeBebop, FakeConfig
 from services.launch import Observer, RunOptions, Stack, client_node, service_specs, wait_alive
-from tests.integration.conftest import Processes, start_fake_bebop
+from tests.integration.conftest import Processes, start_fake_bebop, up_bebop_args
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
@@ -43,13 +43,7 @@ def test_helipad_up_with_the_bebop_backend_lands_the_fake_bebop(
             sys.executable,
             "-m",
             "services.cli",
-            "up",
-            "--backend",
-            "bebop",
-            "--ip",
-            "127.0.0.1",
-            "--discovery-port",
-            str(port),
+            *up_bebop_args(port),
             "--json",
             "--timeout",
             "70",

@@ -17,7 +17,7 @@ import pytest
 from mcap.reader import make_reader
 
 from services.mcaptools.layout import LAYOUT_PATHS, check_layout
-from tests.integration.conftest import Processes, start_fake_bebop
+from tests.integration.conftest import Processes, start_fake_bebop, up_bebop_args
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
@@ -40,13 +40,7 @@ def test_a_fake_bebop_recording_keeps_the_h264_stream_and_replays_identical(
     _fake, port = start_fake_bebop(processes)
     record = tmp_path / "bebop.mcap"
     up = _helipad(
-        "up",
-        "--backend",
-        "bebop",
-        "--ip",
-        "127.0.0.1",
-        "--discovery-port",
-        str(port),
+        *up_bebop_args(port),
         "--record",
         str(record),
         "--json",
