@@ -1,7 +1,7 @@
 """End to end: ``helipad up --backend mavlink`` lands ``helipad fake-autopilot``, both modes.
 
-On one machine, and split (``--split``: the detector behind the ground router, the link
-in mutual TLS with a throw-away CA), as a user runs each.
+On one machine here; split in test_mavlink_split.py (its own file, so the two sets of
+landings run on different test workers).
 
 Every part a process, as a user runs it: the fake PX4 vehicle sends MAVLink to the
 bridge's port (as PX4 SITL does) and its camera as H.264/RTP to another; ``helipad up``
@@ -26,11 +26,15 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.timeout(180)
-@pytest.mark.parametrize("split", [False, True], ids=["local", "split"])
 @pytest.mark.parametrize("mode", ["velocity", "target"])
 def test_helipad_up_with_the_mavlink_backend_lands_the_fake_autopilot(
-    mode: str, split: bool, tmp_path: Path, processes: Processes
+    mode: str, tmp_path: Path, processes: Processes
 ) -> None:
+    fly_the_fake_autopilot(mode, False, tmp_path, processes)
+
+
+def fly_the_fake_autopilot(mode: str, split: bool, tmp_path: Path, processes: Processes) -> None:
+    """``helipad up --backend mavlink`` (``--split`` when asked) lands the fake autopilot."""
     mport, vport = free_tcp_port(), free_tcp_port()
     fake = processes.start(
         "fake-autopilot",
