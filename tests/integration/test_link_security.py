@@ -84,6 +84,13 @@ def _tls_config(endpoint: str, tls: dict[str, Any] | None) -> zenoh.Config:
     return config
 
 
+def _role_config(endpoint: str, tls: TlsFiles) -> zenoh.Config:
+    """A client of ``endpoint`` presenting the certificate ``tls``."""
+    return build_config(
+        mode="client", connect=[endpoint], multicast_scouting=False, env={}, tls=tls
+    )
+
+
 def _opens(config: zenoh.Config) -> bool:
     try:
         zenoh.open(config).close()
@@ -175,39 +182,17 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> Flight:
         # Refused at connect: no certificate, another CA's, plain TCP to the TLS port.
         refused["no certificate"] = not _opens(_tls_config(link, {"root_ca_certificate": ca}))
         refused["another CA's certificate (operator)"] = not _opens(
-            build_config(
-                mode="client",
-                connect=[link],
-                multicast_scouting=False,
-                env={},
-                tls=role_tls(rogue, "operator"),
-            )
+            _role_config(link, role_tls(rogue, "operator"))
         )
         refused["plain TCP"] = not _opens(_tls_config(f"tcp/127.0.0.1:{link_port}", None))
         with (
             client_node(air, "observer", opts.vehicle) as node,
             client_node(ground, "groundspy", opts.vehicle) as spy,
             ZenohNode.open(
-                "viewer-attacker",
-                opts.vehicle,
-                build_config(
-                    mode="client",
-                    connect=[link],
-                    multicast_scouting=False,
-                    env={},
-                    tls=role_tls(run_certs, "viewer"),
-                ),
+                "viewer-attacker", opts.vehicle, _role_config(link, role_tls(run_certs, "viewer"))
             ) as viewer_node,
             ZenohNode.open(
-                "ground-attacker",
-                opts.vehicle,
-                build_config(
-                    mode="client",
-                    connect=[link],
-                    multicast_scouting=False,
-                    env={},
-                    tls=role_tls(run_certs, "ground"),
-                ),
+                "ground-attacker", opts.vehicle, _role_config(link, role_tls(run_certs, "ground"))
             ) as ground_node,
         ):
             searched = spy.subscribe_raw("helipad/*/camera/search", depth=256, label="search")
