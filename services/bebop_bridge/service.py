@@ -25,11 +25,15 @@ it is frame capture -> command (the video link's latency in it); the Bebop backe
 stamps one at the arrival of its first packet, so there it is frame arrival -> command
 (``FRAME_STAMPS`` names which, per backend). Its p50/p95/p99 travel on
 ``bridge/status`` (the source ``helipad up`` reads), are logged at exit and, with
-``--stats-file``, written there as JSON.
+``--stats-file``, written there as JSON. The stats also hold frame available ->
+command (``latency_available_ms``): from the bridge's publishing of the frame a command
+was computed on, the on-board software's own share, without the camera's or the
+simulator's render time (commands stamped with an altitude's instant are not in it).
 """
 
 from __future__ import annotations
 
+import collections
 import json
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -80,6 +84,9 @@ if TYPE_CHECKING:
 SERVICE = "bebop_bridge"
 #: Most latency samples kept (about an hour of commands at 30 Hz).
 MAX_LATENCY_SAMPLES = 120_000
+#: Frames whose publishing instant is kept for ``latency_available_ms`` (2 s at 30 fps:
+#: a command computed on an older frame is not counted there).
+PUBLISHED_KEPT = 60
 #: Something due within this much of now is due now (float sums of periods never land
 #: exactly on the clock; waiting out a sub-microsecond gap only spins the loop).
 DUE_TOLERANCE_S = 1e-6
@@ -273,6 +280,9 @@ class Bridge:
         self.gate = SafetyGate(settings.limits())
         self.loop = VelocityLoop()
         self.latency_ms: list[float] = []
+        self.latency_available_ms: list[float] = []
+        #: Publishing instant (backend clock) of the last frames, by their stamp.
+        self._published_ns: collections.OrderedDict[int, int] = collections.OrderedDict()
         self.frames_published = 0
         self.flying_state = "unknown"
         self.connected = False
@@ -362,7 +372,11 @@ class Bridge:
                 )
             return
         if len(self.latency_ms) < MAX_LATENCY_SAMPLES:
-            self.latency_ms.append((self.backend.clock_ns() - cmd.stamp_ns) * 1e-6)
+            now_ns = self.backend.clock_ns()
+            self.latency_ms.append((now_ns - cmd.stamp_ns) * 1e-6)
+            published_ns = self._published_ns.get(cmd.stamp_ns)
+            if published_ns is not None:
+                self.latency_available_ms.append((now_ns - published_ns) * 1e-6)
 
     def _queue_command(self, msg: Any) -> None:
         """An operator command: carried out by this turn's ``tick``, in sending order."""
@@ -473,6 +487,9 @@ class Bridge:
                 continue
             self._pub_image.put(CameraImage.from_array(image, frame.stamp_ns, frame.seq))
             self.frames_published += 1
+            self._published_ns[frame.stamp_ns] = self.backend.clock_ns()
+            if len(self._published_ns) > PUBLISHED_KEPT:
+                self._published_ns.popitem(last=False)
         for truth in tel.truth:
             self._pub_truth.put(truth)
 
@@ -554,6 +571,7 @@ class Bridge:
         render = _render_ms(self.backend)
         return {
             "latency_ms": latency_summary(self.latency_ms),
+            "latency_available_ms": latency_summary(self.latency_available_ms),
             "render_ms": {"p50": render[0], "p95": render[1]},
             "frames_published": self.frames_published,
             "frames_skipped": int(getattr(self.backend, "frames_skipped", 0)),

@@ -4,13 +4,15 @@ Runs the whole system twice, each for ``--seconds`` of flight after take-off: on
 router, then split across an air and a ground router on loopback; with ``--split``,
 split twice: over the mutual-TLS link, then over plain TCP (``--insecure``), each also
 timing round trips across the link itself before take-off (the frame -> command loop
-stays on board, so the link's cost shows mostly there). Latency is the
-bridge's own measurement (frame capture stamp -> velocity command received by the
-bridge, one clock); drops are frames the tracker never processed (gaps in its ``track``
-seqs); CPU is each service process's user+system time over the window, in percent of
-one core (psutil), and per frame the tracker tracked in the window (its ``track``
-messages): a loaded machine delivers fewer than 30 frames a second, so the per-frame
-cost, times 30, is the figure at 30 fps. Printed, never asserted.
+stays on board, so the link's cost shows mostly there). Latency is the bridge's own
+measurement (frame capture stamp -> velocity command received by the bridge, one clock),
+and frame available -> command (from the bridge's publishing of the frame: the on-board
+software's share, without the simulator's render); drops are frames the tracker never
+processed (gaps in its ``track`` seqs); CPU is each service process's user+system time
+over the window, in percent of one core (psutil), and per frame the tracker tracked in
+the window (its ``track`` messages): a loaded machine delivers fewer than 30 frames a
+second, so the per-frame cost, times 30, is the figure at 30 fps. Printed, never
+asserted.
 """
 
 from __future__ import annotations
@@ -143,9 +145,11 @@ def _measure(
             dropped = observer.obs.dropped()
     stats = json.loads(Path(opts.stats_file or "").read_text(encoding="utf-8"))
     lat = stats["latency_ms"]
+    avail = stats.get("latency_available_ms") or {}
     return {
         "latency_ms": {k: lat[k] for k in ("p50", "p95", "p99")},
         "n": lat["n"],
+        "latency_available_ms": {k: avail.get(k) for k in ("p50", "p95", "p99", "n")},
         "dropped": dropped,
         "cpu_pct": cpu,
         "cpu_ms_per_frame": per_frame,
@@ -176,6 +180,7 @@ def run(args: argparse.Namespace) -> int:
             f"{label}: latency frame->command p50 {lat['p50']} ms  p95 {lat['p95']} ms  "
             f"p99 {lat['p99']} ms  ({r['n']} commands, {r['window_s']} s, {r['frames']} frames)"
         )
+        print(_available_line(r))
         print(f"  frames dropped by the tracker: {r['dropped']}")
         print("  cpu % of one core: " + ", ".join(f"{k} {v}" for k, v in r["cpu_pct"].items()))
         print(
@@ -192,10 +197,25 @@ def run(args: argparse.Namespace) -> int:
         out: dict[str, Any] = {"seconds": args.seconds}
         for prefix, run in (("", one), ("split_", two)):
             if run is not None:
-                for field in ("latency_ms", "dropped", "cpu_pct", "cpu_pct_at_30fps"):
+                for field in (
+                    "latency_ms",
+                    "latency_available_ms",
+                    "dropped",
+                    "cpu_pct",
+                    "cpu_pct_at_30fps",
+                ):
                     out[prefix + field] = run[field]
         print(json.dumps(out))
     return 0
+
+
+def _available_line(r: dict[str, Any]) -> str:
+    """The on-board share: from the frame's publishing by the bridge, render excluded."""
+    a = r["latency_available_ms"]
+    return (
+        f"  frame available->command p50 {a['p50']} ms  p95 {a['p95']} ms  p99 {a['p99']} ms  "
+        f"({a['n']} commands)"
+    )
 
 
 def _run_split(args: argparse.Namespace, machine: str) -> int:
@@ -225,6 +245,7 @@ def _run_split(args: argparse.Namespace, machine: str) -> int:
             f"p99 {lat['p99']} ms  ({r['n']} commands, {r['window_s']} s, {r['frames']} frames, "
             f"{r['dropped']} dropped)"
         )
+        print(_available_line(r))
         for size, rt in r["link_rtt_ms"].items():
             print(
                 f"  link round trip {size} B: p50 {rt['p50']:.3f} ms  p95 {rt['p95']:.3f} ms  "
@@ -238,13 +259,17 @@ def _run_split(args: argparse.Namespace, machine: str) -> int:
     d50 = median_of("tls", lambda r: r["latency_ms"]["p50"]) - median_of(
         "tcp", lambda r: r["latency_ms"]["p50"]
     )
+    d50_available = median_of("tls", lambda r: r["latency_available_ms"]["p50"]) - median_of(
+        "tcp", lambda r: r["latency_available_ms"]["p50"]
+    )
     rtt = {
         size: median_of("tls", lambda r, s=size: r["link_rtt_ms"][s]["p50"])
         - median_of("tcp", lambda r, s=size: r["link_rtt_ms"][s]["p50"])
         for size in runs[0][1]["link_rtt_ms"]
     }
     print(
-        f"TLS - TCP at p50 (median over runs): frame->command {d50:.3f} ms; link round trip "
+        f"TLS - TCP at p50 (median over runs): frame->command {d50:.3f} ms, frame "
+        f"available->command {d50_available:.3f} ms; link round trip "
         + ", ".join(f"{size} B {d:.3f} ms" for size, d in rtt.items())
     )
     if args.json:

@@ -94,6 +94,22 @@ def test_velocity_latency_is_measured_on_the_frame_clock() -> None:
     assert abs(float(summary["p50"] or 0) - 200.0) < 1e-6
 
 
+def test_latency_from_availability_counts_only_commands_on_a_published_frame() -> None:
+    node = FakeNode("bebop_bridge")
+    _advance(node, 0.2)
+    # On frame 3 (captured and published at 0.1 s: no render time on the scripted clock),
+    # received at 0.2 s; then one stamped at no frame's instant (an altitude's).
+    node.feed("cmd/velocity", VelocityCommand(100_000_000, 0, 0.1, 0.0, 0.0, 0.0))
+    node.feed("cmd/velocity", VelocityCommand(150_000_000, 1, 0.1, 0.0, 0.0, 0.0))
+    _advance(node, 0.1)
+    bridge = _bridge(node, require_ibvs=False)
+    bridge.run()
+    assert latency_summary(bridge.latency_ms)["n"] == 2
+    available = bridge.stats()["latency_available_ms"]
+    assert available["n"] == 1
+    assert abs(float(available["p50"] or 0) - 100.0) < 1e-6
+
+
 def test_latency_summary_of_nothing_is_empty() -> None:
     assert latency_summary([]) == {"p50": None, "p95": None, "p99": None, "n": 0}
 

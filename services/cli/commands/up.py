@@ -322,6 +322,12 @@ def _print(summary: dict[str, Any], as_json: bool) -> None:
         f"latency frame {summary['latency_from']}->command p50 {lat['p50']} "
         f"p95 {lat['p95']} p99 {lat['p99']} ms"
     )
+    avail = (summary.get("bridge") or {}).get("latency_available_ms") or {}
+    if avail.get("n"):
+        print(
+            f"latency frame available->command p50 {avail['p50']} p95 {avail['p95']} "
+            f"p99 {avail['p99']} ms (from the bridge's publishing of the frame)"
+        )
     if summary.get("record"):
         print(f"recorded to {summary['record']}")
     if as_json:
