@@ -73,6 +73,7 @@ from services.bebop_bridge.mavlink_defaults import (
 )
 from services.bebop_bridge.mavproto import mav
 from services.bebop_bridge.pacing import FixedRate
+from services.bebop_bridge.rtspwire import redact
 
 log = logging.getLogger(__name__)
 
@@ -122,10 +123,16 @@ class MavlinkOptions:
 
 
 def camera_source(text: str) -> tuple[str, Any]:
-    """``("rtp", (host, port))``, ``("v4l2", device)`` or ``("sim", None)`` for ``--camera``."""
+    """``("rtp", (host, port))``, ``("rtsp", url)``, ``("v4l2", device)`` or ``("sim", None)``
+    for ``--camera``."""
     s = text.strip()
     if s == "sim":
         return "sim", None
+    if s.lower().startswith("rtsp://"):
+        from services.bebop_bridge.rtspwire import parse_rtsp_url
+
+        parse_rtsp_url(s)  # validates
+        return "rtsp", s
     for scheme in ("rtp://", "udp://"):
         if s.startswith(scheme):
             host, sep, port = s[len(scheme) :].rpartition(":")
@@ -135,7 +142,10 @@ def camera_source(text: str) -> tuple[str, Any]:
             return "rtp", (host, int(port))
     if s.startswith("/dev/video") or s.isdigit():
         return "v4l2", int(s) if s.isdigit() else s
-    raise ValueError(f"camera: {s!r} is not rtp://HOST:PORT, udp://HOST:PORT, /dev/videoN or sim")
+    raise ValueError(
+        f"camera: {s!r} is not rtp://HOST:PORT, udp://HOST:PORT, rtsp://HOST[:PORT]/PATH, "
+        "/dev/videoN or sim"
+    )
 
 
 def options_from_settings(settings: Any) -> MavlinkOptions:
@@ -197,7 +207,9 @@ class MavlinkBackend:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._link: Any = None
-        self._video: Any = None
+        self._video: Any = None  # a VideoReceiver (rtp://) or an RtspCamera (rtsp://)
+        self._receiver: Any = None  # the VideoReceiver of either, kept after stop for stats
+        self._rtsp: Any = None  # the RtspCamera, kept after stop for stats
         self._v4l2: Any = None
         self._sim_camera: SimCamera | None = None
         self._next_sim_frame_s = 0.0
@@ -264,7 +276,7 @@ class MavlinkBackend:
             self._open_camera()
         except (OSError, ValueError, RuntimeError) as exc:
             self.stop()
-            raise ConnectionError(f"mavlink: camera {self.options.camera}: {exc}") from exc
+            raise ConnectionError(f"mavlink: camera {redact(self.options.camera)}: {exc}") from exc
         self._stop.clear()
         targets = [self._rx_loop, self._tx_loop]
         if camera_source(self.options.camera)[0] == "v4l2":
@@ -278,7 +290,7 @@ class MavlinkBackend:
             "mavlink: link %s, mode %s, camera %s",
             self.options.connect,
             self.options.mode,
-            self.options.camera,
+            redact(self.options.camera),
         )
 
     def stop(self) -> None:
@@ -297,6 +309,17 @@ class MavlinkBackend:
             video.close()
         if cap is not None:
             cap.release()
+
+    @property
+    def frames_lost(self) -> int:
+        """Video units the depacketiser dropped (a packet lost, a unit without its IDR)."""
+        rx = self._receiver
+        return 0 if rx is None else int(rx.depacketizer.stats.units_dropped)
+
+    @property
+    def camera_losses(self) -> int:
+        """Times the ``rtsp://`` stream was lost while playing (it is set up again)."""
+        return 0 if self._rtsp is None else int(self._rtsp.counters["losses"])
 
     def clock_ns(self) -> int:
         return self._anchor_ns + (self._monotonic_ns() - self._mono0_ns)
@@ -847,6 +870,15 @@ class MavlinkBackend:
                 on_frame=self._on_video,
                 color=self.options.color,
             )
+            self._receiver = self._video
+        elif kind == "rtsp":
+            from services.bebop_bridge.rtsp import RtspCamera
+
+            camera = RtspCamera(
+                where, clock_ns=self.clock_ns, on_frame=self._on_video, color=self.options.color
+            )
+            camera.start()  # a refused or unreachable stream fails the start, in one line
+            self._video, self._receiver, self._rtsp = camera, camera.receiver, camera
         elif kind == "v4l2":
             import cv2
 

@@ -457,8 +457,9 @@ class VideoReceiver:
 
     Parameters
     ----------
-    port : int
-        Local UDP port (0 picks one; read ``.port``).
+    port : int or None
+        Local UDP port (0 picks one; read ``.port``). None: no socket and no thread; the
+        owner of the transport (the RTSP client) hands each packet to ``feed``.
     host : str
         Local address to bind.
     clock_ns : callable
@@ -478,7 +479,7 @@ class VideoReceiver:
 
     def __init__(
         self,
-        port: int = 0,
+        port: int | None = 0,
         *,
         host: str = "127.0.0.1",
         clock_ns: Callable[[], int] = time.monotonic_ns,
@@ -490,20 +491,26 @@ class VideoReceiver:
         self._clock_ns = clock_ns
         self._on_frame = on_frame
         self._on_unit = on_unit
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
-        self._sock.bind((host, port))
-        self._sock.settimeout(0.1)
-        self.port: int = self._sock.getsockname()[1]
+        self._sock: socket.socket | None = None
+        self.port = 0
+        if port is not None:
+            self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+            self._sock.bind((host, port))
+            self._sock.settimeout(0.1)
+            self.port = self._sock.getsockname()[1]
         self.depacketizer = H264Depacketizer()
         self.decoder = H264Decoder(color=color) if decoder is None else decoder
         self.frames_decoded = 0
         self._latest: queue.Queue[VideoFrame] = queue.Queue(1)
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="video-rx", daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        if self._sock is not None:
+            self._thread = threading.Thread(target=self._run, name="video-rx", daemon=True)
+            self._thread.start()
 
     def _run(self) -> None:
+        assert self._sock is not None
         while not self._stop.is_set():
             try:
                 data = self._sock.recv(65535)
@@ -513,24 +520,28 @@ class VideoReceiver:
                 if self._stop.is_set():
                     return
                 continue
-            for unit in self.depacketizer.push(data, self._clock_ns()):
-                frame = None
-                for image in self.decoder.decode(unit.annexb):
-                    frame = VideoFrame(
-                        image,
-                        self.frames_decoded,
-                        unit.rtp_timestamp,
-                        unit.first_arrival_ns,
-                        unit.arrival_ns,
-                        self._clock_ns(),
-                    )
-                    self.frames_decoded += 1
-                    self._deliver(frame)
-                if self._on_unit is not None:
-                    try:
-                        self._on_unit(unit, frame)
-                    except Exception:
-                        log.exception("on_unit callback failed")
+            self.feed(data)
+
+    def feed(self, data: bytes) -> None:
+        """One RTP packet, stamped now: depacketise, decode, deliver (one thread only)."""
+        for unit in self.depacketizer.push(data, self._clock_ns()):
+            frame = None
+            for image in self.decoder.decode(unit.annexb):
+                frame = VideoFrame(
+                    image,
+                    self.frames_decoded,
+                    unit.rtp_timestamp,
+                    unit.first_arrival_ns,
+                    unit.arrival_ns,
+                    self._clock_ns(),
+                )
+                self.frames_decoded += 1
+                self._deliver(frame)
+            if self._on_unit is not None:
+                try:
+                    self._on_unit(unit, frame)
+                except Exception:
+                    log.exception("on_unit callback failed")
 
     def _deliver(self, frame: VideoFrame) -> None:
         with contextlib.suppress(queue.Empty):
@@ -552,8 +563,10 @@ class VideoReceiver:
 
     def close(self) -> None:
         self._stop.set()
-        self._thread.join(timeout=2.0)
-        self._sock.close()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        if self._sock is not None:
+            self._sock.close()
 
     def __enter__(self) -> VideoReceiver:
         return self

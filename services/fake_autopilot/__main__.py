@@ -32,6 +32,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"HOST:PORT the H.264/RTP camera stream is sent to (default "
         f"{PEER_VIDEO_TO}; '' for none)",
     )
+    p.add_argument(
+        "--rtsp-port",
+        type=int,
+        default=None,
+        help="also serve the camera over RTSP at rtsp://127.0.0.1:PORT/camera (RTP over "
+        "UDP or interleaved TCP; 0 picks a free port, printed at start)",
+    )
     # Unset flags keep the vehicle's own defaults (AutopilotParams), read only when the
     # fake starts: that module loads pymavlink, which every CLI start would pay for.
     p.add_argument("--system-id", type=int, default=None, help="MAVLink system id (default 1)")
@@ -78,9 +85,12 @@ def config_from_args(args: argparse.Namespace) -> FakeAutopilotConfig:
     parse_connect(args.connect)
     if args.video_to:
         parse_host_port(args.video_to)
+    if args.rtsp_port is not None and not 0 <= args.rtsp_port < 65536:
+        raise ValueError(f"--rtsp-port: must be in [0, 65535], got {args.rtsp_port}")
     return FakeAutopilotConfig(
         connect=args.connect,
         video_to=args.video_to,
+        rtsp_port=args.rtsp_port,
         render=not args.test_pattern,
         params=params,
         scene=fakes.scene_from_args(args),
@@ -103,12 +113,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"fake-autopilot: cannot open {args.connect}: {exc}", file=sys.stderr)
         return 1
     try:
-        print(
-            json.dumps(
-                {"connect": args.connect, "video_to": args.video_to, "system_id": args.system_id}
-            ),
-            flush=True,
-        )
+        ready = {"connect": args.connect, "video_to": args.video_to, "system_id": args.system_id}
+        if fake.rtsp is not None:
+            ready["rtsp"] = fake.rtsp.url
+        print(json.dumps(ready), flush=True)
         log.info("fake PX4 autopilot on %s", args.connect)
         fakes.wait_for(stop)
     finally:

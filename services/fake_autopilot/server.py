@@ -11,7 +11,9 @@ Threads (all stop on ``close()``):
   SYS_STATUS 1 Hz, EXTENDED_SYS_STATE 5 Hz, ATTITUDE and LOCAL_POSITION_NED 30 Hz,
   GLOBAL_POSITION_INT 5 Hz (a fixed home), DISTANCE_SENSOR 20 Hz (when it has one);
 * video: the nadir camera at 30 fps, H.264 over RTP to ``video_to`` (the fake Bebop's
-  encoder and packetizer, ``services.bebop_bridge.video``).
+  encoder and packetizer, ``services.bebop_bridge.video``) and, with ``rtsp_port``, to
+  every client playing ``rtsp://127.0.0.1:PORT/camera`` (``services.fake_autopilot.rtsp``);
+  frames are rendered and encoded only while someone receives them.
 
 Fault hooks for tests: ``inject(raw)`` writes raw bytes on the link; ``reboot(silent_s)``
 restarts the autopilot's software (silent for ``silent_s``, boot time back to 0, streams
@@ -38,7 +40,8 @@ from numpy.typing import NDArray
 from services.bebop_bridge import mavproto as mp
 from services.bebop_bridge.mavlink_defaults import PEER_CONNECT, PEER_VIDEO_TO
 from services.bebop_bridge.mavproto import mav
-from services.bebop_bridge.video import stream_video
+from services.bebop_bridge.video import H264Encoder, split_annexb, stream_video
+from services.fake_autopilot.rtsp import RtspServer
 from services.fake_autopilot.vehicle import AutopilotParams, Px4Vehicle
 from services.fake_bebop.drone import Scene
 
@@ -65,7 +68,12 @@ class FakeAutopilotConfig:
         to a companion listening there, as PX4 SITL does; ``udpin:HOST:PORT`` /
         ``tcpin:HOST:PORT`` listen.
     video_to : str
-        ``HOST:PORT`` the RTP/H.264 camera stream goes to ("" for no video).
+        ``HOST:PORT`` the RTP/H.264 camera stream goes to ("" for none).
+    rtsp_port : int or None
+        Serve the camera over RTSP on this loopback port too (0 picks one: read
+        ``FakeAutopilot.rtsp.port``); None for no RTSP server.
+    rtsp_session_timeout_s : int
+        The RTSP session timeout the server announces and enforces.
     physics_hz, fps : float, int
     render : bool
         Render the pad scene (False: the fake Bebop's cheap test pattern).
@@ -73,6 +81,8 @@ class FakeAutopilotConfig:
 
     connect: str = PEER_CONNECT
     video_to: str = PEER_VIDEO_TO
+    rtsp_port: int | None = None
+    rtsp_session_timeout_s: int = 60
     physics_hz: float = 100.0
     fps: int = 30
     render: bool = True
@@ -118,11 +128,20 @@ class FakeAutopilot:
         self._muted = False
         self._deaf = False
         self._video_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        cam = self.vehicle.sim.camera
+        self.rtsp: RtspServer | None = None
+        if cfg.rtsp_port is not None:
+            self.rtsp = RtspServer(
+                cfg.rtsp_port,
+                parameter_sets=parameter_sets(cam.width_px, cam.height_px, cfg.fps),
+                session_timeout_s=cfg.rtsp_session_timeout_s,
+                clock=clock,
+            )
         self._threads = [
             threading.Thread(target=self._rx_loop, name="fap-rx", daemon=True),
             threading.Thread(target=self._flight_loop, name="fap-flight", daemon=True),
         ]
-        if self._video_to is not None:
+        if self._video_to is not None or self.rtsp is not None:
             self._threads.append(
                 threading.Thread(target=self._video_loop, name="fap-video", daemon=True)
             )
@@ -138,6 +157,8 @@ class FakeAutopilot:
         with contextlib.suppress(OSError):
             self.link.close()
         self._video_sock.close()
+        if self.rtsp is not None:
+            self.rtsp.close()
 
     def __enter__(self) -> FakeAutopilot:
         return self
@@ -338,16 +359,23 @@ class FakeAutopilot:
 
     def _video_loop(self) -> None:
         cam = self.vehicle.sim.camera
-        target = self._video_to
-        assert target is not None
+        target, rtsp = self._video_to, self.rtsp
 
-        def grab(index: int) -> tuple[NDArray[np.uint8], float]:
+        def grab(index: int) -> tuple[NDArray[np.uint8], float] | None:
+            if target is None and (rtsp is None or not rtsp.playing):
+                return None  # nobody receives: neither render nor encode
             with self._lock:
                 return self.vehicle.sim.camera_image(index), self._clock()
 
+        def send(packet: bytes) -> None:
+            if target is not None:
+                self._video_sock.sendto(packet, target)
+            if rtsp is not None:
+                rtsp.broadcast(packet)
+
         stream_video(
             grab,
-            lambda packet: self._video_sock.sendto(packet, target),
+            send,
             size_px=(cam.width_px, cam.height_px),
             fps=self.config.fps,
             ssrc=random.Random(self.config.scene.seed).getrandbits(32),
@@ -362,3 +390,12 @@ def parse_host_port(text: str) -> tuple[str, int]:
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         raise ValueError(f"video_to: {text!r} is not HOST:PORT")
     return host, int(port)
+
+
+def parameter_sets(width_px: int, height_px: int, fps: int) -> tuple[bytes, ...]:
+    """The SPS and PPS ``stream_video``'s encoder puts in front of each IDR (for the SDP).
+
+    They depend on the encoder's settings, not on the picture: one blank frame gives them.
+    """
+    unit = H264Encoder(width_px, height_px, fps).encode(np.zeros((height_px, width_px), np.uint8))
+    return tuple(n for n in split_annexb(unit) if n[0] & 0x1F in (7, 8))
