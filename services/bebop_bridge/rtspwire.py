@@ -165,6 +165,11 @@ def take_message(buf: bytearray) -> RtspRequest | RtspResponse | Interleaved | N
             raise RtspError("rtsp: a message head over 16 KiB")
         return None
     start, headers = parse_head(bytes(buf[:end]))
+    is_response = start[0].startswith("RTSP/")
+    if is_response and (not start[1].isdigit() or len(start[1]) != 3):
+        raise RtspError(f"rtsp: bad status {start[1][:10]!r}")
+    if not is_response and not start[2].startswith("RTSP/"):
+        raise RtspError(f"rtsp: not an RTSP request ({start[2][:20]!r})")
     length = headers.get("content-length", "0").strip()
     if not length.isdigit() or int(length) > MAX_BODY_BYTES:
         raise RtspError(f"rtsp: bad Content-Length {length[:20]!r}")
@@ -173,12 +178,8 @@ def take_message(buf: bytearray) -> RtspRequest | RtspResponse | Interleaved | N
         return None
     body = bytes(buf[end + sep : total])
     del buf[:total]
-    if start[0].startswith("RTSP/"):
-        if not start[1].isdigit() or len(start[1]) != 3:
-            raise RtspError(f"rtsp: bad status {start[1][:10]!r}")
+    if is_response:
         return RtspResponse(int(start[1]), start[2], headers, body)
-    if not start[2].startswith("RTSP/"):
-        raise RtspError(f"rtsp: not an RTSP request ({start[2][:20]!r})")
     return RtspRequest(start[0], start[1], headers, body)
 
 

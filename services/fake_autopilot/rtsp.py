@@ -89,6 +89,7 @@ class RtspServer:
             "bad_requests": 0,
             "sessions": 0,
             "expired": 0,
+            "teardowns": 0,
             "packets": 0,
         }
         self._threads = [
@@ -254,6 +255,7 @@ class RtspServer:
         if method == "TEARDOWN":
             with self._lock:
                 self._sessions.pop(session.sid, None)
+                self.counters["teardowns"] += 1
             return format_response(200, "OK", cseq, {"Session": session.sid})
         return format_response(200, "OK", cseq, {"Session": session.sid})
 
