@@ -110,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         fake = FakeAutopilot(config)
     except OSError as exc:
-        print(f"fake-autopilot: cannot open {args.connect}: {exc}", file=sys.stderr)
+        print(f"fake-autopilot: cannot open {exc}", file=sys.stderr)
         return 1
     try:
         ready = {"connect": args.connect, "video_to": args.video_to, "system_id": args.system_id}

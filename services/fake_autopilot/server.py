@@ -107,7 +107,10 @@ class FakeAutopilot:
         self._video_to = parse_host_port(cfg.video_to) if cfg.video_to else None
         self.vehicle = Px4Vehicle(cfg.scene, cfg.params, render=cfg.render)
         sysid = cfg.params.system_id
-        self.link = mp.open_link(cfg.connect, sysid, mav.MAV_COMP_ID_AUTOPILOT1)
+        try:
+            self.link = mp.open_link(cfg.connect, sysid, mav.MAV_COMP_ID_AUTOPILOT1)
+        except OSError as exc:
+            raise OSError(f"{cfg.connect}: {exc}") from exc
         self.counters: dict[str, int] = {
             "rx": 0,
             "bad": 0,
@@ -131,12 +134,17 @@ class FakeAutopilot:
         cam = self.vehicle.sim.camera
         self.rtsp: RtspServer | None = None
         if cfg.rtsp_port is not None:
-            self.rtsp = RtspServer(
-                cfg.rtsp_port,
-                parameter_sets=parameter_sets(cam.width_px, cam.height_px, cfg.fps),
-                session_timeout_s=cfg.rtsp_session_timeout_s,
-                clock=clock,
-            )
+            try:
+                self.rtsp = RtspServer(
+                    cfg.rtsp_port,
+                    parameter_sets=parameter_sets(cam.width_px, cam.height_px, cfg.fps),
+                    session_timeout_s=cfg.rtsp_session_timeout_s,
+                    clock=clock,
+                )
+            except OSError as exc:
+                self.link.close()
+                self._video_sock.close()
+                raise OSError(f"RTSP port {cfg.rtsp_port}: {exc}") from exc
         self._threads = [
             threading.Thread(target=self._rx_loop, name="fap-rx", daemon=True),
             threading.Thread(target=self._flight_loop, name="fap-flight", daemon=True),

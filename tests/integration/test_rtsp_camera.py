@@ -33,8 +33,10 @@ from services.bebop_bridge.rtspwire import (
     format_response,
     take_message,
 )
-from services.common.procs import free_tcp_port
+from services.common.procs import free_tcp_port, wait_for_tcp
 from services.fake_autopilot import FakeAutopilot, FakeAutopilotConfig
+from services.fake_autopilot.__main__ import main as fake_autopilot_main
+from tests.integration.conftest import Processes
 
 pytestmark = pytest.mark.integration
 
@@ -145,6 +147,36 @@ def test_a_server_dying_mid_stream_is_reported_and_the_stream_comes_back(
         assert time.monotonic() - t0 < 4.0  # stop does not hang
     finally:
         fake.close()
+
+
+@pytest.mark.timeout(40)
+def test_helipad_fake_autopilot_serves_its_camera_with_rtsp_port(processes: Processes) -> None:
+    port = free_tcp_port()
+    args = ["--connect", f"udpout:127.0.0.1:{free_tcp_port()}", "--video-to", ""]
+    fake = processes.start(
+        "fake-autopilot",
+        ["-m", "services.fake_autopilot", *args, "--rtsp-port", str(port), "--test-pattern"],
+    )
+    wait_for_tcp(port, fake.popen, 20.0)
+    camera = RtspCamera(f"rtsp://127.0.0.1:{port}/camera")
+    camera.start()
+    try:
+        _wait(lambda: camera.receiver.frames_decoded >= 5, 8.0, "5 frames")
+    finally:
+        camera.close()
+    assert fake.terminate() == 0, fake.log()[-2000:]
+
+
+def test_a_bad_rtsp_port_is_refused_at_the_command_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert fake_autopilot_main(["--rtsp-port", "70000", "--video-to", ""]) == 2
+    assert "--rtsp-port: must be in [0, 65535]" in capsys.readouterr().err
+    with socket.create_server(("127.0.0.1", 0)) as taken:
+        port = taken.getsockname()[1]
+        link = f"udpout:127.0.0.1:{free_tcp_port()}"
+        code = fake_autopilot_main(["--rtsp-port", str(port), "--video-to", "", "--connect", link])
+    assert code == 1
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"fake-autopilot: cannot open RTSP port {port}:") and "\n" not in err
 
 
 def _raw_exchange(port: int, requests: list[bytes]) -> list[RtspResponse | None]:
