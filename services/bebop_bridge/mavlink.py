@@ -40,8 +40,10 @@ Altitude: DISTANCE_SENSOR (downward, current distance within its range) when one
 SYS_STATUS (battery).
 
 Camera (``--camera``): ``rtp://HOST:PORT`` / ``udp://HOST:PORT`` (H.264 over RTP, received
-with ``services.bebop_bridge.video.VideoReceiver``), a V4L2 device (``/dev/video0``), or
-``sim`` (``SimCamera``: the simulator's renderer at the telemetry pose, the pad at home).
+with ``services.bebop_bridge.video.VideoReceiver``), ``rtsp://[USER:PASS@]HOST[:PORT]/PATH``
+(``services.bebop_bridge.rtsp.RtspCamera``, RTP into the same receiver; ``?transport=tcp``
+interleaves it in the RTSP connection), a V4L2 device (``/dev/video0``), or ``sim``
+(``SimCamera``: the simulator's renderer at the telemetry pose, the pad at home).
 """
 
 from __future__ import annotations

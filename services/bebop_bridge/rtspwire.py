@@ -39,28 +39,32 @@ class RtspError(ConnectionError):
 # -- messages ---------------------------------------------------------------------------
 
 
+class _Message:
+    """What requests and responses share: headers (keys lower-case) and their CSeq."""
+
+    headers: dict[str, str]
+
+    @property
+    def cseq(self) -> int | None:
+        """The CSeq header as a number; None when missing or not a number."""
+        text = self.headers.get("cseq", "").strip()
+        return int(text) if text.isdigit() else None
+
+
 @dataclass(frozen=True)
-class RtspRequest:
+class RtspRequest(_Message):
     method: str
     uri: str
-    headers: dict[str, str]  # keys lower-case
+    headers: dict[str, str]
     body: bytes = b""
-
-    @property
-    def cseq(self) -> int | None:
-        return _int_or_none(self.headers.get("cseq"))
 
 
 @dataclass(frozen=True)
-class RtspResponse:
+class RtspResponse(_Message):
     status: int
     reason: str
-    headers: dict[str, str]  # keys lower-case
+    headers: dict[str, str]
     body: bytes = b""
-
-    @property
-    def cseq(self) -> int | None:
-        return _int_or_none(self.headers.get("cseq"))
 
 
 @dataclass(frozen=True)
@@ -69,10 +73,6 @@ class Interleaved:
 
     channel: int
     data: bytes
-
-
-def _int_or_none(text: str | None) -> int | None:
-    return int(text) if text is not None and text.strip().isdigit() else None
 
 
 def format_request(

@@ -326,3 +326,9 @@ def test_digest_without_qop_is_the_rfc_2069_form() -> None:
 def test_an_unsupported_challenge_is_a_one_line_error(challenge: str) -> None:
     with pytest.raises(RtspError, match="not supported"):
         authorization(challenge, "u", "p", "DESCRIBE", "rtsp://x")
+
+
+def test_a_missing_or_non_numeric_cseq_is_none() -> None:
+    assert RtspResponse(200, "OK", {"cseq": " 12 "}).cseq == 12
+    assert RtspResponse(200, "OK", {"cseq": "twelve"}).cseq is None
+    assert RtspRequest("OPTIONS", "*", {}).cseq is None
