@@ -126,6 +126,7 @@ class RtspCamera:
         self.error = ""
         self._cseq = 0
         self._challenge = ""
+        self._nc = 0
         self._session: _Session | None = None
         self._retry_at_s = 0.0
         self._lost_since_s: float | None = None
@@ -239,8 +240,9 @@ class RtspCamera:
     def _headers(self, method: str, uri: str, extra: dict[str, str]) -> dict[str, str]:
         headers = dict(extra)
         if self._challenge:
+            self._nc += 1  # Digest's nonce count: one more for each request under the nonce
             headers["Authorization"] = authorization(
-                self._challenge, self.url.user, self.url.password, method, uri
+                self._challenge, self.url.user, self.url.password, method, uri, nc=self._nc
             )
         return headers
 
@@ -256,7 +258,7 @@ class RtspCamera:
             if reply.status == 401 and attempt == 0 and self.url.user:
                 challenge = pick_challenge(reply.headers.get("www-authenticate", ""))
                 if challenge and challenge != self._challenge:
-                    self._challenge = challenge
+                    self._challenge, self._nc = challenge, 0
                     continue
             if reply.status != 200:
                 hint = {
@@ -309,6 +311,9 @@ class RtspCamera:
                 self._lose(session, str(exc))
             except OSError as exc:
                 self._lose(session, f"socket error: {exc}")
+            except Exception as exc:  # a bug of ours must not end the camera silently
+                log.exception("rtsp: %s: receive failed", self.name)
+                self._lose(session, f"{type(exc).__name__}: {exc}")
 
     def _reopen(self) -> None:
         now = time.monotonic()
@@ -392,6 +397,8 @@ class RtspCamera:
             self.counters["keepalives"] += 1
         if now - s.last_rtp_s > self.stall_s:
             hint = "" if self.url.tcp else " (UDP blocked on the way? try ?transport=tcp)"
+            if self.counters["foreign"]:
+                hint += f" ({self.counters['foreign']} packets from other addresses dropped)"
             raise _LostError(f"no RTP for {self.stall_s:g} s{hint}")
 
     def _control(self, s: _Session) -> None:
