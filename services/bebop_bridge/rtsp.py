@@ -53,7 +53,14 @@ log = logging.getLogger(__name__)
 
 
 class _LostError(Exception):
-    """The stream is gone (the reason is the message); the session is set up again."""
+    """The stream is gone (the reason is the message); the session is set up again.
+
+    ``closed``: the server closed the connection (no TEARDOWN can be sent on it).
+    """
+
+    def __init__(self, why: str, *, closed: bool = False) -> None:
+        super().__init__(why)
+        self.closed = closed
 
 
 @dataclass
@@ -133,11 +140,6 @@ class RtspCamera:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
-    @property
-    def streaming(self) -> bool:
-        """True while a session is set up and playing."""
-        return self._session is not None
-
     def start(self) -> None:
         """Set the stream up (blocking, each answer within ``timeout_s``), then receive.
 
@@ -202,7 +204,7 @@ class RtspCamera:
             if got.tcp != want.tcp:
                 raise RtspError("rtsp: the server chose another transport than the one asked")
             channel = got.interleaved[0] if (got.tcp and got.interleaved) else 0
-            self._request(sock, buf, "PLAY", u.request_url, Session=sid, Range="npt=0.000-")
+            self._request(sock, buf, "PLAY", track.session_url, Session=sid, Range="npt=0.000-")
         except (RtspError, OSError) as exc:
             for s in (sock, rtp, rtcp):
                 if s is not None:
@@ -268,7 +270,7 @@ class RtspCamera:
                     461: " (transport refused: try ?transport=tcp or udp)",
                 }.get(reply.status, "")
                 raise RtspError(
-                    f"rtsp: {method} {redact(uri)}: {reply.status} {reply.reason}{hint}"
+                    f"rtsp: {method} {redact(uri)}: {reply.status} {reply.reason[:60]}{hint}"
                 )
             return reply
         raise AssertionError("unreachable")
@@ -278,7 +280,7 @@ class RtspCamera:
         while True:
             item = take_message(buf)
             if isinstance(item, RtspResponse):
-                if item.cseq == cseq:
+                if item.cseq in (cseq, None):  # some cameras leave CSeq out
                     return item
                 continue  # a stray answer to an older request
             if item is not None:
@@ -308,12 +310,12 @@ class RtspCamera:
             try:
                 self._serve(session)
             except _LostError as exc:
-                self._lose(session, str(exc))
+                self._lose(session, str(exc), teardown=not exc.closed)
             except OSError as exc:
-                self._lose(session, f"socket error: {exc}")
+                self._lose(session, f"socket error: {exc}", teardown=False)
             except Exception as exc:  # a bug of ours must not end the camera silently
                 log.exception("rtsp: %s: receive failed", self.name)
-                self._lose(session, f"{type(exc).__name__}: {exc}")
+                self._lose(session, f"{type(exc).__name__}: {exc}", teardown=True)
 
     def _reopen(self) -> None:
         now = time.monotonic()
@@ -332,7 +334,7 @@ class RtspCamera:
         )
         self._lost_since_s = None
 
-    def _lose(self, session: _Session, why: str) -> None:
+    def _lose(self, session: _Session, why: str, *, teardown: bool) -> None:
         self.counters["losses"] += 1
         self.error = why
         self._session = None
@@ -344,19 +346,20 @@ class RtspCamera:
             why,
             self.retry_s,
         )
-        self._end(session, teardown=not why.startswith("the server closed"))
+        self._end(session, teardown=teardown)
 
     def _end(self, s: _Session, *, teardown: bool) -> None:
         if teardown:
             with contextlib.suppress(OSError):
                 self._cseq += 1
                 s.sock.settimeout(0.5)
+                uri = s.track.session_url
                 s.sock.sendall(
                     format_request(
                         "TEARDOWN",
-                        self.url.request_url,
+                        uri,
                         self._cseq,
-                        self._headers("TEARDOWN", self.url.request_url, {"Session": s.sid}),
+                        self._headers("TEARDOWN", uri, {"Session": s.sid}),
                     )
                 )
                 s.sock.recv(4096)  # its answer, or the close; the deadline bounds the wait
@@ -385,7 +388,7 @@ class RtspCamera:
             self._cseq += 1
             s.keepalive_cseq, s.keepalive_sent_s = self._cseq, now
             s.keepalive_due_s = now + s.timeout_s / 2
-            uri = self.url.request_url
+            uri = s.track.session_url
             s.sock.sendall(
                 format_request(
                     s.keepalive,
@@ -404,7 +407,7 @@ class RtspCamera:
     def _control(self, s: _Session) -> None:
         data = s.sock.recv(65536)
         if not data:
-            raise _LostError("the server closed the connection")
+            raise _LostError("the server closed the connection", closed=True)
         s.buf += data
         while True:
             try:
@@ -420,7 +423,7 @@ class RtspCamera:
                 else:
                     self.counters["rtcp"] += 1
             elif isinstance(item, RtspResponse):
-                if item.cseq is not None and item.cseq == s.keepalive_cseq:
+                if s.keepalive_cseq is not None and item.cseq in (s.keepalive_cseq, None):
                     s.keepalive_cseq = None
                     if item.status != 200:
                         raise _LostError(f"{s.keepalive} answered {item.status} {item.reason}")

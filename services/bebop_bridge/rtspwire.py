@@ -346,11 +346,12 @@ def parse_session(value: str) -> tuple[str, int]:
 class H264Track:
     """The H.264 video of a session description (RFC 4566, RFC 6184 section 8)."""
 
-    control_url: str
+    control_url: str  # SETUP goes here
     payload_type: int
     clock_hz: int = 90_000
     parameter_sets: tuple[bytes, ...] = ()  # SPS, PPS from sprop-parameter-sets
     packetization_mode: int = 0
+    session_url: str = ""  # the aggregate control URL: PLAY, keep-alive and TEARDOWN
 
 
 def _control_url(control: str, base: str) -> str:
@@ -421,6 +422,7 @@ def parse_sdp(text: str, base_url: str) -> H264Track:
             clock_hz=rtpmap[pt][1],
             parameter_sets=_sprop(fmtp.get("sprop-parameter-sets", "")),
             packetization_mode=int(mode),
+            session_url=base,
         )
     raise RtspError(
         "rtsp: the stream has no H.264 video track (media: " + (", ".join(found) or "none") + ")"

@@ -450,3 +450,25 @@ def test_a_stream_that_stops_while_the_connection_stays_up_is_a_counted_loss() -
             assert time.monotonic() - t0 < 3.0
     finally:
         server.close()
+
+
+@pytest.mark.timeout(20)
+def test_a_camera_without_cseq_and_with_its_own_content_base_is_played_at_that_base() -> None:
+    sdp = build_sdp("127.0.0.1", ()).encode()
+    base = _camera()
+
+    def answer(req: RtspRequest) -> bytes | None:
+        headers = {"Content-Type": "application/sdp", "Content-Base": "rtsp://127.0.0.1/b/"}
+        reply = _ok(req, headers, sdp) if req.method == "DESCRIBE" else base(req)
+        return re.sub(rb"CSeq: \d+\r\n", b"", reply or b"")
+
+    server = Scripted(answer)
+    try:
+        camera = RtspCamera(server.url(), timeout_s=1.0, stall_s=30.0)
+        camera.start()
+        camera.close()
+    finally:
+        server.close()
+    uris = {r.method: r.uri for r in server.requests}
+    assert uris["SETUP"] == "rtsp://127.0.0.1/b/trackID=0"
+    assert uris["PLAY"] == uris["TEARDOWN"] == "rtsp://127.0.0.1/b/"

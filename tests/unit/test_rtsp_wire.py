@@ -228,6 +228,7 @@ def test_the_h264_track_is_found_among_others_with_its_parameter_sets() -> None:
     track = parse_sdp(CAMERA_SDP, "rtsp://cam/main")
     assert track.payload_type == 96 and track.clock_hz == 90_000
     assert track.control_url == "rtsp://cam/main/track1"
+    assert track.session_url == "rtsp://cam/main"  # PLAY goes to the aggregate
     assert track.parameter_sets == (SPS, PPS)  # unpadded base64 too
     assert track.packetization_mode == 1
 
@@ -248,7 +249,9 @@ def test_control_urls_resolve_against_the_base(
     sdp = "v=0\r\n" + (f"a=control:{session_control}\r\n" if session_control else "")
     sdp += "m=video 0 RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n"
     sdp += f"a=control:{media_control}\r\n" if media_control else ""
-    assert parse_sdp(sdp, base).control_url == want
+    track = parse_sdp(sdp, base)
+    assert track.control_url == want
+    assert track.session_url == (session_control or base)
 
 
 @pytest.mark.parametrize(
