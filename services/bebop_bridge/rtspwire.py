@@ -555,6 +555,8 @@ def udp_port_pair(host: str) -> tuple[socket.socket, socket.socket]:
             except OSError:
                 rtcp.close()
             else:
+                rtp.settimeout(1.0)  # reads come after select; the timeout is a backstop
+                rtcp.settimeout(1.0)
                 return rtp, rtcp
         rtp.close()
     raise RtspError("rtsp: no free even/odd UDP port pair for RTP and RTCP")
