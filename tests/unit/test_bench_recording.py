@@ -14,9 +14,9 @@ from services.bench.recording import (
 )
 
 
-def _run(p99: float, skipped: int = 0, **more: float | None) -> dict[str, float | None]:
+def _run(p99: float, skipped: float = 0, **more: float | None) -> dict[str, float | None]:
     figures: dict[str, float | None] = dict.fromkeys(FIELDS)
-    figures.update(p50_ms=p99 / 4, p95_ms=p99 / 2, p99_ms=p99, skipped=float(skipped))
+    figures.update(p50_ms=p99 / 4, p95_ms=p99 / 2, p99_ms=p99, skipped=skipped)
     figures.update(more)
     return figures
 
