@@ -172,6 +172,8 @@ def service_specs(opts: RunOptions) -> list[ServiceSpec]:
     if opts.record:
         names.insert(0, "recorder")
         args["recorder"] = (*common, "--output", opts.record, "--record-video", opts.record_video)
+        if opts.backend == "bebop" and not opts.camera_info:  # its units carry every frame
+            args["recorder"] += ("--camera-video",)  # (with camera info it may rectify: no units)
     if opts.viz_port is not None:
         names.append("viz")
         args["viz"] = (*common, "--port", str(opts.viz_port))

@@ -32,7 +32,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar, overload
 
@@ -364,15 +364,20 @@ class Node:
         return sub
 
     def subscribe_raw(
-        self, key: str, *, depth: int = LATEST, label: str | None = None
+        self, key: str | Sequence[str], *, depth: int = LATEST, label: str | None = None
     ) -> RawSubscription:
-        """Undecoded subscription to any key expression (wildcards allowed).
+        """Undecoded subscription to any key expression (wildcards allowed), or to several
+        (disjoint ones: a sample two of them match arrives twice) in one queue, in the
+        order they arrive.
 
         ``label`` names its counters in the status line (default: the key).
         """
-        channel: Channel[RawSample] = Channel(self.inbox, depth, self._key(label or key))
-        sub = RawSubscription(self, label or key, key, channel)
-        self._declare_subscriber(key, channel)
+        keys = (key,) if isinstance(key, str) else tuple(key)
+        name = label or ",".join(keys)
+        channel: Channel[RawSample] = Channel(self.inbox, depth, self._key(name))
+        sub = RawSubscription(self, name, ",".join(keys), channel)
+        for k in keys:
+            self._declare_subscriber(k, channel)
         self._receivers.append(sub)
         return sub
 

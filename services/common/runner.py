@@ -344,8 +344,8 @@ class Inputs:
     names its ``inputs()`` method returns: inputs that a setting turns on) and hands
     pending messages to its ``on_<input>`` methods in that order. The
     :data:`schemas.io.ALL_KEYS` input is a raw subscription (``RawSample``: key, bytes,
-    receive time) to the service's ``key_pattern`` attribute, or to every key of the
-    node's vehicle.
+    receive time) to the service's ``key_pattern`` attribute (a key expression or a tuple
+    of them), or to every key of the node's vehicle.
     """
 
     def __init__(self, node: Node, service: Any, io: ServiceIO) -> None:
@@ -367,7 +367,7 @@ class Inputs:
     def _subscribe(self, row: Input) -> _Receiver[Any]:
         if row.name == ALL_KEYS:  # raw samples with their receive time (the recorder's)
             key = getattr(self.service, "key_pattern", None)
-            if not isinstance(key, str):
+            if not isinstance(key, str | tuple):  # a tuple: several key expressions, one queue
                 key = vehicle_wildcard(self.node.vehicle)
             return self.node.subscribe_raw(key, depth=row.depth, label="all")
         return self.node.subscribe(row.name, depth=row.depth)

@@ -2,7 +2,9 @@
 
 Its one input is the service table's :data:`schemas.io.ALL_KEYS`: a raw subscription
 to ``helipad/<vehicle>/**`` (``helipad/**`` with ``all_vehicles``) that never drops
-and stamps each sample with its receive time, the MCAP log time. ``on_sample`` hands
+and stamps each sample with its receive time, the MCAP log time. With ``camera_video``
+it is one subscription per recorded key of the key table instead, in one queue, without
+the raw frames (see below). ``on_sample`` hands
 the exact bytes to :class:`services.mcaptools.writer.RunWriter`; ``tick`` flushes the
 open chunk when the bus is quiet, so a SIGKILL loses at most about a chunk, and logs
 the writer's counts. On stop the runner hands over what is still queued, then
@@ -11,7 +13,10 @@ the writer's counts. On stop the runner hands over what is still queued, then
 The camera: the bebop backend's H.264 units (``camera/video``) are kept as one
 ``foxglove.CompressedVideo`` channel in place of the raw frames they decode to; with
 ``record_video=h264`` the writer encodes the simulator's raw frames too
-(``services.mcaptools.video``). The recorder runs ``nice``: on a small companion
+(``services.mcaptools.video``). Told that the bridge sends its video
+(``camera_video``), the recorder does not subscribe to the raw frames at all: they would
+cross the router at 30 fps (12 MB/s grey) only to be dropped, and keys outside the table
+are then not recorded. The recorder runs ``nice``: on a small companion
 computer the landing loop comes first, and the recorder only lags (its input queue
 never drops) when the CPU is short.
 """
@@ -22,7 +27,7 @@ import logging
 import os
 from dataclasses import dataclass
 
-from schemas import keys
+from schemas import CameraImage, keys
 from schemas.io import service_io
 from services.common.node import Node, RawSample
 from services.common.runner import ServiceStartError, serve
@@ -61,6 +66,10 @@ class RecorderSettings(ServiceSettings):
         lossy).
     nice : int
         Added to the recorder process's nice value at start (0: unchanged).
+    camera_video : bool
+        The bridge sends every frame as an H.264 unit on ``camera/video`` (the bebop
+        backend, frames not rectified): subscribe to each recorded key of the table but
+        the raw frames the units replace, not to the vehicle's wildcard.
     """
 
     output: str = ""
@@ -71,6 +80,7 @@ class RecorderSettings(ServiceSettings):
     view: bool = True
     record_video: str = "raw"
     nice: int = 10
+    camera_video: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -91,8 +101,17 @@ class RecorderSettings(ServiceSettings):
             record_video=self.record_video,
         )
 
-    def key_pattern(self) -> str:
-        return f"{keys.ROOT}/**" if self.all_vehicles else keys.vehicle_wildcard(self.vehicle)
+    def key_pattern(self) -> str | tuple[str, ...]:
+        """What the recorder subscribes to: the wildcard, or (``camera_video``) every
+        recorded key of the table but the raw frames, one key expression each."""
+        vehicle = "*" if self.all_vehicles else self.vehicle
+        if not self.camera_video:
+            return f"{keys.ROOT}/**" if self.all_vehicles else keys.vehicle_wildcard(vehicle)
+        return tuple(
+            f"{keys.ROOT}/{vehicle}/{spec.name}"
+            for spec in keys.KEYS
+            if spec.recorded and spec.msg_type is not CameraImage
+        )
 
 
 class RecorderService:
@@ -117,7 +136,7 @@ class RecorderService:
             settings.output,
             settings.writer_params(),
             metadata={
-                "key_pattern": self.key_pattern,
+                "key_pattern": _text(self.key_pattern),
                 "vehicle": settings.vehicle,
                 "started_unix_ns": str(node.time_ns()),
                 "record_video": settings.record_video,
@@ -125,7 +144,7 @@ class RecorderService:
         )
         self._status_period_ns = int(settings.status_period_s * 1e9)
         self._next_status_ns = node.time_ns() + self._status_period_ns
-        log.info("recording %s to %s", self.key_pattern, settings.output)
+        log.info("recording %s to %s", _text(self.key_pattern), settings.output)
 
     def on_sample(self, sample: RawSample) -> None:
         self.writer.write(sample.key_expr, sample.payload, sample.received_ns)
@@ -158,6 +177,11 @@ class RecorderService:
     def close(self) -> None:
         """Finish the file (summary, index, footer)."""
         stats = self.writer.close()
+        if self.settings.camera_video and not stats.video_messages:
+            log.warning(
+                "no camera/video heard: this recording has no camera (camera_video is for "
+                "a bridge that sends its frames' H.264 units)"
+            )
         log.info(
             "finished %s: %d messages, %d decode errors, %d unknown-key messages, "
             "%d view frames dropped; camera: %d video messages, %d frames kept as video, "
@@ -171,6 +195,10 @@ class RecorderService:
             stats.frames_as_video,
             stats.video_fallbacks,
         )
+
+
+def _text(key_pattern: str | tuple[str, ...]) -> str:
+    return key_pattern if isinstance(key_pattern, str) else ",".join(key_pattern)
 
 
 def run(node: Node, settings: RecorderSettings) -> None:

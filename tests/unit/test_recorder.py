@@ -101,3 +101,37 @@ def test_renice_lowers_every_thread_of_the_process_already_running_ones_too() ->
 def test_bad_camera_mode_or_nice_is_a_settings_error(bad: dict, tmp_path) -> None:
     with pytest.raises(ValueError, match=next(iter(bad))):
         RecorderSettings(output=str(tmp_path / "x.mcap"), **bad)
+
+
+def test_with_the_bridges_video_the_raw_frames_are_not_subscribed(tmp_path: Path) -> None:
+    import numpy as np
+
+    from schemas import CameraImage
+    from schemas.keys import KEYS
+    from schemas.messages import CameraVideo
+    from services.common.runner import serve
+
+    out = tmp_path / "run.mcap"
+    node = FakeNode("recorder", "rec")
+    frame = CameraImage.from_array(np.zeros((4, 6), np.uint8), 7, 1)
+    unit = CameraVideo(7, 1, "h264", True, "mono8", b"\x00\x00\x00\x01\x65\x88")
+    node.feed("camera/video", unit).feed("camera/image", frame)
+    node.feed("altitude", Altitude(7, 1, 1.5, "sim"))
+    node.feed_key("helipad/rec/not/a/key", b"\x00")  # outside the table: not subscribed
+    settings = RecorderSettings(vehicle="rec", output=str(out), view=False, camera_video=True)
+    service = RecorderService(node, settings)
+    wanted = [key_expr(s.name, "rec") for s in KEYS if s.recorded and s.name != "camera/image"]
+    assert service.key_pattern == tuple(wanted)
+    serve(node, service, RecorderService.IO)
+    assert service.written == 2  # the unit and the altitude: the frame never arrived
+    assert [topic for topic, _, _ in _raw_messages(out)] == [
+        "helipad/rec/camera/video",
+        "helipad/rec/altitude",
+    ]
+
+
+def test_every_vehicle_with_the_bridges_video_is_one_key_expression_per_key() -> None:
+    patterns = RecorderSettings(all_vehicles=True, camera_video=True).key_pattern()
+    assert isinstance(patterns, tuple) and "helipad/*/altitude" in patterns
+    assert "helipad/*/camera/video" in patterns and "helipad/*/camera/image" not in patterns
+    assert RecorderSettings(all_vehicles=True).key_pattern() == "helipad/**"
