@@ -52,6 +52,30 @@ _COMPRESSION = {
     "lz4": CompressionType.LZ4,
     "none": CompressionType.NONE,
 }
+#: zstd level of the chunks. mcap's own is zstandard's default, 3: on the simulator's raw
+#: frames that is 3.6 times the CPU of level 1 (165 against 46 ms per second of 30 fps
+#: grey frames, the recorder's largest cost) for a file 6 % smaller (docs/recording.md).
+ZSTD_LEVEL = 1
+
+
+class _ZstdAtLevel:
+    """Stands for the ``zstandard`` module in ``mcap.writer``, which calls only its
+    ``compress(data)`` (the writer takes no level), compressing at ``ZSTD_LEVEL``."""
+
+    @staticmethod
+    def compress(data: bytes) -> bytes:
+        import zstandard
+
+        return bytes(zstandard.compress(data, ZSTD_LEVEL))
+
+
+def _use_zstd_level() -> None:
+    """Have mcap's writer compress zstd chunks at :data:`ZSTD_LEVEL` (readers are
+    unchanged: any level decompresses alike). Idempotent."""
+    import mcap.writer
+
+    if getattr(mcap.writer, "zstandard", None) is not None:  # None: zstd not installed
+        mcap.writer.zstandard = _ZstdAtLevel  # type: ignore[assignment]
 
 
 @dataclass(frozen=True)
@@ -191,6 +215,8 @@ class RunWriter:
             params = dataclasses.replace(params, view=False)
         self.params = params
         self.stats = WriterStats()
+        if params.compression == "zstd":
+            _use_zstd_level()
         self._lock = threading.Lock()
         self._writer = Writer(
             self._stream,
