@@ -135,3 +135,16 @@ def test_every_vehicle_with_the_bridges_video_is_one_key_expression_per_key() ->
     assert isinstance(patterns, tuple) and "helipad/*/altitude" in patterns
     assert "helipad/*/camera/video" in patterns and "helipad/*/camera/image" not in patterns
     assert RecorderSettings(all_vehicles=True).key_pattern() == "helipad/**"
+
+
+def test_helipad_up_tells_the_recorder_of_the_bridges_video_only_when_it_is_sent() -> None:
+    from services.launch import RunOptions, service_specs
+
+    def recorder_args(**opts: str) -> tuple[str, ...]:
+        specs = service_specs(RunOptions(record="run.mcap", **opts))  # type: ignore[arg-type]
+        return next(s.args for s in specs if s.name == "recorder")
+
+    assert "--camera-video" in recorder_args(backend="bebop")
+    assert "--camera-video" not in recorder_args(backend="sim")
+    # With a camera-info file the bridge may rectify the frames, and then sends no units.
+    assert "--camera-video" not in recorder_args(backend="bebop", camera_info="cam.yaml")
