@@ -16,9 +16,13 @@ The camera: the bebop backend's H.264 units (``camera/video``) are kept as one
 (``services.mcaptools.video``). Told that the bridge sends its video
 (``camera_video``), the recorder does not subscribe to the raw frames at all: they would
 cross the router at 30 fps (12 MB/s grey) only to be dropped, and keys outside the table
-are then not recorded. The recorder runs ``nice``: on a small companion
-computer the landing loop comes first, and the recorder only lags (its input queue
-never drops) when the CPU is short.
+are then not recorded.
+
+The landing loop comes first: the recorder's threads run ``SCHED_IDLE`` (and
+``nice``), so a woken loop process takes the CPU from it at once; a nice value alone
+only lowers its share, and a running niced recorder keeps a core for the rest of its
+time slice. Short of CPU, the recorder only lags (its input queue never drops, memory
+grows) until the CPU frees, at the latest when the run stops.
 """
 
 from __future__ import annotations
@@ -66,6 +70,9 @@ class RecorderSettings(ServiceSettings):
         lossy).
     nice : int
         Added to the recorder process's nice value at start (0: unchanged).
+    sched_idle : bool
+        Run every thread of the recorder at the ``SCHED_IDLE`` policy (Linux; one way:
+        an unprivileged process cannot return to the normal policy).
     camera_video : bool
         The bridge sends every frame as an H.264 unit on ``camera/video`` (the bebop
         backend, frames not rectified): subscribe to each recorded key of the table but
@@ -80,6 +87,7 @@ class RecorderSettings(ServiceSettings):
     view: bool = True
     record_video: str = "raw"
     nice: int = 10
+    sched_idle: bool = True
     camera_video: bool = False
 
     def __post_init__(self) -> None:
@@ -207,9 +215,12 @@ def run(node: Node, settings: RecorderSettings) -> None:
 
 
 def run_niced(node: Node, settings: RecorderSettings) -> None:
-    """The recorder process's logic (``python -m services.recorder``): reniced, then ``run``."""
+    """The recorder process's logic (``python -m services.recorder``): its priority
+    lowered, then ``run``."""
     if settings.nice:
         renice_process(settings.nice)
+    if settings.sched_idle:
+        idle_process()
     run(node, settings)
 
 
@@ -220,11 +231,31 @@ def renice_process(increment: int) -> None:
     already, so each one is reniced (threads started later inherit it). A refusal is
     logged, not fatal: the recording is the same, only its priority is not.
     """
-    task_dir = "/proc/self/task"
-    tids = [int(t) for t in os.listdir(task_dir)] if os.path.isdir(task_dir) else [0]
-    for tid in tids:
+    for tid in _threads():
         try:
             value = os.getpriority(os.PRIO_PROCESS, tid)
             os.setpriority(os.PRIO_PROCESS, tid, min(19, value + increment))
         except OSError as exc:  # a thread that ended meanwhile, or not allowed
             log.debug("renice of thread %d: %s", tid, exc)
+
+
+def idle_process() -> None:
+    """Put every thread of this process at the ``SCHED_IDLE`` policy (threads started
+    later inherit it): it runs only on CPU time no other policy's thread wants, and is
+    preempted by them at once. Where there is no such policy, or it is refused, the
+    recorder keeps its nice value (logged, not fatal)."""
+    policy = getattr(os, "SCHED_IDLE", None)
+    if policy is None:
+        log.info("no SCHED_IDLE on this system: the recorder keeps its nice value only")
+        return
+    for tid in _threads():
+        try:
+            os.sched_setscheduler(tid, policy, os.sched_param(0))
+        except OSError as exc:  # a thread that ended meanwhile, or not allowed
+            log.debug("SCHED_IDLE for thread %d: %s", tid, exc)
+
+
+def _threads() -> list[int]:
+    """This process's thread ids (``[0]``, the calling thread, without ``/proc``)."""
+    task_dir = "/proc/self/task"
+    return [int(t) for t in os.listdir(task_dir)] if os.path.isdir(task_dir) else [0]

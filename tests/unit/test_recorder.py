@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -148,3 +149,25 @@ def test_helipad_up_tells_the_recorder_of_the_bridges_video_only_when_it_is_sent
     assert "--camera-video" not in recorder_args(backend="sim")
     # With a camera-info file the bridge may rectify the frames, and then sends no units.
     assert "--camera-video" not in recorder_args(backend="bebop", camera_info="cam.yaml")
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_idle_puts_every_thread_at_sched_idle_and_threads_started_later_inherit_it() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import os, threading\n"
+        "from services.recorder.service import idle_process\n"
+        "stop = threading.Event()\n"
+        "t = threading.Thread(target=stop.wait); t.start()\n"
+        "idle_process()\n"
+        "later = threading.Thread(target=stop.wait); later.start()\n"
+        "tids = [int(x) for x in os.listdir('/proc/self/task')]\n"
+        "idle = [os.sched_getscheduler(x) == os.SCHED_IDLE for x in tids]\n"
+        "stop.set(); t.join(); later.join()\n"
+        "print(len(tids), all(idle))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    threads, idle = out.stdout.split()
+    assert int(threads) >= 3 and idle == "True"
