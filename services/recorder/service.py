@@ -44,6 +44,8 @@ log = logging.getLogger("services.recorder")
 
 #: How often the open chunk is checked for flushing when no sample arrives, seconds.
 FLUSH_POLL_S = 0.1
+#: Messages waiting beyond which the status line is a warning (about 6 s of a landing).
+BACKLOG_WARNING = 1000
 
 
 @dataclass(frozen=True)
@@ -169,14 +171,17 @@ class RecorderService:
 
     def _log_status(self) -> None:
         s = self.writer.stats
-        # A growing backlog means the disk or compression cannot keep up (nothing is dropped).
-        log.info(
+        waiting = self.node.pending()
+        # A growing backlog: the CPU (the recorder runs idle), the disk or the compression
+        # cannot keep up; nothing is dropped, memory grows instead.
+        log.log(
+            logging.WARNING if waiting > BACKLOG_WARNING else logging.INFO,
             "recorded %d messages (%.1f MB) on %d channels, %d waiting; decode errors %d, "
             "unknown keys %d, view frames dropped %d",
             sum(s.raw_messages.values()),
             s.raw_bytes / 1e6,
             len(s.raw_messages),
-            self.node.pending(),
+            waiting,
             s.decode_errors,
             s.unknown_key_messages,
             s.view_dropped,
