@@ -52,9 +52,9 @@ _COMPRESSION = {
     "lz4": CompressionType.LZ4,
     "none": CompressionType.NONE,
 }
-#: zstd level of the chunks. mcap's own is zstandard's default, 3: on the simulator's raw
-#: frames that is 3.6 times the CPU of level 1 (165 against 46 ms per second of 30 fps
-#: grey frames, the recorder's largest cost) for a file 6 % smaller (docs/recording.md).
+#: zstd level of the chunks. mcap's own is zstandard's default, 3, which on raw camera
+#: frames (the recorder's largest cost) takes several times the CPU of level 1 for a file
+#: a few percent smaller (docs/recording.md).
 ZSTD_LEVEL = 1
 
 
