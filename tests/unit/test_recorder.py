@@ -77,25 +77,44 @@ def test_no_output_or_a_missing_directory_is_a_clear_error(tmp_path: Path, capsy
     assert "does not exist" in capsys.readouterr().err
 
 
-def test_renice_lowers_every_thread_of_the_process_already_running_ones_too() -> None:
+def _in_a_process_with_a_thread(lower: str, check: str) -> tuple[int, bool]:
+    """Run ``lower`` in a fresh interpreter with a thread already running and one started
+    after it; ``check`` (an expression of ``tid`` and ``before[tid]``, its nice value
+    before: the main thread's for the later one) over every thread. Returns the thread
+    count and whether ``check`` held for all."""
     import subprocess
     import sys
 
     code = (
-        "import os, threading, time\n"
-        "from services.recorder.service import renice_process\n"
+        "import os, threading\n"
+        "from services.recorder.service import idle_process, renice_process\n"
         "stop = threading.Event()\n"
         "t = threading.Thread(target=stop.wait); t.start()\n"
         "before = {int(x): os.getpriority(os.PRIO_PROCESS, int(x)) "
         "for x in os.listdir('/proc/self/task')}\n"
-        "renice_process(3)\n"
-        "after = {x: os.getpriority(os.PRIO_PROCESS, x) for x in before}\n"
-        "stop.set(); t.join()\n"
-        "print(len(before), all(after[x] == min(19, before[x] + 3) for x in before))\n"
+        f"{lower}\n"
+        "later = threading.Thread(target=stop.wait); later.start()\n"
+        "before[later.native_id] = before[threading.main_thread().native_id]\n"
+        f"ok = all({check} for tid in before)\n"
+        "stop.set(); t.join(); later.join()\n"
+        "print(len(before), ok)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    threads, lowered = out.stdout.split()
-    assert int(threads) >= 2 and lowered == "True"
+    threads, ok = out.stdout.split()
+    return int(threads), ok == "True"
+
+
+def test_renice_lowers_every_thread_of_the_process_already_running_ones_too() -> None:
+    lowered = "os.getpriority(os.PRIO_PROCESS, tid) == min(19, before[tid] + 3)"
+    threads, ok = _in_a_process_with_a_thread("renice_process(3)", lowered)
+    assert threads >= 3 and ok
+
+
+@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
+def test_idle_puts_every_thread_at_sched_idle_and_threads_started_later_inherit_it() -> None:
+    idle = "os.sched_getscheduler(tid) == os.SCHED_IDLE"
+    threads, ok = _in_a_process_with_a_thread("idle_process()", idle)
+    assert threads >= 3 and ok
 
 
 @pytest.mark.parametrize("bad", [{"record_video": "mjpeg"}, {"nice": -1}, {"nice": 20}])
@@ -149,25 +168,3 @@ def test_helipad_up_tells_the_recorder_of_the_bridges_video_only_when_it_is_sent
     assert "--camera-video" not in recorder_args(backend="sim")
     # With a camera-info file the bridge may rectify the frames, and then sends no units.
     assert "--camera-video" not in recorder_args(backend="bebop", camera_info="cam.yaml")
-
-
-@pytest.mark.skipif(not hasattr(os, "SCHED_IDLE"), reason="SCHED_IDLE is Linux's")
-def test_idle_puts_every_thread_at_sched_idle_and_threads_started_later_inherit_it() -> None:
-    import subprocess
-    import sys
-
-    code = (
-        "import os, threading\n"
-        "from services.recorder.service import idle_process\n"
-        "stop = threading.Event()\n"
-        "t = threading.Thread(target=stop.wait); t.start()\n"
-        "idle_process()\n"
-        "later = threading.Thread(target=stop.wait); later.start()\n"
-        "tids = [int(x) for x in os.listdir('/proc/self/task')]\n"
-        "idle = [os.sched_getscheduler(x) == os.SCHED_IDLE for x in tids]\n"
-        "stop.set(); t.join(); later.join()\n"
-        "print(len(tids), all(idle))\n"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    threads, idle = out.stdout.split()
-    assert int(threads) >= 3 and idle == "True"
