@@ -269,7 +269,10 @@ def _fly(mode: str, seconds: float, seed: int, tmp: Path) -> tuple[Run, str]:
             dropped = observer.obs.dropped()
         stop_t0 = time.monotonic()
     stop_s = time.monotonic() - stop_t0  # the recorder writing its backlog, mostly
-    stats = json.loads((tmp / "bridge-stats.json").read_text(encoding="utf-8"))
+    try:
+        stats = json.loads((tmp / "bridge-stats.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise RuntimeError(f"no bridge stats ({exc}): did the bridge exit early?") from None
     size = None if record is None else mb_per_minute(record)
     figures = run_figures(stats, dropped=dropped, mb_per_min=size, cpu_pct=cpu)
     note = (
@@ -308,7 +311,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"round {i + 1}/{args.repeat}:", flush=True)
             this: dict[str, Run] = {}
             for mode in round_order(i, modes):
-                figures, note = _fly(mode, args.seconds, args.seed, Path(tmp) / f"{i}-{mode}")
+                try:
+                    figures, note = _fly(mode, args.seconds, args.seed, Path(tmp) / f"{i}-{mode}")
+                except RuntimeError as exc:  # one failed run is left out of the medians
+                    print(f"  {mode:<5} failed: {exc}", flush=True)
+                    log.append({"round": i, "mode": mode, "error": str(exc)})
+                    continue
                 this[mode] = figures
                 log.append({"round": i, "mode": mode, "note": note, **figures})
                 print(run_line(mode, figures, note), flush=True)
