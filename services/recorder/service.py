@@ -2,7 +2,9 @@
 
 Its one input is the service table's :data:`schemas.io.ALL_KEYS`: a raw subscription
 to ``helipad/<vehicle>/**`` (``helipad/**`` with ``all_vehicles``) that never drops
-and stamps each sample with its receive time, the MCAP log time. ``on_sample`` hands
+and stamps each sample with its receive time, the MCAP log time. With ``camera_video``
+it is one subscription per recorded key of the key table instead, in one queue, without
+the raw frames (see below). ``on_sample`` hands
 the exact bytes to :class:`services.mcaptools.writer.RunWriter`; ``tick`` flushes the
 open chunk when the bus is quiet, so a SIGKILL loses at most about a chunk, and logs
 the writer's counts. On stop the runner hands over what is still queued, then
@@ -11,9 +13,16 @@ the writer's counts. On stop the runner hands over what is still queued, then
 The camera: the bebop backend's H.264 units (``camera/video``) are kept as one
 ``foxglove.CompressedVideo`` channel in place of the raw frames they decode to; with
 ``record_video=h264`` the writer encodes the simulator's raw frames too
-(``services.mcaptools.video``). The recorder runs ``nice``: on a small companion
-computer the landing loop comes first, and the recorder only lags (its input queue
-never drops) when the CPU is short.
+(``services.mcaptools.video``). Told that the bridge sends its video
+(``camera_video``), the recorder does not subscribe to the raw frames at all: they would
+cross the router at 30 fps (12 MB/s grey) only to be dropped, and keys outside the table
+are then not recorded.
+
+The landing loop comes first: the recorder's threads run ``SCHED_IDLE`` (and
+``nice``), so a woken loop process takes the CPU from it at once; a nice value alone
+only lowers its share, and a running niced recorder keeps a core for the rest of its
+time slice. Short of CPU, the recorder only lags (its input queue never drops, memory
+grows) until the CPU frees, at the latest when the run stops.
 """
 
 from __future__ import annotations
@@ -22,7 +31,7 @@ import logging
 import os
 from dataclasses import dataclass
 
-from schemas import keys
+from schemas import CameraImage, keys
 from schemas.io import service_io
 from services.common.node import Node, RawSample
 from services.common.runner import ServiceStartError, serve
@@ -35,6 +44,8 @@ log = logging.getLogger("services.recorder")
 
 #: How often the open chunk is checked for flushing when no sample arrives, seconds.
 FLUSH_POLL_S = 0.1
+#: Messages waiting beyond which the status line is a warning (about 6 s of a landing).
+BACKLOG_WARNING = 1000
 
 
 @dataclass(frozen=True)
@@ -61,6 +72,13 @@ class RecorderSettings(ServiceSettings):
         lossy).
     nice : int
         Added to the recorder process's nice value at start (0: unchanged).
+    sched_idle : bool
+        Run every thread of the recorder at the ``SCHED_IDLE`` policy (Linux; one way:
+        an unprivileged process cannot return to the normal policy).
+    camera_video : bool
+        The bridge sends every frame as an H.264 unit on ``camera/video`` (the bebop
+        backend, frames not rectified): subscribe to each recorded key of the table but
+        the raw frames the units replace, not to the vehicle's wildcard.
     """
 
     output: str = ""
@@ -71,6 +89,8 @@ class RecorderSettings(ServiceSettings):
     view: bool = True
     record_video: str = "raw"
     nice: int = 10
+    sched_idle: bool = True
+    camera_video: bool = False
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -91,8 +111,17 @@ class RecorderSettings(ServiceSettings):
             record_video=self.record_video,
         )
 
-    def key_pattern(self) -> str:
-        return f"{keys.ROOT}/**" if self.all_vehicles else keys.vehicle_wildcard(self.vehicle)
+    def key_pattern(self) -> str | tuple[str, ...]:
+        """What the recorder subscribes to: the wildcard, or (``camera_video``) every
+        recorded key of the table but the raw frames, one key expression each."""
+        vehicle = "*" if self.all_vehicles else self.vehicle
+        if not self.camera_video:
+            return f"{keys.ROOT}/**" if self.all_vehicles else keys.vehicle_wildcard(vehicle)
+        return tuple(
+            f"{keys.ROOT}/{vehicle}/{spec.name}"
+            for spec in keys.KEYS
+            if spec.recorded and spec.msg_type is not CameraImage
+        )
 
 
 class RecorderService:
@@ -117,7 +146,7 @@ class RecorderService:
             settings.output,
             settings.writer_params(),
             metadata={
-                "key_pattern": self.key_pattern,
+                "key_pattern": _text(self.key_pattern),
                 "vehicle": settings.vehicle,
                 "started_unix_ns": str(node.time_ns()),
                 "record_video": settings.record_video,
@@ -125,7 +154,7 @@ class RecorderService:
         )
         self._status_period_ns = int(settings.status_period_s * 1e9)
         self._next_status_ns = node.time_ns() + self._status_period_ns
-        log.info("recording %s to %s", self.key_pattern, settings.output)
+        log.info("recording %s to %s", _text(self.key_pattern), settings.output)
 
     def on_sample(self, sample: RawSample) -> None:
         self.writer.write(sample.key_expr, sample.payload, sample.received_ns)
@@ -142,14 +171,17 @@ class RecorderService:
 
     def _log_status(self) -> None:
         s = self.writer.stats
-        # A growing backlog means the disk or compression cannot keep up (nothing is dropped).
-        log.info(
+        waiting = self.node.pending()
+        # A growing backlog: the CPU (the recorder runs idle), the disk or the compression
+        # cannot keep up; nothing is dropped, memory grows instead.
+        log.log(
+            logging.WARNING if waiting > BACKLOG_WARNING else logging.INFO,
             "recorded %d messages (%.1f MB) on %d channels, %d waiting; decode errors %d, "
             "unknown keys %d, view frames dropped %d",
             sum(s.raw_messages.values()),
             s.raw_bytes / 1e6,
             len(s.raw_messages),
-            self.node.pending(),
+            waiting,
             s.decode_errors,
             s.unknown_key_messages,
             s.view_dropped,
@@ -158,6 +190,11 @@ class RecorderService:
     def close(self) -> None:
         """Finish the file (summary, index, footer)."""
         stats = self.writer.close()
+        if self.settings.camera_video and not stats.video_messages:
+            log.warning(
+                "no camera/video heard: this recording has no camera (camera_video is for "
+                "a bridge that sends its frames' H.264 units)"
+            )
         log.info(
             "finished %s: %d messages, %d decode errors, %d unknown-key messages, "
             "%d view frames dropped; camera: %d video messages, %d frames kept as video, "
@@ -173,15 +210,22 @@ class RecorderService:
         )
 
 
+def _text(key_pattern: str | tuple[str, ...]) -> str:
+    return key_pattern if isinstance(key_pattern, str) else ",".join(key_pattern)
+
+
 def run(node: Node, settings: RecorderSettings) -> None:
     """The recorder's logic: the service class under the shared runner."""
     serve(node, RecorderService(node, settings), RecorderService.IO)
 
 
 def run_niced(node: Node, settings: RecorderSettings) -> None:
-    """The recorder process's logic (``python -m services.recorder``): reniced, then ``run``."""
+    """The recorder process's logic (``python -m services.recorder``): its priority
+    lowered, then ``run``."""
     if settings.nice:
         renice_process(settings.nice)
+    if settings.sched_idle:
+        idle_process()
     run(node, settings)
 
 
@@ -192,11 +236,31 @@ def renice_process(increment: int) -> None:
     already, so each one is reniced (threads started later inherit it). A refusal is
     logged, not fatal: the recording is the same, only its priority is not.
     """
-    task_dir = "/proc/self/task"
-    tids = [int(t) for t in os.listdir(task_dir)] if os.path.isdir(task_dir) else [0]
-    for tid in tids:
+    for tid in _threads():
         try:
             value = os.getpriority(os.PRIO_PROCESS, tid)
             os.setpriority(os.PRIO_PROCESS, tid, min(19, value + increment))
         except OSError as exc:  # a thread that ended meanwhile, or not allowed
             log.debug("renice of thread %d: %s", tid, exc)
+
+
+def idle_process() -> None:
+    """Put every thread of this process at the ``SCHED_IDLE`` policy (threads started
+    later inherit it): it runs only on CPU time no other policy's thread wants, and is
+    preempted by them at once. Where there is no such policy, or it is refused, the
+    recorder keeps its nice value (logged, not fatal)."""
+    policy = getattr(os, "SCHED_IDLE", None)
+    if policy is None:
+        log.info("no SCHED_IDLE on this system: the recorder keeps its nice value only")
+        return
+    for tid in _threads():
+        try:
+            os.sched_setscheduler(tid, policy, os.sched_param(0))
+        except OSError as exc:  # a thread that ended meanwhile, or not allowed
+            log.debug("SCHED_IDLE for thread %d: %s", tid, exc)
+
+
+def _threads() -> list[int]:
+    """This process's thread ids (``[0]``, the calling thread, without ``/proc``)."""
+    task_dir = "/proc/self/task"
+    return [int(t) for t in os.listdir(task_dir)] if os.path.isdir(task_dir) else [0]
