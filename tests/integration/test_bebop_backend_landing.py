@@ -1,21 +1,16 @@
 """End to end with the bebop backend: the fake Bebop 2 is landed on its pad by the system.
 
-Two ways in:
-
-* ``helipad up --backend bebop --ip 127.0.0.1 --discovery-port P`` against
-  ``python -m services.fake_bebop --discovery-port P``: every part a process, exactly
-  as a user runs it;
-* the bridge with a real ``BebopBackend`` in a thread of the test, the router, tracker,
-  detector and ibvs as processes (``services.launch``), the fake in-process so its
-  simulator's ground truth gives the touchdown error.
+The bridge with a real ``BebopBackend`` in a thread of the test, the router, tracker,
+detector and ibvs as processes (``services.launch``), the fake in-process so its
+simulator's ground truth gives the touchdown error. The other way in, ``helipad up
+--backend bebop`` against ``python -m services.fake_bebop`` (every part a process, as a
+user runs it), lands in ``test_bebop_video_replay.py``, which records that landing too.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 import threading
 from pathlib import Path
 
@@ -26,45 +21,10 @@ from services.bebop_bridge.bebop import BebopBackend, BebopOptions
 from services.bebop_bridge.service import Bridge, BridgeSettings
 from services.fake_bebop import FakeBebop, FakeConfig
 from services.launch import Observer, RunOptions, Stack, client_node, service_specs, wait_alive
-from tests.integration.conftest import Processes, start_fake_bebop, up_bebop_args
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
 VEHICLE = "bebopland"
-
-
-@pytest.mark.timeout(150)
-def test_helipad_up_with_the_bebop_backend_lands_the_fake_bebop(
-    tmp_path: Path, processes: Processes
-) -> None:
-    fake, port = start_fake_bebop(processes)
-    up = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "services.cli",
-            *up_bebop_args(port),
-            "--json",
-            "--timeout",
-            "70",
-            "--log-dir",
-            str(tmp_path / "logs"),
-        ],
-        cwd=REPO,
-        capture_output=True,
-        text=True,
-        timeout=140,
-    )
-    assert fake.popen.poll() is None, f"the fake Bebop died:\n{fake.log()[-2000:]}"
-    assert up.returncode == 0, f"exit {up.returncode}\n{up.stdout}\n{up.stderr[-3000:]}"
-    summary = json.loads(up.stdout.strip().splitlines()[-1])
-    print(
-        json.dumps({k: summary[k] for k in ("landed", "time_s", "frames", "latency_ms", "dropped")})
-    )
-    assert summary["landed"] is True
-    assert summary["frames"] > 100
-    assert summary["latency_ms"]["p50"] is not None and summary["latency_ms"]["p50"] > 0
-    assert summary["pos_err_m"] is None  # no ground truth from a (fake) real drone
 
 
 @pytest.mark.timeout(150)

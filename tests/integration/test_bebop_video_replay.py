@@ -1,9 +1,10 @@
-"""A fake-Bebop landing recorded as H.264 replays exactly.
+"""``helipad up --backend bebop`` lands the fake Bebop, and its H.264 recording replays exactly.
 
-``helipad up --backend bebop --record FILE`` against ``python -m services.fake_bebop``
-(every part a process, as a user runs it), then ``helipad replay FILE --compare``: the
-camera is one ``foxglove.CompressedVideo`` channel and no raw frame, and the replay
-decodes it into the frames the live tracker saw, so every output is identical.
+``helipad up --backend bebop --ip 127.0.0.1 --discovery-port P --record FILE`` against
+``python -m services.fake_bebop --discovery-port P`` (every part a process, exactly as a
+user runs it) lands; then ``helipad replay FILE --compare``: the camera is one
+``foxglove.CompressedVideo`` channel and no raw frame, and the replay decodes it into the
+frames the live tracker saw, so every output is identical. One landing serves both.
 """
 
 from __future__ import annotations
@@ -34,10 +35,10 @@ def _helipad(*args: str, timeout_s: float) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.mark.timeout(400)
-def test_a_fake_bebop_recording_keeps_the_h264_stream_and_replays_identical(
+def test_helipad_up_lands_the_fake_bebop_and_its_h264_recording_replays_identical(
     tmp_path: Path, processes: Processes
 ) -> None:
-    _fake, port = start_fake_bebop(processes)
+    fake, port = start_fake_bebop(processes)
     record = tmp_path / "bebop.mcap"
     up = _helipad(
         *up_bebop_args(port),
@@ -50,9 +51,14 @@ def test_a_fake_bebop_recording_keeps_the_h264_stream_and_replays_identical(
         str(tmp_path / "logs"),
         timeout_s=300,
     )
+    assert fake.popen.poll() is None, f"the fake Bebop died:\n{fake.log()[-2000:]}"
     lines = up.stdout.strip().splitlines()
-    assert lines and lines[-1].startswith("{"), f"exit {up.returncode}\n{up.stderr[-3000:]}"
-    assert json.loads(lines[-1])["frames"] > 100, up.stderr[-3000:]
+    assert up.returncode == 0, f"exit {up.returncode}\n{up.stdout}\n{up.stderr[-3000:]}"
+    landing = json.loads(lines[-1])
+    print(json.dumps({k: landing[k] for k in ("landed", "time_s", "frames", "latency_ms")}))
+    assert landing["landed"] is True and landing["frames"] > 100
+    assert landing["latency_ms"]["p50"] is not None and landing["latency_ms"]["p50"] > 0
+    assert landing["pos_err_m"] is None  # no ground truth from a (fake) real drone
     with open(record, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None

@@ -1,7 +1,10 @@
-"""End to end: ``helipad up --backend mavlink`` lands ``helipad fake-autopilot``, both modes.
+"""End to end: ``helipad up --backend mavlink`` lands ``helipad fake-autopilot``.
 
-On one machine here; split in test_mavlink_split.py (its own file, so the two sets of
-landings run on different test workers).
+Velocity mode on one machine with the camera pushed as RTP here; target mode split,
+with the camera served over RTSP, in test_mavlink_split.py (its own file, so the two
+landings can run on different test workers). Each factor (mode, topology, camera
+transport) is flown once: the mode logic is the bridge's and the same on one machine
+and split, and ``helipad bench mavlink`` flies both modes on the same scenes.
 
 Every part a process, as a user runs it: the fake PX4 vehicle sends MAVLink to the
 bridge's port (as PX4 SITL does) and its camera as H.264/RTP to another; ``helipad up``
@@ -26,16 +29,24 @@ REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.timeout(180)
-@pytest.mark.parametrize("mode", ["velocity", "target"])
-def test_helipad_up_with_the_mavlink_backend_lands_the_fake_autopilot(
-    mode: str, tmp_path: Path, processes: Processes
+def test_helipad_up_with_the_mavlink_backend_lands_the_fake_autopilot_in_velocity_mode(
+    tmp_path: Path, processes: Processes
 ) -> None:
-    fly_the_fake_autopilot(mode, False, tmp_path, processes)
+    fly_the_fake_autopilot("velocity", False, tmp_path, processes)
 
 
-def fly_the_fake_autopilot(mode: str, split: bool, tmp_path: Path, processes: Processes) -> None:
-    """``helipad up --backend mavlink`` (``--split`` when asked) lands the fake autopilot."""
+def fly_the_fake_autopilot(
+    mode: str, split: bool, tmp_path: Path, processes: Processes, *, rtsp: bool = False
+) -> None:
+    """``helipad up --backend mavlink`` (``--split`` when asked) lands the fake autopilot;
+    its camera pushed as RTP, or with ``rtsp`` served over RTSP (UDP) and pulled."""
     mport, vport = free_tcp_port(), free_tcp_port()
+    video = (
+        ["--video-to", "", "--rtsp-port", str(vport)]
+        if rtsp
+        else ["--video-to", f"127.0.0.1:{vport}"]
+    )
+    camera = f"rtsp://127.0.0.1:{vport}/camera" if rtsp else f"rtp://127.0.0.1:{vport}"
     fake = processes.start(
         "fake-autopilot",
         [
@@ -43,8 +54,7 @@ def fly_the_fake_autopilot(mode: str, split: bool, tmp_path: Path, processes: Pr
             "services.fake_autopilot",
             "--connect",
             f"udpout:127.0.0.1:{mport}",
-            "--video-to",
-            f"127.0.0.1:{vport}",
+            *video,
             "--log-level",
             "INFO",
         ],
@@ -62,7 +72,7 @@ def fly_the_fake_autopilot(mode: str, split: bool, tmp_path: Path, processes: Pr
             "--connect",
             f"udp:127.0.0.1:{mport}",
             "--camera",
-            f"rtp://127.0.0.1:{vport}",
+            camera,
             "--json",
             "--timeout",
             "80",

@@ -1,7 +1,8 @@
-"""``helipad up --backend mavlink --split`` lands ``helipad fake-autopilot``, both modes.
+"""``helipad up --backend mavlink --split`` lands ``helipad fake-autopilot`` in target mode.
 
-The detector behind the ground router, the link in mutual TLS with a throw-away CA, as a
-user runs it; the flight itself is test_mavlink_landing.py's.
+The detector behind the ground router, the link in mutual TLS with a throw-away CA, the
+camera served by the fake over RTSP and pulled by the bridge, as a user runs it; the
+flight itself, and why each mode is flown once, are in test_mavlink_landing.py.
 """
 
 from __future__ import annotations
@@ -17,8 +18,7 @@ pytestmark = pytest.mark.integration
 
 
 @pytest.mark.timeout(180)
-@pytest.mark.parametrize("mode", ["velocity", "target"])
-def test_helipad_up_split_with_the_mavlink_backend_lands_the_fake_autopilot(
-    mode: str, tmp_path: Path, processes: Processes
+def test_helipad_up_split_with_the_mavlink_backend_lands_the_fake_autopilot_in_target_mode(
+    tmp_path: Path, processes: Processes
 ) -> None:
-    fly_the_fake_autopilot(mode, True, tmp_path, processes)
+    fly_the_fake_autopilot("target", True, tmp_path, processes, rtsp=True)

@@ -14,7 +14,9 @@ from helipad.pad import PAPER
 from helipad.render import RenderConditions, make_background, render_clutter_only, render_view
 
 N_VIEWS = 500
-N_NEGATIVES = 300
+#: A regression guard on fixed seeds: ``helipad bench pads`` and ``helipad bench range``
+#: measure the false positives of every profile on 300 pad-free views each.
+N_NEGATIVES = 100
 
 
 def random_pose(rng):
