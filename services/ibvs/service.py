@@ -117,6 +117,8 @@ class IbvsService:
         self.controller: LandingController | None = None
         self.flying_state = "unknown"
         self.land_sent = False
+        #: The phase of the last decision, logged when it changes.
+        self._last_phase: str = "-"
         self.now_ns: int | None = None  # the newest track or altitude stamp handled
         self._last_seq, self._last_stamp_ns = 0, 0  # the frame of the newest track stepped
         self._altitude_seq = -1  # the newest altitude handled, echoed in ibvs/status
@@ -175,6 +177,15 @@ class IbvsService:
         self._saw(track.stamp_ns)
         self._last_seq, self._last_stamp_ns = track.seq, track.stamp_ns
         decision = ctrl.step(track.stamp_ns, xy, now_ns=self.now_ns)
+        if decision.phase != self._last_phase:  # what the landing did, readable in the log
+            self.node.log.info(
+                "phase %s -> %s: %s (frame %d)",
+                self._last_phase,
+                decision.phase,
+                decision.reason or "-",
+                track.seq,
+            )
+            self._last_phase = decision.phase
         vx, vy, vz, wz = (float(x) for x in np.asarray(decision.v_body, dtype=np.float64))
         self._pub_vel.put(VelocityCommand(track.stamp_ns, track.seq, vx, vy, vz, wz))
         self._pub_status.put(
