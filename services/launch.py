@@ -398,6 +398,36 @@ def wait_alive(
 
 
 @contextlib.contextmanager
+def bridge_in_thread(
+    endpoint: str, vehicle: str, backend: Any, settings: BridgeSettings, observer: str = "bench"
+) -> Iterator[tuple[ZenohNode, Any, Callable[[], bool]]]:
+    """The bridge with ``backend`` (a real one, or a fake's) in a thread of this process, on
+    ``endpoint``: yields an observer node named ``observer``, the ``Bridge`` and a stop
+    (idempotent; True once the thread has ended), called on the way out too."""
+    import threading
+
+    from services.bebop_bridge.service import Bridge
+
+    with (
+        client_node(endpoint, "bebop_bridge", vehicle) as bridge_node,
+        client_node(endpoint, observer, vehicle) as node,
+    ):
+        bridge = Bridge(bridge_node, settings, backend)
+        thread = threading.Thread(target=bridge.run, name="bridge", daemon=True)
+        thread.start()
+
+        def stop() -> bool:
+            bridge_node.request_stop("run over")
+            thread.join(10.0)
+            return not thread.is_alive()
+
+        try:
+            yield node, bridge, stop
+        finally:
+            stop()
+
+
+@contextlib.contextmanager
 def one_machine(opts: RunOptions, log_dir: Path) -> Iterator[tuple[Stack, str]]:
     """Router + every service on loopback; yields the stack and the router endpoint."""
     with Stack(log_dir) as stack:

@@ -15,16 +15,13 @@ as the backend sent them (median, p95, over every trial). Printed, never asserte
 from __future__ import annotations
 
 import argparse
-import contextlib
 import itertools
 import json
 import math
 import random
 import sys
 import tempfile
-import threading
 import time
-from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -83,32 +80,6 @@ def _scene(seed: int) -> Any:
     )
 
 
-@contextlib.contextmanager
-def _bridge(
-    endpoint: str, vehicle: str, backend: Any, settings: Any
-) -> Iterator[tuple[Any, Callable[[], None]]]:
-    """The bridge with ``backend`` in a thread; yields the bench's node and a stop (idempotent)."""
-    from services.bebop_bridge.service import Bridge
-    from services.launch import client_node
-
-    with (
-        client_node(endpoint, "bebop_bridge", vehicle) as bridge_node,
-        client_node(endpoint, "bench", vehicle) as node,
-    ):
-        bridge = Bridge(bridge_node, settings, backend)
-        thread = threading.Thread(target=bridge.run, name="bridge", daemon=True)
-        thread.start()
-
-        def stop() -> None:
-            bridge_node.request_stop("trial over")
-            thread.join(10.0)
-
-        try:
-            yield node, stop
-        finally:
-            stop()
-
-
 def _land(node: Any, stack: Any, timeout_s: float) -> tuple[bool, float, float]:
     """Take off and wait for the touchdown: (landed, take-off time, flight seconds)."""
     from services.launch import Observer, wait_alive
@@ -141,6 +112,7 @@ def _trial(
     from services.bebop_bridge.service import BridgeSettings
     from services.common.procs import free_tcp_port
     from services.fake_autopilot import FakeAutopilot, FakeAutopilotConfig
+    from services.launch import bridge_in_thread
 
     mport, vport = free_tcp_port(), free_tcp_port()
     opts = MavlinkOptions(
@@ -155,7 +127,7 @@ def _trial(
     )
     # The bridge listens first; it stops before the fake (its stop asks the vehicle to hold).
     with (
-        _bridge(endpoint, vehicle, backend, settings) as (node, stop),
+        bridge_in_thread(endpoint, vehicle, backend, settings) as (node, _, stop),
         FakeAutopilot(config) as fake,
     ):
         try:
@@ -182,11 +154,12 @@ def _bebop_trial(
     from services.bebop_bridge.bebop import BebopBackend, BebopOptions
     from services.bebop_bridge.service import BridgeSettings
     from services.fake_bebop import FakeBebop, FakeConfig
+    from services.launch import bridge_in_thread
 
     with FakeBebop(FakeConfig(scene=_scene(seed))) as fake:
         backend = BebopBackend(BebopOptions(ip="127.0.0.1", discovery_port=fake.discovery_port))
         settings = BridgeSettings(vehicle=vehicle, backend="bebop", log_level="WARNING")
-        with _bridge(endpoint, vehicle, backend, settings) as (node, stop):
+        with bridge_in_thread(endpoint, vehicle, backend, settings) as (node, _, stop):
             try:
                 landed, t0, flight_s = _land(node, stack, timeout_s)
             finally:

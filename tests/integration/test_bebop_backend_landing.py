@@ -11,16 +11,22 @@ from __future__ import annotations
 
 import json
 import math
-import threading
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from services.bebop_bridge.bebop import BebopBackend, BebopOptions
-from services.bebop_bridge.service import Bridge, BridgeSettings
+from services.bebop_bridge.service import BridgeSettings
 from services.fake_bebop import FakeBebop, FakeConfig
-from services.launch import Observer, RunOptions, Stack, client_node, service_specs, wait_alive
+from services.launch import (
+    Observer,
+    RunOptions,
+    Stack,
+    bridge_in_thread,
+    service_specs,
+    wait_alive,
+)
 
 pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[2]
@@ -37,22 +43,15 @@ def test_the_bebop_backend_lands_the_fake_on_its_pad_like_the_sim_backend(tmp_pa
             stack.start_service(spec, endpoint)
         backend = BebopBackend(BebopOptions(ip="127.0.0.1", discovery_port=fake.discovery_port))
         settings = BridgeSettings(vehicle=VEHICLE, backend="bebop")
-        with (
-            client_node(endpoint, "bebop_bridge", VEHICLE) as bridge_node,
-            client_node(endpoint, "up", VEHICLE) as node,
-        ):
-            bridge = Bridge(bridge_node, settings, backend)
-            thread = threading.Thread(target=bridge.run, name="bridge", daemon=True)
-            thread.start()
+        with bridge_in_thread(endpoint, VEHICLE, backend, settings, "up") as (node, bridge, stop):
             try:
                 observer = Observer(node)
                 wait_alive(node, ["bebop_bridge", *(s.name for s in specs)], stack)
                 observer.take_off(stack)
                 landed = observer.until_landed(stack, 70.0)
             finally:
-                bridge_node.request_stop("test over")
-                thread.join(10.0)
-        assert not thread.is_alive()
+                stopped = stop()
+        assert stopped, "the bridge thread did not end"
         world = fake.vehicle.world
         drone, pad = world.drone.state, world.pad_pose()
         pos_err_m = math.hypot(drone.position_m[0] - pad.x_m, drone.position_m[1] - pad.y_m)
