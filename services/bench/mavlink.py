@@ -110,11 +110,11 @@ def _trial(
         return _bebop_trial(seed, endpoint, stack, timeout_s, vehicle)
     from services.bebop_bridge.mavlink import MavlinkBackend, MavlinkOptions
     from services.bebop_bridge.service import BridgeSettings
-    from services.common.procs import free_tcp_port
+    from services.common.procs import free_udp_port
     from services.fake_autopilot import FakeAutopilot, FakeAutopilotConfig
     from services.launch import bridge_in_thread
 
-    mport, vport = free_tcp_port(), free_tcp_port()
+    mport, vport = free_udp_port(), free_udp_port()
     opts = MavlinkOptions(
         connect=f"udp:127.0.0.1:{mport}", mode=mode, camera=f"rtp://127.0.0.1:{vport}"
     )

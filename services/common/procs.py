@@ -29,6 +29,14 @@ def free_tcp_port(host: str = LOOPBACK) -> int:
         return int(s.getsockname()[1])
 
 
+def free_udp_port(host: str = LOOPBACK) -> int:
+    """A UDP port nobody is bound to right now (chosen by the OS): a free TCP port may be
+    a UDP port in use (an RTP receiver, a MAVLink link)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
 def wait_for_tcp(
     port: int,
     proc: subprocess.Popen[bytes] | None = None,

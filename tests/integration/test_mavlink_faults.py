@@ -23,7 +23,7 @@ import pytest
 from services.bebop_bridge import mavproto as mp
 from services.bebop_bridge.mavlink import MavlinkBackend, MavlinkOptions
 from services.bebop_bridge.mavproto import mav
-from services.common.procs import free_tcp_port
+from services.common.procs import free_udp_port
 from services.fake_autopilot import AutopilotParams, FakeAutopilot, FakeAutopilotConfig
 
 pytestmark = pytest.mark.integration
@@ -59,7 +59,7 @@ def _wait(pred, timeout_s: float, what: str) -> None:
 
 @contextmanager
 def flight(system_id: int = 0, fake_sysid: int = 1) -> Iterator[tuple[FakeAutopilot, Driver]]:
-    mport, vport = free_tcp_port(), free_tcp_port()
+    mport, vport = free_udp_port(), free_udp_port()
     backend = MavlinkBackend(
         MavlinkOptions(
             connect=f"udp:127.0.0.1:{mport}", camera=f"rtp://127.0.0.1:{vport}", system_id=system_id

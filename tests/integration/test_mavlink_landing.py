@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from services.common.procs import free_tcp_port
+from services.common.procs import free_tcp_port, free_udp_port
 from tests.integration.conftest import Processes
 
 pytestmark = pytest.mark.integration
@@ -40,7 +40,8 @@ def fly_the_fake_autopilot(
 ) -> None:
     """``helipad up --backend mavlink`` (``--split`` when asked) lands the fake autopilot;
     its camera pushed as RTP, or with ``rtsp`` served over RTSP (UDP) and pulled."""
-    mport, vport = free_tcp_port(), free_tcp_port()
+    mport = free_udp_port()
+    vport = free_tcp_port() if rtsp else free_udp_port()  # RTSP is served over TCP
     video = (
         ["--video-to", "", "--rtsp-port", str(vport)]
         if rtsp

@@ -33,7 +33,7 @@ from services.bebop_bridge.rtspwire import (
     format_response,
     take_message,
 )
-from services.common.procs import free_tcp_port, wait_for_tcp
+from services.common.procs import free_tcp_port, free_udp_port, wait_for_tcp
 from services.fake_autopilot import FakeAutopilot, FakeAutopilotConfig
 from services.fake_autopilot.__main__ import main as fake_autopilot_main
 from tests.integration.conftest import Processes
@@ -52,7 +52,7 @@ def _wait(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
 def _fake(rtsp_port: int = 0, session_timeout_s: int = 60) -> FakeAutopilot:
     return FakeAutopilot(
         FakeAutopilotConfig(
-            connect=f"udpout:127.0.0.1:{free_tcp_port()}",
+            connect=f"udpout:127.0.0.1:{free_udp_port()}",
             video_to="",
             rtsp_port=rtsp_port,
             rtsp_session_timeout_s=session_timeout_s,
@@ -64,7 +64,7 @@ def _fake(rtsp_port: int = 0, session_timeout_s: int = 60) -> FakeAutopilot:
 @contextlib.contextmanager
 def _backend(camera: str) -> Iterator[MavlinkBackend]:
     backend = MavlinkBackend(
-        MavlinkOptions(connect=f"udp:127.0.0.1:{free_tcp_port()}", camera=camera)
+        MavlinkOptions(connect=f"udp:127.0.0.1:{free_udp_port()}", camera=camera)
     )
     backend.start()
     try:
@@ -152,7 +152,7 @@ def test_a_server_dying_mid_stream_is_reported_and_the_stream_comes_back(
 @pytest.mark.timeout(40)
 def test_helipad_fake_autopilot_serves_its_camera_with_rtsp_port(processes: Processes) -> None:
     port = free_tcp_port()
-    args = ["--connect", f"udpout:127.0.0.1:{free_tcp_port()}", "--video-to", ""]
+    args = ["--connect", f"udpout:127.0.0.1:{free_udp_port()}", "--video-to", ""]
     fake = processes.start(
         "fake-autopilot",
         ["-m", "services.fake_autopilot", *args, "--rtsp-port", str(port), "--test-pattern"],
@@ -172,7 +172,7 @@ def test_a_bad_rtsp_port_is_refused_at_the_command_line(capsys: pytest.CaptureFi
     assert "--rtsp-port: must be in [0, 65535]" in capsys.readouterr().err
     with socket.create_server(("127.0.0.1", 0)) as taken:
         port = taken.getsockname()[1]
-        link = f"udpout:127.0.0.1:{free_tcp_port()}"
+        link = f"udpout:127.0.0.1:{free_udp_port()}"
         code = fake_autopilot_main(["--rtsp-port", str(port), "--video-to", "", "--connect", link])
     assert code == 1
     err = capsys.readouterr().err.strip()
@@ -384,7 +384,7 @@ def test_an_unreachable_camera_fails_the_backend_start_in_one_line() -> None:
     port = free_tcp_port()  # nobody listens
     backend = MavlinkBackend(
         MavlinkOptions(
-            connect=f"udp:127.0.0.1:{free_tcp_port()}",
+            connect=f"udp:127.0.0.1:{free_udp_port()}",
             camera=f"rtsp://admin:hunter2@127.0.0.1:{port}/live",
         )
     )
