@@ -46,6 +46,11 @@ log = logging.getLogger("services.recorder")
 FLUSH_POLL_S = 0.1
 #: Messages waiting beyond which the status line is a warning (about 6 s of a landing).
 BACKLOG_WARNING = 1000
+#: Messages waiting beyond which an idle-policy recorder takes normal CPU time (its nice
+#: value kept) until the backlog is back under ``BACKLOG_WARNING // 10``: on a machine
+#: the loop saturates, an idle recorder would otherwise never catch up and its memory
+#: would grow until the flight ends (about 18 s of a landing).
+BACKLOG_LEAVE_IDLE = 3000
 
 
 @dataclass(frozen=True)
@@ -154,6 +159,11 @@ class RecorderService:
         )
         self._status_period_ns = int(settings.status_period_s * 1e9)
         self._next_status_ns = node.time_ns() + self._status_period_ns
+        #: Whether this process was put at the idle policy (``run_niced``): only then
+        #: does a backlog take it out, and back in once drained.
+        self.runs_idle = False
+        #: True while a backlog has the recorder out of the idle policy.
+        self.catching_up = False
         log.info("recording %s to %s", _text(self.key_pattern), settings.output)
 
     def on_sample(self, sample: RawSample) -> None:
@@ -164,10 +174,29 @@ class RecorderService:
         """Flush the open chunk once it is due; log the counts every status period."""
         now_ns = self.node.time_ns()
         self.writer.flush_if_due(now_ns)
+        if self.runs_idle:
+            self._guard_backlog(self.node.pending())
         if self._status_period_ns > 0 and now_ns >= self._next_status_ns:
             self._log_status()
             self._next_status_ns = now_ns + self._status_period_ns
         return FLUSH_POLL_S
+
+    def _guard_backlog(self, waiting: int) -> None:
+        """Leave the idle policy while a backlog grows past ``BACKLOG_LEAVE_IDLE``, back to
+        it once drained: the loop keeps priority, and the recording is never lost to
+        memory."""
+        if not self.catching_up and waiting > BACKLOG_LEAVE_IDLE:
+            self.catching_up = True
+            done = normal_process()
+            log.warning(
+                "%d messages waiting: the recorder %s normal CPU time to catch up",
+                waiting,
+                "takes" if done else "could not take (not allowed here)",
+            )
+        elif self.catching_up and waiting < BACKLOG_WARNING // 10:
+            self.catching_up = False
+            idle_process()
+            log.info("backlog drained (%d waiting): the recorder runs idle again", waiting)
 
     def _log_status(self) -> None:
         s = self.writer.stats
@@ -221,12 +250,13 @@ def run(node: Node, settings: RecorderSettings) -> None:
 
 def run_niced(node: Node, settings: RecorderSettings) -> None:
     """The recorder process's logic (``python -m services.recorder``): its priority
-    lowered, then ``run``."""
+    lowered, then the service under the shared runner."""
     if settings.nice:
         renice_process(settings.nice)
-    if settings.sched_idle:
-        idle_process()
-    run(node, settings)
+    idle = settings.sched_idle and idle_process()
+    service = RecorderService(node, settings)
+    service.runs_idle = idle
+    serve(node, service, RecorderService.IO)
 
 
 def renice_process(increment: int) -> None:
@@ -244,20 +274,40 @@ def renice_process(increment: int) -> None:
             log.debug("renice of thread %d: %s", tid, exc)
 
 
-def idle_process() -> None:
+def idle_process() -> bool:
     """Put every thread of this process at the ``SCHED_IDLE`` policy (threads started
     later inherit it): it runs only on CPU time no other policy's thread wants, and is
     preempted by them at once. Where there is no such policy, or it is refused, the
-    recorder keeps its nice value (logged, not fatal)."""
-    policy = getattr(os, "SCHED_IDLE", None)
-    if policy is None:
+    recorder keeps its nice value (logged, not fatal). True if every thread is idle."""
+    if not hasattr(os, "SCHED_IDLE"):
         log.info("no SCHED_IDLE on this system: the recorder keeps its nice value only")
-        return
+        return False
+    return _set_policy("SCHED_IDLE")
+
+
+def normal_process() -> bool:
+    """Every thread of this process back to the normal policy (its nice value kept);
+    False where that is refused (an unprivileged process may not leave ``SCHED_IDLE``)
+    or there is no such policy."""
+    return _set_policy("SCHED_OTHER")
+
+
+def _set_policy(name: str) -> bool:
+    """Every thread of this process at the scheduling policy ``os.<name>``; False if one
+    was refused (a thread that ended meanwhile does not count)."""
+    policy = getattr(os, name, None)
+    if policy is None:
+        return False
+    done = True
     for tid in _threads():
         try:
             os.sched_setscheduler(tid, policy, os.sched_param(0))
-        except OSError as exc:  # a thread that ended meanwhile, or not allowed
-            log.debug("SCHED_IDLE for thread %d: %s", tid, exc)
+        except ProcessLookupError:
+            continue
+        except OSError as exc:  # not allowed
+            log.debug("%s for thread %d: %s", name, tid, exc)
+            done = False
+    return done
 
 
 def _threads() -> list[int]:

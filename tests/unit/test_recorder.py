@@ -168,3 +168,35 @@ def test_helipad_up_tells_the_recorder_of_the_bridges_video_only_when_it_is_sent
     assert "--camera-video" not in recorder_args(backend="sim")
     # With a camera-info file the bridge may rectify the frames, and then sends no units.
     assert "--camera-video" not in recorder_args(backend="bebop", camera_info="cam.yaml")
+
+
+def test_a_growing_backlog_takes_an_idle_recorder_out_of_idle_until_it_drains(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import services.recorder.service as service_module
+    from services.recorder.service import BACKLOG_LEAVE_IDLE, BACKLOG_WARNING
+
+    calls: list[str] = []
+    monkeypatch.setattr(service_module, "normal_process", lambda: calls.append("normal") or True)
+    monkeypatch.setattr(service_module, "idle_process", lambda: calls.append("idle") or True)
+    service = RecorderService(
+        FakeNode("recorder", "rec"), RecorderSettings(output=str(tmp_path / "r.mcap"), view=False)
+    )
+    assert not service.runs_idle  # only run_niced, having put the process idle, sets it
+    service.tick(0.0)
+    assert calls == []
+    service.runs_idle = True
+    for waiting in (BACKLOG_LEAVE_IDLE, BACKLOG_LEAVE_IDLE + 1, 5000, BACKLOG_WARNING, 99, 50):
+        service._guard_backlog(waiting)
+        calls.append(f"{waiting}:{service.catching_up}")
+    assert calls == [
+        f"{BACKLOG_LEAVE_IDLE}:False",
+        "normal",
+        f"{BACKLOG_LEAVE_IDLE + 1}:True",
+        "5000:True",
+        f"{BACKLOG_WARNING}:True",
+        "idle",
+        "99:False",
+        "50:False",
+    ]
+    service.writer.close()
