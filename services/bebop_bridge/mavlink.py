@@ -63,6 +63,7 @@ from numpy.typing import NDArray
 from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.pad import DEFAULT_PAD_SPEC, PadSpec
 from helipad.pcmd import Pcmd
+from helipad.servo import BEBOP2_MOUNT
 from schemas import Track
 from services.bebop_bridge import mavproto as mp
 from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry
@@ -108,7 +109,9 @@ class MavlinkOptions:
     stream_warmup_s: float = 0.5
     heartbeat_timeout_s: float = 3.0
     camera_height_landed_m: float = 0.05
-    camera_forward_m: float = 0.0
+    #: The camera's centre in body FLU (m): LANDING_TARGET is the pad's offset from the
+    #: vehicle's centre, not the camera's (the servo's ``mount_offset_m``, same default).
+    mount_offset_m: tuple[float, ...] = BEBOP2_MOUNT.offset_m
     takeoff_alt_m: float = 2.0
     color: bool = False
 
@@ -122,6 +125,12 @@ class MavlinkOptions:
             if not 20 <= getattr(self, name) <= 100:
                 raise ValueError(f"{name}: must be in [20, 100], got {getattr(self, name)}")
         camera_source(self.camera)  # validates
+        if len(self.mount_offset_m) != 3 or not all(
+            math.isfinite(v) and abs(v) <= 2.0 for v in self.mount_offset_m
+        ):
+            raise ValueError(
+                f"mount_offset_m: three finite metres within 2 m, got {self.mount_offset_m}"
+            )
 
 
 def camera_source(text: str) -> tuple[str, Any]:
@@ -726,7 +735,8 @@ class MavlinkBackend:
         fix = mp.target_fix(
             xy.mean(axis=0),
             depth_m,
-            camera_forward_m=self.options.camera_forward_m,
+            camera_forward_m=self.options.mount_offset_m[0],
+            camera_right_m=-self.options.mount_offset_m[1],
             corners_xy=xy,
             model_corners_m=self._model_corners,
         )

@@ -201,6 +201,7 @@ def target_fix(
     depth_m: float,
     *,
     camera_forward_m: float = 0.0,
+    camera_right_m: float = 0.0,
     corners_xy: ArrayLike | None = None,
     model_corners_m: ArrayLike | None = None,
 ) -> TargetFix:
@@ -208,15 +209,17 @@ def target_fix(
 
     A nadir camera, image top towards the nose (docs/architecture.md §3.2): image x is body right,
     image y is body backwards. ``depth_m`` is the camera's height above the pad (the
-    altitude the IBVS uses as Z), ``camera_forward_m`` the camera's offset ahead of the
-    vehicle's centre.
+    altitude the IBVS uses as Z), ``camera_forward_m`` and ``camera_right_m`` the camera's
+    offset ahead of and to the right of the vehicle's centre: ``body_frd_m`` is the pad
+    from the vehicle's centre (the angles stay the camera's own, as ArduPilot takes them
+    with its ``PLND_CAM_POS_*``).
     """
     x, y = (float(c) for c in np.asarray(center_xy, dtype=np.float64)[:2])
     if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(depth_m) and depth_m > 0):
         raise ValueError(
             f"center_xy and depth_m must be finite, depth > 0; got {x}, {y}, {depth_m}"
         )
-    body = np.array([camera_forward_m - y * depth_m, x * depth_m, depth_m])
+    body = np.array([camera_forward_m - y * depth_m, camera_right_m + x * depth_m, depth_m])
     yaw = 0.0
     if corners_xy is not None and model_corners_m is not None:
         yaw = _rotation_2d(

@@ -46,6 +46,7 @@ from numpy.typing import NDArray
 from helipad.camera import BEBOP2, CameraModel
 from helipad.pad import DEFAULT_PAD
 from helipad.pcmd import HOVER, VelocityLoop
+from helipad.servo import BEBOP2_MOUNT
 from helipad.sim.scenarios import DEFAULT_SCENARIO
 from helipad.stats import percentiles
 from schemas import (
@@ -136,8 +137,13 @@ class BridgeSettings(ServiceSettings):
     mavlink_connect, mavlink_mode, camera, system_id : str, str, str, int
         The mavlink backend (``services.bebop_bridge.mavlink``): the link (``udp:``,
         ``udpin:``, ``tcp:`` or a serial device), ``velocity`` or ``target``, the camera
-        source (``rtp://HOST:PORT``, ``/dev/videoN``) and the vehicle's system id (0: the
-        first autopilot heard).
+        source (``rtp://HOST:PORT``, ``rtsp://...``, ``/dev/videoN``) and the vehicle's
+        system id (0: the first autopilot heard).
+    mount_offset_m : tuple of 3 floats
+        The camera's centre in body FLU, metres: where LANDING_TARGET (mavlink
+        ``target`` mode) puts the pad relative to the vehicle's centre. The same name
+        and default as the servo's (``helipad.servo_settings.ServoSettings``), so one
+        top-level ``mount_offset_m`` or ``HELIPAD_MOUNT_OFFSET_M`` sets both.
     """
 
     backend: str = "sim"
@@ -161,6 +167,7 @@ class BridgeSettings(ServiceSettings):
     mavlink_mode: str = DEFAULT_MODE
     camera: str = DEFAULT_CAMERA
     system_id: int = DEFAULT_SYSTEM_ID
+    mount_offset_m: tuple[float, ...] = BEBOP2_MOUNT.offset_m
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -187,6 +194,7 @@ class BridgeSettings(ServiceSettings):
             camera=self.camera,
             system_id=self.system_id,
             color=self.color,
+            mount_offset_m=tuple(float(v) for v in self.mount_offset_m),
         )
 
     def limits(self) -> SafetyLimits:

@@ -56,7 +56,6 @@ class AutopilotParams:
     land_speed_mps: float = 0.5  # MPC_LAND_SPEED
     disarm_land_s: float = 2.0  # COM_DISARM_LAND
     rangefinder: bool = True
-    camera_forward_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.offboard_loss_action not in ("hold", "land"):

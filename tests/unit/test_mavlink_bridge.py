@@ -153,22 +153,38 @@ def test_landing_target_puts_the_pad_where_each_autopilot_wants_it(autopilot: st
     from services.bebop_bridge.mavlink import MavlinkBackend, MavlinkOptions
     from services.bebop_bridge.mavproto import mav
 
-    backend = MavlinkBackend(MavlinkOptions(mode="target"))
+    # The camera 0.10 m ahead of the vehicle's centre and 0.05 m to its left (FLU).
+    backend = MavlinkBackend(MavlinkOptions(mode="target", mount_offset_m=(0.10, 0.05, 0.0)))
     backend._v.autopilot = autopilot
-    # The pad 0.2 * fx px right of the image centre, seen from 2 m: 0.4 m to the right.
+    # The pad 0.2 * fx px right of the image centre, seen from 2 m: 0.4 m to the camera's
+    # right, so 0.10 m ahead of and 0.35 m to the right of the vehicle's centre.
     track = _centred_track(0.2 * BEBOP2.fx_px, 0.0)
     ned = np.array([1.0, 2.0, -2.0])
     msg = backend._landing_target(track, 2.0, ned, yaw=np.pi / 2)  # heading east
     assert msg.position_valid == 1
-    assert msg.angle_x == pytest.approx(np.arctan(0.2), abs=1e-3)
+    assert msg.angle_x == pytest.approx(np.arctan(0.2), abs=1e-3)  # the camera's own
     if autopilot == "px4":
         assert msg.frame == mav.MAV_FRAME_LOCAL_NED
-        # Right of an east-heading vehicle is south: 0.4 m less north.
-        assert (msg.x, msg.y, msg.z) == pytest.approx((0.6, 2.0, 0.0), abs=1e-3)
+        # Ahead of an east-heading vehicle is east, its right is south.
+        assert (msg.x, msg.y, msg.z) == pytest.approx((0.65, 2.1, 0.0), abs=1e-3)
     else:
         assert msg.frame == mav.MAV_FRAME_BODY_FRD
-        assert (msg.x, msg.y, msg.z) == pytest.approx((0.0, 0.4, 2.0), abs=1e-3)
-        assert msg.distance == pytest.approx(np.hypot(0.4, 2.0), abs=1e-3)
+        assert (msg.x, msg.y, msg.z) == pytest.approx((0.10, 0.35, 2.0), abs=1e-3)
+        # ArduPilot divides x, y, z by the distance: the same vector's length.
+        assert msg.distance == pytest.approx(np.linalg.norm((0.10, 0.35, 2.0)), abs=1e-3)
+
+
+def test_the_landing_target_offset_is_the_servo_s_mount_setting_by_default() -> None:
+    from helipad.servo_settings import ServoSettings
+    from services.bebop_bridge.mavlink import MavlinkOptions
+
+    assert BridgeSettings().mount_offset_m == ServoSettings().mount_offset_m
+    assert MavlinkOptions().mount_offset_m == ServoSettings().mount_offset_m
+    moved = BridgeSettings(backend="mavlink", mount_offset_m=(0.2, 0.0, 0.0))
+    assert moved.mavlink_options().mount_offset_m == (0.2, 0.0, 0.0)
+    for bad in ((0.1, 0.0), (float("nan"), 0.0, 0.0), (5.0, 0.0, 0.0)):
+        with pytest.raises(ValueError, match="mount_offset_m"):
+            BridgeSettings(backend="mavlink", mount_offset_m=bad)
 
 
 def test_the_sim_camera_renders_the_pad_below_the_vehicle() -> None:
