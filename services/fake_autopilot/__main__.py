@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -142,7 +143,14 @@ def _write_stats(fake: object, path: str) -> None:
             "covered_s": round(float(d.sum()) / 1e3, 1),
         }
 
+    world = fake.vehicle.sim.world  # type: ignore[attr-defined]
+    drone, pad = world.drone.state, world.pad_pose()
     stats = {
+        # Where the vehicle's centre stands from the pad's (ground truth), once landed.
+        "flying_state": drone.flying_state,
+        "pad_error_m": round(
+            math.hypot(drone.position_m[0] - pad.x_m, drone.position_m[1] - pad.y_m), 4
+        ),
         "counters": dict(fake.counters),  # type: ignore[attr-defined]
         "setpoint_intervals": gaps(fake.setpoint_times),  # type: ignore[attr-defined]
         "landing_target_intervals": gaps(fake.target_times),  # type: ignore[attr-defined]

@@ -56,6 +56,8 @@ def fly_the_fake_autopilot(
             "--connect",
             f"udpout:127.0.0.1:{mport}",
             *video,
+            "--stats-file",
+            str(tmp_path / "fake-stats.json"),
             "--log-level",
             "INFO",
         ],
@@ -87,10 +89,14 @@ def fly_the_fake_autopilot(
         timeout=160,
     )
     assert fake.popen.poll() is None, f"the fake autopilot died:\n{fake.log()[-2000:]}"
+    assert fake.terminate() == 0, fake.log()[-2000:]  # it writes its stats on the way out
+    truth = json.loads((tmp_path / "fake-stats.json").read_text(encoding="utf-8"))
     assert up.returncode == 0, f"exit {up.returncode}\n{up.stdout}\n{up.stderr[-3000:]}"
     summary = json.loads(up.stdout.strip().splitlines()[-1])
     print(json.dumps({k: summary[k] for k in ("landed", "time_s", "frames", "latency_ms")}))
     assert summary["landed"] is True
+    # The vehicle's centre on the pad (the fake's ground truth), not its nose camera's.
+    assert truth["flying_state"] == "landed" and truth["pad_error_m"] < 0.03, truth
     assert summary["bridge_status"]["backend"] == "mavlink"
     assert summary["frames"] > 20  # the camera reached the bridge (its rate depends on the load)
     bridge_log = (tmp_path / "logs" / "bebop_bridge.log").read_text(encoding="utf-8")
