@@ -39,7 +39,9 @@ _VELOCITY_FIELDS = ("vx_mps", "vy_mps", "vz_mps", "yaw_rate_radps")
 class KeyComparison:
     """Counts of one output key.
 
-    ``missing``: recorded, not produced again; ``extra``: produced, not recorded.
+    ``missing``: recorded, not produced again; ``extra``: produced, not recorded;
+    ``cut_at_end``: produced at its service's last recorded step (or later), not
+    recorded: an output the run's stop cut off (not a difference).
     """
 
     recorded: int = 0
@@ -48,6 +50,7 @@ class KeyComparison:
     different: int = 0
     missing: int = 0
     extra: int = 0
+    cut_at_end: int = 0
 
     def to_dict(self) -> dict[str, int]:
         return dict(vars(self))
@@ -91,7 +94,9 @@ class Comparison:
 
 
 def compare_outputs(
-    recorded: Mapping[str, Sequence[bytes]], fresh: Mapping[str, Sequence[bytes]]
+    recorded: Mapping[str, Sequence[bytes]],
+    fresh: Mapping[str, Sequence[bytes]],
+    last_input_seq: Mapping[str, int] | None = None,
 ) -> Comparison:
     """Compare the payloads of each key name in ``recorded`` (arrival order) with ``fresh``.
 
@@ -100,6 +105,10 @@ def compare_outputs(
     recorded, fresh : mapping of key name to list of bytes
         Payloads per key-table name, in the order they were received. Keys of
         ``fresh`` absent from ``recorded`` are compared too (all extra).
+    last_input_seq : mapping of key name to int, optional
+        Per output key, the seq of its service's last recorded step: an output
+        produced at that seq or later and not recorded is ``cut_at_end`` (the run
+        stopped before it was recorded), not extra.
 
     Raises
     ------
@@ -123,6 +132,10 @@ def compare_outputs(
                     stats.missing += 1
                     result.differences.append((order, f"{where}: recorded, not produced"))
                 elif i >= len(a):
+                    end = (last_input_seq or {}).get(name)
+                    if end is not None and seq is not None and seq >= end:
+                        stats.cut_at_end += 1
+                        continue
                     stats.extra += 1
                     result.differences.append((order, f"{where}: produced, not recorded"))
                 else:

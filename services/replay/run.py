@@ -33,11 +33,14 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import schemas
 from helipad.pad import DEFAULT_PAD
+from schemas.io import service_io
 from services.replay import compare as cmp
 from services.replay.recording import (
     INPUT_KEYS,
     OUTPUT_KEYS,
+    REPLAYED,
     Recording,
     ReplayError,
     load_recording,
@@ -203,4 +206,31 @@ def compare_with_recording(
 ) -> cmp.Comparison:
     """The recorded outputs of the replayed services against the fresh ones."""
     recorded = {name: [m.payload for m in recording.by_name(name)] for name in OUTPUT_KEYS}
-    return cmp.compare_outputs(recorded, {name: list(fresh.get(name, [])) for name in OUTPUT_KEYS})
+    fresh_lists = {name: list(fresh.get(name, [])) for name in OUTPUT_KEYS}
+    return cmp.compare_outputs(recorded, fresh_lists, _last_step_seqs(recording))
+
+
+def _last_step_seqs(recording: Recording) -> dict[str, int]:
+    """Per output key, the newest seq any output of its service was recorded with: its
+    last step live, whose other outputs the recording may have lost when the run
+    stopped (a service stopped between two puts, a last batch never flushed)."""
+    out: dict[str, int] = {}
+    for service in REPLAYED:
+        io = service_io(service)
+        seqs = [
+            seq
+            for name in io.outputs
+            for m in recording.by_name(name)[-1:]
+            if (seq := _seq_of(m.payload)) is not None
+        ]
+        for name in io.outputs if seqs else ():
+            out[name] = max(seqs)
+    return out
+
+
+def _seq_of(payload: bytes) -> int | None:
+    try:
+        seq = getattr(schemas.decode_any(payload), "seq", None)
+    except schemas.DecodeError:
+        return None
+    return seq if isinstance(seq, int) else None

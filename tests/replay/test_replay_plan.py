@@ -175,6 +175,19 @@ def test_moved_corners_changed_velocity_and_lost_messages_are_reported(run_file)
 # -- bad input: a clear error, exit status 2, nothing raised -------------------------
 
 
+def test_an_output_of_the_last_input_missing_from_the_recording_is_cut_not_extra(run_file):
+    tracks = _payloads(run_file, "track")
+    recorded = {"track": tracks[:-1]}  # the recorder stopped before the last track came
+    last = schemas.decode(tracks[-1], schemas.Track).seq
+    cut = compare_outputs(recorded, {"track": tracks}, {"track": last})
+    assert cut.all_identical and cut.per_key["track"].cut_at_end == 1
+    assert cut.per_key["track"].extra == 0
+    # Without the recording's end, or for an earlier seq, it is a difference.
+    assert compare_outputs(recorded, {"track": tracks}).per_key["track"].extra == 1
+    later = compare_outputs(recorded, {"track": tracks}, {"track": last + 1})
+    assert later.per_key["track"].extra == 1 and not later.all_identical
+
+
 def _cli(capsys, *argv):
     code = cli_main(["replay", *map(str, argv)])
     return code, capsys.readouterr()

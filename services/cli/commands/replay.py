@@ -183,6 +183,11 @@ def _print(summary: dict[str, Any], n_listed: int) -> None:
             f"  {name:14s} recorded {k['recorded']:5d} fresh {k['fresh']:5d} "
             f"identical {k['identical']:5d} different {k['different']:4d} "
             f"missing {k['missing']:4d} extra {k['extra']:4d}"
+            + (
+                f" (+{k['cut_at_end']} of the last step, cut by the run's stop)"
+                if k.get("cut_at_end")
+                else ""
+            )
         )
     for line in c["first_differences"][:n_listed]:
         print(f"  {line}")
