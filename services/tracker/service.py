@@ -132,6 +132,8 @@ class TrackerService:
         self._pub_search = node.publisher("camera/search", SearchFrame)
         self._search_period_ns = int(1e9 / settings.search_hz) if settings.search_hz > 0 else None
         self._last_search_ns: int | None = None
+        #: The status of the last track published from a frame (a loss is logged).
+        self._last_status = ""
 
     def on_detection(self, det: Detection) -> None:
         """Start a track from a found detection (catch-up to the newest frame), publish it."""
@@ -167,7 +169,14 @@ class TrackerService:
             self.node.library_error(f"tracking frame {frame.seq}")
             self.tracker.reset()
             return
-        self._pub_track.put(track_message(result))
+        message = track_message(result)
+        if message.status != self._last_status:  # a loss (and its reason) is readable in the log
+            if self._last_status == TRACKING:
+                self.node.log.info(
+                    "track %s on frame %d: %s", message.status, frame.seq, message.reason or "-"
+                )
+            self._last_status = message.status
+        self._pub_track.put(message)
         period_ns, last_ns = self._search_period_ns, self._last_search_ns
         if result.status == TRACKING or period_ns is None:
             return
