@@ -77,6 +77,13 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
 _LANDING_MAX = 600.0
 
 
+def check_mount_offset(offset_m: tuple[float, ...]) -> None:
+    """``mount_offset_m``'s rule, for every setting of that name (the servo's, the
+    bridge's): three values within 1 m of the drone's centre."""
+    if len(offset_m) != 3 or not all(abs(float(v)) <= 1.0 for v in offset_m):
+        raise ValueError(f"mount_offset_m: must be 3 values in [-1, 1] m, got {offset_m!r}")
+
+
 @dataclass(frozen=True)
 class ServoSettings:
     """Servo law, limits, camera mount and landing thresholds.
@@ -178,12 +185,7 @@ class ServoSettings:
         for name in _LANDING_FIELDS:
             for v in _values(getattr(self, name)):
                 _check_range(name, v, 0.0, _LANDING_MAX, False)
-        if len(self.mount_offset_m) != 3 or not all(
-            abs(float(v)) <= 1.0 for v in self.mount_offset_m
-        ):
-            raise ValueError(
-                f"mount_offset_m: must be 3 values in [-1, 1] m, got {self.mount_offset_m!r}"
-            )
+        check_mount_offset(self.mount_offset_m)
         if len(self.view_margin) != 2:
             raise ValueError(f"view_margin: must be 2 values, got {self.view_margin!r}")
         try:  # the cross-field rules of the parameter sets, named by their fields

@@ -64,6 +64,7 @@ from helipad.camera import BEBOP2, CameraIntrinsics
 from helipad.pad import DEFAULT_PAD_SPEC, PadSpec
 from helipad.pcmd import Pcmd
 from helipad.servo import BEBOP2_MOUNT
+from helipad.servo_settings import check_mount_offset
 from schemas import Track
 from services.bebop_bridge import mavproto as mp
 from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry
@@ -125,12 +126,7 @@ class MavlinkOptions:
             if not 20 <= getattr(self, name) <= 100:
                 raise ValueError(f"{name}: must be in [20, 100], got {getattr(self, name)}")
         camera_source(self.camera)  # validates
-        if len(self.mount_offset_m) != 3 or not all(
-            math.isfinite(v) and abs(v) <= 2.0 for v in self.mount_offset_m
-        ):
-            raise ValueError(
-                f"mount_offset_m: three finite metres within 2 m, got {self.mount_offset_m}"
-            )
+        check_mount_offset(self.mount_offset_m)  # the servo's rule: one setting, one rule
 
 
 def camera_source(text: str) -> tuple[str, Any]:
