@@ -18,11 +18,11 @@ The camera: the bebop backend's H.264 units (``camera/video``) are kept as one
 cross the router at 30 fps (12 MB/s grey) only to be dropped, and keys outside the table
 are then not recorded.
 
-The landing loop comes first: the recorder's threads run ``SCHED_IDLE`` (and
-``nice``), so a woken loop process takes the CPU from it at once; a nice value alone
-only lowers its share, and a running niced recorder keeps a core for the rest of its
-time slice. Short of CPU, the recorder only lags (its input queue never drops, memory
-grows) until the CPU frees, at the latest when the run stops.
+The landing loop comes first: the recorder runs ``nice`` (and, with ``sched_idle``,
+at ``SCHED_IDLE``, which yields the CPU at once but can starve its Zenoh threads until
+the router drops what it cannot hand over; off by default). Short of CPU, the recorder
+only lags (its input queue never drops, memory grows) until the CPU frees, at the latest
+when the run stops.
 """
 
 from __future__ import annotations
@@ -79,7 +79,9 @@ class RecorderSettings(ServiceSettings):
         Added to the recorder process's nice value at start (0: unchanged).
     sched_idle : bool
         Run every thread of the recorder at the ``SCHED_IDLE`` policy (Linux; one way:
-        an unprivileged process cannot return to the normal policy).
+        an unprivileged process cannot return to the normal policy). Off by default: its
+        Zenoh threads starve on a loaded machine, and the router then drops samples it
+        cannot hand over (a frame and ibvs inputs went missing from recordings so).
     camera_video : bool
         The bridge sends every frame as an H.264 unit on ``camera/video`` (the bebop
         backend, frames not rectified): subscribe to each recorded key of the table but
@@ -94,7 +96,7 @@ class RecorderSettings(ServiceSettings):
     view: bool = True
     record_video: str = "raw"
     nice: int = 10
-    sched_idle: bool = True
+    sched_idle: bool = False
     camera_video: bool = False
 
     def __post_init__(self) -> None:
