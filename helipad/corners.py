@@ -346,12 +346,61 @@ def relabel_consistent(corners: ArrayLike, reference: ArrayLike) -> NDArray[np.f
     """
     pts = _as_points(corners, "corners", 12)
     ref = _as_points(reference, "reference", 12)
-    out = pts.copy()
-    for g in GROUPS:
-        turned = np.roll(pts[g], -2, axis=0)
-        if np.sum((turned - ref[g]) ** 2) < np.sum((pts[g] - ref[g]) ** 2):
-            out[g] = turned
-    return out
+    turned = pts[_HALF_TURN]
+    # Per group, the sum of its 8 squared coordinate differences (np.sum's order).
+    d_turned = ((turned - ref) ** 2).reshape(3, 8).sum(axis=1)
+    d_given = ((pts - ref) ** 2).reshape(3, 8).sum(axis=1)
+    flip = np.repeat(d_turned < d_given, 4)
+    return np.where(flip[:, None], turned, pts)
+
+
+#: Label k's partner under the half turn: each group of 4 rolled by 2.
+_HALF_TURN = np.concatenate([np.roll(np.arange(12)[g], -2) for g in GROUPS])
+
+
+def match_expected(
+    points: ArrayLike, expected_uv: ArrayLike, max_px: float
+) -> NDArray[np.float64] | None:
+    """Label 12 points by the expected corners they lie nearest, when that is unambiguous.
+
+    Each expected corner takes its nearest point; the result is accepted when
+    that is one-to-one, every point is within ``max_px`` of its expected corner,
+    and the expected corners are more than ``max_px`` plus that largest distance
+    apart. Then any other assignment puts some point more than ``max_px`` from
+    its expected corner, so this is the one labelling that ``relabel_consistent``
+    of ``label_corners`` could give within ``max_px``.
+
+    Parameters
+    ----------
+    points : array_like, shape (12, 2)
+        The points in any order.
+    expected_uv : array_like, shape (12, 2)
+        Where the labelled corners are expected (same units).
+    max_px : float
+        Largest distance allowed between a point and its expected corner.
+
+    Returns
+    -------
+    ndarray, shape (12, 2), or None
+        The points in label order, or None when the match is ambiguous or too far.
+    """
+    pts = _as_points(points, "points", 12)
+    exp = _as_points(expected_uv, "expected_uv", 12)
+    d = pts[:, None, :] - exp[None, :, :]
+    dist2 = np.add.reduce(d * d, axis=2)  # (point, expected corner)
+    nearest = dist2.argmin(axis=0)
+    if np.unique(nearest).size != 12:
+        return None
+    worst = float(np.sqrt(dist2[nearest, _LABELS].max()))
+    e = exp[_PAIRS_I] - exp[_PAIRS_J]
+    spacing = float(np.sqrt(np.add.reduce(e * e, axis=1).min()))
+    if worst > max_px or spacing <= max_px + worst:
+        return None
+    return pts[nearest]
+
+
+_LABELS = np.arange(12)
+_PAIRS_I, _PAIRS_J = np.triu_indices(12, k=1)
 
 
 # ---------------------------------------------------------------------------
@@ -559,6 +608,8 @@ def find_h_corners(
     center_uv: ArrayLike | None = None,
     keep: NDArray[np.uint8] | None = None,
     threshold: float | None = None,
+    expected_uv: ArrayLike | None = None,
+    max_expected_px: float = 6.0,
 ) -> HCorners:
     """Extract the H from a grey patch and return its 12 labelled corners.
 
@@ -566,6 +617,12 @@ def find_h_corners(
     given), resize to ``params.size_px`` (isotropic: the longer side), keep the
     H component, approximate and redraw its contour with blur, Shi-Tomasi for
     12 corners, optional ``cornerSubPix`` on the original patch, label.
+
+    With ``expected_uv`` (a tracker's prediction) the corners take the labels of
+    the expected corners they lie nearest when ``match_expected`` finds that
+    unambiguous; the section 3 labelling runs only otherwise. Where the labelling
+    followed by ``relabel_consistent`` towards ``expected_uv`` gives corners within
+    ``max_expected_px`` of it, this is the same answer at a fraction of the cost.
 
     Parameters
     ----------
@@ -582,6 +639,10 @@ def find_h_corners(
         Non-zero where the H may be (inside the ring).
     threshold : float, optional
         Grey level separating paint from ground; default Otsu on the patch.
+    expected_uv : array_like, shape (12, 2), optional
+        Where the labelled corners are expected, image coordinates.
+    max_expected_px : float
+        How far from ``expected_uv`` a corner labelled by it may lie.
 
     Returns
     -------
@@ -652,10 +713,15 @@ def find_h_corners(
     m = cv2.moments(mask, binaryImage=True)
     centroid_small = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]]) + box_origin
     centroid = (centroid_small + 0.5) / np.array([sx, sy]) - 0.5
-    center = centroid if center_uv is None else np.asarray(center_uv, float).reshape(2) - origin
-    lab = label_corners(pts, center)
     bx, by, bw, bh = stats[:4]
     bbox = (bx / sx + origin[0], by / sy + origin[1], bw / sx, bh / sy)
+    if expected_uv is not None:
+        matched = match_expected(pts + origin, expected_uv, max_expected_px)
+        if matched is not None:
+            lab = Labelling(matched, False, "labelled by the expected corners")
+            return HCorners(matched, lab, area_px, centroid + origin, bbox, stroke_px)
+    center = centroid if center_uv is None else np.asarray(center_uv, float).reshape(2) - origin
+    lab = label_corners(pts, center)
     if not lab:
         return HCorners.failed(f"labelling: {lab.reason}", area_px)
     return HCorners(lab.corners + origin, lab, area_px, centroid + origin, bbox, stroke_px)

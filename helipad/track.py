@@ -252,13 +252,20 @@ def _keep_frac(pad: PadSpec, params: TrackParams) -> float:
 
 
 def corners_in_box(
-    gray: NDArray[np.uint8], box_xywh: ArrayLike, pad: PadSpec, params: TrackParams
+    gray: NDArray[np.uint8],
+    box_xywh: ArrayLike,
+    pad: PadSpec,
+    params: TrackParams,
+    *,
+    expected_uv: ArrayLike | None = None,
 ) -> HCorners:
     """Extract and label the 12 corners of the H inside the pad's box (paper section 3).
 
     The patch is the box clipped to the image (its true offset is kept); the H
     is looked for inside a disc within the ring so the ring itself cannot be
-    taken for the H.
+    taken for the H. With ``expected_uv`` (the predicted corners) the labels are
+    taken from it when that is unambiguous within ``params.max_corner_residual_px``
+    (``helipad.corners.match_expected``: the labels the residual test would accept).
     """
     x, y, w, h = np.asarray(box_xywh, dtype=np.float64).tolist()
     H, W = gray.shape
@@ -271,7 +278,15 @@ def corners_in_box(
     keep = np.zeros(patch.shape, np.uint8)
     radius = _keep_frac(pad, params) * 0.25 * (w + h)
     cv2.circle(keep, (round(cu - x0), round(cv - y0)), max(1, round(radius)), 255, -1)
-    found = find_h_corners(patch, params.corners, origin_uv=(x0, y0), center_uv=(cu, cv), keep=keep)
+    found = find_h_corners(
+        patch,
+        params.corners,
+        origin_uv=(x0, y0),
+        center_uv=(cu, cv),
+        keep=keep,
+        expected_uv=expected_uv,
+        max_expected_px=params.max_corner_residual_px,
+    )
     r_in = 0.25 * (w + h) * pad.ring_inner_radius_m / pad.ring_outer_radius_m
     if found or r_in > params.fit_max_radius_px:
         return found
@@ -345,7 +360,11 @@ def track_step(
     if not flow:
         return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh, lost_by=LOST_BY_FLOW)
     box = flow.box_xywh
-    found = corners_in_box(nxt.gray, box, pad, params)
+    motion = flow if rotation_rad is None else replace(flow, rotation_rad=float(rotation_rad))
+    predicted = _predict(prev_c, motion.similarity())
+    found = corners_in_box(
+        nxt.gray, box, pad, params, expected_uv=predicted if check_residual else None
+    )
     if not found:
         return StepResult(False, f"corners: {found.reason}", box, lost_by=LOST_BY_CORNERS)
     # The circle is the tracked box's: a box that drifted off the pad or
@@ -361,8 +380,6 @@ def track_step(
             area_ratio=check.ratio,
             lost_by=LOST_BY_CHECK,
         )
-    motion = flow if rotation_rad is None else replace(flow, rotation_rad=float(rotation_rad))
-    predicted = _predict(prev_c, motion.similarity())
     corners = relabel_consistent(found.corners_uv, predicted)
     residual = float(np.max(np.linalg.norm(corners - predicted, axis=1)))
     if check_residual and residual > params.max_corner_residual_px:

@@ -12,6 +12,7 @@ from helipad.corners import (
     find_h_corners,
     half_turn_relabel,
     label_corners,
+    match_expected,
     relabel_consistent,
 )
 from helipad.pad import MAT, PAPER
@@ -177,6 +178,41 @@ def test_relabel_consistent_undoes_a_half_turn_per_group():
     moved = truth + np.array([3.0, -2.0])  # the reference is last frame's, slightly off
     np.testing.assert_allclose(relabel_consistent(mixed, moved), truth)
     np.testing.assert_allclose(relabel_consistent(half_turn_relabel(truth), truth), truth)
+
+
+def test_match_expected_labels_by_the_nearest_expected_corner():
+    truth = h_in_image(theta=0.2)
+    expected = truth + np.array([2.0, -1.5])  # a prediction a few pixels off
+    shuffled = truth[np.random.default_rng(3).permutation(12)]
+    np.testing.assert_array_equal(match_expected(shuffled, expected, 6.0), truth)
+    # It is the labelling relabel_consistent makes of label_corners' answer.
+    lab = label_corners(shuffled, CENTER)
+    np.testing.assert_array_equal(relabel_consistent(lab.corners, expected), truth)
+
+
+def test_match_expected_refuses_far_or_ambiguous_matches():
+    truth = h_in_image(theta=0.2)
+    assert match_expected(truth + 7.0, truth, 6.0) is None  # too far
+    # A small H (nearest corners 9 px apart) and a 5 px error: another labelling
+    # could also be within 6 px of the expected corners, so the match is not taken.
+    small = h_in_image(theta=0.2, px_per_m=100.0)
+    assert match_expected(small + np.array([5.0, 0.0]), small, 6.0) is None
+    twice = truth.copy()
+    twice[1] = truth[0] + 0.1  # two points nearest the same expected corner
+    assert match_expected(twice, truth, 6.0) is None
+
+
+def test_find_h_corners_with_expected_corners_gives_the_labelling_answer():
+    img, truth, c = draw_pad(PAPER, 300.0, theta=0.3, ring=False)
+    patch = img[120:360, 200:440]
+    plain = find_h_corners(patch, origin_uv=(200, 120), center_uv=c)
+    expected = half_turn_relabel(truth) + 1.0  # the other labelling, as a tracker may hold
+    hc = find_h_corners(patch, origin_uv=(200, 120), center_uv=c, expected_uv=expected)
+    assert hc and hc.labelling.reason == "labelled by the expected corners"
+    np.testing.assert_array_equal(hc.corners_uv, relabel_consistent(plain.corners_uv, expected))
+    assert hc.area_px == plain.area_px
+    far = find_h_corners(patch, origin_uv=(200, 120), center_uv=c, expected_uv=expected + 9.0)
+    np.testing.assert_array_equal(far.corners_uv, plain.corners_uv)  # labelled as ever
 
 
 # --------------------------------------------------------------------------- extraction
