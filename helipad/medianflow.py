@@ -8,7 +8,10 @@ wheel does), so it is built here on ``cv2.calcOpticalFlowPyrLK``:
 1. a regular grid of points in the box of the previous frame;
 2. pyramidal LK forward (previous -> next) and backward (next -> previous);
    the forward-backward (FB) error of a point is the distance between where it
-   started and where the backward track ends;
+   started and where the backward track ends. The backward track starts from
+   the forward flow's median shift and runs on two pyramid levels only (the
+   forward track searched the whole margin already); each point still finds its
+   own way back, so the FB error keeps its meaning;
 3. normalised cross-correlation (NCC) of the patches around each matched pair;
 4. of the points both directions tracked, keep those no worse than the median
    FB error *and* no worse than the median NCC (the better half by each);
@@ -417,6 +420,7 @@ def _lk(
     search_px: float,
     params: MedianFlowParams,
     finest: int = 0,
+    init_uv: NDArray[np.float32] | None = None,
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
     """Coarse-to-fine pyramidal LK of ``pts_uv`` from ``src`` to ``dst`` on stored levels.
 
@@ -426,6 +430,8 @@ def _lk(
     just skips that refinement. The coarsest level's crop holds the points
     plus ``search_px`` (scaled); each finer level's crop only the points and
     their current guesses plus a window, so a wide search costs little.
+    With ``init_uv`` (initial guesses good to a few pixels at level ``finest``)
+    the search starts one level above ``finest`` from those guesses instead.
     Points in and out are level-0 pixels.
     """
     win = params.win_size_px
@@ -443,6 +449,9 @@ def _lk(
     while top > finest and span / 2**top < 2 * win:
         top -= 1  # a search region under two windows at this level carries no flow
     guess: NDArray[np.float32] | None = None
+    if init_uv is not None:
+        top = min(top, finest + 1)
+        guess = np.asarray(init_uv, dtype=np.float32) / np.float32(2**top)
     status = np.zeros(len(pts_uv), dtype=bool)
     for level in range(top, finest - 1, -1):
         s = float(2**level)
@@ -541,7 +550,11 @@ def median_flow(
     if n_ok < params.min_points:
         return fail(f"too few points tracked forward ({n_ok})")
     p0, p1 = p0[ok], p1[ok]
-    p0b, st2 = _lk(nxt, prev, p1, search, params, finest)
+    # Backward from the forward flow's median shift, not from each point's own start
+    # (which would make the FB error vanish): two levels, not the whole search.
+    d = (p1 - p0).astype(np.float64)
+    back = p1 - np.asarray([_median(d[:, 0]), _median(d[:, 1])], dtype=np.float32)
+    p0b, st2 = _lk(nxt, prev, p1, search, params, finest, init_uv=back)
     h, w = prev.shape
     ok = st2 & (p1[:, 0] >= 0) & (p1[:, 0] < w) & (p1[:, 1] >= 0) & (p1[:, 1] < h)
     n_ok = int(np.count_nonzero(ok))
