@@ -600,6 +600,65 @@ def flatten_light(patch: NDArray[np.uint8], window_px: float) -> NDArray[np.uint
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
+@dataclass(frozen=True)
+class _HComponent:
+    """The H's component at the normalised size (``_h_component``); ``mask`` None if none."""
+
+    mask: NDArray[np.uint8] | None  # 0/255, cropped to its box plus a margin
+    stats: NDArray[np.float64]  # x, y, w, h, area at the normalised size
+    box_origin: NDArray[np.float64]  # normalised-size position of the mask's pixel (0, 0)
+    area_px: float  # original pixels squared
+    sx: float
+    sy: float
+    scale: float
+
+
+def _h_component(
+    gray: NDArray[np.uint8],
+    params: CornerParams,
+    keep: NDArray[np.uint8] | None,
+    threshold: float | None,
+) -> _HComponent:
+    """Paper section 2.3 up to the H's mask: threshold, resize, largest component in ``keep``."""
+    h, w = gray.shape
+    scale = params.size_px / max(h, w)
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    sx, sy = size[0] / w, size[1] / h  # cv2.resize maps pixel centres: u' = (u + .5) s - .5
+    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+    small = cv2.resize(gray, size, interpolation=interp)
+    if threshold is None:
+        _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
+    else:
+        _, binary = cv2.threshold(small, threshold, 255, cv2.THRESH_BINARY)
+    # The rest works on the H's bounding box plus a margin wider than the blur and
+    # the corner window: everything outside it is zero, so the results are those of
+    # the whole patch at a fraction of the cost.
+    margin = params.blur_ksize + params.block_size + 2
+    keep_small = None
+    rx0, ry0, rx1, ry1 = 0, 0, size[0], size[1]
+    if keep is not None:
+        keep_small = np.asarray(cv2.resize(keep, size, interpolation=cv2.INTER_NEAREST), np.uint8)
+        # Only the keep region can hold the H: components are labelled in its
+        # bounding box plus that margin, which contains the H's box plus margin
+        # below, so the mask and its statistics are those of the whole patch.
+        kx, ky, kw, kh = cv2.boundingRect(keep_small)
+        rx0, ry0 = max(kx - margin, 0), max(ky - margin, 0)
+        rx1, ry1 = min(kx + kw + margin, size[0]), min(ky + kh + margin, size[1])
+        keep_small = keep_small[ry0:ry1, rx0:rx1]
+    mask, stats = extract_h_mask(np.asarray(binary, np.uint8)[ry0:ry1, rx0:rx1], keep_small)
+    area_small = float(stats[4])
+    area_px = area_small / (sx * sy)
+    if area_small < params.min_h_area_px:
+        return _HComponent(None, stats, np.zeros(2), area_px, sx, sy, scale)
+    stats[:2] += (rx0, ry0)
+    bx0, by0 = max(int(stats[0]) - margin, 0), max(int(stats[1]) - margin, 0)
+    bx1 = min(int(stats[0] + stats[2]) + margin, size[0])
+    by1 = min(int(stats[1] + stats[3]) + margin, size[1])
+    mask = np.ascontiguousarray(mask[by0 - ry0 : by1 - ry0, bx0 - rx0 : bx1 - rx0])
+    box_origin = np.array([bx0, by0], np.float64)
+    return _HComponent(mask, stats, box_origin, area_px, sx, sy, scale)
+
+
 def find_h_corners(
     patch: NDArray[np.uint8],
     params: CornerParams = CornerParams(),
@@ -653,42 +712,11 @@ def find_h_corners(
     if keep is not None and np.asarray(keep).shape != gray.shape:
         raise ValueError(f"keep must have the patch's shape {gray.shape}, got {keep.shape}")
     origin = np.asarray(origin_uv, dtype=np.float64).reshape(2)
-    h, w = gray.shape
-    scale = params.size_px / max(h, w)
-    size = (max(1, round(w * scale)), max(1, round(h * scale)))
-    sx, sy = size[0] / w, size[1] / h  # cv2.resize maps pixel centres: u' = (u + .5) s - .5
-    interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
-    small = cv2.resize(gray, size, interpolation=interp)
-    if threshold is None:
-        _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
-    else:
-        _, binary = cv2.threshold(small, threshold, 255, cv2.THRESH_BINARY)
-    # The rest works on the H's bounding box plus a margin wider than the blur and
-    # the corner window: everything outside it is zero, so the results are those of
-    # the whole patch at a fraction of the cost.
-    margin = params.blur_ksize + params.block_size + 2
-    keep_small = None
-    rx0, ry0, rx1, ry1 = 0, 0, size[0], size[1]
-    if keep is not None:
-        keep_small = np.asarray(cv2.resize(keep, size, interpolation=cv2.INTER_NEAREST), np.uint8)
-        # Only the keep region can hold the H: components are labelled in its
-        # bounding box plus that margin, which contains the H's box plus margin
-        # below, so the mask and its statistics are those of the whole patch.
-        kx, ky, kw, kh = cv2.boundingRect(keep_small)
-        rx0, ry0 = max(kx - margin, 0), max(ky - margin, 0)
-        rx1, ry1 = min(kx + kw + margin, size[0]), min(ky + kh + margin, size[1])
-        keep_small = keep_small[ry0:ry1, rx0:rx1]
-    mask, stats = extract_h_mask(np.asarray(binary, np.uint8)[ry0:ry1, rx0:rx1], keep_small)
-    area_small = float(stats[4])
-    area_px = area_small / (sx * sy)
-    if area_small < params.min_h_area_px:
+    comp = _h_component(gray, params, keep, threshold)
+    mask, box_origin, area_px = comp.mask, comp.box_origin, comp.area_px
+    if mask is None:
         return HCorners.failed("no H component", area_px)
-    stats[:2] += (rx0, ry0)
-    bx0, by0 = max(int(stats[0]) - margin, 0), max(int(stats[1]) - margin, 0)
-    bx1 = min(int(stats[0] + stats[2]) + margin, size[0])
-    by1 = min(int(stats[1] + stats[3]) + margin, size[1])
-    mask = np.ascontiguousarray(mask[by0 - ry0 : by1 - ry0, bx0 - rx0 : bx1 - rx0])
-    box_origin = np.array([bx0, by0], np.float64)
+    sx, sy, scale = comp.sx, comp.sy, comp.scale
     stroke_small = _stroke_width(mask)
     smooth = _smooth_redraw(mask, params.approx_eps_px, params.blur_ksize)
     min_dist = max(2.0, params.min_distance_frac * stroke_small)
@@ -710,11 +738,7 @@ def find_h_corners(
         # A corner that wanders more than a stroke has locked onto something else.
         moved = np.linalg.norm(refined - pts, axis=1)
         pts = np.where((moved < 0.5 * stroke_px)[:, None], refined, pts)
-    m = cv2.moments(mask, binaryImage=True)
-    centroid_small = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]]) + box_origin
-    centroid = (centroid_small + 0.5) / np.array([sx, sy]) - 0.5
-    bx, by, bw, bh = stats[:4]
-    bbox = (bx / sx + origin[0], by / sy + origin[1], bw / sx, bh / sy)
+    centroid, bbox = _centroid_bbox(comp, origin)
     if expected_uv is not None:
         matched = match_expected(pts + origin, expected_uv, max_expected_px)
         if matched is not None:
@@ -725,3 +749,113 @@ def find_h_corners(
     if not lab:
         return HCorners.failed(f"labelling: {lab.reason}", area_px)
     return HCorners(lab.corners + origin, lab, area_px, centroid + origin, bbox, stroke_px)
+
+
+def _centroid_bbox(
+    comp: _HComponent, origin: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], tuple[float, float, float, float]]:
+    """The component's centroid (patch pixels) and its box (image pixels)."""
+    assert comp.mask is not None
+    m = cv2.moments(comp.mask, binaryImage=True)
+    centroid_small = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]]) + comp.box_origin
+    centroid = (centroid_small + 0.5) / np.array([comp.sx, comp.sy]) - 0.5
+    bx, by, bw, bh = comp.stats[:4]
+    bbox = (bx / comp.sx + origin[0], by / comp.sy + origin[1], bw / comp.sx, bh / comp.sy)
+    return centroid, bbox
+
+
+def refine_h_corners(
+    patch: NDArray[np.uint8],
+    expected_uv: ArrayLike,
+    stroke_px: float,
+    params: CornerParams = CornerParams(),
+    *,
+    origin_uv: ArrayLike = (0.0, 0.0),
+    keep: NDArray[np.uint8] | None = None,
+    max_px: float = 0.5,
+) -> HCorners:
+    """The H's 12 corners refined from where a tracker expects them, and the H's area.
+
+    The H's component is extracted as by ``find_h_corners`` (threshold, resize,
+    largest component in ``keep``: its area feeds the area check), but the
+    corners are not searched for: ``cornerSubPix`` on the grey patch starts at
+    the expected corners, which keep their labels. Departure from the paper
+    (section 4 runs the section 3 extraction on every tracked frame): the
+    Shi-Tomasi search, the contour redraw and the labelling are what a tracker
+    already knows to a few pixels; ``find_h_corners`` gives the same sub-pixel
+    corners from Shi-Tomasi's starting points instead.
+
+    Falsy when there is no H component, an expected corner is too near the
+    patch's edge, a corner moves more than ``max_px`` or half a stroke (the
+    expectation was off, or the corner is rounded and ``cornerSubPix`` slides
+    along its edge: the full extraction is the better judge then), a
+    refined corner is not on the component's edge (under an occluder, in flat
+    paint or ground), or off the H edge line it must lie on.
+
+    Parameters
+    ----------
+    patch : ndarray, shape (H, W), uint8
+    expected_uv : array_like, shape (12, 2)
+        Labelled corners expected, image coordinates.
+    stroke_px : float
+        The H's stroke width in patch pixels (sets the refinement window).
+    params : CornerParams
+    origin_uv : array_like, shape (2,)
+        Image position of the patch's pixel (0, 0).
+    keep : ndarray, same shape as ``patch``, uint8, optional
+        Non-zero where the H may be.
+    max_px : float
+        Largest move of a corner from where it was expected, patch pixels.
+    """
+    gray = _check_patch(patch, "patch")
+    if keep is not None and np.asarray(keep).shape != gray.shape:
+        raise ValueError(f"keep must have the patch's shape {gray.shape}, got {keep.shape}")
+    origin = np.asarray(origin_uv, dtype=np.float64).reshape(2)
+    exp = _as_points(expected_uv, "expected_uv", 12) - origin
+    comp = _h_component(gray, params, keep, None)
+    if comp.mask is None:
+        return HCorners.failed("no H component", comp.area_px)
+    h, w = gray.shape
+    win = int(np.clip(round(params.subpix_win_frac * stroke_px), 2, 15))
+    lo, hi = exp.min(axis=0), exp.max(axis=0)
+    if lo[0] < win + 1 or lo[1] < win + 1 or hi[0] > w - 2 - win or hi[1] > h - 2 - win:
+        return HCorners.failed("an expected corner is at the patch's edge", comp.area_px)
+    crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
+    refined = cv2.cornerSubPix(
+        gray, exp.astype(np.float32).reshape(-1, 1, 2), (win, win), (-1, -1), crit
+    ).reshape(-1, 2)
+    pts = refined.astype(np.float64)
+    d = pts - exp
+    moved = float(np.sqrt(np.add.reduce(d * d, axis=1).max()))
+    if moved > min(max_px, 0.5 * stroke_px):
+        return HCorners.failed(f"a corner moved {moved:.1f} px from where expected", comp.area_px)
+    if not _on_component_edge(
+        comp, pts, max(1, round(params.subpix_win_frac * stroke_px * comp.scale))
+    ):
+        return HCorners.failed("a corner is not on the H's edge", comp.area_px)
+    q = pts[:4]
+    q_next = q[_NEXT]
+    outer_area = 0.5 * abs(float(np.dot(q[:, 0], q_next[:, 1]) - np.dot(q[:, 1], q_next[:, 0])))
+    off = _off_h_lines(pts) / max(np.sqrt(outer_area), 1e-9)
+    if off > _MAX_OFF_LINE:
+        return HCorners.failed(f"not an H: a corner lies {off:.2f} of the size off its edge")
+    centroid, bbox = _centroid_bbox(comp, origin)
+    corners = pts + origin
+    lab = Labelling(corners, False, "refined from the expected corners")
+    return HCorners(corners, lab, comp.area_px, centroid + origin, bbox, float(stroke_px))
+
+
+def _on_component_edge(comp: _HComponent, pts: NDArray[np.float64], r: int) -> bool:
+    """Whether every point has both H and not-H pixels of the component's mask within ``r``."""
+    assert comp.mask is not None
+    mask = comp.mask
+    mh, mw = mask.shape
+    small = (pts + 0.5) * np.array([comp.sx, comp.sy]) - 0.5 - comp.box_origin
+    c = np.rint(small).astype(np.intp)
+    for u, v in c.tolist():
+        if not (0 <= u < mw and 0 <= v < mh):
+            return False
+        win = mask[max(v - r, 0) : v + r + 1, max(u - r, 0) : u + r + 1]
+        if not (win.min() == 0 and win.max() == 255):
+            return False
+    return True

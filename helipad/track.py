@@ -6,7 +6,15 @@ tracker follows the pad frame by frame and hands the IBVS 12 ordered corners:
 1. Median Flow moves the pad's box from the previous frame to this one
    (``helipad.medianflow``).
 2. Inside the box the H is extracted and its 12 corners found and labelled by
-   the detector's own code (``helipad.corners.find_h_corners``).
+   the detector's own code (``helipad.corners.find_h_corners``). Departure from
+   the paper, for the on-board budget: the H's component is still extracted on
+   every frame (its area feeds the check), but when ``cornerSubPix`` started at
+   the predicted corners moves none of them more than
+   ``TrackParams.refine_max_move_px``, those refined corners are taken
+   (``helipad.corners.refine_h_corners``) and the Shi-Tomasi search, the
+   contour redraw and the labelling are skipped; otherwise the full extraction
+   runs, its labels taken from the prediction when unambiguous
+   (``helipad.corners.match_expected``).
 3. The paper's per-frame safeguard: the area check of section 2.4 (H area over
    circle area within the profile's range, ``helipad.detect.area_check``), with
    the circle taken from the tracked box. If Median Flow reports failure or the
@@ -64,6 +72,7 @@ from helipad.corners import (
     HCorners,
     Labelling,
     find_h_corners,
+    refine_h_corners,
     relabel_consistent,
 )
 from helipad.detect import area_check
@@ -116,6 +125,13 @@ class TrackParams:
         When the box's ring (inner edge) is at most this and the corners
         cannot be extracted, they are read off the fitted pad model instead
         (``helipad.fit``, as the detector does on small pads).
+    refine_max_move_px : float
+        The predicted corners refined by ``cornerSubPix``
+        (``helipad.corners.refine_h_corners``) are taken when none moves more
+        than this; else the full extraction runs (0: always). Half a pixel:
+        on the rendered flights a refined corner moves less than 1 px and is as
+        near the truth as the extracted one; on the real mat frames rounded
+        corners let it slide 2-4 px along an edge (docs/tracking.md).
     """
 
     flow: MedianFlowParams = field(default_factory=MedianFlowParams)
@@ -124,12 +140,15 @@ class TrackParams:
     keep_radius_frac: float | None = None
     max_corner_residual_px: float = 6.0
     fit_max_radius_px: float = 36.0
+    refine_max_move_px: float = 0.5
 
     def __post_init__(self) -> None:
         if self.buffer_frames < 1:
             raise ValueError(f"buffer_frames must be >= 1, got {self.buffer_frames}")
         if self.keep_radius_frac is not None and not 0 < self.keep_radius_frac <= 1:
             raise ValueError(f"keep_radius_frac must be in (0, 1], got {self.keep_radius_frac}")
+        if self.refine_max_move_px < 0:
+            raise ValueError(f"refine_max_move_px must be >= 0, got {self.refine_max_move_px}")
         if self.max_corner_residual_px <= 0:
             raise ValueError(
                 f"max_corner_residual_px must be positive, got {self.max_corner_residual_px}"
@@ -278,6 +297,20 @@ def corners_in_box(
     keep = np.zeros(patch.shape, np.uint8)
     radius = _keep_frac(pad, params) * 0.25 * (w + h)
     cv2.circle(keep, (round(cu - x0), round(cv - y0)), max(1, round(radius)), 255, -1)
+    if expected_uv is not None and params.refine_max_move_px > 0:
+        # The ring's outer diameter spans the box: the stroke's width at that scale.
+        stroke_px = pad.h_stroke_m * 0.25 * (w + h) / pad.ring_outer_radius_m
+        refined = refine_h_corners(
+            patch,
+            expected_uv,
+            stroke_px,
+            params.corners,
+            origin_uv=(x0, y0),
+            keep=keep,
+            max_px=params.refine_max_move_px,
+        )
+        if refined:
+            return refined
     found = find_h_corners(
         patch,
         params.corners,

@@ -13,6 +13,7 @@ from helipad.corners import (
     half_turn_relabel,
     label_corners,
     match_expected,
+    refine_h_corners,
     relabel_consistent,
 )
 from helipad.pad import MAT, PAPER
@@ -250,6 +251,29 @@ def test_find_h_corners_returns_labelled_corners_at_subpixel_accuracy():
     err = np.linalg.norm(hc.corners_uv - truth, axis=1)
     assert np.median(err) < 0.5 and err.max() < 1.5
     assert hc.area_px == pytest.approx(PAPER.h_area_m2 * 300.0**2, rel=0.03)
+
+
+def test_refine_h_corners_from_a_close_prediction_keeps_its_labels():
+    img, truth, c = draw_pad(PAPER, 300.0, theta=0.3, ring=False)
+    patch = img[120:360, 200:440]
+    stroke = PAPER.h_stroke_m * 300.0
+    plain = find_h_corners(patch, origin_uv=(200, 120), center_uv=c)
+    # Last frame's corners in the other labelling, a fraction of a pixel off.
+    expected = half_turn_relabel(plain.corners_uv) + np.array([0.15, -0.1])
+    hc = refine_h_corners(patch, expected, stroke, origin_uv=(200, 120))
+    assert hc and hc.labelling.reason == "refined from the expected corners"
+    assert np.abs(hc.corners_uv - half_turn_relabel(plain.corners_uv)).max() < 0.3
+    assert np.abs(hc.corners_uv - half_turn_relabel(truth)).max() < 1.5
+    assert hc.area_px == plain.area_px  # the same component for the area check
+    # A prediction 3 px off moves the corners too far: the full extraction decides.
+    assert not refine_h_corners(patch, plain.corners_uv + 3.0, stroke, origin_uv=(200, 120))
+    # A corner painted over (flat ground: cornerSubPix leaves it where it was)
+    # is not on the H component's edge.
+    u, v = np.rint(plain.corners_uv[5] - (200, 120)).astype(int)
+    hidden = patch.copy()
+    hidden[v - 12 : v + 13, u - 12 : u + 13] = 30
+    refined = refine_h_corners(hidden, expected, stroke, origin_uv=(200, 120))
+    assert not refined and refined.reason == "a corner is not on the H's edge"
 
 
 def test_true_offset_of_a_patch_cut_at_the_frame_edge_is_kept():
