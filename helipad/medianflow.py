@@ -11,7 +11,9 @@ wheel does), so it is built here on ``cv2.calcOpticalFlowPyrLK``:
    started and where the backward track ends. The backward track starts from
    the forward flow's median shift and runs on two pyramid levels only (the
    forward track searched the whole margin already); each point still finds its
-   own way back, so the FB error keeps its meaning;
+   own way back, so the FB error keeps its meaning. Given a guess of the motion
+   (the tracker's constant-velocity one), the forward track also starts there
+   on two levels, and the whole search runs only if that step fails;
 3. normalised cross-correlation (NCC) of the patches around each matched pair;
 4. of the points both directions tracked, keep those no worse than the median
    FB error *and* no worse than the median NCC (the better half by each);
@@ -512,6 +514,8 @@ def median_flow(
     nxt: FlowFrame,
     box_xywh: ArrayLike,
     params: MedianFlowParams = MedianFlowParams(),
+    *,
+    guess_shift_uv: ArrayLike | None = None,
 ) -> MedianFlowResult:
     """One Median Flow step: where did the box in ``prev`` go in ``nxt``?
 
@@ -522,6 +526,10 @@ def median_flow(
     box_xywh : array_like, shape (4,)
         Axis-aligned box ``(x, y, w, h)`` in ``prev``, pixels.
     params : MedianFlowParams
+    guess_shift_uv : array_like, shape (2,), optional
+        A prediction of the motion (a tracker's constant-velocity guess, pixels).
+        The forward LK then starts there on two pyramid levels, not on the whole
+        search; if that step fails, the whole search runs as without a guess.
 
     Returns
     -------
@@ -533,6 +541,24 @@ def median_flow(
         raise ValueError("prev and nxt must be FlowFrame objects from build_frame")
     if prev.shape != nxt.shape:
         raise ValueError(f"prev and nxt differ in size: {prev.shape} vs {nxt.shape}")
+    if guess_shift_uv is not None:
+        guess = np.asarray(guess_shift_uv, dtype=np.float64)
+        if guess.shape != (2,) or not np.all(np.isfinite(guess)):
+            raise ValueError(f"guess_shift_uv must be 2 finite numbers, got {guess_shift_uv!r}")
+        seeded = _median_flow(prev, nxt, box, params, guess.astype(np.float32))
+        if seeded:
+            return seeded
+    return _median_flow(prev, nxt, box, params, None)
+
+
+def _median_flow(
+    prev: FlowFrame,
+    nxt: FlowFrame,
+    box: NDArray[np.float64],
+    params: MedianFlowParams,
+    guess_shift_uv: NDArray[np.float32] | None,
+) -> MedianFlowResult:
+    """``median_flow`` on checked arguments, its forward LK seeded when a guess is given."""
 
     def fail(reason: str, median_fb_px: float = np.nan, n_points: int = 0) -> MedianFlowResult:
         return MedianFlowResult(
@@ -545,7 +571,8 @@ def median_flow(
     p0 = _grid(box, params.grid_points)
     search = _search_margin_px(box, params)
     finest = flow_level(box, params, min(prev.max_level, nxt.max_level))
-    p1, ok = _lk(prev, nxt, p0, search, params, finest)
+    init = None if guess_shift_uv is None else p0 + guess_shift_uv
+    p1, ok = _lk(prev, nxt, p0, search, params, finest, init_uv=init)
     n_ok = int(np.count_nonzero(ok))
     if n_ok < params.min_points:
         return fail(f"too few points tracked forward ({n_ok})")

@@ -4,7 +4,8 @@ The detector runs rarely (and maybe on the ground); between its answers the
 tracker follows the pad frame by frame and hands the IBVS 12 ordered corners:
 
 1. Median Flow moves the pad's box from the previous frame to this one
-   (``helipad.medianflow``).
+   (``helipad.medianflow``), its search started at the pad centre's last
+   measured motion (constant velocity; the whole search if that fails).
 2. Inside the box the H is extracted and its 12 corners found and labelled by
    the detector's own code (``helipad.corners.find_h_corners``). Departure from
    the paper, for the on-board budget: the H's component is still extracted on
@@ -358,6 +359,7 @@ def track_step(
     *,
     rotation_rad: float | None = None,
     check_residual: bool = True,
+    shift_uv: ArrayLike | None = None,
 ) -> StepResult:
     """One tracking step (paper section 4): Median Flow, corners, area check, labels.
 
@@ -381,6 +383,9 @@ def track_step(
     check_residual : bool
         Refuse corners farther than ``params.max_corner_residual_px`` from the
         prediction (off after a catch-up, whose prediction is coarse).
+    shift_uv : array_like, shape (2,), optional
+        The pad's expected motion from ``prev`` to ``nxt`` (pixels): Median
+        Flow's forward search starts there (``median_flow``'s ``guess_shift_uv``).
 
     Returns
     -------
@@ -389,7 +394,7 @@ def track_step(
         ``area check: ...``) when the track is lost on ``nxt``.
     """
     prev_c = _as_corners(prev_corners_uv, "prev_corners_uv")
-    flow = median_flow(prev, nxt, box_xywh, params.flow)
+    flow = median_flow(prev, nxt, box_xywh, params.flow, guess_shift_uv=shift_uv)
     if not flow:
         return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh, lost_by=LOST_BY_FLOW)
     box = flow.box_xywh
@@ -476,6 +481,8 @@ class Tracker:
         self._detection_seq: int | None = None
         self._area_ratio = float("nan")
         self._rate_rad = 0.0  # last measured in-plane rotation per frame
+        #: Last measured motion of the pad centre per frame (None: not measured yet).
+        self._velocity_uv: NDArray[np.float64] | None = None
 
     @property
     def status(self) -> str:
@@ -569,7 +576,7 @@ class Tracker:
         self._detection_seq = frame_seq
         self._corners = corners
         self._box = box_from_corners(corners, self.pad)
-        self._rate_rad = 0.0
+        self._rate_rad, self._velocity_uv = 0.0, None
         buffered = list(self._buffer)
         self._catch_up(buffered[start:])
         newest = buffered[-1]
@@ -608,6 +615,7 @@ class Tracker:
             self.params,
             rotation_rad=None if catching_up else self._rate_rad,
             check_residual=not catching_up,
+            shift_uv=None if catching_up else self._velocity_uv,
         )
         if not step:
             self._lose(step.reason, step.lost_by)
@@ -615,6 +623,7 @@ class Tracker:
         assert step.corners_uv is not None
         if not catching_up:
             self._rate_rad = rotation_between(self._corners, step.corners_uv)
+        self._velocity_uv = step.corners_uv.mean(axis=0) - self._corners.mean(axis=0)
         self._box, self._corners = step.bbox_uv, step.corners_uv
         self._area_ratio = step.area_ratio
 
@@ -635,6 +644,7 @@ class Tracker:
         self._status, self._reason, self._lost_by = status, reason, ""
         self._box, self._corners, self._detection_seq = None, None, None
         self._rate_rad = 0.0
+        self._velocity_uv = None
         self._area_ratio = float("nan")
 
     def _result(self, seq: int, stamp_ns: int) -> TrackResult:

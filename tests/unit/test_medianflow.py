@@ -54,6 +54,22 @@ def test_recovers_translation_to_a_tenth_of_a_pixel(shift_uv):
     assert res.scale == pytest.approx(1.0, abs=0.003)
 
 
+def test_a_motion_guess_seeds_the_search_and_a_wrong_one_falls_back_to_it():
+    img = texture(1)
+    f0, f1 = build_frame(img), build_frame(warp(img, similarity((30.0, -20.0), 1.02, 0.02)))
+    full = median_flow(f0, f1, BOX)
+    assert full, full.reason
+    near = median_flow(f0, f1, BOX, guess_shift_uv=(27.0, -18.0))  # a few px off
+    assert near, near.reason
+    np.testing.assert_allclose(near.box_xywh, full.box_xywh, atol=0.1)
+    # 50 px off: the seeded two-level search cannot reach it and fails, so the
+    # whole search runs: the answer is the unseeded one.
+    far = median_flow(f0, f1, BOX, guess_shift_uv=(-5.0, 15.0))
+    np.testing.assert_array_equal(far.box_xywh, full.box_xywh)
+    with pytest.raises(ValueError, match="guess_shift_uv"):
+        median_flow(f0, f1, BOX, guess_shift_uv=(np.nan, 0.0))
+
+
 @pytest.mark.parametrize("scale", [0.97, 1.0, 1.035])
 def test_recovers_scale_change_and_scales_box_about_its_centre(scale):
     img = texture(2)
