@@ -852,10 +852,11 @@ def _on_component_edge(comp: _HComponent, pts: NDArray[np.float64], r: int) -> b
     mh, mw = mask.shape
     small = (pts + 0.5) * np.array([comp.sx, comp.sy]) - 0.5 - comp.box_origin
     c = np.rint(small).astype(np.intp)
-    for u, v in c.tolist():
-        if not (0 <= u < mw and 0 <= v < mh):
-            return False
-        win = mask[max(v - r, 0) : v + r + 1, max(u - r, 0) : u + r + 1]
-        if not (win.min() == 0 and win.max() == 255):
-            return False
-    return True
+    if c.min() < 0 or c[:, 0].max() >= mw or c[:, 1].max() >= mh:
+        return False
+    k = np.arange(-r, r + 1)
+    # Each point's square window, clamped to the mask (as a slice would be).
+    rows = np.clip(c[:, 1, None] + k, 0, mh - 1)[:, :, None]
+    cols = np.clip(c[:, 0, None] + k, 0, mw - 1)[:, None, :]
+    win = mask[rows, cols].reshape(len(c), -1)
+    return bool(((win.min(axis=1) == 0) & (win.max(axis=1) == 255)).all())
