@@ -618,14 +618,23 @@ def _h_component(
     params: CornerParams,
     keep: NDArray[np.uint8] | None,
     threshold: float | None,
+    *,
+    upscale: bool = True,
 ) -> _HComponent:
-    """Paper section 2.3 up to the H's mask: threshold, resize, largest component in ``keep``."""
+    """Paper section 2.3 up to the H's mask: threshold, resize, largest component in ``keep``.
+
+    ``upscale=False`` leaves a patch smaller than ``params.size_px`` at its own
+    size (the smallest component accepted scaled to it): enough for the H's area.
+    """
     h, w = gray.shape
     scale = params.size_px / max(h, w)
+    min_area = params.min_h_area_px
+    if scale > 1 and not upscale:
+        min_area, scale = min_area / scale**2, 1.0
     size = (max(1, round(w * scale)), max(1, round(h * scale)))
     sx, sy = size[0] / w, size[1] / h  # cv2.resize maps pixel centres: u' = (u + .5) s - .5
     interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
-    small = cv2.resize(gray, size, interpolation=interp)
+    small = gray if scale == 1 else cv2.resize(gray, size, interpolation=interp)
     if threshold is None:
         _, binary = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY | cv2.THRESH_OTSU)
     else:
@@ -637,7 +646,11 @@ def _h_component(
     keep_small = None
     rx0, ry0, rx1, ry1 = 0, 0, size[0], size[1]
     if keep is not None:
-        keep_small = np.asarray(cv2.resize(keep, size, interpolation=cv2.INTER_NEAREST), np.uint8)
+        keep_small = (
+            keep
+            if scale == 1
+            else np.asarray(cv2.resize(keep, size, interpolation=cv2.INTER_NEAREST), np.uint8)
+        )
         # Only the keep region can hold the H: components are labelled in its
         # bounding box plus that margin, which contains the H's box plus margin
         # below, so the mask and its statistics are those of the whole patch.
@@ -648,7 +661,7 @@ def _h_component(
     mask, stats = extract_h_mask(np.asarray(binary, np.uint8)[ry0:ry1, rx0:rx1], keep_small)
     area_small = float(stats[4])
     area_px = area_small / (sx * sy)
-    if area_small < params.min_h_area_px:
+    if area_small < min_area:
         return _HComponent(None, stats, np.zeros(2), area_px, sx, sy, scale)
     stats[:2] += (rx0, ry0)
     bx0, by0 = max(int(stats[0]) - margin, 0), max(int(stats[1]) - margin, 0)
@@ -777,7 +790,8 @@ def refine_h_corners(
     """The H's 12 corners refined from where a tracker expects them, and the H's area.
 
     The H's component is extracted as by ``find_h_corners`` (threshold, resize,
-    largest component in ``keep``: its area feeds the area check), but the
+    largest component in ``keep``: its area feeds the area check; a patch smaller
+    than ``params.size_px`` is not enlarged, the area needs no more), but the
     corners are not searched for: ``cornerSubPix`` on the grey patch starts at
     the expected corners, which keep their labels. Departure from the paper
     (section 4 runs the section 3 extraction on every tracked frame): the
@@ -812,7 +826,7 @@ def refine_h_corners(
         raise ValueError(f"keep must have the patch's shape {gray.shape}, got {keep.shape}")
     origin = np.asarray(origin_uv, dtype=np.float64).reshape(2)
     exp = _as_points(expected_uv, "expected_uv", 12) - origin
-    comp = _h_component(gray, params, keep, None)
+    comp = _h_component(gray, params, keep, None, upscale=False)
     if comp.mask is None:
         return HCorners.failed("no H component", comp.area_px)
     h, w = gray.shape
