@@ -550,16 +550,25 @@ def extract_h_mask(
         ``x, y, w, h, area`` of that component (zeros when none).
     """
     src = binary if keep is None else cv2.bitwise_and(binary, keep)
+    mask, stats, _ = _largest_component(np.asarray(src, np.uint8))
+    return mask, stats
+
+
+def _largest_component(
+    src: NDArray[np.uint8],
+) -> tuple[NDArray[np.uint8], NDArray[np.float64], NDArray[np.float64]]:
+    """``extract_h_mask`` of an already masked image, and the component's centroid."""
     # BBDT (Grana 2010) rather than the default (Spaghetti): both scan 2x2 blocks
     # and number components in the same order, but BBDT with statistics is the
     # faster on the tracker's 228 px patches (docs/tracking.md).
-    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+    n, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
         src, 8, cv2.CV_32S, cv2.CCL_BBDT
     )
     if n < 2:
-        return np.zeros_like(binary), np.zeros(5)
+        return np.zeros_like(src), np.zeros(5), np.full(2, np.nan)
     best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    return np.multiply(labels == best, 255, dtype=np.uint8), stats[best].astype(np.float64)
+    mask = np.multiply(labels == best, 255, dtype=np.uint8)
+    return mask, stats[best].astype(np.float64), centroids[best].astype(np.float64)
 
 
 def _stroke_width(mask: NDArray[np.uint8]) -> float:
@@ -611,6 +620,7 @@ class _HComponent:
     sx: float
     sy: float
     scale: float
+    centroid: NDArray[np.float64]  # of the component, normalised size (its labelling's)
 
 
 def _h_component(
@@ -658,18 +668,21 @@ def _h_component(
         rx0, ry0 = max(kx - margin, 0), max(ky - margin, 0)
         rx1, ry1 = min(kx + kw + margin, size[0]), min(ky + kh + margin, size[1])
         keep_small = keep_small[ry0:ry1, rx0:rx1]
-    mask, stats = extract_h_mask(np.asarray(binary, np.uint8)[ry0:ry1, rx0:rx1], keep_small)
+    crop = np.asarray(binary, np.uint8)[ry0:ry1, rx0:rx1]
+    src = crop if keep_small is None else cv2.bitwise_and(crop, keep_small)
+    mask, stats, centroid = _largest_component(np.asarray(src, np.uint8))
     area_small = float(stats[4])
     area_px = area_small / (sx * sy)
     if area_small < min_area:
-        return _HComponent(None, stats, np.zeros(2), area_px, sx, sy, scale)
+        return _HComponent(None, stats, np.zeros(2), area_px, sx, sy, scale, centroid)
     stats[:2] += (rx0, ry0)
+    centroid += (rx0, ry0)
     bx0, by0 = max(int(stats[0]) - margin, 0), max(int(stats[1]) - margin, 0)
     bx1 = min(int(stats[0] + stats[2]) + margin, size[0])
     by1 = min(int(stats[1] + stats[3]) + margin, size[1])
     mask = np.ascontiguousarray(mask[by0 - ry0 : by1 - ry0, bx0 - rx0 : bx1 - rx0])
     box_origin = np.array([bx0, by0], np.float64)
-    return _HComponent(mask, stats, box_origin, area_px, sx, sy, scale)
+    return _HComponent(mask, stats, box_origin, area_px, sx, sy, scale, centroid)
 
 
 def find_h_corners(
@@ -765,12 +778,19 @@ def find_h_corners(
 
 
 def _centroid_bbox(
-    comp: _HComponent, origin: NDArray[np.float64]
+    comp: _HComponent, origin: NDArray[np.float64], *, moments: bool = True
 ) -> tuple[NDArray[np.float64], tuple[float, float, float, float]]:
-    """The component's centroid (patch pixels) and its box (image pixels)."""
+    """The component's centroid (patch pixels) and its box (image pixels).
+
+    The centroid from the mask's moments (the detector's, as ever), or with
+    ``moments=False`` the one the component labelling gave (equal to rounding).
+    """
     assert comp.mask is not None
-    m = cv2.moments(comp.mask, binaryImage=True)
-    centroid_small = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]]) + comp.box_origin
+    if moments:
+        m = cv2.moments(comp.mask, binaryImage=True)
+        centroid_small = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]]) + comp.box_origin
+    else:
+        centroid_small = comp.centroid
     centroid = (centroid_small + 0.5) / np.array([comp.sx, comp.sy]) - 0.5
     bx, by, bw, bh = comp.stats[:4]
     bbox = (bx / comp.sx + origin[0], by / comp.sy + origin[1], bw / comp.sx, bh / comp.sy)
@@ -853,7 +873,7 @@ def refine_h_corners(
     off = _off_h_lines(pts) / max(np.sqrt(outer_area), 1e-9)
     if off > _MAX_OFF_LINE:
         return HCorners.failed(f"not an H: a corner lies {off:.2f} of the size off its edge")
-    centroid, bbox = _centroid_bbox(comp, origin)
+    centroid, bbox = _centroid_bbox(comp, origin, moments=False)
     corners = pts + origin
     lab = Labelling(corners, False, "refined from the expected corners")
     return HCorners(corners, lab, comp.area_px, centroid + origin, bbox, float(stroke_px))
