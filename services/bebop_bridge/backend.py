@@ -37,11 +37,17 @@ from schemas import SimTruth
 
 @dataclass(frozen=True)
 class Frame:
-    """One camera frame: capture stamp (backend clock), frame number, pixels."""
+    """One camera frame: stamp (backend clock), frame number, pixels.
+
+    ``stamp_kind`` says what the stamp is: ``"capture"``, or ``"arrival"`` (of the first
+    packet, when the capture time is not known); None: the backend's one kind
+    (``services.bebop_bridge.service.FRAME_STAMPS``).
+    """
 
     seq: int
     stamp_ns: int
     image: NDArray[np.uint8]
+    stamp_kind: str | None = None
 
 
 @dataclass(frozen=True)

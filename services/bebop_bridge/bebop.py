@@ -14,8 +14,8 @@ H.264/RTP stream) to the bridge's ``Backend`` interface, with the same semantics
   -> ``AltitudeReading`` (see *Altitude*), ``SpeedChanged`` (NED) rotated into body FLU
   with the latest ``AttitudeChanged`` yaw, ``FlyingStateChanged`` -> the schema's
   flying states, ``BatteryStateChanged`` -> percent; camera frames as decoded, stamped
-  at the arrival of their first RTP packet (the nearest thing to capture time the
-  stream gives), and every access unit the decoder was handed (``Telemetry.video``),
+  with their capture time (see *Frame stamps*), and every access unit the decoder was
+  handed (``Telemetry.video``),
   so a recording can keep the H.264 stream and replay decode the same frames: one
   decoder for the backend's life (a reconnection's stream starts at an IDR), a frame
   numbered by the unit it came from (a unit that makes no frame leaves a gap).
@@ -28,6 +28,17 @@ Clock: as in the sim backend, ``clock_ns()`` is the wall clock read once (at
 construction) advanced by ``time.monotonic_ns()``; the client's event stamps and the
 video's arrival stamps are taken with it, so frame stamps, altitude stamps and the
 bridge's latency ``clock_ns() - cmd.stamp_ns`` share one clock.
+
+Frame stamps: the stream's RTCP (the control ports of the handshake) relates the
+drone's clock to ours (``services.bebop_bridge.rtcp``: sender reports, the min-round-
+trip clock-delta filter), so a frame's RTP timestamp becomes its capture time on
+``clock_ns()``, the video link's latency (encode, Wi-Fi) in its age. Until the clock
+is synced, or with a drone that sends no RTCP, a frame is stamped at the arrival of its
+first packet instead; ``Frame.stamp_kind`` says which, the change is logged once, and
+``stamp_counts``/``clock_stats()`` tell the bridge's summary. Stamps only go forward:
+a frame whose capture stamp is not after the last one delivered (the frames in flight
+when arrival stamps give way to capture stamps) is dropped, counted in
+``frames_stamp_back``.
 
 Altitude: the Bebop reports ``AltitudeChanged`` in metres above the take-off point (0 on
 the ground). The sim backend reports the camera's height above the pad plane, which is
@@ -75,6 +86,7 @@ from services.bebop_bridge.arsdk.discovery import (
     BEBOP_DEFAULT_IP,
     DEFAULT_DISCOVERY_PORT,
     DiscoveryError,
+    DiscoveryReply,
 )
 from services.bebop_bridge.arsdk.frames import Delivery
 from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry, VideoUnit
@@ -227,7 +239,7 @@ class BebopBackend:
         self._bind_host = _local_bind_host(opts.ip)
         self._client: BebopClient | None = None
         self._video: VideoReceiver | None = None
-        self._frames: collections.deque[tuple[int, VideoFrame]] = collections.deque()
+        self._frames: collections.deque[tuple[int, VideoFrame, int, str]] = collections.deque()
         self._units: collections.deque[VideoUnit] = collections.deque()
         self._frames_lock = threading.Lock()
         self._unit_seq = 0
@@ -244,6 +256,11 @@ class BebopBackend:
         #: The camera tilt the drone reports (degrees, -90 = straight down), None before.
         self.camera_tilt_deg: float | None = None
         self.frames_skipped = 0
+        self.frames_stamp_back = 0
+        #: Frames delivered per stamp kind (``"capture"``, ``"arrival"``).
+        self.stamp_counts: dict[str, int] = {"capture": 0, "arrival": 0}
+        self._stamp_kind: str | None = None
+        self._last_stamp_ns: int | None = None
         self.video_units_dropped = 0
         self.pcmd_refused = 0
         self.pcmd_held = 0
@@ -263,14 +280,14 @@ class BebopBackend:
         """
         opts = self.options
         self._decoder = H264Decoder(color=opts.color)
-        self._video = self._open_video(0)
+        self._video = self._open_video(0, 0)
         self._client = BebopClient(
             ClientConfig(
                 host=opts.ip,
                 discovery_port=opts.discovery_port,
                 bind_host=self._bind_host,
                 video_stream_port=self._video.port,
-                video_control_port=self._video.port + 1,
+                video_control_port=self._video.control_port,
                 handshake_timeout_s=opts.handshake_timeout_s,
                 loss_timeout_s=opts.loss_timeout_s,
                 reconnect_interval_s=opts.reconnect_interval_s,
@@ -278,7 +295,7 @@ class BebopBackend:
             clock_ns=self.clock_ns,
         )
         try:
-            self._client.connect()
+            self._set_control_peer(self._client.connect())
             failed = self._setup(wait=True)
             if failed:
                 raise ConnectionError(
@@ -319,12 +336,12 @@ class BebopBackend:
             self._frames.clear()
             out.video = list(self._units)
             self._units.clear()
-        for seq, vf in frames:
-            stamp_ns = vf.first_arrival_ns
-            if self._hold_since_ns is not None and stamp_ns > self._hold_since_ns:
+        for seq, vf, stamp_ns, kind in frames:
+            # The hold ends with a frame that arrived after the reconnection.
+            if self._hold_since_ns is not None and vf.first_arrival_ns > self._hold_since_ns:
                 log.info("bebop: first frame since the reconnection; PCMDs pass again")
                 self._hold_since_ns = None
-            out.frames.append(Frame(seq, stamp_ns, vf.image))
+            out.frames.append(Frame(seq, stamp_ns, vf.image, kind))
         out.flying_state = self._flying_state
         out.battery_pct = self._battery_pct
         out.connected = client.connected
@@ -371,6 +388,13 @@ class BebopBackend:
         """The ARSDK3 client while started (its ``stats()`` count bad datagrams, losses...)."""
         return self._client
 
+    def clock_stats(self) -> dict[str, object]:
+        """The video's RTCP clock sync (synced, offset, round trip) and the stamp kinds."""
+        video = self._video
+        stats: dict[str, object] = {} if video is None else video.clock_stats()
+        stats.update(stamps=dict(self.stamp_counts), frames_stamp_back=self.frames_stamp_back)
+        return stats
+
     @property
     def holding_hover(self) -> bool:
         """True after a reconnection until a fresh frame has been delivered."""
@@ -383,32 +407,68 @@ class BebopBackend:
             raise RuntimeError("the bebop backend is not started")
         return self._client
 
-    def _open_video(self, port: int) -> VideoReceiver:
+    def _open_video(self, port: int, control_port: int) -> VideoReceiver:
         return VideoReceiver(
             port,
             host=self._bind_host,
             clock_ns=self.clock_ns,
             on_unit=self._on_unit,
             decoder=self._decoder,
+            control_port=control_port,
         )
+
+    def _set_control_peer(self, reply: DiscoveryReply) -> None:
+        if self._video is None:
+            return
+        if reply.control_port is None:
+            log.warning("bebop: no RTCP control port in the handshake; frames keep arrival stamps")
+            return
+        self._video.set_control_peer(self.options.ip, reply.control_port)
+
+    def _stamp(self, unit: AccessUnit, frame: VideoFrame | None) -> tuple[int, str]:
+        """The stamp of a unit's frame and its kind (capture when known); logs a change."""
+        if frame is not None and frame.capture_ns is not None:
+            stamp_ns, kind = frame.capture_ns, "capture"
+        else:
+            stamp_ns, kind = unit.first_arrival_ns, "arrival"
+        if frame is not None and kind != self._stamp_kind:
+            if kind == "capture":
+                sync = self._video.clock_stats() if self._video is not None else {}
+                log.info(
+                    "bebop: frame stamps are capture times (RTCP: drone clock %s ms from "
+                    "ours, round trip %s ms)",
+                    sync.get("clock_delta_ms"),
+                    sync.get("rtt_ms"),
+                )
+            else:
+                log.warning(
+                    "bebop: frame stamps are arrival times (first packet), not capture: "
+                    "the drone's clock is not synced (no RTCP yet)"
+                )
+            self._stamp_kind = kind
+        return stamp_ns, kind
 
     def _on_unit(self, unit: AccessUnit, frame: VideoFrame | None) -> None:
         # Video thread: queue only (never block it). The frame takes its unit's number.
+        stamp_ns, kind = self._stamp(unit, frame)
         with self._frames_lock:
             seq = self._unit_seq
             self._unit_seq += 1
             if len(self._units) >= UNIT_QUEUE:
                 self._units.popleft()
                 self.video_units_dropped += 1
-            self._units.append(
-                VideoUnit(seq, unit.first_arrival_ns, unit.annexb, unit.has_idr, self._encoding)
-            )
+            self._units.append(VideoUnit(seq, stamp_ns, unit.annexb, unit.has_idr, self._encoding))
             if frame is None:
                 return
+            if self._last_stamp_ns is not None and stamp_ns <= self._last_stamp_ns:
+                self.frames_stamp_back += 1  # stamps only go forward (module docstring)
+                return
+            self._last_stamp_ns = stamp_ns
+            self.stamp_counts[kind] += 1
             if len(self._frames) >= FRAME_QUEUE:
                 self._frames.popleft()
                 self.frames_skipped += 1
-            self._frames.append((seq, frame))
+            self._frames.append((seq, frame, stamp_ns, kind))
             self._last_frame_ns = frame.decoded_ns
 
     def _setup(self, *, wait: bool) -> list[str]:
@@ -485,7 +545,7 @@ class BebopBackend:
                 ev.silence_s,
             )
         elif isinstance(ev, Connected) and ev.reconnect:
-            self._on_reconnect(stamped.stamp_ns)
+            self._on_reconnect(stamped.stamp_ns, ev.reply)
 
     def _on_setting(self, ev: cmds.SettingEvent) -> None:
         self.drone_settings[ev.name] = ev.current
@@ -513,16 +573,17 @@ class BebopBackend:
             )
         self.camera_tilt_deg = tilt_deg
 
-    def _on_reconnect(self, stamp_ns: int) -> None:
+    def _on_reconnect(self, stamp_ns: int, reply: DiscoveryReply) -> None:
         self.reconnects += 1
         self._hold_since_ns = stamp_ns
         log.warning("bebop link back: hovering until a new frame arrives")
         # A restarted drone restarts its RTP sequence numbers; a fresh receiver on the same
         # port takes the new stream at once instead of discarding it as late packets.
         if self._video is not None:
-            port = self._video.port
+            port, control_port = self._video.port, self._video.control_port
             self._video.close()
-            self._video = self._open_video(port)
+            self._video = self._open_video(port, control_port)
+            self._set_control_peer(reply)
         self._setup(wait=False)
 
     def _fire(self, what: str, send: Callable[[], object]) -> None:

@@ -22,8 +22,12 @@ Latency: for every accepted velocity command the bridge records
 ``backend.clock_ns() - cmd.stamp_ns``: the command's frame stamp -> command received
 here, on the backend's clock. The simulator stamps a frame at its capture, so there
 it is frame capture -> command (the video link's latency in it); the Bebop backend
-stamps one at the arrival of its first packet, so there it is frame arrival -> command
-(``FRAME_STAMPS`` names which, per backend). Its p50/p95/p99 travel on
+stamps one at its capture too once the drone's clock is synced over RTCP, at the
+arrival of its first packet before (each frame says which, ``Frame.stamp_kind``;
+``FRAME_STAMPS`` is a backend's kind when its frames do not say). The stats count the
+latency samples by the kind of their frame's stamp (``latency_stamps``) and name what
+the latency is from (``latency_from``: ``capture``, ``arrival``, or ``mixed``), with
+the backend's clock sync when it has one (``clock_sync``). Its p50/p95/p99 travel on
 ``bridge/status`` (the source ``helipad up`` reads), are logged at exit and, with
 ``--stats-file``, written there as JSON. The stats also hold frame available ->
 command (``latency_available_ms``): from the bridge's publishing of the frame a command
@@ -94,8 +98,9 @@ DUE_TOLERANCE_S = 1e-6
 #: Period of ``bridge/status``, seconds.
 STATUS_PERIOD_S = 1.0
 BACKEND_NAMES = ("sim", "bebop", "mavlink")
-#: What each backend's frame stamp is, so what the bridge's frame -> command latency
-#: measures from: the simulator's capture, the first packet's arrival of a real stream.
+#: What each backend's frame stamp is when its frames do not say (``Frame.stamp_kind``),
+#: so what the bridge's frame -> command latency measures from: the simulator's capture,
+#: the first packet's arrival of a real stream. (The bebop backend says, frame by frame.)
 FRAME_STAMPS = {"sim": "capture", "bebop": "arrival", "mavlink": "arrival"}
 #: The safety gate's own defaults, which the bridge's settings start from.
 _LIMITS = SafetyLimits()
@@ -289,8 +294,14 @@ class Bridge:
         self.loop = VelocityLoop()
         self.latency_ms: list[float] = []
         self.latency_available_ms: list[float] = []
-        #: Publishing instant (backend clock) of the last frames, by their stamp.
-        self._published_ns: collections.OrderedDict[int, int] = collections.OrderedDict()
+        #: Publishing instant (backend clock) and stamp kind of the last frames, by stamp.
+        self._published_ns: collections.OrderedDict[int, tuple[int, str]] = (
+            collections.OrderedDict()
+        )
+        #: Latency samples by the kind of their frame's stamp ("other": no frame kept).
+        self.latency_stamps: dict[str, int] = {"capture": 0, "arrival": 0, "other": 0}
+        #: Frames published by the kind of their stamp.
+        self.frame_stamps: dict[str, int] = {"capture": 0, "arrival": 0}
         self.frames_published = 0
         self.flying_state = "unknown"
         self.connected = False
@@ -382,9 +393,12 @@ class Bridge:
         if len(self.latency_ms) < MAX_LATENCY_SAMPLES:
             now_ns = self.backend.clock_ns()
             self.latency_ms.append((now_ns - cmd.stamp_ns) * 1e-6)
-            published_ns = self._published_ns.get(cmd.stamp_ns)
-            if published_ns is not None:
-                self.latency_available_ms.append((now_ns - published_ns) * 1e-6)
+            published = self._published_ns.get(cmd.stamp_ns)
+            if published is None:
+                self.latency_stamps["other"] += 1
+            else:
+                self.latency_available_ms.append((now_ns - published[0]) * 1e-6)
+                self.latency_stamps[published[1]] += 1
 
     def _queue_command(self, msg: Any) -> None:
         """An operator command: carried out by this turn's ``tick``, in sending order."""
@@ -495,7 +509,9 @@ class Bridge:
                 continue
             self._pub_image.put(CameraImage.from_array(image, frame.stamp_ns, frame.seq))
             self.frames_published += 1
-            self._published_ns[frame.stamp_ns] = self.backend.clock_ns()
+            kind = frame.stamp_kind or FRAME_STAMPS.get(self.backend.name, "arrival")
+            self.frame_stamps[kind] = self.frame_stamps.get(kind, 0) + 1
+            self._published_ns[frame.stamp_ns] = (self.backend.clock_ns(), kind)
             if len(self._published_ns) > PUBLISHED_KEPT:
                 self._published_ns.popitem(last=False)
         for truth in tel.truth:
@@ -572,13 +588,26 @@ class Bridge:
             last_command_accepted=done,
         )
 
+    def latency_from(self) -> str:
+        """What the latency samples' frame stamps are: ``capture``, ``arrival`` or ``mixed``
+        (the backend's kind before any sample on a known frame)."""
+        kinds = [k for k in ("capture", "arrival") if self.latency_stamps.get(k)]
+        if len(kinds) == 1:
+            return kinds[0]
+        return "mixed" if kinds else FRAME_STAMPS.get(self.backend.name, "arrival")
+
     def stats(self) -> dict[str, Any]:
         """The bridge's summary: latency, frames, what the safety gate did, bad input."""
         c = self.gate.counters
         undecodable = {k: v.undecodable for k, v in self.node.counters().items() if v.undecodable}
         render = _render_ms(self.backend)
+        clock_stats = getattr(self.backend, "clock_stats", None)
         return {
             "latency_ms": latency_summary(self.latency_ms),
+            "latency_from": self.latency_from(),
+            "latency_stamps": dict(self.latency_stamps),
+            "frame_stamps": dict(self.frame_stamps),
+            "clock_sync": clock_stats() if callable(clock_stats) else None,
             "latency_available_ms": latency_summary(self.latency_available_ms),
             "render_ms": {"p50": render[0], "p95": render[1]},
             "frames_published": self.frames_published,

@@ -8,9 +8,13 @@ feed PyAV's h264 decoder with no frame threading, so each access unit comes
 out as a frame as soon as it is complete (frame threading would add one
 frame of delay per thread).
 
-Each frame is stamped at arrival (the receive time of the packet that
-completed it, from the clock passed in) and at decode, so the
-arrival-to-decoded latency is measured, not assumed.
+Each frame is stamped at arrival (the receive times of its first and last packets,
+from the clock passed in) and at decode, so the arrival-to-decoded latency is
+measured, not assumed. With a control port, the receiver also speaks the stream's
+RTCP (``services.bebop_bridge.rtcp``: the drone's sender reports, the clock-delta
+exchange) and stamps each frame with its capture time on the receiver's clock once
+the two clocks are related; until then (or with a drone that sends no RTCP) the
+capture stamp is None and only the arrival stamps are known.
 
 The same module holds the sending half (``H264Encoder``, ``H264Packetizer``)
 used by the fake Bebop and the benchmark: the two halves of one RFC.
@@ -21,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import queue
+import random
 import socket
 import struct
 import threading
@@ -34,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.bebop_bridge.pacing import FixedRate
+from services.bebop_bridge.rtcp import ClockSync, ReportBlock
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +121,8 @@ def split_annexb(data: bytes) -> list[bytes]:
 class AccessUnit:
     """One coded picture rebuilt from RTP, in Annex-B.
 
-    ``first_arrival_ns``/``arrival_ns``: receive times of its first and last packet.
+    ``first_arrival_ns``/``arrival_ns``: receive times of its first and last packet;
+    ``ssrc``: the stream it came in (its RTP timestamps are that sender's clock).
     """
 
     annexb: bytes
@@ -123,6 +130,7 @@ class AccessUnit:
     first_arrival_ns: int
     arrival_ns: int
     has_idr: bool
+    ssrc: int = 0
 
 
 @dataclass(frozen=True)
@@ -262,7 +270,7 @@ class H264Depacketizer:
         self._need_idr = False
         self._bump(units=1)
         annexb = b"".join(START_CODE + n for n in nals)
-        return AccessUnit(annexb, ts, self._first_ns, arrival_ns, has_idr)
+        return AccessUnit(annexb, ts, self._first_ns, arrival_ns, has_idr, self._ssrc or 0)
 
 
 class H264Packetizer:
@@ -381,7 +389,8 @@ def stream_video(
     ``grab(index)`` gives frame ``index`` and its capture time in seconds, or None while
     the stream is off (the index then stays). Packets go through ``send``; a send that
     fails is dropped, as UDP would. ``counters["video_frames"]`` (and
-    ``counters["video_packets"]``, when present) count what went out. A late schedule is
+    ``counters["video_packets"]`` and ``counters["video_octets"]``, when present: RTP
+    payload bytes, what a sender report counts) count what went out. A late schedule is
     restarted from now rather than caught up, so a stall never turns into a burst.
     """
     encoder = H264Encoder(size_px[0], size_px[1], fps)
@@ -398,6 +407,8 @@ def stream_video(
                         send(packet)
                     if "video_packets" in counters:
                         counters["video_packets"] += 1
+                    if "video_octets" in counters:
+                        counters["video_octets"] += len(packet) - RTP_HEADER.size
                 counters["video_frames"] += 1
             index += 1
         now = clock()
@@ -437,7 +448,10 @@ class H264Decoder:
 
 @dataclass(frozen=True)
 class VideoFrame:
-    """A decoded frame and its stamps (ns, from the receiver's clock)."""
+    """A decoded frame and its stamps (ns, from the receiver's clock).
+
+    ``capture_ns``: its capture on the receiver's clock (RTCP), None while unknown.
+    """
 
     image: NDArray[np.uint8]
     index: int
@@ -445,6 +459,7 @@ class VideoFrame:
     first_arrival_ns: int
     arrival_ns: int
     decoded_ns: int
+    capture_ns: int | None = None
 
     @property
     def latency_ns(self) -> int:
@@ -475,6 +490,10 @@ class VideoReceiver:
         block. What the frames are made of, for a consumer that keeps the stream.
     decoder : H264Decoder, optional
         The decoder to feed (one outlives a receiver when a stream restarts).
+    control_port : int or None
+        Local UDP port of the stream's RTCP (0 picks one; read ``.control_port``); None:
+        no RTCP, no capture stamps. The exchange starts once ``set_control_peer`` names
+        the drone's control port.
     """
 
     def __init__(
@@ -487,6 +506,7 @@ class VideoReceiver:
         color: bool = False,
         on_unit: Callable[[AccessUnit, VideoFrame | None], None] | None = None,
         decoder: H264Decoder | None = None,
+        control_port: int | None = None,
     ) -> None:
         self._clock_ns = clock_ns
         self._on_frame = on_frame
@@ -505,9 +525,54 @@ class VideoReceiver:
         self._latest: queue.Queue[VideoFrame] = queue.Queue(1)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._rtcp: _RtcpLink | None = None
+        self.captures_refused = 0
+        if control_port is not None:
+            self._rtcp = _RtcpLink(host, control_port, clock_ns, self._stop, self._report_block)
+            self.control_port = self._rtcp.port
+        else:
+            self.control_port = 0
         if self._sock is not None:
             self._thread = threading.Thread(target=self._run, name="video-rx", daemon=True)
             self._thread.start()
+
+    def set_control_peer(self, host: str, port: int) -> None:
+        """Where the drone's RTCP is (its handshake's ``arstream2_server_control_port``)."""
+        if self._rtcp is not None:
+            self._rtcp.set_peer((host, port))
+
+    def clock_stats(self) -> dict[str, object]:
+        """The RTCP side: synced or not, the clock offset and round trip, what came in."""
+        stats: dict[str, object] = {"rtcp": self._rtcp is not None}
+        if self._rtcp is not None:
+            stats.update(self._rtcp.stats())
+        stats["captures_refused"] = self.captures_refused
+        return stats
+
+    def _report_block(self) -> ReportBlock | None:
+        """The reception report the RR carries (None before the first packet)."""
+        dp = self.depacketizer
+        ssrc, seq = dp._ssrc, dp._last_seq
+        if ssrc is None or seq is None:
+            return None
+        lost = dp.stats.lost_packets
+        return ReportBlock(ssrc, 0, min(lost, 0xFFFFFF), seq, 0, 0, 0)
+
+    def _capture_ns(self, unit: AccessUnit) -> int | None:
+        """The unit's capture on our clock, or None (unknown, or not plausible)."""
+        if self._rtcp is None:
+            return None
+        capture_us = self._rtcp.capture_us(unit.rtp_timestamp, unit.ssrc)
+        if capture_us is None:
+            return None
+        capture_ns = round(capture_us * 1e3)
+        age_ns = unit.first_arrival_ns - capture_ns
+        if not -CAPTURE_AFTER_ARRIVAL_NS <= age_ns <= MAX_CAPTURE_AGE_NS:
+            # Captured after it arrived, or ages ago: the clock relation is off (a stale
+            # sender report, a restarted drone), so this frame keeps its arrival stamp.
+            self.captures_refused += 1
+            return None
+        return capture_ns
 
     def _run(self) -> None:
         assert self._sock is not None
@@ -526,6 +591,7 @@ class VideoReceiver:
         """One RTP packet, stamped now: depacketise, decode, deliver (one thread only)."""
         for unit in self.depacketizer.push(data, self._clock_ns()):
             frame = None
+            capture_ns = self._capture_ns(unit)
             for image in self.decoder.decode(unit.annexb):
                 frame = VideoFrame(
                     image,
@@ -534,6 +600,7 @@ class VideoReceiver:
                     unit.first_arrival_ns,
                     unit.arrival_ns,
                     self._clock_ns(),
+                    capture_ns,
                 )
                 self.frames_decoded += 1
                 self._deliver(frame)
@@ -567,9 +634,118 @@ class VideoReceiver:
             self._thread.join(timeout=2.0)
         if self._sock is not None:
             self._sock.close()
+        if self._rtcp is not None:
+            self._rtcp.close()
 
     def __enter__(self) -> VideoReceiver:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+#: A capture stamp may exceed its arrival by this much (clock-offset error) and no more.
+CAPTURE_AFTER_ARRIVAL_NS = 5_000_000
+#: A capture older than this at arrival is taken as a broken clock relation.
+MAX_CAPTURE_AGE_NS = 5_000_000_000
+#: Clock-delta requests: this often until the clock is synced, then the slower period.
+SYNC_FAST_PERIOD_S = 0.1
+SYNC_PERIOD_S = 0.5
+#: Receiver reports, seconds apart.
+RR_PERIOD_S = 1.0
+
+
+class _RtcpLink:
+    """The receiver's RTCP socket and thread: clock-delta requests, RRs, what comes back."""
+
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        clock_ns: Callable[[], int],
+        stop: threading.Event,
+        report_block: Callable[[], ReportBlock | None],
+    ) -> None:
+        self._clock_ns = clock_ns
+        self._stop = stop
+        self._report_block = report_block
+        self._lock = threading.Lock()
+        self._sync = ClockSync(random.getrandbits(32))
+        self._peer: tuple[str, int] | None = None
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, port))
+        self.port: int = self._sock.getsockname()[1]
+        self._logged_bad = False
+        self._thread = threading.Thread(target=self._run, name="video-rtcp", daemon=True)
+        self._thread.start()
+
+    def set_peer(self, peer: tuple[str, int]) -> None:
+        with self._lock:
+            self._peer = peer
+
+    def capture_us(self, rtp_timestamp: int, ssrc: int) -> float | None:
+        with self._lock:
+            return self._sync.capture_us(rtp_timestamp, ssrc)
+
+    def stats(self) -> dict[str, object]:
+        with self._lock:
+            sync = self._sync
+            best = sync.estimator.best()
+            return {
+                "synced": sync.synced,
+                "clock_delta_ms": None if best is None else round(best.delta_us * 1e-3, 3),
+                "rtt_ms": None if best is None else round(best.rtt_us * 1e-3, 3),
+                "sender_reports": sync.sender_report is not None,
+                "rtcp_rx": sync.packets_rx,
+                "rtcp_bad": sync.packets_bad,
+                "rtt_refused": sync.estimator.refused,
+            }
+
+    def _send(self, data: bytes) -> None:
+        peer = self._peer
+        if peer is not None:
+            with contextlib.suppress(OSError):  # as UDP would
+                self._sock.sendto(data, peer)
+
+    def _run(self) -> None:
+        next_request_s = next_rr_s = 0.0
+        while not self._stop.is_set():
+            now_ns = self._clock_ns()
+            now_s = now_ns * 1e-9
+            with self._lock:
+                ready = self._peer is not None
+                synced = self._sync.synced
+                request = (
+                    self._sync.request(now_ns // 1000)
+                    if ready and now_s >= next_request_s
+                    else None
+                )
+            if request is not None:
+                self._send(request)
+                next_request_s = now_s + (SYNC_PERIOD_S if synced else SYNC_FAST_PERIOD_S)
+            if ready and now_s >= next_rr_s:
+                with self._lock:
+                    rr = self._sync.receiver_report(self._report_block())
+                self._send(rr)
+                next_rr_s = now_s + RR_PERIOD_S
+            wait_s = min(next_request_s, next_rr_s) - now_s if ready else 0.1
+            self._sock.settimeout(min(0.1, max(0.001, wait_s)))
+            try:
+                data = self._sock.recv(2048)
+            except TimeoutError:
+                continue
+            except OSError:
+                if self._stop.is_set():
+                    return
+                continue
+            with self._lock:
+                self._sync.on_datagram(data, self._clock_ns() // 1000)
+                error = self._sync.last_error
+            if error and not self._logged_bad:
+                log.warning("bad RTCP datagram from the drone (logged once): %s", error)
+                self._logged_bad = True
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self._sock.close()

@@ -56,10 +56,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="the video's mean capture-to-send latency, 0-2000 ms (the link's jitter and "
         "losses kept)",
     )
+    p.add_argument(
+        "--clock-offset-s",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="the drone's clock ahead of this machine's by S seconds, 0-1e6 (its RTP "
+        "timestamps and RTCP; default 0)",
+    )
+    p.add_argument(
+        "--no-rtcp", action="store_true", help="send no RTCP (a controller stamps by arrival)"
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> FakeConfig:
-    """The fake's configuration; ValueError for a bad latency."""
+    """The fake's configuration; ValueError for a bad latency or clock offset."""
     from dataclasses import replace
 
     from helipad.sim.scenarios import get_scenario, wifi_links
@@ -76,6 +87,8 @@ def config_from_args(args: argparse.Namespace) -> FakeConfig:
                 f"--video-latency-ms must be in [0, 2000], got {args.video_latency_ms}"
             )
         video = replace(video, latency_s=args.video_latency_ms / 1e3)
+    if not 0 <= args.clock_offset_s <= 1e6:  # also refuses NaN
+        raise ValueError(f"--clock-offset-s must be in [0, 1e6], got {args.clock_offset_s}")
     return FakeConfig(
         host=args.host,
         discovery_port=args.discovery_port,
@@ -84,6 +97,8 @@ def config_from_args(args: argparse.Namespace) -> FakeConfig:
         scene=scene,
         video_link=video,
         command_link=command,
+        clock_offset_s=args.clock_offset_s,
+        rtcp=not args.no_rtcp,
     )
 
 

@@ -16,7 +16,17 @@ Threads (all stop on ``close()``):
   jitter, never before encoded) and which frames are lost in bursts (not encoded, so
   the stream stays decodable: no codec artefacts), and when each PCMD reaches the
   vehicle (or is lost); ``DelayLine`` carries them out. The RTP timestamp stays the
-  capture time.
+  capture time;
+* RTCP, on the control port it gives in the handshake (``arstream2_server_control_port``),
+  as ARStream2 does: a sender report every ``SR_PERIOD_S`` while streaming (the RTP
+  timestamp of that instant and the drone's clock) and an immediate answer to each
+  clock-delta packet of the controller, so the controller can stamp frames with their
+  capture time on its own clock (``services.bebop_bridge.rtcp``).
+
+The drone's clock (its RTP timestamps, sender reports, clock-delta times) is the fake's
+clock plus ``clock_offset_s``, so tests can prove the controller's mapping across clocks
+that differ; ``captures`` keeps each frame's RTP timestamp and its capture on the fake's
+clock (the truth those tests compare the controller's stamps with).
 
 Fault hooks for tests: ``drop_c2d(frame)`` / ``drop_d2c(frame)`` return True
 to lose a frame; ``inject(datagram)`` sends raw bytes to the controller.
@@ -41,17 +51,22 @@ import numpy as np
 from numpy.typing import NDArray
 
 from helipad.sim.video import VideoLink, VideoLinkParams
+from services.bebop_bridge import rtcp
 from services.bebop_bridge.arsdk import commands as cmds
 from services.bebop_bridge.arsdk import frames as fr
 from services.bebop_bridge.arsdk.discovery import DiscoveryServer
 from services.bebop_bridge.pacing import FixedRate
-from services.bebop_bridge.video import stream_video
+from services.bebop_bridge.video import RTP_CLOCK_HZ, stream_video
 from services.fake_bebop.drone import Scene, SimulatedBebop
 from services.fake_bebop.wifi import DelayLine
 
 log = logging.getLogger(__name__)
 
 FrameFilter = Callable[[fr.Frame], bool]
+#: Sender reports, seconds apart while streaming (ARStream2 sends them about as often).
+SR_PERIOD_S = 0.5
+#: Most ``captures`` kept (a minute at 30 fps).
+CAPTURES_KEPT = 1800
 
 
 @dataclass(frozen=True)
@@ -81,6 +96,10 @@ class FakeConfig:
     video_link, command_link : VideoLinkParams
         The Wi-Fi of the video (capture to the packets leaving) and of the PCMDs (their
         arrival to the vehicle flying them); ideal by default.
+    clock_offset_s : float
+        The drone's clock minus the fake's, seconds, in [0, 1e6] (module docstring).
+    rtcp : bool
+        Speak RTCP on the control port; False: a drone that sends none.
     """
 
     host: str = "127.0.0.1"
@@ -96,6 +115,20 @@ class FakeConfig:
     scene: Scene = field(default_factory=Scene)
     video_link: VideoLinkParams = field(default_factory=VideoLinkParams)
     command_link: VideoLinkParams = field(default_factory=VideoLinkParams)
+    clock_offset_s: float = 0.0
+    rtcp: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.clock_offset_s) and 0 <= self.clock_offset_s <= 1e6):
+            raise ValueError(f"clock_offset_s: must be in [0, 1e6], got {self.clock_offset_s}")
+
+
+@dataclass(frozen=True)
+class Capture:
+    """One frame sent: its RTP timestamp and its capture on the fake's clock (seconds)."""
+
+    rtp_timestamp: int
+    t_s: float
 
 
 @dataclass(frozen=True)
@@ -144,7 +177,14 @@ class FakeBebop:
             "video_frames_lost": 0,
             "pcmds_lost": 0,
             "sessions": 0,
+            "video_octets": 0,
+            "rtcp_rx": 0,
+            "rtcp_bad": 0,
+            "sender_reports": 0,
+            "clock_deltas_tx": 0,
         }
+        self.captures: deque[Capture] = deque(maxlen=CAPTURES_KEPT)
+        self._ssrc = random.Random(cfg.scene.seed).getrandbits(32)
         seed = cfg.scene.seed
         self._video_link = VideoLink(cfg.video_link, np.random.default_rng([seed, 0x71]))
         self._command_link = VideoLink(cfg.command_link, np.random.default_rng([seed, 0xC0]))
@@ -156,6 +196,11 @@ class FakeBebop:
         self._udp.bind((cfg.host, 0))
         self._udp.settimeout(0.1)
         self.c2d_port: int = self._udp.getsockname()[1]
+        self._control = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._control.bind((cfg.host, 0))
+        self._control.settimeout(0.05)
+        self.control_port: int = self._control.getsockname()[1]
+        self._control_to: tuple[str, int] | None = None
         self._seqs = fr.SequenceCounters()
         self._seq_in = fr.SequenceFilter()
         self._acked = fr.AckQueue(self._send_filtered, cfg.ack_timeout_s, clock)
@@ -174,6 +219,10 @@ class FakeBebop:
             self._threads.append(
                 threading.Thread(target=self._video_loop, name="fake-video", daemon=True)
             )
+            if cfg.rtcp:
+                self._threads.append(
+                    threading.Thread(target=self._rtcp_loop, name="fake-rtcp", daemon=True)
+                )
         for t in self._threads:
             t.start()
 
@@ -188,6 +237,7 @@ class FakeBebop:
             self._wifi.close()
         self._acked.reset()
         self._udp.close()
+        self._control.close()
 
     def __enter__(self) -> FakeBebop:
         return self
@@ -219,6 +269,9 @@ class FakeBebop:
             "video_latency_ms": round(self.config.video_link.latency_s * 1e3, 1),
             "video_frames": self.counters["video_frames"],
             "video_frames_lost": self.counters["video_frames_lost"],
+            "clock_offset_s": self.config.clock_offset_s,
+            "sender_reports": self.counters["sender_reports"],
+            "clock_deltas_tx": self.counters["clock_deltas_tx"],
             "pcmds": self.vehicle.pcmd_received,
             "pcmds_lost": self.counters["pcmds_lost"],
         }
@@ -230,9 +283,17 @@ class FakeBebop:
         if isinstance(d2c, bool) or not isinstance(d2c, int) or not 0 < d2c < 65536:
             raise ValueError(f"bad d2c_port {d2c!r}")
         stream = request.get("arstream2_client_stream_port")
+        control = request.get("arstream2_client_control_port")
         with self._lock:
             self._controller = (peer_host, d2c)
             self._stream_to = (peer_host, stream) if isinstance(stream, int) else None
+            self._control_to = (
+                (peer_host, control)
+                if isinstance(control, int)
+                and not isinstance(control, bool)
+                and 0 < control < 65536
+                else None
+            )
             self._seqs.reset()
             self._seq_in.reset()
             self._acked.reset()
@@ -247,7 +308,7 @@ class FakeBebop:
             "arstream_fragment_maximum_number": 4,
             "arstream_max_ack_interval": 0,
             "arstream2_server_stream_port": 5004,
-            "arstream2_server_control_port": 5005,
+            "arstream2_server_control_port": self.control_port,
             "arstream2_max_packet_size": 1500,
             "arstream2_max_latency": 0,
             "arstream2_max_network_latency": 200,
@@ -485,7 +546,9 @@ class FakeBebop:
                     self.counters["video_frames_lost"] += 1
                     return None
                 self._frame_leaves_s = leaves_ns * 1e-9
-                return self.vehicle.camera_image(index), t_s
+                drone_s = t_s + self.config.clock_offset_s
+                self.captures.append(Capture(int(drone_s * RTP_CLOCK_HZ) & 0xFFFFFFFF, t_s))
+                return self.vehicle.camera_image(index), drone_s
 
         def send_now(packet: bytes) -> None:
             target = self._stream_to
@@ -504,8 +567,61 @@ class FakeBebop:
             send,
             size_px=(cam.width_px, cam.height_px),
             fps=self.config.fps,
-            ssrc=random.Random(self.config.scene.seed).getrandbits(32),
+            ssrc=self._ssrc,
             stop=self._stop,
             clock=self._clock,
             counters=self.counters,
         )
+
+    # --- RTCP -----------------------------------------------------------------------------
+
+    def _drone_us(self) -> int:
+        return round((self._clock() + self.config.clock_offset_s) * 1e6)
+
+    def _send_rtcp(self, packet: bytes) -> None:
+        target = self._control_to
+        if target is not None:
+            with contextlib.suppress(OSError):  # as UDP would
+                self._control.sendto(packet, target)
+
+    def _sender_report(self) -> bytes:
+        now_us = self._drone_us()
+        return rtcp.build_sr(
+            rtcp.SenderReport(
+                self._ssrc,
+                now_us,
+                int(now_us * RTP_CLOCK_HZ / 1e6) & 0xFFFFFFFF,
+                self.counters["video_packets"],
+                self.counters["video_octets"],
+            )
+        )
+
+    def _rtcp_loop(self) -> None:
+        next_sr_s = 0.0
+        while not self._stop.is_set():
+            now_s = self._clock()
+            if self._video_on and now_s >= next_sr_s:
+                self._send_rtcp(self._sender_report())
+                self.counters["sender_reports"] += 1
+                next_sr_s = now_s + SR_PERIOD_S
+            try:
+                data = self._control.recv(2048)
+            except TimeoutError:
+                continue
+            except OSError:
+                if self._stop.is_set():
+                    return
+                continue
+            rx_us = self._drone_us()
+            try:
+                packets = rtcp.parse_rtcp(data)
+            except rtcp.RtcpError as exc:
+                self.counters["rtcp_bad"] += 1
+                log.debug("bad RTCP from the controller: %s", exc)
+                continue
+            self.counters["rtcp_rx"] += 1
+            for p in packets:
+                if isinstance(p, rtcp.ClockDelta):  # answered at once: echo its transmit time
+                    answer = rtcp.ClockDelta(self._ssrc, p.transmit_us, rx_us, self._drone_us())
+                    self._send_rtcp(rtcp.build_clock_delta(answer))
+                    self.counters["clock_deltas_tx"] += 1

@@ -12,10 +12,12 @@ everything is stopped and a summary printed; with ``--json`` the last stdout lin
 ``frames`` and ``latency_ms`` come from the bridge's last ``bridge/status`` (published
 at touchdown; the bridge's stats file is the fallback). ``latency_ms`` is the frame's
 stamp -> velocity command received by the bridge (its own measurement); ``latency_from``
-says what that stamp is: ``capture`` with the sim backend (the video link's latency,
-``--scenario bebop`` or ``--video-latency-ms``, and the render time are in it),
-``arrival`` (of its first packet) with the bebop and mavlink backends, whose streams
-carry no capture time the bridge could use; ``dropped`` counts frames the tracker
+says what that stamp is, as the bridge counted it: ``capture`` with the sim backend
+(the video link's latency, ``--scenario bebop`` or ``--video-latency-ms``, and the
+render time are in it) and with the bebop backend once the drone's clock is synced over
+the stream's RTCP (the drone's encode and Wi-Fi latency in it), ``arrival`` (of its
+first packet) with the mavlink backend or a Bebop that sends no RTCP, ``mixed`` when
+the commands were computed on frames of both kinds; ``dropped`` counts frames the tracker
 never processed (gaps in the seqs of its ``track`` messages); ``pos_err_m`` and
 ``yaw_err_deg`` come from ``sim/truth`` at touchdown (null with the bebop backend).
 A tracker, ibvs or detector that crashes mid-flight is restarted at once (the drone
@@ -304,7 +306,8 @@ def run(args: argparse.Namespace) -> int:
             return 1
     from services.bebop_bridge.service import FRAME_STAMPS
 
-    summary["latency_from"] = FRAME_STAMPS[args.backend]
+    bridge_stats = summary.get("bridge") or {}
+    summary["latency_from"] = bridge_stats.get("latency_from") or FRAME_STAMPS[args.backend]
     _print(summary, args.json)
     if summary.get("interrupted"):
         return 130
@@ -322,6 +325,19 @@ def _print(summary: dict[str, Any], as_json: bool) -> None:
         f"latency frame {summary['latency_from']}->command p50 {lat['p50']} "
         f"p95 {lat['p95']} p99 {lat['p99']} ms"
     )
+    stamps = (summary.get("bridge") or {}).get("frame_stamps") or {}
+    sync = (summary.get("bridge") or {}).get("clock_sync") or {}
+    if stamps:
+        line = (
+            f"frame stamps: capture {stamps.get('capture', 0)}, arrival {stamps.get('arrival', 0)}"
+        )
+        if sync.get("rtcp"):
+            line += (
+                f" (RTCP clock sync: {'synced' if sync.get('synced') else 'not synced'}, "
+                f"drone clock {sync.get('clock_delta_ms')} ms from ours, "
+                f"round trip {sync.get('rtt_ms')} ms)"
+            )
+        print(line)
     avail = (summary.get("bridge") or {}).get("latency_available_ms") or {}
     if avail.get("n"):
         print(
