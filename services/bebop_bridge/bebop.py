@@ -116,6 +116,10 @@ FRAME_QUEUE = 4
 #: Access units kept between two polls (10 s of stream); beyond, the oldest is dropped
 #: (counted in ``video_units_dropped``: a recording then lacks it).
 UNIT_QUEUE = 300
+#: Longest wait at start for the video's RTCP clock sync, seconds.
+CLOCK_SYNC_WAIT_S = 1.0
+#: Frames kept in ``stamp_log`` (a minute at 30 fps).
+STAMP_LOG = 1800
 #: Times each setup command is sent at start before giving up (each with retransmissions).
 SETUP_ATTEMPTS = 3
 #: ``Camera.OrientationV2`` tilt of a nadir camera (what ``BebopClient.camera_down`` asks).
@@ -259,6 +263,10 @@ class BebopBackend:
         self.frames_stamp_back = 0
         #: Frames delivered per stamp kind (``"capture"``, ``"arrival"``).
         self.stamp_counts: dict[str, int] = {"capture": 0, "arrival": 0}
+        #: The last delivered frames: (RTP timestamp, stamp_ns, stamp kind), oldest first.
+        self.stamp_log: collections.deque[tuple[int, int, str]] = collections.deque(
+            maxlen=STAMP_LOG
+        )
         self._stamp_kind: str | None = None
         self._last_stamp_ns: int | None = None
         self.video_units_dropped = 0
@@ -311,6 +319,22 @@ class BebopBackend:
             opts.ip,
             _limits_text(opts.limits),
         )
+        self._wait_clock_sync()
+
+    def _wait_clock_sync(self) -> None:
+        """Give the RTCP clock sync a moment, so the first frames already carry capture
+        stamps (a drone that sends no RTCP costs this wait once, at start)."""
+        video = self._video
+        deadline_ns = self._monotonic_ns() + round(CLOCK_SYNC_WAIT_S * 1e9)
+        while video is not None and not video.clock_synced:
+            if self._monotonic_ns() >= deadline_ns:
+                log.warning(
+                    "bebop: no RTCP clock sync after %.1f s; frames stamped at arrival "
+                    "until it comes",
+                    CLOCK_SYNC_WAIT_S,
+                )
+                return
+            time.sleep(0.01)
 
     def stop(self) -> None:
         """Hover, close the link and the video port; idempotent."""
@@ -465,6 +489,7 @@ class BebopBackend:
                 return
             self._last_stamp_ns = stamp_ns
             self.stamp_counts[kind] += 1
+            self.stamp_log.append((frame.rtp_timestamp, stamp_ns, kind))
             if len(self._frames) >= FRAME_QUEUE:
                 self._frames.popleft()
                 self.frames_skipped += 1

@@ -541,6 +541,11 @@ class VideoReceiver:
         if self._rtcp is not None:
             self._rtcp.set_peer((host, port))
 
+    @property
+    def clock_synced(self) -> bool:
+        """True once RTP timestamps map to capture times on our clock."""
+        return self._rtcp is not None and self._rtcp.synced
+
     def clock_stats(self) -> dict[str, object]:
         """The RTCP side: synced or not, the clock offset and round trip, what came in."""
         stats: dict[str, object] = {"rtcp": self._rtcp is not None}
@@ -649,7 +654,7 @@ CAPTURE_AFTER_ARRIVAL_NS = 5_000_000
 #: A capture older than this at arrival is taken as a broken clock relation.
 MAX_CAPTURE_AGE_NS = 5_000_000_000
 #: Clock-delta requests: this often until the clock is synced, then the slower period.
-SYNC_FAST_PERIOD_S = 0.1
+SYNC_FAST_PERIOD_S = 0.02
 SYNC_PERIOD_S = 0.5
 #: Receiver reports, seconds apart.
 RR_PERIOD_S = 1.0
@@ -682,6 +687,11 @@ class _RtcpLink:
     def set_peer(self, peer: tuple[str, int]) -> None:
         with self._lock:
             self._peer = peer
+
+    @property
+    def synced(self) -> bool:
+        with self._lock:
+            return self._sync.synced
 
     def capture_us(self, rtp_timestamp: int, ssrc: int) -> float | None:
         with self._lock:
