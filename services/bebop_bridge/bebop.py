@@ -268,6 +268,7 @@ class BebopBackend:
             maxlen=STAMP_LOG
         )
         self._stamp_kind: str | None = None
+        self._video_clock_stats: dict[str, object] = {}
         self._last_stamp_ns: int | None = None
         self.video_units_dropped = 0
         self.pcmd_refused = 0
@@ -345,6 +346,7 @@ class BebopBackend:
             log.info("bebop link at stop: %s", asdict(client.stats()))
             client.close()
         if video is not None:
+            self._video_clock_stats = video.clock_stats()  # the summary is written after
             video.close()
 
     def clock_ns(self) -> int:
@@ -415,7 +417,7 @@ class BebopBackend:
     def clock_stats(self) -> dict[str, object]:
         """The video's RTCP clock sync (synced, offset, round trip) and the stamp kinds."""
         video = self._video
-        stats: dict[str, object] = {} if video is None else video.clock_stats()
+        stats = dict(self._video_clock_stats if video is None else video.clock_stats())
         stats.update(stamps=dict(self.stamp_counts), frames_stamp_back=self.frames_stamp_back)
         return stats
 

@@ -1,10 +1,13 @@
 """``helipad up --backend bebop`` lands the fake Bebop, and its H.264 recording replays exactly.
 
 ``helipad up --backend bebop --ip 127.0.0.1 --discovery-port P --record FILE`` against
-``python -m services.fake_bebop --discovery-port P`` (every part a process, exactly as a
-user runs it) lands; then ``helipad replay FILE --compare``: the camera is one
-``foxglove.CompressedVideo`` channel and no raw frame, and the replay decodes it into the
-frames the live tracker saw, so every output is identical. One landing serves both.
+``python -m services.fake_bebop --discovery-port P --video-latency-ms 200
+--clock-offset-s 5`` (every part a process, exactly as a user runs it: the video 200 ms
+late, the drone's clock 5 s off) lands, its latency measured from the frames' capture
+(the bridge synced the drone's clock over RTCP, so the 200 ms are in it); then
+``helipad replay FILE --compare``: the camera is one ``foxglove.CompressedVideo``
+channel and no raw frame, and the replay decodes it into the frames the live tracker
+saw, so every output is identical. One landing serves both.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ def _helipad(*args: str, timeout_s: float) -> subprocess.CompletedProcess[str]:
 def test_helipad_up_lands_the_fake_bebop_and_its_h264_recording_replays_identical(
     tmp_path: Path, processes: Processes
 ) -> None:
-    fake, port = start_fake_bebop(processes)
+    fake, port = start_fake_bebop(processes, "--video-latency-ms", "200", "--clock-offset-s", "5")
     record = tmp_path / "bebop.mcap"
     up = _helipad(
         *up_bebop_args(port),
@@ -55,9 +58,15 @@ def test_helipad_up_lands_the_fake_bebop_and_its_h264_recording_replays_identica
     lines = up.stdout.strip().splitlines()
     assert up.returncode == 0, f"exit {up.returncode}\n{up.stdout}\n{up.stderr[-3000:]}"
     landing = json.loads(lines[-1])
-    print(json.dumps({k: landing[k] for k in ("landed", "time_s", "frames", "latency_ms")}))
+    keys = ("landed", "time_s", "frames", "latency_ms", "latency_from")
+    print(json.dumps({k: landing[k] for k in keys}))
+    print(json.dumps({k: landing["bridge"][k] for k in ("frame_stamps", "clock_sync")}))
     assert landing["landed"] is True and landing["frames"] > 100
-    assert landing["latency_ms"]["p50"] is not None and landing["latency_ms"]["p50"] > 0
+    assert landing["latency_from"] == "capture", landing["bridge"]["latency_stamps"]
+    assert landing["bridge"]["clock_sync"]["synced"]
+    assert "latency frame capture->command" in up.stdout
+    # Capture -> command: the video link's 200 ms are in it (arrival -> command is ~20 ms).
+    assert landing["latency_ms"]["p50"] is not None and landing["latency_ms"]["p50"] > 200
     assert landing["pos_err_m"] is None  # no ground truth from a (fake) real drone
     with open(record, "rb") as f:
         summary = make_reader(f).get_summary()
