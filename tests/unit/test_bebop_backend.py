@@ -183,7 +183,7 @@ def test_pcmd_passes_through_unchanged_and_hover_follows(
     wait_for(lambda: on_the_wire()[-1] == (0, 0, 0, 0, 0), "a hover PCMD at the fake")
 
 
-def test_frames_are_decoded_stamped_at_arrival_and_numbered(backend: BebopBackend) -> None:
+def test_frames_are_decoded_stamped_at_capture_and_numbered(backend: BebopBackend) -> None:
     t0 = backend.clock_ns()
     frames: list = []
 
@@ -195,8 +195,11 @@ def test_frames_are_decoded_stamped_at_arrival_and_numbered(backend: BebopBacken
     assert all(f.image.shape == (480, 856) and f.image.dtype == np.uint8 for f in frames)
     assert [f.seq for f in frames] == list(range(frames[0].seq, frames[0].seq + len(frames)))
     stamps = [f.stamp_ns for f in frames]
-    # On the backend's clock, taken at arrival: after t0, before now, in order.
-    assert stamps == sorted(stamps) and t0 < stamps[0] and stamps[-1] <= backend.clock_ns()
+    # On the backend's clock, the capture (the fake's RTCP synced it at start): in order,
+    # before now, none older than the second the start waits for the sync at most.
+    assert stamps == sorted(stamps) and stamps[-1] <= backend.clock_ns()
+    assert t0 - 1_500_000_000 < stamps[0]
+    assert frames[-1].stamp_kind == "capture"
 
 
 def test_the_clock_is_the_epoch_at_construction_advanced_by_the_monotonic_clock() -> None:
