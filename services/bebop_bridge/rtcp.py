@@ -5,14 +5,14 @@ offset. Two RTCP packets on the control port pair of the handshake
 (``arstream2_server_control_port`` / ``arstream2_client_control_port``) make it a
 capture time on the receiver's clock:
 
-* the sender report (RFC 3550 §6.4.1) pairs an RTP timestamp with the sender's clock
+* the sender report (RFC 3550 section 6.4.1) pairs an RTP timestamp with the sender's clock
   (its "NTP" field: ARStream2 puts its monotonic microseconds there, seconds and a
   32-bit fraction), so any RTP timestamp of the stream maps to the sender's clock;
 * the application-defined "clock delta" packet of libARStream2 (APP, name ``ARST``,
   subtype 1: originate, receive and transmit timestamps, microseconds, 64 bits each)
   is an NTP-like exchange: each side echoes the other's last transmit time with its
   own receive and transmit times, so the side that sent at ``t0`` and gets the echo
-  at ``t3`` knows the round trip and the offset between the two clocks (RFC 5905 §8).
+  at ``t3`` knows the round trip and the offset between the two clocks (RFC 5905 section 8).
 
 ``ClockDeltaEstimator`` keeps the offset of the exchange with the shortest round trip
 among the recent ones (the one least skewed by queueing); ``ClockSync`` runs the
@@ -50,7 +50,7 @@ class RtcpError(ValueError):
 
 @dataclass(frozen=True)
 class ReportBlock:
-    """A reception report about one source (RFC 3550 §6.4.1)."""
+    """A reception report about one source (RFC 3550 section 6.4.1)."""
 
     ssrc: int
     fraction_lost: int
@@ -124,7 +124,7 @@ def _packet(first5: int, pt: int, body: bytes) -> bytes:
 
 
 def build_sr(sr: SenderReport) -> bytes:
-    """One SR packet (RFC 3550 §6.4.1)."""
+    """One SR packet (RFC 3550 section 6.4.1)."""
     sec, frac = _ntp_words(sr.ntp_us)
     info = _SR_INFO.pack(
         sr.ssrc,
@@ -138,7 +138,7 @@ def build_sr(sr: SenderReport) -> bytes:
 
 
 def build_rr(rr: ReceiverReport) -> bytes:
-    """One RR packet (RFC 3550 §6.4.2)."""
+    """One RR packet (RFC 3550 section 6.4.2)."""
     return _packet(len(rr.blocks), PT_RR, struct.pack("!I", rr.ssrc) + _blocks_bytes(rr.blocks))
 
 
@@ -254,7 +254,7 @@ class ClockSample:
 def exchange_sample(
     originate_us: int, peer_receive_us: int, peer_transmit_us: int, receive_us: int
 ) -> ClockSample | None:
-    """Offset and round trip of one exchange (RFC 5905 §8); None if its times are impossible.
+    """Offset and round trip of one exchange (RFC 5905 section 8); None if its times are impossible.
 
     ``originate_us`` and ``receive_us`` are on our clock (we sent, the echo came back),
     the two others on the peer's.
@@ -272,7 +272,7 @@ class ClockDeltaEstimator:
 
     Queueing only ever lengthens a path, and the offset error of one exchange is at
     most half its round-trip asymmetry, so of the last ``window`` samples the one with
-    the least round trip has the least error (the NTP clock filter, RFC 5905 §10).
+    the least round trip has the least error (the NTP clock filter, RFC 5905 section 10).
     A sample whose round trip exceeds ``max_rtt_us`` is refused. ``synced`` once
     ``min_samples`` have been kept.
     """
