@@ -113,10 +113,10 @@ class LandingParams:
     blind_min_speed_mps: float = 0.05
     settle_altitude_m: float = 0.8
     settle_slowdown_m: float = 0.2
-    settle_timeout_s: float = 5.0
+    settle_timeout_s: float = 8.0
     settle_dwell_s: float = 0.2
     land_brake_s: float = 0.5
-    land_offset_m: float = 0.02
+    land_offset_m: float = 0.012
     land_yaw_deg: float = 1.0
     search_hold_s: float = 1.0
     search_follow_s: float = 2.0
