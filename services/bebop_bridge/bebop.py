@@ -62,6 +62,7 @@ from typing import Protocol
 import numpy as np
 
 from helipad.camera import BEBOP2, CameraIntrinsics
+from helipad.h264 import H264Decoder
 from helipad.pcmd import HOVER, Pcmd, PcmdLimits
 from services.bebop_bridge.arsdk import commands as cmds
 from services.bebop_bridge.arsdk.client import (
@@ -78,7 +79,7 @@ from services.bebop_bridge.arsdk.discovery import (
 )
 from services.bebop_bridge.arsdk.frames import Delivery
 from services.bebop_bridge.backend import AltitudeReading, Frame, Telemetry, VideoUnit
-from services.bebop_bridge.video import AccessUnit, H264Decoder, VideoFrame, VideoReceiver
+from services.bebop_bridge.video import AccessUnit, VideoFrame, VideoReceiver
 
 log = logging.getLogger(__name__)
 

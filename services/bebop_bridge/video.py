@@ -12,8 +12,10 @@ Each frame is stamped at arrival (the receive time of the packet that
 completed it, from the clock passed in) and at decode, so the
 arrival-to-decoded latency is measured, not assumed.
 
-The same module holds the sending half (``H264Encoder``, ``H264Packetizer``)
-used by the fake Bebop and the benchmark: the two halves of one RFC.
+The same module holds the sending half (``H264Packetizer``, ``stream_video``) used by
+the fake Bebop and the benchmark: the two halves of one RFC. The codec itself
+(``H264Encoder``, ``H264Decoder``) is the library's, ``helipad.h264``, which the
+simulator runs too.
 """
 
 from __future__ import annotations
@@ -27,12 +29,11 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from fractions import Fraction
 
-import av
 import numpy as np
 from numpy.typing import NDArray
 
+from helipad.h264 import H264Decoder, H264Encoder
 from services.bebop_bridge.pacing import FixedRate
 
 log = logging.getLogger(__name__)
@@ -308,63 +309,6 @@ class H264Packetizer:
         return packets
 
 
-#: The Bebop 2's stream bit rate cap, bits/s (``arstream2_max_bitrate`` of its handshake).
-BEBOP_MAX_BITRATE_BPS = 2_500_000
-
-
-class H264Encoder:
-    """libx264 for a live stream: ultrafast, zerolatency (no B-frames, no lookahead).
-
-    SPS/PPS are repeated on every IDR (one per ``keyint`` frames), so a
-    receiver that joins late starts within a second. ``max_bitrate_bps`` caps the
-    stream as the drone caps its own (VBV, one second of buffer); 0 leaves libx264's
-    constant quality alone.
-    """
-
-    def __init__(
-        self,
-        width_px: int = 856,
-        height_px: int = 480,
-        fps: int = 30,
-        keyint: int = 30,
-        max_bitrate_bps: int = BEBOP_MAX_BITRATE_BPS,
-    ):
-        if max_bitrate_bps < 0:
-            raise ValueError(f"max_bitrate_bps must be >= 0, got {max_bitrate_bps}")
-        self.width_px, self.height_px = width_px, height_px
-        ctx = av.CodecContext.create("libx264", "w")
-        ctx.width, ctx.height = width_px, height_px
-        ctx.pix_fmt = "yuv420p"
-        ctx.time_base = Fraction(1, fps)
-        ctx.framerate = Fraction(fps, 1)
-        ctx.options = {
-            "preset": "ultrafast",
-            "tune": "zerolatency",
-            "x264-params": f"repeat-headers=1:keyint={keyint}:min-keyint={keyint}"
-            + (
-                f":vbv-maxrate={kbps}:vbv-bufsize={kbps}"
-                if (kbps := max_bitrate_bps // 1000)
-                else ""
-            ),
-        }
-        self._ctx = ctx
-        self._pts = 0
-
-    def encode(self, image: NDArray[np.uint8]) -> bytes:
-        """One frame (H, W) gray or (H, W, 3) BGR uint8 -> its Annex-B access unit."""
-        if image.dtype != np.uint8 or image.shape[:2] != (self.height_px, self.width_px):
-            raise ValueError(
-                f"image must be uint8 {self.height_px}x{self.width_px}, "
-                f"got {image.dtype} {image.shape}"
-            )
-        fmt = "gray" if image.ndim == 2 else "bgr24"
-        frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format=fmt)
-        frame = frame.reformat(format="yuv420p")
-        frame.pts = self._pts
-        self._pts += 1
-        return b"".join(bytes(p) for p in self._ctx.encode(frame))
-
-
 def stream_video(
     grab: Callable[[int], tuple[NDArray[np.uint8], float] | None],
     send: Callable[[bytes], object],
@@ -403,36 +347,6 @@ def stream_video(
         now = clock()
         schedule.advance(now)
         stop.wait(max(0.0, schedule.next_s - now))
-
-
-class H264Decoder:
-    """PyAV's h264 decoder set up for latency: no frame threads, low-delay flag.
-
-    The bridge's frames are what this decoder makes of the access units it publishes on
-    ``camera/video``; replay decodes a recording's units with it again, so the same
-    settings (``color``) give the same pixels.
-    """
-
-    LOW_DELAY_FLAG = 1 << 19  # AV_CODEC_FLAG_LOW_DELAY
-
-    def __init__(self, color: bool = False) -> None:
-        ctx = av.CodecContext.create("h264", "r")
-        ctx.thread_type = "SLICE"
-        with contextlib.suppress(AttributeError, TypeError, ValueError):
-            ctx.flags = int(ctx.flags) | self.LOW_DELAY_FLAG
-        self._ctx = ctx
-        self._fmt = "bgr24" if color else "gray"
-        self.errors = 0
-
-    def decode(self, annexb: bytes) -> list[NDArray[np.uint8]]:
-        """Decode one access unit; a corrupt unit yields [] and counts an error."""
-        try:
-            frames = self._ctx.decode(av.Packet(annexb))
-        except (av.FFmpegError, ValueError) as exc:
-            self.errors += 1
-            log.debug("h264 decode error: %s", exc)
-            return []
-        return [np.asarray(f.to_ndarray(format=self._fmt), dtype=np.uint8) for f in frames]
 
 
 @dataclass(frozen=True)

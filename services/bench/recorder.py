@@ -137,9 +137,10 @@ def _as_bridge(items: list[tuple[str, bytes, int]], suffix: str) -> list[tuple[s
     """The run as the bebop bridge publishes it: each frame's H.264 unit on ``camera/video``,
     then the frame the bridge's decoder made of it."""
     import schemas
+    from helipad.h264 import H264Decoder, H264Encoder
     from schemas import CameraImage
     from schemas.messages import CameraVideo
-    from services.bebop_bridge.video import H264Decoder, H264Encoder, split_annexb
+    from services.bebop_bridge.video import split_annexb
 
     encoder, decoder, out = None, H264Decoder(), []
     for key, payload, log_ns in items:

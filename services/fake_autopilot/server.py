@@ -37,10 +37,11 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from helipad.h264 import H264Encoder
 from services.bebop_bridge import mavproto as mp
 from services.bebop_bridge.mavlink_defaults import PEER_CONNECT, PEER_VIDEO_TO
 from services.bebop_bridge.mavproto import mav
-from services.bebop_bridge.video import H264Encoder, split_annexb, stream_video
+from services.bebop_bridge.video import split_annexb, stream_video
 from services.fake_autopilot.rtsp import RtspServer
 from services.fake_autopilot.vehicle import AutopilotParams, Px4Vehicle
 from services.fake_bebop.drone import Scene

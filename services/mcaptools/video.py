@@ -8,7 +8,7 @@ recorder keeps the camera as one video channel (Foxglove shows it as it is):
   made of them, so a replay that decodes them with the same decoder gets the same
   frames, bit for bit; the raw ``camera/image`` frames they decode to are not written.
 * ``recorder`` source (``record_video="h264"``): the recorder encodes the raw frames
-  itself at the Bebop's bit rate (``services.bebop_bridge.video.H264Encoder``). Lossy:
+  itself at the Bebop's bit rate (``helipad.h264.H264Encoder``). Lossy:
   a replay of it sees other pixels than the live services did.
 
 Each message: topic ``helipad/<vehicle>/camera/video`` (bridge) or ``.../camera/image``
@@ -233,7 +233,7 @@ class CameraRecorder:
             self.stats.frames_encoded += 1
 
     def _encode(self, vehicle: str, msg: CameraImage) -> bytes:
-        from services.bebop_bridge.video import H264Encoder
+        from helipad.h264 import H264Encoder
 
         shape = (msg.width_px, msg.height_px, msg.encoding)
         current = self._encoders.get(vehicle)

@@ -3,7 +3,7 @@
 A run file may keep the camera as H.264 (``services.mcaptools.video``) instead of raw
 frames. Each video channel is one stream, decoded in file order (the order it was
 written, its decoding order) with the bridge's own decoder and settings
-(``services.bebop_bridge.video.H264Decoder``, to the channel's ``image_encoding``):
+(``helipad.h264.H264Decoder``, to the channel's ``image_encoding``):
 
 * ``bridge`` streams: the units the live bridge decoded, so the frames are bit for bit
   the ``camera/image`` it published (seq: the unit's MCAP ``sequence``; stamp: its
@@ -180,7 +180,7 @@ def decode_units(
     ``raw_frames``: ``(seq, stamp_ns)`` of frames the file also holds raw; those are
     decoded (the stream needs them) but not returned twice.
     """
-    from services.bebop_bridge.video import H264Decoder
+    from helipad.h264 import H264Decoder
 
     streams: dict[int, _Stream] = {}
     out: list[tuple[VideoUnitRecord, bytes]] = []

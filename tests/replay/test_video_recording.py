@@ -15,10 +15,10 @@ import pytest
 from mcap.reader import make_reader
 
 import schemas
+from helipad.h264 import H264Decoder, H264Encoder
 from schemas import keys
 from schemas.fields import InvalidMessage
 from schemas.messages import CameraImage, CameraVideo
-from services.bebop_bridge.video import H264Decoder, H264Encoder
 from services.mcaptools.video import decode_video, encode_video, video_schema
 from services.mcaptools.writer import RunWriter, WriterParams
 from services.replay.recording import load_recording

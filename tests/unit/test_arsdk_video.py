@@ -3,10 +3,9 @@
 import numpy as np
 import pytest
 
+from helipad.h264 import H264Decoder, H264Encoder
 from services.bebop_bridge.video import (
-    H264Decoder,
     H264Depacketizer,
-    H264Encoder,
     H264Packetizer,
     build_rtp,
     parse_rtp,

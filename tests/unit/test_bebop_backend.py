@@ -282,7 +282,7 @@ def test_options_come_from_the_bridge_settings() -> None:
 def test_every_unit_decoded_is_handed_over_and_decodes_again_to_the_same_frames(
     backend: BebopBackend,
 ) -> None:
-    from services.bebop_bridge.video import H264Decoder
+    from helipad.h264 import H264Decoder
 
     frames: list = []
     units: list = []
