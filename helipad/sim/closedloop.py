@@ -3,7 +3,8 @@
 Schedule (message time; one tick is 1/60 s, the least common multiple of
 the rates): the camera renders every 2 ticks (30 fps), its frames reach the
 servo through the video link (``helipad.sim.video``: latency, jitter, burst
-losses; ideal by default) still stamped with their capture time, the bridge sends a
+losses; ideal by default; the H.264 codec around it is the perception's) still stamped
+with their capture time, the bridge sends a
 PCMD every 3 ticks (20 Hz) from the newest velocity command that has
 cleared the link latency, the altitude and speed sensors report at their own
 rates (5 Hz by default). The dynamics integrate at 240 Hz.
@@ -38,7 +39,7 @@ from helipad.servo_settings import LAW_DESCRIPTIONS, ServoSettings, ibvs_params_
 from helipad.sim.dynamics import DroneParams, DroneState
 from helipad.sim.scenarios import TrialSetup
 from helipad.sim.sensors import AltitudeSensor, SpeedSensor
-from helipad.sim.video import VideoLink, VideoLinkParams
+from helipad.sim.video import UndecodableFrameError, VideoLink, VideoLinkParams
 from helipad.sim.world import Truth, World, drone_pose_for_camera
 from schemas.phases import Phase
 
@@ -65,13 +66,19 @@ def tick_stamp_ns(k: int) -> int:
 
 
 class Perception(Protocol):
-    """Turns one camera instant into 12 labelled corners (pixels) or ``None``."""
+    """Turns one camera instant into 12 labelled corners (pixels) or ``None``.
+
+    ``observe`` may raise ``UndecodableFrameError`` (the frame never reaches the services);
+    ``lose`` is told of a frame the video link lost, which a codec still encodes.
+    """
 
     name: str
 
     def observe(
         self, seq: int, stamp_ns: int, truth: Truth, altitude_m: float | None = None
     ) -> NDArray[np.float64] | None: ...
+
+    def lose(self, seq: int, stamp_ns: int, truth: Truth) -> None: ...
 
 
 class OraclePerception:
@@ -110,6 +117,9 @@ class OraclePerception:
         ):
             return None
         return uv + self._rng.normal(0.0, self.noise_px, size=uv.shape)
+
+    def lose(self, seq: int, stamp_ns: int, truth: Truth) -> None:
+        """Nothing to do: the oracle has no codec."""
 
 
 @dataclass(frozen=True)
@@ -271,10 +281,18 @@ def run_trial(
             # Perception runs on the frame as captured; its result reaches the servo when
             # the video link delivers the frame, still stamped with its capture time.
             avail_ns = video.deliver(stamp)
-            if avail_ns is not None:
-                corners_uv = perception.observe(k // CAMERA_EVERY, stamp, world.truth(), altitude_m)
-                xy = None if corners_uv is None else camera.normalise(corners_uv)
-                arriving.append((avail_ns, stamp, xy))
+            if avail_ns is None:
+                perception.lose(k // CAMERA_EVERY, stamp, world.truth())
+            else:
+                try:
+                    corners_uv = perception.observe(
+                        k // CAMERA_EVERY, stamp, world.truth(), altitude_m
+                    )
+                except UndecodableFrameError:
+                    pass  # decoded into nothing: lost to the servo as on the link
+                else:
+                    xy = None if corners_uv is None else camera.normalise(corners_uv)
+                    arriving.append((avail_ns, stamp, xy))
         stepped = False
         while arriving and arriving[0][0] <= stamp and land_issued_s is None:
             _, capture_ns, xy = arriving.popleft()

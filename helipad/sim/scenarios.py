@@ -60,6 +60,10 @@ class Scenario:
         closed loop keeps its own fixed command delay, ``LoopParams.latency_s``).
     command_burst_start_p, command_burst_mean : float
         Burst losses of the commands (per command sent, mean burst length in commands).
+    video_bitrate_kbps : int
+        The frames cross an H.264 encoder capped at this bit rate and a decoder
+        (``helipad.h264.VideoCodec``: libx264 ultrafast/zerolatency, an IDR every 30
+        frames), and the tracker sees the decoded frame; 0: it sees the rendered one.
     """
 
     name: str
@@ -81,6 +85,13 @@ class Scenario:
     command_jitter_ms: float = 0.0
     command_burst_start_p: float = 0.0
     command_burst_mean: float = 1.0
+    video_bitrate_kbps: int = 0
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.video_bitrate_kbps <= 50_000:
+            raise ValueError(
+                f"video_bitrate_kbps must be in [0, 50000], got {self.video_bitrate_kbps}"
+            )
 
 
 SCENARIOS: dict[str, Scenario] = {
@@ -107,8 +118,9 @@ SCENARIOS: dict[str, Scenario] = {
         # 20 ms of jitter, a burst of ~3 lost frames about every 3 s (Wi-Fi); the altitude
         # at 5 Hz with 2-5 cm of noise and a bias of up to ±5 cm drifting ~1 cm per 10 s;
         # in the live sim backend the commands cross the same Wi-Fi, 20 ± 10 ms, a burst of
-        # ~2 lost commands (of 20 a second) about every 5 s. The nose camera is every
-        # scenario's (``BEBOP2_MOUNT``). Not modelled: H.264 artefacts in the loop.
+        # ~2 lost commands (of 20 a second) about every 5 s; the frames H.264 coded at the
+        # Bebop's 2.5 Mbit/s cap, lost after the encoder (artefacts until the next IDR).
+        # The nose camera is every scenario's (``BEBOP2_MOUNT``).
         Scenario(
             "bebop",
             altitude_noise_m=(0.02, 0.05),
@@ -122,6 +134,7 @@ SCENARIOS: dict[str, Scenario] = {
             command_jitter_ms=10.0,
             command_burst_start_p=0.01,
             command_burst_mean=2.0,
+            video_bitrate_kbps=2500,  # helipad.h264.BEBOP_MAX_BITRATE_BPS
         ),
     )
 }
@@ -164,6 +177,8 @@ class TrialSetup:
     video: VideoLinkParams = field(default_factory=VideoLinkParams)
     #: The command path's Wi-Fi hop (the same link model as the video's).
     command_link: VideoLinkParams = field(default_factory=VideoLinkParams)
+    #: H.264 bit rate cap of the frames, kbit/s (0: no codec; ``Scenario.video_bitrate_kbps``).
+    video_bitrate_kbps: int = 0
 
 
 def _conditions(kind: str, rng: np.random.Generator) -> RenderConditions:
@@ -261,6 +276,7 @@ def sample_trial(
         },
         video=video,
         command_link=command_link,
+        video_bitrate_kbps=scenario.video_bitrate_kbps,
     )
 
 

@@ -4,7 +4,10 @@ A frame captured at ``stamp_ns`` becomes available ``latency + jitter`` later (H
 encode, Wi-Fi, decode), never before the frame ahead of it (the stream is in order);
 its stamp stays the capture time, so whoever uses it knows its age. Losses come in
 bursts (a Gilbert two-state chain: a burst starts with ``burst_start_p`` per frame and
-lasts ``burst_mean_frames`` on average), as Wi-Fi drops them.
+lasts ``burst_mean_frames`` on average), as Wi-Fi drops them. The H.264 codec around the
+link (``helipad.h264.VideoCodec``, on when the scenario sets a bit rate) is the
+perception's: a lost frame is lost after the encoder, so its successors decode with
+artefacts until the next IDR.
 
 The same model carries the velocity commands over the Wi-Fi (a "frame" is then one
 command): ``helipad.sim.scenarios.TrialSetup.command_link``, flown by the live ``sim``
@@ -83,3 +86,12 @@ class VideoLink:
         avail_ns = max(int(stamp_ns) + round(delay_s * 1e9), self._last_ns)
         self._last_ns = avail_ns
         return avail_ns
+
+
+class UndecodableFrameError(Exception):
+    """A delivered frame the services never get: the decoder could make nothing of it.
+
+    Raised by a perception with the codec on (``helipad.h264.VideoCodec``) when the stream
+    has no picture yet (its first IDR, with the headers, lost): the bridge publishes only
+    the frames it decodes, so to the servo this frame is lost, not a view without the pad.
+    """

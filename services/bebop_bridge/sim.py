@@ -13,8 +13,16 @@ burst losses; ideal but for the ``bebop`` scenario or a ``video_latency_ms``), a
 before its render is done: the bridge's frame -> command latency is capture -> command,
 and with an ideal link it holds the simulator's render time (about 9 ms at 856x480, an
 artefact of simulating; ``render_ms``: wall milliseconds of the last renders, reported on
-``bridge/status`` as ``render_p50_ms`` / ``render_p95_ms``). A lost frame is neither
-rendered nor numbered, as the Bebop backend numbers only the frames it decodes.
+``bridge/status`` as ``render_p50_ms`` / ``render_p95_ms``). A lost frame is not
+numbered, as the Bebop backend numbers only the frames it decodes.
+
+H.264 (the scenario's ``video_bitrate_kbps``; ``bebop``: the drone's 2.5 Mbit/s): each
+rendered frame is encoded (``helipad.h264.VideoCodec``) and the published frame is the
+decoded picture, after its codec time; a frame the link loses is still rendered and
+encoded when it is the newest of its poll (the drone's encoder never knows of the loss),
+so the frames after it decode with artefacts until the next IDR. A frame the decoder
+makes nothing of (the stream's first IDR lost) is not published
+(``frames_undecodable``). Without a codec a lost frame is not rendered either.
 ``sim/truth`` for a frame carries the frame's seq and stamp and the world state at its
 capture; it is published when the frame is captured (ground truth crosses no Wi-Fi).
 
@@ -49,8 +57,10 @@ from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import NDArray
 
 from helipad.camera import BEBOP2, CameraIntrinsics
+from helipad.h264 import VideoCodec
 from helipad.pad import PadSpec
 from helipad.pcmd import HOVER, Pcmd
 from helipad.render import make_background, render_view
@@ -126,6 +136,7 @@ class SimBackend:
         self._monotonic_ns = monotonic_ns
         self._epoch_ns = epoch_ns
         self.setup = sample_trial(get_scenario(scenario), seed, pad, camera)
+        self.codec: VideoCodec | None = None
         if video_latency_ms is not None:
             video = replace(self.setup.video, latency_s=video_latency_ms / 1e3)
             self.setup = replace(self.setup, video=video)
@@ -135,6 +146,8 @@ class SimBackend:
         #: Frames the video link lost, and commands the command link lost.
         self.frames_lost = 0
         self.pcmds_lost = 0
+        #: Delivered frames the decoder made nothing of (never published).
+        self.frames_undecodable = 0
         #: Wall milliseconds each of the last ``RENDER_SAMPLES`` renders took.
         self.render_ms: collections.deque[float] = collections.deque(maxlen=RENDER_SAMPLES)
         self._world: World | None = None
@@ -180,6 +193,13 @@ class SimBackend:
         self.stale_pcmd_hovers = 0
         seed = self.setup.seed
         self._video = VideoLink(self.setup.video, np.random.default_rng([seed, 0x71]))
+        if self.setup.video_bitrate_kbps:
+            self.codec = VideoCodec(
+                self.camera.width_px,
+                self.camera.height_px,
+                max_bitrate_bps=self.setup.video_bitrate_kbps * 1000,
+                color=self.color,
+            )
         self._command_link = VideoLink(self.setup.command_link, np.random.default_rng([seed, 0xC0]))
         # Rendered frames on their way to the bridge, and commands on their way to the
         # drone: (availability in ns since start, item), in availability order.
@@ -228,10 +248,15 @@ class SimBackend:
         if delivered:
             self.frames_skipped += len(delivered) - 1
             avail_ns, due_s, truth = delivered[-1]
-            frame = self._render(self._anchor_ns + round(due_s * 1e9), truth)
-            done_ns = self._monotonic_ns() - self._mono0_ns  # not available before rendered
-            self._in_flight.append((max(avail_ns, done_ns), frame))
-            out.truth.append(self._truth_msg(frame, truth))
+            frame = self._capture(self._anchor_ns + round(due_s * 1e9), truth)
+            done_ns = self._monotonic_ns() - self._mono0_ns  # not available before decoded
+            if frame is not None:
+                self._in_flight.append((max(avail_ns, done_ns), frame))
+                out.truth.append(self._truth_msg(frame, truth))
+        if self.codec is not None and due and (not delivered or delivered[-1][1] < due[-1][0]):
+            # The newest frame was lost after the encoder: it is encoded, never decoded.
+            due_s, truth = due[-1]
+            self.codec.send(self._render_image(truth), delivered=False)
         arrived_ns = self._monotonic_ns() - self._mono0_ns
         while self._in_flight and self._in_flight[0][0] <= arrived_ns:
             out.frames.append(self._in_flight.popleft()[1])
@@ -304,8 +329,21 @@ class SimBackend:
         if speed is not None:
             out.speed_body_mps = speed
 
-    def _render(self, stamp_ns: int, truth: Truth) -> Frame:
-        """Render the world as ``truth`` has it; stamped ``stamp_ns``, its capture."""
+    def _capture(self, stamp_ns: int, truth: Truth) -> Frame | None:
+        """The frame of the world as ``truth`` has it, stamped ``stamp_ns`` (its capture),
+        through the codec if any; None if the decoder made nothing of it."""
+        image = self._render_image(truth)
+        if self.codec is not None:
+            decoded = self.codec.send(image, delivered=True)
+            if decoded is None:
+                self.frames_undecodable += 1
+                return None
+            image = decoded
+        seq = self._frame_seq
+        self._frame_seq += 1
+        return Frame(seq, stamp_ns, image)
+
+    def _render_image(self, truth: Truth) -> NDArray[np.uint8]:
         start_ns = self._monotonic_ns()
         result = render_view(
             self.pad,
@@ -318,10 +356,8 @@ class SimBackend:
             color=self.color,
         )
         self.render_ms.append((self._monotonic_ns() - start_ns) * 1e-6)
-        seq = self._frame_seq
-        self._frame_seq += 1
         self.frames_rendered += 1
-        return Frame(seq, stamp_ns, result.image)
+        return result.image
 
     def _truth_msg(self, frame: Frame, truth: Truth) -> SimTruth:
         st = self._require_world().drone.state

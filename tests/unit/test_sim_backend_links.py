@@ -132,3 +132,35 @@ def test_the_bebop_command_link_delays_commands_and_loses_some():
         assert min(lags_s) < 0.012 < 0.028 < max(lags_s)  # jitter
     finally:
         backend.stop()
+
+
+def test_the_bebop_scenario_publishes_the_decoded_frames_and_loses_them_after_the_encoder():
+    from helipad.h264 import VideoCodec
+
+    clock = SteppedClock()
+    backend = _backend("bebop", 2, clock)
+    static = _backend("static", 2, clock)
+    static.stop()
+    assert backend.codec is not None and static.codec is None
+    sent: list[tuple[np.ndarray, bool]] = []
+    send = backend.codec.send
+    backend.codec.send = lambda image, delivered: (
+        sent.append((image, delivered)) or send(image, delivered)
+    )
+    published = []
+    try:
+        for _ in range(round(3.0 / FRAME_S)):
+            clock.advance(FRAME_S)
+            published += backend.poll().frames
+    finally:
+        backend.stop()
+    assert any(not d for _, d in sent) and backend.frames_lost > 0  # losses reach the codec
+    # an independent decoder fed the same frames, lost where the link lost them, makes the
+    # very pictures the bridge got: they are the decoded frames, not the renders
+    replay = VideoCodec(856, 480)
+    decoded = [out for image, d in sent if (out := replay.send(image, d)) is not None]
+    assert len(published) > 60 and len(decoded) >= len(published)
+    for frame, picture in zip(published, decoded, strict=False):
+        assert np.array_equal(frame.image, picture)
+    rendered = [image for image, d in sent if d]
+    assert not any(np.array_equal(f.image, r) for f, r in zip(published, rendered, strict=False))

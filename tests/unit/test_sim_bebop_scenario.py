@@ -36,3 +36,44 @@ def test_a_drifting_altitude_bias_wanders_slowly_and_a_constant_one_does_not():
     assert np.abs(np.diff(drifting)).max() < 0.02  # slow: no jump between readings
     with pytest.raises(ValueError, match="bias_drift_sigma"):
         SensorParams(bias_drift_sigma=-1.0)
+
+
+def test_only_bebop_codes_its_video_in_h264_at_the_drones_bit_rate():
+    from helipad.h264 import BEBOP_MAX_BITRATE_BPS
+    from helipad.sim.scenarios import SCENARIOS, Scenario
+
+    assert get_scenario("bebop").video_bitrate_kbps * 1000 == BEBOP_MAX_BITRATE_BPS
+    assert sample_trial(get_scenario("bebop"), 4, PAPER).video_bitrate_kbps == 2500
+    others = [s for name, s in SCENARIOS.items() if name != "bebop"]
+    assert others and all(s.video_bitrate_kbps == 0 for s in others)
+    assert sample_trial(get_scenario("static"), 4, PAPER).video_bitrate_kbps == 0
+    with pytest.raises(ValueError, match="video_bitrate_kbps"):
+        Scenario("x", video_bitrate_kbps=-1)
+
+
+def test_a_bebop_trial_with_the_codec_is_the_same_twice_and_its_tracker_sees_decoded_frames():
+    from helipad.sim.closedloop import LoopParams, run_trial
+    from helipad.sim.vision import vision_factory
+
+    setup = sample_trial(get_scenario("bebop"), 6, PAPER)
+    seen: list = []
+
+    def factory(s, pad, camera):
+        perception = vision_factory(s, pad, camera)
+        render, renders = perception._render, []
+        perception._render = lambda truth: renders.append(render(truth)) or renders[-1]
+        seen.append((perception, renders))
+        return perception
+
+    loop = LoopParams(max_time_s=1.0, video=setup.video)  # 30 frames: no full landing
+    first, second = (run_trial(setup, PAPER, factory, loop) for _ in range(2))
+    for key in first.series:
+        np.testing.assert_array_equal(first.series[key], second.series[key], err_msg=key)
+    assert first.events == second.events
+    (one, renders), (two, _) = seen
+    assert one.codec is not None and two.codec is not None
+    assert len(one.codec.encode_ms) == len(renders) >= 29  # every frame rendered is encoded
+    assert np.array_equal(one.last_image, two.last_image)
+    # what the tracker saw last is the decoder's picture of the last render, not the render
+    diff = one.last_image.astype(float) - renders[-1]
+    assert 0 < np.mean(diff**2) < 255**2 / 10**2.5  # lossy, PSNR above 25 dB
