@@ -138,8 +138,8 @@ class VideoCodec:
     follow from a picture they were not coded against and their artefacts last until the
     next IDR (one per ``keyint`` frames). A frame the decoder cannot make anything of
     (its IDR, with the stream's headers, lost) is not available, as the bridge publishes
-    only the frames it decodes. One encoder thread, so a trial's pixels are the same on
-    every machine. ``encode_ms`` / ``decode_ms``: wall milliseconds of the last frames.
+    only the frames it decodes. One encoder thread, so a trial's pixels do not depend on
+    the machine's cores. ``encode_ms`` / ``decode_ms``: wall milliseconds of the last frames.
     """
 
     def __init__(

@@ -77,3 +77,41 @@ def test_a_bebop_trial_with_the_codec_is_the_same_twice_and_its_tracker_sees_dec
     # what the tracker saw last is the decoder's picture of the last render, not the render
     diff = one.last_image.astype(float) - renders[-1]
     assert 0 < np.mean(diff**2) < 255**2 / 10**2.5  # lossy, PSNR above 25 dB
+
+
+def test_frames_the_decoder_cannot_show_are_lost_to_the_servo_and_the_trial_flies_on():
+    from helipad.sim.closedloop import LoopParams, run_trial
+    from helipad.sim.video import UndecodableFrameError, VideoLinkParams
+    from helipad.sim.vision import vision_factory
+
+    setup = sample_trial(get_scenario("bebop"), 6, PAPER)
+    seen: list = []
+
+    def factory(s, pad, camera):
+        seen.append(vision_factory(s, pad, camera))
+        return seen[-1]
+
+    # The first frame, the stream's IDR and headers, is lost: nothing decodes for a second.
+    lossy = VideoLinkParams(burst_start_p=0.99, burst_mean_frames=3.0)
+    result = run_trial(setup, PAPER, factory, LoopParams(max_time_s=0.5, video=lossy))
+    codec = seen[0].codec
+    assert codec is not None and codec.frames_lost >= 1 and codec.frames_undecodable >= 1
+    assert codec.frames_lost + codec.frames_undecodable == 15  # no picture in half a second
+    assert np.all(np.isnan(result.series["error_norm"]))  # the servo never stepped
+    assert not result.landed
+    with pytest.raises(UndecodableFrameError, match="no picture"):
+        seen[0].observe(99, 3_300_000_000, _truth_of(setup))
+
+
+def _truth_of(setup):
+    from helipad.sim.dynamics import DroneState
+    from helipad.sim.world import World
+
+    st = setup.start
+    world = World(
+        DroneState(np.array([st.x_m, st.y_m, st.z_m]), yaw_rad=st.yaw_rad),
+        setup.pad,
+        setup.wind,
+        np.random.default_rng(0),
+    )
+    return world.truth()
