@@ -142,7 +142,12 @@ def test_helipad_cmd_hover_holds_the_drone_until_resume_then_it_lands(tmp_path: 
             assert later.commands_accepted == held.commands_accepted  # nothing obeyed...
             assert later.commands_held >= held.commands_held + 30  # ...though ~30/s came
             assert later.flying_state == "hovering"
-            assert _speed_mps(watch.truth) < 0.05  # braked and holding
+            # Braked and holding. The simulated autopilot's brake has a slow mode of about
+            # 0.8 s (the drag it cancels is its own lagged estimate), so a drone flying
+            # 0.6 m/s at the command is still at ~5 cm/s 2 s later: wait for it, bounded.
+            braked = watch.until(lambda s: _speed_mps(watch.truth) < 0.05, 5)
+            assert braked.safety_state == "hover_operator", braked
+            assert braked.commands_accepted == held.commands_accepted
 
             rc, status = _cmd(endpoint, "status")
             assert rc == 0 and status["schema"] == "helipad.BridgeStatus"
