@@ -9,6 +9,7 @@ from __future__ import annotations
 import contextlib
 import json
 import math
+import signal
 import subprocess
 import sys
 import time
@@ -16,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import psutil
 import pytest
 import zenoh
 
@@ -95,6 +97,26 @@ class _Watch:
         )
 
 
+def _stop_up(up: subprocess.Popen[str]) -> None:
+    """Stop a ``helipad up`` a failed test left running, and its services with it.
+
+    SIGTERM first: ``up`` then stops its children. A SIGKILL alone would leave them
+    flying (orphans loading the machine for the rest of the suite).
+    """
+    if up.poll() is not None:
+        return
+    children = psutil.Process(up.pid).children(recursive=True)
+    up.send_signal(signal.SIGTERM)
+    try:
+        up.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        up.kill()
+        up.communicate()
+    for child in children:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            child.kill()
+
+
 def _speed_mps(truth: SimTruth | None) -> float:
     assert truth is not None
     return math.hypot(truth.drone_vx_mps, truth.drone_vy_mps)
@@ -158,9 +180,7 @@ def test_helipad_cmd_hover_holds_the_drone_until_resume_then_it_lands(tmp_path: 
             watch.until(lambda s: s.safety_state == "obeying", 10)
         stdout, stderr = up.communicate(timeout=120)
     finally:
-        if up.poll() is None:
-            up.kill()
-            up.communicate()
+        _stop_up(up)
     assert up.returncode == 0, f"exit {up.returncode}\n{stdout}\n{stderr[-3000:]}"
     summary = json.loads(stdout.strip().splitlines()[-1])
     assert summary["landed"] is True
