@@ -381,6 +381,16 @@ class VideoFrame:
         return self.decoded_ns - self.arrival_ns
 
 
+def recv_datagram(sock: socket.socket, bufsize: int) -> bytes | None:
+    """One datagram from a socket with a timeout, or None on the timeout or a socket
+    error (a closed socket at stop, an ICMP refusal): the receiver loops go round and
+    test their stop event again."""
+    try:
+        return sock.recv(bufsize)
+    except OSError:  # TimeoutError included
+        return None
+
+
 class VideoReceiver:
     """Receive the RTP stream on ``port`` and decode it in a thread.
 
@@ -496,15 +506,9 @@ class VideoReceiver:
     def _run(self) -> None:
         assert self._sock is not None
         while not self._stop.is_set():
-            try:
-                data = self._sock.recv(65535)
-            except TimeoutError:
-                continue
-            except OSError:
-                if self._stop.is_set():
-                    return
-                continue
-            self.feed(data)
+            data = recv_datagram(self._sock, 65535)
+            if data is not None:
+                self.feed(data)
 
     def feed(self, data: bytes) -> None:
         """One RTP packet, stamped now: depacketise, decode, deliver (one thread only)."""
@@ -654,13 +658,8 @@ class _RtcpLink:
                 next_rr_s = now_s + RR_PERIOD_S
             wait_s = min(next_request_s, next_rr_s) - now_s if ready else 0.1
             self._sock.settimeout(min(0.1, max(0.001, wait_s)))
-            try:
-                data = self._sock.recv(2048)
-            except TimeoutError:
-                continue
-            except OSError:
-                if self._stop.is_set():
-                    return
+            data = recv_datagram(self._sock, 2048)
+            if data is None:
                 continue
             with self._lock:
                 self._sync.on_datagram(data, self._clock_ns() // 1000)

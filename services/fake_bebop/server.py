@@ -56,7 +56,7 @@ from services.bebop_bridge.arsdk import commands as cmds
 from services.bebop_bridge.arsdk import frames as fr
 from services.bebop_bridge.arsdk.discovery import DiscoveryServer
 from services.bebop_bridge.pacing import FixedRate
-from services.bebop_bridge.video import RTP_CLOCK_HZ, stream_video
+from services.bebop_bridge.video import RTP_CLOCK_HZ, recv_datagram, stream_video
 from services.fake_bebop.drone import Scene, SimulatedBebop
 from services.fake_bebop.wifi import DelayLine
 
@@ -355,13 +355,9 @@ class FakeBebop:
 
     def _rx_loop(self) -> None:
         while not self._stop.is_set():
-            try:
-                data = self._udp.recv(65535)
-            except TimeoutError:
-                continue
-            except OSError:  # e.g. ECONNREFUSED after sending to a controller that left
-                if self._stop.is_set():
-                    return
+            # None: a timeout, or e.g. ECONNREFUSED after sending to a controller that left.
+            data = recv_datagram(self._udp, 65535)
+            if data is None:
                 continue
             decoded = fr.decode_datagram(data)
             self.counters["datagrams_bad"] += decoded.bad
@@ -604,13 +600,8 @@ class FakeBebop:
                 self._send_rtcp(self._sender_report())
                 self.counters["sender_reports"] += 1
                 next_sr_s = now_s + SR_PERIOD_S
-            try:
-                data = self._control.recv(2048)
-            except TimeoutError:
-                continue
-            except OSError:
-                if self._stop.is_set():
-                    return
+            data = recv_datagram(self._control, 2048)
+            if data is None:
                 continue
             rx_us = self._drone_us()
             try:
