@@ -17,7 +17,9 @@ Per frame (``detect``; docs/detection.md has the reasons and measurements):
 5. H extraction and its 12 corners inside the ring (``helipad.corners``).
    Where that fails, or the ring is too small for corners, the pad's planar
    model is fitted to the image and the corners are read off it
-   (``helipad.fit``).
+   (``helipad.fit``). Corners within ``EDGE_CLEARANCE_PX`` of the frame's edge
+   end the candidate: an H cut by the edge (not in the paper, which assumes the
+   pad in view).
 6. The paper's three checks (section 2.4), tolerances from the ``PadSpec``:
    diagonal intersection and H centroid within ``center_tolerance`` of the
    centre (over ``r_in``), ``area_ratio`` (H over the area inside the ring's
@@ -675,6 +677,22 @@ def _crop(gray: NDArray[np.uint8], center: NDArray, half: float) -> tuple[NDArra
     return patch, np.array([x0, y0], np.float64)
 
 
+#: Frame pixels an H corner must keep from the frame's edge (module docstring, step 5).
+EDGE_CLEARANCE_PX = 1.5
+
+
+def _corners_in_view(corners_uv: NDArray[np.float64], shape: tuple[int, ...]) -> bool:
+    """Whether every corner lies at least ``EDGE_CLEARANCE_PX`` inside the frame.
+
+    A crop is black beyond the frame, so an H that runs out of the view ends in a
+    straight cut along the frame's edge, whose ends pass for the H's corners (and
+    can pass the checks too): 9 px off on a rendered view. A corner at the edge
+    cannot be measured either (its sub-pixel window leaves the frame)."""
+    h, w = shape[:2]
+    c, m = corners_uv, EDGE_CLEARANCE_PX
+    return bool(np.all(c >= m) and np.all(c[:, 0] <= w - 1 - m) and np.all(c[:, 1] <= h - 1 - m))
+
+
 def light_window_px(pad: PadSpec, ring_outer_px: float) -> float:
     """``flatten_light``'s square for a ring of outer radius ``ring_outer_px``: 1.5
     times the pad's widest stroke (H bar, crossbar or ring) at that scale, plus the
@@ -901,6 +919,8 @@ def _examine_with(
     )
     if not hc:
         return _fitted(gray, cand, ring_frame, pad, params, hc.reason)
+    if not _corners_in_view(hc.corners_uv, gray.shape):
+        return Candidate((u, v), r, ring_frame, reason="H corner on the frame's edge"), None
     checks, passed = elimination_checks(
         hc, ring_frame.center_uv, ring.inner_radius_px, ring.inner_area_px, pad
     )
@@ -957,6 +977,8 @@ def _fitted(
         and pad.area_ratio_min <= fit.checks["area_ratio"] <= pad.area_ratio_max
     )
     fitted_ring = _ring_of_fit(fit, pad)
+    if passed and not _corners_in_view(fit.corners_uv, gray.shape):
+        return Candidate((u, v), r, fitted_ring, reason="fit: H corner on the frame's edge"), None
     info = Candidate((u, v), r, fitted_ring, fit.checks, passed, "" if passed else "fit checks")
     if not passed:
         return info, None

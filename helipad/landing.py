@@ -551,7 +551,7 @@ class LandingController:
         offset from the goal that the filter carries forward over the commands flown."""
         f, ref = self._pad_filter, self._reference
         moved = self._own_motion.advance(self._commands, stamp_ns)
-        f.coast(stamp_ns, moved)
+        f.coast(stamp_ns, moved, self._own_motion.transient_m)
         v_cam = f.velocity_camera()
         if f.ready and ref is not None:
             # Where the pad is seen from the goal pose (s*'s centroid, in metres).
@@ -628,7 +628,7 @@ class LandingController:
             return
         moved = self._own_motion.advance(self._commands, stamp_ns)
         look = look_at_pad(pts, max(z, 1e-3), ref.xy, self._pad_filter.params)
-        self._pad_filter.update(stamp_ns, look, moved)
+        self._pad_filter.update(stamp_ns, look, moved, self._own_motion.transient_m)
         v = self._pad_filter.velocity_camera()
         self._pad.velocity_camera = np.array([v[0], v[1], 0.0, 0.0])
 

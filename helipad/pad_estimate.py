@@ -55,6 +55,12 @@ class PadFilterParams:
     drone_lag_s : float
         Time constant with which the drone's velocity follows its command (its velocity
         loop, closed on a 5 Hz speed report).
+    transient_noise : float
+        The lag model's error, as a fraction of how far it puts the drone from its
+        commands over an interval (``OwnMotion.transient_m``): a hard manoeuvre is
+        flown less as modelled than a steady flight (the real velocity loop overshoots
+        and lags more than one first-order lag), and the filter must not read that
+        error as the pad's velocity.
     feed_forward_min_speed_mps : float
         The landing adds the estimate to the servo's command only above this speed: in
         gusts a still pad's estimate wanders by up to about 0.1 m/s.
@@ -69,6 +75,7 @@ class PadFilterParams:
     max_outliers: int = 5
     max_gap_s: float = 1.0
     drone_lag_s: float = 0.15
+    transient_noise: float = 1.0
     feed_forward_min_speed_mps: float = 0.15
 
     def __post_init__(self) -> None:
@@ -81,10 +88,15 @@ class PadFilterParams:
             self.max_gap_s,
             self.drone_lag_s,
         )
-        if min(positive) <= 0 or min(self.altitude_noise_m, self.feed_forward_min_speed_mps) < 0:
+        non_negative = (
+            self.altitude_noise_m,
+            self.transient_noise,
+            self.feed_forward_min_speed_mps,
+        )
+        if min(positive) <= 0 or min(non_negative) < 0:
             raise ValueError(
                 "accel_noise_mps2, own_motion_noise, position_noise, initial_speed_mps, gate, "
-                "max_gap_s and drone_lag_s must be > 0, altitude_noise_m and "
+                "max_gap_s and drone_lag_s must be > 0, altitude_noise_m, transient_noise and "
                 "feed_forward_min_speed_mps >= 0"
             )
         if self.max_outliers < 1:
@@ -155,6 +167,9 @@ class OwnMotion:
         self._to_camera = to_camera
         self._velocity_b = np.zeros(4)
         self._stamp_ns: int | None = None
+        #: Horizontal distance, over the last ``advance``, between the commands and the
+        #: lagged velocity flown: how far the drone was from a steady flight (m).
+        self.transient_m = 0.0
 
     def advance(self, commands: CommandHistory, stamp_ns: int) -> NDArray[np.float64]:
         """The camera's displacement ``(X, Y, Z, yaw)`` since the last call (zero on the first)."""
@@ -167,11 +182,15 @@ class OwnMotion:
         tau = self._lag_s
         moved_b = np.zeros(4)
         v = self._velocity_b
+        transient = 0.0
         for dt_s, command in commands.segments(last, stamp_ns, self._delay_ns):
             decay = float(np.exp(-dt_s / tau))
-            moved_b += command * dt_s + (v - command) * tau * (1.0 - decay)
+            lagged = (v - command) * tau * (1.0 - decay)
+            moved_b += command * dt_s + lagged
+            transient += float(np.hypot(lagged[0], lagged[1]))
             v = command + (v - command) * decay
         self._velocity_b = v
+        self.transient_m = transient
         return self._to_camera(moved_b)
 
 
@@ -217,20 +236,23 @@ class PadVelocityFilter:
         """A vector in the goal's axes, in the camera's axes at the last look."""
         return _rot(-self._yaw_rad) @ np.asarray(goal_xy, dtype=np.float64)
 
-    def coast(self, stamp_ns: int, moved_camera: ArrayLike) -> None:
+    def coast(self, stamp_ns: int, moved_camera: ArrayLike, transient_m: float = 0.0) -> None:
         """No look: carry the offset forward by the pad's velocity and the camera's motion."""
         if self._p is None:
             return
         dt_s = (int(stamp_ns) - self._stamp_ns) * 1e-9
         if dt_s <= 0:
             return
-        self._p, self._cov = self._predict(dt_s, moved_camera)
+        self._p, self._cov = self._predict(dt_s, moved_camera, transient_m)
         self._stamp_ns = int(stamp_ns)
 
-    def update(self, stamp_ns: int, look: PadLook, moved_camera: ArrayLike) -> bool:
+    def update(
+        self, stamp_ns: int, look: PadLook, moved_camera: ArrayLike, transient_m: float = 0.0
+    ) -> bool:
         """Take one look, ``moved_camera`` (camera axes of the previous look) since the last.
 
-        Returns whether the look was used (False: gated out as an outlier).
+        ``transient_m`` is ``OwnMotion.transient_m`` of that displacement. Returns
+        whether the look was used (False: gated out as an outlier).
         """
         stamp_ns = int(stamp_ns)
         z = _rot(look.yaw_rad) @ look.offset_m
@@ -240,7 +262,7 @@ class PadVelocityFilter:
         if self._p is None or dt_s > p.max_gap_s or dt_s < 0:
             self._start(stamp_ns, z, r, look.yaw_rad, keep_velocity=self._p is not None)
             return True
-        pred, cov = self._predict(dt_s, moved_camera)
+        pred, cov = self._predict(dt_s, moved_camera, transient_m)
         s = cov[0, 0] + r
         innovation = z - pred
         self._stamp_ns, self._yaw_rad = stamp_ns, look.yaw_rad
@@ -259,7 +281,7 @@ class PadVelocityFilter:
         return True
 
     def _predict(
-        self, dt_s: float, moved_camera: ArrayLike
+        self, dt_s: float, moved_camera: ArrayLike, transient_m: float
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         assert self._p is not None
         p = self.params
@@ -268,7 +290,7 @@ class PadVelocityFilter:
         q = p.accel_noise_mps2**2
         f = np.array([[1.0, dt_s], [0.0, 1.0]])
         cov = f @ self._cov @ f.T + q * np.array([[dt_s**3 / 3, dt_s**2 / 2], [dt_s**2 / 2, dt_s]])
-        cov[0, 0] += p.own_motion_noise**2 * dt_s
+        cov[0, 0] += p.own_motion_noise**2 * dt_s + (p.transient_noise * transient_m) ** 2
         return pred, cov
 
     def _start(

@@ -33,6 +33,7 @@ from helipad.geometry import project_pad_points, wrap_angle
 from helipad.ibvs import IbvsParams
 from helipad.landing import LandingController, LandingParams
 from helipad.pad import PadSpec
+from helipad.pad_estimate import PadFilterParams
 from helipad.pcmd import VelocityLoop, VelocityMapParams
 from helipad.reference import Reference, reference_from_pose
 from helipad.servo_settings import LAW_DESCRIPTIONS, ServoSettings, ibvs_params_for_law
@@ -140,6 +141,8 @@ class LoopParams:
     ibvs : IbvsParams
         The servo law, and the camera mount the simulated drone carries.
     landing : LandingParams
+    pad_filter : PadFilterParams
+        The landing's pad-velocity filter.
     drone : DroneParams
     pcmd : VelocityMapParams
     """
@@ -150,6 +153,7 @@ class LoopParams:
     reference_altitude_m: float = 1.0
     ibvs: IbvsParams = field(default_factory=IbvsParams)
     landing: LandingParams = field(default_factory=LandingParams)
+    pad_filter: PadFilterParams = field(default_factory=PadFilterParams)
     drone: DroneParams = field(default_factory=DroneParams)
     pcmd: VelocityMapParams = field(default_factory=VelocityMapParams)
 
@@ -224,7 +228,7 @@ def run_trial(
     ref = reference or reference_from_pose(
         pad, camera, lp.reference_altitude_m, setup.asked_yaw_rad, mount=mount
     )
-    ctrl = LandingController(ref, lp.ibvs, lp.landing)
+    ctrl = LandingController(ref, lp.ibvs, lp.landing, pad_filter=lp.pad_filter)
     # The trial's start is a camera pose (its first view): the drone is placed to give it.
     st = drone_pose_for_camera(setup.start, mount)
     world = World(

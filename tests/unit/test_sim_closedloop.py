@@ -43,14 +43,29 @@ def test_a_trial_is_deterministic_for_its_seed():
     assert a.series["error_norm"][:100] == b.series["error_norm"][:100]
 
 
-def test_paper_law_trails_a_moving_pad_that_ours_lands_on():
-    ours = run_one("moving", 504, perception="oracle", law="ours")
-    paper = run_one("moving", 504, perception="oracle", law="paper")
-    assert ours.success()
-    # constant gain, no integral: the error never gets below the land threshold (lag v/λ)
-    tail = np.array(paper.series["pos_err_m"][-150:])
+def test_paper_law_trails_a_moving_pad_unless_the_landing_feeds_its_velocity_forward():
+    from helipad.pad_estimate import PadFilterParams
+    from helipad.servo_settings import ServoSettings
+    from helipad.sim.closedloop import loop_params_from
+
+    setup = sample_trial(get_scenario("moving"), 504, PAPER)
+
+    def fly(law: str, feed_forward: bool):
+        no_ff = PadFilterParams(feed_forward_min_speed_mps=10.0)  # never fed forward
+        lp = loop_params_from(
+            ServoSettings(law=law), pad_filter=PadFilterParams() if feed_forward else no_ff
+        )
+        return run_trial(setup, PAPER, oracle_factory, lp)
+
+    # Servo alone: constant gain, no integral, the error never gets below the land
+    # threshold (lag v/λ); ours' integral catches the pad up.
+    paper = fly("paper", feed_forward=False)
     assert not paper.success()
-    assert np.all(tail > 0.1)
+    assert np.all(np.array(paper.series["pos_err_m"][-150:]) > 0.1)
+    assert fly("ours", feed_forward=False).success()
+    # The landing's own estimate of the pad's velocity, fed forward, carries either law.
+    assert fly("paper", feed_forward=True).success()
+    assert fly("ours", feed_forward=True).success()
 
 
 def test_error_norm_decreases_and_touchdown_is_recorded():
@@ -113,3 +128,21 @@ def test_touchdown_is_measured_at_the_drones_centre_which_lands_on_the_pad():
     camera_centred = reference_from_pose(PAPER, BEBOP2, LoopParams().reference_altitude_m)
     off = run_trial(setup, PAPER, oracle_factory, reference=camera_centred)
     assert off.landed and 0.07 < off.pos_err_m < 0.13
+
+
+@pytest.mark.parametrize("transient_noise, lands", [(1.0, True), (0.0, False)])
+def test_a_hard_manoeuvre_is_not_read_as_the_pad_moving_with_the_drone(transient_noise, lands):
+    # Oracle `moving` at 0.3 m/s, seed 1043: 0.9 m off at 2.3 m up, the first chase is
+    # flown far from the lag model (the velocity loop overshoots by half). Unless the
+    # filter allows for that error, it reads it as the pad's velocity, feeds it forward,
+    # the drone overshoots more, and it loses the pad out of the image's bottom edge.
+    from helipad.pad_estimate import PadFilterParams
+    from helipad.servo_settings import ServoSettings
+    from helipad.sim.closedloop import loop_params_from
+
+    setup = sample_trial(get_scenario("moving", pad_speed_mps=0.3), 1043, PAPER)
+    loop = loop_params_from(
+        ServoSettings(), pad_filter=PadFilterParams(transient_noise=transient_noise)
+    )
+    r = run_trial(setup, PAPER, oracle_factory, loop)
+    assert r.success(POS_TOL_M, YAW_TOL_DEG) is lands, (r.pos_err_m, r.events)
