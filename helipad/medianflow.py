@@ -355,15 +355,17 @@ def patch_ncc(
         return np.ravel(img)[(v0 * w + u0)[:, None] + (rows * w + cols)]  # (N, P * P)
 
     n = len(pts_a)
-    # Both sets of patches in one array (uint8 -> float64 on assignment): one mean
-    # removal and one sum of squares; a row's sums do not depend on its neighbours.
+    # Both sets of patches in one float64 array of whole grey levels: the sums of
+    # the values, of their squares and of the pairs' products are exact, so the
+    # centred sums follow from them without a pass that removes each mean.
     p = np.empty((2 * n, patch_px * patch_px))
     p[:n] = gather(img_a, pts_a)
     p[n:] = gather(img_b, pts_b)
-    p -= p.sum(axis=1, keepdims=True) / p.shape[1]  # np.mean's own arithmetic
-    sq = (p * p).sum(axis=1)
+    area = p.shape[1]
+    s = np.add.reduce(p, axis=1)
+    sq = np.einsum("ij,ij->i", p, p) - s * s / area
+    num = np.einsum("ij,ij->i", p[:n], p[n:]) - s[:n] * s[n:] / area
     den = np.sqrt(sq[:n] * sq[n:])
-    num = (p[:n] * p[n:]).sum(axis=1)
     return np.divide(num, den, out=np.zeros_like(num), where=den > 1e-9)
 
 
