@@ -850,9 +850,10 @@ def refine_h_corners(
     if comp.mask is None:
         return HCorners.failed("no H component", comp.area_px)
     h, w = gray.shape
-    win = int(np.clip(round(params.subpix_win_frac * stroke_px), 2, 15))
-    lo, hi = exp.min(axis=0), exp.max(axis=0)
-    if lo[0] < win + 1 or lo[1] < win + 1 or hi[0] > w - 2 - win or hi[1] > h - 2 - win:
+    win = min(max(round(params.subpix_win_frac * stroke_px), 2), 15)
+    u0, v0 = exp.min(axis=0).tolist()
+    u1, v1 = exp.max(axis=0).tolist()
+    if u0 < win + 1 or v0 < win + 1 or u1 > w - 2 - win or v1 > h - 2 - win:
         return HCorners.failed("an expected corner is at the patch's edge", comp.area_px)
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
     refined = cv2.cornerSubPix(
@@ -890,7 +891,7 @@ def _on_component_edge(comp: _HComponent, pts: NDArray[np.float64], r: int) -> b
         return False
     k = np.arange(-r, r + 1)
     # Each point's square window, clamped to the mask (as a slice would be).
-    rows = np.clip(c[:, 1, None] + k, 0, mh - 1)[:, :, None]
-    cols = np.clip(c[:, 0, None] + k, 0, mw - 1)[:, None, :]
+    rows = np.minimum(np.maximum(c[:, 1, None] + k, 0), mh - 1)[:, :, None]
+    cols = np.minimum(np.maximum(c[:, 0, None] + k, 0), mw - 1)[:, None, :]
     win = mask[rows, cols].reshape(len(c), -1)
     return bool(((win.min(axis=1) == 0) & (win.max(axis=1) == 255)).all())

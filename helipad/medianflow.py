@@ -233,17 +233,19 @@ class MedianFlowResult:
     def __bool__(self) -> bool:
         return self.ok
 
-    def similarity(self) -> NDArray[np.float64]:
+    def similarity(self, rotation_rad: float | None = None) -> NDArray[np.float64]:
         """2x3 similarity mapping previous-frame pixels to next-frame pixels.
 
         Scale and rotation about the previous box centre, then ``shift_uv``:
-        the motion model the estimate assumes (identity on failure).
+        the motion model the estimate assumes (identity on failure). A given
+        ``rotation_rad`` stands in for the estimated one (a tracker's own).
         """
         if not self.ok:
             return np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
         c_next = self.box_xywh[:2] + 0.5 * self.box_xywh[2:]
         c_prev = c_next - self.shift_uv
-        A = _scaled_rotation(self.scale, self.rotation_rad)
+        rotation = self.rotation_rad if rotation_rad is None else float(rotation_rad)
+        A = _scaled_rotation(self.scale, rotation)
         return np.column_stack([A, c_next - A @ c_prev])
 
 
@@ -301,18 +303,18 @@ def grid_points(box_xywh: ArrayLike, n: int) -> NDArray[np.float32]:
 
 @lru_cache(maxsize=8)
 def _cell_centres(n: int) -> NDArray[np.float64]:
-    """Fractions ``(k + 0.5) / n`` of the box side at which the grid points lie."""
-    return (np.arange(n) + 0.5) / n
+    """Fractions ``(k + 0.5) / n`` of the box side at the grid's points, shape (n * n, 2).
+
+    Row by row, u varying fastest.
+    """
+    f = (np.arange(n) + 0.5) / n
+    return np.column_stack([np.tile(f, n), np.repeat(f, n)])
 
 
 def _grid(box: NDArray[np.float64], n: int) -> NDArray[np.float32]:
     """``grid_points`` of a validated box: row by row, u varying fastest."""
-    x, y, w, h = box.tolist()
-    f = _cell_centres(n)
-    out = np.empty((n * n, 2), dtype=np.float32)  # float64 -> float32 on assignment
-    out[:, 0] = np.tile(x + f * w, n)
-    out[:, 1] = np.repeat(y + f * h, n)
-    return out
+    # Each coordinate is x + f * w as a float64, then cast to float32.
+    return (_cell_centres(n) * box[2:] + box[:2]).astype(np.float32)
 
 
 def patch_ncc(
@@ -383,11 +385,20 @@ def _pair_indices(n: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
     return i, j
 
 
-def _pairwise(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Lengths and directions of the vectors between all point pairs i < j."""
-    i, j = _pair_indices(len(p))
-    d = p[j] - p[i]
-    return np.hypot(d[:, 0], d[:, 1]), np.arctan2(d[:, 1], d[:, 0])
+def _pairwise(
+    a: NDArray[np.float64], b: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Lengths and directions of the vectors between all point pairs i < j of two matched sets.
+
+    Returns
+    -------
+    lengths, directions : ndarray, shape (2, n * (n - 1) / 2)
+        Row 0 for ``a``, row 1 for ``b``.
+    """
+    i, j = _pair_indices(len(a))
+    ab = np.stack((a, b))
+    d = ab[:, j] - ab[:, i]
+    return np.hypot(d[..., 0], d[..., 1]), np.arctan2(d[..., 1], d[..., 0])
 
 
 def _median(x: NDArray[np.float64]) -> float:
@@ -415,6 +426,32 @@ def _search_margin_px(box: NDArray[np.float64], params: MedianFlowParams) -> flo
     """How far (level-0 px) a point may have moved: the margin plus the largest zoom."""
     _, _, w, h = box.tolist()
     return params.search_margin_px + 0.5 * (params.max_scale_step - 1.0) * max(w, h)
+
+
+def _f32(x: float) -> float:
+    """``x`` rounded to float32, as numpy's float32 arithmetic rounds each result."""
+    return float(np.float32(x))
+
+
+def _extent(pts: NDArray[np.float32]) -> list[float]:
+    """``[u_min, v_min, u_max, v_max]`` of float32 points (exact)."""
+    return pts.min(axis=0).tolist() + pts.max(axis=0).tolist()
+
+
+def _crop(
+    p_ext: list[float], g_ext: list[float], margin: float, shape: tuple[int, ...]
+) -> tuple[int, int, int, int]:
+    """LK crop ``(x0, y0, x1, y1)`` holding both extents plus ``margin``, inside ``shape``.
+
+    In Python floats but rounded as float32 arrays would be (the crop is bit for bit
+    the one computed with numpy, where the margin is cast to float32 first).
+    """
+    m = _f32(margin)
+    x0 = max(0, int(_f32(min(p_ext[0], g_ext[0]) - m)))
+    y0 = max(0, int(_f32(min(p_ext[1], g_ext[1]) - m)))
+    x1 = min(shape[1], int(_f32(max(p_ext[2], g_ext[2]) + m)) + 2)
+    y1 = min(shape[0], int(_f32(max(p_ext[3], g_ext[3]) + m)) + 2)
+    return x0, y0, x1, y1
 
 
 def _lk(
@@ -447,8 +484,8 @@ def _lk(
     pts_uv = np.asarray(pts_uv, dtype=np.float32)
     # Scaling by a power of two is exact in float32, so the points' extent at a
     # level is their level-0 extent scaled: computed once, not per level.
-    pts_min, pts_max = pts_uv.min(axis=0), pts_uv.max(axis=0)
-    span = float(np.max(pts_max - pts_min)) + 2 * search_px
+    pts_ext = _extent(pts_uv)
+    span = max(_f32(pts_ext[2] - pts_ext[0]), _f32(pts_ext[3] - pts_ext[1])) + 2 * search_px
     top = min(src.max_level, dst.max_level)
     while top > finest and span / 2**top < 2 * win:
         top -= 1  # a search region under two windows at this level carries no flow
@@ -461,17 +498,13 @@ def _lk(
         s = float(2**level)
         a = src.levels[level]
         p = pts_uv / s  # float32
-        p_min, p_max = pts_min / s, pts_max / s
+        p_ext = [e / s for e in pts_ext]
         if guess is None:
-            g, margin = p, search_px / s + win
-            g_min, g_max = p_min, p_max
+            g, margin, g_ext = p, search_px / s + win, p_ext
         else:
             g, margin = guess, win + 4.0  # a finer level refines by a pixel or two
-            g_min, g_max = g.min(axis=0), g.max(axis=0)
-        lo = (np.minimum(p_min, g_min) - margin).tolist()
-        hi = (np.maximum(p_max, g_max) + margin).tolist()
-        lx0, ly0 = max(0, int(lo[0])), max(0, int(lo[1]))
-        lx1, ly1 = min(a.shape[1], int(hi[0]) + 2), min(a.shape[0], int(hi[1]) + 2)
+            g_ext = _extent(g)
+        lx0, ly0, lx1, ly1 = _crop(p_ext, g_ext, margin, a.shape)
         off = np.array([lx0, ly0], dtype=np.float32)
         g_out, st, _ = cv2.calcOpticalFlowPyrLK(
             a[ly0:ly1, lx0:lx1],
@@ -607,13 +640,13 @@ def _median_flow(
     ncc_med = _median(ncc)
     if ncc_med < params.min_median_ncc:
         return fail(f"median NCC {ncc_med:.2f} too low", median_fb_px=med_fb, n_points=n)
-    len_a, dir_a = _pairwise(a)
-    len_b, dir_b = _pairwise(b)
-    usable = len_a > 1.0  # near-coincident pairs give meaningless ratios and angles
+    lengths, directions = _pairwise(a, b)
+    usable = lengths[0] > 1.0  # near-coincident pairs give meaningless ratios and angles
     if not usable.any():
         return fail("points collapsed", median_fb_px=med_fb, n_points=n)
-    scale = _median(len_b[usable] / len_a[usable])
-    dtheta = (dir_b[usable] - dir_a[usable] + np.pi) % (2 * np.pi) - np.pi
+    lengths, directions = lengths[:, usable], directions[:, usable]
+    scale = _median(lengths[1] / lengths[0])
+    dtheta = (directions[1] - directions[0] + np.pi) % (2 * np.pi) - np.pi
     rotation = _median(dtheta)
     if not 1.0 / params.max_scale_step <= scale <= params.max_scale_step:
         return fail(f"scale step {scale:.3f} implausible", median_fb_px=med_fb, n_points=n)

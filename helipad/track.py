@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from itertools import pairwise
 from typing import Protocol
 
@@ -260,8 +260,8 @@ def box_from_corners(corners_uv: ArrayLike, pad: PadSpec) -> NDArray[np.float64]
     area_px = 0.5 * abs(float(np.dot(q[:, 0], q_next[:, 1]) - np.dot(q[:, 1], q_next[:, 0])))
     px_per_m = np.sqrt(area_px / (pad.h_width_m * pad.h_height_m))
     r = pad.ring_outer_radius_m * px_per_m
-    center = c.mean(axis=0)
-    return np.array([center[0] - r, center[1] - r, 2 * r, 2 * r])
+    u, v = _mean_uv(c).tolist()
+    return np.array([u - r, v - r, 2 * r, 2 * r])
 
 
 def _keep_frac(pad: PadSpec, params: TrackParams) -> float:
@@ -342,6 +342,11 @@ def corners_in_box(
     )
 
 
+def _mean_uv(points_uv: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``points_uv.mean(axis=0)`` (the same arithmetic) without its overhead."""
+    return np.add.reduce(points_uv, axis=0) / len(points_uv)
+
+
 def _predict(
     corners_uv: NDArray[np.float64], similarity: NDArray[np.float64]
 ) -> NDArray[np.float64]:
@@ -398,8 +403,7 @@ def track_step(
     if not flow:
         return StepResult(False, f"median flow: {flow.reason}", flow.box_xywh, lost_by=LOST_BY_FLOW)
     box = flow.box_xywh
-    motion = flow if rotation_rad is None else replace(flow, rotation_rad=float(rotation_rad))
-    predicted = _predict(prev_c, motion.similarity())
+    predicted = _predict(prev_c, flow.similarity(rotation_rad))
     found = corners_in_box(
         nxt.gray, box, pad, params, expected_uv=predicted if check_residual else None
     )
@@ -419,7 +423,8 @@ def track_step(
             lost_by=LOST_BY_CHECK,
         )
     corners = relabel_consistent(found.corners_uv, predicted)
-    residual = float(np.max(np.linalg.norm(corners - predicted, axis=1)))
+    d = corners - predicted
+    residual = math.sqrt(float(np.add.reduce(d * d, axis=1).max()))  # largest norm
     if check_residual and residual > params.max_corner_residual_px:
         return StepResult(
             False,
@@ -623,7 +628,7 @@ class Tracker:
         assert step.corners_uv is not None
         if not catching_up:
             self._rate_rad = rotation_between(self._corners, step.corners_uv)
-        self._velocity_uv = step.corners_uv.mean(axis=0) - self._corners.mean(axis=0)
+        self._velocity_uv = _mean_uv(step.corners_uv) - _mean_uv(self._corners)
         self._box, self._corners = step.bbox_uv, step.corners_uv
         self._area_ratio = step.area_ratio
 
