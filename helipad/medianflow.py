@@ -392,13 +392,13 @@ def _pairwise(
 
     Returns
     -------
-    lengths, directions : ndarray, shape (2, n * (n - 1) / 2)
-        Row 0 for ``a``, row 1 for ``b``.
+    lengths, directions : ndarray, shape (n * (n - 1) / 2, 2)
+        Column 0 for ``a``, column 1 for ``b``.
     """
     i, j = _pair_indices(len(a))
-    ab = np.stack((a, b))
-    d = ab[:, j] - ab[:, i]
-    return np.hypot(d[..., 0], d[..., 1]), np.arctan2(d[..., 1], d[..., 0])
+    ab = np.concatenate((a, b), axis=1)  # rows (u_a, v_a, u_b, v_b): one gather per end
+    d = np.take(ab, j, axis=0) - np.take(ab, i, axis=0)
+    return np.hypot(d[:, 0::2], d[:, 1::2]), np.arctan2(d[:, 1::2], d[:, 0::2])
 
 
 def _median(x: NDArray[np.float64]) -> float:
@@ -641,12 +641,12 @@ def _median_flow(
     if ncc_med < params.min_median_ncc:
         return fail(f"median NCC {ncc_med:.2f} too low", median_fb_px=med_fb, n_points=n)
     lengths, directions = _pairwise(a, b)
-    usable = lengths[0] > 1.0  # near-coincident pairs give meaningless ratios and angles
+    usable = lengths[:, 0] > 1.0  # near-coincident pairs give meaningless ratios and angles
     if not usable.any():
         return fail("points collapsed", median_fb_px=med_fb, n_points=n)
-    lengths, directions = lengths[:, usable], directions[:, usable]
-    scale = _median(lengths[1] / lengths[0])
-    dtheta = (directions[1] - directions[0] + np.pi) % (2 * np.pi) - np.pi
+    lengths, directions = lengths[usable], directions[usable]
+    scale = _median(lengths[:, 1] / lengths[:, 0])
+    dtheta = (directions[:, 1] - directions[:, 0] + np.pi) % (2 * np.pi) - np.pi
     rotation = _median(dtheta)
     if not 1.0 / params.max_scale_step <= scale <= params.max_scale_step:
         return fail(f"scale step {scale:.3f} implausible", median_fb_px=med_fb, n_points=n)
