@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -102,6 +104,17 @@ def test_similarity_maps_kept_points_onto_their_matches():
     est = corners @ S[:, :2].T + S[:, 2]
     true = corners @ M[:, :2].T + M[:, 2]
     assert np.max(np.linalg.norm(est - true, axis=1)) < 1.0
+
+
+def test_similarity_with_a_given_rotation_keeps_the_estimated_scale_and_centre():
+    img = texture(4)
+    res = step(img, warp(img, similarity((6.0, -4.0), 1.02, np.radians(2.0))))
+    assert res, res.reason
+    S = res.similarity(np.radians(10.0))
+    np.testing.assert_array_equal(S, replace(res, rotation_rad=np.radians(10.0)).similarity())
+    assert np.hypot(S[0, 0], S[1, 0]) == pytest.approx(res.scale)
+    c_next = res.box_xywh[:2] + 0.5 * res.box_xywh[2:]
+    np.testing.assert_allclose(S[:, :2] @ (c_next - res.shift_uv) + S[:, 2], c_next)
 
 
 def test_tracks_a_box_over_sixty_frames_of_combined_motion_without_drift():
@@ -217,6 +230,8 @@ def test_patch_ncc_is_one_for_equal_minus_one_for_inverted_zero_for_flat():
     np.testing.assert_allclose(patch_ncc(img, pts, 255 - img, pts, 11), -1.0, atol=1e-9)
     flat = np.zeros_like(img)
     np.testing.assert_array_equal(patch_ncc(img, pts, flat, pts, 11), 0.0)
+    # A flat grey patch's centred sums are exactly zero too (from exact integer sums).
+    np.testing.assert_array_equal(patch_ncc(img, pts, np.full_like(img, 77), pts, 11), 0.0)
 
 
 def test_patch_ncc_matches_a_per_patch_reference_and_rejects_unmatched_points():
