@@ -1,6 +1,7 @@
 """What each live service consumed, in the order it consumed it: the feed of a replay.
 
-Pure: read from a :class:`~services.replay.recording.Recording`, no Zenoh. A latest-value
+Pure: read from a :class:`~services.replay.recording.Recording` (its index: the seqs of
+the frames, never their pixels), no Zenoh. A latest-value
 input (depth 1, ``schemas.io``) drops an unread message when a newer one arrives, and the
 runner hands pending inputs over in table order, so the recorded (log-time) order is not
 always what a service saw. The outputs say it, because each carries the seq it answers:
@@ -52,7 +53,10 @@ def decode_recorded(message: Recorded) -> Any:
 
 
 def seq_of(message: Recorded) -> int | None:
-    """The ``seq`` of a recorded message (None: undecodable or no seq)."""
+    """The ``seq`` of a recorded message (None: undecodable or no seq); read when the file
+    was indexed for a payload left in it."""
+    if message.ref is not None:
+        return message.ref.seq
     seq = getattr(decode_recorded(message), "seq", None)
     return seq if isinstance(seq, int) else None
 
@@ -128,13 +132,15 @@ def _tracker_feed(
     processed: set[int | None] = set()
     applied_after: dict[int, int] = {}  # detection seq -> frame after which it was applied
     for m in recording.messages:
-        if m.name not in ("track", "camera/search"):
+        if m.name == "camera/search":  # a frame: its seq, not its pixels
+            if (seq := seq_of(m)) is not None:
+                processed.add(seq)
             continue
-        msg = decode_recorded(m)
+        msg = decode_recorded(m) if m.name == "track" else None
         if msg is None:
             continue
         processed.add(msg.seq)
-        if m.name == "track" and msg.detection_seq >= 0:
+        if msg.detection_seq >= 0:
             applied_after.setdefault(msg.detection_seq, msg.seq)
     frames = _keep(
         [m for m in inputs if m.name != "detection"], ("camera/image",), processed, dropped

@@ -16,6 +16,7 @@ for optional answers), and, when the detector shares the vehicle
 has sent so far. A wait that times out is counted, never fatal. The
 compare-mode detector lane runs on its own thread, one search frame at a time.
 
+Each lane reads the payloads it sends as it goes (``recording.PayloadReader``).
 Outputs (``recording.OUTPUT_KEYS``) are collected on a subscriber
 whose callback only appends bytes; they are decoded on the replay's threads.
 """
@@ -34,7 +35,7 @@ import zenoh
 import schemas
 from schemas import DecodeError, keys
 from services.replay.plan import Expectation, Plan, Step
-from services.replay.recording import OUTPUT_KEYS
+from services.replay.recording import OUTPUT_KEYS, PayloadReader
 
 
 @dataclass(frozen=True)
@@ -322,23 +323,25 @@ def _run_main(
 
     extra = search_answers if options.fast and options.wait_detections else None
     start, log0 = time.monotonic(), steps[0].message.log_time_ns if steps else 0
-    for step in steps:
-        if should_stop():
-            return
-        if options.fast:
-            waiter.settle(extra)
-            if step.settle_s > 0:
-                time.sleep(step.settle_s)
-        else:
-            due = start + (step.message.log_time_ns - log0) / 1e9 / options.speed
-            delay = due - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-        publishers[step.key_expr].put(step.message.payload)
-        with lock:
-            result.sent[step.message.name] += 1
-        if options.fast:
-            waiter.add(step.expect)
+    with PayloadReader() as reader:
+        for step in steps:
+            if should_stop():
+                return
+            payload = reader.payload(step.message)  # read before the wait: it is due then
+            if options.fast:
+                waiter.settle(extra)
+                if step.settle_s > 0:
+                    time.sleep(step.settle_s)
+            else:
+                due = start + (step.message.log_time_ns - log0) / 1e9 / options.speed
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            publishers[step.key_expr].put(payload)
+            with lock:
+                result.sent[step.message.name] += 1
+            if options.fast:
+                waiter.add(step.expect)
     if options.fast:
         waiter.settle(extra)
 
@@ -354,11 +357,12 @@ def _run_lane(
 ) -> None:
     # One search frame at a time: the detector keeps only the newest, so never two in flight.
     waiter = _Waiter(collector, options, result, lock)
-    for step in steps:
-        if should_stop():
-            return
-        publishers[step.key_expr].put(step.message.payload)
-        with lock:
-            result.sent[f"{step.message.name} (detector lane)"] += 1
-        waiter.add(step.expect)
-        waiter.settle()
+    with PayloadReader() as reader:
+        for step in steps:
+            if should_stop():
+                return
+            publishers[step.key_expr].put(reader.payload(step.message))
+            with lock:
+                result.sent[f"{step.message.name} (detector lane)"] += 1
+            waiter.add(step.expect)
+            waiter.settle()

@@ -7,7 +7,9 @@ subscribed by the shared runner's :class:`~services.common.runner.Inputs`. Its r
 inputs are then delivered one at a time, in the order the live service consumed them
 (:mod:`services.replay.consumed`), each handed to its ``on_<input>`` method by the same
 code the live runner uses, before the next is delivered: nothing is dropped, nothing
-waits. Each service is replayed on the recorded outputs of the others (as openpilot's
+waits. Each service's thread reads the payloads it delivers as it goes
+(:class:`~services.replay.recording.PayloadReader`), so the camera is never in memory
+as a whole. Each service is replayed on the recorded outputs of the others (as openpilot's
 process replay does), so a change shows in the service it is in.
 """
 
@@ -26,7 +28,7 @@ from services.common.runner import Inputs
 from services.common.settings import resolve_settings
 from services.common.testing import FakeNode
 from services.replay.consumed import service_feed
-from services.replay.recording import REPLAYED, Recorded, Recording
+from services.replay.recording import REPLAYED, PayloadReader, Recorded, Recording
 
 
 class ReplayNode(FakeNode):
@@ -36,10 +38,11 @@ class ReplayNode(FakeNode):
     publishes is kept (``published_raw``).
     """
 
-    def deliver(self, message: Recorded) -> None:
-        """Put one recorded message in the subscription of its key, at its log time."""
+    def deliver(self, message: Recorded, payload: bytes | None = None) -> None:
+        """Put one recorded message (``payload``: its bytes, read by the caller) in the
+        subscription of its key, at its log time."""
         self._now_s = message.log_time_ns / 1e9
-        self._deliver(message.key_expr, message.payload)
+        self._deliver(message.key_expr, message.payload if payload is None else payload)
 
 
 @dataclass
@@ -118,9 +121,9 @@ class Harness:
         """The inputs its settings subscribe to."""
         return tuple(row.name for row, _, _ in self.inputs.entries)
 
-    def handle(self, message: Recorded) -> None:
+    def handle(self, message: Recorded, payload: bytes | None = None) -> None:
         """Deliver one message and let the runner's code hand it to its handler."""
-        self.node.deliver(message)
+        self.node.deliver(message, payload)
         self.inputs.handle_pending()
 
     def dropped(self, key: str) -> int:
@@ -150,9 +153,10 @@ def replay_service(
     feed = service_feed(recording, name, harness.wanted)
     out = ServiceReplay(name, not_consumed=feed.not_consumed)
     start = time.perf_counter()
-    for message in feed.messages:
-        harness.handle(message)
-        out.fed[message.name] += 1
+    with PayloadReader() as reader:  # this thread's: frames read as they are delivered
+        for message in feed.messages:
+            harness.handle(message, reader.payload(message))
+            out.fed[message.name] += 1
     close = getattr(harness.service, "close", None)
     if callable(close):  # as the runner does when the live service stops
         close()

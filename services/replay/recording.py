@@ -20,18 +20,31 @@ from __future__ import annotations
 
 import fnmatch
 import os
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
-from mcap.records import Channel, Message
+from mcap.records import Channel, Schema
 
+import schemas
 from schemas import keys
 from schemas.io import SERVICES, published_by, service_io
 from services.mcaptools.recover import NotMcapError, ScanState, scan
+from services.replay.mcapstream import (
+    ChunkCursor,
+    ChunkInfo,
+    Located,
+    Location,
+    StreamError,
+    walk,
+)
 from services.replay.video import (
+    UnitDecoder,
+    UnitEntry,
+    VideoChannel,
+    VideoCursor,
     VideoReadStats,
     VideoUnitRecord,
-    decode_units,
     video_channel,
 )
 
@@ -49,11 +62,35 @@ INPUT_KEYS = tuple(
 )
 
 
+#: Payloads up to this size are kept with the index of the file; larger ones (camera
+#: frames, search JPEGs) are read from the file when a replay delivers them.
+HELD_MAX_BYTES = 16 * 1024
+
+
 class ReplayError(ValueError):
     """A run file that cannot be replayed, with the reason in plain words."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
+class FileRef:
+    """A payload left in the file: where it lies, and the ``seq`` it carries."""
+
+    source: RunFile
+    at: Location
+    seq: int | None
+
+
+@dataclass(frozen=True, slots=True)
+class FrameRef:
+    """A ``camera/image`` payload decoded from unit ``unit`` of a video channel."""
+
+    source: RunFile
+    channel_id: int
+    unit: int
+    seq: int
+
+
+@dataclass(frozen=True, slots=True)
 class Recorded:
     """One raw message of the run file.
 
@@ -65,26 +102,126 @@ class Recorded:
         Its key-table name, e.g. ``"camera/image"``.
     vehicle : str
         The ``<vehicle>`` chunk of the key.
-    payload : bytes
-        The exact bytes received by the recorder.
+    data : bytes or None
+        The exact bytes received, when held (None: left in the file, see ``ref``).
     log_time_ns, publish_time_ns : int
         Receive time and message stamp.
     index : int
         Position in the file (ties in log time keep file order).
+    ref : FileRef, FrameRef or None
+        Where the payload is read (or decoded) from when it is not held.
     """
 
     key_expr: str
     name: str
     vehicle: str
-    payload: bytes
+    data: bytes | None
     log_time_ns: int
     publish_time_ns: int
     index: int
+    ref: FileRef | FrameRef | None = None
+
+    @property
+    def payload(self) -> bytes:
+        """The exact bytes received. One left in the file is read through the file's
+        shared reader: a replay reads through a :class:`PayloadReader` of its own."""
+        if self.data is not None:
+            return self.data
+        assert self.ref is not None, "a Recorded holds its data or a ref"
+        return self.ref.source.read_shared(self)
+
+
+class PayloadReader:
+    """Reads the payloads of recorded messages for one thread, in the order it needs them.
+
+    A reader keeps, per file, one position in the raw messages and one decoder per
+    video channel: delivering in log-time order (what every replay does) reads each
+    chunk once and decodes each unit once. Use as a context manager (it closes its files).
+    """
+
+    def __init__(self) -> None:
+        self._cursors: dict[int, ChunkCursor] = {}  # by id of the RunFile
+        self._videos: dict[tuple[int, int], VideoCursor] = {}
+        self._video_files: list[ChunkCursor] = []
+
+    def payload(self, message: Recorded) -> bytes:
+        """The payload of ``message``.
+
+        Raises
+        ------
+        ReplayError
+            The file cannot be read again, or changed since it was indexed.
+        """
+        ref = message.ref
+        if ref is None:
+            assert message.data is not None
+            return message.data
+        try:
+            if isinstance(ref, FileRef):
+                return self._cursor(ref.source).read(ref.at)
+            key = (id(ref.source), ref.channel_id)
+            if key not in self._videos:
+                source = ref.source
+                read = ChunkCursor(source.path, source.chunks)  # its own: units interleave
+                self._video_files.append(read)
+                self._videos[key] = VideoCursor(
+                    source.video_channels[ref.channel_id], source.units[ref.channel_id], read.read
+                )
+            return self._videos[key].frame(ref.unit)
+        except OSError as exc:
+            raise ReplayError(f"{ref.source.path}: cannot read: {exc}") from None
+        except ValueError as exc:
+            raise ReplayError(str(exc)) from None
+
+    def _cursor(self, source: RunFile) -> ChunkCursor:
+        cursor = self._cursors.get(id(source))
+        if cursor is None:
+            cursor = self._cursors[id(source)] = ChunkCursor(source.path, source.chunks)
+        return cursor
+
+    def close(self) -> None:
+        for cursor in (*self._cursors.values(), *self._video_files):
+            cursor.close()
+        self._cursors.clear()
+        self._videos.clear()
+        self._video_files.clear()
+
+    def __enter__(self) -> PayloadReader:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass(eq=False)
+class RunFile:
+    """What the index of a file keeps to read its payloads again: its chunks, and per
+    video channel its units."""
+
+    path: str
+    chunks: list[ChunkInfo] = field(default_factory=list)
+    video_channels: dict[int, VideoChannel] = field(default_factory=dict)
+    units: dict[int, list[UnitEntry]] = field(default_factory=dict)
+    _shared: PayloadReader = field(default_factory=PayloadReader, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def read_shared(self, message: Recorded) -> bytes:
+        """``message``'s payload through the reader every ``Recorded.payload`` shares."""
+        with self._lock:
+            return self._shared.payload(message)
+
+    def close(self) -> None:
+        with self._lock:
+            self._shared.close()
 
 
 @dataclass
 class Recording:
-    """Every raw message of one vehicle in a run file, in log-time order."""
+    """Every raw message of one vehicle in a run file, in log-time order.
+
+    ``messages`` is the index: payloads larger than :data:`HELD_MAX_BYTES` stay in the
+    file (``source``) and are read when delivered (:class:`PayloadReader`).
+    """
 
     path: str
     vehicle: str
@@ -93,6 +230,7 @@ class Recording:
     skipped_unknown: int = 0
     #: What decoding the camera's video gave (None: the file has no video channel).
     video: VideoReadStats | None = None
+    source: RunFile | None = None
 
     def by_name(self, name: str) -> list[Recorded]:
         """The messages of one key, in log-time order."""
@@ -100,6 +238,11 @@ class Recording:
 
     def names(self) -> set[str]:
         return {m.name for m in self.messages}
+
+    def close(self) -> None:
+        """Close the file the shared reader of ``Recorded.payload`` keeps open."""
+        if self.source is not None:
+            self.source.close()
 
 
 def select_keys(available: set[str], pattern: str | None) -> tuple[str, ...]:
@@ -126,7 +269,11 @@ def select_keys(available: set[str], pattern: str | None) -> tuple[str, ...]:
 
 
 def load_recording(path: str | os.PathLike[str], vehicle: str | None = None) -> Recording:
-    """Read the raw channels of a finished run file.
+    """Index the raw channels of a finished run file.
+
+    One pass over the file, one message in memory at a time: small payloads are kept,
+    large ones located (their ``seq`` read), video channels decoded once to know which
+    units give a frame (the frames are decoded again when delivered).
 
     Parameters
     ----------
@@ -142,65 +289,20 @@ def load_recording(path: str | os.PathLike[str], vehicle: str | None = None) -> 
         vehicles and none chosen, or the chosen vehicle absent.
     """
     path = os.fspath(path)
-    state = ScanState(path)
-    channels: dict[int, tuple[str, str, str] | None] = {}
-    videos: dict[int, Any] = {}
-    units: list[VideoUnitRecord] = []
-    raw: list[Recorded] = []
-    skipped_view = skipped_unknown = 0
+    index = _Index(RunFile(path))
     try:
-        for record in scan(path, state):
-            if isinstance(record, Channel):
-                videos[record.id] = video_channel(record)
-                channels[record.id] = None if videos[record.id] else _classify(record)
-            elif isinstance(record, Message):
-                vch = videos.get(record.channel_id)
-                if vch is not None:
-                    units.append(
-                        VideoUnitRecord(
-                            vch,
-                            bytes(record.data),
-                            int(record.log_time),
-                            int(record.publish_time),
-                            int(record.sequence),
-                            len(raw) + len(units),
-                        )
-                    )
-                    continue
-                info = channels.get(record.channel_id)
-                if info is None:
-                    channel = state.channels.get(record.channel_id)
-                    if channel is not None and _is_view(channel):
-                        skipped_view += 1
-                    else:
-                        skipped_unknown += 1
-                    continue
-                key, name, veh = info
-                raw.append(
-                    Recorded(
-                        key,
-                        name,
-                        veh,
-                        bytes(record.data),
-                        int(record.log_time),
-                        int(record.publish_time),
-                        len(raw) + len(units),
-                    )
-                )
+        for item in walk(path, index.source.chunks):
+            index.add(item)
     except NotMcapError as exc:
         raise ReplayError(str(exc)) from None
     except OSError as exc:
         raise ReplayError(f"{path}: cannot read: {exc}") from None
-    if not state.complete or state.chunks_bad:
-        reason = state.problem or f"{state.chunks_bad} corrupt chunks"
+    except StreamError as exc:
         raise ReplayError(
-            f"{path}: not a finished recording ({reason}); "
+            f"{path}: not a finished recording ({_scan_problem(path) or exc}); "
             f"run 'helipad mcap recover {path} OUT.mcap' and replay OUT.mcap"
-        )
-    video_stats = None
-    if units and state.complete and not state.chunks_bad:
-        video_stats = VideoReadStats()
-        raw += _decoded_frames(units, raw, video_stats)
+        ) from None
+    raw = index.raw + index.decoded_frames()
     vehicles = sorted({m.vehicle for m in raw})
     if not vehicles:
         raise ReplayError(f"{path}: no raw helipad channels to replay (only viewing or unknown)")
@@ -211,35 +313,148 @@ def load_recording(path: str | os.PathLike[str], vehicle: str | None = None) -> 
     elif vehicle not in vehicles:
         raise ReplayError(f"{path}: no messages of vehicle {vehicle!r} (it holds {vehicles})")
     mine = sorted((m for m in raw if m.vehicle == vehicle), key=lambda m: (m.log_time_ns, m.index))
-    return Recording(path, vehicle, mine, skipped_view, skipped_unknown, video_stats)
+    return Recording(
+        path, vehicle, mine, index.skipped_view, index.skipped_unknown, index.stats, index.source
+    )
 
 
-def _decoded_frames(
-    units: list[VideoUnitRecord], raw: list[Recorded], stats: VideoReadStats
-) -> list[Recorded]:
-    """The ``camera/image`` messages the video channels decode to, at their units' log
-    times (a frame the file also holds raw is kept once, raw)."""
-    from services.replay.consumed import decode_recorded
+def _scan_problem(path: str) -> str | None:
+    """Why ``scan`` finds the file unfinished or corrupt (the words ``helipad mcap``
+    uses), None if it does not."""
+    state = ScanState(path)
+    try:
+        for _ in scan(path, state):
+            pass
+    except (NotMcapError, OSError) as exc:
+        return str(exc)
+    if state.complete and not state.chunks_bad:
+        return None
+    return state.problem or f"{state.chunks_bad} corrupt chunks"
 
-    raw_frames = set()
-    for m in raw:
-        if m.name == "camera/image" and (msg := decode_recorded(m)) is not None:
-            raw_frames.add((msg.seq, msg.stamp_ns))
-    out = []
-    for unit, payload in decode_units(units, raw_frames, stats):
-        vehicle = unit.channel.vehicle
-        out.append(
+
+class _Index:
+    """What one pass over a file keeps (see :func:`load_recording`)."""
+
+    def __init__(self, source: RunFile) -> None:
+        self.source = source
+        self.channels: dict[int, tuple[str, str, str] | None] = {}
+        self.views: set[int] = set()
+        self.raw: list[Recorded] = []
+        self.skipped_view = self.skipped_unknown = 0
+        self.stats: VideoReadStats | None = None
+        self._decoder: UnitDecoder | None = None
+        self._frames: list[tuple[VideoUnitRecord, int, int, int]] = []  # unit, k, seq, stamp
+        self._raw_frames: set[tuple[int, int]] = set()  # (seq, stamp) of raw camera/image
+        self._count = 0
+
+    def add(self, item: Schema | Channel | Located) -> None:
+        if isinstance(item, Channel):
+            vch = video_channel(item)
+            if vch is not None:
+                self.source.video_channels[item.id] = vch
+                self.source.units[item.id] = []
+            self.channels[item.id] = None if vch else _classify(item)
+            if _is_view(item):
+                self.views.add(item.id)
+        elif isinstance(item, Located):
+            self._message(item)
+
+    def _message(self, item: Located) -> None:
+        record = item.message
+        vch = self.source.video_channels.get(record.channel_id)
+        if vch is not None:
+            self._unit(vch, item)
+            return
+        info = self.channels.get(record.channel_id)
+        if info is None:
+            if record.channel_id in self.views:
+                self.skipped_view += 1
+            else:
+                self.skipped_unknown += 1
+            return
+        key, name, veh = info
+        data = bytes(record.data)
+        ref = None
+        if len(data) > HELD_MAX_BYTES or name == "camera/image":
+            msg = _decode(name, data)
+            if name == "camera/image" and msg is not None:
+                self._raw_frames.add((msg.seq, msg.stamp_ns))
+            if len(data) > HELD_MAX_BYTES:
+                seq = getattr(msg, "seq", None)
+                ref = FileRef(self.source, item.at, seq if isinstance(seq, int) else None)
+        self.raw.append(
             Recorded(
-                keys.key_expr("camera/image", vehicle),
-                "camera/image",
-                vehicle,
-                payload,
-                unit.log_time_ns,
-                unit.publish_time_ns,
-                unit.index,
+                key,
+                name,
+                veh,
+                None if ref else data,
+                int(record.log_time),
+                int(record.publish_time),
+                self._next_index(),
+                ref,
             )
         )
-    return out
+
+    def _unit(self, vch: VideoChannel, item: Located) -> None:
+        record = item.message
+        entry = UnitEntry(
+            item.at,
+            int(record.log_time),
+            int(record.publish_time),
+            int(record.sequence),
+            self._next_index(),
+        )
+        units = self.source.units[vch.channel_id]
+        units.append(entry)
+        if self._decoder is None:
+            self.stats = VideoReadStats()
+            self._decoder = UnitDecoder(self.stats)
+        unit = VideoUnitRecord(
+            vch,
+            bytes(record.data),
+            entry.log_time_ns,
+            entry.publish_time_ns,
+            entry.sequence,
+            entry.index,
+        )
+        got = self._decoder.decode(unit)
+        if got is not None:
+            self._frames.append((unit, len(units) - 1, got[0].seq, got[0].stamp_ns))
+
+    def _next_index(self) -> int:
+        self._count += 1
+        return self._count - 1
+
+    def decoded_frames(self) -> list[Recorded]:
+        """The ``camera/image`` messages the video channels decode to, at their units' log
+        times (a frame the file also holds raw is kept once, raw)."""
+        out = []
+        for unit, k, seq, stamp_ns in self._frames:
+            if (seq, stamp_ns) in self._raw_frames:
+                assert self.stats is not None
+                self.stats.frames_already_raw += 1
+                continue
+            vehicle = unit.channel.vehicle
+            out.append(
+                Recorded(
+                    keys.key_expr("camera/image", vehicle),
+                    "camera/image",
+                    vehicle,
+                    None,
+                    unit.log_time_ns,
+                    unit.publish_time_ns,
+                    unit.index,
+                    FrameRef(self.source, unit.channel.channel_id, k, seq),
+                )
+            )
+        return out
+
+
+def _decode(name: str, data: bytes) -> Any:
+    try:
+        return schemas.decode(data, keys.spec_for(name).msg_type)
+    except schemas.DecodeError:
+        return None
 
 
 def _is_view(channel: Channel) -> bool:

@@ -13,6 +13,10 @@ written, its decoding order) with the bridge's own decoder and settings
 * ``recorder`` streams: encoded by the recorder from raw frames; lossy (``exact``
   false), so a replay of them is not the live run.
 
+A stream is decoded once when the file is indexed (which units give a frame, and the
+counts), and again, on demand, by each reader of its frames (:class:`VideoCursor`):
+a replay holds the frame it delivers, never the decoded camera.
+
 A message that does not parse is counted and the stream resynchronised at the next
 IDR. A unit the decoder rejects is counted and decoding goes on, as the live decoder
 did with the same unit. Nothing fails the replay and nothing is lost silently:
@@ -22,8 +26,11 @@ did with the same unit. Nothing fails the replay and nothing is lost silently:
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
+
+import numpy as np
 
 import schemas
 from schemas import keys
@@ -35,6 +42,7 @@ from services.mcaptools.video import (
     VIDEO_KIND,
     decode_video,
 )
+from services.replay.mcapstream import Location
 
 log = logging.getLogger("helipad.replay")
 
@@ -172,20 +180,23 @@ def _parse(rec: VideoUnitRecord) -> _Unit:
     return _Unit(rec.sequence, video.stamp_ns, rec.channel.image_encoding, video.data)
 
 
-def decode_units(
-    units: list[VideoUnitRecord], raw_frames: set[tuple[int, int]], stats: VideoReadStats
-) -> list[tuple[VideoUnitRecord, bytes]]:
-    """Decode every channel's units (file order); ``(unit, camera/image payload)`` pairs.
+class UnitDecoder:
+    """Decodes the units of every channel in file order, one call a unit.
 
-    ``raw_frames``: ``(seq, stamp_ns)`` of frames the file also holds raw; those are
-    decoded (the stream needs them) but not returned twice.
+    The decoder state of a channel is sequential: a unit decodes only after every unit
+    of its channel before it, so this is fed in file order, never skipping one.
     """
-    from helipad.h264 import H264Decoder
 
-    streams: dict[int, _Stream] = {}
-    out: list[tuple[VideoUnitRecord, bytes]] = []
-    for rec in sorted(units, key=lambda u: u.index):
-        stream = streams.setdefault(rec.channel.channel_id, _Stream())
+    def __init__(self, stats: VideoReadStats) -> None:
+        self.stats = stats
+        self._streams: dict[int, _Stream] = {}
+
+    def decode(self, rec: VideoUnitRecord) -> tuple[_Unit, np.ndarray] | None:
+        """The unit and its frame, None when it gives none (counted in ``stats``)."""
+        from helipad.h264 import H264Decoder
+
+        stats = self.stats
+        stream = self._streams.setdefault(rec.channel.channel_id, _Stream())
         stats.sources.add(rec.channel.source)
         try:
             unit = _parse(rec)
@@ -194,7 +205,7 @@ def decode_units(
             stream.need_idr = True
             if stats.bad_messages == 1:  # the count is in the summary
                 log.warning("video message %d of %s unreadable: %s", rec.index, rec.channel, exc)
-            continue
+            return None
         stats.units += 1
         if stream.decoder is None or unit.encoding != stream.encoding or _restarted(stream, unit):
             if stream.decoder is not None:
@@ -211,23 +222,84 @@ def decode_units(
         if stream.need_idr:
             if not has_idr(unit.data):
                 stats.skipped_to_idr += 1
-                continue
+                return None
             stream.need_idr = False
         errors = stream.decoder.errors
         images = stream.decoder.decode(unit.data)
         if stream.decoder.errors > errors:
             stats.decode_errors += 1
-            continue
+            return None
         if not images:
             stats.no_frame += 1
-            continue
+            return None
         stats.frames += 1
-        if (unit.seq, unit.stamp_ns) in raw_frames:
-            stats.frames_already_raw += 1
-            continue
-        image = CameraImage.from_array(images[-1], unit.stamp_ns, unit.seq)
-        out.append((rec, schemas.encode(image)))
-    return out
+        return unit, images[-1]
+
+
+def frame_payload(unit: _Unit, image: np.ndarray) -> bytes:
+    """The ``camera/image`` payload the bridge published for a decoded unit."""
+    return schemas.encode(CameraImage.from_array(image, unit.stamp_ns, unit.seq))
+
+
+@dataclass(frozen=True, slots=True)
+class UnitEntry:
+    """Where one unit of a video channel lies in the file, and its record's times."""
+
+    at: Location
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    index: int
+
+
+class VideoCursor:
+    """The frames of one video channel, decoded on demand as a replay advances.
+
+    ``frame(k)`` decodes the channel's units up to its ``k``-th (reading them with
+    ``read``) and returns that unit's ``camera/image`` payload; asking for an earlier
+    unit than the last starts the channel's decoding again from its first unit.
+    """
+
+    def __init__(
+        self,
+        channel: VideoChannel,
+        units: Sequence[UnitEntry],
+        read: Callable[[Location], bytes],
+    ) -> None:
+        self._channel, self._units, self._read = channel, units, read
+        self._decoder = UnitDecoder(VideoReadStats())
+        self._next = 0
+        self._last: tuple[int, bytes] | None = None
+
+    def frame(self, k: int) -> bytes:
+        """The payload of the frame unit ``k`` decodes to.
+
+        Raises
+        ------
+        ValueError
+            If unit ``k`` gives no frame (it gave one when the file was indexed).
+        """
+        if self._last is not None and self._last[0] == k:
+            return self._last[1]
+        if k < self._next:
+            self._decoder, self._next = UnitDecoder(VideoReadStats()), 0
+        got = None
+        while self._next <= k:
+            entry = self._units[self._next]
+            rec = VideoUnitRecord(
+                self._channel,
+                self._read(entry.at),
+                entry.log_time_ns,
+                entry.publish_time_ns,
+                entry.sequence,
+                entry.index,
+            )
+            got = self._decoder.decode(rec)
+            self._next += 1
+        if got is None:
+            raise ValueError(f"video unit {k} of {self._channel} gives no frame a second time")
+        self._last = (k, frame_payload(*got))
+        return self._last[1]
 
 
 def _restarted(stream: _Stream, unit: _Unit) -> bool:
