@@ -264,7 +264,7 @@ class ChunkCursor:
             head, data = records.exact(MESSAGE_HEAD), records.exact(at.length)
         opcode, length = _RECORD.unpack_from(head) if len(head) == MESSAGE_HEAD else (0, 0)
         if opcode != Opcode.MESSAGE or length != _MESSAGE.size + at.length or len(data) < at.length:
-            raise StreamError(f"{self._path}: changed since it was read (no message at {at})")
+            raise StreamError(f"no message record at {at}")
         return data
 
     def _at(self, at: Location) -> _Counted:

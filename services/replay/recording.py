@@ -170,8 +170,10 @@ class PayloadReader:
             return self._videos[key].frame(ref.unit)
         except OSError as exc:
             raise ReplayError(f"{ref.source.path}: cannot read: {exc}") from None
-        except ValueError as exc:
-            raise ReplayError(str(exc)) from None
+        except StreamError as exc:
+            raise ReplayError(f"{ref.source.path}: changed since it was indexed ({exc})") from None
+        except ValueError as exc:  # a video unit that decoded to a frame then, not now
+            raise ReplayError(f"{ref.source.path}: {exc}") from None
 
     def _cursor(self, source: RunFile) -> ChunkCursor:
         cursor = self._cursors.get(id(source))
