@@ -11,6 +11,12 @@ The camera kept as H.264 (``foxglove.CompressedVideo`` channels) is decoded back
 ``camera/image`` messages at the log times of their units (``services.replay.video``);
 the ``camera/video`` units themselves are read by no replayed service.
 
+A :class:`Recording` is an index: one pass over the file (``services.replay.mcapstream``)
+keeps the small payloads and locates the large ones (frames, search JPEGs) with their
+seq; a :class:`PayloadReader` per replay thread reads those, or decodes the video's
+frames, as they are delivered. So the memory a replay needs does not grow with the
+length of its camera.
+
 An unfinished file (a recorder killed with SIGKILL) is refused: what it lost
 is unknown, so a replay of it could not be compared with anything.
 ``helipad mcap recover IN OUT`` turns it into a finished file that can be replayed.
