@@ -35,7 +35,7 @@ import zenoh
 import schemas
 from schemas import DecodeError, keys
 from services.replay.plan import Expectation, Plan, Step
-from services.replay.recording import OUTPUT_KEYS, PayloadReader
+from services.replay.recording import OUTPUT_KEYS, PayloadReader, ReplayError
 
 
 @dataclass(frozen=True)
@@ -262,17 +262,30 @@ def run_replay(
         result.unmatched = not _wait_matched(publishers, plan, options.match_timeout_s)
         start = time.monotonic()
         lane = None
+        lane_failed: list[Exception] = []
+        main_failed = threading.Event()
         if plan.detector:
             lane = threading.Thread(
                 target=_run_lane,
                 name="replay-detector",
                 daemon=True,
-                args=(plan.detector, publishers, collector, options, result, lock, should_stop),
+                args=(plan.detector, publishers, collector, options, result, lock),
+                kwargs={
+                    "should_stop": lambda: should_stop() or main_failed.is_set(),
+                    "failed": lane_failed,
+                },
             )
             lane.start()
-        _run_main(plan.main, publishers, collector, options, result, lock, should_stop)
-        if lane is not None:
-            lane.join()
+        try:
+            _run_main(plan.main, publishers, collector, options, result, lock, should_stop)
+        except ReplayError:  # a payload that could not be read again: the caller says why
+            main_failed.set()
+            raise
+        finally:
+            if lane is not None:
+                lane.join()
+        if lane_failed:
+            raise lane_failed[0]
         collector.wait_quiet(options.quiet_s, options.drain_s)
         result.wall_s = time.monotonic() - start
     finally:
@@ -353,7 +366,9 @@ def _run_lane(
     options: ReplayOptions,
     result: ReplayResult,
     lock: threading.Lock,
+    *,
     should_stop: Callable[[], bool],
+    failed: list[Exception],
 ) -> None:
     # One search frame at a time: the detector keeps only the newest, so never two in flight.
     waiter = _Waiter(collector, options, result, lock)
@@ -361,7 +376,12 @@ def _run_lane(
         for step in steps:
             if should_stop():
                 return
-            publishers[step.key_expr].put(reader.payload(step.message))
+            try:
+                payload = reader.payload(step.message)
+            except ReplayError as exc:
+                failed.append(exc)
+                return
+            publishers[step.key_expr].put(payload)
             with lock:
                 result.sent[f"{step.message.name} (detector lane)"] += 1
             waiter.add(step.expect)

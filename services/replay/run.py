@@ -41,6 +41,7 @@ from services.replay.recording import (
     INPUT_KEYS,
     OUTPUT_KEYS,
     REPLAYED,
+    PayloadReader,
     Recording,
     ReplayError,
     load_recording,
@@ -205,12 +206,16 @@ def compare_with_recording(
     recording: Recording, fresh: Mapping[str, list[bytes]]
 ) -> cmp.Comparison:
     """The recorded outputs of the replayed services against the fresh ones."""
-    recorded = {name: [m.payload for m in recording.by_name(name)] for name in OUTPUT_KEYS}
+    with PayloadReader() as reader:
+        recorded = {
+            name: [reader.payload(m) for m in recording.by_name(name)] for name in OUTPUT_KEYS
+        }
+        last = _last_step_seqs(recording, reader)
     fresh_lists = {name: list(fresh.get(name, [])) for name in OUTPUT_KEYS}
-    return cmp.compare_outputs(recorded, fresh_lists, _last_step_seqs(recording))
+    return cmp.compare_outputs(recorded, fresh_lists, last)
 
 
-def _last_step_seqs(recording: Recording) -> dict[str, int]:
+def _last_step_seqs(recording: Recording, reader: PayloadReader) -> dict[str, int]:
     """Per output key, the newest seq any output of its service was recorded with: its
     last step live, whose other outputs the recording may have lost when the run
     stopped (a service stopped between two puts, a last batch never flushed)."""
@@ -221,7 +226,7 @@ def _last_step_seqs(recording: Recording) -> dict[str, int]:
             seq
             for name in io.outputs
             for m in recording.by_name(name)[-1:]
-            if (seq := _seq_of(m.payload)) is not None
+            if (seq := _seq_of(reader.payload(m))) is not None
         ]
         for name in io.outputs if seqs else ():
             out[name] = max(seqs)

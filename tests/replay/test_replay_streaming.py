@@ -220,3 +220,20 @@ def test_a_file_changed_under_a_replay_is_refused_not_misread(tmp_path: Path) ->
     with PayloadReader() as reader, pytest.raises(ReplayError, match="changed since"):
         for m in recording.by_name("camera/image"):
             reader.payload(m)
+
+
+def test_a_bus_replay_of_a_file_changed_under_it_stops_with_the_reason(tmp_path: Path) -> None:
+    import zenoh
+
+    from services.common.zenoh_config import build_config
+    from services.replay import engine, plan
+
+    path = tmp_path / "run.mcap"
+    write_frames(path, 30, 160, 120)
+    recording = load_recording(path)
+    the_plan = plan.build_plan(recording, ("camera/image",), compare=False)
+    write_frames(path, 30, 200, 100)
+    config = build_config(mode="peer", listen=["tcp/127.0.0.1:0"], multicast_scouting=False, env={})
+    options = engine.ReplayOptions(fast=True, match_timeout_s=0.1, frame_timeout_s=0.1)
+    with zenoh.open(config) as session, pytest.raises(ReplayError, match="changed since"):
+        engine.run_replay(session, the_plan, options, collect_vehicles=[recording.vehicle])
