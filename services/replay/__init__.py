@@ -1,7 +1,8 @@
 """Replay of recorded runs through the services (``helipad replay``).
 
-* :mod:`~services.replay.recording`: read the raw channels of a run file
-  (``services.mcaptools``), refuse what cannot be replayed with a clear reason; which
+* :mod:`~services.replay.recording`: index the raw channels of a run file and read
+  their payloads as they are delivered (:mod:`~services.replay.mcapstream`, one message
+  in memory at a time), refuse what cannot be replayed with a clear reason; which
   services are replayed and their input and output keys, from ``schemas.io``.
 * :mod:`~services.replay.consumed`: what each live service consumed, in order, read
   from the outputs it recorded (pure).

@@ -89,26 +89,35 @@ def walk(
         Anything else that is not a finished, intact file.
     """
     stream, size = open_mcap(path)
+    try:
+        with stream:
+            yield from _walk(stream, size, chunks)
+    except (struct.error, UnicodeDecodeError, OverflowError) as exc:  # a corrupt length
+        raise StreamError(f"an unreadable record ({type(exc).__name__}: {exc})") from None
+
+
+def _walk(
+    stream: IO[bytes], size: int, chunks: list[ChunkInfo]
+) -> Iterator[Schema | Channel | Located]:
     seen: set[tuple[type, int]] = set()
-    with stream:
-        while True:
-            start = stream.tell()
-            head = stream.read(_RECORD.size)
-            if len(head) < _RECORD.size:
-                raise StreamError(f"no footer: the file ends at byte {start + len(head)}")
-            opcode, length = _RECORD.unpack(head)
-            end = start + _RECORD.size + length
-            if end > size:
-                raise StreamError(f"the record at byte {start} ends past the end of the file")
-            if opcode == Opcode.FOOTER:
-                return
-            if opcode == Opcode.CHUNK:
-                chunks.append(_chunk_info(stream, length))
-                body = _open_records(stream, chunks[-1])
-                yield from _chunk_records(body, chunks[-1], len(chunks) - 1, seen)
-            elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
-                yield from _record(opcode, stream.read(length), Location(-1, start, 0), seen)
-            stream.seek(end)
+    while True:
+        start = stream.tell()
+        head = stream.read(_RECORD.size)
+        if len(head) < _RECORD.size:
+            raise StreamError(f"no footer: the file ends at byte {start + len(head)}")
+        opcode, length = _RECORD.unpack(head)
+        end = start + _RECORD.size + length
+        if end > size:
+            raise StreamError(f"the record at byte {start} ends past the end of the file")
+        if opcode == Opcode.FOOTER:
+            return
+        if opcode == Opcode.CHUNK:
+            chunks.append(_chunk_info(stream, length))
+            body = _open_records(stream, chunks[-1])
+            yield from _chunk_records(body, chunks[-1], len(chunks) - 1, seen)
+        elif opcode in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE):
+            yield from _record(opcode, stream.read(length), Location(-1, start, 0), seen)
+        stream.seek(end)
 
 
 def _chunk_info(stream: IO[bytes], length: int) -> ChunkInfo:
@@ -116,6 +125,8 @@ def _chunk_info(stream: IO[bytes], length: int) -> ChunkInfo:
     if len(head) < _CHUNK.size:
         raise StreamError("a chunk header is cut off")
     _, _, uncompressed, crc, name_length = _CHUNK.unpack(head)
+    if name_length > length - _CHUNK.size - 8:
+        raise StreamError("a chunk's compression name overruns its record")
     compression = stream.read(name_length).decode("utf-8", "replace")
     (data_length,) = struct.unpack("<Q", stream.read(8))
     if _CHUNK.size + name_length + 8 + data_length != length:
