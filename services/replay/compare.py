@@ -10,6 +10,10 @@ are equal field for field (floats exactly) outside the measurement fields of
 are not decisions (the detector's ``detect_ms``). A field the recorded payload lacks
 (added after it was written: it decoded to its default) is not compared either.
 
+A long replay keeps its outputs condensed where they may be large (search JPEGs:
+:func:`condense`): the payload's digest and the decoded fields, bytes fields as their
+digests, which decide identity exactly as the bytes do.
+
 Two figures sum up how far apart the differing pairs are: the largest corner
 distance in pixels (tracks both tracking, detections both found: a corner set
 of a lost track is zeros and says nothing), and the largest difference of a
@@ -18,6 +22,8 @@ velocity component (``cmd/velocity`` and ``ibvs/status``, m/s or rad/s).
 
 from __future__ import annotations
 
+import copy
+import hashlib
 from collections import defaultdict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -33,6 +39,48 @@ from schemas import DecodeError, keys
 MEASUREMENTS: dict[str, frozenset[str]] = {"detection": frozenset({"detect_ms"})}
 
 _VELOCITY_FIELDS = ("vx_mps", "vy_mps", "vz_mps", "yaw_rate_radps")
+
+#: Keys whose messages may exceed this (``MAX_BYTES``) are compared condensed.
+LARGE_MESSAGE_BYTES = 16 * 1024
+
+
+@dataclass(frozen=True)
+class Condensed:
+    """What comparing a large payload needs, without its bytes.
+
+    Attributes
+    ----------
+    digest : bytes
+        SHA-256 of the payload.
+    msg : message or None
+        The decoded message with each bytes field replaced by its SHA-256 (None:
+        undecodable).
+    present : frozenset of str
+        The fields the payload's map holds (a field it lacks decoded to its default).
+    """
+
+    digest: bytes
+    msg: Any
+    present: frozenset[str]
+
+
+def condense(name: str, payload: bytes) -> bytes | Condensed:
+    """``payload`` itself on a key of small messages, its :class:`Condensed` form on a key
+    whose messages may be large (the same for every payload of a key)."""
+    msg_type = keys.spec_for(name).msg_type
+    if msg_type.MAX_BYTES <= LARGE_MESSAGE_BYTES:
+        return payload
+    digest = hashlib.sha256(payload).digest()
+    try:
+        msg = schemas.decode(payload, msg_type)
+    except DecodeError:
+        return Condensed(digest, None, frozenset())
+    slim = copy.copy(msg)  # frozen and validated: the digests are set past the checks
+    for f, _ in msg.field_specs():
+        value = getattr(msg, f)
+        if isinstance(value, bytes):
+            object.__setattr__(slim, f, hashlib.sha256(value).digest())
+    return Condensed(digest, slim, frozenset(msgpack.unpackb(payload, raw=False)))
 
 
 @dataclass
@@ -94,17 +142,18 @@ class Comparison:
 
 
 def compare_outputs(
-    recorded: Mapping[str, Sequence[bytes]],
-    fresh: Mapping[str, Sequence[bytes]],
+    recorded: Mapping[str, Sequence[bytes | Condensed]],
+    fresh: Mapping[str, Sequence[bytes | Condensed]],
     last_input_seq: Mapping[str, int] | None = None,
 ) -> Comparison:
     """Compare the payloads of each key name in ``recorded`` (arrival order) with ``fresh``.
 
     Parameters
     ----------
-    recorded, fresh : mapping of key name to list of bytes
-        Payloads per key-table name, in the order they were received. Keys of
-        ``fresh`` absent from ``recorded`` are compared too (all extra).
+    recorded, fresh : mapping of key name to list of bytes or Condensed
+        Payloads per key-table name, in the order they were received, whole or
+        condensed (:func:`condense`; whole ones of a large key are condensed here).
+        Keys of ``fresh`` absent from ``recorded`` are compared too (all extra).
     last_input_seq : mapping of key name to int, optional
         Per output key, the seq of its service's last recorded step: an output
         produced at that seq or later and not recorded is ``cut_at_end`` (the run
@@ -117,9 +166,8 @@ def compare_outputs(
     """
     result = Comparison()
     for name in sorted(set(recorded) | set(fresh)):
-        msg_type = keys.spec_for(name).msg_type
-        rec = _by_seq(recorded.get(name, ()), msg_type)
-        new = _by_seq(fresh.get(name, ()), msg_type)
+        rec = _by_seq(name, recorded.get(name, ()))
+        new = _by_seq(name, fresh.get(name, ()))
         stats = KeyComparison(recorded=len(recorded.get(name, ())), fresh=len(fresh.get(name, ())))
         result.per_key[name] = stats
         for seq in sorted(set(rec) | set(new), key=lambda s: (s is None, s or 0)):
@@ -148,21 +196,29 @@ def compare_outputs(
     return result
 
 
-def _by_seq(payloads: Sequence[bytes], msg_type: type) -> dict[int | None, list[tuple[bytes, Any]]]:
-    groups: dict[int | None, list[tuple[bytes, Any]]] = defaultdict(list)
+#: One output to compare: its bytes (or digest), decoded message, fields present (None:
+#: read them from the bytes).
+_Item = tuple[bytes, Any, frozenset[str] | None]
+
+
+def _by_seq(name: str, payloads: Sequence[bytes | Condensed]) -> dict[int | None, list[_Item]]:
+    msg_type = keys.spec_for(name).msg_type
+    groups: dict[int | None, list[_Item]] = defaultdict(list)
     for payload in payloads:
+        c = payload if isinstance(payload, Condensed) else condense(name, payload)
+        if isinstance(c, Condensed):
+            groups[getattr(c.msg, "seq", None)].append((c.digest, c.msg, c.present))
+            continue
         msg: Any
         try:
-            msg = schemas.decode(payload, msg_type)
+            msg = schemas.decode(c, msg_type)
         except DecodeError:
             msg = None
-        groups[getattr(msg, "seq", None)].append((payload, msg))
+        groups[getattr(msg, "seq", None)].append((c, msg, None))
     return groups
 
 
-def _compare_pair(
-    name: str, a: tuple[bytes, Any], b: tuple[bytes, Any], result: Comparison
-) -> str | None:
+def _compare_pair(name: str, a: _Item, b: _Item, result: Comparison) -> str | None:
     """None when identical, else a one-line description; updates the figures."""
     if a[0] == b[0]:
         return None
@@ -176,7 +232,7 @@ def _compare_pair(
         if f not in ignored and getattr(old, f) != getattr(new, f)
     ]
     if any(f in old.field_defaults() for f in changed):  # added later: older files lack it
-        recorded = msgpack.unpackb(a[0], raw=False)
+        recorded = a[2] if a[2] is not None else msgpack.unpackb(a[0], raw=False)
         changed = [f for f in changed if f in recorded]
     if not changed:
         return None

@@ -18,7 +18,8 @@ compare-mode detector lane runs on its own thread, one search frame at a time.
 
 Each lane reads the payloads it sends as it goes (``recording.PayloadReader``).
 Outputs (``recording.OUTPUT_KEYS``) are collected on a subscriber
-whose callback only appends bytes; they are decoded on the replay's threads.
+whose callback only appends bytes; they are decoded on the replay's threads, and the
+large ones kept condensed (``compare.condense``).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import zenoh
 
 import schemas
 from schemas import DecodeError, keys
+from services.replay.compare import Condensed, condense
 from services.replay.plan import Expectation, Plan, Step
 from services.replay.recording import OUTPUT_KEYS, PayloadReader, ReplayError
 
@@ -94,9 +96,9 @@ class ReplayResult:
     timeouts_optional: int = 0
     stopped_waiting_optional: bool = False
     unmatched: bool = False
-    fresh: dict[tuple[str, str], list[bytes]] = field(default_factory=dict)
+    fresh: dict[tuple[str, str], list[bytes | Condensed]] = field(default_factory=dict)
 
-    def fresh_of(self, vehicle: str) -> dict[str, list[bytes]]:
+    def fresh_of(self, vehicle: str) -> dict[str, list[bytes | Condensed]]:
         """Collected payloads of one vehicle, by key name."""
         return {name: p for (veh, name), p in self.fresh.items() if veh == vehicle}
 
@@ -108,7 +110,7 @@ class Collector:
         self._cond = threading.Condition()
         self._inbox: list[tuple[str, bytes]] = []
         self._absorb_lock = threading.Lock()
-        self.payloads: dict[tuple[str, str], list[bytes]] = {}
+        self.payloads: dict[tuple[str, str], list[bytes | Condensed]] = {}
         self.counts: Counter[tuple[str, str, int]] = Counter()  # (vehicle, name, seq)
         self.last_arrival_s = time.monotonic()
 
@@ -134,7 +136,8 @@ class Collector:
                     continue
                 if spec.name not in OUTPUT_KEYS:
                     continue
-                self.payloads.setdefault((vehicle, spec.name), []).append(payload)
+                kept = condense(spec.name, payload)  # a search JPEG: its digest and fields
+                self.payloads.setdefault((vehicle, spec.name), []).append(kept)
                 try:
                     msg = schemas.decode(payload, spec.msg_type)
                 except DecodeError:

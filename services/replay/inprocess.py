@@ -24,9 +24,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from schemas.io import service_io
+from schemas.keys import key_expr
 from services.common.runner import Inputs
 from services.common.settings import resolve_settings
 from services.common.testing import FakeNode
+from services.replay.compare import Condensed, condense
 from services.replay.consumed import service_feed
 from services.replay.recording import REPLAYED, PayloadReader, Recorded, Recording
 
@@ -44,6 +46,16 @@ class ReplayNode(FakeNode):
         self._now_s = message.log_time_ns / 1e9
         self._deliver(message.key_expr, message.payload if payload is None else payload)
 
+    def drain(self, name: str) -> list[bytes]:
+        """What was published on key ``name`` since the last drain, no longer kept by the
+        node (a long replay keeps only what its caller keeps)."""
+        sent = self._sent.get(key_expr(name, self.vehicle))  # FakeNode's record of puts
+        if not sent:
+            return []
+        out = list(sent)
+        sent.clear()
+        return out
+
 
 @dataclass
 class ServiceReplay:
@@ -53,8 +65,8 @@ class ServiceReplay:
     ----------
     fed, not_consumed : Counter of str
         Inputs delivered per key; recorded inputs the live service never saw.
-    outputs : dict of str to list of bytes
-        Payloads it published, per key of its row.
+    outputs : dict of str to list of bytes (or Condensed)
+        Payloads it published, per key of its row (condensed where large, when asked).
     wall_s : float
         Time spent in its handlers and the delivery.
     library_errors : int
@@ -64,7 +76,7 @@ class ServiceReplay:
     name: str
     fed: Counter[str] = field(default_factory=Counter)
     not_consumed: Counter[str] = field(default_factory=Counter)
-    outputs: dict[str, list[bytes]] = field(default_factory=dict)
+    outputs: dict[str, list[bytes | Condensed]] = field(default_factory=dict)
     wall_s: float = 0.0
     library_errors: int = 0
 
@@ -147,21 +159,34 @@ def replay_service(
     *,
     env: Mapping[str, str] | None = None,
     flags: Mapping[str, Any] | None = None,
+    condensed: bool = False,
 ) -> ServiceReplay:
-    """Feed one service its recorded inputs (see the module docstring)."""
+    """Feed one service its recorded inputs (see the module docstring); ``condensed``:
+    keep its large outputs (search JPEGs) condensed as they come (``compare.condense``)."""
     harness = Harness(name, recording.vehicle, env=env, flags=flags)
     feed = service_feed(recording, name, harness.wanted)
     out = ServiceReplay(name, not_consumed=feed.not_consumed)
+    out.outputs = {key: [] for key in harness.io.outputs}
+
+    def keep() -> None:
+        for key, kept in out.outputs.items():
+            kept += [condense(key, p) for p in harness.node.drain(key)]
+
     start = time.perf_counter()
     with PayloadReader() as reader:  # this thread's: frames read as they are delivered
         for message in feed.messages:
             harness.handle(message, reader.payload(message))
             out.fed[message.name] += 1
+            if condensed:
+                keep()
     close = getattr(harness.service, "close", None)
     if callable(close):  # as the runner does when the live service stops
         close()
     out.wall_s = time.perf_counter() - start
-    out.outputs = {key: harness.node.published_raw(key) for key in harness.io.outputs}
+    if condensed:
+        keep()
+    else:
+        out.outputs = {key: list(harness.node.published_raw(key)) for key in out.outputs}
     out.library_errors = harness.node.library_errors
     return out
 
@@ -172,16 +197,20 @@ def replay_in_process(
     *,
     env: Mapping[str, str] | None = None,
     flags: Mapping[str, Any] | None = None,
+    condensed: bool = False,
 ) -> list[ServiceReplay]:
     """Replay every service of ``services`` that has an input in the recording.
 
     ``flags`` are given to every service whose settings have the field (``pad``). The
     services share nothing, so each runs on a thread of its own: their image work
     (OpenCV releases the GIL) overlaps, and each one's outputs stay what they are.
+    ``condensed``: see :func:`replay_service`.
     """
     names = recording.names()
     chosen = [name for name in services if any(i.name in names for i in service_io(name).inputs)]
+
+    def one(name: str) -> ServiceReplay:
+        return replay_service(recording, name, env=env, flags=flags, condensed=condensed)
+
     with ThreadPoolExecutor(max_workers=max(1, len(chosen)), thread_name_prefix="replay") as pool:
-        return list(
-            pool.map(lambda name: replay_service(recording, name, env=env, flags=flags), chosen)
-        )
+        return list(pool.map(one, chosen))

@@ -29,7 +29,7 @@ import logging
 import os
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -133,14 +133,16 @@ def replay_in_process(request: ReplayRequest) -> dict[str, Any]:
         )
     env = os.environ if request.env is None else request.env
     start = time.perf_counter()
-    runs = inprocess.replay_in_process(recording, env=env, flags={"pad": request.pad})
+    runs = inprocess.replay_in_process(
+        recording, env=env, flags={"pad": request.pad}, condensed=True
+    )
     wall = time.perf_counter() - start
     if not runs:
         raise ReplayError(
             f"{request.path}: none of the services' inputs "
             f"{list(INPUT_KEYS)} was recorded: nothing to replay"
         )
-    fresh: dict[str, list[bytes]] = {}
+    fresh: dict[str, list[bytes | cmp.Condensed]] = {}
     sent: Counter[str] = Counter()
     not_consumed: Counter[str] = Counter()
     for run in runs:
@@ -169,7 +171,7 @@ def base_summary(
     request: ReplayRequest,
     recording: Recording,
     sent: Mapping[str, int],
-    fresh: Mapping[str, list[bytes]],
+    fresh: Mapping[str, Sequence[bytes | cmp.Condensed]],
     frames: int,
     wall_s: float,
 ) -> dict[str, Any]:
@@ -203,12 +205,14 @@ def base_summary(
 
 
 def compare_with_recording(
-    recording: Recording, fresh: Mapping[str, list[bytes]]
+    recording: Recording, fresh: Mapping[str, Sequence[bytes | cmp.Condensed]]
 ) -> cmp.Comparison:
-    """The recorded outputs of the replayed services against the fresh ones."""
+    """The recorded outputs of the replayed services against the fresh ones (the large
+    ones condensed as they are read)."""
     with PayloadReader() as reader:
         recorded = {
-            name: [reader.payload(m) for m in recording.by_name(name)] for name in OUTPUT_KEYS
+            name: [cmp.condense(name, reader.payload(m)) for m in recording.by_name(name)]
+            for name in OUTPUT_KEYS
         }
         last = _last_step_seqs(recording, reader)
     fresh_lists = {name: list(fresh.get(name, [])) for name in OUTPUT_KEYS}

@@ -237,3 +237,35 @@ def test_a_bus_replay_of_a_file_changed_under_it_stops_with_the_reason(tmp_path:
     options = engine.ReplayOptions(fast=True, match_timeout_s=0.1, frame_timeout_s=0.1)
     with zenoh.open(config) as session, pytest.raises(ReplayError, match="changed since"):
         engine.run_replay(session, the_plan, options, collect_vehicles=[recording.vehicle])
+
+
+def _search_frame(seq: int, shift: int) -> bytes:
+    rng = np.random.default_rng(seq)
+    image = np.roll(rng.integers(0, 255, (240, 320), np.uint8), shift, axis=1)
+    jpeg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()
+    frame = schemas.SearchFrame(T0 + seq, seq, 320, 240, 640, 480, "jpeg", jpeg)
+    return schemas.encode(frame)
+
+
+def test_large_outputs_are_compared_condensed_with_the_same_verdicts() -> None:
+    from services.replay.compare import Condensed, compare_outputs, condense
+
+    recorded = [_search_frame(k, 0) for k in range(4)]
+    assert all(len(p) > HELD_MAX_BYTES for p in recorded)
+    kept = condense("camera/search", recorded[0])
+    assert isinstance(kept, Condensed) and len(kept.msg.data) == 32  # a digest, not the JPEG
+    assert condense("track", b"\x80") == b"\x80"  # small messages stay whole
+    changed = [*recorded[:2], _search_frame(2, 5), recorded[3]]  # frame 2's pixels differ
+    for fresh in (recorded, changed):
+        whole = compare_outputs({"camera/search": recorded}, {"camera/search": fresh})
+        both = compare_outputs(
+            {"camera/search": [condense("camera/search", p) for p in recorded]},
+            {"camera/search": [condense("camera/search", p) for p in fresh]},
+        )
+        mixed = compare_outputs(
+            {"camera/search": recorded},
+            {"camera/search": [condense("camera/search", p) for p in fresh]},
+        )
+        assert whole.to_dict() == both.to_dict() == mixed.to_dict()
+    assert whole.per_key["camera/search"].different == 1
+    assert whole.first_differences() == ["camera/search seq 2: data bytes differ"]
