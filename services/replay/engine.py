@@ -16,8 +16,10 @@ for optional answers), and, when the detector shares the vehicle
 has sent so far. A wait that times out is counted, never fatal. The
 compare-mode detector lane runs on its own thread, one search frame at a time.
 
+Each lane reads the payloads it sends as it goes (``recording.PayloadReader``).
 Outputs (``recording.OUTPUT_KEYS``) are collected on a subscriber
-whose callback only appends bytes; they are decoded on the replay's threads.
+whose callback only appends bytes; they are decoded on the replay's threads, and the
+large ones kept condensed (``compare.condense``).
 """
 
 from __future__ import annotations
@@ -33,8 +35,9 @@ import zenoh
 
 import schemas
 from schemas import DecodeError, keys
+from services.replay.compare import Condensed, condense
 from services.replay.plan import Expectation, Plan, Step
-from services.replay.recording import OUTPUT_KEYS
+from services.replay.recording import OUTPUT_KEYS, PayloadReader, ReplayError
 
 
 @dataclass(frozen=True)
@@ -93,9 +96,9 @@ class ReplayResult:
     timeouts_optional: int = 0
     stopped_waiting_optional: bool = False
     unmatched: bool = False
-    fresh: dict[tuple[str, str], list[bytes]] = field(default_factory=dict)
+    fresh: dict[tuple[str, str], list[bytes | Condensed]] = field(default_factory=dict)
 
-    def fresh_of(self, vehicle: str) -> dict[str, list[bytes]]:
+    def fresh_of(self, vehicle: str) -> dict[str, list[bytes | Condensed]]:
         """Collected payloads of one vehicle, by key name."""
         return {name: p for (veh, name), p in self.fresh.items() if veh == vehicle}
 
@@ -107,7 +110,7 @@ class Collector:
         self._cond = threading.Condition()
         self._inbox: list[tuple[str, bytes]] = []
         self._absorb_lock = threading.Lock()
-        self.payloads: dict[tuple[str, str], list[bytes]] = {}
+        self.payloads: dict[tuple[str, str], list[bytes | Condensed]] = {}
         self.counts: Counter[tuple[str, str, int]] = Counter()  # (vehicle, name, seq)
         self.last_arrival_s = time.monotonic()
 
@@ -133,7 +136,8 @@ class Collector:
                     continue
                 if spec.name not in OUTPUT_KEYS:
                     continue
-                self.payloads.setdefault((vehicle, spec.name), []).append(payload)
+                kept = condense(spec.name, payload)  # a search JPEG: its digest and fields
+                self.payloads.setdefault((vehicle, spec.name), []).append(kept)
                 try:
                     msg = schemas.decode(payload, spec.msg_type)
                 except DecodeError:
@@ -261,17 +265,30 @@ def run_replay(
         result.unmatched = not _wait_matched(publishers, plan, options.match_timeout_s)
         start = time.monotonic()
         lane = None
+        lane_failed: list[Exception] = []
+        main_failed = threading.Event()
         if plan.detector:
             lane = threading.Thread(
                 target=_run_lane,
                 name="replay-detector",
                 daemon=True,
-                args=(plan.detector, publishers, collector, options, result, lock, should_stop),
+                args=(plan.detector, publishers, collector, options, result, lock),
+                kwargs={
+                    "should_stop": lambda: should_stop() or main_failed.is_set(),
+                    "failed": lane_failed,
+                },
             )
             lane.start()
-        _run_main(plan.main, publishers, collector, options, result, lock, should_stop)
-        if lane is not None:
-            lane.join()
+        try:
+            _run_main(plan.main, publishers, collector, options, result, lock, should_stop)
+        except ReplayError:  # a payload that could not be read again: the caller says why
+            main_failed.set()
+            raise
+        finally:
+            if lane is not None:
+                lane.join()
+        if lane_failed:
+            raise lane_failed[0]
         collector.wait_quiet(options.quiet_s, options.drain_s)
         result.wall_s = time.monotonic() - start
     finally:
@@ -322,23 +339,25 @@ def _run_main(
 
     extra = search_answers if options.fast and options.wait_detections else None
     start, log0 = time.monotonic(), steps[0].message.log_time_ns if steps else 0
-    for step in steps:
-        if should_stop():
-            return
-        if options.fast:
-            waiter.settle(extra)
-            if step.settle_s > 0:
-                time.sleep(step.settle_s)
-        else:
-            due = start + (step.message.log_time_ns - log0) / 1e9 / options.speed
-            delay = due - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-        publishers[step.key_expr].put(step.message.payload)
-        with lock:
-            result.sent[step.message.name] += 1
-        if options.fast:
-            waiter.add(step.expect)
+    with PayloadReader() as reader:
+        for step in steps:
+            if should_stop():
+                return
+            payload = reader.payload(step.message)  # read before the wait: it is due then
+            if options.fast:
+                waiter.settle(extra)
+                if step.settle_s > 0:
+                    time.sleep(step.settle_s)
+            else:
+                due = start + (step.message.log_time_ns - log0) / 1e9 / options.speed
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            publishers[step.key_expr].put(payload)
+            with lock:
+                result.sent[step.message.name] += 1
+            if options.fast:
+                waiter.add(step.expect)
     if options.fast:
         waiter.settle(extra)
 
@@ -350,15 +369,23 @@ def _run_lane(
     options: ReplayOptions,
     result: ReplayResult,
     lock: threading.Lock,
+    *,
     should_stop: Callable[[], bool],
+    failed: list[Exception],
 ) -> None:
     # One search frame at a time: the detector keeps only the newest, so never two in flight.
     waiter = _Waiter(collector, options, result, lock)
-    for step in steps:
-        if should_stop():
-            return
-        publishers[step.key_expr].put(step.message.payload)
-        with lock:
-            result.sent[f"{step.message.name} (detector lane)"] += 1
-        waiter.add(step.expect)
-        waiter.settle()
+    with PayloadReader() as reader:
+        for step in steps:
+            if should_stop():
+                return
+            try:
+                payload = reader.payload(step.message)
+            except ReplayError as exc:
+                failed.append(exc)
+                return
+            publishers[step.key_expr].put(payload)
+            with lock:
+                result.sent[f"{step.message.name} (detector lane)"] += 1
+            waiter.add(step.expect)
+            waiter.settle()
