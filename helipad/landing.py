@@ -507,11 +507,17 @@ class LandingController:
         still pad the land command is issued at once if the last look was on
         target or the settle is over; over a moving one the drone descends on the
         pad filter's velocity and carried-forward offset (``_blind_velocity``), for at
-        most ``blind_timeout_s``. Otherwise it is an abort.
+        most ``blind_timeout_s``, whatever the altitude reads meanwhile. Otherwise it
+        is an abort.
         """
         p, a = self.params, self._approach
         still = self._pad_still()
-        if z <= p.blind_altitude_m and not (still and not (a.settled or self._on_target())):
+        # Once begun, the blind descent runs its course: a noisy altitude back above
+        # blind_altitude_m is no reason to abort it (oracle `full` seed 1001 did, 0.13 s in).
+        begun = a.blind.since_ns is not None
+        if begun or (
+            z <= p.blind_altitude_m and not (still and not (a.settled or self._on_target()))
+        ):
             a.blind.start(stamp_ns)
             if a.blind.elapsed_s(stamp_ns) <= p.blind_timeout_s:
                 if still:
