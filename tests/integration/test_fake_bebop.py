@@ -197,7 +197,7 @@ def test_bad_and_truncated_udp_frames_are_ignored_and_counted():
         assert wait_until(lambda: fake.counters["datagrams_bad"] >= 1, 2.0)
 
 
-def test_video_from_the_fake_decodes_at_30fps_856x480_with_latency_printed():
+def test_video_from_the_fake_decodes_every_frame_sent_856x480_with_latency_printed():
     with (
         FakeBebop(FakeConfig()) as fake,
         VideoReceiver(0) as video,
@@ -222,7 +222,13 @@ def test_video_from_the_fake_decodes_at_30fps_856x480_with_latency_printed():
             f"p95 {np.percentile(lat, 95):.2f} ms, {video.depacketizer.stats}"
         )
         assert shapes == {(480, 856)}
-        assert fps >= 24.0  # 30 fps nominal; slack for a loaded 2-core machine
+        # The rate is the fake's (it renders and encodes in real time, 30 fps nominal, fewer
+        # on a loaded machine): what the receiver must do is decode every frame sent.
+        sent = fake.counters["video_frames"]
+        deadline = time.monotonic() + 3.0
+        while video.frames_decoded < sent and time.monotonic() < deadline:
+            time.sleep(0.05)  # the last frames sent are still on their way
+        assert video.frames_decoded >= sent, (video.frames_decoded, sent, f"{fps:.1f} fps")
         assert video.depacketizer.stats.lost_packets == 0
         # The rendered view changes as the drone climbs: it is the camera, not a still.
         change = np.abs(last.image.astype(int) - first.image.astype(int)).mean()
