@@ -47,6 +47,7 @@ from helipad.corners import (
     flatten_light,
 )
 from helipad.fit import FitParams, PadFit, fit_pad
+from helipad.geometry import points_in_frame
 from helipad.image import to_gray
 from helipad.pad import PadSpec
 
@@ -688,9 +689,7 @@ def _corners_in_view(corners_uv: NDArray[np.float64], shape: tuple[int, ...]) ->
     straight cut along the frame's edge, whose ends pass for the H's corners (and
     can pass the checks too): 9 px off on a rendered view. A corner at the edge
     cannot be measured either (its sub-pixel window leaves the frame)."""
-    h, w = shape[:2]
-    c, m = corners_uv, EDGE_CLEARANCE_PX
-    return bool(np.all(c >= m) and np.all(c[:, 0] <= w - 1 - m) and np.all(c[:, 1] <= h - 1 - m))
+    return points_in_frame(corners_uv, shape[1], shape[0], EDGE_CLEARANCE_PX)
 
 
 def light_window_px(pad: PadSpec, ring_outer_px: float) -> float:

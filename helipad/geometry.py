@@ -118,3 +118,15 @@ def project_pad_points(
     """Pixels ``(N, 2)`` of pad-plane points ``(N, 2)`` seen from ``pose``."""
     p_c = world_to_camera(pad_to_world(points_p, pad), pose)
     return camera.project(p_c)
+
+
+def points_in_frame(uv: ArrayLike, width_px: int, height_px: int, margin_px: float = 0.0) -> bool:
+    """Whether every point ``uv`` (N, 2) lies ``margin_px`` or more inside a
+    ``width_px`` x ``height_px`` image (pixel centres 0 .. size - 1); NaN is outside."""
+    p = np.asarray(uv, dtype=np.float64)
+    m = margin_px
+    return bool(
+        np.all(p >= m)
+        and np.all(p[:, 0] <= width_px - 1 - m)
+        and np.all(p[:, 1] <= height_px - 1 - m)
+    )

@@ -175,6 +175,7 @@ class OwnMotion:
         """The camera's displacement ``(X, Y, Z, yaw)`` since the last call (zero on the first)."""
         stamp_ns = int(stamp_ns)
         last, self._stamp_ns = self._stamp_ns, stamp_ns
+        self.transient_m = 0.0  # no interval flown yet: nothing from the last one stays
         if last is None or stamp_ns <= last:
             if last is not None and stamp_ns < last:
                 self._stamp_ns = last

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from helipad.camera import BEBOP2, CameraIntrinsics
-from helipad.geometry import project_pad_points, wrap_angle
+from helipad.geometry import points_in_frame, project_pad_points, wrap_angle
 from helipad.ibvs import IbvsParams
 from helipad.landing import LandingController, LandingParams
 from helipad.pad import PadSpec
@@ -110,12 +110,8 @@ class OraclePerception:
         if truth.camera.z_m <= 0.05:
             return None
         uv = project_pad_points(self.camera, truth.camera, truth.pad, self._corners_m)
-        c, m = self.camera, self.margin_px
-        if (
-            np.any(uv < m)
-            or np.any(uv[:, 0] > c.width_px - 1 - m)
-            or np.any(uv[:, 1] > c.height_px - 1 - m)
-        ):
+        c = self.camera
+        if not points_in_frame(uv, c.width_px, c.height_px, self.margin_px):
             return None
         return uv + self._rng.normal(0.0, self.noise_px, size=uv.shape)
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from helipad.camera import BEBOP2, CameraIntrinsics
-from helipad.geometry import CameraPose, PadPose, project_pad_points, wrap_angle
+from helipad.geometry import CameraPose, PadPose, points_in_frame, project_pad_points, wrap_angle
 from helipad.pad import PadSpec
 from helipad.render import RenderConditions
 from helipad.sim.sensors import ALTITUDE_DEFAULT, SensorParams
@@ -208,11 +208,7 @@ def pad_fully_in_view(
     a = np.linspace(0, 2 * np.pi, 48, endpoint=False)
     ring = pad.ring_outer_radius_m * np.column_stack([np.cos(a), np.sin(a)])
     uv = project_pad_points(camera, pose, pad_pose, ring)
-    return bool(
-        np.all(uv >= margin_px)
-        and np.all(uv[:, 0] <= camera.width_px - 1 - margin_px)
-        and np.all(uv[:, 1] <= camera.height_px - 1 - margin_px)
-    )
+    return points_in_frame(uv, camera.width_px, camera.height_px, margin_px)
 
 
 def sample_trial(

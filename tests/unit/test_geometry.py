@@ -47,3 +47,14 @@ def test_homography_agrees_with_point_projection():
     H = pad_to_image_homography(BEBOP2, pose, pad)
     h = np.column_stack([pts, np.ones(len(pts))]) @ H.T
     assert np.allclose(h[:, :2] / h[:, 2:], project_pad_points(BEBOP2, pose, pad, pts))
+
+
+def test_points_in_frame_keeps_the_margin_on_every_side_and_counts_nan_as_outside():
+    from helipad.geometry import points_in_frame
+
+    assert points_in_frame([[2.0, 2.0], [97.0, 47.0]], 100, 50, margin_px=2.0)
+    assert not points_in_frame([[1.9, 2.0]], 100, 50, margin_px=2.0)
+    assert not points_in_frame([[2.0, 47.1]], 100, 50, margin_px=2.0)
+    assert not points_in_frame([[97.1, 2.0]], 100, 50, margin_px=2.0)
+    assert points_in_frame([[0.0, 0.0], [99.0, 49.0]], 100, 50)
+    assert not points_in_frame([[np.nan, 10.0]], 100, 50)
